@@ -4,8 +4,8 @@ One module per concept:
 
 - `models.errors`: the domain exceptions.
 - `models.grid`: incidence-angle grids.
-- `models.reflectance`: reflectance families (Lambert, Ward, Cook-Torrance, Blinn-Phong,
-  Oren-Nayar) as luminance factors, and sample-set builders.
+- `models.reflectance`: reflectance families (Lambert, Ward, Cook-Torrance, GGX,
+  Blinn-Phong, Oren-Nayar) as luminance factors, and sample-set builders.
 - `models.lights`: near-field light distributions resolved onto a grid or as exact rays.
 - `models.noise`: camera noise models.
 - `models.system`: the system matrix H, the forward model, calibration of s.

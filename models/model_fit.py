@@ -52,7 +52,7 @@ Offers
 - `ModelFitEstimator`: the trained estimator as a value (``estimate``, ``to_stored``,
   ``from_stored``).
 - `ModelFitResult`: per pixel parameters, BRDF on the grid, RMS residual, converged flag.
-- `MODEL_FIT_FAMILIES`: the families that can be fitted ("ward", "cook_torrance").
+- `MODEL_FIT_FAMILIES`: the families that can be fitted ("ward", "cook_torrance", "ggx").
 
 Conventions: DESIGN section 2 (angles from the normal, camera at -view, luminance
 factors). References: G. J. Ward, "Measuring and modeling anisotropic reflection",
@@ -66,7 +66,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -93,7 +93,7 @@ from models.fitting import WEIGHTINGS
 from models.grid import AngleGrid
 from models.lights import ray_matrix
 from models.noise import NoiseModel, noise_from_spec
-from models.reflectance import ReflectanceFamily, get_family, parameter_combinations
+from models.reflectance import Lobe, ReflectanceFamily, get_family, parameter_combinations
 
 __all__ = ["MODEL_FIT_FAMILIES", "ModelFitEstimator", "ModelFitResult", "train_model_fit"]
 
@@ -133,8 +133,9 @@ _DEFAULT_RELATIVE_TOLERANCE = 0.02
 
 
 # --------------------------------------------------------------------------------------
-# Family kernels: the lobe g(theta; q) and its analytic derivatives with respect to the
-# internal shape coordinates. Geometry per ray is precomputed once per rig.
+# Family kernels: the family's lobe g(theta; q) and its analytic derivatives with respect
+# to the lobe coordinates (`models.reflectance.Lobe`, one formula per family), with the
+# fitting settings of each shape parameter. Geometry per ray is precomputed once per rig.
 # --------------------------------------------------------------------------------------
 
 
@@ -152,9 +153,10 @@ class _Shape:
 
 
 _DEFAULT_LOBE_WIDTH = 0.02
-"""Low end of the default range of a lobe width (Ward's alpha, Cook-Torrance's m): the
-families allow 1e-3, but a lobe that narrow is far sharper than the ray spread of a rig
-resolves (about a degree), and a log-spaced table down to it would need many more entries."""
+"""Low end of the default range of a lobe width (Ward's alpha, Cook-Torrance's m, GGX's
+alpha): the families allow 1e-3, but a lobe that narrow is far sharper than the ray
+spread of a rig resolves (about a degree), and a log-spaced table down to it would need
+many more entries."""
 
 
 @dataclass(frozen=True)
@@ -162,126 +164,57 @@ class _Kernel:
     """rho(theta) = c_d + c_s g(theta; q) for one family, with analytic derivatives.
 
     The parameters are the family's (`models.reflectance`), in its order: the amplitudes
-    c_d, c_s first, then the shape parameters q, whose names ``shapes`` repeats (a test
-    checks they agree). ``geometry(theta, view)`` precomputes per-angle constants (a tuple
-    of (K,) arrays); ``lobe(geometry, q)`` with q (Q_s, P) internal coordinates returns
-    g (P, K); ``lobe_derivatives(geometry, q)`` returns g (P, K), dg/dq (Q_s, P, K) and
-    d2g/dq2 (Q_s, Q_s, P, K).
+    c_d, c_s first, then the shape parameters q, whose names ``shapes`` repeats (checked
+    against the family's `Lobe`). ``geometry(theta, view)`` precomputes per-angle
+    constants (a tuple of (K,) arrays); ``lobe(geometry, q)`` with q (Q_s, P) internal
+    coordinates returns g (P, K); ``lobe_derivatives(geometry, q)`` returns g (P, K),
+    dg/dq (Q_s, P, K) and d2g/dq2 (Q_s, Q_s, P, K). All three are the family's `Lobe`.
     """
 
     family: str
     shapes: tuple[_Shape, ...]
-    geometry: Callable[[FloatArray, float], tuple[FloatArray, ...]]
-    lobe: Callable[[tuple[FloatArray, ...], FloatArray], FloatArray]
-    lobe_derivatives: Callable[
-        [tuple[FloatArray, ...], FloatArray], tuple[FloatArray, FloatArray, FloatArray]
-    ]
     max_iterations: int
+
+    def __post_init__(self) -> None:
+        lobe = get_family(self.family).lobe
+        if lobe is None or lobe.shapes != tuple(s.name for s in self.shapes):
+            raise InvalidInputError(f"{self.family}: the kernel's shapes are not its lobe's")
+        if lobe.log != tuple(s.log for s in self.shapes):
+            raise InvalidInputError(f"{self.family}: the kernel's coordinates are not its lobe's")
 
     @property
     def names(self) -> tuple[str, ...]:
         """Internal parameter order, the family's: amplitudes first, then the shapes."""
         return get_family(self.family).parameter_names
 
+    def geometry(self, theta: FloatArray, view: float) -> tuple[FloatArray, ...]:
+        """Per-ray constants of the family's lobe (K,)."""
+        return self._lobe.geometry(theta, view)
 
-def _ward_geometry(theta: FloatArray, view: float) -> tuple[FloatArray, ...]:
-    # g = exp(-tan^2(delta) / alpha^2) / (4 alpha^2 sqrt(cos theta cos view)),
-    # delta = (theta - view) / 2 (DESIGN section 2).
-    t2 = np.tan(0.5 * (theta - view)) ** 2
-    w = 0.25 / np.sqrt(np.cos(theta) * math.cos(view))
-    return (t2, w)
+    def lobe(self, geometry: tuple[FloatArray, ...], q: FloatArray) -> FloatArray:
+        """g (P, K) at internal shape coordinates q (Q_s, P)."""
+        return self._lobe.value(geometry, q[:, :, None])
 
+    def lobe_derivatives(
+        self, geometry: tuple[FloatArray, ...], q: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """g (P, K), dg/dq (Q_s, P, K), d2g/dq2 (Q_s, Q_s, P, K) at q (Q_s, P)."""
+        return self._lobe.derivatives(geometry, q[:, :, None])
 
-_EXPONENT_CAP = 600.0
-"""Exponents of the lobes are capped here: exp(-600) ~ 1e-261 is zero for the fit, and
-capping keeps exp and the products after it out of the slow underflow and subnormal
-paths (an exp that underflows costs ten times a normal one)."""
-
-
-def _gaussian(t2: FloatArray, log_width: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """z = tan^2(delta) / width^2 (capped), exp(-z) (P, K) and 1 / width^2 (P, 1)."""
-    inv_width2 = np.exp(-2.0 * log_width)[:, None]
-    z = np.minimum(t2 * inv_width2, _EXPONENT_CAP)
-    return z, np.exp(-z), inv_width2
-
-
-def _ward_lobe(geometry: tuple[FloatArray, ...], q: FloatArray) -> FloatArray:
-    t2, w = geometry
-    _, gauss, inv_a2 = _gaussian(t2, q[0])  # q[0] = log alpha
-    return gauss * (w * inv_a2)
-
-
-def _ward_lobe_derivatives(
-    geometry: tuple[FloatArray, ...], q: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    t2, w = geometry
-    z, gauss, inv_a2 = _gaussian(t2, q[0])
-    g = gauss * (w * inv_a2)
-    # with u = log alpha: g = w e^{-2u} exp(-t2 e^{-2u}), dz/du = -2 z, so
-    # dg/du = g (2 z - 2) and d2g/du2 = g ((2 z - 2)^2 - 4 z)
-    slope = 2.0 * z - 2.0
-    dg = g * slope
-    d2g = dg * slope - 4.0 * g * z
-    return g, dg[None], d2g[None, None]
+    @property
+    def _lobe(self) -> Lobe:
+        lobe = get_family(self.family).lobe
+        assert lobe is not None  # checked at construction
+        return lobe
 
 
 _WARD = _Kernel(
     family="ward",
     shapes=(_Shape("alpha", log=True, step=0.1, max_count=64, default_low=_DEFAULT_LOBE_WIDTH),),
-    geometry=_ward_geometry,
-    lobe=_ward_lobe,
-    lobe_derivatives=_ward_lobe_derivatives,
     # a sharp lobe that falls between sparse illuminations leaves rho_s and alpha in a
     # weakly determined valley that takes many steps; the patent's rig needs about 10
     max_iterations=200,
 )
-
-
-def _cook_torrance_geometry(theta: FloatArray, view: float) -> tuple[FloatArray, ...]:
-    # g = exp(-tan^2 delta / m^2) / m^2 * F G / (4 cos^4 delta cos theta cos view),
-    # F = f0 + (1 - f0) c5, c5 = (1 - cos beta)^5 (`models.reflectance`): the geometry
-    # G / (4 cos^4 delta cos theta cos view) and c5 depend on the ray only.
-    delta = 0.5 * (theta - view)
-    cos_i, cos_o, cos_h = np.cos(theta), math.cos(view), np.cos(delta)
-    cos_b = np.cos(0.5 * (theta + view))
-    G = np.minimum(1.0, 2.0 * cos_h * np.minimum(cos_i, cos_o) / cos_b)
-    t2 = np.tan(delta) ** 2
-    geo = G / (4.0 * cos_h**4 * cos_i * cos_o)
-    c5 = (1.0 - cos_b) ** 5
-    return (t2, geo, c5)
-
-
-def _cook_torrance_beckmann(geometry: tuple[FloatArray, ...], q: FloatArray) -> FloatArray:
-    t2, geo, _ = geometry
-    _, gauss, inv_m2 = _gaussian(t2, q[0])  # q[0] = log m
-    return gauss * (inv_m2 * geo)
-
-
-def _cook_torrance_lobe(geometry: tuple[FloatArray, ...], q: FloatArray) -> FloatArray:
-    c5 = geometry[2]
-    f0 = q[1][:, None]
-    return _cook_torrance_beckmann(geometry, q) * (c5 + f0 * (1.0 - c5))
-
-
-def _cook_torrance_lobe_derivatives(
-    geometry: tuple[FloatArray, ...], q: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    t2, geo, c5 = geometry
-    z, gauss, inv_m2 = _gaussian(t2, q[0])  # z = tan^2(delta) / m^2
-    beckmann = gauss * (inv_m2 * geo)
-    fresnel_slope = beckmann * (1.0 - c5)  # dg/d f0
-    g = beckmann * c5 + fresnel_slope * q[1][:, None]
-    # u = log m enters as in Ward's lobe; g is linear in f0
-    slope = 2.0 * z - 2.0
-    dg = np.empty((2, *g.shape))
-    dg[0] = g * slope
-    dg[1] = fresnel_slope
-    d2g = np.empty((2, 2, *g.shape))
-    d2g[0, 0] = g * (slope * slope - 4.0 * z)
-    d2g[0, 1] = d2g[1, 0] = fresnel_slope * slope
-    d2g[1, 1] = 0.0
-    return g, dg, d2g
-
 
 _COOK_TORRANCE = _Kernel(
     family="cook_torrance",
@@ -289,16 +222,23 @@ _COOK_TORRANCE = _Kernel(
         _Shape("m", log=True, step=0.08, max_count=48, default_low=_DEFAULT_LOBE_WIDTH),
         _Shape("f0", log=False, step=0.1, max_count=11),
     ),
-    geometry=_cook_torrance_geometry,
-    lobe=_cook_torrance_lobe,
-    lobe_derivatives=_cook_torrance_lobe_derivatives,
     # rho_s and f0 enter as rho_s F(f0): a curved, weakly determined valley (the Fresnel
     # term varies little across the rays that see the lobe) that damped Newton follows in
     # many short steps when the pixel is noise-free
     max_iterations=300,
 )
 
-_KERNELS: dict[str, _Kernel] = {"ward": _WARD, "cook_torrance": _COOK_TORRANCE}
+_GGX = _Kernel(
+    family="ggx",
+    shapes=(
+        _Shape("alpha", log=True, step=0.08, max_count=48, default_low=_DEFAULT_LOBE_WIDTH),
+        _Shape("f0", log=False, step=0.1, max_count=11),
+    ),
+    # the same rho_s F(f0) valley as Cook-Torrance's
+    max_iterations=300,
+)
+
+_KERNELS: dict[str, _Kernel] = {"ward": _WARD, "cook_torrance": _COOK_TORRANCE, "ggx": _GGX}
 
 MODEL_FIT_FAMILIES: tuple[str, ...] = tuple(_KERNELS)
 """Names of the reflectance families `train_model_fit` can fit."""

@@ -15,7 +15,11 @@ Offers
 ------
 - `Parameter`: one named model parameter with its valid range.
 - `ReflectanceFamily`: a family of reflectance models: its parameters, `validate`,
-  `evaluate`.
+  `evaluate`, and for the two-term families its `Lobe`.
+- `Lobe`: the specular lobe ``g`` of a family of the form ``rho = rho_d + rho_s g``,
+  written once with its analytic first and second derivatives in the lobe coordinates
+  (``log`` of a lobe width): the families evaluate through it, and `models.model_fit`
+  fits with it.
 - The families (formulas and references in their evaluators' docstrings):
 
   - `LAMBERT` (``rho_d``): ``rho = rho_d``.
@@ -24,6 +28,9 @@ Offers
   - `COOK_TORRANCE` (``rho_d, rho_s, m, f0``): Cook-Torrance [2]_ with the Beckmann
     distribution, Schlick's Fresnel approximation [3]_ and the Torrance-Sparrow geometric
     attenuation, in the normalised microfacet form of Walter et al. [4]_.
+  - `GGX` (``rho_d, rho_s, alpha, f0``): the Trowbridge-Reitz (GGX) distribution [8]_
+    [4]_ with the height-correlated Smith shadowing-masking function [9]_ and Schlick's
+    Fresnel approximation [3]_, the microfacet model of today's renderers.
   - `BLINN_PHONG` (``rho_d, rho_s, shininess``): Blinn-Phong [5]_ with the
     ``(n + 8) / (8 pi)`` normalisation [6]_.
   - `OREN_NAYAR` (``rho_d, sigma``): the qualitative Oren-Nayar model [7]_.
@@ -53,6 +60,11 @@ References
    section 7.6 (eq. 7.49), 2008.
 .. [7] M. Oren and S. K. Nayar, "Generalization of Lambert's reflectance model",
    SIGGRAPH '94, 239-246, 1994 (eq. 30, the qualitative model).
+.. [8] T. S. Trowbridge and K. P. Reitz, "Average irregularity representation of a
+   rough surface for ray reflection", JOSA 65(5), 531-536, 1975.
+.. [9] E. Heitz, "Understanding the masking-shadowing function in microfacet-based
+   BRDFs", Journal of Computer Graphics Techniques 3(2), 48-107, 2014 (eq. 99, the
+   height-correlated form).
 """
 
 from __future__ import annotations
@@ -81,9 +93,11 @@ __all__ = [
     "BLINN_PHONG",
     "COOK_TORRANCE",
     "FAMILIES",
+    "GGX",
     "LAMBERT",
     "OREN_NAYAR",
     "WARD",
+    "Lobe",
     "Parameter",
     "ReflectanceFamily",
     "get_family",
@@ -227,12 +241,17 @@ class ReflectanceFamily:
     kernel : callable
         ``kernel(theta, view, **params) -> rho``: the broadcasting evaluator on
         validated arrays (use `evaluate`, which validates).
+    lobe : Lobe or None
+        For a family of the form ``rho = rho_d + rho_s g(theta; q)`` (its first two
+        parameters are ``rho_d`` and ``rho_s``): the lobe ``g`` with its derivatives,
+        which ``kernel`` evaluates through. None for the other families.
     """
 
     name: str
     parameters: tuple[Parameter, ...]
     formula: str
     kernel: Callable[..., Array] = field(repr=False)
+    lobe: Lobe | None = field(default=None, repr=False)
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -361,28 +380,144 @@ def _lambert(theta: Array, view: Array, rho_d: Array) -> Array:
     return np.asarray(rho_d, dtype=np.float64)
 
 
-def _ward(theta: Array, view: Array, rho_d: Array, rho_s: Array, alpha: Array) -> Array:
-    """Isotropic Ward in the incidence plane (Ward 1992, eq. 5a; DESIGN section 2).
+Geometry = tuple[Array, ...]
+"""Per-angle constants of a lobe (`Lobe.geometry`): arrays that broadcast together."""
 
-    ``rho = rho_d + rho_s exp(-tan^2 delta / alpha^2) / (4 alpha^2 sqrt(cos theta cos view))``
-    with ``delta = (theta - view) / 2`` the half vector's angle from the normal. Ward's
-    ``f_r`` times pi: the ``1/pi`` of the diffuse and specular terms cancels.
+
+@dataclass(frozen=True, eq=False)
+class Lobe:
+    """The specular lobe ``g`` of a two-term family ``rho = rho_d + rho_s g(theta; q)``.
+
+    Written once, with its analytic derivatives, so that evaluating a family and fitting
+    it (`models.model_fit`) use the same formula. The lobe is a function of the shape
+    parameters in *lobe coordinates* ``q``: the natural logarithm of a lobe width (Ward's
+    ``alpha``, Cook-Torrance's ``m``, GGX's ``alpha``: positive scales, fitted in log), the
+    parameter itself otherwise (a Fresnel ``f0``).
+
+    Attributes
+    ----------
+    shapes : tuple of str
+        The shape parameters' names, in the family's order (after ``rho_d, rho_s``).
+    log : tuple of bool
+        Per shape parameter, whether its coordinate is its logarithm.
+    geometry : callable
+        ``geometry(theta, view) -> Geometry``: the per-angle constants (arrays of the
+        broadcast shape of `theta` and `view`, radians), computed once per set of rays.
+    value : callable
+        ``value(geometry, q) -> g``: ``q`` a sequence of Q_s coordinate arrays (e.g. a
+        (Q_s, P, 1) ndarray) that broadcast against the geometry; ``g`` of the broadcast
+        shape ``S``.
+    derivatives : callable
+        ``derivatives(geometry, q) -> (g, dg, d2g)``: ``g`` (S), ``dg`` (Q_s, *S) the
+        first and ``d2g`` (Q_s, Q_s, *S) the second derivatives with respect to ``q``.
     """
-    tan2 = np.tan(0.5 * (theta - view)) ** 2
-    alpha2 = alpha * alpha
-    lobe = np.exp(-tan2 / alpha2) / (4.0 * alpha2 * np.sqrt(np.cos(theta) * np.cos(view)))
-    return rho_d + rho_s * lobe
+
+    shapes: tuple[str, ...]
+    log: tuple[bool, ...]
+    geometry: Callable[[Array, Array | float], Geometry]
+    value: Callable[[Geometry, Sequence[Array]], Array]
+    derivatives: Callable[[Geometry, Sequence[Array]], tuple[Array, Array, Array]]
+
+    def coordinates(self, params: Mapping[str, ArrayLike]) -> list[Array]:
+        """The lobe coordinates ``q`` of natural shape-parameter values.
+
+        Parameters
+        ----------
+        params : mapping of str to array_like
+            At least the shape parameters, by name (positive for a log coordinate).
+
+        Returns
+        -------
+        q : list of Q_s ndarrays
+            ``log(value)`` or ``value`` per shape parameter, in `shapes` order.
+        """
+        q = []
+        for name, log in zip(self.shapes, self.log, strict=True):
+            values = np.asarray(params[name], dtype=np.float64)
+            q.append(np.log(values) if log else values)
+        return q
 
 
-def _cook_torrance(
-    theta: Array, view: Array, rho_d: Array, rho_s: Array, m: Array, f0: Array
-) -> Array:
-    """Cook-Torrance with Beckmann D, Schlick F and Torrance-Sparrow G.
+def _two_term_kernel(lobe: Lobe) -> Callable[..., Array]:
+    """The evaluator ``rho = rho_d + rho_s g(theta; q)`` of a family with this lobe."""
+
+    def kernel(theta: Array, view: Array, rho_d: Array, rho_s: Array, **shapes: Array) -> Array:
+        g = lobe.value(lobe.geometry(theta, view), lobe.coordinates(shapes))
+        return rho_d + rho_s * g
+
+    return kernel
+
+
+_EXPONENT_CAP = 600.0
+"""Exponents of the Gaussian lobes are capped here: exp(-600) ~ 1e-261 is zero for every
+purpose (times the lobe's 1 / (4 alpha^2) <= 2.5e5 it stays below 1e-250), and capping
+keeps exp and the products after it out of the slow underflow and subnormal paths (an
+exp that underflows costs ten times a normal one on the fitting's hot path)."""
+
+
+def _gaussian(t2: Array, log_width: Array) -> tuple[Array, Array, Array]:
+    """z = tan^2(delta) / width^2 (capped), exp(-z) and 1 / width^2."""
+    inv_width2 = np.exp(-2.0 * log_width)
+    z = np.minimum(t2 * inv_width2, _EXPONENT_CAP)
+    return z, np.exp(-z), inv_width2
+
+
+def _ward_geometry(theta: Array, view: Array | float) -> Geometry:
+    """Ward: ``tan^2 delta`` and ``1 / (4 sqrt(cos theta cos view))``."""
+    t2 = np.tan(0.5 * (theta - view)) ** 2
+    w = 0.25 / np.sqrt(np.cos(theta) * np.cos(view))
+    return (t2, w)
+
+
+def _ward_lobe(geometry: Geometry, q: Sequence[Array]) -> Array:
+    """Isotropic Ward's lobe in the incidence plane (Ward 1992, eq. 5a; DESIGN section 2).
+
+    ``g = exp(-tan^2 delta / alpha^2) / (4 alpha^2 sqrt(cos theta cos view))`` with
+    ``delta = (theta - view) / 2`` the half vector's angle from the normal and
+    ``q = (log alpha,)``. Ward's ``f_r`` times pi: the ``1/pi`` of the diffuse and
+    specular terms cancels.
+    """
+    t2, w = geometry
+    _, gauss, inv_a2 = _gaussian(t2, q[0])
+    return gauss * (w * inv_a2)
+
+
+def _ward_lobe_derivatives(geometry: Geometry, q: Sequence[Array]) -> tuple[Array, Array, Array]:
+    """Ward's lobe and its derivatives in ``u = log alpha``.
+
+    ``g = w e^{-2u} exp(-z)``, ``z = tan^2(delta) e^{-2u}``, ``dz/du = -2 z``, so
+    ``dg/du = g (2 z - 2)`` and ``d2g/du2 = g ((2 z - 2)^2 - 4 z)``.
+    """
+    t2, w = geometry
+    z, gauss, inv_a2 = _gaussian(t2, q[0])
+    g = gauss * (w * inv_a2)
+    slope = 2.0 * z - 2.0
+    dg = g * slope
+    d2g = dg * slope - 4.0 * g * z
+    return g, dg[None], d2g[None, None]
+
+
+def _cook_torrance_geometry(theta: Array, view: Array | float) -> Geometry:
+    """Cook-Torrance: ``tan^2 delta``, ``G / (4 cos^4 delta cos theta cos view)`` and
+    ``(1 - cos beta)^5`` (Torrance-Sparrow G and Schlick's term depend on the ray only)."""
+    delta = 0.5 * (theta - view)
+    cos_i, cos_o, cos_h = np.cos(theta), np.cos(view), np.cos(delta)
+    cos_b = np.cos(0.5 * (theta + view))
+    G = np.minimum(1.0, 2.0 * cos_h * np.minimum(cos_i, cos_o) / cos_b)
+    t2 = np.tan(delta) ** 2
+    geo = G / (4.0 * cos_h**4 * cos_i * cos_o)
+    c5 = (1.0 - cos_b) ** 5
+    return (t2, geo, c5)
+
+
+def _cook_torrance_lobe(geometry: Geometry, q: Sequence[Array]) -> Array:
+    """Cook-Torrance's lobe: Beckmann D, Schlick F and Torrance-Sparrow G.
 
     ``f_r = rho_d / pi + rho_s D F G / (4 cos theta cos view)`` (the normalised
     microfacet form of Walter et al. 2007, eq. 20), so
 
-    ``rho = rho_d + rho_s exp(-tan^2 delta / m^2) F G / (4 m^2 cos^4 delta cos theta cos view)``
+    ``g = exp(-tan^2 delta / m^2) F G / (4 m^2 cos^4 delta cos theta cos view)``,
+    ``q = (log m, f0)``:
 
     - Beckmann (Cook and Torrance 1982): ``D = exp(-tan^2 delta / m^2) / (pi m^2 cos^4 delta)``,
       ``m`` the RMS microfacet slope, ``delta = (theta - view) / 2``.
@@ -392,18 +527,155 @@ def _cook_torrance(
     - Torrance-Sparrow (Cook and Torrance 1982, eq. 4):
       ``G = min(1, 2 cos delta cos view / cos beta, 2 cos delta cos theta / cos beta)``.
 
-    Its specular peak at ``theta = view`` is ``rho_d + rho_s F / (4 m^2 cos^2 view)``.
+    Its specular peak at ``theta = view`` is ``F / (4 m^2 cos^2 view)``.
     """
-    cos_i = np.cos(theta)
-    cos_o = np.cos(view)
+    t2, geo, c5 = geometry
+    _, gauss, inv_m2 = _gaussian(t2, q[0])
+    return gauss * (inv_m2 * geo) * (c5 + q[1] * (1.0 - c5))
+
+
+def _cook_torrance_lobe_derivatives(
+    geometry: Geometry, q: Sequence[Array]
+) -> tuple[Array, Array, Array]:
+    """Cook-Torrance's lobe and its derivatives in ``(u, f0) = (log m, f0)``.
+
+    ``u`` enters as in Ward's lobe (``dg/du = g (2 z - 2)``, ``z = tan^2(delta) / m^2``);
+    ``g`` is linear in ``f0``: ``dg/df0 = D' G (1 - c5) / (4 ...)``, ``d2g/df0^2 = 0``.
+    """
+    t2, geo, c5 = geometry
+    z, gauss, inv_m2 = _gaussian(t2, q[0])
+    beckmann = gauss * (inv_m2 * geo)
+    fresnel_slope = beckmann * (1.0 - c5)  # dg/d f0
+    g = beckmann * c5 + fresnel_slope * q[1]
+    slope = 2.0 * z - 2.0
+    dg = np.empty((2, *g.shape))
+    dg[0] = g * slope
+    dg[1] = fresnel_slope
+    d2g = np.empty((2, 2, *g.shape))
+    d2g[0, 0] = g * (slope * slope - 4.0 * z)
+    d2g[0, 1] = d2g[1, 0] = fresnel_slope * slope
+    d2g[1, 1] = 0.0
+    return g, dg, d2g
+
+
+def _ggx_geometry(theta: Array, view: Array | float) -> Geometry:
+    """GGX: ``tan^2 delta``, ``1 / (4 cos^4 delta cos theta cos view)``, ``(1 - cos beta)^5``,
+    ``tan^2 theta`` and ``tan^2 view``."""
     delta = 0.5 * (theta - view)
-    cos_h = np.cos(delta)
+    cos_i, cos_o, cos_h = np.cos(theta), np.cos(view), np.cos(delta)
     cos_b = np.cos(0.5 * (theta + view))
-    m2 = m * m
-    pi_D = np.exp(-(np.tan(delta) ** 2) / m2) / (m2 * cos_h**4)
-    F = f0 + (1.0 - f0) * (1.0 - cos_b) ** 5
-    G = np.minimum(1.0, 2.0 * cos_h * np.minimum(cos_i, cos_o) / cos_b)
-    return rho_d + rho_s * pi_D * F * G / (4.0 * cos_i * cos_o)
+    t2 = np.tan(delta) ** 2
+    geo = 1.0 / (4.0 * cos_h**4 * cos_i * cos_o)
+    c5 = (1.0 - cos_b) ** 5
+    return (t2, geo, c5, np.tan(theta) ** 2, np.tan(view) ** 2)
+
+
+def _smith_lambda(y: Array) -> tuple[Array, Array]:
+    """Smith's Lambda for GGX, ``(sqrt(1 + y) - 1) / 2`` with ``y = alpha^2 tan^2``, in the
+    form without cancellation, and ``R = sqrt(1 + y)``."""
+    R = np.sqrt(1.0 + y)
+    return y / (2.0 * (1.0 + R)), R
+
+
+def _ggx_parts(geometry: Geometry, q: Sequence[Array]) -> tuple[Array, ...]:
+    """The factors of the GGX lobe: ``s = alpha^2``, ``D'``, ``Sigma = 1 + Lambda_i +
+    Lambda_o``, the Fresnel slope ``1 - c5`` and ``F``."""
+    t2, _, c5, tan2_i, tan2_o = geometry
+    s = np.exp(2.0 * q[0])
+    D = s / (s + t2) ** 2
+    lambda_i, _ = _smith_lambda(s * tan2_i)
+    lambda_o, _ = _smith_lambda(s * tan2_o)
+    return s, D, 1.0 + lambda_i + lambda_o, c5 + q[1] * (1.0 - c5)
+
+
+def _ggx_lobe(geometry: Geometry, q: Sequence[Array]) -> Array:
+    """The GGX lobe: Trowbridge-Reitz D, height-correlated Smith G, Schlick F.
+
+    ``f_r = rho_d / pi + rho_s D F G / (4 cos theta cos view)`` (Walter et al. 2007,
+    eqs. 20, 33), so with ``q = (log alpha, f0)``
+
+    ``g = pi D F G / (4 cos theta cos view)
+        = alpha^2 F G / ((alpha^2 + tan^2 delta)^2 4 cos^4 delta cos theta cos view)``:
+
+    - Trowbridge-Reitz (GGX): ``D = alpha^2 / (pi cos^4 delta (alpha^2 + tan^2 delta)^2)``,
+      ``alpha`` the roughness, ``delta = (theta - view) / 2``; its projected area
+      integrates to 1 over the hemisphere of facet normals.
+    - Height-correlated Smith (Heitz 2014, eq. 99):
+      ``G = 1 / (1 + Lambda(theta) + Lambda(view))``,
+      ``Lambda(x) = (sqrt(1 + alpha^2 tan^2 x) - 1) / 2``.
+    - Schlick: ``F = f0 + (1 - f0) (1 - cos beta)^5``, ``beta = (theta + view) / 2``.
+
+    Its specular peak at ``theta = view`` is
+    ``F / (4 alpha^2 cos^2 view sqrt(1 + alpha^2 tan^2 view))``.
+    """
+    geo = geometry[1]
+    _, D, Sigma, F = _ggx_parts(geometry, q)
+    return D * geo * F / Sigma
+
+
+def _ggx_lobe_derivatives(geometry: Geometry, q: Sequence[Array]) -> tuple[Array, Array, Array]:
+    """The GGX lobe and its derivatives in ``(u, f0) = (log alpha, f0)``.
+
+    With ``s = alpha^2 = e^{2u}``, ``l = log g``:
+
+    - ``log D' = log s - 2 log(s + tan^2 delta)``: with ``r = s / (s + tan^2 delta)``,
+      ``d/du = 2 - 4 r`` and ``d2/du2 = -8 r (1 - r)``.
+    - ``log G = -log Sigma``, ``Sigma = 1 + Lambda_i + Lambda_o``; with
+      ``y = s tan^2 x`` and ``R = sqrt(1 + y)``, ``dLambda/du = y / (2 R)`` and
+      ``d2Lambda/du2 = y / R - y^2 / (2 R^3)``, so ``d/du = -Sigma' / Sigma`` and
+      ``d2/du2 = -Sigma'' / Sigma + (Sigma' / Sigma)^2``.
+
+    Then ``dg/du = g l'``, ``d2g/du2 = g (l'^2 + l'')``; ``g`` is linear in ``f0``.
+    """
+    t2, geo, c5, tan2_i, tan2_o = geometry
+    s = np.exp(2.0 * q[0])
+    r = s / (s + t2)
+    D = r / (s + t2)
+    first = 2.0 - 4.0 * r
+    second = -8.0 * r * (1.0 - r)
+    sigma, sigma_1, sigma_2 = 1.0, 0.0, 0.0
+    for tan2 in (tan2_i, tan2_o):
+        y = s * tan2
+        lam, R = _smith_lambda(y)
+        sigma = sigma + lam
+        sigma_1 = sigma_1 + y / (2.0 * R)
+        sigma_2 = sigma_2 + y / R - y * y / (2.0 * R**3)
+    ratio = sigma_1 / sigma
+    first = first - ratio
+    second = second - sigma_2 / sigma + ratio * ratio
+    fresnel_slope = D * geo * (1.0 - c5) / sigma  # dg/d f0
+    g = D * geo * c5 / sigma + fresnel_slope * q[1]
+    dg = np.empty((2, *g.shape))
+    dg[0] = g * first
+    dg[1] = fresnel_slope
+    d2g = np.empty((2, 2, *g.shape))
+    d2g[0, 0] = g * (first * first + second)
+    d2g[0, 1] = d2g[1, 0] = fresnel_slope * first
+    d2g[1, 1] = 0.0
+    return g, dg, d2g
+
+
+_WARD_LOBE = Lobe(
+    shapes=("alpha",),
+    log=(True,),
+    geometry=_ward_geometry,
+    value=_ward_lobe,
+    derivatives=_ward_lobe_derivatives,
+)
+_COOK_TORRANCE_LOBE = Lobe(
+    shapes=("m", "f0"),
+    log=(True, False),
+    geometry=_cook_torrance_geometry,
+    value=_cook_torrance_lobe,
+    derivatives=_cook_torrance_lobe_derivatives,
+)
+_GGX_LOBE = Lobe(
+    shapes=("alpha", "f0"),
+    log=(True, False),
+    geometry=_ggx_geometry,
+    value=_ggx_lobe,
+    derivatives=_ggx_lobe_derivatives,
+)
 
 
 def _blinn_phong(theta: Array, view: Array, rho_d: Array, rho_s: Array, shininess: Array) -> Array:
@@ -468,7 +740,8 @@ WARD = ReflectanceFamily(
         "rho = rho_d + rho_s exp(-tan^2(delta)/alpha^2) / (4 alpha^2 sqrt(cos theta cos view)),"
         " delta = (theta - view)/2"
     ),
-    kernel=_ward,
+    kernel=_two_term_kernel(_WARD_LOBE),
+    lobe=_WARD_LOBE,
 )
 """Isotropic Ward (the patent's model), exactly as DESIGN section 2."""
 
@@ -485,9 +758,31 @@ COOK_TORRANCE = ReflectanceFamily(
         " / (m^2 cos^4 delta), F = f0 + (1 - f0)(1 - cos beta)^5, G = min(1, 2 cos delta"
         " min(cos theta, cos view) / cos beta), delta = (theta - view)/2, beta = (theta + view)/2"
     ),
-    kernel=_cook_torrance,
+    kernel=_two_term_kernel(_COOK_TORRANCE_LOBE),
+    lobe=_COOK_TORRANCE_LOBE,
 )
 """Cook-Torrance: Beckmann distribution, Schlick Fresnel, Torrance-Sparrow geometry."""
+
+GGX = ReflectanceFamily(
+    name="ggx",
+    parameters=(
+        _RHO_D,
+        _RHO_S,
+        Parameter(
+            "alpha", 1e-3, 1.0, "GGX roughness alpha (Trowbridge-Reitz width, dimensionless)"
+        ),
+        Parameter("f0", 0.0, 1.0, "Fresnel reflectance at normal incidence (Schlick)"),
+    ),
+    formula=(
+        "rho = rho_d + rho_s D' F G / (4 cos theta cos view), D' = pi D = alpha^2 / (cos^4 delta"
+        " (alpha^2 + tan^2 delta)^2), F = f0 + (1 - f0)(1 - cos beta)^5, G = 1 / (1 +"
+        " Lambda(theta) + Lambda(view)), Lambda(x) = (sqrt(1 + alpha^2 tan^2 x) - 1)/2,"
+        " delta = (theta - view)/2, beta = (theta + view)/2"
+    ),
+    kernel=_two_term_kernel(_GGX_LOBE),
+    lobe=_GGX_LOBE,
+)
+"""GGX: Trowbridge-Reitz distribution, height-correlated Smith G, Schlick Fresnel."""
 
 BLINN_PHONG = ReflectanceFamily(
     name="blinn_phong",
@@ -517,7 +812,7 @@ OREN_NAYAR = ReflectanceFamily(
 """The qualitative Oren-Nayar model of rough diffuse surfaces."""
 
 FAMILIES: dict[str, ReflectanceFamily] = {
-    f.name: f for f in (LAMBERT, WARD, COOK_TORRANCE, BLINN_PHONG, OREN_NAYAR)
+    f.name: f for f in (LAMBERT, WARD, COOK_TORRANCE, BLINN_PHONG, OREN_NAYAR, GGX)
 }
 """The reflectance families by name."""
 

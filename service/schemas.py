@@ -170,7 +170,7 @@ class ModelSamples(ApiModel):
         min_length=1,
         max_length=_NAME_MAX,
         description=(
-            "Reflectance family: lambert, ward, cook_torrance, blinn_phong or oren_nayar."
+            "Reflectance family: lambert, ward, cook_torrance, blinn_phong, oren_nayar or ggx."
         ),
     )
     parameters: dict[str, list[float] | float] = Field(

@@ -72,7 +72,7 @@ class TrainRequest(ApiModel):
         default=None,
         min_length=1,
         max_length=64,
-        description="For model_fit: the reflectance family to fit (ward or cook_torrance).",
+        description="For model_fit: the reflectance family to fit (ward, cook_torrance or ggx).",
     )
 
     @model_validator(mode="after")

@@ -33,7 +33,7 @@ from models.model_fit import (
     train_model_fit,
 )
 from models.noise import AbsoluteNoise, RelativeNoise
-from models.reflectance import COOK_TORRANCE, WARD, get_family, parameter_combinations
+from models.reflectance import COOK_TORRANCE, GGX, WARD, get_family, parameter_combinations
 from models.system import simulate_exact
 
 VIEW_DEG = 45.0
@@ -152,6 +152,20 @@ class TestNoiseFreeRecovery:
         assert_allclose(
             result.brdf, COOK_TORRANCE.evaluate(GRID.radians, VIEW, **truth), atol=BRDF_ATOL
         )
+
+    def test_ggx_parameters_come_back(self) -> None:
+        estimator = train_model_fit("ggx", PATENT_RIG, GRID, VIEW_DEG, predict=False)
+        truth = parameter_combinations(
+            GGX,
+            {"rho_d": [0.05, 0.5], "rho_s": [0.1, 0.8], "alpha": [0.05, 0.15, 0.4],
+             "f0": [0.04, 0.95]},
+        )  # fmt: skip
+        pixels = simulate_exact(GGX, truth, PATENT_RIG, VIEW_DEG)
+        result = estimator.estimate(pixels)
+        assert result.converged.all()
+        for name, values in truth.items():
+            assert_allclose(result.parameters[name], values, rtol=CT_RTOL)
+        assert_allclose(result.brdf, GGX.evaluate(GRID.radians, VIEW, **truth), atol=BRDF_ATOL)
 
     def test_other_illuminations_and_sensitivity(self) -> None:
         grid = AngleGrid.from_range(-10, 89, 1)
@@ -396,7 +410,7 @@ class TestStored:
 
 class TestTrainingValidation:
     def test_families(self) -> None:
-        assert set(MODEL_FIT_FAMILIES) == {"ward", "cook_torrance"}
+        assert set(MODEL_FIT_FAMILIES) == {"ward", "cook_torrance", "ggx"}
         with pytest.raises(UnknownNameError, match="cannot fit"):
             train_model_fit("lambert", PATENT_RIG, GRID, VIEW_DEG)
         with pytest.raises(UnknownNameError):
@@ -445,8 +459,8 @@ class TestTrainingValidation:
 
 
 class TestOneDefinitionOfEachModel:
-    """model_fit keeps its own lobe code (precomputed geometry, analytic derivatives), but
-    its parameters, ranges and values are those of `models.reflectance`."""
+    """model_fit fits with the family's own lobe (`models.reflectance.Lobe`: precomputed
+    geometry, analytic derivatives); its parameters, ranges and values are the family's."""
 
     EXPONENT_CAP_ATOL = 1e-250
     """model_fit caps the lobe exponent at 600 (exp(-600) ~ 1e-261, times the lobe's
@@ -546,7 +560,7 @@ class TestDerivatives:
         )
         lobe = kernel.lobe(kernel.geometry(theta, VIEW), q)
         params = {"rho_d": 0.0, "rho_s": 1.0, **natural}
-        family_value = {"ward": WARD, "cook_torrance": COOK_TORRANCE}[family].evaluate(
+        family_value = get_family(family).evaluate(
             theta, VIEW, **{k: np.broadcast_to(v, (4,)) for k, v in params.items()}
         )
         assert_allclose(lobe, family_value, rtol=ROUNDING)
@@ -571,7 +585,7 @@ class TestDerivatives:
                 for shape in kernel.shapes
             ]
         )
-        reflectance = {"ward": WARD, "cook_torrance": COOK_TORRANCE}[family]
+        reflectance = get_family(family)
         model, J, db, d2b = fitter.model_and_jacobian(x)
         assert_allclose(
             model, simulate_exact(reflectance, natural, PATENT_RIG, VIEW_DEG), rtol=ROUNDING

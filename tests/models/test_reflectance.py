@@ -24,6 +24,7 @@ from models.reflectance import (
     BLINN_PHONG,
     COOK_TORRANCE,
     FAMILIES,
+    GGX,
     LAMBERT,
     OREN_NAYAR,
     WARD,
@@ -47,6 +48,7 @@ TYPICAL = {
     "cook_torrance": {"rho_d": 0.3, "rho_s": 0.5, "m": 0.3, "f0": 0.04},
     "blinn_phong": {"rho_d": 0.3, "rho_s": 0.2, "shininess": 40.0},
     "oren_nayar": {"rho_d": 0.6, "sigma": 0.4},
+    "ggx": {"rho_d": 0.3, "rho_s": 0.5, "alpha": 0.2, "f0": 0.04},
 }
 
 # Incidence and view angles over the whole open interval (-pi/2, pi/2), a hair inside.
@@ -83,7 +85,9 @@ def _vectors(theta: float, view: float) -> tuple[float, float, float, float]:
 
 class TestRegistry:
     def test_families_by_name(self) -> None:
-        assert list(FAMILIES) == ["lambert", "ward", "cook_torrance", "blinn_phong", "oren_nayar"]
+        assert list(FAMILIES) == [
+            "lambert", "ward", "cook_torrance", "blinn_phong", "oren_nayar", "ggx",
+        ]  # fmt: skip
         for name, family in FAMILIES.items():
             assert family.name == name
             assert get_family(name) is family
@@ -95,6 +99,7 @@ class TestRegistry:
         assert COOK_TORRANCE.parameter_names == ("rho_d", "rho_s", "m", "f0")
         assert BLINN_PHONG.parameter_names == ("rho_d", "rho_s", "shininess")
         assert OREN_NAYAR.parameter_names == ("rho_d", "sigma")
+        assert GGX.parameter_names == ("rho_d", "rho_s", "alpha", "f0")
 
     @pytest.mark.parametrize("name", ["phong", "Ward", "", None, 3])
     def test_unknown_family(self, name: object) -> None:
@@ -204,6 +209,184 @@ class TestCookTorrance:
         assert n_v > n_l
 
 
+def _ggx_vector_form(
+    theta: float, view: float, rho_d: float, rho_s: float, alpha: float, f0: float
+) -> float:
+    """GGX written with the vectors N, L, V, h (Walter et al. 2007; Heitz 2014, eq. 99)."""
+    n_l, n_v, n_h, v_h = _vectors(theta, view)
+    a2 = alpha**2
+    D = a2 / (math.pi * (n_h**2 * (a2 - 1) + 1) ** 2)
+    F = f0 + (1 - f0) * (1 - v_h) ** 5
+
+    def smith_lambda(cos: float) -> float:
+        return (math.sqrt(1 + a2 * (1 - cos**2) / cos**2) - 1) / 2
+
+    G = 1 / (1 + smith_lambda(n_l) + smith_lambda(n_v))
+    return rho_d + math.pi * rho_s * D * F * G / (4 * n_l * n_v)
+
+
+def _albedo_at_normal_incidence(rho: np.ndarray, theta: np.ndarray) -> float:
+    """2 int rho(theta) cos(theta) sin(theta) dtheta over [0, pi/2): the directional
+    albedo of a BRDF whose light is at the normal (by isotropy rho does not depend on
+    the other direction's azimuth; by reciprocity the camera may be at the normal)."""
+    return float(np.trapezoid(2.0 * rho * np.cos(theta) * np.sin(theta), theta))
+
+
+class TestGGX:
+    NORMAL_INCIDENCE = np.linspace(0.0, 0.5 * math.pi - 1e-9, 400_001)
+    """Outgoing angles of the albedo integrals (a lobe of alpha 0.05 spans ~400 of them)."""
+    QUADRATURE_RTOL = 1e-6
+    """Trapezoidal quadrature of the albedo integrals on that grid."""
+
+    @pytest.mark.parametrize("view_deg", [0.0, 30.0, 45.0, 70.0, 89.0])
+    @pytest.mark.parametrize("alpha", [0.01, 0.1, 0.5, 1.0])
+    def test_specular_peak_closed_form(self, view_deg: float, alpha: float) -> None:
+        """At theta = view: delta = 0, pi D = 1 / alpha^2, beta = view and
+        1 + 2 Lambda(view) = sqrt(1 + alpha^2 tan^2 view)."""
+        view = math.radians(view_deg)
+        rho = GGX.evaluate(np.array([view]), view, rho_d=0.2, rho_s=0.3, alpha=alpha, f0=0.04)
+        F = 0.04 + 0.96 * (1 - math.cos(view)) ** 5
+        G = 1 / math.sqrt(1 + alpha**2 * math.tan(view) ** 2)
+        expected = 0.2 + 0.3 * F * G / (4 * alpha**2 * math.cos(view) ** 2)
+        assert_allclose(rho, [expected], rtol=CLOSED_FORM_RTOL)
+
+    def test_hand_computed_peak(self) -> None:
+        """view 45 deg, alpha 0.5, f0 0.04, rho_d 0.1, rho_s 0.5: F = 0.04206927,
+        G = 1 / sqrt(1.25) = 0.89442719, rho = 0.1 + 0.5 F G / (4 * 0.25 * 0.5) = 0.1 + F G."""
+        rho = GGX.evaluate(np.array([VIEW]), VIEW, rho_d=0.1, rho_s=0.5, alpha=0.5, f0=0.04)
+        assert_allclose(rho, [0.13762790178804063], rtol=CLOSED_FORM_RTOL)
+
+    @pytest.mark.parametrize(
+        ("theta_deg", "view_deg"),
+        [(85.0, 60.0), (30.0, 45.0), (-20.0, 45.0), (89.0, 89.0), (-60.0, -10.0), (0.0, 0.0)],
+    )
+    @pytest.mark.parametrize("alpha", [0.05, 0.3, 1.0])
+    def test_matches_vector_form(self, theta_deg: float, view_deg: float, alpha: float) -> None:
+        theta, view = math.radians(theta_deg), math.radians(view_deg)
+        rho = GGX.evaluate(np.array([theta]), view, rho_d=0.2, rho_s=0.7, alpha=alpha, f0=0.5)
+        expected = _ggx_vector_form(theta, view, 0.2, 0.7, alpha, 0.5)
+        assert_allclose(rho, [expected], rtol=1e-10)
+
+    @pytest.mark.parametrize("alpha", [0.05, 0.1, 0.3, 0.6])
+    def test_distribution_energy_at_normal_incidence(self, alpha: float) -> None:
+        """Light at the normal, F = 1 (f0 = 1) and the shadowing divided out: the albedo is
+        the GGX facet normals' fraction within 45 degrees of the normal (the outgoing
+        hemisphere maps onto them), tan^2(45) / (alpha^2 + tan^2(45)) = 1 / (1 + alpha^2)."""
+        theta = self.NORMAL_INCIDENCE
+        rho = GGX.evaluate(theta, 0.0, rho_d=0.0, rho_s=1.0, alpha=alpha, f0=1.0)
+        G = 1 / (1 + (np.sqrt(1 + alpha**2 * np.tan(theta) ** 2) - 1) / 2)
+        albedo = _albedo_at_normal_incidence(rho / G, theta)
+        assert_allclose(albedo, 1 / (1 + alpha**2), rtol=self.QUADRATURE_RTOL)
+
+    @pytest.mark.parametrize("alpha", [0.05, 0.1, 0.3, 0.6, 1.0])
+    def test_energy_at_normal_incidence(self, alpha: float) -> None:
+        """With shadowing and Fresnel the albedo of rho_d + rho_s g stays below
+        rho_d + rho_s / (1 + alpha^2) <= 1, and shadowing costs little for narrow lobes."""
+        theta = self.NORMAL_INCIDENCE
+        specular = _albedo_at_normal_incidence(
+            GGX.evaluate(theta, 0.0, rho_d=0.0, rho_s=1.0, alpha=alpha, f0=1.0), theta
+        )
+        assert specular < 1 / (1 + alpha**2)
+        if alpha <= 0.1:
+            assert specular > 0.99 / (1 + alpha**2)
+        both = _albedo_at_normal_incidence(
+            GGX.evaluate(theta, 0.0, rho_d=0.4, rho_s=0.6, alpha=alpha, f0=0.04), theta
+        )
+        diffuse = _albedo_at_normal_incidence(np.full(theta.shape, 0.4), theta)
+        assert_allclose(diffuse, 0.4, rtol=self.QUADRATURE_RTOL)
+        assert diffuse < both < 0.4 + 0.6 * specular
+
+    @settings(max_examples=MAX_EXAMPLES, deadline=None)
+    @given(
+        rho_d=_in_range(GGX.parameter("rho_d")),
+        rho_s=_in_range(GGX.parameter("rho_s")),
+        alpha=_in_range(GGX.parameter("alpha")),
+        f0=_in_range(GGX.parameter("f0")),
+        theta=angles,
+        view=angles,
+    )
+    def test_vector_form_everywhere(
+        self, rho_d: float, rho_s: float, alpha: float, f0: float, theta: float, view: float
+    ) -> None:
+        rho = GGX.evaluate(np.array([theta]), view, rho_d=rho_d, rho_s=rho_s, alpha=alpha, f0=f0)
+        expected = _ggx_vector_form(theta, view, rho_d, rho_s, alpha, f0)
+        assert_allclose(rho, [expected], rtol=1e-8, atol=PROPERTY_ATOL)
+
+    @settings(max_examples=MAX_EXAMPLES, deadline=None)
+    @given(alpha=_in_range(GGX.parameter("alpha")), view=angles, f0=st.floats(0.0, 0.99))
+    def test_fresnel_raises_the_lobe(self, alpha: float, view: float, f0: float) -> None:
+        """F grows with f0 wherever the lobe is not zero; F = 1 at f0 = 1."""
+        theta = np.radians(np.arange(-85.0, 86.0, 5.0))
+        low = GGX.evaluate(theta, view, rho_d=0.0, rho_s=1.0, alpha=alpha, f0=f0)
+        high = GGX.evaluate(theta, view, rho_d=0.0, rho_s=1.0, alpha=alpha, f0=f0 + 0.01)
+        assert np.all(high >= low)
+
+    def test_lobe_is_on_the_mirror_side(self) -> None:
+        rho = GGX.evaluate(np.radians([-45.0, 45.0]), VIEW, rho_d=0.0, rho_s=0.5, alpha=0.1, f0=0.5)
+        assert rho[1] > 100 * rho[0]
+
+    def test_rho_s_zero_is_lambert(self) -> None:
+        rho = GGX.evaluate(ANGLES, VIEW, rho_d=0.42, rho_s=0.0, alpha=0.2, f0=0.5)
+        assert_allclose(rho, 0.42, rtol=0, atol=0)
+
+    def test_sample_set(self) -> None:
+        grid = AngleGrid.from_range(0, 89, 1)
+        values = {"rho_d": [0.1, 0.5], "rho_s": [0.2], "alpha": [0.1, 0.3], "f0": [0.04, 0.9]}
+        rho = sample_brdfs("ggx", grid, 45.0, values)
+        assert rho.shape == (8, grid.n)
+        one = {"rho_d": 0.5, "rho_s": 0.2, "alpha": 0.3, "f0": 0.9}  # the last combination
+        assert_allclose(rho[-1], GGX.evaluate(grid.radians, VIEW, **one), rtol=1e-15)
+
+
+class TestLobes:
+    """The two-term families evaluate through their `Lobe`, whose analytic derivatives
+    (in log coordinates for the widths) agree with central differences."""
+
+    TWO_TERM = ("ward", "cook_torrance", "ggx")
+    DERIVATIVE_RTOL = 1e-6
+
+    def test_which_families_have_a_lobe(self) -> None:
+        assert {name for name, f in FAMILIES.items() if f.lobe is not None} == set(self.TWO_TERM)
+
+    @pytest.mark.parametrize("name", TWO_TERM)
+    def test_family_is_its_lobe(self, name: str) -> None:
+        family = FAMILIES[name]
+        lobe = family.lobe
+        assert lobe.shapes == family.parameter_names[2:]
+        params = dict(TYPICAL[name])
+        g = lobe.value(lobe.geometry(ANGLES, VIEW), lobe.coordinates(params))
+        rho = family.evaluate(ANGLES, VIEW, **params)
+        assert_allclose(rho, params["rho_d"] + params["rho_s"] * g, rtol=1e-15)
+
+    @pytest.mark.parametrize("name", TWO_TERM)
+    def test_derivatives_against_central_differences(self, name: str) -> None:
+        lobe = FAMILIES[name].lobe
+        theta = np.deg2rad(np.linspace(-80.0, 88.0, 29))
+        geometry = lobe.geometry(theta, VIEW)
+        rng = np.random.default_rng(3)
+        q = np.stack(
+            [rng.uniform(math.log(0.05), 0.0, 5) if log else rng.uniform(0.1, 0.9, 5)
+             for log in lobe.log]
+        )[:, :, None]  # fmt: skip
+        g, dg, d2g = lobe.derivatives(geometry, q)
+        assert g.shape == (5, theta.size)
+        assert dg.shape == (len(lobe.shapes), 5, theta.size)
+        assert d2g.shape == (len(lobe.shapes), len(lobe.shapes), 5, theta.size)
+        assert_allclose(g, lobe.value(geometry, q), rtol=1e-12)
+        step = 1e-5
+        for j in range(len(lobe.shapes)):
+            up, down = q.copy(), q.copy()
+            up[j] += step
+            down[j] -= step
+            numeric = (lobe.value(geometry, up) - lobe.value(geometry, down)) / (2 * step)
+            assert_allclose(dg[j], numeric, atol=self.DERIVATIVE_RTOL * np.abs(dg[j]).max())
+            numeric2 = lobe.derivatives(geometry, up)[1] - lobe.derivatives(geometry, down)[1]
+            numeric2 /= 2 * step
+            for i in range(len(lobe.shapes)):
+                scale = max(np.abs(d2g[i, j]).max(), 1e-12)
+                assert_allclose(d2g[i, j], numeric2[i], atol=self.DERIVATIVE_RTOL * scale)
+
+
 class TestBlinnPhong:
     @pytest.mark.parametrize("shininess", [0.0, 1.0, 50.0, 1e4])
     def test_peak_closed_form(self, shininess: float) -> None:
@@ -291,7 +474,7 @@ class TestProperties:
         swapped = family.evaluate(np.array([view]), theta, **params)
         assert_allclose(forward, swapped, rtol=PROPERTY_RTOL, atol=PROPERTY_ATOL)
 
-    @pytest.mark.parametrize("name", ["ward", "cook_torrance", "blinn_phong", "oren_nayar"])
+    @pytest.mark.parametrize("name", ["ward", "cook_torrance", "blinn_phong", "oren_nayar", "ggx"])
     def test_reciprocity_test_is_not_vacuous(self, name: str) -> None:
         """Mirroring only the light (theta -> -theta) does change the value."""
         family = FAMILIES[name]
