@@ -2,13 +2,14 @@
 
 Offers:
 
-- `JSON_MEDIA_TYPE`, `NPY_MEDIA_TYPE`: the two array representations; `NPY_CONTENT` its
-  OpenAPI ``content``.
+- `NPY_CONTENT`: the OpenAPI ``content`` of an ``.npy`` body (the media types themselves
+  are `brdf_client.wire`'s, shared with the client).
 - `OrjsonResponse`: JSON response rendered by orjson (NumPy arrays natively, NaN -> null);
   the application's default response class.
 - `read_body`: dependency returning the raw body (its size is capped by
   `service.limits.BodyLimitMiddleware`).
-- `request_media_type(request)`: the body's media type without parameters.
+- `request_media_type(request)`: the body's media type without parameters
+  (`brdf_client.wire.media_type` of its ``Content-Type``).
 - `require_json`: dependency of JSON-only endpoints: a body of another media type is a 415.
 - `load_json(body, expected)`: orjson-decode a body (400 if it is not JSON).
 - `numeric_matrix(rows, name, what)`: decoded JSON rows -> strict 2-D float64 array.
@@ -22,8 +23,7 @@ Offers:
   bytes present. Malformed input is a 400, a wrong dtype a 422.
 - `negotiate(request, offers)`: pick the response media type from ``Accept`` (q-values,
   wildcards); 406 when none is acceptable. JSON wins ties and is the default.
-- `npy_response(array)`: an ``application/x-npy`` response.
-- `npy_bytes(array)`: the ``.npy`` serialisation of one array.
+- `npy_response(array)`: an ``application/x-npy`` response (`brdf_client.wire.encode_npy`).
 - `immutable_response(request, identity, media, build)`: ``ETag`` / ``If-None-Match``
   (304) for the representations of content-addressed (immutable) objects.
 - `register_openapi_schema(model)`, `extra_openapi_schemas()`, `body_openapi(model, npy)`:
@@ -44,12 +44,11 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
 from starlette.responses import JSONResponse, Response
 
+from brdf_client.wire import JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, encode_npy, json_default, media_type
 from service.errors import BadRequest, NotAcceptable, Unprocessable, UnsupportedMediaType
 
 __all__ = [
-    "JSON_MEDIA_TYPE",
     "NPY_CONTENT",
-    "NPY_MEDIA_TYPE",
     "OrjsonResponse",
     "body_openapi",
     "extra_openapi_schemas",
@@ -57,7 +56,6 @@ __all__ = [
     "is_json_media_type",
     "load_json",
     "negotiate",
-    "npy_bytes",
     "npy_response",
     "numeric_matrix",
     "parse_json",
@@ -69,8 +67,6 @@ __all__ = [
     "require_json",
 ]
 
-JSON_MEDIA_TYPE = "application/json"
-NPY_MEDIA_TYPE = "application/x-npy"
 #: The OpenAPI ``content`` of a binary ``.npy`` body or answer.
 NPY_CONTENT: dict[str, Any] = {NPY_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}}
 
@@ -80,22 +76,13 @@ _NPY_MAX_HEADER = 10_000
 M = TypeVar("M", bound=BaseModel)
 
 
-def _orjson_default(value: Any) -> Any:
-    """Fallback of orjson for NumPy values it does not serialise natively."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"cannot serialise {type(value).__name__} to JSON")
-
-
 class OrjsonResponse(JSONResponse):
     """JSON response rendered by orjson; NumPy arrays are serialised natively."""
 
     def render(self, content: Any) -> bytes:
         return orjson.dumps(
             content,
-            default=_orjson_default,
+            default=json_default,
             option=orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS,
         )
 
@@ -107,8 +94,7 @@ async def read_body(request: Request) -> bytes:
 
 def request_media_type(request: Request) -> str:
     """Return the request's ``Content-Type`` without parameters, lower case ("" if none)."""
-    value = request.headers.get("content-type", "")
-    return value.split(";", 1)[0].strip().lower()
+    return media_type(request.headers.get("content-type"))
 
 
 def is_json_media_type(media: str) -> bool:
@@ -395,25 +381,12 @@ def negotiate(request: Request, offers: Sequence[str] = (JSON_MEDIA_TYPE, NPY_ME
     return best
 
 
-def npy_bytes(array: np.ndarray) -> bytes:
-    """Return the ``.npy`` serialisation of ``array`` (no pickles, one copy of the data).
-
-    Numeric arrays only; the result is what ``numpy.save`` writes (format 1.0).
-    """
-    values = np.ascontiguousarray(array)
-    if values.dtype.hasobject:
-        raise TypeError("object arrays cannot be written as .npy without pickles")
-    header = io.BytesIO()
-    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(values))
-    return b"".join((header.getvalue(), memoryview(values.reshape(-1).view(np.uint8))))
-
-
 def npy_response(
     array: np.ndarray, headers: Mapping[str, str] | None = None, status_code: int = 200
 ) -> Response:
     """Return ``array`` as an ``application/x-npy`` response."""
     return Response(
-        content=npy_bytes(array),
+        content=encode_npy(array),
         status_code=status_code,
         media_type=NPY_MEDIA_TYPE,
         headers=dict(headers or {}),

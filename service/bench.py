@@ -4,7 +4,7 @@ Starts the real server (``python -m service``, one worker) on a free loopback po
 fresh data directory, registers the patent's rig (7 source arrays of 5 point sources,
 view at 45 degrees), trains a Wiener estimator from a Ward parameter grid, then posts
 batches of pixel vectors (10,000 per request by default) back to back over one
-keep-alive connection, as ``.npy`` (`service.client.BRDFClient.estimate`) and as JSON
+keep-alive connection, as ``.npy`` (`brdf_client.client.BRDFClient.estimate`) and as JSON
 (once only reading the answer, once parsing it with `BRDFClient.estimate_json`), and
 prints requests/s, Mpx/s and the latency beside the in-process time of the same product
 (`models.estimators.Estimator.estimate` on the same pixels, checked equal to the served
@@ -45,13 +45,14 @@ import httpx
 import numpy as np
 import orjson
 
+from brdf_client.client import BRDFClient
+from brdf_client.wire import NPY_MEDIA_TYPE, encode_npy
 from models.estimators import train
 from models.grid import AngleGrid
 from models.noise import RelativeNoise
 from models.reflectance import sample_brdfs
 from models.simulation import SimulationConfig
 from service.arrays import read_npy_header
-from service.client import BRDFClient, encode_npy
 
 __all__ = [
     "ServerProcess",
@@ -519,7 +520,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         in_process = _time(lambda: estimator.estimate(v), args.seconds, 20, repeats)
         npy = _time(lambda: client.estimate(estimator_id, v), args.seconds, 20, repeats)
         path = f"/v1/estimators/{estimator_id}/estimate"
-        lean_npy = _LeanPoster(server.url, path, encode_npy(v), "application/x-npy")
+        lean_npy = _LeanPoster(server.url, path, encode_npy(v), NPY_MEDIA_TYPE)
         lean_json = _LeanPoster(
             server.url,
             path,

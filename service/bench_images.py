@@ -4,7 +4,7 @@ Writes a stack of 7 16-bit grey TIFF photographs of 24 megapixels (6000 x 4000) 
 dark frame, starts the real server (`service.bench.ServerProcess`, one worker) on a
 fresh data directory, registers the patent's rig (`service.bench.patent_rig`) and trains
 a Wiener estimator for it through the API, and times, through HTTP with
-`service.client.BRDFClient`:
+`brdf_client.client.BRDFClient`:
 
 - ``coefficients``: the normalised 7-channel stack plus W and b (npz);
 - 5 selected angles as ``.npy`` (H, W, 5) float32;
@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 import tifffile
 
+from brdf_client.client import BRDFClient, ClientError
 from service.bench import ServerProcess, patent_rig, ward_training_grid
-from service.client import BRDFClient, ClientError
 
 __all__ = ["main", "write_stack"]
 

@@ -30,6 +30,8 @@ from pydantic import (
     model_validator,
 )
 
+from models.reflectance import FAMILIES
+
 __all__ = [
     "ID_DESCRIPTION",
     "ApiModel",
@@ -66,6 +68,7 @@ Reflectance = Annotated[float, Field(ge=-MAX_REFLECTANCE, le=MAX_REFLECTANCE)]
 
 #: Upper bound of a family name's length (names are like "cook_torrance").
 _NAME_MAX = 64
+FAMILY_NAMES: tuple[str, ...] = tuple(FAMILIES)
 
 
 def _rectangular(rows: list[list[float]]) -> list[list[float]]:
@@ -169,9 +172,7 @@ class ModelSamples(ApiModel):
     model: str = Field(
         min_length=1,
         max_length=_NAME_MAX,
-        description=(
-            "Reflectance family: lambert, ward, cook_torrance, blinn_phong, oren_nayar or ggx."
-        ),
+        description=f"Reflectance family: {', '.join(FAMILY_NAMES[:-1])} or {FAMILY_NAMES[-1]}.",
     )
     parameters: dict[str, list[float] | float] = Field(
         description=(

@@ -29,9 +29,9 @@ import numpy as np
 from fastapi import APIRouter, Depends, Query, Request
 from starlette.responses import Response
 
+from brdf_client.wire import NPY_MEDIA_TYPE
 from service.arrays import (
     NPY_CONTENT,
-    NPY_MEDIA_TYPE,
     OrjsonResponse,
     body_openapi,
     immutable_response,

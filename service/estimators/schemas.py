@@ -16,6 +16,8 @@ from typing import Any, Literal, get_args
 
 from pydantic import BaseModel, Field, model_validator
 
+from models.estimators import METHODS as LINEAR_TRAINERS
+from models.model_fit import MODEL_FIT_FAMILIES
 from service.schemas import ID_DESCRIPTION, ApiModel, Matrix, ModelSamples, NoiseSpec, Page, Samples
 
 __all__ = [
@@ -33,9 +35,10 @@ __all__ = [
     "TrainRequest",
 ]
 
-Method = Literal["inverse", "pseudo_inverse", "wiener", "wiener_affine", "model_fit"]
+#: The linear methods are `models.estimators.METHODS` (one list, in the core).
+LINEAR_METHODS: tuple[str, ...] = tuple(LINEAR_TRAINERS)
+Method = Literal[(*LINEAR_METHODS, "model_fit")]  # type: ignore[valid-type]
 METHODS: tuple[str, ...] = get_args(Method)
-LINEAR_METHODS = tuple(method for method in METHODS if method != "model_fit")
 
 TRAIN_NPY_DESCRIPTION = (
     "Sample BRDFs as an .npy file (numpy.save) of shape (N, n), float32 or float64, on "
@@ -72,7 +75,9 @@ class TrainRequest(ApiModel):
         default=None,
         min_length=1,
         max_length=64,
-        description="For model_fit: the reflectance family to fit (ward, cook_torrance or ggx).",
+        description=(
+            f"For model_fit: the reflectance family to fit ({' or '.join(MODEL_FIT_FAMILIES)})."
+        ),
     )
 
     @model_validator(mode="after")

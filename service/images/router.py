@@ -35,6 +35,15 @@ from starlette.datastructures import FormData, UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response, StreamingResponse
 
+from brdf_client.wire import (
+    MULTIPART_MEDIA_TYPE,
+    NPY_MEDIA_TYPE,
+    NPZ_MEDIA_TYPE,
+    PNG_MEDIA_TYPE,
+    TIFF_MEDIA_TYPE,
+    ZIP_MEDIA_TYPE,
+)
+from service.arrays import request_media_type
 from service.deps import CacheDep, EstimatorId, ReadAuth, SettingsDep, StoreDep
 from service.errors import (
     BadRequest,
@@ -59,7 +68,6 @@ __all__ = ["router"]
 
 _FILE_FIELDS = ("images", "dark", "white")
 _MAX_TEXT_FIELDS = 16
-_MULTIPART = "multipart/form-data"
 _SETTING_OF_LIMIT = {
     "max_frame_pixels": "image_max_frame_pixels",
     "max_stack_bytes": "image_max_stack_bytes",
@@ -121,12 +129,12 @@ async def _form(request: Request, settings: Settings) -> AsyncIterator[FormData]
     Holds one of ``image_max_concurrent`` slots from before the upload is read until the
     answer is encoded, so the memory of concurrent stacks stays bounded.
     """
-    media_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
-    if media_type != _MULTIPART:
+    media_type = request_media_type(request)
+    if media_type != MULTIPART_MEDIA_TYPE:
         raise UnsupportedMediaType(
-            f"the body is {media_type or 'untyped'}; expected {_MULTIPART} with file parts "
-            "images (and optionally dark, white) and the documented text fields",
-            accepted=[_MULTIPART],
+            f"the body is {media_type or 'untyped'}; expected {MULTIPART_MEDIA_TYPE} with file "
+            "parts images (and optionally dark, white) and the documented text fields",
+            accepted=[MULTIPART_MEDIA_TYPE],
         )
     max_files = 3 * settings.max_illuminations + 1
     async with _slots(request, settings):
@@ -209,9 +217,9 @@ async def _run(work: Callable[..., service.EncodedResult], *args: Any, **kwargs:
         200: {
             "description": "The BRDF maps or coefficients (X-Angles-Deg lists the angles).",
             "content": {
-                "application/x-npy": {},
-                "image/tiff": {},
-                "application/x-npz": {},
+                NPY_MEDIA_TYPE: {},
+                TIFF_MEDIA_TYPE: {},
+                NPZ_MEDIA_TYPE: {},
             },
         },
         **_ERRORS,
@@ -261,10 +269,10 @@ async def estimate_images(
         200: {
             "description": "One image per target: PNG (zip of PNGs), TIFF pages or .npy.",
             "content": {
-                "image/png": {},
-                "application/zip": {},
-                "image/tiff": {},
-                "application/x-npy": {},
+                PNG_MEDIA_TYPE: {},
+                ZIP_MEDIA_TYPE: {},
+                TIFF_MEDIA_TYPE: {},
+                NPY_MEDIA_TYPE: {},
             },
         },
         **_ERRORS,

@@ -14,6 +14,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from brdf_client.wire import ESTIMATE_FORMATS, RELIGHT_FORMATS
+
 __all__ = ["EstimateImagesOptions", "RelightOptions", "multipart_openapi"]
 
 _WHITE_REFLECTANCE = Field(
@@ -26,6 +28,9 @@ _WHITE_REFLECTANCE = Field(
     ),
 )
 _MAX_FIELD_CHARS = 1_000_000
+#: The output formats as types (the lists are `brdf_client.wire`'s).
+EstimateFormat = Literal[tuple(ESTIMATE_FORMATS)]  # type: ignore[valid-type]
+RelightFormat = Literal[tuple(RELIGHT_FORMATS)]  # type: ignore[valid-type]
 
 
 class EstimateImagesOptions(BaseModel):
@@ -33,7 +38,7 @@ class EstimateImagesOptions(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    format: Literal["npy", "tiff", "npz", "coefficients", "parameters"] = Field(
+    format: EstimateFormat = Field(
         default="npy",
         description=(
             "`npy`: (H, W, [C,] k) float32 BRDF maps; `tiff`: multi-page float32 TIFF, one "
@@ -70,7 +75,7 @@ class RelightOptions(BaseModel):
             '..., "irradiance": ...}} or {"measured": [...n values...]}.'
         ),
     )
-    format: Literal["png", "tiff", "npy"] = Field(
+    format: RelightFormat = Field(
         default="png",
         description=(
             "`png`: 16-bit PNG of `scale` times the relit value (a zip of target_01.png, ... "

@@ -12,7 +12,6 @@ Offers:
   linear one, or a model fit) and its grid with the rig's system matrix, sensitivity and
   per-channel sensitivities.
 - `Uploads`: the image, dark and white files of one request.
-- `ESTIMATE_FORMATS`, `RELIGHT_FORMATS`: the output formats offered.
 - `estimate_images(...)`, `relight_images(...)`: one request each, returning an
   `EncodedResult` (media type, file name, body chunks).
 - `parse_angles(text)`, `parse_targets(text, settings)`: the form fields' text forms
@@ -43,6 +42,15 @@ from typing import IO, Any
 import numpy as np
 from pydantic import TypeAdapter
 
+from brdf_client.wire import (
+    ESTIMATE_FORMATS,
+    NPY_MEDIA_TYPE,
+    NPZ_MEDIA_TYPE,
+    PNG_MEDIA_TYPE,
+    RELIGHT_FORMATS,
+    TIFF_MEDIA_TYPE,
+    ZIP_MEDIA_TYPE,
+)
 from models.errors import BRDFModelError, InvalidInputError
 from models.estimators import Estimator
 from models.grid import AngleGrid
@@ -75,8 +83,6 @@ from service.storage.cache import EstimatorCache
 
 __all__ = [
     "ANGLE_TOLERANCE_DEG",
-    "ESTIMATE_FORMATS",
-    "RELIGHT_FORMATS",
     "EncodedResult",
     "ImageContext",
     "ImageOutputTooLargeError",
@@ -89,14 +95,9 @@ __all__ = [
     "relight_images",
 ]
 
-ESTIMATE_FORMATS = ("npy", "tiff", "npz", "coefficients", "parameters")
-RELIGHT_FORMATS = ("png", "tiff", "npy")
 ANGLE_TOLERANCE_DEG = 1e-6
 MAX_TARGETS = 256
 _TARGETS: TypeAdapter[list[Any]] = TypeAdapter(list[Illumination])
-_TIFF_MEDIA_TYPE = "image/tiff"
-_NPY_MEDIA_TYPE = "application/x-npy"
-_NPZ_MEDIA_TYPE = "application/x-npz"
 _FILE_CHUNK = 1 << 22
 
 
@@ -556,7 +557,7 @@ def estimate_images(
         arrays |= {"residual": maps[..., -2], "converged": maps[..., -1] > 0.5}
         arrays["family"] = np.array(str(context.model_fit.family))
         return EncodedResult(
-            _NPZ_MEDIA_TYPE,
+            NPZ_MEDIA_TYPE,
             f"parameters-{context.estimator_id[:12]}.npz",
             encode.npz_chunks(arrays),
             {"X-Parameters": ",".join(names)},
@@ -567,7 +568,7 @@ def estimate_images(
         return _npy_result(f"{stem}.npy", maps, headers)
     if output_format == "npz":
         arrays = {"brdf": maps, "angles_deg": angles}
-        return EncodedResult(_NPZ_MEDIA_TYPE, f"{stem}.npz", encode.npz_chunks(arrays), headers)
+        return EncodedResult(NPZ_MEDIA_TYPE, f"{stem}.npz", encode.npz_chunks(arrays), headers)
     if coefficients:
         arrays = {
             "v": maps,
@@ -577,7 +578,7 @@ def estimate_images(
             "angles_deg": angles,
         }
         return EncodedResult(
-            _NPZ_MEDIA_TYPE,
+            NPZ_MEDIA_TYPE,
             f"coefficients-{context.estimator_id[:12]}.npz",
             encode.npz_chunks(arrays),
             headers,
@@ -589,7 +590,7 @@ def estimate_images(
         for t, a in enumerate(angles)
     ]
     return _file_result(
-        _TIFF_MEDIA_TYPE, f"{stem}.tif", headers, encode.write_tiff_pages, pages, descriptions
+        TIFF_MEDIA_TYPE, f"{stem}.tif", headers, encode.write_tiff_pages, pages, descriptions
     )
 
 
@@ -692,7 +693,7 @@ def relight_images(
             for t in range(T)
         ]
         return _file_result(
-            _TIFF_MEDIA_TYPE,
+            TIFF_MEDIA_TYPE,
             f"{stem}.tif",
             headers,
             encode.write_tiff_pages,
@@ -701,9 +702,9 @@ def relight_images(
         )
     if T == 1:
         png = encode.encode_png16(images[0], scale)
-        return EncodedResult("image/png", f"{stem}.png", iter([png]), headers, len(png))
+        return EncodedResult(PNG_MEDIA_TYPE, f"{stem}.png", iter([png]), headers, len(png))
     members = ((f"target_{t + 1:02d}.png", encode.encode_png16(images[t], scale)) for t in range(T))
-    return _file_result("application/zip", f"{stem}.zip", headers, encode.write_zip, members)
+    return _file_result(ZIP_MEDIA_TYPE, f"{stem}.zip", headers, encode.write_zip, members)
 
 
 def _fit_brdf(context: ImageContext, selection: np.ndarray) -> TileFunction:
@@ -741,7 +742,7 @@ def _fit_relit(context: ImageContext, h_new: np.ndarray) -> TileFunction:
 def _npy_result(filename: str, array: np.ndarray, headers: dict[str, str]) -> EncodedResult:
     array = np.asarray(array, order="C")
     length = encode.npy_length(array)
-    return EncodedResult(_NPY_MEDIA_TYPE, filename, encode.npy_chunks(array), headers, length)
+    return EncodedResult(NPY_MEDIA_TYPE, filename, encode.npy_chunks(array), headers, length)
 
 
 def _file_result(

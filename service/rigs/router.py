@@ -18,9 +18,9 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, Request
 from starlette.responses import Response
 
+from brdf_client.wire import NPY_MEDIA_TYPE
 from service.arrays import (
     NPY_CONTENT,
-    NPY_MEDIA_TYPE,
     OrjsonResponse,
     immutable_response,
     negotiate,

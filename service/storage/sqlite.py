@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from brdf_client.wire import json_default
 from service.storage.base import (
     HasEstimatorsError,
     IntegrityError,
@@ -193,19 +194,11 @@ def _is_busy(exc: sqlite3.OperationalError) -> bool:
     return "locked" in text or "busy" in text
 
 
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"{type(value).__name__} is not JSON-serialisable")
-
-
 def _dump_json(value: Any, what: str, kind: str, owner_id: str) -> str:
     if not isinstance(value, Mapping):
         raise StorageError(f"{what} of {kind} {owner_id!r} must be a mapping, got {type(value)}")
     try:
-        return json.dumps(dict(value), separators=(",", ":"), default=_json_default)
+        return json.dumps(dict(value), separators=(",", ":"), default=json_default)
     except (TypeError, ValueError) as exc:
         raise StorageError(
             f"{what} of {kind} {owner_id!r} cannot be stored as JSON: {exc}"

@@ -1,4 +1,4 @@
-"""Tests of `service.client`: the typed client against the real application and real sockets.
+"""Tests of `brdf_client.client`: the typed client against the real application and real sockets.
 
 - Against the application: the service runs in uvicorn on a loopback port in a thread
   (no mocks); every client method is driven over HTTP, data and errors checked.
@@ -20,7 +20,7 @@ import pytest
 import uvicorn
 from numpy.testing import assert_allclose, assert_array_equal
 
-from service.client import (
+from brdf_client.client import (
     NPY_MEDIA_TYPE,
     BRDFClient,
     ClientError,

@@ -41,6 +41,7 @@ from tests.service._images_synthetic import (
     rig_definition,
     tiff_bytes,
 )
+from tests.service.conftest import assert_problem
 
 RIG_ID = "a" * 64
 ESTIMATOR_ID = "b" * 64
@@ -55,7 +56,6 @@ PREDICTED_RMSE_FACTOR = 1.5
 FIT_PARAMETER_RMSE = {"rho_d": 0.005, "rho_s": 0.005, "alpha": 0.01}
 #: Relit images may differ from the observed ones by this many predicted RMS errors.
 RELIGHT_FACTOR = 2.0
-PROBLEM = "application/problem+json"
 
 
 @pytest.fixture(scope="module")
@@ -138,16 +138,6 @@ def _relight_tolerance(scene, estimator, i, observed, gain=1.0):
     predicted = gain * np.sqrt(h @ estimator.error_covariance @ h)
     noise = NOISE_RELATIVE * np.sqrt(np.mean(observed**2))
     return RELIGHT_FACTOR * np.hypot(predicted, noise)
-
-
-def _problem(response, status, *fragments):
-    assert response.status_code == status, response.text
-    assert response.headers["content-type"].startswith(PROBLEM)
-    body = response.json()
-    assert body["status"] == status
-    for fragment in fragments:
-        assert fragment in body["detail"], body["detail"]
-    return body
 
 
 class TestEstimateImages:
@@ -244,10 +234,10 @@ class TestEstimateImages:
         files = _parts(scene, dark=False)
         dark = np.repeat(scene.dark[None], 3, axis=0)
         files.append(("dark", ("dark.tif", tiff_bytes(dark), "image/tiff")))
-        _problem(_estimate(client, files), 422, "3 dark frame(s)", "expected 1 or 7")
+        assert_problem(_estimate(client, files), 422, "3 dark frame(s)", "expected 1 or 7")
 
     def test_not_multipart_is_415(self, client):
-        _problem(
+        assert_problem(
             client.post(f"/v1/estimators/{ESTIMATOR_ID}/estimate/images", json={}),
             415,
             "multipart/form-data",
@@ -256,45 +246,45 @@ class TestEstimateImages:
     def test_malformed_multipart_is_400_saying_what_is_expected(self, client):
         files = [("images", ("s.npy", npy_bytes(np.ones((2, 2, 2), np.float32)), "x/y"))]
         fields = {f"field_{i}": "1" for i in range(30)}  # over the 16 text fields allowed
-        body = _problem(_estimate(client, files, **fields), 400, "multipart")
+        body = assert_problem(_estimate(client, files, **fields), 400, "multipart")
         assert "text fields" in body["detail"] and "JSON" not in body["detail"]
         response = client.post(
             f"/v1/estimators/{ESTIMATOR_ID}/estimate/images",
             content=b"--x\r\n",
             headers={"content-type": "multipart/form-data"},  # no boundary
         )
-        assert "JSON" not in _problem(response, 400, "multipart/form-data with")["detail"]
+        assert "JSON" not in assert_problem(response, 400, "multipart/form-data with")["detail"]
 
     def test_unknown_format_is_415_listing_the_accepted_ones(self, client):
         files = [("images", ("photo.jpg", b"\xff\xd8\xff\xe0 JFIF data", "image/jpeg"))]
-        body = _problem(_estimate(client, files), 415, "photo.jpg", "TIFF", "PNG", ".npy")
+        body = assert_problem(_estimate(client, files), 415, "photo.jpg", "TIFF", "PNG", ".npy")
         assert "accepted" in body
 
     def test_mismatched_shapes_are_422_naming_the_odd_image(self, client, scene):
         files = _parts(scene, images="png", dark=False, white=False)
         files[4] = ("images", ("obj_05.png", png_bytes(scene.raw[4, :, :40].copy()), "image/png"))
-        _problem(_estimate(client, files), 422, "obj_05.png", "32 x 40")
+        assert_problem(_estimate(client, files), 422, "obj_05.png", "32 x 40")
 
     def test_wrong_number_of_images_is_422_naming_m(self, client, scene):
         files = [("images", ("stack.tif", tiff_bytes(scene.raw[:5]), "image/tiff"))]
-        _problem(_estimate(client, files), 422, "m = 7")
+        assert_problem(_estimate(client, files), 422, "m = 7")
         files = [
             ("images", ("stack.tif", tiff_bytes(np.concatenate([scene.raw] * 2)), "image/tiff"))
         ]
-        _problem(_estimate(client, files), 422, "m = 7")
+        assert_problem(_estimate(client, files), 422, "m = 7")
 
     def test_truncated_png_is_400_and_the_server_keeps_serving(self, client, scene):
         files = _parts(scene, images="png", dark=False, white=False)
         name, (filename, data, media) = files[2]
         files[2] = (name, (filename, data[: len(data) // 2], media))
-        _problem(_estimate(client, files), 400, "obj_03.png")
+        assert_problem(_estimate(client, files), 400, "obj_03.png")
         assert _estimate(client, _parts(scene)).status_code == 200
 
     def test_decompression_bomb_header_is_413_before_decoding(self, client, scene):
         bomb = bytearray(png_bytes(np.zeros((8, 8), np.uint16)))
         bomb[16:24] = struct.pack(">II", 300_000, 300_000)
         files = [("images", ("bomb.png", bytes(bomb), "image/png"))]
-        body = _problem(_estimate(client, files), 413, "300000 x 300000", "bomb.png")
+        body = assert_problem(_estimate(client, files), 413, "300000 x 300000", "bomb.png")
         assert body["setting"] == "image_max_frame_pixels"
         assert _estimate(client, _parts(scene)).status_code == 200
 
@@ -302,25 +292,25 @@ class TestEstimateImages:
         response = client.post(
             "/v1/estimators/" + "c" * 64 + "/estimate/images", files=_parts(scene)
         )
-        _problem(response, 404)
+        assert_problem(response, 404)
 
     def test_a_deleted_estimator_is_404_though_it_was_cached(self, client, scene):
         assert _estimate(client, _parts(scene)).status_code == 200  # now in the cache
         assert client.delete(f"/v1/estimators/{ESTIMATOR_ID}").status_code == 204
-        _problem(_estimate(client, _parts(scene)), 404, ESTIMATOR_ID)
+        assert_problem(_estimate(client, _parts(scene)), 404, ESTIMATOR_ID)
 
     def test_angle_off_the_grid_is_422(self, client, scene):
-        _problem(_estimate(client, _parts(scene), angles_deg="0,41"), 422, "41", "grid")
+        assert_problem(_estimate(client, _parts(scene), angles_deg="0,41"), 422, "41", "grid")
 
     def test_bad_format_option_is_422(self, client, scene):
-        _problem(_estimate(client, _parts(scene), format="jpeg"), 422, "format")
+        assert_problem(_estimate(client, _parts(scene), format="jpeg"), 422, "format")
 
     def test_white_not_brighter_than_dark_is_422(self, client, scene):
         files = _parts(scene, white=False)
         white = scene.white.copy()
         white[3, 4, 5] = 0
         files.append(("white", ("white.tif", tiff_bytes(white), "image/tiff")))
-        _problem(_estimate(client, files), 422, "white frame 4", "row 4, column 5")
+        assert_problem(_estimate(client, files), 422, "white frame 4", "row 4, column 5")
 
 
 class _CountingStore:
@@ -407,7 +397,7 @@ class TestChannelSensitivity:
     def test_grey_images_on_a_colour_rig_are_422(self, colour, scene):
         files = [("images", ("grey.tif", tiff_bytes(scene.raw), "image/tiff"))]
         response = colour.post("/v1/estimators/" + "9" * 64 + "/estimate/images", files=files)
-        _problem(response, 422, "3 channel sensitivities", "1 channel")
+        assert_problem(response, 422, "3 channel sensitivities", "1 channel")
 
 
 class TestLimits:
@@ -424,7 +414,7 @@ class TestLimits:
         client.__exit__(None, None, None)
 
     def test_too_many_pixels_per_image_is_413(self, small, scene):
-        body = _problem(_estimate(small, _parts(scene)), 413, "1536 pixels", "limit of 1000")
+        body = assert_problem(_estimate(small, _parts(scene)), 413, "1536 pixels", "limit of 1000")
         assert body["limit"] == 1000
 
     def test_image_bodies_have_their_own_limit(self, tmp_path, scene, estimator):
@@ -438,12 +428,12 @@ class TestLimits:
             # other paths that merely contain "images" or "relight" keep max_body_bytes
             for path in ("/v1/rigs/images/estimators", "/v1/rigs/relight/estimators"):
                 response = client.post(path, files=files)
-                assert _problem(response, 413, "max_body_bytes")["limit"] == 1024
+                assert assert_problem(response, 413, "max_body_bytes")["limit"] == 1024
         finally:
             client.__exit__(None, None, None)
         client = _app(tmp_path / "small", scene, estimator, image_max_body_bytes=size // 2)
         try:
-            body = _problem(_estimate(client, files), 413, "image_max_body_bytes")
+            body = assert_problem(_estimate(client, files), 413, "image_max_body_bytes")
             assert body["limit"] == size // 2
         finally:
             client.__exit__(None, None, None)
@@ -453,7 +443,7 @@ class TestLimits:
     ):
         client = _app(tmp_path, scene, estimator, image_max_output_values=32 * 48 * 10)
         try:
-            body = _problem(
+            body = assert_problem(
                 _estimate(client, _parts(scene)),
                 413,
                 "angles_deg",
@@ -529,14 +519,16 @@ class TestRelight:
 
     def test_invalid_target_and_ray_off_the_grid_are_422(self, client, scene):
         files = _parts(scene)
-        _problem(self._relight(client, files, [{"laser": {}}]), 422, "targets[0]", "source_array")
-        _problem(
+        assert_problem(
+            self._relight(client, files, [{"laser": {}}]), 422, "targets[0]", "source_array"
+        )
+        assert_problem(
             self._relight(client, files, [{"distant": {"theta_deg": 10}}, {"distant": {}}]),
             422,
             "targets[1].distant.theta_deg",
         )
-        _problem(self._relight(client, files, [{"distant": {"theta_deg": 85.0}}]), 422, "85")
-        _problem(
+        assert_problem(self._relight(client, files, [{"distant": {"theta_deg": 85.0}}]), 422, "85")
+        assert_problem(
             client.post(
                 f"/v1/estimators/{ESTIMATOR_ID}/relight", files=files, data={"targets": "not json"}
             ),
@@ -548,7 +540,9 @@ class TestRelight:
         client = _app(tmp_path, scene, estimator, max_sources=10)
         try:
             target = {"source_array": {"centre_deg": 0, "distance_cm": 10, "count": 11}}
-            body = _problem(self._relight(client, _parts(scene), [target]), 413, "max_sources")
+            body = assert_problem(
+                self._relight(client, _parts(scene), [target]), 413, "max_sources"
+            )
             assert body["limit"] == 10
         finally:
             client.__exit__(None, None, None)
@@ -617,7 +611,7 @@ class TestModelFit:
 
     def test_coefficients_need_a_linear_estimator(self, fitted, scene):
         response = self._post(fitted, "/estimate/images", _parts(scene), format="coefficients")
-        _problem(response, 422, "linear estimator")
+        assert_problem(response, 422, "linear estimator")
 
     def test_parameters_need_a_model_fit(self, client, scene):
-        _problem(_estimate(client, _parts(scene), format="parameters"), 422, "model_fit")
+        assert_problem(_estimate(client, _parts(scene), format="parameters"), 422, "model_fit")

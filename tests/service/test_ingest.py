@@ -16,10 +16,10 @@ import tifffile
 import uvicorn
 from numpy.testing import assert_allclose
 
+from brdf_client.client import BRDFClient
+from brdf_client.ingest import _write_atomically, find_objects, ingest, main, output_name
 from service.app import create_app
 from service.bench import free_port
-from service.client import BRDFClient
-from service.ingest import _write_atomically, find_objects, ingest, main, output_name
 from service.settings import Settings
 from tests.service._images_synthetic import (
     NOISE_RELATIVE,

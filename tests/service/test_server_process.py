@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
+from brdf_client.client import BRDFClient
 from models.estimators import train
 from models.grid import AngleGrid
 from models.noise import RelativeNoise
@@ -28,7 +29,6 @@ from models.simulation import SimulationConfig
 from models.system import system_matrix
 from service.__main__ import BLAS_THREAD_VARIABLES, _settings_from, build_parser, main, share_cores
 from service.bench import ServerProcess, patent_rig, ward_training_grid
-from service.client import BRDFClient
 
 #: Grid spacing of the test rig (0..88 degrees: n = 45).
 STEP_DEG = 2.0

@@ -1,6 +1,6 @@
 """The client side of the image endpoints: multipart parts out, typed results back.
 
-Used by `service.client.BRDFClient.estimate_images` and `.relight` (and so by
+Used by `brdf_client.client.BRDFClient.estimate_images` and `.relight` (and so by
 ``brdf-ingest``); it imports neither FastAPI nor the server's modules.
 
 Offers:
@@ -28,19 +28,21 @@ from typing import TYPE_CHECKING, Any, BinaryIO, TypeAlias
 
 import numpy as np
 
+from brdf_client.wire import (
+    IMAGE_MEDIA_TYPES,
+    NPY_MEDIA_TYPE,
+    NPZ_MEDIA_TYPE,
+    ZIP_MEDIA_TYPE,
+    decode_npy,
+    media_type,
+)
+
 if TYPE_CHECKING:
     import httpx
 
 __all__ = ["ImageInput", "ImageResult", "Part", "image_parts", "result_from_response"]
 
 ImageInput: TypeAlias = "str | os.PathLike[str] | bytes | np.ndarray"
-
-_MEDIA_TYPES = {
-    ".tif": "image/tiff",
-    ".tiff": "image/tiff",
-    ".png": "image/png",
-    ".npy": "application/x-npy",
-}
 
 
 #: One multipart file part as httpx takes it: (field name, (file name, content, media type)).
@@ -54,7 +56,7 @@ def _part(field_name: str, index: int, item: Any, opened: ExitStack) -> Part:
         return field_name, (
             f"{field_name}_{index + 1:02d}.npy",
             buffer.getvalue(),
-            _MEDIA_TYPES[".npy"],
+            NPY_MEDIA_TYPE,
         )
     if isinstance(item, bytes | bytearray | memoryview):
         return field_name, (
@@ -63,7 +65,7 @@ def _part(field_name: str, index: int, item: Any, opened: ExitStack) -> Part:
             "application/octet-stream",
         )
     path = Path(os.fspath(item))
-    media_type = _MEDIA_TYPES.get(path.suffix.lower(), "application/octet-stream")
+    media_type = IMAGE_MEDIA_TYPES.get(path.suffix.lower(), "application/octet-stream")
     return field_name, (path.name, opened.enter_context(path.open("rb")), media_type)
 
 
@@ -131,12 +133,12 @@ class ImageResult:
             ``.npy``: the array; ``.npz``: its arrays by name; zip: its members' bytes by
             name; TIFF and PNG: the bytes (decode with tifffile or imagecodecs).
         """
-        if self.media_type == "application/x-npy":
-            return np.load(io.BytesIO(self.content), allow_pickle=False)
-        if self.media_type == "application/x-npz":
+        if self.media_type == NPY_MEDIA_TYPE:
+            return decode_npy(self.content)
+        if self.media_type == NPZ_MEDIA_TYPE:
             with np.load(io.BytesIO(self.content), allow_pickle=False) as archive:
                 return {name: archive[name] for name in archive.files}
-        if self.media_type == "application/zip":
+        if self.media_type == ZIP_MEDIA_TYPE:
             with zipfile.ZipFile(io.BytesIO(self.content)) as archive:
                 return {name: archive.read(name) for name in archive.namelist()}
         return self.content
@@ -144,13 +146,12 @@ class ImageResult:
 
 def result_from_response(response: httpx.Response) -> ImageResult:
     """Wrap an httpx response of an image endpoint as an `ImageResult`."""
-    media_type = response.headers.get("content-type", "").split(";")[0].strip().lower()
     disposition = response.headers.get("content-disposition", "")
     filename = disposition.split("filename=")[-1].strip('"') if "filename=" in disposition else ""
     angles = response.headers.get("x-angles-deg", "")
     return ImageResult(
         content=response.content,
-        media_type=media_type,
+        media_type=media_type(response.headers.get("content-type")),
         filename=filename,
         angles_deg=[float(a) for a in angles.split(",") if a],
     )

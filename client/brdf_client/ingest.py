@@ -10,7 +10,7 @@ An archive pipeline's folder holds one subfolder per object::
                                                      dark_01.tif .. dark_07.tif
         white_01.tif .. white_07.tif                 optional white-target frames
 
-Every object is uploaded through `service.client.BRDFClient` to ``POST
+Every object is uploaded through `brdf_client.client.BRDFClient` to ``POST
 /v1/estimators/{id}/estimate/images`` and its result written beside its images (or into
 ``--output``) as ``brdf-<estimator>.<ext>`` (``coefficients-<estimator>.npz`` for
 ``--format coefficients``, ``parameters-<estimator>.npz`` for ``--format parameters``
@@ -41,10 +41,10 @@ from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from tqdm import tqdm
-
-from service.client import BRDFClient, ClientError, ServiceUnreachableError
+from brdf_client.client import BRDFClient, ClientError, ServiceUnreachableError
+from brdf_client.wire import ESTIMATE_FORMATS, IMAGE_MEDIA_TYPES
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -56,14 +56,7 @@ __all__ = [
     "output_name",
 ]
 
-IMAGE_SUFFIXES = frozenset({".tif", ".tiff", ".png", ".npy"})
-_OUTPUT_EXTENSIONS = {
-    "npy": "npy",
-    "tiff": "tif",
-    "npz": "npz",
-    "coefficients": "npz",
-    "parameters": "npz",
-}
+IMAGE_SUFFIXES = frozenset(IMAGE_MEDIA_TYPES)
 _OUTPUT_PREFIXES = ("brdf-", "coefficients-", "parameters-")
 _INDEX = re.compile(r"(\d+)(?!.*\d)")  # the last run of digits in a file stem
 
@@ -131,10 +124,35 @@ class IngestSummary:
         return "\n".join(lines)
 
 
+class _Counter:
+    """A plain progress line on stderr, for machines without tqdm."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self._total, self._done, self._enabled = total, 0, enabled and total > 0
+
+    def update(self, count: int) -> None:
+        self._done += count
+        if self._enabled:
+            print(f"\robjects: {self._done}/{self._total}", end="", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self._enabled:
+            print(file=sys.stderr)
+
+
+def _progress_bar(total: int, enabled: bool) -> Any:
+    """tqdm's bar over the objects when tqdm is installed (extra ``progress``), else a count."""
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return _Counter(total, enabled)
+    return tqdm(total=total, unit="object", disable=not enabled, file=sys.stderr)
+
+
 def output_name(estimator_id: str, output_format: str) -> str:
     """The file name of an object's result, e.g. ``brdf-3fa9c21b0a1e.npy``."""
     prefix = f"{output_format}-" if output_format in ("coefficients", "parameters") else "brdf-"
-    return f"{prefix}{estimator_id[:12]}.{_OUTPUT_EXTENSIONS[output_format]}"
+    return f"{prefix}{estimator_id[:12]}{ESTIMATE_FORMATS[output_format]}"
 
 
 def _ordered(paths: list[Path], role: str, allow_single: bool) -> tuple[Path, ...]:
@@ -301,9 +319,9 @@ def ingest(
     -------
     IngestSummary
     """
-    if output_format not in _OUTPUT_EXTENSIONS:
+    if output_format not in ESTIMATE_FORMATS:
         raise ValueError(
-            f"unknown format {output_format!r}; expected one of {sorted(_OUTPUT_EXTENSIONS)}"
+            f"unknown format {output_format!r}; expected one of {sorted(ESTIMATE_FORMATS)}"
         )
     if parallel < 1:
         raise ValueError(f"parallel must be at least 1, got {parallel}")
@@ -319,7 +337,7 @@ def ingest(
             summary.outputs[folder.name] = destination
         else:
             pending.append((folder, destination))
-    bar = tqdm(total=len(pending), unit="object", disable=not progress, file=sys.stderr)
+    bar = _progress_bar(len(pending), progress)
     with ThreadPoolExecutor(max_workers=parallel) as pool:
         futures = {
             pool.submit(
@@ -380,7 +398,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--output", type=Path, help="output folder (default: beside the images)")
     parser.add_argument(
-        "--format", default="npy", choices=sorted(_OUTPUT_EXTENSIONS), help="output format"
+        "--format", default="npy", choices=sorted(ESTIMATE_FORMATS), help="output format"
     )
     parser.add_argument("--angles", type=_angles, help="subset of grid angles, e.g. 0,30,45")
     parser.add_argument("--white-reflectance", type=float, help="white target's luminance factor")
