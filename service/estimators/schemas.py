@@ -76,7 +76,8 @@ class TrainRequest(ApiModel):
         min_length=1,
         max_length=64,
         description=(
-            f"For model_fit: the reflectance family to fit ({' or '.join(MODEL_FIT_FAMILIES)})."
+            "For model_fit: the reflectance family to fit "
+            f"({', '.join(MODEL_FIT_FAMILIES[:-1])} or {MODEL_FIT_FAMILIES[-1]})."
         ),
     )
 
