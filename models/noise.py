@@ -219,14 +219,20 @@ class CovarianceNoise(NoiseModel):
     Attributes
     ----------
     matrix : (m, m) ndarray
-        The covariance (read-only).
+        The covariance (read-only), symmetrised.
+
+    Its specification (`to_spec`) holds the matrix as given, not the symmetrised one, so
+    a model serialises back to the numbers it was made from (a request and the stored
+    estimator carry one form of the noise, bit for bit).
     """
 
-    __slots__ = ("_factor", "matrix")
+    __slots__ = ("_factor", "_given", "matrix")
     matrix: NDArray[np.float64]
 
     def __init__(self, matrix: ArrayLike) -> None:
         C = finite_array(matrix, "noise covariance")
+        given = np.array(C, dtype=np.float64)
+        given.flags.writeable = False
         if C.ndim != 2 or C.shape[0] != C.shape[1] or C.shape[0] == 0:
             raise ShapeError(
                 f"noise covariance must be a square (m, m) matrix, got shape {C.shape}"
@@ -260,6 +266,7 @@ class CovarianceNoise(NoiseModel):
         factor.flags.writeable = False
         object.__setattr__(self, "matrix", C)
         object.__setattr__(self, "_factor", factor)
+        object.__setattr__(self, "_given", given)
 
     @property
     def m(self) -> int:
@@ -285,7 +292,7 @@ class CovarianceNoise(NoiseModel):
         return v + rng.standard_normal(v.shape) @ self._factor.T
 
     def to_spec(self) -> dict[str, Any]:
-        return {"covariance": self.matrix.tolist()}
+        return {"covariance": self._given.tolist()}
 
     @property
     def is_zero(self) -> bool:

@@ -42,7 +42,7 @@ from service.observability import (
 from service.rigs.router import router as rigs_router
 from service.settings import Settings
 from service.storage import open_store
-from service.storage.cache import EstimatorCache
+from service.storage.cache import ValueCache
 
 __all__ = ["API_PREFIX", "create_app", "get_app", "health_router"]
 
@@ -121,7 +121,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     -------
     FastAPI
         The store is opened when the application starts (lifespan) and closed when it
-        stops; ``app.state`` holds ``settings``, ``store``, ``cache`` and ``metrics``.
+        stops; ``app.state`` holds ``settings``, ``store``, ``cache`` (estimators), ``rigs``
+        and ``metrics``.
     """
     settings = settings if settings is not None else Settings()
     configure_logging()
@@ -138,6 +139,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             app.state.store = None
             app.state.cache.clear()
+            app.state.rigs.clear()
             store.close()
             logger.info("store closed")
 
@@ -148,13 +150,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
         default_response_class=OrjsonResponse,
     )
-    cache: EstimatorCache[Any] = EstimatorCache(
+    cache: ValueCache[Any] = ValueCache(
+        max_entries=settings.estimator_cache_size, max_bytes=settings.estimator_cache_bytes
+    )
+    # Rig values share the estimators' bounds (a rig's H is no larger than its W).
+    rigs: ValueCache[Any] = ValueCache(
         max_entries=settings.estimator_cache_size, max_bytes=settings.estimator_cache_bytes
     )
     metrics = Metrics(cache)
     app.state.settings = settings
     app.state.store = None
     app.state.cache = cache
+    app.state.rigs = rigs
     app.state.metrics = metrics
 
     install_error_handlers(app)

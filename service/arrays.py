@@ -4,8 +4,11 @@ Offers:
 
 - `NPY_CONTENT`: the OpenAPI ``content`` of an ``.npy`` body (the media types themselves
   are `brdf_client.wire`'s, shared with the client).
-- `OrjsonResponse`: JSON response rendered by orjson (NumPy arrays natively, NaN -> null);
-  the application's default response class.
+- `OrjsonResponse`: the one response layer of JSON bodies: renders pydantic response
+  models (the fields that were set; NumPy arrays in them written natively, not validated
+  into lists) and plain values with orjson (NaN -> null); the application's default
+  response class. Endpoints return their response model in it, so each shape is
+  written once, by its model.
 - `read_body`: dependency returning the raw body (its size is capped by
   `service.limits.BodyLimitMiddleware`).
 - `request_media_type(request)`: the body's media type without parameters
@@ -76,12 +79,34 @@ _NPY_MAX_HEADER = 10_000
 M = TypeVar("M", bound=BaseModel)
 
 
+def _plain(value: Any) -> Any:
+    """A response model as the values orjson writes: its set fields, models within too.
+
+    Arrays stay arrays (orjson writes them natively) and other values are left as they
+    are, so a model made with ``model_construct`` around large arrays costs nothing here.
+    """
+    if isinstance(value, BaseModel):
+        fields_set = value.model_fields_set
+        return {
+            name: _plain(getattr(value, name))
+            for name in type(value).model_fields
+            if name in fields_set
+        }
+    if isinstance(value, list) and value and isinstance(value[0], BaseModel):
+        return [_plain(item) for item in value]
+    return value
+
+
 class OrjsonResponse(JSONResponse):
-    """JSON response rendered by orjson; NumPy arrays are serialised natively."""
+    """JSON response rendered by orjson: a response model or plain values (NumPy natively).
+
+    A pydantic model is written as its fields that were set (``exclude_unset``), nested
+    models likewise; arrays inside are written by orjson without a copy into lists.
+    """
 
     def render(self, content: Any) -> bytes:
         return orjson.dumps(
-            content,
+            _plain(content),
             default=json_default,
             option=orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS,
         )

@@ -85,11 +85,13 @@ def _image_context(data_dir: Path, estimator_id: str) -> Any:
     """The `service.images.service.ImageContext` the server uses, loaded the same way."""
     from service.images.service import load_context
     from service.storage import open_store
-    from service.storage.cache import EstimatorCache
+    from service.storage.cache import ValueCache
 
     store = open_store(data_dir)
     try:
-        return load_context(store, EstimatorCache(max_entries=1, max_bytes=1 << 30), estimator_id)
+        cache = ValueCache(max_entries=1, max_bytes=1 << 30)
+        rigs = ValueCache(max_entries=1, max_bytes=1 << 30)
+        return load_context(store, cache, rigs, estimator_id)
     finally:
         store.close()
 

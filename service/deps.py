@@ -4,10 +4,12 @@ Offers:
 
 - `get_settings`, `SettingsDep`: the application's `Settings`.
 - `get_store`, `StoreDep`: the open `service.storage.Store` (opened by the lifespan).
-- `get_cache`, `CacheDep`: the in-memory `EstimatorCache` of loaded estimators.
+- `get_cache`, `CacheDep`: the in-memory `ValueCache` of loaded estimators.
+- `get_rigs`, `RigsDep`: the in-memory `ValueCache` of rig values
+  (`service.rigs.service.Rig`).
 - `get_metrics`, `MetricsDep`: the `service.observability.Metrics` of the application.
 - `Page`, `PageDep`: the ``limit`` and ``offset`` query parameters of a list (``limit``
-  bounded by ``Settings.max_page_size``) and the body of one page.
+  bounded by ``Settings.max_page_size``).
 - `RigId`, `EstimatorId`: the ``rig_id`` and ``estimator_id`` path parameters.
 - `WriteAuth`, `ReadAuth`: dependencies (for ``dependencies=[...]``) that enforce the API
   key on state-changing requests and, when ``auth_reads`` is set, on reads.
@@ -19,7 +21,6 @@ cost the estimation endpoint about a fifth of its throughput (``python -m servic
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Annotated, Any
 
@@ -30,7 +31,7 @@ from service.errors import ServiceUnavailable, Unprocessable
 from service.observability import Metrics
 from service.settings import Settings
 from service.storage.base import Store
-from service.storage.cache import EstimatorCache
+from service.storage.cache import ValueCache
 
 __all__ = [
     "CacheDep",
@@ -40,12 +41,14 @@ __all__ = [
     "PageDep",
     "ReadAuth",
     "RigId",
+    "RigsDep",
     "SettingsDep",
     "StoreDep",
     "WriteAuth",
     "get_cache",
     "get_metrics",
     "get_page",
+    "get_rigs",
     "get_settings",
     "get_store",
 ]
@@ -64,9 +67,14 @@ async def get_store(request: Request) -> Store:
     return store
 
 
-async def get_cache(request: Request) -> EstimatorCache[Any]:
+async def get_cache(request: Request) -> ValueCache[Any]:
     """Return the application's estimator cache."""
     return request.app.state.cache
+
+
+async def get_rigs(request: Request) -> ValueCache[Any]:
+    """Return the application's cache of rig values."""
+    return request.app.state.rigs
 
 
 async def get_metrics(request: Request) -> Metrics:
@@ -76,7 +84,8 @@ async def get_metrics(request: Request) -> Metrics:
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[Store, Depends(get_store)]
-CacheDep = Annotated[EstimatorCache[Any], Depends(get_cache)]
+CacheDep = Annotated[ValueCache[Any], Depends(get_cache)]
+RigsDep = Annotated[ValueCache[Any], Depends(get_rigs)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 
 _PageLimit = Annotated[
@@ -99,10 +108,6 @@ class Page:
 
     limit: int
     offset: int
-
-    def body(self, items: Sequence[Any], total: int) -> dict[str, Any]:
-        """Return the JSON body of this page: ``items``, ``total``, ``limit``, ``offset``."""
-        return {"items": list(items), "total": total, "limit": self.limit, "offset": self.offset}
 
 
 async def get_page(settings: SettingsDep, limit: _PageLimit = 50, offset: _PageOffset = 0) -> Page:

@@ -30,6 +30,7 @@ from pydantic import (
     model_validator,
 )
 
+from models.noise import AbsoluteNoise, CovarianceNoise, NoiseModel, NoNoise, RelativeNoise
 from models.reflectance import FAMILIES
 
 __all__ = [
@@ -145,13 +146,24 @@ class NoiseSpec(ApiModel):
             )
         return self
 
-    def to_spec(self) -> dict[str, Any] | None:
-        """The `models.noise.noise_from_spec` form; None for no noise."""
-        for name in ("relative", "sigma", "covariance"):
-            value = getattr(self, name)
-            if value is not None:
-                return {name: value}
-        return None
+    def to_noise(self) -> NoiseModel:
+        """The noise as its one value, `models.noise.NoiseModel`.
+
+        Its ``to_spec()`` is the one serialised form (in responses, in the canonical
+        training request and in stored estimators).
+
+        Raises
+        ------
+        models.errors.BRDFModelError
+            For a covariance that is not symmetric positive semi-definite (422).
+        """
+        if self.relative is not None:
+            return RelativeNoise(self.relative)
+        if self.sigma is not None:
+            return AbsoluteNoise(self.sigma)
+        if self.covariance is not None:
+            return CovarianceNoise(self.covariance)
+        return NoNoise()
 
 
 class BrdfSamples(ApiModel):

@@ -23,13 +23,14 @@ Offers two routers (mounted under ``/v1``):
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 import numpy as np
 from fastapi import APIRouter, Depends, Query, Request
 from starlette.responses import Response
 
 from brdf_client.wire import NPY_MEDIA_TYPE
+from models.noise import NoiseModel
 from service.arrays import (
     NPY_CONTENT,
     OrjsonResponse,
@@ -52,6 +53,7 @@ from service.deps import (
     PageDep,
     ReadAuth,
     RigId,
+    RigsDep,
     SettingsDep,
     StoreDep,
     WriteAuth,
@@ -68,7 +70,7 @@ from service.estimators.schemas import (
     EstimatorPage,
     TrainRequest,
 )
-from service.schemas import MAX_NOISE, MAX_RELATIVE_NOISE
+from service.schemas import MAX_NOISE, MAX_RELATIVE_NOISE, NoiseSpec
 
 __all__ = ["estimator_router", "rig_estimators_router"]
 
@@ -89,14 +91,10 @@ _PROBLEMS = {
 }
 
 
-def _npy_noise(relative: float | None, sigma: float | None) -> dict[str, Any] | None:
+def _npy_noise(relative: float | None, sigma: float | None) -> NoiseModel:
     if relative is not None and sigma is not None:
         raise Unprocessable("give at most one of noise_relative and noise_sigma")
-    if relative is not None:
-        return {"relative": relative}
-    if sigma is not None:
-        return {"sigma": sigma}
-    return None
+    return NoiseSpec(relative=relative, sigma=sigma).to_noise()
 
 
 @rig_estimators_router.post(
@@ -118,6 +116,7 @@ def train_estimator(
     body: Body,
     store: StoreDep,
     cache: CacheDep,
+    rigs: RigsDep,
     settings: SettingsDep,
     method: Annotated[
         str | None,
@@ -164,7 +163,7 @@ def train_estimator(
             f"the request has Content-Type {media!r}; this endpoint reads application/json "
             f"(a TrainRequest) or {NPY_MEDIA_TYPE} (sample BRDFs)"
         )
-    stored, created = service.train_estimator(store, cache, settings, rig_id, job)
+    stored, created = service.train_estimator(store, cache, rigs, settings, rig_id, job)
     estimator = service.cached_estimator(cache, stored).estimator
     return OrjsonResponse(
         service.estimator_out(stored, estimator),
@@ -184,7 +183,14 @@ def train_estimator(
 def list_estimators(rig_id: RigId, store: StoreDep, page: PageDep) -> Response:
     """One page of the rig's estimators, oldest first, and their total."""
     items, total = service.list_estimators(store, rig_id, page.limit, page.offset)
-    return OrjsonResponse(page.body([service.estimator_out(item) for item in items], total))
+    return OrjsonResponse(
+        EstimatorPage(
+            items=[service.estimator_out(item) for item in items],
+            total=total,
+            limit=page.limit,
+            offset=page.offset,
+        )
+    )
 
 
 @estimator_router.get(
@@ -241,7 +247,7 @@ def get_estimator_matrix(
 
     def build() -> Response:
         if media == NPY_MEDIA_TYPE:
-            return npy_response(body["W"])
+            return npy_response(body.W)
         return OrjsonResponse(body)
 
     return immutable_response(request, estimator_id, media, build)
@@ -309,5 +315,5 @@ def estimate(
     result = service.estimate(estimator_id, estimator, pixels, settings, saturation)
     metrics.count_pixels(estimator.method, 1 if pixels.ndim == 1 else int(pixels.shape[0]))
     if accept == NPY_MEDIA_TYPE:
-        return npy_response(result["brdf"])
+        return npy_response(result.brdf)
     return OrjsonResponse(result)

@@ -14,7 +14,7 @@ Offers:
   endpoint (estimate, matrix, images) loads an estimator.
 - `cached_estimator(cache, stored)`: the loaded value of a stored estimator.
 - `rebuild(stored)`: `Estimator.from_stored` or `ModelFitEstimator.from_stored` by kind.
-- `estimator_out`, `matrix_out`, `estimate`: response bodies.
+- `estimator_out`, `matrix_out`, `estimate`: the response models.
 - `get_estimator`, `list_estimators`, `delete_estimator`.
 
 The numbers come from `models` (`models.estimators.train`,
@@ -33,16 +33,24 @@ import numpy as np
 
 from models.estimators import Estimator, train
 from models.model_fit import ModelFitEstimator, train_model_fit
+from models.noise import NoiseModel, NoNoise
 from models.reflectance import sample_brdfs
 from service.errors import Conflict, EstimatorNotFound, RigNotFound, Unprocessable
-from service.estimators.schemas import LINEAR_METHODS, TrainRequest
+from service.estimators.schemas import (
+    LINEAR_METHODS,
+    EstimateOut,
+    EstimatorMatrixOut,
+    EstimatorOut,
+    PredictedError,
+    TrainRequest,
+)
 from service.identity import array_digest, estimator_id
 from service.limits import too_large
-from service.rigs.service import build_rig, count_combinations, load_rig
+from service.rigs.service import Rig, count_combinations, load_rig
 from service.schemas import MAX_REFLECTANCE, BrdfSamples, ModelSamples
 from service.settings import Settings
 from service.storage.base import NotFoundError, Store, StoredEstimator, utc_now
-from service.storage.cache import EstimatorCache
+from service.storage.cache import ValueCache
 
 __all__ = [
     "LoadedEstimator",
@@ -94,15 +102,15 @@ class TrainingJob:
         Family of a parameter grid (``samples.model``) or, for model_fit, the fitted family.
     parameters : dict or None
         Parameter lists of the grid (numbers as one-element lists).
-    noise : dict or None
-        The noise spec (`models.noise.noise_from_spec` form).
+    noise : models.noise.NoiseModel
+        The noise (its ``to_spec()`` is the form hashed and stored).
     """
 
     method: str
     brdfs: np.ndarray | None
     model: str | None
     parameters: dict[str, list[float]] | None
-    noise: dict[str, Any] | None
+    noise: NoiseModel
 
     def canonical(self) -> dict[str, Any]:
         """The canonical training request (hashed with the rig id into the estimator id).
@@ -110,7 +118,7 @@ class TrainingJob:
         Explicit BRDFs enter as their digest and shape, so the same samples sent as JSON
         or as .npy (float64 values) give the same estimator.
         """
-        request: dict[str, Any] = {"method": self.method, "noise": self.noise}
+        request: dict[str, Any] = {"method": self.method, "noise": self.noise.to_spec()}
         if self.brdfs is not None:
             request["samples"] = {
                 "brdfs": {"sha256": array_digest(self.brdfs), "shape": list(self.brdfs.shape)}
@@ -131,7 +139,7 @@ def _lists(parameters: Mapping[str, list[float] | float]) -> dict[str, list[floa
 
 def job_from_json(request: TrainRequest) -> TrainingJob:
     """Build a training job from the JSON request."""
-    noise = request.noise.to_spec() if request.noise is not None else None
+    noise = request.noise.to_noise() if request.noise is not None else NoNoise()
     samples = request.samples
     if isinstance(samples, BrdfSamples):
         return TrainingJob(
@@ -142,9 +150,7 @@ def job_from_json(request: TrainRequest) -> TrainingJob:
     return TrainingJob(request.method, None, request.model, None, noise)
 
 
-def job_from_npy(
-    samples: np.ndarray, method: str | None, noise: dict[str, Any] | None
-) -> TrainingJob:
+def job_from_npy(samples: np.ndarray, method: str | None, noise: NoiseModel) -> TrainingJob:
     """Build a training job from uploaded ``.npy`` sample BRDFs (N, n).
 
     Raises
@@ -223,8 +229,7 @@ class _KeyedLocks:
 _training_locks = _KeyedLocks()
 
 
-def _train(job: TrainingJob, rig_definition: Mapping[str, Any], H: np.ndarray) -> AnyEstimator:
-    rig = build_rig(rig_definition)
+def _train(job: TrainingJob, rig: Rig) -> AnyEstimator:
     if job.method == "model_fit":
         assert job.model is not None
         return train_model_fit(
@@ -246,12 +251,13 @@ def _train(job: TrainingJob, rig_definition: Mapping[str, Any], H: np.ndarray) -
             f"n = {rig.n} angles; expected one value per grid angle",
             n=rig.n,
         )
-    return train(job.method, H, samples, job.noise, angles_deg=rig.grid.degrees)
+    return train(job.method, rig.H, samples, job.noise, angles_deg=rig.grid.degrees)
 
 
 def train_estimator(
     store: Store,
-    cache: EstimatorCache[Any],
+    cache: ValueCache[Any],
+    rigs: ValueCache[Rig],
     settings: Settings,
     rig_id: str,
     job: TrainingJob,
@@ -273,9 +279,8 @@ def train_estimator(
     models.errors.BRDFModelError
         For requests the method cannot train (rendered as 422).
     """
-    rig = load_rig(store, rig_id)
-    n = int(rig.H.shape[1])
-    _check_sample_limits(job, n, settings)
+    rig = load_rig(store, rigs, rig_id)
+    _check_sample_limits(job, rig.n, settings)
     request = job.canonical()
     identity = estimator_id(rig.id, request)
     with _training_locks.hold(identity):
@@ -283,7 +288,7 @@ def train_estimator(
             return store.get_estimator(identity), False
         except NotFoundError:
             pass
-        estimator = _train(job, rig.definition, rig.H)
+        estimator = _train(job, rig)
         arrays, metadata = estimator.to_stored()
         candidate = StoredEstimator(
             id=identity,
@@ -316,7 +321,7 @@ def _fetch(store: Store, estimator_id: str) -> StoredEstimator:
         raise EstimatorNotFound(estimator_id) from None
 
 
-def load_estimator(store: Store, cache: EstimatorCache[Any], estimator_id: str) -> LoadedEstimator:
+def load_estimator(store: Store, cache: ValueCache[Any], estimator_id: str) -> LoadedEstimator:
     """Return the estimator, from the cache or loaded (and verified) once from the store.
 
     Raises
@@ -332,14 +337,16 @@ def load_estimator(store: Store, cache: EstimatorCache[Any], estimator_id: str) 
     return cache.get_or_load(estimator_id, load)
 
 
-def _predicted(metadata: Mapping[str, Any], estimator: AnyEstimator | None) -> dict[str, Any]:
+def _predicted(metadata: Mapping[str, Any], estimator: AnyEstimator | None) -> PredictedError:
     if isinstance(estimator, Estimator):
-        return {"error_std": estimator.error_std, "predicted_rmse": estimator.predicted_rmse}
+        return PredictedError.model_construct(
+            error_std=estimator.error_std, predicted_rmse=estimator.predicted_rmse
+        )
     if isinstance(estimator, ModelFitEstimator):
-        return {"error_std": None, "predicted_rmse": estimator.predicted_rmse}
+        return PredictedError(error_std=None, predicted_rmse=estimator.predicted_rmse)
     summary = metadata.get("summary") or {}
     rmse = metadata.get("predicted_rmse", summary.get("predicted_rmse"))
-    return {"error_std": None, "predicted_rmse": rmse}
+    return PredictedError(error_std=None, predicted_rmse=rmse)
 
 
 def _sizes(stored: StoredEstimator) -> tuple[int, int]:
@@ -350,38 +357,38 @@ def _sizes(stored: StoredEstimator) -> tuple[int, int]:
     return int(metadata.get("illumination_count", 0)), n
 
 
-def estimator_out(stored: StoredEstimator, estimator: AnyEstimator | None = None) -> dict[str, Any]:
-    """Return the JSON body of a stored estimator (`EstimatorOut`).
+def estimator_out(stored: StoredEstimator, estimator: AnyEstimator | None = None) -> EstimatorOut:
+    """Return the response of a stored estimator.
 
     ``estimator`` (the loaded value) adds the per-angle ``error_std``; without it the
     predicted RMSE comes from the stored summary.
     """
     metadata = stored.metadata
     m, n = _sizes(stored)
-    return {
-        "id": stored.id,
-        "rig_id": stored.rig_id,
-        "created_at": stored.created_at,
-        "kind": metadata.get("kind", "linear"),
-        "method": metadata.get("method"),
-        "model": metadata.get("model"),
-        "m": m,
-        "n": n,
-        "angles_deg": metadata.get("angles_deg", []),
-        "noise": metadata.get("noise"),
-        "request": stored.request,
-        "summary": metadata.get("summary", {}),
-        "predicted_error": _predicted(metadata, estimator),
-    }
+    return EstimatorOut(
+        id=stored.id,
+        rig_id=stored.rig_id,
+        created_at=stored.created_at,
+        kind=metadata.get("kind", "linear"),
+        method=metadata.get("method"),
+        model=metadata.get("model"),
+        m=m,
+        n=n,
+        angles_deg=metadata.get("angles_deg", []),
+        noise=metadata.get("noise"),
+        request=stored.request,
+        summary=metadata.get("summary", {}),
+        predicted_error=_predicted(metadata, estimator),
+    )
 
 
-def cached_estimator(cache: EstimatorCache[Any], stored: StoredEstimator) -> LoadedEstimator:
+def cached_estimator(cache: ValueCache[Any], stored: StoredEstimator) -> LoadedEstimator:
     """Return the loaded value of a stored estimator, rebuilt from it on a cache miss."""
     return cache.get_or_load(stored.id, lambda: LoadedEstimator(rebuild(stored), stored.rig_id))
 
 
 def get_estimator(
-    store: Store, cache: EstimatorCache[Any], estimator_id: str
+    store: Store, cache: ValueCache[Any], estimator_id: str
 ) -> tuple[StoredEstimator, AnyEstimator]:
     """Return the stored estimator and its loaded value; `EstimatorNotFound` if absent."""
     stored = _fetch(store, estimator_id)
@@ -398,7 +405,7 @@ def list_estimators(
         raise RigNotFound(rig_id) from None
 
 
-def delete_estimator(store: Store, cache: EstimatorCache[Any], estimator_id: str) -> None:
+def delete_estimator(store: Store, cache: ValueCache[Any], estimator_id: str) -> None:
     """Delete an estimator and forget it in the cache; `EstimatorNotFound` if absent."""
     try:
         store.delete_estimator(estimator_id)
@@ -408,22 +415,25 @@ def delete_estimator(store: Store, cache: EstimatorCache[Any], estimator_id: str
         cache.invalidate(estimator_id)
 
 
-def matrix_out(estimator_id: str, estimator: AnyEstimator) -> dict[str, Any]:
-    """Return the JSON body of a linear estimator's matrix; `Conflict` for model_fit."""
+def matrix_out(estimator_id: str, estimator: AnyEstimator) -> EstimatorMatrixOut:
+    """Return the response of a linear estimator's matrix; `Conflict` for model_fit.
+
+    The arrays stay ndarrays (written by the orjson response, not validated into lists).
+    """
     if not isinstance(estimator, Estimator):
         raise Conflict(
             f"estimator {estimator_id!r} uses method {estimator.method}, which estimates by "
             "fitting a model per pixel and has no linear matrix W; use a linear method "
             "(inverse, pseudo_inverse, wiener, wiener_affine) for a matrix"
         )
-    return {
-        "estimator_id": estimator_id,
-        "m": estimator.m,
-        "n": estimator.n,
-        "angles_deg": estimator.angles_deg,
-        "W": estimator.W,
-        "b": estimator.b,
-    }
+    return EstimatorMatrixOut.model_construct(
+        estimator_id=estimator_id,
+        m=estimator.m,
+        n=estimator.n,
+        angles_deg=estimator.angles_deg,
+        W=estimator.W,
+        b=estimator.b,
+    )
 
 
 def estimate(
@@ -432,8 +442,8 @@ def estimate(
     pixels: np.ndarray,
     settings: Settings,
     saturation: float | None = None,
-) -> dict[str, Any]:
-    """Estimate BRDFs from pixel vectors (`EstimateOut` body; ``brdf`` as an ndarray).
+) -> EstimateOut:
+    """Estimate BRDFs from pixel vectors (``brdf`` an ndarray, written by orjson).
 
     Parameters
     ----------
@@ -459,16 +469,16 @@ def estimate(
     limit = settings.max_pixels_per_request
     if count > limit:
         raise too_large("pixel vectors", count, limit, "max_pixels_per_request")
-    body: dict[str, Any] = {"estimator_id": estimator_id, "angles_deg": estimator.angles_deg}
     if isinstance(estimator, ModelFitEstimator):
         result = estimator.estimate(pixels, saturation=saturation)
-        body.update(
+        return EstimateOut.model_construct(
+            estimator_id=estimator_id,
+            angles_deg=estimator.angles_deg,
             brdf=result.brdf,
             parameters=result.parameters,
             residual=result.residual,
             converged=result.converged,
         )
-        return body
     if saturation is not None:
         raise Unprocessable(
             f"saturation applies to model_fit estimators; this one is {estimator.method}"
@@ -482,5 +492,6 @@ def estimate(
             f"too large (largest magnitude {float(np.max(np.abs(pixels))):.3g}) for this "
             "estimator"
         )
-    body["brdf"] = brdf
-    return body
+    return EstimateOut.model_construct(
+        estimator_id=estimator_id, angles_deg=estimator.angles_deg, brdf=brdf
+    )

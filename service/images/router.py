@@ -44,7 +44,7 @@ from brdf_client.wire import (
     ZIP_MEDIA_TYPE,
 )
 from service.arrays import request_media_type
-from service.deps import CacheDep, EstimatorId, ReadAuth, SettingsDep, StoreDep
+from service.deps import CacheDep, EstimatorId, ReadAuth, RigsDep, SettingsDep, StoreDep
 from service.errors import (
     BadRequest,
     PayloadTooLarge,
@@ -234,6 +234,7 @@ async def estimate_images(
     request: Request,
     store: StoreDep,
     cache: CacheDep,
+    rigs: RigsDep,
     settings: SettingsDep,
 ) -> Response:
     """Estimate the BRDF of every pixel of a stack of photographs.
@@ -242,7 +243,7 @@ async def estimate_images(
     (``(v - dark) / (white - dark) * white_reflectance * sum_k H_ik``, the rig's pixel
     units), and estimated per pixel and channel with the estimator, in tiles.
     """
-    context = await run_in_threadpool(service.load_context, store, cache, estimator_id)
+    context = await run_in_threadpool(service.load_context, store, cache, rigs, estimator_id)
     async with _form(request, settings) as form:
         options = _options(EstimateImagesOptions, form)
         uploads = _uploads(form)
@@ -287,13 +288,14 @@ async def relight(
     request: Request,
     store: StoreDep,
     cache: CacheDep,
+    rigs: RigsDep,
     settings: SettingsDep,
 ) -> Response:
     """Render the object as the camera would see it under each target illumination.
 
     Per pixel ``s l_new^t (W v + b)``: one dot product with ``W^t (s l_new)`` per target.
     """
-    context = await run_in_threadpool(service.load_context, store, cache, estimator_id)
+    context = await run_in_threadpool(service.load_context, store, cache, rigs, estimator_id)
     async with _form(request, settings) as form:
         options = _options(RelightOptions, form)
         uploads = _uploads(form)

@@ -8,7 +8,7 @@ the estimator in tiles (`service.images.pipeline`) and encodes the answer
 
 Offers:
 
-- `ImageContext` and `load_context(store, cache, estimator_id)`: the estimator (W and b of a
+- `ImageContext` and `load_context(store, cache, rigs, estimator_id)`: the estimator (W and b of a
   linear one, or a model fit) and its grid with the rig's system matrix, sensitivity and
   per-channel sensitivities.
 - `Uploads`: the image, dark and white files of one request.
@@ -76,10 +76,10 @@ from service.images.pipeline import (
     map_tiles,
 )
 from service.rigs.schemas import Illumination
-from service.rigs.service import build_rig, check_illumination_limits, load_rig
+from service.rigs.service import check_illumination_limits, load_rig
 from service.settings import Settings
 from service.storage.base import Store
-from service.storage.cache import EstimatorCache
+from service.storage.cache import ValueCache
 
 __all__ = [
     "ANGLE_TOLERANCE_DEG",
@@ -178,15 +178,19 @@ class ImageContext:
         return np.asarray(self.channel_sensitivity, dtype=np.float64)
 
 
-def load_context(store: Store, cache: EstimatorCache[Any], estimator_id: str) -> ImageContext:
-    """Load an estimator (through the estimator cache) and its rig.
+def load_context(
+    store: Store, cache: ValueCache[Any], rigs: ValueCache[Any], estimator_id: str
+) -> ImageContext:
+    """Load an estimator and its rig (each through its cache).
 
     Parameters
     ----------
     store : service.storage.base.Store
         The store.
-    cache : service.storage.cache.EstimatorCache
+    cache : service.storage.cache.ValueCache
         The application's cache of loaded estimators.
+    rigs : service.storage.cache.ValueCache
+        The application's cache of rig values.
     estimator_id : str
         The estimator.
 
@@ -200,13 +204,12 @@ def load_context(store: Store, cache: EstimatorCache[Any], estimator_id: str) ->
         If the estimator (or its rig) is not stored.
     """
     loaded = load_estimator(store, cache, estimator_id)
-    stored_rig = load_rig(store, loaded.rig_id)
-    rig = build_rig(stored_rig.definition)
+    rig = load_rig(store, rigs, loaded.rig_id)
     estimator = loaded.estimator
     common = {
         "estimator_id": estimator_id,
         "angles_deg": np.asarray(estimator.angles_deg, dtype=np.float64),
-        "H": np.asarray(stored_rig.H, dtype=np.float64),
+        "H": rig.H,
         "sensitivity": rig.sensitivity,
         "channel_sensitivity": rig.channel_sensitivity,
     }

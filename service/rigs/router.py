@@ -32,6 +32,7 @@ from service.deps import (
     PageDep,
     ReadAuth,
     RigId,
+    RigsDep,
     SettingsDep,
     StoreDep,
     WriteAuth,
@@ -76,17 +77,19 @@ _JSON = Depends(require_json)
     },
     dependencies=[WriteAuth, _JSON],
 )
-def register_rig(body: RigDefinition, store: StoreDep, settings: SettingsDep) -> Response:
+def register_rig(
+    body: RigDefinition, store: StoreDep, rigs: RigsDep, settings: SettingsDep
+) -> Response:
     """Register a rig; its id is the hash of its canonical definition.
 
     The same rig posted again (other key order, other label, other spellings of the
     same numbers) returns the stored one with 200; a new rig gets 201 and a ``Location``.
     """
-    stored, created = service.register_rig(store, settings, body)
+    rig, created = service.register_rig(store, rigs, settings, body)
     return OrjsonResponse(
-        service.rig_out(stored),
+        service.rig_out(rig),
         status_code=201 if created else 200,
-        headers={"Location": f"/v1/rigs/{stored.id}"},
+        headers={"Location": f"/v1/rigs/{rig.id}"},
     )
 
 
@@ -98,11 +101,16 @@ def register_rig(body: RigDefinition, store: StoreDep, settings: SettingsDep) ->
     responses=problem_responses(_PROBLEMS, 401, 422),
     dependencies=[ReadAuth],
 )
-def list_rigs(store: StoreDep, page: PageDep) -> Response:
+def list_rigs(store: StoreDep, rigs: RigsDep, page: PageDep) -> Response:
     """One page of the stored rigs, oldest first, and their total."""
-    items, total = service.list_rigs(store, page.limit, page.offset)
+    items, total = service.list_rigs(store, rigs, page.limit, page.offset)
     return OrjsonResponse(
-        page.body([service.rig_out(item, with_condition=False) for item in items], total)
+        RigPage(
+            items=[service.rig_out(item, with_condition=False) for item in items],
+            total=total,
+            limit=page.limit,
+            offset=page.offset,
+        )
     )
 
 
@@ -114,9 +122,9 @@ def list_rigs(store: StoreDep, page: PageDep) -> Response:
     responses=problem_responses(_PROBLEMS, 401, 404, 422),
     dependencies=[ReadAuth],
 )
-def get_rig(rig_id: RigId, store: StoreDep) -> Response:
+def get_rig(rig_id: RigId, store: StoreDep, rigs: RigsDep) -> Response:
     """The stored rig with its grid, sizes and the condition number of H."""
-    return OrjsonResponse(service.rig_out(service.load_rig(store, rig_id)))
+    return OrjsonResponse(service.rig_out(service.read_rig(store, rigs, rig_id)))
 
 
 @router.delete(
@@ -131,13 +139,14 @@ def get_rig(rig_id: RigId, store: StoreDep) -> Response:
 def delete_rig(
     rig_id: RigId,
     store: StoreDep,
+    rigs: RigsDep,
     cache: CacheDep,
     cascade: Annotated[
         bool, Query(description="Also delete the rig's estimators (else 409 if it has any).")
     ] = False,
 ) -> Response:
     """Delete a rig; 409 while it has estimators unless ``cascade=true``."""
-    service.delete_rig(store, cache, rig_id, cascade)
+    service.delete_rig(store, rigs, cache, rig_id, cascade)
     return Response(status_code=204)
 
 
@@ -153,20 +162,20 @@ def delete_rig(
     },
     dependencies=[ReadAuth],
 )
-def get_system_matrix(rig_id: RigId, request: Request, store: StoreDep) -> Response:
+def get_system_matrix(rig_id: RigId, request: Request, store: StoreDep, rigs: RigsDep) -> Response:
     """H (m x n) as JSON, or as ``.npy`` with ``Accept: application/x-npy``.
 
     H never changes for a rig id: the ``ETag`` answers ``If-None-Match`` with 304.
     """
     media = negotiate(request)
-    stored = service.load_rig(store, rig_id)
+    rig = service.read_rig(store, rigs, rig_id)
 
     def build() -> Response:
         if media == NPY_MEDIA_TYPE:
-            return npy_response(stored.H)
-        return OrjsonResponse(service.system_matrix_out(stored))
+            return npy_response(rig.H)
+        return OrjsonResponse(service.system_matrix_out(rig))
 
-    return immutable_response(request, stored.id, media, build)
+    return immutable_response(request, rig.id, media, build)
 
 
 @router.post(
@@ -185,6 +194,7 @@ def simulate(
     body: SimulateRequest,
     request: Request,
     store: StoreDep,
+    rigs: RigsDep,
     settings: SettingsDep,
 ) -> Response:
     """Pixel values for posted BRDFs (H rho) or for all combinations of model parameters.
@@ -195,8 +205,7 @@ def simulate(
     ``Accept: application/x-npy`` only the pixels (P, m) are returned.
     """
     media = negotiate(request)
-    stored = service.load_rig(store, rig_id)
-    result = service.simulate(stored, body, settings)
+    result = service.simulate(service.load_rig(store, rigs, rig_id), body, settings)
     if media == NPY_MEDIA_TYPE:
-        return npy_response(result["pixels"])
+        return npy_response(result.pixels)
     return OrjsonResponse(result)

@@ -2,16 +2,20 @@
 
 Offers:
 
-- `RigModel`: a rig as `models` values (grid, illuminations, view, sensitivity).
-- `build_rig(definition)`: a stored canonical definition -> `RigModel`.
+- `Rig`: a stored rig as a value: grid, illuminations, view, sensitivities, H and its
+  condition number (computed once), built once per process and cached by id.
 - `check_illumination_limits(illuminations, settings, what)`: sources and measured values
   of validated illuminations against ``max_sources`` and ``max_angles`` (413).
 - `canonical_definition(request)`: the definition that is hashed and stored.
-- `register_rig(store, settings, request)`: idempotent registration -> (stored, created).
-- `load_rig(store, rig_id)`: the stored rig, or `RigNotFound`.
-- `list_rigs`, `delete_rig`: listing and deletion (cascade forgets cached estimators).
-- `rig_out(stored)`, `system_matrix_out(stored)`: response bodies.
-- `simulate(stored, request, settings)`: pixel values for BRDFs or model parameters.
+- `register_rig(store, rigs, settings, request)`: idempotent registration -> (rig, created).
+- `load_rig(store, rigs, rig_id)`: the rig value through the cache, or `RigNotFound`; the
+  one way computations (simulate, training, images) get a rig.
+- `read_rig(store, rigs, rig_id)`: the same after checking the store still holds it (the
+  rig's own GETs).
+- `list_rigs`, `delete_rig`: listing and deletion (forgets the rig and, with cascade, its
+  estimators in the caches).
+- `rig_out(rig)`, `system_matrix_out(rig)`: the response models.
+- `simulate(rig, request, settings)`: pixel values for BRDFs or model parameters.
 
 No physics lives here: H comes from `models.system.system_matrix`, simulated values from
 `models.system.simulate` / `simulate_exact`, sample BRDFs from `models.reflectance`.
@@ -22,33 +26,41 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 
 from models.grid import AngleGrid
 from models.lights import illumination_from_spec
-from models.noise import noise_from_spec
+from models.noise import NoNoise
 from models.reflectance import parameter_combinations, sample_brdfs
 from models.system import simulate as simulate_on_grid
 from models.system import simulate_exact, system_matrix
 from service.errors import RigNotFound
 from service.identity import rig_id as make_rig_id
 from service.limits import too_large
-from service.rigs.schemas import AngleRange, RigDefinition, SimulateRequest
+from service.rigs.schemas import (
+    AngleRange,
+    RigDefinition,
+    RigOut,
+    SimulateOut,
+    SimulateRequest,
+    SystemMatrixOut,
+)
 from service.settings import Settings
 from service.storage.base import NotFoundError, Store, StoredRig, utc_now
-from service.storage.cache import EstimatorCache
+from service.storage.cache import ValueCache
 
 __all__ = [
-    "RigModel",
-    "build_rig",
+    "Rig",
     "canonical_definition",
     "check_illumination_limits",
     "count_combinations",
     "delete_rig",
     "list_rigs",
     "load_rig",
+    "read_rig",
     "register_rig",
     "rig_out",
     "simulate",
@@ -56,12 +68,23 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class RigModel:
-    """A rig as `models` values.
+@dataclass(frozen=True, eq=False)
+class Rig:
+    """A stored rig as a value: its definition parsed once into `models` values, and H.
+
+    Built once per process and rig (`load_rig` caches it by id, like estimators), so a
+    request never re-parses the definition, rebuilds the grid or refactors H.
 
     Attributes
     ----------
+    id : str
+        The content id.
+    label : str or None
+        The first registration's label.
+    created_at : str
+        Time of the first registration (ISO 8601 UTC).
+    definition : mapping
+        The canonical definition (as hashed).
     grid : AngleGrid
         The n incidence angles.
     illuminations : tuple
@@ -72,23 +95,66 @@ class RigModel:
         Camera total sensitivity s.
     channel_sensitivity : tuple of float or None
         Per-channel relative sensitivities (RGB image stacks), if given.
+    H : (m, n) ndarray
+        The system matrix s L (read-only).
     """
 
+    id: str
+    label: str | None
+    created_at: str
+    definition: Mapping[str, Any]
     grid: AngleGrid
     illuminations: tuple[Any, ...]
     view_deg: float
     sensitivity: float
     channel_sensitivity: tuple[float, ...] | None
+    H: np.ndarray
 
     @property
     def m(self) -> int:
         """Number of illuminations."""
-        return len(self.illuminations)
+        return int(self.H.shape[0])
 
     @property
     def n(self) -> int:
         """Number of grid angles."""
         return self.grid.n
+
+    @cached_property
+    def condition_number(self) -> float | None:
+        """The 2-norm condition number of H (None if rank-deficient); computed once."""
+        return _condition_number(self.H)
+
+    @classmethod
+    def from_stored(
+        cls,
+        stored: StoredRig,
+        grid: AngleGrid | None = None,
+        illuminations: tuple[Any, ...] | None = None,
+    ) -> Rig:
+        """Parse a stored rig (``grid``, ``illuminations``: when the caller built them).
+
+        Raises
+        ------
+        models.errors.BRDFModelError
+            For an invalid grid or illumination (rendered as 422).
+        """
+        definition = stored.definition
+        channels = definition.get("channel_sensitivity")
+        return cls(
+            id=stored.id,
+            label=stored.label,
+            created_at=stored.created_at,
+            definition=definition,
+            grid=grid if grid is not None else AngleGrid.from_spec(definition["angles_deg"]),
+            illuminations=illuminations
+            if illuminations is not None
+            else tuple(illumination_from_spec(spec) for spec in definition["illuminations"]),
+            view_deg=float(definition["view_deg"]),
+            sensitivity=float(definition.get("sensitivity", 1.0)),
+            channel_sensitivity=tuple(float(c) for c in channels) if channels else None,
+            H=stored.H,
+        )
 
 
 def canonical_definition(request: RigDefinition) -> dict[str, Any]:
@@ -98,26 +164,6 @@ def canonical_definition(request: RigDefinition) -> dict[str, Any]:
     numbers are the validated floats (so ``1``, ``1.0`` and ``1e0`` agree).
     """
     return request.model_dump(mode="json", exclude={"label"}, exclude_none=True)
-
-
-def build_rig(definition: Mapping[str, Any]) -> RigModel:
-    """Parse a canonical rig definition into `models` values.
-
-    Raises
-    ------
-    models.errors.BRDFModelError
-        For an invalid grid or illumination (rendered as 422).
-    """
-    grid = AngleGrid.from_spec(definition["angles_deg"])
-    illuminations = tuple(illumination_from_spec(spec) for spec in definition["illuminations"])
-    channels = definition.get("channel_sensitivity")
-    return RigModel(
-        grid=grid,
-        illuminations=illuminations,
-        view_deg=float(definition["view_deg"]),
-        sensitivity=float(definition.get("sensitivity", 1.0)),
-        channel_sensitivity=tuple(float(c) for c in channels) if channels else None,
-    )
 
 
 def _grid_size(angles: AngleRange | list[float]) -> int:
@@ -177,14 +223,19 @@ def check_illumination_limits(
 
 
 def register_rig(
-    store: Store, settings: Settings, request: RigDefinition
-) -> tuple[StoredRig, bool]:
+    store: Store, rigs: ValueCache[Rig], settings: Settings, request: RigDefinition
+) -> tuple[Rig, bool]:
     """Register a rig, or return the stored one with the same id.
+
+    The grid and the illuminations are built once, H is computed from them, and the
+    value that is stored is the one cached (the store does not decode what it just wrote).
 
     Parameters
     ----------
     store : Store
         The store.
+    rigs : ValueCache
+        The application's cache of rig values.
     settings : Settings
         Limits.
     request : RigDefinition
@@ -192,7 +243,7 @@ def register_rig(
 
     Returns
     -------
-    stored : StoredRig
+    rig : Rig
     created : bool
         False if the rig was stored before (its first label is kept).
     """
@@ -200,11 +251,14 @@ def register_rig(
     definition = canonical_definition(request)
     identity = make_rig_id(definition)
     try:
-        return store.get_rig(identity), False
+        stored = store.get_rig(identity)
     except NotFoundError:
         pass
-    rig = build_rig(definition)
-    H = system_matrix(rig.illuminations, rig.grid, rig.sensitivity)
+    else:
+        return rigs.get_or_load(identity, lambda: Rig.from_stored(stored)), False
+    grid = AngleGrid.from_spec(definition["angles_deg"])
+    illuminations = tuple(illumination_from_spec(spec) for spec in definition["illuminations"])
+    H = system_matrix(illuminations, grid, float(definition.get("sensitivity", 1.0)))
     candidate = StoredRig(
         id=identity,
         label=request.label,
@@ -212,20 +266,59 @@ def register_rig(
         created_at=utc_now(),
         H=np.ascontiguousarray(H, dtype=np.float64),
     )
-    return store.put_rig(candidate)
+    stored, created = store.put_rig(candidate)
+    if not created:  # registered meanwhile by another request: its label and time hold
+        return rigs.get_or_load(identity, lambda: Rig.from_stored(stored)), False
+    rig = Rig.from_stored(stored, grid=grid, illuminations=illuminations)
+    return rigs.get_or_load(identity, lambda: rig), True
 
 
-def load_rig(store: Store, rig_id: str) -> StoredRig:
-    """Return the stored rig; `RigNotFound` (404) if there is none."""
+def load_rig(store: Store, rigs: ValueCache[Rig], rig_id: str) -> Rig:
+    """Return the rig value, from the cache or loaded (H verified) once from the store.
+
+    Raises
+    ------
+    RigNotFound
+        If no such rig is stored (404).
+    """
+
+    def load() -> Rig:
+        return Rig.from_stored(_fetch(store, rig_id))
+
+    return rigs.get_or_load(rig_id, load)
+
+
+def read_rig(store: Store, rigs: ValueCache[Rig], rig_id: str) -> Rig:
+    """Return the rig value after checking that the store still holds the rig.
+
+    For reads of the rig resource itself (``GET /rigs/{id}``, its system matrix): with
+    several workers, a rig deleted by another one is a 404 here at once, while the
+    computations (`load_rig`) may use a cached value, whose numbers never change.
+
+    Raises
+    ------
+    RigNotFound
+        If no such rig is stored (404).
+    """
+    stored = _fetch(store, rig_id)
+    return rigs.get_or_load(rig_id, lambda: Rig.from_stored(stored))
+
+
+def _fetch(store: Store, rig_id: str) -> StoredRig:
     try:
         return store.get_rig(rig_id)
     except NotFoundError:
         raise RigNotFound(rig_id) from None
 
 
-def list_rigs(store: Store, limit: int, offset: int) -> tuple[list[StoredRig], int]:
-    """Return one page of rigs (oldest first) and their total."""
-    return store.list_rigs(limit, offset)
+def list_rigs(
+    store: Store, rigs: ValueCache[Rig], limit: int, offset: int
+) -> tuple[list[Rig], int]:
+    """Return one page of rig values (oldest first) and their total."""
+    items, total = store.list_rigs(limit, offset)
+    return [
+        rigs.get_or_load(item.id, lambda item=item: Rig.from_stored(item)) for item in items
+    ], total
 
 
 def _estimator_ids(store: Store, rig_id: str) -> list[str]:
@@ -239,8 +332,14 @@ def _estimator_ids(store: Store, rig_id: str) -> list[str]:
             return ids
 
 
-def delete_rig(store: Store, cache: EstimatorCache[Any], rig_id: str, cascade: bool) -> None:
-    """Delete a rig; with ``cascade`` also its estimators (and forget them in the cache).
+def delete_rig(
+    store: Store,
+    rigs: ValueCache[Rig],
+    estimators: ValueCache[Any],
+    rig_id: str,
+    cascade: bool,
+) -> None:
+    """Delete a rig; with ``cascade`` also its estimators (all forgotten in the caches).
 
     Raises
     ------
@@ -254,7 +353,9 @@ def delete_rig(store: Store, cache: EstimatorCache[Any], rig_id: str, cascade: b
         store.delete_rig(rig_id, cascade)
     except NotFoundError:
         raise RigNotFound(rig_id) from None
-    cache.invalidate_many(doomed)
+    finally:
+        rigs.invalidate(rig_id)
+    estimators.invalidate_many(doomed)
 
 
 def _condition_number(H: np.ndarray) -> float | None:
@@ -265,37 +366,28 @@ def _condition_number(H: np.ndarray) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def rig_out(stored: StoredRig, *, with_condition: bool = True) -> dict[str, Any]:
-    """Return the JSON body of a stored rig (`service.rigs.schemas.RigOut`)."""
-    definition = stored.definition
-    grid = AngleGrid.from_spec(definition["angles_deg"])
-    m, n = stored.H.shape
-    return {
-        "id": stored.id,
-        "label": stored.label,
-        "created_at": stored.created_at,
-        "m": int(m),
-        "n": int(n),
-        "view_deg": float(definition["view_deg"]),
-        "angles_deg": grid.degrees,
-        "sensitivity": float(definition.get("sensitivity", 1.0)),
-        "channel_sensitivity": definition.get("channel_sensitivity"),
-        "condition_number": _condition_number(stored.H) if with_condition else None,
-        "definition": definition,
-    }
+def rig_out(rig: Rig, *, with_condition: bool = True) -> RigOut:
+    """Return the response of a rig (lists leave out the condition number)."""
+    return RigOut(
+        id=rig.id,
+        label=rig.label,
+        created_at=rig.created_at,
+        m=rig.m,
+        n=rig.n,
+        view_deg=rig.view_deg,
+        angles_deg=rig.grid.degrees.tolist(),
+        sensitivity=rig.sensitivity,
+        channel_sensitivity=rig.definition.get("channel_sensitivity"),
+        condition_number=rig.condition_number if with_condition else None,
+        definition=rig.definition,
+    )
 
 
-def system_matrix_out(stored: StoredRig) -> dict[str, Any]:
-    """Return the JSON body of a rig's system matrix."""
-    grid = AngleGrid.from_spec(stored.definition["angles_deg"])
-    m, n = stored.H.shape
-    return {
-        "rig_id": stored.id,
-        "m": int(m),
-        "n": int(n),
-        "angles_deg": grid.degrees,
-        "H": stored.H,
-    }
+def system_matrix_out(rig: Rig) -> SystemMatrixOut:
+    """Return the JSON response of a rig's system matrix (H as an array for orjson)."""
+    return SystemMatrixOut.model_construct(
+        rig_id=rig.id, m=rig.m, n=rig.n, angles_deg=rig.grid.degrees, H=rig.H
+    )
 
 
 def count_combinations(parameters: Mapping[str, Any]) -> int:
@@ -306,12 +398,17 @@ def count_combinations(parameters: Mapping[str, Any]) -> int:
     return count
 
 
-def simulate(stored: StoredRig, request: SimulateRequest, settings: Settings) -> dict[str, Any]:
-    """Simulate pixel values on a rig (`service.rigs.schemas.SimulateOut` body).
+def simulate(rig: Rig, request: SimulateRequest, settings: Settings) -> SimulateOut:
+    """Simulate pixel values on a rig.
 
     With ``brdfs``: v = H rho (+ noise). With ``model`` and ``parameters``: every
     combination of the parameter lists, as H rho of its BRDF on the grid or, with
     ``exact``, by the ray-exact forward model; the BRDFs and parameters are returned too.
+
+    Returns
+    -------
+    SimulateOut
+        With the arrays as ndarrays (written by the orjson response, not validated).
 
     Raises
     ------
@@ -320,26 +417,22 @@ def simulate(stored: StoredRig, request: SimulateRequest, settings: Settings) ->
     models.errors.BRDFModelError
         For BRDFs of the wrong length, unknown families or parameters out of range.
     """
-    rig = build_rig(stored.definition)
-    noise_spec = request.noise.to_spec() if request.noise is not None else None
-    noise = noise_from_spec(noise_spec)
+    noise = request.noise.to_noise() if request.noise is not None else NoNoise()
     limit = settings.max_pixels_per_request
-    body: dict[str, Any] = {
-        "rig_id": stored.id,
+    common = {
+        "rig_id": rig.id,
         "angles_deg": rig.grid.degrees,
         "exact": request.exact,
-        "noise": noise_spec,
+        "noise": noise.to_spec(),
         "seed": request.seed,
-        "brdf": None,
-        "parameters": None,
     }
     if request.brdfs is not None:
         count = len(request.brdfs)
         if count > limit:
             raise too_large("BRDFs to simulate", count, limit, "max_pixels_per_request")
         rho = np.asarray(request.brdfs, dtype=np.float64)
-        body["pixels"] = simulate_on_grid(stored.H, rho, noise, request.seed)
-        return body
+        pixels = simulate_on_grid(rig.H, rho, noise, request.seed)
+        return SimulateOut.model_construct(pixels=pixels, brdf=None, parameters=None, **common)
     assert request.model is not None and request.parameters is not None
     count = count_combinations(request.parameters)
     if count > limit:
@@ -358,6 +451,5 @@ def simulate(stored: StoredRig, request: SimulateRequest, settings: Settings) ->
             seed=request.seed,
         )
     else:
-        pixels = simulate_on_grid(stored.H, rho, noise, request.seed)
-    body.update(pixels=pixels, brdf=rho, parameters=combos)
-    return body
+        pixels = simulate_on_grid(rig.H, rho, noise, request.seed)
+    return SimulateOut.model_construct(pixels=pixels, brdf=rho, parameters=combos, **common)

@@ -1,13 +1,14 @@
-"""A bounded, thread-safe LRU cache of loaded estimators.
+"""A bounded, thread-safe LRU cache of loaded values (estimators, rigs) by id.
 
-- `EstimatorCache(max_entries, max_bytes)`: the cache.
+- `ValueCache(max_entries, max_bytes)`: the cache (`EstimatorCache` is its older name).
 - `CacheStats`: its counters (for metrics).
 - `array_nbytes(value)`: the default size measure (bytes of the NumPy arrays in a value).
 
 The estimation hot path must not re-read and re-verify a matrix from the database on
-every request. The API loads an estimator once through the cache::
+every request, nor rebuild a rig from its definition. The API loads an estimator (and,
+in a second cache, a rig) once through the cache::
 
-    cache = EstimatorCache(max_entries=64, max_bytes=256 * 2**20)
+    cache = ValueCache(max_entries=64, max_bytes=256 * 2**20)
 
     def load() -> Estimator:                       # runs only on a miss
         stored = store.get_estimator(estimator_id)  # arrays SHA-256-verified here, once
@@ -50,7 +51,7 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-__all__ = ["CacheStats", "EstimatorCache", "array_nbytes"]
+__all__ = ["CacheStats", "EstimatorCache", "ValueCache", "array_nbytes"]
 
 V = TypeVar("V")
 
@@ -105,7 +106,7 @@ def array_nbytes(value: Any) -> int:
 
 @dataclass(frozen=True)
 class CacheStats:
-    """Counters of an `EstimatorCache`.
+    """Counters of a `ValueCache`.
 
     Attributes
     ----------
@@ -141,8 +142,8 @@ class _Loading:
         self.discard = False
 
 
-class EstimatorCache(Generic[V]):
-    """Bounded, thread-safe LRU cache of loaded estimators, keyed by estimator id.
+class ValueCache(Generic[V]):
+    """Bounded, thread-safe LRU cache of loaded values (estimators, rigs), keyed by id.
 
     Parameters
     ----------
@@ -291,3 +292,7 @@ class EstimatorCache(Generic[V]):
                 invalidations=self._invalidations,
                 oversized=self._oversized,
             )
+
+
+#: The cache's name from when it held only estimators.
+EstimatorCache = ValueCache

@@ -194,6 +194,13 @@ def _is_busy(exc: sqlite3.OperationalError) -> bool:
     return "locked" in text or "busy" in text
 
 
+def _frozen_copy(array: Any) -> np.ndarray:
+    """A read-only copy of an array being stored (what a later read decodes, bit-exact)."""
+    value = np.array(array, copy=True)
+    value.setflags(write=False)
+    return value
+
+
 def _dump_json(value: Any, what: str, kind: str, owner_id: str) -> str:
     if not isinstance(value, Mapping):
         raise StorageError(f"{what} of {kind} {owner_id!r} must be a mapping, got {type(value)}")
@@ -496,10 +503,18 @@ class SQLiteStore:
                 values,
             )
             created = cursor.rowcount == 1
-            if created:
-                self._insert_arrays(conn, "rig", rig_id, encoded)
-            stored = self._read_rig(conn, rig_id)
-        return stored, created
+            if not created:
+                return self._read_rig(conn, rig_id), False
+            self._insert_arrays(conn, "rig", rig_id, encoded)
+        # Just written: the row is what was given (no decoding of what was just encoded).
+        stored = StoredRig(
+            id=rig_id,
+            label=rig.label,
+            definition=_load_json(values[2], "definition", "rig", rig_id),
+            created_at=values[3],
+            H=_frozen_copy(rig.H),
+        )
+        return stored, True
 
     def get_rig(self, rig_id: str) -> StoredRig:
         """Return the stored rig (``H`` verified).
@@ -597,10 +612,19 @@ class SQLiteStore:
                 values,
             )
             created = cursor.rowcount == 1
-            if created:
-                self._insert_arrays(conn, "estimator", estimator_id, encoded)
-            stored = self._read_estimator(conn, estimator_id)
-        return stored, created
+            if not created:
+                return self._read_estimator(conn, estimator_id), False
+            self._insert_arrays(conn, "estimator", estimator_id, encoded)
+        # Just written: the row is what was given (no decoding of what was just encoded).
+        stored = StoredEstimator(
+            id=estimator_id,
+            rig_id=rig_id,
+            request=_load_json(values[2], "request", "estimator", estimator_id),
+            metadata=_load_json(values[3], "metadata", "estimator", estimator_id),
+            created_at=values[4],
+            arrays={name: _frozen_copy(array) for name, array in est.arrays.items()},
+        )
+        return stored, True
 
     def get_estimator(self, estimator_id: str) -> StoredEstimator:
         """Return the stored estimator (every array verified).
