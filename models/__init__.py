@@ -11,6 +11,7 @@ One module per concept:
 - `models.system`: the system matrix H, the forward model, calibration of s.
 - `models.estimators`: inverse, pseudo-inverse and Wiener estimators as values.
 - `models.fitting`: the patent's conventional Ward-fitting baselines.
+- `models.least_squares`: the batched bounded damped-Newton (Levenberg-Marquardt) solver.
 - `models.model_fit`: model-constrained estimation at Wiener speed.
 - `models.simulation`: the patent's simulation (``python -m models.simulation``).
 - `models.bench`: throughput benchmarks (``python -m models.bench``).

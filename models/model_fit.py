@@ -28,15 +28,14 @@ Estimation then, per block of pixels (memory stays bounded, work arrays stay in 
    is a global search over the shape parameters, so multi-modal residual landscapes
    (sharp lobes between illuminations) do not trap the fit; a pixel whose residual has a
    second valley of similar depth is also fitted from there and the better fit wins.
-2. Batched damped Newton (Levenberg-Marquardt with the exact Hessian) on all parameters
-   jointly, with the analytic first and second derivatives of the ray-exact forward
-   model; where the Hessian is not positive definite the step falls back to
-   Gauss-Newton. Scale parameters (Ward's alpha, Cook-Torrance's m) are fitted in log
-   coordinates; bounds are held by an active set (a parameter at a bound whose descent
-   direction points outwards is frozen for that step) and projection. There is no Python
-   loop per pixel: the loop runs over iterations, with per-pixel damping and convergence
-   masks; converged pixels leave the working set, and the few that need many iterations
-   are finished together after a first, blocked pass.
+2. Batched damped Newton (`models.least_squares.damped_newton`: Levenberg-Marquardt with
+   the exact Hessian) on all parameters jointly, with the analytic first and second
+   derivatives of the ray-exact forward model, built from the family's lobe and its
+   derivatives (`models.reflectance.Lobe`, the formula the family evaluates with).
+   Scale parameters (Ward's alpha, Cook-Torrance's m, GGX's alpha) are fitted in log
+   coordinates; bounds are held by an active set and projection. There is no Python
+   loop per pixel; the few pixels that need many iterations are finished together
+   after a first, blocked pass.
 
 The residual is weighted like condition 2's (`models.fitting`): relative residuals
 (maximum likelihood under the patent's relative camera noise) by default, plain ones
@@ -91,6 +90,7 @@ from models.errors import (
 )
 from models.fitting import WEIGHTINGS
 from models.grid import AngleGrid
+from models.least_squares import box_least_squares, damped_newton, quadratic
 from models.lights import ray_matrix
 from models.noise import NoiseModel, noise_from_spec
 from models.reflectance import Lobe, ReflectanceFamily, get_family, parameter_combinations
@@ -113,15 +113,6 @@ _FIRST_PASS_ITERATIONS = 8
 together afterwards."""
 
 _MAX_ITERATIONS = 200
-_FTOL = 1e-10  # relative cost change of a step below which a pixel has converged
-_XTOL = 1e-10  # step (internal coordinates, relative to 1 + |x|) below which it has converged
-_LAMBDA_START = 1e-5
-_LAMBDA_UP = 6.0
-_LAMBDA_DOWN = 1.0 / 5.0
-_LAMBDA_MAX = 1e14
-_LAMBDA_SETTLED = 1e-2  # damping below which the step's predicted gain is trusted
-_EXACT_FIT = 1e-28  # squared residual relative to |v|^2 that is an exact fit
-_DIAG_FLOOR = 1e-12  # Marquardt scaling floor, relative to the largest diagonal entry
 _MAX_TABLE_ENTRIES = 1024
 _PREDICTION_SAMPLES = 2000
 _PREDICTION_SEED = 20240613
@@ -809,11 +800,11 @@ class _Fitter:
         c2 = np.clip((G11c * h2 - G12 * h1c) / safe_det, lo2, hi2)
         c1 = np.clip((h1c - G12 * c2) / np.maximum(G11c, 1e-300), lo1, hi1)
         c2 = np.clip((h2 - G12 * c1) / np.maximum(G22, 1e-300), lo2, hi2)
-        best = _quadratic(c1, c2, G11c, G12, G22, h1c, h2)  # |W(v - model)|^2 - |W v|^2
+        best = quadratic(c1, c2, G11c, G12, G22, h1c, h2)  # |W(v - model)|^2 - |W v|^2
         j = np.argmin(best, axis=1)
         rows = np.arange(v.shape[0])
         x = np.empty((len(self.kernel.names), v.shape[0]))
-        x[0], x[1] = _box_least_squares(
+        x[0], x[1] = box_least_squares(
             G11, G12[rows, j], G22[rows, j], h1, h2[rows, j], self.low, self.high
         )
         x[2:] = self.q_table[:, j]
@@ -835,9 +826,9 @@ class _Fitter:
         G12_r = np.einsum("pm,pm->p", wa, b)
         G22_r = np.einsum("pm,pm->p", w2 * b, b)
         h2_r = np.einsum("pm,pm->p", wv, b)
-        c1_r, c2_r = _box_least_squares(G11, G12_r, G22_r, h1, h2_r, self.low, self.high)
-        before = _quadratic(x[0], x[1], G11, G12[rows, j], G22[rows, j], h1, h2[rows, j])
-        better = _quadratic(c1_r, c2_r, G11, G12_r, G22_r, h1, h2_r) < before
+        c1_r, c2_r = box_least_squares(G11, G12_r, G22_r, h1, h2_r, self.low, self.high)
+        before = quadratic(x[0], x[1], G11, G12[rows, j], G22[rows, j], h1, h2[rows, j])
+        better = quadratic(c1_r, c2_r, G11, G12_r, G22_r, h1, h2_r) < before
         x[0] = np.where(better, c1_r, x[0])
         x[1] = np.where(better, c2_r, x[1])
         x[2] = np.where(better, refined, x[2])
@@ -876,27 +867,11 @@ class _Fitter:
         pick = np.flatnonzero(other[rows, k] <= _SECOND_START_RATIO * cost[rows, j])
         x = np.empty((len(self.kernel.names), pick.size))
         kp = k[pick]
-        x[0], x[1] = _box_least_squares(
+        x[0], x[1] = box_least_squares(
             G11[pick], G12[pick, kp], G22[pick, kp], h1[pick], h2[pick, kp], self.low, self.high
         )
         x[2:] = self.q_table[:, kp]
         return pick, x
-
-    @staticmethod
-    def _step(
-        hessian: FloatArray,
-        JTJ: FloatArray,
-        diag: FloatArray,
-        lam: FloatArray,
-        frozen: np.ndarray,
-        g: FloatArray,
-    ) -> FloatArray:
-        """The damped Newton step (Q, P); Gauss-Newton where the Hessian is indefinite."""
-        step, definite = _solve_spd(_damped(hessian, diag, lam, frozen), g)
-        if not np.all(definite):
-            gauss_newton, _ = _solve_spd(_damped(JTJ, diag, lam, frozen), g)
-            step = np.where(definite, step, gauss_newton)
-        return step
 
     def _weighted(
         self, x: FloatArray, v: FloatArray, w: FloatArray
@@ -923,293 +898,10 @@ class _Fitter:
     def _levenberg_marquardt(
         self, v: FloatArray, w: FloatArray, x: FloatArray, max_iterations: int
     ) -> tuple[FloatArray, FloatArray, np.ndarray]:
-        """Bounded, batched damped Newton (Levenberg-Marquardt) on r = W (v - model).
-
-        Each step solves (J^t J + S + lambda D) dx = J^t r with the exact Hessian
-        (analytic second derivatives); where that matrix is not positive definite the
-        Gauss-Newton matrix J^t J + lambda D is used instead. Plain Gauss-Newton converges
-        only linearly (and oscillates) along the weakly determined lobe-width valleys of
-        noisy pixels; Newton converges quadratically there. D is Marquardt's diagonal
-        scaling; lambda is adapted per pixel; a parameter at a bound whose descent
-        direction (or step) points outwards is frozen for the step, and a step that would
-        leave the bounds is shortened to reach them (`_step_to_bounds`).
-
-        Returns the parameters (Q, P), the weighted cost |r|^2 (P,) and whether each
-        pixel met a convergence criterion (P,).
-        """
-        P = x.shape[1]
-        low, high = self.low[:, None], self.high[:, None]
-        fixed = self.fixed[:, None]
-        r, J, cost, S = self._weighted(x, v, w)
-        converged = np.zeros(P, dtype=bool)
-        wv = w * v
-        v2 = np.einsum("pm,pm->p", wv, wv)
-        exact = cost <= _EXACT_FIT * v2
-        converged |= exact
-        active = np.flatnonzero(~exact)
-        state = _State(
-            x[:, active],
-            r[active],
-            J[:, active],
-            cost[active],
-            S[..., active],
-            v[active],
-            w[active],
-            v2[active],
-            np.full(active.size, _LAMBDA_START),
+        """`models.least_squares.damped_newton` on r = W (v - model) within the bounds."""
+        return damped_newton(
+            self._weighted, v, w, x, self.low, self.high, self.fixed, max_iterations
         )
-
-        def retire(done: np.ndarray, converged_now: bool) -> None:
-            nonlocal active
-            finished = active[done]
-            x[:, finished] = state.x[:, done]
-            cost[finished] = state.f[done]
-            converged[finished] = converged_now
-            active = active[~done]
-            state.keep(~done)
-
-        for _ in range(max_iterations):
-            if active.size == 0:
-                break
-            g = np.einsum("qpm,pm->qp", state.J, state.r)  # descent direction J^t r
-            JTJ = _gram(state.J)
-            frozen = fixed | ((state.x <= low) & (g < 0)) | ((state.x >= high) & (g > 0))
-            g[frozen] = 0.0
-            diag = np.diagonal(JTJ, axis1=0, axis2=1).T.copy()  # (Q, P)
-            diag = np.maximum(diag, _DIAG_FLOOR * diag.max(axis=0) + 1e-300)
-            hessian = JTJ + state.S
-            step = self._step(hessian, JTJ, diag, state.lam, frozen, g)
-            # a parameter on a bound that the step would push outwards is frozen too, and
-            # the step solved again (projected Newton: clipping it instead would spoil the
-            # other parameters' steps, which assumed it moves)
-            outward = ((state.x <= low) & (step < 0)) | ((state.x >= high) & (step > 0))
-            if np.any(outward):
-                frozen |= outward
-                g[frozen] = 0.0
-                step = self._step(hessian, JTJ, diag, state.lam, frozen, g)
-            # stationary, or a lightly damped step that cannot gain anything measurable:
-            # finished without another evaluation
-            predicted = np.einsum("qp,qp->p", g, step)
-            settled = ~np.any(g != 0.0, axis=0) | (
-                (state.lam <= _LAMBDA_SETTLED) & (predicted <= _FTOL * state.f)
-            )
-            if np.any(settled):
-                step = step[:, ~settled]
-                retire(settled, True)
-                if active.size == 0:
-                    break
-            x_new, full = _step_to_bounds(state.x, step, low, high)
-            r_new, J_new, f_new, S_new = self._weighted(x_new, state.v, state.w)
-            accept = f_new < state.f
-            # a tiny step is convergence only when no bound cut it short
-            moved = np.max(np.abs(x_new - state.x) / (1.0 + np.abs(state.x)), axis=0)
-            done = (
-                (np.abs(state.f - f_new) <= _FTOL * state.f)
-                | (f_new <= _EXACT_FIT * state.v2)
-                | (full & (moved <= _XTOL))
-                | (state.lam >= _LAMBDA_MAX)
-            )
-            state.update(accept, x_new, r_new, J_new, f_new, S_new)
-            if np.any(done):
-                retire(done, True)
-        x[:, active] = state.x
-        cost[active] = state.f
-        return x, cost, converged
-
-
-@dataclass
-class _State:
-    """The working set of `_Fitter._levenberg_marquardt`, P active pixels.
-
-    Attributes
-    ----------
-    x : (Q, P) ndarray
-        Internal parameters.
-    r : (P, m) ndarray
-        Weighted residuals W (v - model).
-    J : (Q, P, m) ndarray
-        Weighted model Jacobian.
-    f : (P,) ndarray
-        Cost |r|^2.
-    S : (Q, Q, P) ndarray
-        Second-order term of the Hessian.
-    v, w : (P, m) ndarray
-        Pixel vectors and their residual weights.
-    v2 : (P,) ndarray
-        |W v|^2.
-    lam : (P,) ndarray
-        Levenberg-Marquardt damping.
-    """
-
-    x: FloatArray
-    r: FloatArray
-    J: FloatArray
-    f: FloatArray
-    S: FloatArray
-    v: FloatArray
-    w: FloatArray
-    v2: FloatArray
-    lam: FloatArray
-
-    def keep(self, keep: np.ndarray) -> None:
-        """Keep only the pixels where ``keep`` (P,) is True."""
-        self.x, self.J, self.S = self.x[:, keep], self.J[:, keep], self.S[..., keep]
-        self.r, self.f, self.lam = self.r[keep], self.f[keep], self.lam[keep]
-        self.v, self.w, self.v2 = self.v[keep], self.w[keep], self.v2[keep]
-
-    def update(
-        self,
-        accept: np.ndarray,
-        x: FloatArray,
-        r: FloatArray,
-        J: FloatArray,
-        f: FloatArray,
-        S: FloatArray,
-    ) -> None:
-        """Take the trial point where it is accepted; adapt the damping."""
-        self.x = np.where(accept, x, self.x)
-        self.r = np.where(accept[:, None], r, self.r)
-        self.J = np.where(accept[None, :, None], J, self.J)
-        self.S = np.where(accept, S, self.S)
-        self.f = np.where(accept, f, self.f)
-        self.lam = np.where(
-            accept, np.maximum(self.lam * _LAMBDA_DOWN, 1e-15), self.lam * _LAMBDA_UP
-        )
-
-
-def _step_to_bounds(
-    x: FloatArray, step: FloatArray, low: FloatArray, high: FloatArray
-) -> tuple[FloatArray, np.ndarray]:
-    """x + t step (Q, P) with the largest t <= 1 that keeps every parameter in its bounds,
-    and whether t = 1 (P,).
-
-    Shortening the whole step keeps its direction (a descent direction); clipping the
-    parameters that cross a bound one by one would not, and the correlated parameters'
-    steps would then overshoot. The parameter that blocks the step lands exactly on its
-    bound, where the next iteration's active set can freeze it.
-    """
-    room = np.where(step > 0, high - x, low - x)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(step != 0, room / step, np.inf)
-    t = np.minimum(ratio.min(axis=0), 1.0)
-    x_new = x + t * step
-    blocking = (ratio <= t) & (t < 1.0)
-    x_new = np.where(blocking, np.where(step > 0, high, low), x_new)
-    return np.clip(x_new, low, high), t >= 1.0
-
-
-def _damped(
-    hessian: FloatArray, diag: FloatArray, lam: FloatArray, frozen: np.ndarray
-) -> FloatArray:
-    """hessian + lambda diag(D) (Q, Q, P), with the rows and columns of frozen
-    parameters replaced by the identity's (their step is zero)."""
-    system = np.where(frozen[None, :, :] | frozen[:, None, :], 0.0, hessian)
-    for q in range(system.shape[0]):
-        system[q, q] += np.where(frozen[q], 1.0, lam * diag[q])
-    return system
-
-
-def _quadratic(
-    c1: FloatArray,
-    c2: FloatArray,
-    G11: FloatArray,
-    G12: FloatArray,
-    G22: FloatArray,
-    h1: FloatArray,
-    h2: FloatArray,
-) -> FloatArray:
-    """c^t G c - 2 h^t c for c = (c1, c2): the squared residual less |W v|^2."""
-    return c1 * (G11 * c1 + 2.0 * G12 * c2 - 2.0 * h1) + c2 * (G22 * c2 - 2.0 * h2)
-
-
-def _box_least_squares(
-    G11: FloatArray,
-    G12: FloatArray,
-    G22: FloatArray,
-    h1: FloatArray,
-    h2: FloatArray,
-    low: FloatArray,
-    high: FloatArray,
-) -> tuple[FloatArray, FloatArray]:
-    """Minimise c^t G c - 2 h^t c over the box [low, high] of (c1, c2), per pixel (P,).
-
-    A convex two-variable quadratic: its interior minimum when that is feasible, else the
-    best of the minima on the four edges of the box.
-    """
-    lo1, lo2, hi1, hi2 = low[0], low[1], high[0], high[1]
-
-    def cost(c1: FloatArray, c2: FloatArray) -> FloatArray:
-        return _quadratic(c1, c2, G11, G12, G22, h1, h2)
-
-    det = G11 * G22 - G12 * G12
-    regular = det > 1e-12 * G11 * G22
-    safe_det = np.where(regular, det, 1.0)
-    c1 = (G22 * h1 - G12 * h2) / safe_det
-    c2 = (G11 * h2 - G12 * h1) / safe_det
-    inside = regular & (c1 >= lo1) & (c1 <= hi1) & (c2 >= lo2) & (c2 <= hi2)
-    best = np.where(inside, cost(c1, c2), np.inf)
-    best_c1 = np.where(inside, c1, lo1)
-    best_c2 = np.where(inside, c2, lo2)
-    G11_safe, G22_safe = np.maximum(G11, 1e-300), np.maximum(G22, 1e-300)
-    candidates = []
-    for edge in (lo1, hi1):
-        candidates.append((np.full_like(h1, edge), np.clip((h2 - G12 * edge) / G22_safe, lo2, hi2)))
-    for edge in (lo2, hi2):
-        candidates.append((np.clip((h1 - G12 * edge) / G11_safe, lo1, hi1), np.full_like(h1, edge)))
-    for e1, e2 in candidates:
-        candidate = cost(e1, e2)
-        better = candidate < best
-        best = np.where(better, candidate, best)
-        best_c1 = np.where(better, e1, best_c1)
-        best_c2 = np.where(better, e2, best_c2)
-    return best_c1, best_c2
-
-
-def _gram(J: FloatArray) -> FloatArray:
-    """J^t J per pixel: J (Q, P, m) -> (Q, Q, P)."""
-    Q = J.shape[0]
-    out = np.empty((Q, Q, J.shape[1]))
-    for q in range(Q):
-        for s in range(q, Q):
-            out[q, s] = out[s, q] = np.einsum("pm,pm->p", J[q], J[s])
-    return out
-
-
-def _solve_spd(system: FloatArray, rhs: FloatArray) -> tuple[FloatArray, np.ndarray]:
-    """Solve small symmetric systems per pixel by Cholesky.
-
-    system (Q, Q, P), rhs (Q, P) -> solution (Q, P) and a (P,) mask of the pixels whose
-    matrix is positive definite (elsewhere the solution is not meaningful). Q is the
-    number of parameters (3 or 4), so the loops are over matrix entries, vectorised over
-    pixels.
-    """
-    Q = system.shape[0]
-    L: list[list[FloatArray]] = [[] for _ in range(Q)]  # lower triangle, row by row
-    definite = np.ones(system.shape[2], dtype=bool)
-    for j in range(Q):
-        pivot = system[j, j].copy()
-        for k in range(j):
-            pivot -= L[j][k] * L[j][k]
-        definite &= pivot > 1e-13 * np.abs(system[j, j])
-        L[j].append(np.sqrt(np.where(definite, pivot, 1.0)))
-        for i in range(j + 1, Q):
-            entry = system[i, j].copy()
-            for k in range(j):
-                entry -= L[i][k] * L[j][k]
-            L[i].append(entry / L[j][j])
-    y: list[FloatArray] = []
-    for i in range(Q):
-        value = rhs[i].copy()
-        for k in range(i):
-            value -= L[i][k] * y[k]
-        y.append(value / L[i][i])
-    x = np.empty_like(rhs)
-    for i in reversed(range(Q)):
-        value = y[i].copy()
-        for k in range(i + 1, Q):
-            value -= L[k][i] * x[k]
-        x[i] = value / L[i][i]
-    return x, definite
 
 
 # --------------------------------------------------------------------------------------
