@@ -52,6 +52,10 @@ Offers
   ``from_stored``).
 - `ModelFitResult`: per pixel parameters, BRDF on the grid, RMS residual, converged flag.
 - `MODEL_FIT_FAMILIES`: the families that can be fitted ("ward", "cook_torrance", "ggx").
+- `train_model_selection` (``train_model_fit("auto", ...)``) and
+  `ModelSelectionEstimator`: every listed family fitted per pixel, the one of lowest
+  BIC-like criterion kept, the chosen family returned per pixel.
+- `model_fit_from_stored`: rebuild either kind of model_fit estimator.
 
 Conventions: DESIGN section 2 (angles from the normal, camera at -view, luminance
 factors). References: G. J. Ward, "Measuring and modeling anisotropic reflection",
@@ -95,7 +99,16 @@ from models.lights import ray_matrix
 from models.noise import NoiseModel, noise_from_spec
 from models.reflectance import Lobe, ReflectanceFamily, get_family, parameter_combinations
 
-__all__ = ["MODEL_FIT_FAMILIES", "ModelFitEstimator", "ModelFitResult", "train_model_fit"]
+__all__ = [
+    "AUTO",
+    "MODEL_FIT_FAMILIES",
+    "ModelFitEstimator",
+    "ModelFitResult",
+    "ModelSelectionEstimator",
+    "model_fit_from_stored",
+    "train_model_fit",
+    "train_model_selection",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -276,12 +289,18 @@ class ModelFitResult:
         False for a pixel that did not converge within the iteration limit, whose
         residual is inconsistent with the model and the noise level (for example a
         saturated vector), that reached the ``saturation`` level, or that has no signal.
+    family : (...,) ndarray of str or None
+        With model selection (`ModelSelectionEstimator`, ``"auto"``): the family chosen
+        for each pixel ("" for a pixel without signal); ``parameters`` then holds every
+        parameter name of the listed families, NaN where the chosen family has no such
+        parameter. None for a one-family estimator.
     """
 
     parameters: dict[str, np.ndarray]
     brdf: np.ndarray
     residual: np.ndarray
     converged: np.ndarray
+    family: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -663,6 +682,16 @@ class _Fitter:
 
     def estimate(self, v: ArrayLike, saturation: float | None) -> ModelFitResult:
         """`ModelFitEstimator.estimate`: v (..., m) -> parameters, BRDF (..., n), flags."""
+        pixels, saturation = self.check_pixels(v, saturation)
+        flat = pixels.reshape(-1, self.m)
+        x, residual, converged, _ = self.fit_pixels(flat, saturation)
+        return self.result(pixels, x, residual, converged)
+
+    def check_pixels(
+        self, v: ArrayLike, saturation: float | None
+    ) -> tuple[np.ndarray, float | None]:
+        """Pixel vectors (..., m) as an array (its dtype kept) and the saturation level,
+        checked: real, finite, m values on the last axis."""
         # an array keeps its dtype (float32 in, float32 out); anything else is converted
         # with the shared check, which names ragged or non-numeric input
         pixels = v if isinstance(v, np.ndarray) else real_array(v, "pixel vectors v")
@@ -683,19 +712,37 @@ class _Fitter:
             )
         if saturation is not None:
             saturation = number(saturation, "saturation")
-        out_dtype = np.float32 if pixels.dtype == np.float32 else np.float64
-        batch = pixels.shape[:-1]
-        flat = pixels.reshape(-1, self.m)
+        return pixels, saturation
+
+    def fit_pixels(
+        self, flat: np.ndarray, saturation: float | None
+    ) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
+        """Fit checked pixel vectors (P, m) chunk by chunk: internal parameters x (Q, P),
+        RMS residual (P,), converged (P,) and the weighted squared residual (P,)."""
         count = flat.shape[0]
         x = np.empty((len(self.kernel.names), count))
         residual = np.empty(count)
         converged = np.empty(count, dtype=bool)
+        cost = np.empty(count)
         for start in range(0, count, _CHUNK):
             stop = min(start + _CHUNK, count)
             chunk = np.asarray(flat[start:stop], dtype=np.float64)
-            x[:, start:stop], residual[start:stop], converged[start:stop] = self._fit(chunk)
+            x[:, start:stop], residual[start:stop], converged[start:stop], cost[start:stop] = (
+                self._fit(chunk)
+            )
             if saturation is not None:
                 converged[start:stop] &= ~np.any(chunk >= saturation, axis=1)
+        return x, residual, converged, cost
+
+    def result(
+        self, pixels: np.ndarray, x: FloatArray, residual: FloatArray, converged: np.ndarray
+    ) -> ModelFitResult:
+        """The `ModelFitResult` of fitted pixels (..., m): natural parameters, the BRDF on
+        the grid, and NaN (not converged) for pixels without signal."""
+        out_dtype = np.float32 if pixels.dtype == np.float32 else np.float64
+        batch = pixels.shape[:-1]
+        flat = pixels.reshape(-1, self.m)
+        count = flat.shape[0]
         parameters = self._to_natural(x)
         brdf = self.brdf(parameters, out=np.empty((count, self.n), dtype=out_dtype))
         no_signal = ~np.any(flat > 0, axis=1)
@@ -724,8 +771,9 @@ class _Fitter:
             natural[name] = np.clip(values, low, high)
         return natural
 
-    def _fit(self, v: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray]:
-        """Fit one chunk: v (P, m) -> x (Q, P), RMS residual (P,), converged (P,)."""
+    def _fit(self, v: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
+        """Fit one chunk: v (P, m) -> x (Q, P), RMS residual (P,), converged (P,) and the
+        weighted squared residual (P,)."""
         w = self.weights(v)
         Q, P = len(self.kernel.names), v.shape[0]
         x = np.empty((Q, P))
@@ -768,7 +816,7 @@ class _Fitter:
         else:
             rms_v = np.sqrt(np.einsum("pm,pm->p", v, v) / self.m)
             consistent = residual <= self.residual_tolerance * rms_v + self.absolute_tolerance
-        return x, residual, converged & consistent
+        return x, residual, converged & consistent, weighted_cost
 
     def _seed_block(
         self, v: FloatArray, w2: FloatArray
@@ -905,6 +953,316 @@ class _Fitter:
 
 
 # --------------------------------------------------------------------------------------
+# Model selection ("auto"): every listed family fitted, the best per pixel kept
+# --------------------------------------------------------------------------------------
+
+AUTO = "auto"
+"""The family name that asks `train_model_fit` for model selection over several families."""
+
+
+def _weighted_noise_variance(estimator: ModelFitEstimator) -> float | None:
+    """Variance of one weighted residual under the estimator's noise model, or None.
+
+    With relative weighting the weighted residual is relative, so relative noise r gives
+    r^2; with absolute weighting sigma gives sigma^2 and a covariance its mean diagonal.
+    Any other pairing (or no noise model) leaves the variance unknown.
+    """
+    spec = _noise_spec(estimator.noise) or {}
+    if estimator.weighting == "relative" and "relative" in spec:
+        return float(spec["relative"]) ** 2 or None
+    if estimator.weighting == "absolute" and "sigma" in spec:
+        return float(spec["sigma"]) ** 2 or None
+    if estimator.weighting == "absolute" and "covariance" in spec:
+        covariance = np.asarray(spec["covariance"], dtype=np.float64)
+        return float(np.trace(covariance)) / covariance.shape[0] or None
+    return None
+
+
+def _criterion(estimator: ModelFitEstimator, cost: FloatArray, wv2: FloatArray) -> FloatArray:
+    """The BIC-like criterion (P,) of one family's fits: lower is better.
+
+    With the residual variance sigma^2 known from the noise model,
+    ``C / sigma^2 + k ln m`` (-2 log-likelihood plus Schwarz's penalty); otherwise, with
+    sigma^2 estimated from the fit itself, ``m ln(C / m) + k ln m``. ``C`` is the weighted
+    squared residual, ``k`` the family's parameter count and ``m`` the number of
+    illuminations. ``C`` is floored at 1e-24 |W v|^2 (round-off), so exact fits of several
+    families tie on the residual and the penalty decides.
+    """
+    m = estimator.illumination_count
+    k = len(estimator.parameter_names)
+    C = np.maximum(cost, 1e-24 * wv2 + 1e-300)
+    variance = _weighted_noise_variance(estimator)
+    if variance is not None:
+        return C / variance + k * math.log(m)
+    return m * np.log(C / m) + k * math.log(m)
+
+
+@dataclass(frozen=True, eq=False)
+class ModelSelectionEstimator:
+    """Model selection per pixel: several families fitted, the best one kept.
+
+    Every pixel is fitted with each family's `ModelFitEstimator` (the same rig, grid,
+    noise model and weighting), and the family of lowest criterion is kept: the weighted
+    squared residual penalised for the family's parameter count like the Bayesian
+    information criterion (Schwarz 1978), ``C / sigma^2 + k ln m`` when the noise model
+    fixes the residual variance sigma^2 (relative noise with relative weighting,
+    absolute noise with absolute weighting), else ``m ln(C / m) + k ln m``. Ties go to
+    the family listed first.
+
+    Build one with ``train_model_fit("auto", ...)``; rebuild a stored one with
+    `from_stored` (or `model_fit_from_stored`).
+
+    Parameters
+    ----------
+    estimators : sequence of ModelFitEstimator
+        One per family, distinct families, all for the same rig and grid.
+    predicted_rmse : float or None
+        RMSE of the selected BRDFs measured at training on simulated noisy pixels of every
+        family's training combinations (None when not measured).
+    summary : dict
+        JSON-able training summary.
+    """
+
+    estimators: tuple[ModelFitEstimator, ...]
+    predicted_rmse: float | None = None
+    summary: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        estimators = tuple(self.estimators)
+        if not estimators or not all(isinstance(e, ModelFitEstimator) for e in estimators):
+            raise InvalidInputError("model selection needs at least one ModelFitEstimator")
+        families = [e.family for e in estimators]
+        if len(set(families)) != len(families):
+            raise InvalidInputError(f"model selection needs distinct families, got {families}")
+        first = estimators[0]
+        for other in estimators[1:]:
+            same = (
+                np.array_equal(other.angles_deg, first.angles_deg)
+                and other.view_deg == first.view_deg
+                and other.sensitivity == first.sensitivity
+                and np.array_equal(other.A, first.A)
+                and np.array_equal(other.ray_theta, first.ray_theta)
+            )
+            if not same:
+                raise InvalidInputError(
+                    f"the {other.family} and {first.family} estimators are for different rigs "
+                    "or grids; model selection needs one rig"
+                )
+        object.__setattr__(self, "estimators", estimators)
+        object.__setattr__(self, "summary", dict(self.summary))
+
+    @property
+    def method(self) -> str:
+        """Always ``"model_fit"``."""
+        return "model_fit"
+
+    @property
+    def family(self) -> str:
+        """Always ``"auto"``."""
+        return AUTO
+
+    @property
+    def families(self) -> tuple[str, ...]:
+        """The families fitted, in their order of preference on ties."""
+        return tuple(e.family for e in self.estimators)
+
+    @property
+    def angles_deg(self) -> np.ndarray:
+        """The grid (n,) on which `estimate` returns BRDFs, in degrees."""
+        return self.estimators[0].angles_deg
+
+    @property
+    def view_deg(self) -> float:
+        """Camera angle in degrees."""
+        return self.estimators[0].view_deg
+
+    @property
+    def noise(self) -> NoiseModel | None:
+        """The camera noise model."""
+        return self.estimators[0].noise
+
+    @property
+    def illumination_count(self) -> int:
+        """The number m of illuminations (the length of a pixel vector)."""
+        return self.estimators[0].illumination_count
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """Every parameter name of the listed families, in order of first appearance."""
+        names: dict[str, None] = {}
+        for estimator in self.estimators:
+            names.update(dict.fromkeys(estimator.parameter_names))
+        return tuple(names)
+
+    def estimate(self, v: ArrayLike, *, saturation: float | None = None) -> ModelFitResult:
+        """Fit every family to every pixel vector and keep the best fit per pixel.
+
+        Parameters
+        ----------
+        v : (..., m) array_like
+            Pixel vectors, float32 or float64.
+        saturation : float, optional
+            As `ModelFitEstimator.estimate`.
+
+        Returns
+        -------
+        ModelFitResult
+            With ``family`` (...,): the family chosen per pixel; the parameters of the
+            other families' names are NaN there.
+
+        Raises
+        ------
+        NonFiniteError, ShapeError
+            As `ModelFitEstimator.estimate`.
+        """
+        fitters = [e._fitter for e in self.estimators]
+        pixels, saturation = fitters[0].check_pixels(v, saturation)
+        batch = pixels.shape[:-1]
+        flat = pixels.reshape(-1, fitters[0].m)
+        count = flat.shape[0]
+        fits = [fitter.fit_pixels(flat, saturation) for fitter in fitters]
+        flat64 = np.asarray(flat, dtype=np.float64)
+        criteria = np.empty((len(fits), count))
+        for row, (estimator, fitter, fit) in enumerate(
+            zip(self.estimators, fitters, fits, strict=True)
+        ):
+            wv = fitter.weights(flat64) * flat64 if count else flat64
+            wv2 = np.einsum("pm,pm->p", wv, wv)
+            criteria[row] = _criterion(estimator, fit[3], wv2)
+        choice = np.argmin(criteria, axis=0) if count else np.zeros(0, dtype=np.intp)
+        out_dtype = np.float32 if pixels.dtype == np.float32 else np.float64
+        brdf = np.empty((count, fitters[0].n), dtype=out_dtype)
+        parameters = {name: np.full(count, np.nan) for name in self.parameter_names}
+        residual = np.empty(count)
+        converged = np.empty(count, dtype=bool)
+        families = np.array(self.families)
+        for row, (fitter, (x, rms, ok, _)) in enumerate(zip(fitters, fits, strict=True)):
+            chosen = np.flatnonzero(choice == row)
+            if chosen.size == 0:
+                continue
+            natural = fitter._to_natural(x[:, chosen])
+            for name, values in natural.items():
+                parameters[name][chosen] = values
+            brdf[chosen] = fitter.brdf(natural, out=np.empty((chosen.size, fitter.n), out_dtype))
+            residual[chosen] = rms[chosen]
+            converged[chosen] = ok[chosen]
+        family = families[choice] if count else np.empty(0, dtype=families.dtype)
+        no_signal = ~np.any(flat > 0, axis=1)
+        if np.any(no_signal):
+            for values in parameters.values():
+                values[no_signal] = np.nan
+            brdf[no_signal] = np.nan
+            residual[no_signal] = np.nan
+            converged[no_signal] = False
+            family[no_signal] = ""
+        return ModelFitResult(
+            parameters={name: values.reshape(batch) for name, values in parameters.items()},
+            brdf=brdf.reshape((*batch, fitters[0].n)),
+            residual=residual.reshape(batch),
+            converged=converged.reshape(batch),
+            family=family.reshape(batch),
+        )
+
+    def to_stored(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Split into arrays and JSON-able metadata that `from_stored` rebuilds from.
+
+        Returns
+        -------
+        arrays : dict of str to ndarray
+            Every family's arrays (`ModelFitEstimator.to_stored`), named
+            ``"<family>.<name>"``.
+        metadata : dict
+            ``kind`` ("model_fit"), ``method``, ``model`` ("auto"), ``families``,
+            ``angles_deg``, ``illumination_count``, ``components`` (every family's
+            metadata), ``predicted_rmse`` and ``summary``.
+        """
+        arrays: dict[str, np.ndarray] = {}
+        components = {}
+        for estimator in self.estimators:
+            parts, metadata = estimator.to_stored()
+            arrays.update({f"{estimator.family}.{key}": value for key, value in parts.items()})
+            components[estimator.family] = metadata
+        metadata = {
+            "kind": "model_fit",
+            "method": self.method,
+            "model": AUTO,
+            "families": list(self.families),
+            "angles_deg": [float(angle) for angle in self.angles_deg],
+            "view_deg": self.view_deg,
+            "illumination_count": self.illumination_count,
+            "noise": _noise_spec(self.noise),
+            "components": components,
+            "predicted_rmse": self.predicted_rmse,
+            "summary": dict(self.summary),
+        }
+        return arrays, metadata
+
+    @classmethod
+    def from_stored(
+        cls, arrays: Mapping[str, np.ndarray], metadata: Mapping[str, Any]
+    ) -> ModelSelectionEstimator:
+        """Rebuild an estimator from the parts `to_stored` returned.
+
+        Raises
+        ------
+        InvalidInputError
+            If the metadata is not of a model-selection estimator or a part is missing.
+        """
+        if metadata.get("kind") != "model_fit" or metadata.get("model") != AUTO:
+            raise InvalidInputError(
+                "metadata must be of a model_fit estimator with model 'auto', got kind "
+                f"{metadata.get('kind')!r} and model {metadata.get('model')!r}"
+            )
+        families = metadata.get("families")
+        components = metadata.get("components")
+        if not isinstance(families, list) or not isinstance(components, Mapping):
+            raise InvalidInputError("stored model selection estimator lacks families/components")
+        estimators = []
+        for family in families:
+            if family not in components:
+                raise InvalidInputError(f"stored model selection estimator lacks {family!r}")
+            prefix = f"{family}."
+            parts = {
+                key[len(prefix) :]: value for key, value in arrays.items() if key.startswith(prefix)
+            }
+            estimators.append(ModelFitEstimator.from_stored(parts, components[family]))
+        predicted = metadata.get("predicted_rmse")
+        return cls(
+            estimators=tuple(estimators),
+            predicted_rmse=None if predicted is None else float(predicted),
+            summary=dict(metadata.get("summary", {})),
+        )
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, ModelSelectionEstimator):
+            return NotImplemented
+        return self.estimators == other.estimators and self.to_stored()[1] == other.to_stored()[1]
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def model_fit_from_stored(
+    arrays: Mapping[str, np.ndarray], metadata: Mapping[str, Any]
+) -> ModelFitEstimator | ModelSelectionEstimator:
+    """Rebuild a stored model_fit estimator, one family or ``"auto"`` (by ``model``).
+
+    Parameters
+    ----------
+    arrays : mapping of str to ndarray
+        The stored arrays.
+    metadata : mapping
+        The stored metadata (``kind`` "model_fit").
+
+    Returns
+    -------
+    ModelFitEstimator or ModelSelectionEstimator
+    """
+    if metadata.get("model") == AUTO:
+        return ModelSelectionEstimator.from_stored(arrays, metadata)
+    return ModelFitEstimator.from_stored(arrays, metadata)
+
+
+# --------------------------------------------------------------------------------------
 # Training
 # --------------------------------------------------------------------------------------
 
@@ -922,13 +1280,15 @@ def train_model_fit(
     residual_tolerance: float | None = None,
     max_iterations: int | None = None,
     predict: bool = True,
-) -> ModelFitEstimator:
+    families: Sequence[str] | None = None,
+) -> ModelFitEstimator | ModelSelectionEstimator:
     """Train a model-constrained estimator for a rig and a reflectance family.
 
     Parameters
     ----------
     family : str or ReflectanceFamily
-        The family to fit, one of `MODEL_FIT_FAMILIES`.
+        The family to fit, one of `MODEL_FIT_FAMILIES`; or ``"auto"``: model selection
+        per pixel over `families` (`train_model_selection`, whose parameters then apply).
     illuminations : sequence of illuminations
         The rig's m illuminations (`models.lights` values); their exact rays
         (`models.lights.ray_matrix`) are the forward model.
@@ -961,9 +1321,14 @@ def train_model_fit(
         Measure ``predicted_rmse`` by fitting simulated noisy pixels of (at most 2000 of)
         the training parameter combinations with a fixed seed.
 
+    families : sequence of str, optional
+        With ``family="auto"`` only: the families to select from (default: all of
+        `MODEL_FIT_FAMILIES`).
+
     Returns
     -------
     ModelFitEstimator
+        Or a `ModelSelectionEstimator` for ``"auto"``.
 
     Raises
     ------
@@ -973,7 +1338,33 @@ def train_model_fit(
         For parameter values outside the family's valid range.
     InvalidInputError
         For an empty rig, a bad view angle or sensitivity, or bad tolerances.
+
+    Examples
+    --------
+    Fit Ward's model to the pixel vector of a Ward surface under the patent's rig:
+
+    >>> from models.lights import SourceArray
+    >>> from models.system import simulate_exact
+    >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+    >>> fit = train_model_fit("ward", rig, {"start": 0, "stop": 89, "step": 1}, 45.0,
+    ...                       predict=False)
+    >>> v = simulate_exact("ward", {"rho_d": 0.3, "rho_s": 0.5, "alpha": 0.15}, rig, 45.0)
+    >>> result = fit.estimate(v)
+    >>> {k: round(float(x), 6) for k, x in result.parameters.items()}
+    {'rho_d': 0.3, 'rho_s': 0.5, 'alpha': 0.15}
+    >>> result.brdf.shape, bool(result.converged)
+    ((90,), True)
     """
+    if isinstance(family, str) and family == AUTO:
+        return train_model_selection(
+            illuminations, grid, view_deg, sensitivity, parameters, noise,  # type: ignore[arg-type]
+            families=families, weighting=weighting, residual_tolerance=residual_tolerance,
+            max_iterations=max_iterations, predict=predict,
+        )  # fmt: skip
+    if families is not None:
+        raise InvalidInputError(
+            f'families applies to model selection (family "auto") only, not to {family!r}'
+        )
     resolved, kernel = _kernel_for(family)
     angle_grid = grid if isinstance(grid, AngleGrid) else AngleGrid.from_spec(grid)
     if isinstance(noise, Mapping):
@@ -1030,6 +1421,142 @@ def train_model_fit(
         predicted_rmse=predicted,
         summary={**summary, "predicted_rmse_samples": checked},
     )
+
+
+def train_model_selection(
+    illuminations: Sequence[Any],
+    grid: AngleGrid | Mapping[str, float] | Sequence[float],
+    view_deg: float,
+    sensitivity: float = 1.0,
+    parameters: Mapping[str, Mapping[str, Sequence[float]]] | None = None,
+    noise: NoiseModel | Mapping[str, Any] | None = None,
+    *,
+    families: Sequence[str] | None = None,
+    weighting: str | None = None,
+    residual_tolerance: float | None = None,
+    max_iterations: int | None = None,
+    predict: bool = True,
+) -> ModelSelectionEstimator:
+    """Train model selection per pixel (``model: "auto"``) over several families.
+
+    Each family gets a `ModelFitEstimator` trained as `train_model_fit` trains it; see
+    `ModelSelectionEstimator` for the criterion that picks a family per pixel.
+
+    Parameters
+    ----------
+    illuminations, grid, view_deg, sensitivity, noise
+        As `train_model_fit`.
+    parameters : mapping of str to mapping, optional
+        Per family (by name) its parameter values as `train_model_fit` takes them; a
+        family left out is fitted over its default range.
+    families : sequence of str, optional
+        The families, distinct, each in `MODEL_FIT_FAMILIES`; default: all of them.
+    weighting, residual_tolerance, max_iterations
+        As `train_model_fit`, for every family (the iteration limit defaults per family).
+    predict : bool, optional
+        Measure ``predicted_rmse`` on simulated noisy pixels of every family's training
+        combinations (at most 2000 in all, split between the families), fitted by
+        selection; the summary also gives how often the pixels' own family was chosen.
+
+    Returns
+    -------
+    ModelSelectionEstimator
+
+    Raises
+    ------
+    UnknownNameError
+        For a family that cannot be fitted, or parameters for a family not listed.
+    InvalidInputError
+        For an empty or repeated list of families; as `train_model_fit` otherwise.
+    """
+    names = MODEL_FIT_FAMILIES if families is None else tuple(families)
+    if isinstance(families, str) or not names:
+        raise InvalidInputError(
+            f"families must be a non-empty list of family names (some of "
+            f"{', '.join(MODEL_FIT_FAMILIES)}), got {families!r}"
+        )
+    for name in names:
+        _kernel_for(name)
+    if len(set(names)) != len(names):
+        raise InvalidInputError(f"families must be distinct, got {list(names)}")
+    given = dict(parameters or {})
+    unknown = sorted(set(given) - set(names))
+    if unknown:
+        raise UnknownNameError(
+            f"parameters for {unknown}, which are not among the families {list(names)}"
+        )
+    if isinstance(noise, Mapping):
+        noise = noise_from_spec(noise)
+    components = tuple(
+        train_model_fit(
+            name,
+            illuminations,
+            grid,
+            view_deg,
+            sensitivity,
+            given.get(name),
+            noise,
+            weighting=weighting,
+            residual_tolerance=residual_tolerance,
+            max_iterations=max_iterations,
+            predict=False,
+        )
+        for name in names
+    )
+    summary = {
+        "model": AUTO,
+        "families": list(names),
+        "criterion": "BIC-like: C / sigma^2 + k ln m with the noise model's residual "
+        "variance, else m ln(C / m) + k ln m (C the weighted squared residual, k the "
+        "family's parameter count, m the illuminations)",
+        "components": {e.family: dict(e.summary) for e in components},  # type: ignore[union-attr]
+    }
+    estimator = ModelSelectionEstimator(components, summary=summary)  # type: ignore[arg-type]
+    if not predict:
+        return estimator
+    predicted, checked, own = _measure_selection_rmse(estimator, given)
+    return dataclasses.replace(
+        estimator,
+        predicted_rmse=predicted,
+        summary={**summary, "predicted_rmse_samples": checked, "own_family_chosen": own},
+    )
+
+
+def _measure_selection_rmse(
+    estimator: ModelSelectionEstimator, given: Mapping[str, Mapping[str, Sequence[float]]]
+) -> tuple[float, int, float]:
+    """RMSE of selected BRDFs on simulated noisy pixels of every family's training
+    combinations, their count, and the fraction fitted with their own family."""
+    rng = np.random.default_rng(_PREDICTION_SEED)
+    per_family = max(_PREDICTION_SAMPLES // len(estimator.estimators), 1)
+    pixels, truths, labels = [], [], []
+    for component in estimator.estimators:
+        fitter = component._fitter
+        family = get_family(component.family)
+        values = _parameter_values(family, fitter.kernel, given.get(component.family))
+        combos = parameter_combinations(family, {k: list(v) for k, v in values.items()})
+        count = next(iter(combos.values())).size
+        if count > per_family:
+            pick = np.sort(rng.choice(count, per_family, replace=False))
+            combos = {name: vals[pick] for name, vals in combos.items()}
+        v = fitter.model(_internal_from_natural(fitter.kernel, combos))
+        if component.noise is not None:
+            v = component.noise.sample(v, rng)
+        pixels.append(v)
+        truths.append(
+            family.evaluate(
+                np.deg2rad(component.angles_deg), math.radians(component.view_deg), **combos
+            )
+        )
+        labels += [component.family] * v.shape[0]
+    result = estimator.estimate(np.concatenate(pixels))
+    truth = np.concatenate(truths)
+    valid = np.all(np.isfinite(result.brdf), axis=1)
+    own = float(np.mean(result.family == np.array(labels)))
+    if not np.any(valid):
+        return float("nan"), truth.shape[0], own
+    rmse = float(np.sqrt(np.mean((result.brdf[valid] - truth[valid]) ** 2)))
+    return rmse, truth.shape[0], own
 
 
 def _parameter_values(

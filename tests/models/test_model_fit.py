@@ -29,7 +29,9 @@ from models.model_fit import (
     MODEL_FIT_FAMILIES,
     ModelFitEstimator,
     ModelFitResult,
+    ModelSelectionEstimator,
     _internal_from_natural,
+    model_fit_from_stored,
     train_model_fit,
 )
 from models.noise import AbsoluteNoise, RelativeNoise
@@ -696,3 +698,166 @@ class TestBenchmarkPlugin:
             [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
         )
         assert done.returncode == 0, done.stderr
+
+
+@pytest.fixture(scope="module")
+def auto() -> ModelSelectionEstimator:
+    estimator = train_model_fit(
+        "auto", PATENT_RIG, GRID, VIEW_DEG, noise=RelativeNoise(0.01), predict=False
+    )
+    assert isinstance(estimator, ModelSelectionEstimator)
+    return estimator
+
+
+class TestModelSelection:
+    """model "auto": every listed family fitted per pixel, the lowest BIC-like criterion
+    (the weighted squared residual over the noise variance plus k ln m) kept."""
+
+    NOISE = 0.01  # the `auto` fixture's relative noise
+    MATERIALS: ClassVar[dict[str, dict[str, float]]] = {
+        "ward": {"rho_d": 0.3, "rho_s": 0.5, "alpha": 0.15},
+        "ggx": {"rho_d": 0.3, "rho_s": 0.5, "alpha": 0.2, "f0": 0.3},
+        "cook_torrance": {"rho_d": 0.2, "rho_s": 0.6, "m": 0.3, "f0": 0.5},
+    }
+
+    def test_values(self, auto: ModelSelectionEstimator) -> None:
+        assert auto.families == MODEL_FIT_FAMILIES
+        assert auto.family == "auto" and auto.method == "model_fit"
+        assert auto.parameter_names == ("rho_d", "rho_s", "alpha", "m", "f0")
+        assert auto.illumination_count == 7
+        assert_array_equal(auto.angles_deg, GRID.degrees)
+
+    @pytest.mark.parametrize("family", ["ward", "ggx", "cook_torrance"])
+    def test_noise_free_pixel_gets_its_family_back(
+        self, auto: ModelSelectionEstimator, family: str
+    ) -> None:
+        truth = self.MATERIALS[family]
+        result = auto.estimate(simulate_exact(family, truth, PATENT_RIG, VIEW_DEG))
+        assert result.family == family
+        assert result.converged
+        for name in auto.parameter_names:
+            if name in truth:
+                assert_allclose(result.parameters[name], truth[name], rtol=CT_RTOL)
+            else:
+                assert np.isnan(result.parameters[name])
+        expected = get_family(family).evaluate(GRID.radians, VIEW, **truth)
+        assert_allclose(result.brdf, expected, atol=BRDF_ATOL)
+
+    def test_noisy_pixels_mostly_get_their_family(self, auto: ModelSelectionEstimator) -> None:
+        rng = np.random.default_rng(11)
+        for family, truth in self.MATERIALS.items():
+            clean = simulate_exact(family, truth, PATENT_RIG, VIEW_DEG)
+            pixels = RelativeNoise(self.NOISE).sample(np.tile(clean, (100, 1)), rng)
+            chosen = auto.estimate(pixels).family
+            assert np.mean(chosen == family) >= 0.9, (family, np.unique(chosen))
+
+    def test_a_diffuser_gets_the_fewest_parameters(self) -> None:
+        # rho_s = 0: every family fits exactly, so the penalty decides: Ward's 3
+        # parameters against GGX's 4 (listed first, so a tie would go to GGX)
+        auto = train_model_fit(
+            "auto", PATENT_RIG, GRID, VIEW_DEG, families=["ggx", "ward"], predict=False,
+            noise=RelativeNoise(self.NOISE),
+        )  # fmt: skip
+        pixels = simulate_exact("ward", {"rho_d": 0.4, "rho_s": 0.0, "alpha": 0.2}, PATENT_RIG,
+                                VIEW_DEG)  # fmt: skip
+        result = auto.estimate(pixels)
+        assert result.family == "ward"
+        assert_allclose(result.brdf, np.full(GRID.n, 0.4), atol=BRDF_ATOL)
+
+    def test_choice_is_the_documented_criterion(self, auto: ModelSelectionEstimator) -> None:
+        """Recompute C / r^2 + k ln m from each family's own fit, by the ray-exact
+        forward model and the relative weights, and take its argmin."""
+        rng = np.random.default_rng(12)
+        families = list(self.MATERIALS)
+        pixels = np.concatenate([
+            RelativeNoise(0.05).sample(
+                np.tile(simulate_exact(f, self.MATERIALS[f], PATENT_RIG, VIEW_DEG), (20, 1)), rng
+            )
+            for f in families
+        ])  # fmt: skip
+        weights = WEIGHTINGS["relative"](pixels)
+        criteria = []
+        for component in auto.estimators:
+            fitted = component.estimate(pixels).parameters
+            model = simulate_exact(component.family, fitted, PATENT_RIG, VIEW_DEG)
+            cost = np.sum(((pixels - model) * weights) ** 2, axis=-1)
+            k = len(component.parameter_names)
+            criteria.append(cost / self.NOISE**2 + k * math.log(7))
+        expected = np.array(auto.families)[np.argmin(criteria, axis=0)]
+        # 5 % noise on 1 % calibrated estimators: the families compete on every pixel
+        chosen = auto.estimate(pixels).family
+        criteria = np.array(criteria)
+        ordered = np.sort(criteria, axis=0)
+        clear = ordered[1] - ordered[0] > 1e-6 * ordered[0]  # no tie within rounding
+        assert clear.sum() >= 50
+        assert_array_equal(chosen[clear], expected[clear])
+
+    def test_without_noise_model_the_variance_is_estimated(self) -> None:
+        auto = train_model_fit("auto", PATENT_RIG, GRID, VIEW_DEG, predict=False)
+        for family, truth in self.MATERIALS.items():
+            pixels = simulate_exact(family, truth, PATENT_RIG, VIEW_DEG)
+            assert auto.estimate(pixels).family == family
+
+    def test_batches_dtypes_and_pixels_without_signal(self, auto: ModelSelectionEstimator) -> None:
+        ward = simulate_exact("ward", self.MATERIALS["ward"], PATENT_RIG, VIEW_DEG)
+        ggx = simulate_exact("ggx", self.MATERIALS["ggx"], PATENT_RIG, VIEW_DEG)
+        pixels = np.stack([[ward, ggx, np.zeros(7)], [ggx, ward, ward]]).astype(np.float32)
+        result = auto.estimate(pixels)
+        assert result.brdf.shape == (2, 3, GRID.n) and result.brdf.dtype == np.float32
+        assert result.family.shape == (2, 3)
+        assert result.family.tolist() == [["ward", "ggx", ""], ["ggx", "ward", "ward"]]
+        assert np.isnan(result.brdf[0, 2]).all() and not result.converged[0, 2]
+        assert all(np.isnan(values[0, 2]) for values in result.parameters.values())
+        empty = auto.estimate(np.empty((0, 7)))
+        assert empty.family.shape == (0,) and empty.brdf.shape == (0, GRID.n)
+
+    def test_refuses_bad_pixels(self, auto: ModelSelectionEstimator) -> None:
+        with pytest.raises(ShapeError, match="m = 7"):
+            auto.estimate(np.ones((2, 3)))
+        with pytest.raises(NonFiniteError):
+            auto.estimate(np.full(7, np.nan))
+
+    def test_stored_round_trip(self, auto: ModelSelectionEstimator) -> None:
+        arrays, metadata = auto.to_stored()
+        assert metadata["model"] == "auto" and metadata["families"] == list(MODEL_FIT_FAMILIES)
+        json.dumps(metadata)
+        rebuilt = model_fit_from_stored(arrays, json.loads(json.dumps(metadata)))
+        assert isinstance(rebuilt, ModelSelectionEstimator)
+        assert rebuilt == auto
+        pixels = simulate_exact("ggx", self.MATERIALS["ggx"], PATENT_RIG, VIEW_DEG)
+        assert_array_equal(rebuilt.estimate(pixels).brdf, auto.estimate(pixels).brdf)
+        one = train_model_fit("ward", PATENT_RIG, GRID, VIEW_DEG, predict=False)
+        assert isinstance(model_fit_from_stored(*one.to_stored()), ModelFitEstimator)
+        with pytest.raises(InvalidInputError, match="lacks"):
+            ModelSelectionEstimator.from_stored(arrays, {**metadata, "families": ["ward", "x"]})
+        with pytest.raises(InvalidInputError, match="'auto'"):
+            ModelSelectionEstimator.from_stored(*one.to_stored())
+
+    def test_listed_families_and_their_ranges(self) -> None:
+        auto = train_model_fit(
+            "auto", PATENT_RIG, GRID, VIEW_DEG, families=["ggx", "ward"],
+            parameters={"ward": {"alpha": [0.1, 0.3]}}, noise={"relative": 0.02},
+        )  # fmt: skip
+        assert auto.families == ("ggx", "ward")
+        assert auto.estimators[1].bounds["alpha"] == (0.1, 0.3)
+        assert auto.predicted_rmse is not None and math.isfinite(auto.predicted_rmse)
+        assert auto.summary["families"] == ["ggx", "ward"]
+        assert 0.0 <= auto.summary["own_family_chosen"] <= 1.0
+
+    @pytest.mark.parametrize(
+        ("kwargs", "error", "text"),
+        [
+            ({"families": ["ward", "ward"]}, InvalidInputError, "distinct"),
+            ({"families": []}, InvalidInputError, "non-empty"),
+            ({"families": "ward"}, InvalidInputError, "non-empty list"),
+            ({"families": ["ward", "lambert"]}, UnknownNameError, "cannot fit"),
+            ({"families": ["ward"], "parameters": {"ggx": {}}}, UnknownNameError, "not among"),
+        ],
+    )
+    def test_bad_requests(self, kwargs: dict, error: type[Exception], text: str) -> None:
+        with pytest.raises(error, match=text):
+            train_model_fit("auto", PATENT_RIG, GRID, VIEW_DEG, predict=False, **kwargs)
+
+    def test_families_only_with_auto(self) -> None:
+        with pytest.raises(InvalidInputError, match='"auto"'):
+            train_model_fit("ward", PATENT_RIG, GRID, VIEW_DEG, families=["ward"], predict=False)
