@@ -77,12 +77,33 @@ class TrainRequest(ApiModel):
         max_length=64,
         description=(
             "For model_fit: the reflectance family to fit "
-            f"({', '.join(MODEL_FIT_FAMILIES[:-1])} or {MODEL_FIT_FAMILIES[-1]})."
+            f"({', '.join(MODEL_FIT_FAMILIES[:-1])} or {MODEL_FIT_FAMILIES[-1]}), or "
+            '"auto": every family of `families` fitted per pixel, the one of lowest BIC-like '
+            "criterion kept (the weighted squared residual over the noise model's variance "
+            "plus k ln m for k parameters and m illuminations; without a noise model "
+            "m ln(C/m) + k ln m), the chosen family returned per pixel."
+        ),
+    )
+    families: list[str] | None = Field(
+        default=None,
+        min_length=1,
+        max_length=8,
+        description=(
+            'For model_fit with model "auto": the families to choose from, distinct '
+            f"(default: {', '.join(MODEL_FIT_FAMILIES)}); ties go to the family listed first."
         ),
     )
 
     @model_validator(mode="after")
     def _consistent(self) -> TrainRequest:
+        if self.families is not None and self.model != "auto":
+            raise ValueError('"families" applies to method model_fit with model "auto" only')
+        if self.method == "model_fit" and self.model == "auto" and self.samples is not None:
+            raise ValueError(
+                'model_fit with model "auto" fits every family over its default range and '
+                'takes no "samples"; train one family (e.g. "model": "ward") to bound its '
+                "parameters"
+            )
         if self.method == "model_fit":
             if self.model is None:
                 raise ValueError('model_fit needs "model", the family to fit (e.g. "ward")')
@@ -121,7 +142,9 @@ class EstimatorOut(BaseModel):
     created_at: str = Field(description="Time of training (ISO 8601 UTC).")
     kind: str = Field(description="linear (rho = W v + b) or model_fit.")
     method: str = Field(description="The training method.")
-    model: str | None = Field(default=None, description="For model_fit: the fitted family.")
+    model: str | None = Field(
+        default=None, description='For model_fit: the fitted family, or "auto" (see summary).'
+    )
     m: int = Field(description="Pixel-vector length (the rig's illuminations).")
     n: int = Field(description="BRDF length (the rig's grid angles).")
     angles_deg: list[float] = Field(description="Angles of the estimated BRDFs, degrees.")
@@ -177,4 +200,12 @@ class EstimateOut(BaseModel):
     )
     converged: list[bool] | None = Field(
         default=None, description="model_fit: False for pixels whose fit is not trustworthy."
+    )
+    family: list[str | None] | None = Field(
+        default=None,
+        description=(
+            'model_fit with model "auto": the family chosen for each pixel (null: no '
+            "signal); `parameters` then holds every family's names, null where the chosen "
+            "family has no such parameter."
+        ),
     )

@@ -13,7 +13,8 @@ Offers:
   in-memory cache (read and SHA-256-verified from the store once). The one way every
   endpoint (estimate, matrix, images) loads an estimator.
 - `cached_estimator(cache, stored)`: the loaded value of a stored estimator.
-- `rebuild(stored)`: `Estimator.from_stored` or `ModelFitEstimator.from_stored` by kind.
+- `rebuild(stored)`: `Estimator.from_stored` or `models.model_fit.model_fit_from_stored`
+  by kind.
 - `estimator_out`, `matrix_out`, `estimate`: the response models.
 - `get_estimator`, `list_estimators`, `delete_estimator`.
 
@@ -32,7 +33,12 @@ from typing import Any
 import numpy as np
 
 from models.estimators import Estimator, train
-from models.model_fit import ModelFitEstimator, train_model_fit
+from models.model_fit import (
+    ModelFitEstimator,
+    ModelSelectionEstimator,
+    model_fit_from_stored,
+    train_model_fit,
+)
 from models.noise import NoiseModel, NoNoise
 from models.reflectance import sample_brdfs
 from service.errors import Conflict, EstimatorNotFound, RigNotFound, Unprocessable
@@ -69,7 +75,8 @@ __all__ = [
     "train_estimator",
 ]
 
-AnyEstimator = Estimator | ModelFitEstimator
+AnyEstimator = Estimator | ModelFitEstimator | ModelSelectionEstimator
+_MODEL_FIT = (ModelFitEstimator, ModelSelectionEstimator)
 
 
 @dataclass(frozen=True)
@@ -104,6 +111,8 @@ class TrainingJob:
         Parameter lists of the grid (numbers as one-element lists).
     noise : models.noise.NoiseModel
         The noise (its ``to_spec()`` is the form hashed and stored).
+    families : tuple of str or None
+        For model_fit with model "auto": the families to choose from (None: all).
     """
 
     method: str
@@ -111,6 +120,7 @@ class TrainingJob:
     model: str | None
     parameters: dict[str, list[float]] | None
     noise: NoiseModel
+    families: tuple[str, ...] | None = None
 
     def canonical(self) -> dict[str, Any]:
         """The canonical training request (hashed with the rig id into the estimator id).
@@ -127,6 +137,8 @@ class TrainingJob:
             request["samples"] = {"model": self.model, "parameters": self.parameters}
         if self.method == "model_fit":
             request["model"] = self.model
+        if self.families is not None:
+            request["families"] = list(self.families)
         return {key: value for key, value in request.items() if value is not None}
 
 
@@ -147,7 +159,8 @@ def job_from_json(request: TrainRequest) -> TrainingJob:
         )
     if isinstance(samples, ModelSamples):
         return TrainingJob(request.method, None, samples.model, _lists(samples.parameters), noise)
-    return TrainingJob(request.method, None, request.model, None, noise)
+    families = tuple(request.families) if request.families is not None else None
+    return TrainingJob(request.method, None, request.model, None, noise, families)
 
 
 def job_from_npy(samples: np.ndarray, method: str | None, noise: NoiseModel) -> TrainingJob:
@@ -240,6 +253,7 @@ def _train(job: TrainingJob, rig: Rig) -> AnyEstimator:
             rig.sensitivity,
             parameters=job.parameters,
             noise=job.noise,
+            families=job.families,
         )
     samples = job.brdfs
     if samples is None and job.parameters is not None:
@@ -310,7 +324,7 @@ def rebuild(stored: StoredEstimator) -> AnyEstimator:
     """Rebuild the `models` estimator from its stored parts (by ``metadata["kind"]``)."""
     kind = stored.metadata.get("kind")
     if kind == "model_fit":
-        return ModelFitEstimator.from_stored(stored.arrays, stored.metadata)
+        return model_fit_from_stored(stored.arrays, stored.metadata)
     return Estimator.from_stored(stored.arrays, stored.metadata)
 
 
@@ -342,7 +356,7 @@ def _predicted(metadata: Mapping[str, Any], estimator: AnyEstimator | None) -> P
         return PredictedError.model_construct(
             error_std=estimator.error_std, predicted_rmse=estimator.predicted_rmse
         )
-    if isinstance(estimator, ModelFitEstimator):
+    if isinstance(estimator, _MODEL_FIT):
         return PredictedError(error_std=None, predicted_rmse=estimator.predicted_rmse)
     summary = metadata.get("summary") or {}
     rmse = metadata.get("predicted_rmse", summary.get("predicted_rmse"))
@@ -469,8 +483,14 @@ def estimate(
     limit = settings.max_pixels_per_request
     if count > limit:
         raise too_large("pixel vectors", count, limit, "max_pixels_per_request")
-    if isinstance(estimator, ModelFitEstimator):
+    if isinstance(estimator, _MODEL_FIT):
         result = estimator.estimate(pixels, saturation=saturation)
+        fields: dict[str, Any] = {}
+        if result.family is not None:  # model selection: the chosen family per pixel
+            names = result.family.tolist()
+            fields["family"] = (
+                (names or None) if result.family.ndim == 0 else [name or None for name in names]
+            )
         return EstimateOut.model_construct(
             estimator_id=estimator_id,
             angles_deg=estimator.angles_deg,
@@ -478,6 +498,7 @@ def estimate(
             parameters=result.parameters,
             residual=result.residual,
             converged=result.converged,
+            **fields,
         )
     if saturation is not None:
         raise Unprocessable(

@@ -515,7 +515,10 @@ def estimate_images(
             f"{context.estimator_id} is linear: ask for npy, tiff, npz or coefficients"
         )
     names = tuple(context.model_fit.parameter_names) if parameters else ()
-    k = context.m if coefficients else len(names) + 2 if parameters else selection.size
+    # model selection ("auto") adds the chosen family's index per pixel
+    families = tuple(getattr(context.model_fit, "families", ())) if parameters else ()
+    extra = 2 + (1 if families else 0)
+    k = context.m if coefficients else len(names) + extra if parameters else selection.size
     prepared = _prepare(
         context,
         uploads,
@@ -549,7 +552,11 @@ def estimate_images(
             tile_pixels=tile_pixels,
         )
     else:
-        function = _fit_parameters(context, names) if parameters else _fit_brdf(context, selection)
+        function = (
+            _fit_parameters(context, names, families)
+            if parameters
+            else _fit_brdf(context, selection)
+        )
         maps = map_tiles(
             prepared.stack, prepared.normalisation, function, k, tile_pixels=tile_pixels
         )
@@ -559,6 +566,9 @@ def estimate_images(
         arrays = {name: maps[..., j] for j, name in enumerate(names)}
         arrays |= {"residual": maps[..., -2], "converged": maps[..., -1] > 0.5}
         arrays["family"] = np.array(str(context.model_fit.family))
+        if families:
+            arrays["family_index"] = maps[..., len(names)].astype(np.int8)
+            arrays["families"] = np.array(families)
         return EncodedResult(
             NPZ_MEDIA_TYPE,
             f"parameters-{context.estimator_id[:12]}.npz",
@@ -719,13 +729,21 @@ def _fit_brdf(context: ImageContext, selection: np.ndarray) -> TileFunction:
     return function
 
 
-def _fit_parameters(context: ImageContext, names: Sequence[str]) -> TileFunction:
-    """Tile function of a model fit: its parameters, RMS residual and convergence flag."""
+def _fit_parameters(
+    context: ImageContext, names: Sequence[str], families: Sequence[str] = ()
+) -> TileFunction:
+    """Tile function of a model fit: its parameters, (with model selection) the index of
+    the chosen family in ``families`` (-1: no signal), RMS residual and convergence flag."""
 
     def function(v: np.ndarray, out: np.ndarray) -> None:
         result = context.model_fit.estimate(v.T)
         for j, name in enumerate(names):
             out[j] = result.parameters[name]
+        if families:
+            index = np.full(result.family.shape, -1.0)
+            for position, family in enumerate(families):
+                index[result.family == family] = position
+            out[len(names)] = index
         out[-2] = result.residual
         out[-1] = result.converged
 

@@ -394,3 +394,59 @@ class TestEstimateModelFit:
     def test_counts_pixels_under_model_fit(self, client: TestClient, model_fit_id: str) -> None:
         client.post(f"/v1/estimators/{model_fit_id}/estimate", json={"pixels": [[0.1] * 5] * 3})
         assert 'brdf_pixels_estimated_total{method="model_fit"} 3.0' in client.get("/metrics").text
+
+
+class TestEstimateModelSelection:
+    @pytest.fixture
+    def auto_id(self, client: TestClient, rig_id: str) -> str:
+        request = {"method": "model_fit", "model": "auto", "noise": {"relative": 0.01}}
+        response = client.post(f"/v1/rigs/{rig_id}/estimators", json=request)
+        assert response.status_code == 201, response.text
+        return response.json()["id"]
+
+    def _simulate(self, client: TestClient, rig_id: str, model: str, parameters: dict) -> dict:
+        response = client.post(
+            f"/v1/rigs/{rig_id}/simulate",
+            json={"model": model, "parameters": parameters, "exact": True},
+        )
+        assert response.status_code == 200, response.text
+        return response.json()
+
+    def test_returns_the_chosen_family_per_pixel(
+        self, client: TestClient, rig_id: str, auto_id: str
+    ) -> None:
+        ward = self._simulate(client, rig_id, "ward", {"rho_d": 0.3, "rho_s": 0.5, "alpha": 0.15})
+        ggx = self._simulate(
+            client, rig_id, "ggx", {"rho_d": 0.3, "rho_s": 0.5, "alpha": 0.2, "f0": 0.3}
+        )
+        pixels = ward["pixels"] + ggx["pixels"] + [[0.0] * 5]
+        response = client.post(f"/v1/estimators/{auto_id}/estimate", json={"pixels": pixels})
+        assert response.status_code == 200, response.text
+        body = response.json()
+        assert set(body) == {
+            "estimator_id", "angles_deg", "brdf", "parameters", "residual", "converged", "family",
+        }  # fmt: skip
+        assert body["family"] == ["ward", "ggx", None]
+        assert body["converged"] == [True, True, False]
+        assert set(body["parameters"]) == {"rho_d", "rho_s", "alpha", "m", "f0"}
+        assert body["parameters"]["m"] == [None, None, None]
+        assert body["parameters"]["f0"][0] is None
+        assert_allclose(body["parameters"]["f0"][1], 0.3, rtol=FIT_RTOL)
+        assert_allclose(body["parameters"]["alpha"][:2], [0.15, 0.2], rtol=FIT_RTOL)
+        assert_allclose(
+            np.array(body["brdf"][:2]), np.array(ward["brdf"] + ggx["brdf"]), rtol=FIT_RTOL,
+            atol=1e-6,
+        )  # fmt: skip
+        from service.estimators.schemas import EstimateOut
+
+        EstimateOut.model_validate(body)
+
+    def test_the_stored_value_rebuilds(self, client: TestClient, rig_id: str, auto_id: str) -> None:
+        # the stored value (arrays of every family) rebuilds to the same estimator
+        from models.model_fit import ModelSelectionEstimator
+        from service.estimators.service import rebuild
+
+        stored = client.app.state.store.get_estimator(auto_id)
+        rebuilt = rebuild(stored)
+        assert isinstance(rebuilt, ModelSelectionEstimator)
+        assert rebuilt.families == ("ward", "cook_torrance", "ggx")

@@ -192,6 +192,57 @@ class TestTrainEstimator:
         again = client.post(f"/v1/rigs/{rig_id}/estimators", json=request)
         assert again.status_code == 200 and again.json()["id"] == body["id"]
 
+    def test_model_fit_ggx(self, client: TestClient, rig_id: str) -> None:
+        request = {
+            "method": "model_fit",
+            "model": "ggx",
+            "samples": {"model": "ggx", "parameters": {"rho_d": [0, 1], "rho_s": [0, 1],
+                                                       "alpha": [0.05, 0.5], "f0": [0, 1]}},
+        }  # fmt: skip
+        response = client.post(f"/v1/rigs/{rig_id}/estimators", json=request)
+        assert response.status_code == 201, response.text
+        assert response.json()["model"] == "ggx"
+
+    def test_model_fit_auto(self, client: TestClient, rig_id: str) -> None:
+        request = {
+            "method": "model_fit", "model": "auto", "families": ["ggx", "ward"],
+            "noise": {"relative": 0.02},
+        }  # fmt: skip
+        response = client.post(f"/v1/rigs/{rig_id}/estimators", json=request)
+        assert response.status_code == 201, response.text
+        body = response.json()
+        assert (body["kind"], body["method"], body["model"]) == ("model_fit", "model_fit", "auto")
+        assert body["summary"]["families"] == ["ggx", "ward"]
+        assert "BIC" in body["summary"]["criterion"]
+        assert body["request"]["families"] == ["ggx", "ward"]
+        assert body["predicted_error"]["predicted_rmse"] is not None
+        again = client.post(f"/v1/rigs/{rig_id}/estimators", json=request)
+        assert again.status_code == 200 and again.json()["id"] == body["id"]
+        # another list of families is another estimator; the default list is all three
+        default = client.post(
+            f"/v1/rigs/{rig_id}/estimators", json={"method": "model_fit", "model": "auto"}
+        )
+        assert default.status_code == 201, default.text
+        assert default.json()["id"] != body["id"]
+        assert default.json()["summary"]["families"] == ["ward", "cook_torrance", "ggx"]
+
+    @pytest.mark.parametrize(
+        ("request_body", "fragment"),
+        [
+            ({"method": "model_fit", "model": "ward", "families": ["ward"]}, "auto"),
+            ({"method": "wiener", "samples": WARD_GRID, "families": ["ward"]}, "auto"),
+            ({"method": "model_fit", "model": "auto", "samples": WARD_GRID}, "samples"),
+            ({"method": "model_fit", "model": "auto", "families": ["ward", "ward"]}, "distinct"),
+            ({"method": "model_fit", "model": "auto", "families": ["ward", "lambert"]}, "lambert"),
+            ({"method": "model_fit", "model": "auto", "families": []}, "families"),
+        ],
+    )
+    def test_bad_model_selection_is_422(
+        self, client: TestClient, rig_id: str, request_body: dict, fragment: str
+    ) -> None:
+        response = client.post(f"/v1/rigs/{rig_id}/estimators", json=request_body)
+        assert_problem(response, 422, fragment)
+
     @pytest.mark.parametrize(
         ("request_body", "fragment"),
         [

@@ -613,5 +613,35 @@ class TestModelFit:
         response = self._post(fitted, "/estimate/images", _parts(scene), format="coefficients")
         assert_problem(response, 422, "linear estimator")
 
+    def test_model_selection_maps_the_chosen_family(self, tmp_path, scene, estimator):
+        auto = train_model_fit(
+            "auto", ILLUMINATIONS, GRID, VIEW_DEG, scene.sensitivity, families=["ggx", "ward"],
+            noise=RelativeNoise(NOISE_RELATIVE), predict=False,
+        )  # fmt: skip
+        client = _app(tmp_path, scene, estimator)
+        try:
+            arrays, metadata = auto.to_stored()
+            client.app.state.store.put_estimator(
+                StoredEstimator("6" * 64, RIG_ID, {"method": "model_fit"}, metadata, "", arrays)
+            )
+            response = client.post(
+                "/v1/estimators/" + "6" * 64 + "/estimate/images",
+                files=_parts(scene),
+                data={"format": "parameters"},
+            )
+            assert response.status_code == 200, response.text
+            assert response.headers["x-parameters"] == "rho_d,rho_s,alpha,f0"
+            expected = auto.estimate(_flat_fielded(scene).astype(np.float32))
+            with np.load(io.BytesIO(response.content), allow_pickle=False) as npz:
+                assert str(npz["family"]) == "auto"
+                assert npz["families"].tolist() == ["ggx", "ward"]
+                index = npz["family_index"]
+                assert index.dtype == np.int8 and index.shape == (32, 48)
+                assert np.array_equal(np.array(["ggx", "ward"])[index], expected.family)
+                assert_allclose(npz["alpha"], expected.parameters["alpha"], rtol=1e-5, atol=1e-6)
+                assert np.array_equal(npz["converged"], expected.converged)
+        finally:
+            client.__exit__(None, None, None)
+
     def test_parameters_need_a_model_fit(self, client, scene):
         assert_problem(_estimate(client, _parts(scene), format="parameters"), 422, "model_fit")
