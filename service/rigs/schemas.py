@@ -8,7 +8,8 @@ Offers:
   `SourceArrayIllumination`, `DistantIllumination` (`Illumination` is their union, told
   apart by the one member each has), with `PointSourceSpec`, `SourceArraySpec`,
   `DistantSpec` and `AngleRange`.
-- Responses: `RigOut`, `RigPage`, `SystemMatrixOut`.
+- Responses: `RigOut` (with `IlluminationGeometry` and `SourcePosition`, what a drawing
+  of the rig needs), `RigPage`, `SystemMatrixOut`.
 - `SimulateRequest`, `SimulateOut`: ``POST /v1/rigs/{rig_id}/simulate``.
 
 Sizes (illuminations m, angles n, sources, pixels) are bounded by settings and refused
@@ -17,7 +18,7 @@ with 413 by the service; the schema bounds values.
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, Discriminator, Field, Tag, model_validator
 
@@ -38,6 +39,7 @@ __all__ = [
     "DistantIllumination",
     "DistantSpec",
     "Illumination",
+    "IlluminationGeometry",
     "MeasuredIllumination",
     "PointSourceSpec",
     "PointSourcesIllumination",
@@ -48,6 +50,7 @@ __all__ = [
     "SimulateRequest",
     "SourceArrayIllumination",
     "SourceArraySpec",
+    "SourcePosition",
     "SystemMatrixOut",
 ]
 
@@ -229,6 +232,32 @@ class RigDefinition(ApiModel):
         return self
 
 
+class SourcePosition(BaseModel):
+    """Where one point source of an illumination is (the measured point is the origin)."""
+
+    x_cm: float = Field(description="Position along the surface, cm (+x: away from the camera).")
+    z_cm: float = Field(description="Height above the surface, cm.")
+    intensity: float = Field(description="Intensity along the source's axis.")
+
+
+class IlluminationGeometry(BaseModel):
+    """What a drawing of one illumination needs: its sources and its nominal angle."""
+
+    kind: Literal["source_array", "point_sources", "distant", "measured"] = Field(
+        description="The illumination's form in the rig definition."
+    )
+    nominal_deg: float | None = Field(
+        description=(
+            "The one angle it is idealised to: a source array's centre, a distant light's "
+            "angle, else the irradiance-weighted mean angle (null if it gives no light)."
+        )
+    )
+    sources: list[SourcePosition] = Field(
+        description="Every point source (a source array's on its light plane); none for "
+        "a distant light or a measured distribution."
+    )
+
+
 class RigOut(BaseModel):
     """A stored rig."""
 
@@ -248,6 +277,10 @@ class RigOut(BaseModel):
         description=(
             "2-norm condition number of H (null if H is rank-deficient; not computed in lists)."
         ),
+    )
+    geometry: list[IlluminationGeometry] | None = Field(
+        default=None,
+        description="Per illumination, its sources and nominal angle (not computed in lists).",
     )
     definition: dict[str, Any] = Field(description="The canonical definition (as hashed).")
 

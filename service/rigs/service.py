@@ -14,7 +14,8 @@ Offers:
   rig's own GETs).
 - `list_rigs`, `delete_rig`: listing and deletion (forgets the rig and, with cascade, its
   estimators in the caches).
-- `rig_out(rig)`, `system_matrix_out(rig)`: the response models.
+- `rig_out(rig)`, `system_matrix_out(rig)`: the response models; `rig_geometry(rig)`
+  the drawable geometry of a rig's illuminations (source positions from `models`).
 - `simulate(rig, request, settings)`: pixel values for BRDFs or model parameters.
 
 No physics lives here: H comes from `models.system.system_matrix`, simulated values from
@@ -31,8 +32,15 @@ from typing import Any
 
 import numpy as np
 
+from models.errors import BRDFModelError
 from models.grid import AngleGrid
-from models.lights import illumination_from_spec
+from models.lights import (
+    DistantSource,
+    PointSources,
+    SourceArray,
+    illumination_from_spec,
+    nominal_angle_deg,
+)
 from models.noise import NoNoise
 from models.reflectance import parameter_combinations, sample_brdfs
 from models.system import simulate as simulate_on_grid
@@ -42,10 +50,12 @@ from service.identity import rig_id as make_rig_id
 from service.limits import too_large
 from service.rigs.schemas import (
     AngleRange,
+    IlluminationGeometry,
     RigDefinition,
     RigOut,
     SimulateOut,
     SimulateRequest,
+    SourcePosition,
     SystemMatrixOut,
 )
 from service.settings import Settings
@@ -62,6 +72,7 @@ __all__ = [
     "load_rig",
     "read_rig",
     "register_rig",
+    "rig_geometry",
     "rig_out",
     "simulate",
     "system_matrix_out",
@@ -366,8 +377,40 @@ def _condition_number(H: np.ndarray) -> float | None:
     return value if math.isfinite(value) else None
 
 
+def _illumination_geometry(illumination: Any, grid: AngleGrid) -> IlluminationGeometry:
+    if isinstance(illumination, SourceArray):
+        kind = "source_array"
+        sources = illumination.point_sources().sources
+    elif isinstance(illumination, PointSources):
+        kind, sources = "point_sources", illumination.sources
+    else:
+        kind = "distant" if isinstance(illumination, DistantSource) else "measured"
+        sources = ()
+    try:
+        nominal: float | None = nominal_angle_deg(illumination, grid)
+    except BRDFModelError:  # a measured distribution of zeros has no mean angle
+        nominal = None
+    return IlluminationGeometry(
+        kind=kind,
+        nominal_deg=nominal,
+        sources=[
+            SourcePosition(x_cm=source.x_cm, z_cm=source.z_cm, intensity=source.intensity)
+            for source in sources
+        ],
+    )
+
+
+def rig_geometry(rig: Rig) -> list[IlluminationGeometry]:
+    """Return the geometry of each illumination (`service.rigs.schemas.IlluminationGeometry`).
+
+    Source positions are those `models.lights` computes (a source array's sources on its
+    light plane); a distant light or a measured distribution has none, only its angle.
+    """
+    return [_illumination_geometry(item, rig.grid) for item in rig.illuminations]
+
+
 def rig_out(rig: Rig, *, with_condition: bool = True) -> RigOut:
-    """Return the response of a rig (lists leave out the condition number)."""
+    """Return the response of a rig (lists leave out the condition number and geometry)."""
     return RigOut(
         id=rig.id,
         label=rig.label,
@@ -379,6 +422,7 @@ def rig_out(rig: Rig, *, with_condition: bool = True) -> RigOut:
         sensitivity=rig.sensitivity,
         channel_sensitivity=rig.definition.get("channel_sensitivity"),
         condition_number=rig.condition_number if with_condition else None,
+        geometry=rig_geometry(rig) if with_condition else None,
         definition=rig.definition,
     )
 
