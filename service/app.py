@@ -29,6 +29,7 @@ from service import __doc__ as service_doc
 from service.arrays import OrjsonResponse, extra_openapi_schemas
 from service.auth import warn_if_open
 from service.deps import StoreDep
+from service.docs import docs_router
 from service.errors import install_error_handlers, problem_responses
 from service.estimators.router import estimator_router, rig_estimators_router
 from service.images.router import router as images_router
@@ -43,6 +44,7 @@ from service.rigs.router import router as rigs_router
 from service.settings import Settings
 from service.storage import open_store
 from service.storage.cache import ValueCache
+from service.viewer import ViewerApp, default_vendor_dir
 
 __all__ = ["API_PREFIX", "create_app", "get_app", "health_router"]
 
@@ -149,6 +151,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description=(service_doc or "").strip(),
         lifespan=lifespan,
         default_response_class=OrjsonResponse,
+        # FastAPI's /docs and /redoc load their files from a CDN: /docs is service.docs.
+        docs_url=None,
+        redoc_url=None,
     )
     cache: ValueCache[Any] = ValueCache(
         max_entries=settings.estimator_cache_size, max_bytes=settings.estimator_cache_bytes
@@ -179,6 +184,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(estimator_router, prefix=API_PREFIX)
     app.include_router(images_router, prefix=API_PREFIX)
     app.include_router(metrics_router)
+    app.include_router(docs_router)
+    app.mount("/viewer", ViewerApp(settings.viewer_vendor_dir or default_vendor_dir()))
 
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app

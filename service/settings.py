@@ -46,6 +46,13 @@ class Settings(BaseSettings):
     host: str = Field(default="127.0.0.1", description="Interface the server binds to.")
     port: int = Field(default=8000, ge=1, le=65535, description="TCP port of the server.")
     workers: int = Field(default=1, ge=1, le=64, description="Number of worker processes.")
+    viewer_vendor_dir: Path | None = Field(
+        default=None,
+        description=(
+            "node_modules folder holding the viewer's npm libraries (default: the one "
+            "beside pyproject.toml, where scripts/setup-viewer installs them)."
+        ),
+    )
 
     # -- security -----------------------------------------------------------------------
     api_keys: Annotated[list[SecretStr], NoDecode] = Field(
