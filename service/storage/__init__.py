@@ -22,6 +22,7 @@ from typing import Any
 
 from service.storage.base import (
     HasEstimatorsError,
+    HasObjectsError,
     IntegrityError,
     NotFoundError,
     SchemaVersionError,
@@ -29,6 +30,7 @@ from service.storage.base import (
     StorageUnavailableError,
     Store,
     StoredEstimator,
+    StoredObject,
     StoredRig,
     normalize_timestamp,
     utc_now,
@@ -38,6 +40,7 @@ __all__ = [
     "DATABASE_FILENAME",
     "EstimatorCache",
     "HasEstimatorsError",
+    "HasObjectsError",
     "IntegrityError",
     "NotFoundError",
     "SQLiteStore",
@@ -46,6 +49,7 @@ __all__ = [
     "StorageUnavailableError",
     "Store",
     "StoredEstimator",
+    "StoredObject",
     "StoredRig",
     "normalize_timestamp",
     "open_store",

@@ -6,6 +6,10 @@ a hash of their canonical definition, computed by `service.identity`):
 - `StoredRig`: a registered rig, its canonical definition and its system matrix ``H``.
 - `StoredEstimator`: a trained estimator of a rig, its canonical training request, its
   JSON metadata and its arrays (``W``, ``b``, ``error_covariance``, ...).
+- `StoredObject`: a stored capture (an object's normalised image stack and the estimator
+  that looks at it): its row only; the pixels live as chunked Zarr arrays outside the
+  store (`service.storage.chunks`), at the row's ``location``, with the SHA-256 of every
+  chunk in the row.
 
 `Store` is the protocol every backend implements (`service.storage.sqlite.SQLiteStore` is
 the embedded default; a PostgreSQL backend for several workers fits behind the same
@@ -14,6 +18,8 @@ protocol). Errors, all `StorageError`:
 - `NotFoundError(kind, id)`: no such rig or estimator (HTTP 404).
 - `HasEstimatorsError(rig_id, count)`: a rig still has estimators and the delete does not
   cascade (HTTP 409).
+- `HasObjectsError(kind, id, count)`: stored objects still use the estimator (or the
+  rig's estimators): they are never deleted implicitly (HTTP 409).
 - `IntegrityError(kind, id, array_name)`: a stored array does not match its SHA-256 (or
   cannot be decoded): the store never returns wrong numbers (HTTP 500, logged).
 - `SchemaVersionError(found, supported)`: the database was written by a newer schema.
@@ -35,6 +41,7 @@ import numpy as np
 
 __all__ = [
     "HasEstimatorsError",
+    "HasObjectsError",
     "IntegrityError",
     "NotFoundError",
     "SchemaVersionError",
@@ -42,6 +49,7 @@ __all__ = [
     "StorageUnavailableError",
     "Store",
     "StoredEstimator",
+    "StoredObject",
     "StoredRig",
     "normalize_timestamp",
     "utc_now",
@@ -197,6 +205,44 @@ class StoredEstimator:
         )
 
 
+@dataclass(frozen=True)
+class StoredObject:
+    """A stored capture as the store keeps its row (its pixels are chunked arrays).
+
+    Attributes
+    ----------
+    id : str
+        Content hash of the estimator id and the normalised stack (`service.identity`).
+    estimator_id : str
+        The estimator that looks at it (must be stored; it cannot be deleted while the
+        object exists).
+    rig_id : str
+        The estimator's rig.
+    label : str or None
+        Free label of the first upload (not part of the identity).
+    location : str
+        Where its Zarr group lives, relative to the chunk root
+        (`service.storage.chunks.ChunkStore`); unique per upload.
+    metadata : dict
+        JSON-able description: ``width``, ``height``, ``channels``, ``m``, ``dtype``,
+        ``levels``, ``tile_size``, what the upload held (dark, white), ...
+    checksums : mapping of str to str
+        SHA-256 (hex) of every key of the Zarr group (metadata documents and chunks),
+        verified on every read. `Store.list_objects` leaves it empty.
+    created_at : str
+        ISO 8601 UTC time of the first upload (normalised; ``""`` lets the store set it).
+    """
+
+    id: str
+    estimator_id: str
+    rig_id: str
+    label: str | None
+    location: str
+    metadata: dict[str, Any]
+    checksums: Mapping[str, str]
+    created_at: str
+
+
 class StorageError(Exception):
     """Base class of every error a store raises."""
 
@@ -235,6 +281,30 @@ class HasEstimatorsError(StorageError):
         super().__init__(
             f"rig {rig_id!r} still has {count} estimator(s); delete them first or delete "
             "the rig with cascade"
+        )
+
+
+class HasObjectsError(StorageError):
+    """An estimator (or a rig's estimators) cannot be deleted: stored objects use it.
+
+    Parameters
+    ----------
+    kind : str
+        ``"rig"`` or ``"estimator"``.
+    id : str
+        The rig or estimator.
+    count : int
+        How many objects use it.
+    """
+
+    def __init__(self, kind: str, id: str, count: int) -> None:
+        self.kind = kind
+        self.id = id
+        self.count = count
+        whose = "its estimators are" if kind == "rig" else "it is"
+        super().__init__(
+            f"{kind} {id!r} cannot be deleted: {whose} used by {count} stored object(s); "
+            "delete them first (DELETE /v1/objects/{object_id})"
         )
 
 
@@ -322,7 +392,8 @@ class Store(Protocol):
         ...
 
     def delete_rig(self, rig_id: str, cascade: bool) -> None:
-        """Delete the rig (and its estimators if ``cascade``); `HasEstimatorsError` else."""
+        """Delete the rig (and its estimators if ``cascade``); `HasEstimatorsError` else,
+        `HasObjectsError` while objects use one of its estimators."""
         ...
 
     def put_estimator(self, est: StoredEstimator) -> tuple[StoredEstimator, bool]:
@@ -340,7 +411,25 @@ class Store(Protocol):
         ...
 
     def delete_estimator(self, estimator_id: str) -> None:
-        """Delete the estimator; `NotFoundError` if absent."""
+        """Delete the estimator; `NotFoundError` if absent, `HasObjectsError` if in use."""
+        ...
+
+    def put_object(self, obj: StoredObject) -> tuple[StoredObject, bool]:
+        """Store the row of ``obj`` unless its id is stored; `NotFoundError` if its
+        estimator is absent. The caller writes the chunks first (the row makes it visible)
+        and removes its own chunks when ``created`` is False."""
+        ...
+
+    def get_object(self, object_id: str) -> StoredObject:
+        """Return the object's row with its checksums; `NotFoundError` if absent."""
+        ...
+
+    def list_objects(self, limit: int, offset: int) -> tuple[list[StoredObject], int]:
+        """Return one page of objects (checksums left empty) and the total."""
+        ...
+
+    def delete_object(self, object_id: str) -> StoredObject:
+        """Delete the row and return it (the caller removes its chunks); `NotFoundError`."""
         ...
 
     def ping(self) -> None:

@@ -38,12 +38,14 @@ import numpy as np
 from brdf_client.wire import json_default
 from service.storage.base import (
     HasEstimatorsError,
+    HasObjectsError,
     IntegrityError,
     NotFoundError,
     SchemaVersionError,
     StorageError,
     StorageUnavailableError,
     StoredEstimator,
+    StoredObject,
     StoredRig,
     normalize_timestamp,
 )
@@ -91,6 +93,24 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
             PRIMARY KEY (estimator_id, name)
         )
         """,
+    ),
+    # version 1 -> 2: stored objects (captures). Their pixels are chunked arrays outside
+    # the database; the row points at them and holds every chunk's SHA-256.
+    (
+        """
+        CREATE TABLE objects (
+            id TEXT PRIMARY KEY NOT NULL,
+            estimator_id TEXT NOT NULL REFERENCES estimators (id) ON DELETE RESTRICT,
+            rig_id TEXT NOT NULL,
+            label TEXT,
+            location TEXT NOT NULL,
+            metadata TEXT NOT NULL,
+            checksums TEXT NOT NULL,
+            created_at TEXT NOT NULL
+        )
+        """,
+        "CREATE INDEX objects_by_created ON objects (created_at, id)",
+        "CREATE INDEX objects_by_estimator ON objects (estimator_id)",
     ),
 )
 """``MIGRATIONS[k]`` holds the statements that migrate schema version ``k`` to ``k + 1``."""
@@ -571,6 +591,11 @@ class SQLiteStore:
             ).fetchone()[0]
             if count and not cascade:
                 raise HasEstimatorsError(rig_id, count)
+            objects = conn.execute(
+                "SELECT count(*) FROM objects WHERE rig_id = ?", (rig_id,)
+            ).fetchone()[0]
+            if objects:
+                raise HasObjectsError("rig", rig_id, objects)
             conn.execute("DELETE FROM estimators WHERE rig_id = ?", (rig_id,))
             conn.execute("DELETE FROM rigs WHERE id = ?", (rig_id,))
 
@@ -671,9 +696,134 @@ class SQLiteStore:
             If no estimator has this id.
         """
         with self._session(write=True) as conn:
+            objects = conn.execute(
+                "SELECT count(*) FROM objects WHERE estimator_id = ?", (estimator_id,)
+            ).fetchone()[0]
+            if objects:
+                raise HasObjectsError("estimator", estimator_id, objects)
             cursor = conn.execute("DELETE FROM estimators WHERE id = ?", (estimator_id,))
             if cursor.rowcount == 0:
                 raise NotFoundError("estimator", estimator_id)
+
+    # -- objects (rows only: their chunks live outside the database) ----------------------
+
+    _OBJECT_COLUMNS = "id, estimator_id, rig_id, label, location, metadata, created_at"
+
+    def _object_from_row(
+        self, conn: sqlite3.Connection, row: tuple[Any, ...], with_checksums: bool
+    ) -> StoredObject:
+        object_id, estimator_id, rig_id, label, location, metadata, created_at = row
+        checksums: dict[str, Any] = {}
+        if with_checksums:
+            text = conn.execute(
+                "SELECT checksums FROM objects WHERE id = ?", (object_id,)
+            ).fetchone()[0]
+            checksums = _load_json(text, "checksums", "object", object_id)
+        return StoredObject(
+            id=object_id,
+            estimator_id=estimator_id,
+            rig_id=rig_id,
+            label=label,
+            location=location,
+            metadata=_load_json(metadata, "metadata", "object", object_id),
+            checksums=checksums,
+            created_at=created_at,
+        )
+
+    def _read_object(self, conn: sqlite3.Connection, object_id: str) -> StoredObject:
+        row = conn.execute(
+            f"SELECT {self._OBJECT_COLUMNS} FROM objects WHERE id = ?", (object_id,)
+        ).fetchone()
+        if row is None:
+            raise NotFoundError("object", object_id)
+        return self._object_from_row(conn, row, with_checksums=True)
+
+    def put_object(self, obj: StoredObject) -> tuple[StoredObject, bool]:
+        """Store an object's row unless its id is stored.
+
+        Parameters
+        ----------
+        obj : StoredObject
+            Its estimator must be stored; its chunks must already be written.
+
+        Returns
+        -------
+        stored : StoredObject
+            The row as stored (the first upload's label, location and time if it existed).
+        created : bool
+            True only for the call that inserted it.
+
+        Raises
+        ------
+        NotFoundError
+            If ``obj.estimator_id`` is not a stored estimator.
+        """
+        object_id = _check_id(obj.id, "object id")
+        estimator_id = _check_id(obj.estimator_id, "estimator id")
+        if obj.label is not None and not isinstance(obj.label, str):
+            raise StorageError(f"label of object {object_id!r} must be a string or None")
+        values = (
+            object_id,
+            estimator_id,
+            _check_id(obj.rig_id, "rig id"),
+            obj.label,
+            _check_id(obj.location, "object location"),
+            _dump_json(obj.metadata, "metadata", "object", object_id),
+            _dump_json(obj.checksums, "checksums", "object", object_id),
+            normalize_timestamp(obj.created_at),
+        )
+        with self._session(write=True) as conn:
+            if (
+                conn.execute("SELECT 1 FROM estimators WHERE id = ?", (estimator_id,)).fetchone()
+                is None
+            ):
+                raise NotFoundError("estimator", estimator_id)
+            cursor = conn.execute(
+                "INSERT INTO objects (id, estimator_id, rig_id, label, location, metadata, "
+                "checksums, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?) "
+                "ON CONFLICT (id) DO NOTHING",
+                values,
+            )
+            created = cursor.rowcount == 1
+            stored = self._read_object(conn, object_id)
+        return stored, created
+
+    def get_object(self, object_id: str) -> StoredObject:
+        """Return the object's row with its checksums.
+
+        Raises
+        ------
+        NotFoundError
+            If no object has this id.
+        """
+        with self._session(write=False) as conn:
+            return self._read_object(conn, object_id)
+
+    def list_objects(self, limit: int, offset: int) -> tuple[list[StoredObject], int]:
+        """Return objects ``offset .. offset + limit - 1`` in (created_at, id) order (their
+        checksums left empty), and the total."""
+        _check_page(limit, offset)
+        with self._session(write=False) as conn:
+            total = conn.execute("SELECT count(*) FROM objects").fetchone()[0]
+            rows = conn.execute(
+                f"SELECT {self._OBJECT_COLUMNS} FROM objects "
+                "ORDER BY created_at, id LIMIT ? OFFSET ?",
+                (int(limit), int(offset)),
+            ).fetchall()
+            return [self._object_from_row(conn, row, with_checksums=False) for row in rows], total
+
+    def delete_object(self, object_id: str) -> StoredObject:
+        """Delete an object's row and return it (its chunks are the caller's to remove).
+
+        Raises
+        ------
+        NotFoundError
+            If no object has this id.
+        """
+        with self._session(write=True) as conn:
+            stored = self._read_object(conn, object_id)
+            conn.execute("DELETE FROM objects WHERE id = ?", (object_id,))
+        return stored
 
     def ping(self) -> None:
         """Check that the database answers and still has this program's schema.

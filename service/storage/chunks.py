@@ -1,0 +1,257 @@
+"""Chunked arrays of stored objects: Zarr v3 groups under one root, every key checksummed.
+
+An object's pixels (its normalised stack and the pyramid of its reduced levels) are too
+large for database rows. They live as a Zarr v3 group per object under a chunk root that
+is a local directory (default ``DATA_DIR/objects``) or any fsspec URL (``file://``,
+``s3://``, ``memory://`` ...), so replicas can share it; the store row
+(`service.storage.base.StoredObject`) points at the group and keeps the SHA-256 of every
+key written (metadata documents and chunks).
+
+- `ChunkStore(root)`: the root. ``write(location, arrays)`` writes one group and returns
+  the checksums; ``open(location, checksums, owner)`` gives read-only Zarr arrays whose
+  every read is verified against them (a mismatch, a missing chunk or an unexpected key
+  raises `IntegrityError` naming the object and the key); ``delete(location)`` removes
+  a group; ``locations()`` lists the groups under the root (for `sweep`).
+- `new_location(object_id)`: a location unique to one upload (``<id>-<token>``): two
+  concurrent uploads of the same content never write into one group, and the one whose
+  row is not stored deletes its own.
+
+Visibility is the row's: a group is written completely before its row is stored, so a
+crash mid-upload leaves at most a group no row points at (never a visible, partial
+object); `ChunkStore.sweep` removes such orphans once they are older than a grace period.
+Chunks are stored uncompressed (float photographs barely compress, and a relit tile must
+be served in milliseconds).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import secrets
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import fsspec
+import numpy as np
+import zarr
+from fsspec.implementations.local import LocalFileSystem
+from zarr.abc.store import ByteRequest, Store
+from zarr.core.buffer import Buffer, BufferPrototype
+from zarr.storage import FsspecStore, LocalStore, WrapperStore
+
+from service.storage.base import IntegrityError, StorageError
+
+__all__ = ["ChunkStore", "new_location"]
+
+_LOCATION_CHARS = frozenset("0123456789abcdefghijklmnopqrstuvwxyz-")
+
+
+def new_location(object_id: str) -> str:
+    """A group location unique to one upload of ``object_id``."""
+    return f"{object_id}-{secrets.token_hex(8)}"
+
+
+def _check_location(location: str) -> str:
+    if not location or not set(location) <= _LOCATION_CHARS:
+        raise StorageError(f"object location {location!r} is not one this store writes")
+    return location
+
+
+class _ChecksummedStore(WrapperStore[Store]):
+    """A Zarr store that records the SHA-256 of every key written, or verifies every read.
+
+    Writing: ``checksums`` is filled. Reading (``verify=True``): a key present in
+    ``checksums`` must be present with the same digest; a key absent from it must be
+    absent (Zarr asks for optional documents such as ``.zattrs``).
+    """
+
+    def __init__(self, store: Store, checksums: dict[str, str], owner: str, verify: bool) -> None:
+        super().__init__(store)
+        self._checksums = checksums
+        self._owner = owner
+        self._verify = verify
+
+    def with_read_only(self, read_only: bool = False) -> _ChecksummedStore:
+        return _ChecksummedStore(
+            self._store.with_read_only(read_only), self._checksums, self._owner, self._verify
+        )
+
+    async def set(self, key: str, value: Buffer) -> None:
+        self._checksums[key] = hashlib.sha256(value.as_numpy_array()).hexdigest()
+        await self._store.set(key, value)
+
+    async def get(
+        self, key: str, prototype: BufferPrototype, byte_range: ByteRequest | None = None
+    ) -> Buffer | None:
+        if self._verify and byte_range is not None:
+            raise IntegrityError("object", self._owner, key, "partial reads are not verifiable")
+        value = await self._store.get(key, prototype, byte_range)
+        if self._verify:
+            expected = self._checksums.get(key)
+            if value is None:
+                if expected is not None:
+                    raise IntegrityError("object", self._owner, key, "the chunk is missing")
+                return None
+            if expected is None:
+                raise IntegrityError(
+                    "object", self._owner, key, "a key that was never written is present"
+                )
+            if hashlib.sha256(value.as_numpy_array()).hexdigest() != expected:
+                raise IntegrityError(
+                    "object", self._owner, key, "its SHA-256 does not match the stored one"
+                )
+        return value
+
+
+class ChunkStore:
+    """The chunk root: a local directory or an fsspec URL.
+
+    Parameters
+    ----------
+    root : str or path-like
+        A directory (created if missing) or an fsspec URL such as ``s3://bucket/objects``.
+    """
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        text = os.fspath(root)
+        try:
+            fs, path = fsspec.core.url_to_fs(text)
+        except (ImportError, ValueError) as exc:
+            raise StorageError(
+                f"object chunk location {text!r} cannot be opened ({exc}); expected a "
+                "directory or an fsspec URL whose file system is installed"
+            ) from exc
+        self._fs = fs
+        self._local = isinstance(fs, LocalFileSystem)
+        self._path = str(Path(path).resolve()) if self._local else path.rstrip("/")
+        self._url = self._path if self._local else text.rstrip("/")
+        try:
+            fs.makedirs(self._path, exist_ok=True)
+        except OSError as exc:
+            raise StorageError(f"cannot create the object chunk location {text!r}: {exc}") from exc
+
+    @property
+    def root(self) -> str:
+        """The root as a directory path or URL."""
+        return self._url
+
+    def __repr__(self) -> str:
+        return f"ChunkStore({self._url!r})"
+
+    def _base(self, location: str, read_only: bool) -> Store:
+        _check_location(location)
+        if self._local:
+            return LocalStore(os.path.join(self._path, location), read_only=read_only)
+        return FsspecStore.from_url(f"{self._url}/{location}", read_only=read_only)
+
+    def write(
+        self,
+        location: str,
+        arrays: Iterable[tuple[str, np.ndarray, tuple[int, ...]]],
+        attributes: Mapping[str, Any] | None = None,
+    ) -> dict[str, str]:
+        """Write one group of arrays and return the SHA-256 of every key written.
+
+        Parameters
+        ----------
+        location : str
+            From `new_location` (must not exist yet).
+        arrays : iterable of (name, array, chunks)
+            Each array with its chunk shape; consumed one at a time, so a generator can
+            produce levels of a pyramid as they are written.
+        attributes : mapping, optional
+            JSON attributes of the group (for readers of the raw Zarr group).
+
+        Returns
+        -------
+        dict of str to str
+            Key -> hex SHA-256, for `open`.
+        """
+        checksums: dict[str, str] = {}
+        store = _ChecksummedStore(self._base(location, False), checksums, location, False)
+        group = zarr.open_group(store=store, mode="w-", attributes=dict(attributes or {}))
+        for name, array, chunks in arrays:
+            target = group.create_array(
+                name,
+                shape=array.shape,
+                dtype=array.dtype,
+                chunks=chunks,
+                compressors=None,
+                fill_value=0,
+                config={"write_empty_chunks": True},
+            )
+            target[...] = array
+        return checksums
+
+    def open(self, location: str, checksums: Mapping[str, str], owner: str) -> zarr.Group:
+        """Open a group read-only; every key read is verified against ``checksums``.
+
+        Parameters
+        ----------
+        location : str
+            The group's location.
+        checksums : mapping of str to str
+            From `write` (kept in the store row).
+        owner : str
+            The object id, named by `IntegrityError`.
+
+        Raises
+        ------
+        IntegrityError
+            If a document read does not match (reads of chunks raise it when they happen).
+        """
+        store = _ChecksummedStore(self._base(location, True), dict(checksums), owner, True)
+        try:
+            return zarr.open_group(store=store, mode="r")
+        except IntegrityError:
+            raise
+        except (FileNotFoundError, KeyError, ValueError) as exc:
+            raise IntegrityError("object", owner, "zarr.json", f"cannot be opened ({exc})") from exc
+
+    def delete(self, location: str) -> None:
+        """Remove a group and every chunk in it (nothing if it does not exist)."""
+        path = f"{self._path}/{_check_location(location)}"
+        if self._fs.exists(path):
+            self._fs.rm(path, recursive=True)
+
+    def locations(self) -> list[str]:
+        """The groups under the root."""
+        try:
+            entries = self._fs.ls(self._path, detail=False)
+        except FileNotFoundError:
+            return []
+        return sorted(os.path.basename(str(entry).rstrip("/")) for entry in entries)
+
+    def sweep(self, referenced: set[str], older_than_s: float = 3600.0) -> list[str]:
+        """Delete groups no row points at (left by a crash mid-upload) older than a grace.
+
+        Parameters
+        ----------
+        referenced : set of str
+            The locations of every stored object.
+        older_than_s : float
+            Groups modified more recently may belong to an upload still running.
+
+        Returns
+        -------
+        list of str
+            The locations deleted.
+        """
+        now = time.time()
+        removed = []
+        for location in self.locations():
+            if location in referenced or not set(location) <= _LOCATION_CHARS:
+                continue
+            try:
+                info = self._fs.info(f"{self._path}/{location}/zarr.json")
+                modified = float(info.get("mtime") or info.get("created") or 0.0)
+            except (FileNotFoundError, OSError):
+                modified = 0.0  # no group document: never completed
+            if hasattr(modified, "timestamp"):
+                modified = modified.timestamp()
+            if now - modified >= older_than_s:
+                self.delete(location)
+                removed.append(location)
+        return removed
