@@ -34,6 +34,8 @@ from service.errors import install_error_handlers, problem_responses
 from service.estimators.router import estimator_router, rig_estimators_router
 from service.images.router import router as images_router
 from service.limits import BodyLimitMiddleware
+from service.objects.router import router as objects_router
+from service.objects.service import sweep_orphans
 from service.observability import (
     Metrics,
     RequestContextMiddleware,
@@ -44,6 +46,7 @@ from service.rigs.router import router as rigs_router
 from service.settings import Settings
 from service.storage import open_store
 from service.storage.cache import ValueCache
+from service.storage.chunks import ChunkStore
 from service.viewer import ViewerApp, default_vendor_dir
 
 __all__ = ["API_PREFIX", "create_app", "get_app", "health_router"]
@@ -107,7 +110,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
 
 def _body_limit_overrides(settings: Settings) -> list[tuple[str, int, str]]:
     """The two image endpoints (multipart stacks) have their own, larger body limit."""
-    images = rf"^{API_PREFIX}/estimators/[^/]+/(estimate/images|relight)/?$"
+    images = rf"^{API_PREFIX}/(estimators/[^/]+/(estimate/images|relight)|objects)/?$"
     return [(images, settings.image_max_body_bytes, "image_max_body_bytes")]
 
 
@@ -134,14 +137,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         location = settings.store_url or settings.data_dir
         store = open_store(location)
         app.state.store = store
+        try:
+            chunks = ChunkStore(settings.chunk_location)
+            orphans = sweep_orphans(store, chunks)
+        except BaseException:
+            store.close()
+            raise
+        app.state.chunks = chunks
         warn_if_open(settings)
-        logger.info("store open at %s", location)
+        logger.info("store open at %s, object chunks at %s", location, chunks.root)
+        if orphans:
+            logger.warning("removed %d chunk group(s) of unfinished uploads", len(orphans))
         try:
             yield
         finally:
             app.state.store = None
+            app.state.chunks = None
             app.state.cache.clear()
             app.state.rigs.clear()
+            app.state.objects.clear()
             store.close()
             logger.info("store closed")
 
@@ -165,8 +179,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     metrics = Metrics(cache)
     app.state.settings = settings
     app.state.store = None
+    app.state.chunks = None
     app.state.cache = cache
     app.state.rigs = rigs
+    # opened objects hold no arrays (their chunks are read per request): bound by count
+    app.state.objects = ValueCache(
+        max_entries=settings.object_cache_size, max_bytes=1 << 62, sizeof=lambda _: 0
+    )
     app.state.metrics = metrics
 
     install_error_handlers(app)
@@ -183,6 +202,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(rig_estimators_router, prefix=API_PREFIX)
     app.include_router(estimator_router, prefix=API_PREFIX)
     app.include_router(images_router, prefix=API_PREFIX)
+    app.include_router(objects_router, prefix=API_PREFIX)
     app.include_router(metrics_router)
     app.include_router(docs_router)
     app.mount("/viewer", ViewerApp(settings.viewer_vendor_dir or default_vendor_dir()))

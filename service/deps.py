@@ -8,9 +8,12 @@ Offers:
 - `get_rigs`, `RigsDep`: the in-memory `ValueCache` of rig values
   (`service.rigs.service.Rig`).
 - `get_metrics`, `MetricsDep`: the `service.observability.Metrics` of the application.
+- `get_chunks`, `ChunksDep`: the `service.storage.chunks.ChunkStore` of stored objects.
+- `get_objects`, `ObjectsDep`: the cache of opened objects (`service.objects.service`).
 - `Page`, `PageDep`: the ``limit`` and ``offset`` query parameters of a list (``limit``
   bounded by ``Settings.max_page_size``).
-- `RigId`, `EstimatorId`: the ``rig_id`` and ``estimator_id`` path parameters.
+- `RigId`, `EstimatorId`, `ObjectId`: the ``rig_id``, ``estimator_id`` and ``object_id``
+  path parameters.
 - `WriteAuth`, `ReadAuth`: dependencies (for ``dependencies=[...]``) that enforce the API
   key on state-changing requests and, when ``auth_reads`` is set, on reads.
 
@@ -32,11 +35,15 @@ from service.observability import Metrics
 from service.settings import Settings
 from service.storage.base import Store
 from service.storage.cache import ValueCache
+from service.storage.chunks import ChunkStore
 
 __all__ = [
     "CacheDep",
+    "ChunksDep",
     "EstimatorId",
     "MetricsDep",
+    "ObjectId",
+    "ObjectsDep",
     "Page",
     "PageDep",
     "ReadAuth",
@@ -46,7 +53,9 @@ __all__ = [
     "StoreDep",
     "WriteAuth",
     "get_cache",
+    "get_chunks",
     "get_metrics",
+    "get_objects",
     "get_page",
     "get_rigs",
     "get_settings",
@@ -82,11 +91,26 @@ async def get_metrics(request: Request) -> Metrics:
     return request.app.state.metrics
 
 
+async def get_chunks(request: Request) -> ChunkStore:
+    """Return the chunk store of objects; 503 if the lifespan has not opened it."""
+    chunks = getattr(request.app.state, "chunks", None)
+    if chunks is None:
+        raise ServiceUnavailable("the object store is not open (the service is starting)")
+    return chunks
+
+
+async def get_objects(request: Request) -> ValueCache[Any]:
+    """Return the application's cache of opened objects."""
+    return request.app.state.objects
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[Store, Depends(get_store)]
 CacheDep = Annotated[ValueCache[Any], Depends(get_cache)]
 RigsDep = Annotated[ValueCache[Any], Depends(get_rigs)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
+ChunksDep = Annotated[ChunkStore, Depends(get_chunks)]
+ObjectsDep = Annotated[ValueCache[Any], Depends(get_objects)]
 
 _PageLimit = Annotated[
     int, Query(ge=1, le=2**31, description="Most items to return (<= max_page_size, 50 default).")
@@ -135,6 +159,12 @@ EstimatorId = Annotated[
         min_length=1,
         max_length=128,
     ),
+]
+
+#: ``{object_id}`` in a path.
+ObjectId = Annotated[
+    str,
+    Path(description="The object's id (from POST /v1/objects).", min_length=1, max_length=128),
 ]
 
 #: Use as ``dependencies=[WriteAuth]`` on endpoints that change state.

@@ -12,7 +12,7 @@ Offers:
 
 - `ProblemError`: base class (``status``, ``type``, ``title``, ``detail``, extra members).
 - `BadRequest` (400), `Unauthorized` (401, with ``WWW-Authenticate``), `NotFound` (404),
-  `RigNotFound`, `EstimatorNotFound`, `NotAcceptable` (406), `Conflict` (409),
+  `RigNotFound`, `EstimatorNotFound`, `ObjectNotFound`, `NotAcceptable` (406), `Conflict` (409),
   `PayloadTooLarge` (413, names the limit), `UnsupportedMediaType` (415),
   `Unprocessable` (422), `ValidationFailed` (422), `ServiceUnavailable` (503),
   `InternalError` (500).
@@ -27,7 +27,7 @@ Mapping of errors that are not `ProblemError`:
   and message, ``errors`` holds them as a list.
 - `models.errors.BRDFModelError` -> 422 with its message (``IllConditionedError`` adds
   ``condition_number``).
-- `service.storage.NotFoundError` -> 404, `HasEstimatorsError` -> 409,
+- `service.storage.NotFoundError` -> 404, `HasEstimatorsError` and `HasObjectsError` -> 409,
   `StorageUnavailableError` -> 503, `IntegrityError` and any other `StorageError` -> 500
   (the server's fault: logged with traceback).
 - Starlette's HTTP exceptions (unknown path 404, wrong method 405) -> same envelope.
@@ -51,6 +51,7 @@ from models.errors import BRDFModelError, IllConditionedError
 from service.schemas import TAG_PREFIX
 from service.storage.base import (
     HasEstimatorsError,
+    HasObjectsError,
     NotFoundError,
     StorageError,
     StorageUnavailableError,
@@ -65,6 +66,7 @@ __all__ = [
     "InternalError",
     "NotAcceptable",
     "NotFound",
+    "ObjectNotFound",
     "PayloadTooLarge",
     "ProblemError",
     "RigNotFound",
@@ -187,6 +189,20 @@ class EstimatorNotFound(NotFound):
             f"no estimator with id {estimator_id!r} is stored; train one with "
             "POST /v1/rigs/{rig_id}/estimators",
             estimator_id=estimator_id,
+        )
+
+
+class ObjectNotFound(NotFound):
+    """No object with this id is stored."""
+
+    slug = "object-not-found"
+    title = "Object not found"
+
+    def __init__(self, object_id: str) -> None:
+        super().__init__(
+            f"no object with id {object_id!r} is stored; upload one with POST /v1/objects "
+            "(GET /v1/objects lists the stored objects)",
+            object_id=object_id,
         )
 
 
@@ -449,6 +465,8 @@ async def _handle_storage_error(request: Request, exc: Exception) -> Response:
             rig_id=exc.rig_id,
             estimator_count=exc.count,
         )
+    elif isinstance(exc, HasObjectsError):
+        problem = Conflict(str(exc), **{f"{exc.kind}_id": exc.id, "object_count": exc.count})
     elif isinstance(exc, StorageUnavailableError):
         logger.warning("storage unavailable: %s", exc)
         problem = ServiceUnavailable(f"the store cannot serve requests right now: {exc}")

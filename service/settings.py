@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -42,6 +42,20 @@ class Settings(BaseSettings):
     store_url: str | None = Field(
         default=None,
         description="Store to open instead of the default SQLite file in data_dir.",
+    )
+    objects_location: str | None = Field(
+        default=None,
+        description=(
+            "Where the chunks of stored objects live: a directory or an fsspec URL "
+            "(s3://bucket/prefix, ...) that replicas may share. Default: DATA_DIR/objects."
+        ),
+    )
+    object_dtype: Literal["float32", "float16"] = Field(
+        default="float32",
+        description=(
+            "How normalised stacks of objects are stored: float32, or float16 (half the "
+            "bytes, ~3 significant digits; objects whose values do not fit stay float32)."
+        ),
     )
     host: str = Field(default="127.0.0.1", description="Interface the server binds to.")
     port: int = Field(default=8000, ge=1, le=65535, description="TCP port of the server.")
@@ -152,6 +166,17 @@ class Settings(BaseSettings):
         description="Most bytes of estimator arrays kept in memory.",
     )
 
+    object_cache_size: int = Field(
+        default=32,
+        ge=1,
+        description="Most objects kept open (their rows, opened arrays and light operators).",
+    )
+    object_max_region_pixels: int = Field(
+        default=16_777_216,
+        ge=65_536,
+        description="Most pixels of one IIIF image answer (its size, width x height).",
+    )
+
     @field_validator("api_keys", mode="before")
     @classmethod
     def _split_keys(cls, value: object) -> object:
@@ -171,6 +196,11 @@ class Settings(BaseSettings):
             if not key.get_secret_value().strip():
                 raise ValueError("API keys must not be empty")
         return keys
+
+    @property
+    def chunk_location(self) -> str:
+        """The chunk root of stored objects (``objects_location`` or DATA_DIR/objects)."""
+        return self.objects_location or str(self.data_dir / "objects")
 
     @property
     def auth_enabled(self) -> bool:

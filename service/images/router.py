@@ -161,7 +161,11 @@ def _options(model: type[Options], form: FormData) -> Options:
                 raise Unprocessable(f"the part {key!r} must be a file, not a text field")
             continue
         if isinstance(value, UploadFile):
-            raise Unprocessable(f"the part {key!r} must be a text field, not a file")
+            raise Unprocessable(
+                f"the file part {key!r} is not one this endpoint reads; expected the file "
+                f"parts {', '.join(_FILE_FIELDS)} (images: the m photographs, e.g. "
+                "-F images=@stack.tif) and text fields for the options"
+            )
         if key in fields:
             raise Unprocessable(f"the field {key!r} is given more than once")
         fields[key] = value

@@ -14,6 +14,9 @@ Offers:
 - `Uploads`: the image, dark and white files of one request.
 - `estimate_images(...)`, `relight_images(...)`: one request each, returning an
   `EncodedResult` (media type, file name, body chunks).
+- `normalised_stack(...)`: the checked, decoded, dark-subtracted and flat-fielded stack
+  of one upload in the rig's pixel units, ``(H, W, C, m)`` float32 (what stored objects
+  keep).
 - `parse_angles(text)`, `parse_targets(text, settings)`: the form fields' text forms
   (targets validated as the rig's illuminations are, with the same limits).
 - `ImageRequestError` (422) and `ImageOutputTooLargeError` (413).
@@ -90,6 +93,7 @@ __all__ = [
     "Uploads",
     "estimate_images",
     "load_context",
+    "normalised_stack",
     "parse_angles",
     "parse_targets",
     "relight_images",
@@ -718,6 +722,80 @@ def relight_images(
         return EncodedResult(PNG_MEDIA_TYPE, f"{stem}.png", iter([png]), headers, len(png))
     members = ((f"target_{t + 1:02d}.png", encode.encode_png16(images[t], scale)) for t in range(T))
     return _file_result(ZIP_MEDIA_TYPE, f"{stem}.zip", headers, encode.write_zip, members)
+
+
+@dataclass(frozen=True)
+class NormalisedStack:
+    """The normalised pixel vectors of one upload.
+
+    Attributes
+    ----------
+    v : (H, W, C, m) float32 ndarray
+        Pixel vectors in the rig's units (dark-subtracted, flat-fielded or divided by the
+        channel gains), one per pixel and channel.
+    channel_axis : bool
+        Whether the images had a channel axis (RGB) rather than being grey (C = 1).
+    dark : bool
+        Whether dark frames were subtracted.
+    white : bool
+        Whether white frames flat-fielded the stack.
+    channel_gain : (C,) ndarray or None
+        The rig's relative channel sensitivities for these channels (None: all 1).
+    """
+
+    v: np.ndarray
+    channel_axis: bool
+    dark: bool
+    white: bool
+    channel_gain: np.ndarray | None
+
+
+def normalised_stack(
+    context: ImageContext,
+    uploads: Uploads,
+    *,
+    white_reflectance: float = 1.0,
+    limits: ImageLimits | None = None,
+    max_output_values: int = 512_000_000,
+    tile_pixels: int = DEFAULT_TILE_PIXELS,
+) -> NormalisedStack:
+    """Check, decode and normalise an upload exactly as `estimate_images` does.
+
+    Parameters
+    ----------
+    context : ImageContext
+        The estimator and its rig.
+    uploads : Uploads
+        Images (m frames), optional dark (1 or m) and white (m) frames.
+    white_reflectance, limits, max_output_values, tile_pixels
+        As in `estimate_images` (the output is the m-channel stack).
+
+    Returns
+    -------
+    NormalisedStack
+    """
+
+    def copy(v: np.ndarray, out: np.ndarray) -> None:
+        out[...] = v
+
+    prepared = _prepare(
+        context,
+        uploads,
+        limits or ImageLimits(),
+        output_values=lambda h: h.height * h.width * h.channels * context.m,
+        max_output_values=max_output_values,
+        suggestion="split the images into smaller crops",
+        white_reflectance=white_reflectance,
+    )
+    v = map_tiles(prepared.stack, prepared.normalisation, copy, context.m, tile_pixels=tile_pixels)
+    normalisation = prepared.normalisation
+    return NormalisedStack(
+        v=v,
+        channel_axis=prepared.header.channel_axis,
+        dark=normalisation.dark is not None,
+        white=normalisation.white is not None,
+        channel_gain=normalisation.channel_gain,
+    )
 
 
 def _fit_brdf(context: ImageContext, selection: np.ndarray) -> TileFunction:

@@ -1,0 +1,1 @@
+"""Objects: stored captures (normalised image stacks) with relit tiles and pixels."""

@@ -1,0 +1,368 @@
+"""Endpoints of objects: stored captures you can look at (DESIGN section 4).
+
+Offers ``router`` (mounted under ``/v1``):
+
+- ``POST /objects`` (createObject): multipart like ``estimate/images`` (file parts
+  ``images``, optional ``dark`` and ``white``; fields ``estimator_id``, ``label``,
+  ``white_reflectance``): 201 + ``Location`` for a new object, 200 for the same upload.
+- ``GET /objects`` (listObjects), ``GET /objects/{object_id}`` (getObject),
+  ``DELETE /objects/{object_id}`` (deleteObject, 204; its chunks are removed).
+- ``GET /objects/{object_id}/tiles/{level}/{col}/{row}.{format}`` (getObjectTile): a
+  256 x 256 tile of the deep-zoom pyramid, relit under ``light`` (or another layer),
+  8-bit PNG (``bits=16``: 16-bit) or float32 TIFF (``.tif``); ``ETag`` and immutable
+  caching, ``If-None-Match`` answers 304.
+- ``GET /objects/{object_id}/pixels/{x},{y}`` (getObjectPixel): the BRDF at a pixel.
+
+The IIIF Image API of objects is `service.objects.iiif`.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, Path, Query, Request
+from starlette.concurrency import run_in_threadpool
+from starlette.responses import Response
+
+from service.arrays import OrjsonResponse
+from service.deps import (
+    CacheDep,
+    ChunksDep,
+    ObjectId,
+    ObjectsDep,
+    PageDep,
+    ReadAuth,
+    RigsDep,
+    SettingsDep,
+    StoreDep,
+    WriteAuth,
+)
+from service.errors import BadRequest, Unprocessable, problem_responses
+from service.images.decode import ImageError
+from service.images.router import _form, _limits, _options, _problem, _uploads
+from service.images.schemas import multipart_openapi
+from service.objects import service
+from service.objects.schemas import CreateObjectOptions, ObjectOut, ObjectPage, PixelOut
+
+__all__ = ["IMMUTABLE", "LightQuery", "exposure", "light_of", "router"]
+
+router = APIRouter(tags=["objects"])
+
+_PROBLEMS = {
+    400: "A malformed multipart body, image or light (not JSON, two ways at once).",
+    401: "Missing or wrong API key.",
+    404: "No such object, level, tile or pixel.",
+    409: "Conflict.",
+    413: "An upload over a configured limit (the problem names it).",
+    415: "Not multipart/form-data, or an image format that is not accepted.",
+    422: "Invalid content: unknown estimator, image shapes, light, layer or options.",
+}
+#: Cache-Control of renderings: an object id and a query always give the same bytes.
+IMMUTABLE = "public, max-age=31536000, immutable"
+_BINARY = {"schema": {"type": "string", "format": "binary"}}
+
+
+class LightQuery:
+    """The query parameters that give the light of a rendering (one way at a time)."""
+
+    def __init__(
+        self,
+        light: Annotated[
+            str | None,
+            Query(
+                max_length=100_000,
+                description=(
+                    "One illumination in the rig's JSON forms, e.g. "
+                    '{"source_array": {"centre_deg": 30, "distance_cm": 10}}, '
+                    '{"point_sources": [{"x_cm": 2, "z_cm": 9}]}, {"distant": {"theta_deg": 20}}'
+                    ' or {"measured": [...]}. Default: the rig\'s first illumination.'
+                ),
+            ),
+        ] = None,
+        illumination: Annotated[
+            int | None,
+            Query(ge=0, le=1_000_000, description="Use the rig's illumination of this index."),
+        ] = None,
+        centre_deg: Annotated[
+            float | None, Query(gt=-90, lt=90, description="Source array: centre angle (deg).")
+        ] = None,
+        distance_cm: Annotated[
+            float | None, Query(gt=0, le=1e6, description="Source array: distance (cm).")
+        ] = None,
+        count: Annotated[
+            int | None, Query(ge=1, le=10_000, description="Source array: number of sources.")
+        ] = None,
+        spacing_cm: Annotated[
+            float | None, Query(ge=0, le=1e6, description="Source array: spacing (cm).")
+        ] = None,
+        x_cm: Annotated[
+            float | None, Query(ge=-1e6, le=1e6, description="Point source: x (cm).")
+        ] = None,
+        z_cm: Annotated[
+            float | None, Query(gt=0, le=1e6, description="Point source: z (cm).")
+        ] = None,
+        theta_deg: Annotated[
+            float | None, Query(gt=-90, lt=90, description="Distant light: direction (deg).")
+        ] = None,
+        intensity: Annotated[
+            float | None, Query(ge=0, le=1e12, description="Intensity of the sources.")
+        ] = None,
+        anisotropy: Annotated[
+            float | None, Query(ge=0, le=1e3, description="Anisotropy mu of the sources.")
+        ] = None,
+        irradiance: Annotated[
+            float | None, Query(ge=0, le=1e12, description="Distant light: irradiance.")
+        ] = None,
+    ) -> None:
+        self.light = light
+        self.illumination = illumination
+        shorthand = {
+            "centre_deg": centre_deg,
+            "distance_cm": distance_cm,
+            "count": count,
+            "spacing_cm": spacing_cm,
+            "x_cm": x_cm,
+            "z_cm": z_cm,
+            "theta_deg": theta_deg,
+            "intensity": intensity,
+            "anisotropy": anisotropy,
+            "irradiance": irradiance,
+        }
+        self.shorthand = {k: str(v) for k, v in shorthand.items() if v is not None}
+
+
+def light_of(query: LightQuery, loaded: service.LoadedObject, settings: Any) -> service.Light:
+    """The light a query names, resolved against the object's rig."""
+    light = service.parse_light(query.light, query.shorthand, query.illumination, settings)
+    return service.resolve_light(loaded, light)
+
+
+def exposure(scale: str) -> float | None:
+    """``scale``: ``auto`` (None) or a positive number."""
+    if scale == "auto":
+        return None
+    try:
+        value = float(scale)
+    except ValueError:
+        value = float("nan")
+    if not (value > 0 and value < 1e12):
+        raise BadRequest(f"scale={scale!r} is neither 'auto' nor a positive number")
+    return value
+
+
+def _not_modified(request: Request, tag: str) -> bool:
+    given = request.headers.get("if-none-match", "")
+    candidates = {item.strip().removeprefix("W/") for item in given.split(",")}
+    return tag in candidates or "*" in candidates
+
+
+def _rendering(request: Request, tag: str, build: Any) -> Response:
+    headers = {"ETag": tag, "Cache-Control": IMMUTABLE}
+    if _not_modified(request, tag):
+        return Response(status_code=304, headers=headers)
+    content, media_type = build()
+    return Response(content, media_type=media_type, headers=headers)
+
+
+@router.post(
+    "/objects",
+    operation_id="createObject",
+    summary="Store an object (an image stack)",
+    status_code=201,
+    response_model=ObjectOut,
+    responses={
+        200: {"description": "The same upload was stored before.", "model": ObjectOut},
+        **problem_responses(_PROBLEMS, 400, 401, 413, 415, 422),
+    },
+    dependencies=[WriteAuth],
+    openapi_extra=multipart_openapi(
+        CreateObjectOptions,
+        "The object's photographs (as for estimate/images), the estimator and a label.",
+    ),
+)
+async def create_object(
+    request: Request,
+    store: StoreDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+    chunks: ChunksDep,
+    settings: SettingsDep,
+) -> Response:
+    """Normalise a stack (dark, flat-field) and store it as an object to look at.
+
+    The stored stack is the one ``estimate/images`` estimates from, in the rig's pixel
+    units, kept as float32 (or float16 with ``BRDF_OBJECT_DTYPE=float16``) in a pyramid
+    of 256 x 256 chunks. The id is a content hash: the same upload again answers 200.
+    """
+    async with _form(request, settings) as form:
+        options = _options(CreateObjectOptions, form)
+        uploads = _uploads(form)
+        try:
+            stored, created = await run_in_threadpool(
+                service.create_object,
+                store,
+                chunks,
+                cache,
+                rigs,
+                settings,
+                options.estimator_id,
+                uploads,
+                label=options.label,
+                white_reflectance=options.white_reflectance,
+                limits=_limits(settings),
+            )
+        except ImageError as exc:
+            raise _problem(exc) from None
+    return OrjsonResponse(
+        service.object_out(stored),
+        status_code=201 if created else 200,
+        headers={"Location": f"/v1/objects/{stored.id}"},
+    )
+
+
+@router.get(
+    "/objects",
+    operation_id="listObjects",
+    summary="List objects",
+    response_model=ObjectPage,
+    responses=problem_responses(_PROBLEMS, 401, 422),
+    dependencies=[ReadAuth],
+)
+def list_objects(store: StoreDep, page: PageDep) -> Response:
+    """One page of the stored objects, oldest first, and their total."""
+    items, total = service.list_objects(store, page.limit, page.offset)
+    return OrjsonResponse(page.body([service.object_out(item) for item in items], total))
+
+
+@router.get(
+    "/objects/{object_id}",
+    operation_id="getObject",
+    summary="Read an object",
+    response_model=ObjectOut,
+    responses=problem_responses(_PROBLEMS, 401, 404, 422),
+    dependencies=[ReadAuth],
+)
+def get_object(object_id: ObjectId, store: StoreDep) -> Response:
+    """The object's metadata: size, m, channels, estimator, rig, created, pyramid, layers."""
+    return OrjsonResponse(service.object_out(service.get_object(store, object_id)))
+
+
+@router.delete(
+    "/objects/{object_id}",
+    operation_id="deleteObject",
+    summary="Delete an object",
+    status_code=204,
+    response_class=Response,
+    responses=problem_responses(_PROBLEMS, 401, 404, 422),
+    dependencies=[WriteAuth],
+)
+def delete_object(
+    object_id: ObjectId, store: StoreDep, chunks: ChunksDep, objects: ObjectsDep
+) -> Response:
+    """Delete the object and its chunks."""
+    service.delete_object(store, chunks, objects, object_id)
+    return Response(status_code=204)
+
+
+@router.get(
+    "/objects/{object_id}/tiles/{level}/{col}/{row}.{format}",
+    operation_id="getObjectTile",
+    summary="A relit tile of the deep-zoom pyramid",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "The tile (edge tiles are smaller than 256 x 256).",
+            "content": {"image/png": _BINARY, "image/tiff": _BINARY},
+        },
+        304: {"description": "Not modified (If-None-Match names the ETag)."},
+        **problem_responses(_PROBLEMS, 400, 401, 404, 422),
+    },
+    dependencies=[ReadAuth],
+)
+def get_tile(
+    object_id: ObjectId,
+    level: Annotated[int, Path(ge=0, le=64, description="Deep-zoom level (max_level: full).")],
+    col: Annotated[int, Path(ge=0, le=1 << 24, description="Tile column, from the left.")],
+    row: Annotated[int, Path(ge=0, le=1 << 24, description="Tile row, from the top.")],
+    format: Annotated[
+        Literal["png", "tif", "tiff"], Path(description="png (8 or 16 bits) or tif (float32).")
+    ],
+    request: Request,
+    store: StoreDep,
+    chunks: ChunksDep,
+    objects: ObjectsDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+    settings: SettingsDep,
+    light: Annotated[LightQuery, Depends()],
+    layer: Annotated[
+        str,
+        Query(max_length=64, description="relit (default), brdf (with angle_deg), ..."),
+    ] = "relit",
+    angle_deg: Annotated[
+        float | None, Query(gt=-90, lt=90, description="Grid angle of layer=brdf.")
+    ] = None,
+    scale: Annotated[
+        str,
+        Query(
+            max_length=32,
+            description=(
+                "Exposure: a factor on the values before quantising, or auto (default): the "
+                "object's white response maps to full scale (never a black image)."
+            ),
+        ),
+    ] = "auto",
+    bits: Annotated[int, Query(ge=8, le=16, description="PNG bit depth: 8 or 16.")] = 8,
+) -> Response:
+    """A 256 x 256 tile (Deep Zoom levels, no overlap) relit under a light.
+
+    The relit value of a pixel is the camera's under the light, ``s l^t rho_hat`` (for a
+    linear estimator ``(s l^t W) v``, one dot product per pixel of the stored stack).
+    """
+    if bits not in (8, 16):
+        raise Unprocessable(f"bits={bits} is not offered; expected 8 or 16")
+    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    lit = light_of(light, loaded, settings)
+    factor = exposure(scale)
+    box = service.tile_region(loaded, level, col, row)
+    output = "tiff" if format in ("tif", "tiff") else f"png{bits}"
+    tag = service.etag(
+        {
+            "object": object_id,
+            "tile": [level, col, row],
+            "light": lit.key,
+            "layer": layer,
+            "angle": angle_deg,
+            "scale": factor,
+            "output": output,
+        }
+    )
+
+    def build() -> tuple[bytes, str]:
+        values, reference = service.render_region(loaded, level, box, lit, layer, angle_deg)
+        return service.encode_image(values, output, factor, reference)
+
+    return _rendering(request, tag, build)
+
+
+@router.get(
+    "/objects/{object_id}/pixels/{x},{y}",
+    operation_id="getObjectPixel",
+    summary="The BRDF at one pixel",
+    response_model=PixelOut,
+    responses=problem_responses(_PROBLEMS, 401, 404, 422),
+    dependencies=[ReadAuth],
+)
+def get_pixel(
+    object_id: ObjectId,
+    x: Annotated[int, Path(ge=0, le=1 << 31, description="Column, from the left.")],
+    y: Annotated[int, Path(ge=0, le=1 << 31, description="Row, from the top.")],
+    store: StoreDep,
+    chunks: ChunksDep,
+    objects: ObjectsDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+) -> Response:
+    """The estimated BRDF at column x, row y (full resolution) with its predicted error."""
+    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    return OrjsonResponse(PixelOut.model_validate(service.pixel(loaded, x, y)).model_dump())
