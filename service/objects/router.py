@@ -231,7 +231,14 @@ async def create_object(
 def list_objects(store: StoreDep, page: PageDep) -> Response:
     """One page of the stored objects, oldest first, and their total."""
     items, total = service.list_objects(store, page.limit, page.offset)
-    return OrjsonResponse(page.body([service.object_out(item) for item in items], total))
+    return OrjsonResponse(
+        ObjectPage(
+            items=[service.object_out(item) for item in items],
+            total=total,
+            limit=page.limit,
+            offset=page.offset,
+        )
+    )
 
 
 @router.get(
@@ -365,4 +372,4 @@ def get_pixel(
 ) -> Response:
     """The estimated BRDF at column x, row y (full resolution) with its predicted error."""
     loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
-    return OrjsonResponse(PixelOut.model_validate(service.pixel(loaded, x, y)).model_dump())
+    return OrjsonResponse(service.pixel(loaded, x, y))

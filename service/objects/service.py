@@ -53,7 +53,7 @@ from service.images.service import (
     load_context,
     normalised_stack,
 )
-from service.objects.schemas import TILE_SIZE
+from service.objects.schemas import TILE_SIZE, ObjectOut, PixelOut
 from service.rigs.schemas import Illumination
 from service.rigs.service import check_illumination_limits, load_rig
 from service.settings import Settings
@@ -484,33 +484,35 @@ def sweep_orphans(store: Store, chunks: ChunkStore, older_than_s: float = 3600.0
     return chunks.sweep(referenced, older_than_s)
 
 
-def object_out(stored: StoredObject, base_url: str = "/v1") -> dict[str, Any]:
-    """The JSON body of an object (`service.objects.schemas.ObjectOut`)."""
+def object_out(stored: StoredObject, base_url: str = "/v1") -> ObjectOut:
+    """The response of an object."""
     meta = stored.metadata
     layers = ["relit", "brdf"] if meta.get("kind") == "linear" else ["relit"]
-    return {
-        "id": stored.id,
-        "label": stored.label,
-        "created_at": stored.created_at,
-        "estimator_id": stored.estimator_id,
-        "rig_id": stored.rig_id,
-        "method": meta["method"],
-        "width": meta["width"],
-        "height": meta["height"],
-        "channels": meta["channels"],
-        "m": meta["m"],
-        "dtype": meta["dtype"],
-        "dark": meta["dark"],
-        "white": meta["white"],
-        "tile_size": meta["tile_size"],
-        "max_level": meta["max_level"],
-        "layers": layers,
-        "exposure_reference": meta["exposure_reference"],
-        "warnings": list(meta.get("warnings", [])),
-        "tiles": f"{base_url}/objects/{stored.id}/tiles/{{level}}/{{col}}/{{row}}.png",
-        "iiif": f"{base_url}/objects/{stored.id}/iiif/default",
-        "bytes": meta.get("bytes", 0),
-    }
+    return ObjectOut(
+        **{
+            "id": stored.id,
+            "label": stored.label,
+            "created_at": stored.created_at,
+            "estimator_id": stored.estimator_id,
+            "rig_id": stored.rig_id,
+            "method": meta["method"],
+            "width": meta["width"],
+            "height": meta["height"],
+            "channels": meta["channels"],
+            "m": meta["m"],
+            "dtype": meta["dtype"],
+            "dark": meta["dark"],
+            "white": meta["white"],
+            "tile_size": meta["tile_size"],
+            "max_level": meta["max_level"],
+            "layers": layers,
+            "exposure_reference": meta["exposure_reference"],
+            "warnings": list(meta.get("warnings", [])),
+            "tiles": f"{base_url}/objects/{stored.id}/tiles/{{level}}/{{col}}/{{row}}.png",
+            "iiif": f"{base_url}/objects/{stored.id}/iiif/default",
+            "bytes": meta.get("bytes", 0),
+        }
+    )
 
 
 # -- lights ---------------------------------------------------------------------------------
@@ -780,7 +782,7 @@ def encode_image(
 # -- one pixel ------------------------------------------------------------------------------
 
 
-def pixel(loaded: LoadedObject, x: int, y: int) -> dict[str, Any]:
+def pixel(loaded: LoadedObject, x: int, y: int) -> PixelOut:
     """The BRDF at column ``x``, row ``y`` (full resolution, from the top left).
 
     Raises
@@ -814,7 +816,7 @@ def pixel(loaded: LoadedObject, x: int, y: int) -> dict[str, Any]:
     body["brdf"] = np.nan_to_num(rho.mean(axis=0)).tolist()
     if rho.shape[0] > 1:
         body["brdf_channels"] = np.nan_to_num(rho).tolist()
-    return body
+    return PixelOut(**body)
 
 
 def etag(parts: Mapping[str, Any]) -> str:

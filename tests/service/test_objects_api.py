@@ -430,7 +430,7 @@ class TestPixels:
         assert_allclose(body["brdf"], estimator.W @ v + estimator.b, rtol=1e-4, atol=1e-6)
         assert_allclose(body["error_std"], estimator.error_std)
         assert_allclose(body["angles_deg"], GRID.degrees)
-        assert body["brdf_channels"] is None
+        assert body.get("brdf_channels") is None
         # and the estimate is near the truth there
         assert np.sqrt(np.mean((np.asarray(body["brdf"]) - scene.brdf[201, 17]) ** 2)) < 0.1
 
