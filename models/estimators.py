@@ -37,7 +37,7 @@ import copy
 import itertools
 import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -58,10 +58,13 @@ from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
 
 __all__ = [
+    "MAX_COMPONENTS",
     "MAX_CONDITION_INVERSE",
     "MAX_CONDITION_SYSTEM",
     "METHODS",
     "Estimator",
+    "MixtureEstimator",
+    "MixturePosterior",
     "train",
 ]
 
@@ -700,7 +703,8 @@ METHODS: dict[str, Trainer] = {
     "wiener": _train_wiener,
     "wiener_affine": _train_wiener_affine,
 }
-"""The training methods by name; each takes (H, samples or None, noise model, angles)."""
+"""The linear training methods by name; each takes (H, samples or None, noise model,
+angles). ``wiener_mixture`` (`MixtureEstimator`) is the one non-linear method of `train`."""
 
 
 def train(
@@ -709,27 +713,46 @@ def train(
     samples: ArrayLike | None = None,
     noise: NoiseModel | Mapping[str, Any] | None = None,
     angles_deg: ArrayLike | AngleGrid | None = None,
-) -> Estimator:
-    """Train a linear estimator.
+    *,
+    components: int | None = None,
+    weights: ArrayLike | None = None,
+    labels: Sequence[str] | None = None,
+) -> Estimator | MixtureEstimator:
+    """Train an estimator.
 
     Parameters
     ----------
     method : str
-        ``inverse``, ``pseudo_inverse``, ``wiener`` or ``wiener_affine`` (see `METHODS`).
+        ``inverse``, ``pseudo_inverse``, ``wiener``, ``wiener_affine`` (see `METHODS`) or
+        ``wiener_mixture``.
     H : (m, n) array_like
         The system matrix.
-    samples : (N, n) array_like, optional
+    samples : (N, n) array_like, or sequence of (N_k, n) array_like, optional
         Training BRDFs on the grid. Required by the Wiener methods; for the others they
         are the prior of the predicted error (without them only the noise term is
-        predicted and ``summary["prior"]`` is ``"none"``).
+        predicted and ``summary["prior"]`` is ``"none"``). For ``wiener_mixture``: a
+        sequence of K sets, one component each, or one set split into `components`.
     noise : NoiseModel or mapping or None
-        The noise model or its JSON form (None: no noise). Relative noise needs samples.
+        The noise model or its JSON form (None: no noise). Relative noise needs samples;
+        for ``wiener_mixture`` its R_nn = diag(r^2 diag(H R H^t)) takes R = <rho rho^t>
+        over all the samples pooled (DESIGN section 2), one R_nn for every component.
     angles_deg : (n,) array_like or AngleGrid, optional
         The grid's angles in degrees (default: the indices 0 .. n-1).
+    components : int, optional
+        ``wiener_mixture`` with one set: split it into this many components by k-means++
+        in BRDF space (fixed seed; default 1).
+    weights : (K,) array_like, optional
+        ``wiener_mixture``: the prior weights pi_k (positive, normalised here; default
+        proportional to the components' sample counts).
+    labels : sequence of str, optional
+        ``wiener_mixture``: a name per component (default ``"component k"``).
 
     Returns
     -------
-    Estimator
+    Estimator or MixtureEstimator
+        A `MixtureEstimator` for ``wiener_mixture``: its predicted error is measured on
+        the training samples themselves, seen through H with noise drawn from the noise
+        model (fixed seed) and estimated, each component weighted by pi_k.
 
     Raises
     ------
@@ -742,11 +765,729 @@ def train(
     ShapeError, NonFiniteError, InvalidInputError
         For inputs of the wrong shape, with NaN or inf, or missing samples.
     """
+    if method == "wiener_mixture":
+        H = matrix(H, "system matrix H")
+        n = H.shape[1]
+        sets = _component_samples(samples, n, components)
+        if labels is None:
+            labels = [f"component {k}" for k in range(len(sets))]
+        elif len(labels) != len(sets):
+            raise InvalidInputError(
+                f"{len(sets)} components need {len(sets)} labels, got {len(labels)}"
+            )
+        return _train_wiener_mixture(
+            H, sets, noise_from_spec(noise), _angles(angles_deg, n), weights, list(labels)
+        )
     trainer = METHODS.get(method) if isinstance(method, str) else None
     if trainer is None:
         raise UnknownNameError(
-            f"unknown estimator method {method!r}; expected one of {list(METHODS)}"
+            f"unknown estimator method {method!r}; expected one of {[*METHODS, 'wiener_mixture']}"
         )
+    given = [k for k, v in (("components", components), ("weights", weights), ("labels", labels))
+             if v is not None]  # fmt: skip
+    if given:
+        raise InvalidInputError(f"{', '.join(given)} apply to wiener_mixture only, not {method}")
     H = matrix(H, "system matrix H")
     n = H.shape[1]
     return trainer(H, _samples(samples, n), noise_from_spec(noise), _angles(angles_deg, n))
+
+
+def _component_samples(
+    samples: ArrayLike | Sequence[ArrayLike] | None, n: int, components: int | None
+) -> list[NDArray[np.float64]]:
+    """The K component sets of wiener_mixture: the sets given, or one set split."""
+    if samples is None:
+        raise InvalidInputError(
+            "wiener_mixture learns from training samples: give a list of (N_k, n) sets (one "
+            "per component), or one (N, n) set and a number of components"
+        )
+    if isinstance(samples, np.ndarray) or (
+        isinstance(samples, Sequence) and samples and not isinstance(samples[0], np.ndarray)
+        and np.ndim(samples[0]) == 1
+    ):  # fmt: skip
+        pooled = _samples(samples, n)
+        assert pooled is not None
+        return _split(pooled, 1 if components is None else int(components))
+    if components is not None:
+        raise InvalidInputError(
+            "components splits one sample set; a list of sets is already one component each"
+        )
+    if not isinstance(samples, Sequence) or not 1 <= len(samples) <= MAX_COMPONENTS:
+        raise InvalidInputError(
+            f"wiener_mixture takes 1 to {MAX_COMPONENTS} component sample sets, got "
+            f"{len(samples) if isinstance(samples, Sequence) else type(samples).__name__}"
+        )
+    sets = []
+    for k, values in enumerate(samples):
+        S = _samples(values, n)
+        assert S is not None
+        if S.shape[0] < 2:
+            raise InvalidInputError(
+                f"component {k} has {S.shape[0]} sample; a component needs at least 2 to have "
+                "a covariance"
+            )
+        sets.append(S)
+    return sets
+
+
+# --- the mixture-prior estimator (wiener_mixture) ----------------------------------------
+
+MAX_COMPONENTS = 32
+"""Most components of a `MixtureEstimator` (each costs m + 1 columns of its GEMM)."""
+
+_KMEANS_SEED = 0
+"""Seed of the k-means++ split of one pooled set into components: the same set, the same
+split."""
+
+_KMEANS_ITERATIONS = 50
+
+_PREDICTION_SEED = 0
+"""Seed of the noise drawn for the predicted error of a mixture estimator."""
+
+_MIXTURE_BLOCK_BYTES = 1 << 21
+"""Output bytes per tile of `MixtureEstimator` (2 MiB)."""
+
+_NEGLIGIBLE = {np.dtype(np.float32): 2.0**-40, np.dtype(np.float64): 2.0**-80}
+"""A posterior weight below this (about 1e-12 for float32 results, 1e-24 for float64)
+contributes less than the result's rounding: a pixel whose other weights are all below it
+is estimated by its dominant component alone."""
+
+
+@dataclass(frozen=True)
+class MixturePosterior:
+    """What `MixtureEstimator.posterior` returns for P pixels.
+
+    Attributes
+    ----------
+    brdf : (..., n) ndarray
+        The posterior mean sum_k w_k (W_k v + b_k).
+    weights : (..., K) ndarray or None
+        The posterior weights w_k(v) of the components (rows sum to 1).
+    error_std : (..., n) ndarray or None
+        The posterior standard deviation of rho at each angle:
+        sqrt(sum_k w_k (diag E_k + (rho_hat_k - rho_hat)^2)).
+    """
+
+    brdf: NDArray[Any]
+    weights: NDArray[Any] | None = None
+    error_std: NDArray[Any] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class MixtureEstimator:
+    """The MMSE estimator under a Gaussian-mixture prior (method ``wiener_mixture``).
+
+    The prior is K Gaussians (pi_k, mu_k, C_k), one per component sample set. Per
+    component, with S_k = H C_k H^t + R_nn = L_k L_k^t (Cholesky):
+    W_k = C_k H^t S_k^-1, b_k = mu_k - W_k H mu_k and E_k = C_k - W_k H C_k. For a pixel v
+
+        log w_k(v) = log pi_k - log det L_k - |L_k^-1 (v - H mu_k)|^2 / 2 + const,
+
+    normalised in log space (so the weights are finite and sum to 1 for any finite v),
+    and rho_hat(v) = sum_k w_k(v) (W_k v + b_k). With K = 1 it is ``wiener_affine``.
+
+    Parameters
+    ----------
+    pi : (K,) array_like
+        Prior weights (positive, summing to 1).
+    mu : (K, n) array_like
+        Component means.
+    W : (K, n, m) array_like
+        Component estimation matrices.
+    b : (K, n) array_like
+        Component offsets.
+    L : (K, m, m) array_like
+        Lower Cholesky factors of S_k.
+    E : (K, n, n) array_like
+        Component error covariances.
+    H_mu : (K, m) array_like
+        H mu_k, the components' mean pixel vectors.
+    angles_deg : (n,) array_like or AngleGrid
+    noise : NoiseModel or mapping or None
+    summary : dict
+        JSON-able training summary (as `Estimator`, plus ``components``,
+        ``component_counts``, ``component_labels`` and ``weights``).
+    error_covariance : (n, n) array_like
+        The predicted error covariance of rho_hat over the prior (see `train`).
+    labels : sequence of str
+        One label per component (e.g. the prior component's name).
+
+    The arrays are stored as read-only float64 copies.
+    """
+
+    pi: NDArray[np.float64]
+    mu: NDArray[np.float64]
+    W: NDArray[np.float64]
+    b: NDArray[np.float64]
+    L: NDArray[np.float64]
+    E: NDArray[np.float64]
+    H_mu: NDArray[np.float64]
+    angles_deg: NDArray[np.float64]
+    noise: NoiseModel
+    summary: dict[str, Any]
+    error_covariance: NDArray[np.float64]
+    labels: tuple[str, ...]
+    method: str = "wiener_mixture"
+    _cache: dict[str, Any] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        W = finite_array(self.W, "mixture matrices W")
+        if W.ndim != 3 or 0 in W.shape or W.shape[0] > MAX_COMPONENTS:
+            raise ShapeError(
+                f"mixture matrices W must have shape (K, n, m) with 1 <= K <= {MAX_COMPONENTS}, "
+                f"got {W.shape}"
+            )
+        K, n, m = W.shape
+        expected = {
+            "pi": (K,),
+            "mu": (K, n),
+            "b": (K, n),
+            "L": (K, m, m),
+            "E": (K, n, n),
+            "H_mu": (K, m),
+            "error_covariance": (n, n),
+        }
+        for name, shape in expected.items():
+            value = finite_array(getattr(self, name), f"mixture {name}")
+            if value.shape != shape:
+                raise ShapeError(f"mixture {name} must have shape {shape}, got {value.shape}")
+            set_(self, name, _read_only(value))
+        set_(self, "W", _read_only(W))
+        if np.any(self.pi <= 0) or not math.isclose(float(self.pi.sum()), 1.0, rel_tol=1e-9):
+            raise InvalidInputError(
+                f"mixture weights pi must be positive and sum to 1, got {self.pi.tolist()}"
+            )
+        diagonal = np.diagonal(self.L, axis1=1, axis2=2)
+        if np.any(diagonal <= 0) or np.any(np.triu(self.L, 1)):
+            raise InvalidInputError(
+                "mixture factors L must be lower triangular with a positive diagonal"
+            )
+        angles = (
+            self.angles_deg.degrees if isinstance(self.angles_deg, AngleGrid) else self.angles_deg
+        )
+        angles = finite_array(angles, "estimator angles_deg")
+        if angles.shape != (n,):
+            raise ShapeError(f"estimator angles_deg must have shape ({n},), got {angles.shape}")
+        set_(self, "angles_deg", _read_only(angles))
+        labels = tuple(str(label) for label in self.labels)
+        if len(labels) != K:
+            raise ShapeError(f"a mixture of {K} components needs {K} labels, got {len(labels)}")
+        set_(self, "labels", labels)
+        if self.method != "wiener_mixture":
+            raise UnknownNameError(
+                f"a mixture estimator's method is wiener_mixture, not {self.method!r}"
+            )
+        if not isinstance(self.summary, Mapping):
+            raise InvalidInputError(f"estimator summary must be a mapping, got {self.summary!r}")
+        set_(self, "noise", noise_from_spec(self.noise))
+        set_(self, "summary", copy.deepcopy(dict(self.summary)))
+        # whitening: z_k = L_k^-1 v - L_k^-1 H mu_k for all k with one GEMM of v against
+        # [L_1^-1; ...; L_K^-1]^t (m, K m); a triangular solve against I forms L_k^-1 (as
+        # scikit-learn's precision Cholesky factors), and S_k's conditioning was checked
+        # in training
+        G = np.concatenate(
+            [
+                scipy.linalg.solve_triangular(Lk, np.eye(m), lower=True, check_finite=False)
+                for Lk in self.L
+            ]
+        )
+        offsets = np.einsum("kij,kj->ki", G.reshape(K, m, m), self.H_mu).ravel()
+        log_det = np.log(diagonal).sum(axis=1)
+        # [W_k^t; b_k^t] stacked over k: (K (m + 1), n), applied to [w_k v, w_k]_k
+        operator = np.concatenate(
+            [np.vstack([Wk.T, bk]) for Wk, bk in zip(self.W, self.b, strict=True)]
+        )
+        set_(
+            self,
+            "_cache",
+            {
+                "G": np.ascontiguousarray(G),
+                "offsets": offsets,
+                "log_prior": np.log(self.pi) - log_det,
+                "operator": {
+                    np.dtype(t): np.ascontiguousarray(operator, dtype=t)
+                    for t in (np.float32, np.float64)
+                },
+                "E_diag": np.ascontiguousarray(np.diagonal(self.E, axis1=1, axis2=2)),
+                "active": {},
+                "bits": (1 << np.arange(K)).astype(np.uint16 if K <= 16 else np.int64),
+            },
+        )
+
+    @property
+    def K(self) -> int:  # noqa: N802 (the symbol K of the mixture)
+        """int: the number of components."""
+        return int(self.W.shape[0])
+
+    @property
+    def n(self) -> int:
+        """int: the number of angles of the estimated BRDF."""
+        return int(self.W.shape[1])
+
+    @property
+    def m(self) -> int:
+        """int: the number of illuminations."""
+        return int(self.W.shape[2])
+
+    @property
+    def error_std(self) -> NDArray[np.float64]:
+        """(n,) ndarray: the predicted standard deviation of the error over the prior."""
+        return np.sqrt(np.clip(np.diag(self.error_covariance), 0.0, None))
+
+    @property
+    def predicted_rmse(self) -> float:
+        """float: the predicted RMSE over the prior, sqrt(trace(E) / n)."""
+        return math.sqrt(max(float(np.trace(self.error_covariance)), 0.0) / self.n)
+
+    def _pixels(self, v: ArrayLike) -> NDArray[Any]:
+        v = np.asarray(v)
+        if v.dtype != np.float32 and v.dtype != np.float64:
+            if not (np.issubdtype(v.dtype, np.integer) or np.issubdtype(v.dtype, np.floating)):
+                raise InvalidInputError(
+                    f"pixel values must be real numbers, got an array of dtype {v.dtype}"
+                )
+            v = v.astype(np.float64)
+        if v.ndim == 0 or v.shape[-1] != self.m:
+            raise ShapeError(
+                f"pixel values must have m = {self.m} values (one per illumination) on the last "
+                f"axis, got shape {v.shape}"
+            )
+        if not np.all(np.isfinite(v)):
+            bad = np.argwhere(~np.isfinite(v))[0]
+            raise NonFiniteError(
+                f"pixel values contain NaN or inf (first at index {tuple(int(i) for i in bad)}); "
+                "expected finite values"
+            )
+        return v
+
+    def _weights(
+        self, v: NDArray[Any], buffer: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        """Posterior weights (K, T) of a tile of pixels (T, m), in float64.
+
+        Laid out component-major, so every reduction over the K components is an
+        element-wise operation over the T pixels. `buffer` (at least K m T float64) holds
+        the whitened residuals (a fresh large array would cost page faults per tile).
+        """
+        cache = self._cache
+        K, m = self.K, self.m
+        T = v.shape[0]
+        if buffer is None:
+            buffer = np.empty(K * m * T)
+        Z = buffer[: K * m * T].reshape(K * m, T)
+        np.matmul(cache["G"], v.T.astype(np.float64, copy=False), out=Z)  # L_k^-1 v
+        Z -= cache["offsets"][:, None]
+        with np.errstate(over="ignore", invalid="ignore"):
+            Z *= Z
+            log_w = Z.reshape(K, m, T).sum(axis=1)
+            log_w *= -0.5
+            log_w += cache["log_prior"][:, None]
+            best = log_w.max(axis=0)
+        if not np.all(np.isfinite(best)):
+            # the squared distances overflow: such a pixel is far from every component, and
+            # the nearest one (in whitened distance, scaled before squaring) takes its weight
+            far = np.flatnonzero(~np.isfinite(best))
+            Z_far = cache["G"] @ v[far].T.astype(np.float64) - cache["offsets"][:, None]
+            Z_far /= np.abs(Z_far).max(axis=0)
+            nearest = (Z_far * Z_far).reshape(K, m, -1).sum(axis=1).argmin(axis=0)
+            log_w[:, far] = -np.inf
+            log_w[nearest, far] = 0.0
+            best[far] = 0.0
+        log_w -= best
+        if v.dtype == np.float32:
+            # float32 weights for float32 results: exp runs on twice the SIMD lanes, and a
+            # weight below float32's range (log weight < -103) cannot matter
+            w32 = np.exp(log_w.astype(np.float32))
+            w32 /= w32.sum(axis=0)
+            return w32
+        # below -700 exp is a denormal (slow) or zero, and such a weight cannot matter
+        np.maximum(log_w, -700.0, out=log_w)
+        w = np.exp(log_w, out=log_w)
+        w /= w.sum(axis=0)
+        return w
+
+    def _scratch(self, rows: int, dtype: np.dtype[Any]) -> dict[str, NDArray[Any]]:
+        """Per-thread work arrays of `_tile` for tiles of up to `rows` pixels."""
+        K, m, n = self.K, self.m, self.n
+        augmented = np.ones((rows, m + 1), dtype=dtype)
+        return {
+            "Z": np.empty(K * m * rows),
+            "augmented": augmented,
+            "sorted": np.ones_like(augmented),
+            "features": np.empty(rows * K * (m + 1), dtype=dtype),
+            "result": np.empty((rows, n), dtype=dtype),
+        }
+
+    def _active_operator(
+        self, code: int, dtype: np.dtype[Any]
+    ) -> tuple[NDArray[Any], NDArray[Any]]:
+        """The components of an active-set bit mask and their stacked [W_k^t; b_k^t] rows."""
+        key = (code, dtype)
+        found = self._cache["active"].get(key)
+        if found is None:
+            m = self.m
+            components = np.flatnonzero([(code >> k) & 1 for k in range(self.K)])
+            rows = np.concatenate([np.arange(k * (m + 1), (k + 1) * (m + 1)) for k in components])
+            found = (components, np.ascontiguousarray(self._cache["operator"][dtype][rows]))
+            self._cache["active"][key] = found  # a benign race: both threads store the same
+        return found
+
+    def _tile(
+        self, v: NDArray[Any], out: NDArray[Any], weights_out: NDArray[Any] | None,
+        std_out: NDArray[Any] | None, scratch: dict[str, NDArray[Any]],
+    ) -> None:  # fmt: skip
+        """Estimate one tile: weights, then GEMMs over the stacked [W_k^t; b_k^t].
+
+        A component whose weight is below `_NEGLIGIBLE` of the result's dtype contributes
+        less than the result's rounding and is skipped. The pixels are grouped by their
+        set of active components (sorted, so each group's rows are contiguous) and each
+        group takes one GEMM of [w_k v, w_k] over its active k against their
+        [W_k^t; b_k^t] rows: m + 1 columns for a pixel wholly of one component (as
+        wiener_affine), at most K (m + 1).
+        """
+        T, m = v.shape
+        K = self.K
+        w = self._weights(v, scratch["Z"])  # (K, T)
+        if weights_out is not None:
+            weights_out[...] = w.T
+        augmented = scratch["augmented"][:T]
+        augmented[:, :m] = v
+        # the active set of each pixel as a bit mask (16 bits or fewer sort by radix)
+        code = self._cache["bits"] @ (w > _NEGLIGIBLE[v.dtype]).astype(self._cache["bits"].dtype)
+        with np.errstate(over="ignore", invalid="ignore"):
+            if np.all(code == code[0]):
+                self._group(int(code[0]), w.T, augmented, out, scratch)
+            else:
+                order = np.argsort(code, kind="stable")
+                ordered_code = code[order]
+                edges = [0, *(np.flatnonzero(ordered_code[1:] != ordered_code[:-1]) + 1), T]
+                ordered = scratch["sorted"][:T]
+                np.take(augmented, order, axis=0, out=ordered)
+                ordered_w = np.take(w, order, axis=1).T  # (T, K)
+                result = scratch["result"][:T]
+                for lo, hi in itertools.pairwise(edges):
+                    self._group(int(ordered_code[lo]), ordered_w[lo:hi], ordered[lo:hi],
+                                result[lo:hi], scratch)  # fmt: skip
+                out[order] = result
+        if std_out is None:
+            return
+        operator = self._cache["operator"][np.dtype(np.float64)].reshape(K, m + 1, self.n)
+        with np.errstate(over="ignore", invalid="ignore"):
+            Y = np.einsum("tj,kjn->tkn", augmented.astype(np.float64), operator)  # components
+            mean = np.einsum("kt,tkn->tn", w, Y)
+            spread = np.einsum("kt,tkn->tn", w, (Y - mean[:, None, :]) ** 2)
+            variance = w.T @ self._cache["E_diag"] + spread
+        np.sqrt(np.clip(variance, 0.0, None), out=std_out)
+
+    def _group(
+        self, code: int, w: NDArray[Any], augmented: NDArray[Any], out: NDArray[Any],
+        scratch: dict[str, NDArray[Any]],
+    ) -> None:  # fmt: skip
+        """out = sum over the active k of w_k [v, 1] [W_k^t; b_k^t] for one group.
+
+        `w` (count, K) are the group's weights, `augmented` (count, m + 1) its [v, 1].
+        """
+        components, operator = self._active_operator(code, augmented.dtype)
+        if components.size == 1:  # its weight is 1 to the result's precision
+            np.matmul(augmented, operator, out=out)
+            return
+        count, width = augmented.shape
+        features = scratch["features"][: count * components.size * width]
+        features = features.reshape(count, components.size, width)
+        np.multiply(w[:, components, None], augmented[:, None, :], out=features)
+        np.matmul(features.reshape(count, -1), operator, out=out)
+
+    def _run(
+        self, v: NDArray[Any], out: NDArray[Any], weights: NDArray[Any] | None,
+        std: NDArray[Any] | None, workers: int | None,
+    ) -> None:  # fmt: skip
+        P = v.shape[0]
+        # larger tiles than `Estimator.estimate`'s: each group of active components costs
+        # Python overhead per tile
+        rows = max(64, _MIXTURE_BLOCK_BYTES // (self.n * out.itemsize))
+        if std is not None:
+            rows = max(16, rows // self.K)
+
+        def run(lo: int, hi: int) -> None:
+            scratch = self._scratch(min(rows, max(hi - lo, 1)), v.dtype)
+            for start in range(lo, hi, rows):
+                stop = min(start + rows, hi)
+                self._tile(
+                    v[start:stop],
+                    out[start:stop],
+                    None if weights is None else weights[start:stop],
+                    None if std is None else std[start:stop],
+                    scratch,
+                )
+
+        workers = _default_workers() if workers is None else max(1, int(workers))
+        if workers <= 1 or P < _PARALLEL_MIN_ROWS:
+            run(0, P)
+            return
+        edges = np.linspace(0, P, workers + 1).astype(np.int64)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(run, int(lo), int(hi)) for lo, hi in itertools.pairwise(edges)]
+            for future in futures:
+                future.result()
+
+    def posterior(
+        self,
+        v: ArrayLike,
+        *,
+        weights: bool = True,
+        error_std: bool = True,
+        workers: int | None = None,
+    ) -> MixturePosterior:
+        """The posterior mean, and optionally weights and error std, of pixel vectors.
+
+        Parameters
+        ----------
+        v : (..., m) array_like
+            Pixel values; float32 stays float32, other real types give float64.
+        weights, error_std : bool
+            Whether to compute the posterior weights (..., K) and the posterior standard
+            deviation (..., n).
+        workers : int, optional
+            Threads for large batches (default: the CPUs available).
+
+        Returns
+        -------
+        MixturePosterior
+
+        Raises
+        ------
+        ShapeError, NonFiniteError, InvalidInputError
+            As `Estimator.estimate`.
+        """
+        v = self._pixels(v)
+        lead = v.shape[:-1]
+        flat = np.ascontiguousarray(v.reshape(-1, self.m))
+        out = np.empty((flat.shape[0], self.n), dtype=v.dtype)
+        w = np.empty((flat.shape[0], self.K), dtype=v.dtype) if weights else None
+        std = np.empty((flat.shape[0], self.n), dtype=v.dtype) if error_std else None
+        self._run(flat, out, w, std, workers)
+        return MixturePosterior(
+            out.reshape(*lead, self.n),
+            None if w is None else w.reshape(*lead, self.K),
+            None if std is None else std.reshape(*lead, self.n),
+        )
+
+    def estimate(
+        self, v: ArrayLike, *, out: NDArray[Any] | None = None, workers: int | None = None
+    ) -> NDArray[Any]:
+        """The posterior mean rho_hat = sum_k w_k(v) (W_k v + b_k).
+
+        Parameters, returns and errors as `Estimator.estimate`.
+        """
+        v = self._pixels(v)
+        shape = (*v.shape[:-1], self.n)
+        if out is None:
+            out = np.empty(shape, dtype=v.dtype)
+        elif not (
+            isinstance(out, np.ndarray)
+            and out.shape == shape
+            and out.dtype == v.dtype
+            and out.flags.c_contiguous
+            and out.flags.writeable
+        ):
+            raise ShapeError(
+                f"out must be a writeable C-contiguous {v.dtype} array of shape {shape}, got "
+                + (f"{out.dtype} {out.shape}" if isinstance(out, np.ndarray) else repr(out))
+            )
+        if np.may_share_memory(out, v):
+            raise InvalidInputError("out must not share memory with the pixel values v")
+        flat = np.ascontiguousarray(v.reshape(-1, self.m))
+        self._run(flat, out.reshape(-1, self.n), None, None, workers)
+        return out
+
+    _ARRAYS = ("pi", "mu", "W", "b", "L", "E", "H_mu", "error_covariance")
+
+    def to_stored(self) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
+        """Return the estimator's arrays and JSON-able metadata.
+
+        Returns
+        -------
+        arrays : dict of str to ndarray
+            ``pi`` (K,), ``mu`` (K, n), ``W`` (K, n, m), ``b`` (K, n), ``L`` (K, m, m),
+            ``E`` (K, n, n), ``H_mu`` (K, m) and ``error_covariance`` (n, n).
+        metadata : dict
+            ``kind`` ("mixture"), ``method``, ``angles_deg``, ``noise``, ``labels`` and
+            ``summary``.
+        """
+        arrays = {name: getattr(self, name) for name in self._ARRAYS}
+        metadata = {
+            "kind": "mixture",
+            "method": self.method,
+            "angles_deg": [float(x) for x in self.angles_deg],
+            "noise": self.noise.to_spec(),
+            "labels": list(self.labels),
+            "summary": copy.deepcopy(self.summary),
+        }
+        return arrays, metadata
+
+    @classmethod
+    def from_stored(
+        cls, arrays: Mapping[str, ArrayLike], metadata: Mapping[str, Any]
+    ) -> MixtureEstimator:
+        """Rebuild an estimator from the output of `to_stored`.
+
+        Raises
+        ------
+        InvalidInputError
+            If the metadata is not of a mixture estimator or a part is missing.
+        """
+        kind = metadata.get("kind") if isinstance(metadata, Mapping) else None
+        if kind != "mixture":
+            raise InvalidInputError(f"stored estimator is of kind {kind!r}, expected 'mixture'")
+        missing = [k for k in cls._ARRAYS if k not in arrays]
+        missing += [k for k in ("angles_deg", "labels", "summary") if k not in metadata]
+        if missing:
+            raise InvalidInputError(f"stored mixture estimator lacks {missing}")
+        return cls(
+            **{name: arrays[name] for name in cls._ARRAYS},
+            angles_deg=metadata["angles_deg"],
+            noise=noise_from_spec(metadata.get("noise")),
+            summary=metadata["summary"],
+            labels=tuple(metadata["labels"]),
+        )
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, MixtureEstimator):
+            return NotImplemented
+        return (
+            self.noise == other.noise
+            and self.summary == other.summary
+            and self.labels == other.labels
+            and all(
+                np.array_equal(getattr(self, name), getattr(other, name))
+                for name in (*self._ARRAYS, "angles_deg")
+            )
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return (
+            f"MixtureEstimator(K={self.K}, n={self.n}, m={self.m}, "
+            f"noise={self.noise.to_spec()!r}, predicted_rmse={self.predicted_rmse:.4g})"
+        )
+
+
+def _split(samples: NDArray[np.float64], K: int) -> list[NDArray[np.float64]]:
+    """Split one pooled set into K clusters: k-means++ in BRDF space, fixed seed."""
+    if not 1 <= K <= MAX_COMPONENTS:
+        raise InvalidInputError(f"components must lie in [1, {MAX_COMPONENTS}], got {K}")
+    if K == 1:
+        return [samples]
+    if samples.shape[0] < 2 * K:
+        raise InvalidInputError(
+            f"{samples.shape[0]} samples cannot be split into {K} components of at least 2 "
+            "samples each; give more samples or fewer components"
+        )
+    import scipy.cluster.vq  # only this path needs it
+
+    try:
+        _, label = scipy.cluster.vq.kmeans2(
+            samples, K, iter=_KMEANS_ITERATIONS, minit="++", missing="raise",
+            check_finite=False, rng=np.random.default_rng(_KMEANS_SEED),
+        )  # fmt: skip
+    except scipy.cluster.vq.ClusterError:
+        raise InvalidInputError(
+            f"k-means left a component empty when splitting {samples.shape[0]} samples into "
+            f"{K}: the samples have fewer than {K} distinct clusters; use fewer components"
+        ) from None
+    return [samples[label == k] for k in range(K)]
+
+
+def _mixture_weights(weights: ArrayLike | None, counts: list[int]) -> NDArray[np.float64]:
+    if weights is None:
+        pi = np.asarray(counts, dtype=np.float64)
+    else:
+        pi = finite_array(weights, "mixture weights")
+        if pi.shape != (len(counts),) or np.any(pi <= 0):
+            raise InvalidInputError(
+                f"mixture weights must be {len(counts)} positive numbers (one per component), "
+                f"got {np.asarray(weights).tolist()}"
+            )
+    return pi / pi.sum()
+
+
+def _train_wiener_mixture(
+    H: NDArray[np.float64],
+    components: list[NDArray[np.float64]],
+    noise: NoiseModel,
+    angles_deg: NDArray[np.float64],
+    weights: ArrayLike | None,
+    labels: list[str],
+) -> MixtureEstimator:
+    """One affine MMSE estimator per component, and the mixture's predicted error."""
+    pooled = np.concatenate(components)
+    pooled_prior = _prior(pooled, centred=True)
+    assert pooled_prior is not None
+    R_nn = noise.covariance(H, pooled_prior.R)  # relative noise: from the pooled samples
+    n = H.shape[1]
+    counts = [int(c.shape[0]) for c in components]
+    pi = _mixture_weights(weights, counts)
+    parts: dict[str, list[NDArray[np.float64]]] = {k: [] for k in ("mu", "W", "b", "L", "E", "Hmu")}
+    conditions = []
+    for k, samples in enumerate(components):
+        prior = pooled_prior if len(components) == 1 else _prior(samples, centred=True)
+        assert prior is not None
+        HC = H @ prior.C
+        S = HC @ H.T + R_nn
+        X, condition = _solve_spd(
+            S, HC, f"H C H^t + R_nn of component {k} ({labels[k]})",
+            "does not vary over the component's samples",
+        )  # fmt: skip
+        conditions.append(condition)
+        W = X.T
+        S = (S + S.T) / 2.0
+        scale = 1.0 / np.sqrt(np.diag(S))
+        try:  # S = D L_s L_s^t D with D = diag(1 / scale): L = D L_s
+            L_scaled = np.linalg.cholesky(S * np.outer(scale, scale))
+        except np.linalg.LinAlgError:
+            raise IllConditionedError(
+                f"H C H^t + R_nn of component {k} ({labels[k]}) is not positive definite "
+                "(Cholesky failed)",
+                condition,
+            ) from None
+        parts["L"].append(L_scaled / scale[:, None])
+        parts["mu"].append(prior.mu)
+        parts["W"].append(W)
+        parts["b"].append(prior.mu - W @ (H @ prior.mu))
+        parts["E"].append(_symmetric(prior.C - W @ HC))
+        parts["Hmu"].append(H @ prior.mu)
+    stacked = {k: np.stack(v) for k, v in parts.items()}
+    provisional = MixtureEstimator(
+        pi, stacked["mu"], stacked["W"], stacked["b"], stacked["L"], stacked["E"],
+        stacked["Hmu"], angles_deg, noise, {}, np.zeros((n, n)), tuple(labels),
+    )  # fmt: skip
+    # the predicted error over the prior: every training sample seen through H with the
+    # noise model's noise (seeded), estimated, each component weighted by pi_k
+    rng = np.random.default_rng(_PREDICTION_SEED)
+    E = np.zeros((n, n))
+    for k, samples in enumerate(components):
+        v = noise.sample(samples @ H.T, rng)
+        error = provisional.estimate(v, workers=1) - samples
+        E += pi[k] * (error.T @ error) / samples.shape[0]
+    E = _symmetric(E)
+    svals = _singular_values(H)
+    summary = _summary(
+        H, svals, pooled_prior, max(conditions), MAX_CONDITION_SYSTEM,
+        _numerical_rank(svals, H.shape), E,
+    )  # fmt: skip
+    known = float(np.einsum("k,kii->", pi, stacked["E"]))
+    summary.update(
+        prior="mixture",
+        components=len(components),
+        component_labels=list(labels),
+        component_counts=counts,
+        weights=[float(x) for x in pi],
+        component_conditions=[_json_float(c) for c in conditions],
+        predicted_rmse_component_known=math.sqrt(max(known, 0.0) / n),
+    )
+    return MixtureEstimator(
+        pi, stacked["mu"], stacked["W"], stacked["b"], stacked["L"], stacked["E"],
+        stacked["Hmu"], angles_deg, noise, summary, E, tuple(labels),
+    )  # fmt: skip

@@ -1,0 +1,183 @@
+"""Named priors: a small library of documented sample sets a user can name.
+
+A prior is one or more components, each a sample set (`models.sample_sets`); method
+``wiener_mixture`` makes one Gaussian of each component, the other methods pool them into
+one set. Every definition is a JSON sample-set spec, so ``GET /v1/priors`` can show it.
+The draws are quasi-random (scrambled Sobol, fixed seeds): a name always means the same
+BRDFs. Ranges are the valid ranges of `models.reflectance` restricted to what the
+materials named show; roughness starts at 0.03-0.05 because a sharper lobe falls between
+the rig's illuminations and only blurs the prior.
+
+Offers
+------
+- `Prior`: a named prior (name, one-line description, labelled components).
+- `PRIORS`: the priors by name: ``ward-patent``, ``dielectrics``, ``metals``, ``matte``,
+  ``layered`` and ``common-materials`` (all components of the others).
+- `get_prior(name)`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from models.errors import UnknownNameError
+from models.sample_sets import SampleSet, sample_set
+from models.simulation import SimulationConfig
+
+__all__ = ["PRIORS", "Prior", "get_prior"]
+
+_COUNT = 1024
+"""Draws per random component: a power of two (Sobol's balance), and in n = 90 angles
+enough for a covariance whose smallest eigenvalues the rig can see to settle."""
+
+
+@dataclass(frozen=True, eq=False)
+class Prior:
+    """A named prior.
+
+    Attributes
+    ----------
+    name : str
+        Its name (a key of `PRIORS`).
+    description : str
+        One line: the materials it is meant for.
+    specs : tuple of (str, mapping)
+        The components' labels and sample-set specs.
+    """
+
+    name: str
+    description: str
+    specs: tuple[tuple[str, Mapping[str, Any]], ...]
+    components: tuple[tuple[str, SampleSet], ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "components", tuple((label, sample_set(spec)) for label, spec in self.specs)
+        )
+
+    @property
+    def count(self) -> int:
+        """int: the number of BRDFs over all components."""
+        return sum(s.count for _, s in self.components)
+
+    def to_spec(self) -> dict[str, Any]:
+        """JSON form: name, description, and each component's label and canonical spec."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "sample_count": self.count,
+            "components": [
+                {"label": label, "samples": s.to_spec()} for label, s in self.components
+            ],
+        }
+
+
+_WARD_PATENT = (
+    "ward-patent",
+    {
+        "model": "ward",
+        "parameters": {k: list(v) for k, v in SimulationConfig().training_parameters.items()},
+    },
+)
+_DIELECTRIC = (
+    "dielectric",
+    {
+        "model": "cook_torrance",
+        "ranges": {"rho_d": [0.0, 0.9], "rho_s": [0.05, 1.0], "m": [0.05, 0.5], "f0": [0.02, 0.1]},
+        "count": _COUNT,
+        "seed": 11,
+    },
+)
+_METAL = (
+    "metal",
+    {
+        "model": "cook_torrance",
+        "ranges": {"rho_d": 0.0, "rho_s": [0.2, 1.0], "m": [0.08, 0.5], "f0": [0.5, 1.0]},
+        "count": _COUNT,
+        "seed": 12,
+    },
+)
+_LAMBERT = (
+    "lambert",
+    {"model": "lambert", "ranges": {"rho_d": [0.01, 1.0]}, "count": 256, "seed": 13},
+)
+_ROUGH_DIFFUSE = (
+    "rough-diffuse",
+    {
+        "lobes": [
+            {"model": "oren_nayar", "ranges": {"rho_d": [0.02, 0.95], "sigma": [0.05, 0.8]}},
+            {"model": "ward", "ranges": {"rho_s": [0.0, 0.06], "alpha": [0.15, 0.5]}},
+        ],
+        "count": _COUNT,
+        "seed": 14,
+    },
+)
+_TWO_LOBE = (
+    "two-lobe",
+    {
+        "lobes": [
+            {"model": "lambert", "ranges": {"rho_d": [0.0, 0.6]}},
+            {"model": "ward", "ranges": {"rho_s": [0.05, 0.5], "alpha": [0.2, 0.45]}},
+            {"model": "ward", "ranges": {"rho_s": [0.05, 0.5], "alpha": [0.06, 0.15]}},
+        ],
+        "count": _COUNT,
+        "seed": 15,
+    },
+)
+
+PRIORS: dict[str, Prior] = {
+    p.name: p
+    for p in (
+        Prior(
+            "ward-patent",
+            "Ward surfaces of the patent's simulation: its 1900-BRDF training grid.",
+            (_WARD_PATENT,),
+        ),
+        Prior(
+            "dielectrics",
+            "Plastics, paint, varnish, glazed ceramics: diffuse plus a Fresnel-weak "
+            "microfacet lobe (f0 0.02-0.1).",
+            (_DIELECTRIC,),
+        ),
+        Prior(
+            "metals",
+            "Bare and polished metals, gilding: no diffuse term, a strong microfacet lobe "
+            "(f0 0.5-1).",
+            (_METAL,),
+        ),
+        Prior(
+            "matte",
+            "Paper, plaster, textiles, unglazed clay: Lambertian, and rough (Oren-Nayar) "
+            "diffuse with a weak sheen.",
+            (_LAMBERT, _ROUGH_DIFFUSE),
+        ),
+        Prior(
+            "layered",
+            "Coated and two-layer materials (lacquer over wood or paint): diffuse base, a "
+            "broad and a sharp Ward lobe.",
+            (_TWO_LOBE,),
+        ),
+        Prior(
+            "common-materials",
+            "All of the above as mixture components: the default when the material is not known.",
+            (_WARD_PATENT, _DIELECTRIC, _METAL, _LAMBERT, _ROUGH_DIFFUSE, _TWO_LOBE),
+        ),
+    )
+}
+"""The named priors."""
+
+
+def get_prior(name: str) -> Prior:
+    """The prior called `name`.
+
+    Raises
+    ------
+    UnknownNameError
+        No prior has that name.
+    """
+    prior = PRIORS.get(name) if isinstance(name, str) else None
+    if prior is None:
+        raise UnknownNameError(f"unknown prior {name!r}; expected one of {', '.join(PRIORS)}")
+    return prior

@@ -1,0 +1,576 @@
+"""Sample sets: the training BRDFs of an estimator, defined by value or by a recipe.
+
+An estimator's prior is a set of sample BRDFs. Besides the explicit BRDFs and the
+all-combinations grid of `models.reflectance.sample_brdfs`, a set can be drawn at random
+over parameter ranges, be a layered material (the sum of a diffuse term and one or two
+specular lobes), or be a named prior of `models.priors`. Every form has a JSON spec
+(DESIGN section 4), parsed by `sample_set`:
+
+- ``{"brdfs": [[...n values...], ...]}``: explicit BRDFs on the grid (`BrdfSet`);
+- ``{"model": NAME, "parameters": {p: [values]}}``: all combinations (`GridSet`);
+- ``{"model": NAME, "ranges": {p: [low, high] or value}, "count": N, "seed": s,
+  "sampler": "sobol" | "lhs"}``: N quasi-random draws, uniform over the box of ranges,
+  from `scipy.stats.qmc` (scrambled Sobol by default, or a Latin hypercube); the same
+  spec gives the same draws (`RandomSet`);
+- ``{"lobes": [{"model": NAME, "ranges": {...}}, ...], "count": N, "seed": s}``: a
+  layered material, the sum of its lobes' luminance factors, all lobes' parameters drawn
+  jointly as for a random set (`LayeredSet`). At most one lobe is a diffuse family
+  (one without ``rho_s``: lambert, oren_nayar) and one or two are specular families
+  (with ``rho_s``); a specular lobe's ``rho_d`` is 0 unless its ranges give it, so a
+  coat adds its lobe only;
+- ``{"prior": NAME}``: the named prior's components pooled into one set (`PriorSet`).
+
+Every set except `BrdfSet` is a function of angle, so it can be evaluated at any angles
+(the grid, or the exact rays of a rig for a ray-exact simulation).
+
+Offers
+------
+- `SampleSet`: base class (`count`, `evaluate`, `brdfs`, `to_spec`).
+- `BrdfSet`, `GridSet`, `RandomSet`, `LayeredSet`, `PriorSet`: the forms above.
+- `Lobe`: one lobe of a layered set.
+- `sample_set(spec)`: parse and validate a JSON spec.
+- `SAMPLERS`, `MAX_COUNT`.
+
+Reference: I. M. Sobol', "On the distribution of points in a cube and the approximate
+evaluation of integrals", USSR Comput. Math. Math. Phys. 7(4), 86-112, 1967; M. D. McKay,
+R. J. Beckman and W. J. Conover, "A comparison of three methods for selecting values of
+input variables in the analysis of output from a computer code", Technometrics 21(2),
+239-245, 1979 (Latin hypercube); both as implemented by `scipy.stats.qmc`.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.stats import qmc
+
+from models._validation import angle_grid, finite_array, real_array
+from models.errors import InvalidInputError, ShapeError, UnknownNameError
+from models.grid import AngleGrid
+from models.reflectance import ReflectanceFamily, get_family, parameter_combinations
+
+__all__ = [
+    "MAX_COUNT",
+    "SAMPLERS",
+    "BrdfSet",
+    "GridSet",
+    "LayeredSet",
+    "Lobe",
+    "PriorSet",
+    "RandomSet",
+    "SampleSet",
+    "sample_set",
+]
+
+Array = NDArray[np.float64]
+
+SAMPLERS = ("sobol", "lhs")
+"""Quasi-random samplers of `RandomSet` and `LayeredSet`: scrambled Sobol (the default;
+low discrepancy, so a few thousand draws cover a 4-D box evenly) or Latin hypercube."""
+
+MAX_COUNT = 1_000_000
+"""Most draws of one random or layered set."""
+
+MAX_LOBES = 3
+"""A layered set has at most one diffuse and two specular lobes."""
+
+
+def _view_rad(view_deg: float) -> float:
+    view = real_array(view_deg, "view_deg")
+    if view.ndim != 0 or not math.isfinite(float(view)) or not abs(float(view)) < 90.0:
+        raise InvalidInputError(f"view_deg must be one finite angle inside (-90, 90), got {view}")
+    return math.radians(float(view))
+
+
+class SampleSet:
+    """Base class of sample sets: a recipe for (N, n) training BRDFs."""
+
+    __slots__ = ()
+
+    @property
+    def count(self) -> int:
+        """int: the number of BRDFs N in the set."""
+        raise NotImplementedError
+
+    def evaluate(self, theta: ArrayLike, view: float) -> Array:
+        """The set's BRDFs at arbitrary incidence angles.
+
+        Parameters
+        ----------
+        theta : (t,) array_like
+            Incidence angles in radians, inside (-pi/2, pi/2).
+        view : float
+            The camera angle in radians.
+
+        Returns
+        -------
+        rho : (N, t) ndarray
+            One BRDF (luminance factors) per row.
+        """
+        raise InvalidInputError(
+            f"a {type(self).__name__} is given on its grid only and cannot be evaluated at "
+            "other angles"
+        )
+
+    def brdfs(self, grid: AngleGrid, view_deg: float) -> Array:
+        """The set's BRDFs on a grid.
+
+        Parameters
+        ----------
+        grid : AngleGrid
+            The incidence angles (n of them).
+        view_deg : float
+            The camera angle in degrees.
+
+        Returns
+        -------
+        rho : (N, n) ndarray
+        """
+        grid = angle_grid(grid)
+        return self.evaluate(grid.radians, _view_rad(view_deg))
+
+    def to_spec(self) -> dict[str, Any]:
+        """The canonical JSON form; `sample_set` inverts it."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True, eq=False)
+class BrdfSet(SampleSet):
+    """Explicit BRDFs on the grid.
+
+    Parameters
+    ----------
+    values : (N, n) array_like
+        One BRDF per row, finite.
+    """
+
+    values: Array
+
+    def __post_init__(self) -> None:
+        values = finite_array(self.values, "sample BRDFs")
+        if values.ndim != 2 or 0 in values.shape:
+            raise ShapeError(
+                f"sample BRDFs must be an (N, n) array with N, n >= 1, got shape {values.shape}"
+            )
+        values = np.array(values, dtype=np.float64, order="C")
+        values.flags.writeable = False
+        object.__setattr__(self, "values", values)
+
+    @property
+    def count(self) -> int:
+        return int(self.values.shape[0])
+
+    def brdfs(self, grid: AngleGrid, view_deg: float) -> Array:
+        grid = angle_grid(grid)
+        if self.values.shape[1] != grid.n:
+            raise ShapeError(
+                f"the sample BRDFs have {self.values.shape[1]} values each but the grid has "
+                f"n = {grid.n} angles; expected one value per grid angle"
+            )
+        return self.values.copy()
+
+    def to_spec(self) -> dict[str, Any]:
+        return {"brdfs": self.values.tolist()}
+
+
+@dataclass(frozen=True, eq=False)
+class GridSet(SampleSet):
+    """All combinations of a family's parameter lists (`parameter_combinations`).
+
+    Parameters
+    ----------
+    family : str or ReflectanceFamily
+    parameters : mapping of str to sequence of float
+        One non-empty list (or one number) per parameter.
+    """
+
+    family: ReflectanceFamily
+    parameters: Mapping[str, tuple[float, ...]]
+
+    def __post_init__(self) -> None:
+        family = get_family(self.family)
+        if not isinstance(self.parameters, Mapping):
+            raise InvalidInputError(
+                f"{family.name} parameters must be a mapping of name to a list of values"
+            )
+        combos = parameter_combinations(family, self.parameters, max_count=MAX_COUNT)
+        lists = {
+            p: tuple(float(x) for x in np.atleast_1d(np.asarray(self.parameters[p], float)))
+            for p in family.parameter_names
+        }
+        object.__setattr__(self, "family", family)
+        object.__setattr__(self, "parameters", lists)
+        object.__setattr__(self, "_combos", combos)
+
+    @property
+    def count(self) -> int:
+        return math.prod(len(v) for v in self.parameters.values())
+
+    def evaluate(self, theta: ArrayLike, view: float) -> Array:
+        return self.family.evaluate(theta, view, **self._combos)  # type: ignore[attr-defined]
+
+    def to_spec(self) -> dict[str, Any]:
+        return {
+            "model": self.family.name,
+            "parameters": {k: list(v) for k, v in self.parameters.items()},
+        }
+
+
+def _ranges(
+    family: ReflectanceFamily, ranges: object, optional: Sequence[str] = ()
+) -> dict[str, tuple[float, float]]:
+    """Validate ``{p: [low, high] or value}``; every parameter but `optional` is needed."""
+    if not isinstance(ranges, Mapping):
+        raise InvalidInputError(
+            f"{family.name} ranges must be a mapping of parameter name to [low, high] or one "
+            f"value, got {type(ranges).__name__}"
+        )
+    unknown = [k for k in ranges if k not in family.parameter_names]
+    if unknown:
+        raise UnknownNameError(
+            f"unknown {family.name} parameter(s) {', '.join(map(repr, unknown))} in ranges; "
+            f"expected {', '.join(family.parameter_names)}"
+        )
+    missing = [p for p in family.parameter_names if p not in ranges and p not in optional]
+    if missing:
+        raise UnknownNameError(
+            f"{family.name} ranges lack {', '.join(map(repr, missing))}; give [low, high] or "
+            "one value for every parameter"
+        )
+    out: dict[str, tuple[float, float]] = {}
+    for name, value in ranges.items():
+        bounds = finite_array(value, f"{family.name} range of {name!r}")
+        if bounds.ndim == 0:
+            bounds = np.array([bounds, bounds])
+        if bounds.shape != (2,) or not bounds[0] <= bounds[1]:
+            raise InvalidInputError(
+                f"{family.name} range of {name!r} must be [low, high] with low <= high or one "
+                f"value, got {np.asarray(value).tolist()}"
+            )
+        parameter = family.parameter(name)
+        if not np.all(parameter.contains(bounds)):
+            raise InvalidInputError(
+                f"{family.name} range of {name!r} [{bounds[0]:g}, {bounds[1]:g}] leaves the "
+                f"parameter's valid range {parameter.range_text}"
+            )
+        out[name] = (float(bounds[0]), float(bounds[1]))
+    return {p: out[p] for p in family.parameter_names if p in out}
+
+
+def _count(value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise InvalidInputError(f"count must be an integer, got {value!r}")
+    if not 1 <= int(value) <= MAX_COUNT:
+        raise InvalidInputError(f"count must lie in [1, {MAX_COUNT}], got {value}")
+    return int(value)
+
+
+def _seed(value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or int(value) < 0:
+        raise InvalidInputError(f"seed must be a non-negative integer, got {value!r}")
+    return int(value)
+
+
+def _sampler(value: object) -> str:
+    if value not in SAMPLERS:
+        raise UnknownNameError(f"unknown sampler {value!r}; expected one of {', '.join(SAMPLERS)}")
+    return str(value)
+
+
+def _draws(dimensions: int, count: int, seed: int, sampler: str) -> Array:
+    """(count, dimensions) quasi-random points in [0, 1), reproducible by seed."""
+    if dimensions == 0:
+        return np.zeros((count, 0))
+    if sampler == "lhs":
+        return qmc.LatinHypercube(dimensions, rng=seed).random(count)
+    with warnings.catch_warnings():
+        # Sobol's balance is exact only for powers of two; the first `count` points of the
+        # sequence are still the best prefix it has, so the warning says nothing useful
+        warnings.filterwarnings("ignore", message=".*balance properties.*", category=UserWarning)
+        return qmc.Sobol(dimensions, scramble=True, rng=seed).random(count)
+
+
+def _scaled(ranges: Mapping[str, tuple[float, float]], u: Array, count: int) -> dict[str, Array]:
+    """Map the unit draws (one column per non-fixed parameter, in order) onto the ranges."""
+    values: dict[str, Array] = {}
+    column = 0
+    for name, (low, high) in ranges.items():
+        if low == high:
+            values[name] = np.full(count, low)
+        else:
+            values[name] = np.clip(low + u[:, column] * (high - low), low, high)
+            column += 1
+    return values
+
+
+def _free(ranges: Mapping[str, tuple[float, float]]) -> int:
+    return sum(1 for low, high in ranges.values() if low != high)
+
+
+def _spec_ranges(ranges: Mapping[str, tuple[float, float]]) -> dict[str, Any]:
+    return {k: (lo if lo == hi else [lo, hi]) for k, (lo, hi) in ranges.items()}
+
+
+@dataclass(frozen=True, eq=False)
+class RandomSet(SampleSet):
+    """`count` quasi-random draws of a family's parameters, uniform over a box.
+
+    Parameters
+    ----------
+    family : str or ReflectanceFamily
+    ranges : mapping of str to (low, high) or float
+        Every parameter's range (inside its valid range), or one value to hold it fixed.
+    count : int
+        Number of draws, 1 .. `MAX_COUNT`.
+    seed : int
+        Seed of the scrambling (Sobol) or permutation (LHS): the same seed, the same set.
+    sampler : {"sobol", "lhs"}
+    """
+
+    family: ReflectanceFamily
+    ranges: Mapping[str, tuple[float, float]]
+    count_: int
+    seed: int = 0
+    sampler: str = "sobol"
+
+    def __post_init__(self) -> None:
+        family = get_family(self.family)
+        object.__setattr__(self, "family", family)
+        object.__setattr__(self, "ranges", _ranges(family, self.ranges))
+        object.__setattr__(self, "count_", _count(self.count_))
+        object.__setattr__(self, "seed", _seed(self.seed))
+        object.__setattr__(self, "sampler", _sampler(self.sampler))
+
+    @property
+    def count(self) -> int:
+        return self.count_
+
+    def parameters(self) -> dict[str, Array]:
+        """The drawn parameters: one (count,) array per parameter, canonical order."""
+        u = _draws(_free(self.ranges), self.count_, self.seed, self.sampler)
+        return _scaled(self.ranges, u, self.count_)
+
+    def evaluate(self, theta: ArrayLike, view: float) -> Array:
+        return self.family.evaluate(theta, view, **self.parameters())
+
+    def to_spec(self) -> dict[str, Any]:
+        return {
+            "model": self.family.name,
+            "ranges": _spec_ranges(self.ranges),
+            "count": self.count_,
+            "seed": self.seed,
+            "sampler": self.sampler,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Lobe:
+    """One lobe of a layered set: a family and its parameter ranges.
+
+    A specular family's (one with ``rho_s``) ``rho_d`` is 0 unless `ranges` gives it.
+    """
+
+    family: ReflectanceFamily
+    ranges: Mapping[str, tuple[float, float]]
+
+    def __post_init__(self) -> None:
+        family = get_family(self.family)
+        specular = "rho_s" in family.parameter_names
+        optional = ("rho_d",) if specular else ()
+        ranges = _ranges(family, self.ranges, optional)
+        if specular and "rho_d" not in ranges:
+            ranges = {"rho_d": (0.0, 0.0), **ranges}
+            ranges = {p: ranges[p] for p in family.parameter_names}
+        object.__setattr__(self, "family", family)
+        object.__setattr__(self, "ranges", ranges)
+
+    @property
+    def specular(self) -> bool:
+        """bool: whether the lobe's family has a specular albedo ``rho_s``."""
+        return "rho_s" in self.family.parameter_names
+
+    def to_spec(self) -> dict[str, Any]:
+        ranges = dict(self.ranges)
+        if self.specular and ranges.get("rho_d") == (0.0, 0.0):
+            del ranges["rho_d"]
+        return {"model": self.family.name, "ranges": _spec_ranges(ranges)}
+
+
+@dataclass(frozen=True, eq=False)
+class LayeredSet(SampleSet):
+    """A layered material: the sum of a diffuse lobe and one or two specular lobes.
+
+    Parameters
+    ----------
+    lobes : sequence of Lobe or mapping
+        1 to 3 lobes (``{"model", "ranges"}``): at most one diffuse family, one or two
+        specular families.
+    count, seed, sampler
+        As `RandomSet`; all lobes' free parameters are one joint draw.
+    """
+
+    lobes: tuple[Lobe, ...]
+    count_: int
+    seed: int = 0
+    sampler: str = "sobol"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.lobes, Mapping | str) or not isinstance(self.lobes, Sequence):
+            raise InvalidInputError("lobes must be a list of {model, ranges} lobes")
+        lobes = tuple(
+            lobe if isinstance(lobe, Lobe) else _lobe_from_spec(lobe, i)
+            for i, lobe in enumerate(self.lobes)
+        )
+        specular = sum(lobe.specular for lobe in lobes)
+        diffuse = len(lobes) - specular
+        if not 1 <= specular <= 2 or diffuse > 1:
+            raise InvalidInputError(
+                "a layered set is at most one diffuse lobe (lambert, oren_nayar) plus one or two "
+                f"specular lobes (ward, cook_torrance, ...); got {diffuse} diffuse and "
+                f"{specular} specular"
+            )
+        object.__setattr__(self, "lobes", lobes)
+        object.__setattr__(self, "count_", _count(self.count_))
+        object.__setattr__(self, "seed", _seed(self.seed))
+        object.__setattr__(self, "sampler", _sampler(self.sampler))
+
+    @property
+    def count(self) -> int:
+        return self.count_
+
+    def parameters(self) -> list[dict[str, Array]]:
+        """The drawn parameters of each lobe, in order."""
+        u = _draws(sum(_free(lobe.ranges) for lobe in self.lobes), self.count_, self.seed,
+                   self.sampler)  # fmt: skip
+        out, column = [], 0
+        for lobe in self.lobes:
+            free = _free(lobe.ranges)
+            out.append(_scaled(lobe.ranges, u[:, column : column + free], self.count_))
+            column += free
+        return out
+
+    def evaluate(self, theta: ArrayLike, view: float) -> Array:
+        total: Array | None = None
+        for lobe, values in zip(self.lobes, self.parameters(), strict=True):
+            rho = lobe.family.evaluate(theta, view, **values)
+            total = rho if total is None else total + rho
+        assert total is not None
+        return total
+
+    def to_spec(self) -> dict[str, Any]:
+        return {
+            "lobes": [lobe.to_spec() for lobe in self.lobes],
+            "count": self.count_,
+            "seed": self.seed,
+            "sampler": self.sampler,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class PriorSet(SampleSet):
+    """A named prior of `models.priors`, its components pooled into one set."""
+
+    name: str
+
+    def __post_init__(self) -> None:
+        from models.priors import get_prior  # the priors are sample sets themselves
+
+        object.__setattr__(self, "_prior", get_prior(self.name))
+
+    @property
+    def components(self) -> tuple[tuple[str, SampleSet], ...]:
+        """tuple of (label, SampleSet): the prior's components."""
+        return self._prior.components  # type: ignore[attr-defined]
+
+    @property
+    def count(self) -> int:
+        return sum(s.count for _, s in self.components)
+
+    def evaluate(self, theta: ArrayLike, view: float) -> Array:
+        return np.concatenate([s.evaluate(theta, view) for _, s in self.components])
+
+    def brdfs(self, grid: AngleGrid, view_deg: float) -> Array:
+        return np.concatenate([s.brdfs(grid, view_deg) for _, s in self.components])
+
+    def to_spec(self) -> dict[str, Any]:
+        return {"prior": self.name}
+
+
+def _lobe_from_spec(spec: object, index: int) -> Lobe:
+    if isinstance(spec, Lobe):
+        return spec
+    if not isinstance(spec, Mapping) or set(spec) != {"model", "ranges"}:
+        raise InvalidInputError(
+            f"lobe {index} must be {{'model': NAME, 'ranges': {{...}}}}, got {spec!r}"[:300]
+        )
+    return Lobe(spec["model"], spec["ranges"])
+
+
+def _keys(spec: Mapping[str, Any], required: set[str], allowed: set[str], form: str) -> None:
+    keys = set(spec)
+    missing = sorted(required - keys)
+    extra = sorted(keys - allowed)
+    if missing or extra:
+        parts = ([f"lacks {missing}"] if missing else []) + (
+            [f"has unknown {extra}"] if extra else []
+        )
+        raise InvalidInputError(f"a {form} sample set {' and '.join(parts)}")
+
+
+def sample_set(spec: Mapping[str, Any] | SampleSet) -> SampleSet:
+    """Parse a sample set's JSON spec (see the module docstring).
+
+    Parameters
+    ----------
+    spec : mapping or SampleSet
+        The JSON form; a `SampleSet` is returned as it is.
+
+    Returns
+    -------
+    SampleSet
+
+    Raises
+    ------
+    InvalidInputError, UnknownNameError, ParameterRangeError
+        For a spec of no known form, unknown families, parameters, priors or samplers, and
+        ranges outside a parameter's valid range.
+    """
+    if isinstance(spec, SampleSet):
+        return spec
+    if not isinstance(spec, Mapping):
+        raise InvalidInputError(f"a sample set must be an object, got {type(spec).__name__}")
+    if "brdfs" in spec:
+        _keys(spec, {"brdfs"}, {"brdfs"}, "brdfs")
+        return BrdfSet(spec["brdfs"])
+    if "prior" in spec:
+        _keys(spec, {"prior"}, {"prior"}, "prior")
+        return PriorSet(spec["prior"])
+    if "lobes" in spec:
+        _keys(spec, {"lobes", "count"}, {"lobes", "count", "seed", "sampler"}, "layered")
+        return LayeredSet(
+            spec["lobes"], spec["count"], spec.get("seed", 0), spec.get("sampler", "sobol")
+        )
+    if "ranges" in spec:
+        _keys(spec, {"model", "ranges", "count"}, {"model", "ranges", "count", "seed", "sampler"},
+              "random")  # fmt: skip
+        return RandomSet(
+            spec["model"],
+            spec["ranges"],
+            spec["count"],
+            spec.get("seed", 0),
+            spec.get("sampler", "sobol"),
+        )
+    if "parameters" in spec:
+        _keys(spec, {"model", "parameters"}, {"model", "parameters"}, "grid")
+        return GridSet(spec["model"], spec["parameters"])
+    raise InvalidInputError(
+        'a sample set must be {"brdfs": ...}, {"model", "parameters"}, {"model", "ranges", '
+        f'"count", "seed"}}, {{"lobes": [...], "count"}} or {{"prior": NAME}}; got keys '
+        f"{sorted(map(str, spec))}"
+    )

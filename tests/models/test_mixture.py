@@ -1,0 +1,305 @@
+"""Tests of the wiener_mixture estimator (models.estimators.MixtureEstimator): K = 1 is
+wiener_affine, the posterior weights against a closed form and at extreme pixels, the
+posterior error standard deviation against Monte Carlo draws from the mixture, the
+k-means split, the stored form and input handling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.stats
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose, assert_array_equal
+
+from models.errors import IllConditionedError, InvalidInputError, NonFiniteError, ShapeError
+from models.estimators import MixtureEstimator, train
+from models.grid import AngleGrid
+from models.lights import SourceArray
+from models.reflectance import sample_brdfs
+from models.system import system_matrix
+
+MONTE_CARLO = 0.04  # "within a few per cent": 4 % on a mean square over 100,000 draws
+FLOAT32 = 2e-4  # float32 against float64 results, relative to the result's scale
+ROUNDING = 1e-9
+
+GRID = AngleGrid.from_range(0, 80, 4)
+VIEW_DEG = 45.0
+RIG = tuple(SourceArray(centre, 10.0) for centre in (10, 25, 40, 55, 70))
+H = system_matrix(RIG, GRID)  # (5, 21)
+m, n = H.shape
+
+
+def _ward(rho_d: list[float], rho_s: list[float], alpha: list[float]) -> np.ndarray:
+    return sample_brdfs("ward", GRID, VIEW_DEG, {"rho_d": rho_d, "rho_s": rho_s, "alpha": alpha})
+
+
+# two families the rig tells apart: matte-ish and glossy Ward surfaces
+MATTE = _ward(list(np.linspace(0.1, 0.9, 9)), [0.0, 0.02, 0.04], [0.3, 0.4, 0.5])
+GLOSSY = _ward([0.05, 0.1, 0.2], list(np.linspace(0.3, 0.9, 7)), list(np.linspace(0.08, 0.2, 6)))
+NOISE = {"sigma": 0.01}
+
+
+@pytest.fixture(scope="module")
+def mixture() -> MixtureEstimator:
+    estimator = train("wiener_mixture", H, [MATTE, GLOSSY], NOISE, GRID, labels=["matte", "glossy"])
+    assert isinstance(estimator, MixtureEstimator)
+    return estimator
+
+
+class TestSingleComponent:
+    """K = 1 is wiener_affine exactly (same operator, same GEMM, weight exactly 1)."""
+
+    @pytest.mark.parametrize("dtype", [np.float64, np.float32])
+    @pytest.mark.parametrize("noise", [NOISE, {"relative": 0.02}])
+    def test_equals_wiener_affine_exactly(self, dtype: type, noise: dict) -> None:
+        samples = np.concatenate([MATTE, GLOSSY])
+        affine = train("wiener_affine", H, samples, noise, GRID)
+        single = train("wiener_mixture", H, [samples], noise, GRID)
+        pooled = train("wiener_mixture", H, samples, noise, GRID)  # one set, components 1
+        v = (np.random.default_rng(0).uniform(0.0, 3.0, (3000, m))).astype(dtype)
+        expected = affine.estimate(v)
+        assert_array_equal(single.estimate(v), expected)
+        assert_array_equal(pooled.estimate(v), expected)
+        assert_array_equal(single.posterior(v).weights, np.ones((3000, 1), dtype=dtype))
+        assert_allclose(single.W[0], affine.W, rtol=0, atol=0)
+        assert_allclose(single.E[0], affine.error_covariance, rtol=0, atol=0)
+
+
+class TestWeights:
+    def test_match_the_closed_form(self, mixture: MixtureEstimator) -> None:
+        """w_k = pi_k N(v; H mu_k, S_k) / sum, with S_k = H C_k H^t + sigma^2 I, from
+        scipy.stats rather than the estimator's own factors."""
+        rng = np.random.default_rng(1)
+        v = np.concatenate([MATTE[::7], GLOSSY[::9]]) @ H.T
+        v = v + 0.01 * rng.standard_normal(v.shape)
+        log_p = []
+        for k, samples in enumerate((MATTE, GLOSSY)):
+            C = np.cov(samples.T, bias=True)
+            S = H @ C @ H.T + 0.01**2 * np.eye(m)
+            log_p.append(
+                np.log(mixture.pi[k])
+                + scipy.stats.multivariate_normal(H @ samples.mean(0), S).logpdf(v)
+            )
+        log_p = np.array(log_p).T
+        expected = np.exp(log_p - scipy.special.logsumexp(log_p, axis=1, keepdims=True))
+        posterior = mixture.posterior(v)
+        assert_allclose(posterior.weights, expected, atol=1e-9)
+        components = np.stack([v @ mixture.W[k].T + mixture.b[k] for k in range(2)], axis=1)
+        assert_allclose(posterior.brdf, np.einsum("pk,pkn->pn", expected, components), atol=1e-9)
+        # the pixels of each family go to its component
+        assert np.all(posterior.weights[: len(MATTE[::7]), 0] > 0.99)
+        assert np.all(posterior.weights[len(MATTE[::7]) :, 1] > 0.99)
+
+    def test_default_weights_are_proportional_to_counts(self, mixture: MixtureEstimator) -> None:
+        counts = np.array([len(MATTE), len(GLOSSY)])
+        assert_allclose(mixture.pi, counts / counts.sum(), rtol=ROUNDING)
+        given = train("wiener_mixture", H, [MATTE, GLOSSY], NOISE, GRID, weights=[3, 1])
+        assert_allclose(given.pi, [0.75, 0.25], rtol=ROUNDING)
+
+    @pytest.mark.parametrize("scale", [1e-6, 1e-3, 1.0, 1e3, 1e6, 1e150, 1e300])
+    @pytest.mark.parametrize("dtype", [np.float64, np.float32])
+    def test_finite_for_extreme_pixels(
+        self, mixture: MixtureEstimator, scale: float, dtype: type
+    ) -> None:
+        if dtype is np.float32 and scale > 1e30:
+            pytest.skip("beyond float32's range")
+        rng = np.random.default_rng(2)
+        v = np.concatenate([MATTE[:20] @ H.T, -GLOSSY[:20] @ H.T, rng.uniform(-1, 1, (20, m))])
+        posterior = mixture.posterior((v * scale).astype(dtype))
+        assert np.all(np.isfinite(posterior.weights))
+        assert_allclose(posterior.weights.sum(axis=1), 1.0, rtol=1e-6)
+        if scale <= 1e6:
+            assert np.all(np.isfinite(posterior.brdf))
+            assert np.all(np.isfinite(posterior.error_std))
+
+    def test_far_pixel_goes_to_the_nearest_component(self, mixture: MixtureEstimator) -> None:
+        """Far beyond both components the weights are one-hot, on the nearer one in
+        whitened distance, also where the squared distances overflow float64."""
+        for scale in (1e3, 1e200):
+            for samples, k in ((MATTE, 0), (GLOSSY, 1)):
+                v = samples.mean(axis=0) @ H.T * scale
+                w = mixture.posterior(v).weights
+                assert w[k] == 1.0 and w[1 - k] < 1e-300
+
+    @settings(max_examples=60, deadline=None)
+    @given(
+        st.lists(st.floats(-1e8, 1e8, allow_nan=False), min_size=m, max_size=m),
+        st.sampled_from([1e-6, 1.0, 1e6]),
+    )
+    def test_weights_are_a_distribution(self, values: list[float], scale: float) -> None:
+        estimator = _shared_mixture()
+        w = estimator.posterior(np.array(values) * scale).weights
+        assert np.all(np.isfinite(w)) and np.all(w >= 0.0)
+        assert abs(float(w.sum()) - 1.0) < 1e-12
+
+
+_SHARED: list[MixtureEstimator] = []
+
+
+def _shared_mixture() -> MixtureEstimator:
+    if not _SHARED:
+        estimator = train("wiener_mixture", H, [MATTE, GLOSSY], NOISE, GRID)
+        assert isinstance(estimator, MixtureEstimator)
+        _SHARED.append(estimator)
+    return _SHARED[0]
+
+
+class TestPosteriorError:
+    """The posterior error std against Monte Carlo draws from the mixture itself."""
+
+    DRAWS = 100_000
+
+    def _draws(self, estimator: MixtureEstimator, rng: np.random.Generator) -> tuple:
+        """rho from the mixture prior (pi_k, mu_k, C_k), v = H rho + N(0, sigma^2 I)."""
+        C = [np.cov(s.T, bias=True) for s in (MATTE, GLOSSY)]
+        label = rng.choice(2, size=self.DRAWS, p=estimator.pi)
+        rho = np.empty((self.DRAWS, n))
+        for k in range(2):
+            chosen = label == k
+            rho[chosen] = rng.multivariate_normal(
+                estimator.mu[k], C[k], size=int(chosen.sum()), method="eigh"
+            )
+        v = rho @ H.T + 0.01 * rng.standard_normal((self.DRAWS, m))
+        return rho, v
+
+    def test_mean_square_error_matches_the_predicted_variance(
+        self, mixture: MixtureEstimator
+    ) -> None:
+        """E[(rho - rho_hat)^2] = E[Var(rho | v)] per angle (the law of total variance),
+        overall and within the halves of low and high predicted uncertainty, so the
+        per-pixel figure is tested and not only its mean."""
+        rho, v = self._draws(mixture, np.random.default_rng(3))
+        posterior = mixture.posterior(v)
+        squared = (rho - posterior.brdf) ** 2
+        predicted = posterior.error_std**2
+        assert_allclose(squared.mean(axis=0), predicted.mean(axis=0), rtol=MONTE_CARLO)
+        uncertainty = posterior.error_std.mean(axis=1)
+        low = uncertainty <= np.median(uncertainty)
+        for half in (low, ~low):
+            assert_allclose(squared[half].mean(), predicted[half].mean(), rtol=MONTE_CARLO)
+        # the estimate is unbiased given v: errors average to zero (in units of the std)
+        bias = (rho - posterior.brdf).mean(axis=0) / np.sqrt(predicted.mean(axis=0))
+        assert np.all(np.abs(bias) < 5.0 / np.sqrt(self.DRAWS) * 3)
+
+    def test_mixed_pixels_have_the_spread_of_the_components(
+        self, mixture: MixtureEstimator
+    ) -> None:
+        """Where both components share the weight, the std exceeds both components' own."""
+        v = (MATTE.mean(0) + GLOSSY.mean(0)) / 2 @ H.T
+        scan = np.linspace(0, 1, 201)[:, None] * v[None, :]
+        posterior = mixture.posterior(scan)
+        mixed = np.argmin(np.abs(posterior.weights[:, 0] - 0.5))
+        own = np.sqrt(np.diagonal(mixture.E, axis1=1, axis2=2)).max(axis=0)
+        assert 0.2 < posterior.weights[mixed, 0] < 0.8
+        assert posterior.error_std[mixed].max() > own.max()
+
+
+class TestEstimate:
+    def test_beats_one_gaussian_on_two_families(self, mixture: MixtureEstimator) -> None:
+        pooled = train("wiener", H, np.concatenate([MATTE, GLOSSY]), NOISE, GRID)
+        truth = np.concatenate([MATTE, GLOSSY])
+        v = truth @ H.T + 0.01 * np.random.default_rng(4).standard_normal((len(truth), m))
+        mixture_error = np.sqrt(np.mean((mixture.estimate(v) - truth) ** 2))
+        pooled_error = np.sqrt(np.mean((pooled.estimate(v) - truth) ** 2))
+        assert mixture_error < 0.85 * pooled_error
+
+    def test_predicted_rmse_matches_fresh_noise(self, mixture: MixtureEstimator) -> None:
+        truth = np.concatenate([MATTE, GLOSSY])
+        rng = np.random.default_rng(5)
+        squared = []
+        for _ in range(20):
+            v = truth @ H.T + 0.01 * rng.standard_normal((len(truth), m))
+            squared.append(np.mean((mixture.estimate(v) - truth) ** 2))
+        assert_allclose(np.sqrt(np.mean(squared)), mixture.predicted_rmse, rtol=0.1)
+        assert mixture.summary["predicted_rmse"] == pytest.approx(mixture.predicted_rmse)
+        assert mixture.summary["predicted_rmse_component_known"] > 0.0
+
+    def test_shapes_dtypes_and_threads(self, mixture: MixtureEstimator) -> None:
+        rng = np.random.default_rng(6)
+        v = np.concatenate([MATTE, GLOSSY])[rng.integers(0, 100, 40_000)] @ H.T
+        v = v + 0.01 * rng.standard_normal(v.shape)
+        flat = mixture.estimate(v, workers=1)
+        assert_allclose(mixture.estimate(v, workers=2), flat, rtol=0, atol=1e-12)
+        assert_allclose(
+            mixture.estimate(v.reshape(200, 200, m)).reshape(-1, n), flat, rtol=0, atol=1e-12
+        )
+        single = mixture.estimate(v.astype(np.float32))
+        assert single.dtype == np.float32
+        assert_allclose(single, flat, atol=FLOAT32 * np.abs(flat).max())
+        posterior = mixture.posterior(v[:10].reshape(2, 5, m), weights=False)
+        assert posterior.weights is None and posterior.error_std.shape == (2, 5, n)
+        assert_allclose(posterior.brdf.reshape(10, n), flat[:10], atol=1e-12)
+        assert mixture.estimate(v[0]).shape == (n,)
+        out = np.empty((100, n))
+        assert mixture.estimate(v[:100], out=out) is out
+
+    def test_bad_pixels(self, mixture: MixtureEstimator) -> None:
+        with pytest.raises(ShapeError, match="m = 5"):
+            mixture.estimate(np.ones((3, 4)))
+        with pytest.raises(NonFiniteError, match="NaN or inf"):
+            mixture.estimate(np.array([1.0, np.nan, 0, 0, 0]))
+        with pytest.raises(InvalidInputError, match="real numbers"):
+            mixture.estimate(np.array(["a"] * m))
+        with pytest.raises(ShapeError, match="out must be"):
+            mixture.estimate(np.ones((2, m)), out=np.empty((3, n)))
+
+
+class TestTraining:
+    def test_k_means_split_is_reproducible(self) -> None:
+        pooled = np.concatenate([MATTE, GLOSSY])
+        first = train("wiener_mixture", H, pooled, NOISE, GRID, components=3)
+        again = train("wiener_mixture", H, pooled, NOISE, GRID, components=3)
+        assert first == again
+        assert sum(first.summary["component_counts"]) == len(pooled)
+        # two well-separated clusters are found as they are
+        bright = MATTE + 5.0
+        split = train("wiener_mixture", H, np.concatenate([bright, MATTE]), NOISE, GRID,
+                      components=2)  # fmt: skip
+        assert split.summary["component_counts"] == [len(MATTE)] * 2
+        assert_allclose(np.sort(split.mu.mean(axis=1)), [MATTE.mean(), bright.mean()])
+
+    def test_stored_form_round_trips(self, mixture: MixtureEstimator) -> None:
+        arrays, metadata = mixture.to_stored()
+        assert {"pi", "mu", "W", "b", "L", "E", "H_mu", "error_covariance"} <= set(arrays)
+        assert metadata["kind"] == "mixture" and metadata["labels"] == ["matte", "glossy"]
+        rebuilt = MixtureEstimator.from_stored(arrays, metadata)
+        assert rebuilt == mixture
+        v = GLOSSY[:5] @ H.T
+        assert_array_equal(rebuilt.estimate(v), mixture.estimate(v))
+        with pytest.raises(InvalidInputError, match="kind"):
+            MixtureEstimator.from_stored(arrays, {**metadata, "kind": "linear"})
+        with pytest.raises(InvalidInputError, match="lacks"):
+            MixtureEstimator.from_stored({k: a for k, a in arrays.items() if k != "L"}, metadata)
+        with pytest.raises(ShapeError):
+            MixtureEstimator.from_stored({**arrays, "b": arrays["b"][:, :3]}, metadata)
+
+    def test_refuses_bad_requests(self) -> None:
+        with pytest.raises(InvalidInputError, match="training samples"):
+            train("wiener_mixture", H, None, NOISE, GRID)
+        with pytest.raises(InvalidInputError, match="2 positive numbers"):
+            train("wiener_mixture", H, [MATTE, GLOSSY], NOISE, GRID, weights=[1, 0])
+        with pytest.raises(InvalidInputError, match="fewer components"):
+            train("wiener_mixture", H, MATTE[:6], NOISE, GRID, components=4)
+        with pytest.raises(InvalidInputError, match="at least 2"):
+            train("wiener_mixture", H, [MATTE, GLOSSY[:1]], NOISE, GRID)
+        with pytest.raises(InvalidInputError, match="wiener_mixture only"):
+            train("wiener", H, MATTE, NOISE, GRID, components=2)
+        with pytest.raises(InvalidInputError, match="components splits one"):
+            train("wiener_mixture", H, [MATTE, GLOSSY], NOISE, GRID, components=2)
+        with pytest.raises(ShapeError):
+            train("wiener_mixture", H, [MATTE, GLOSSY[:, :5]], NOISE, GRID)
+        # a constant component (one BRDF repeated) without noise is singular
+        with pytest.raises(IllConditionedError, match="of component"):
+            train("wiener_mixture", H, [MATTE, np.repeat(GLOSSY[:1], 5, axis=0)], None, GRID)
+
+    def test_relative_noise_takes_the_pooled_samples(self) -> None:
+        """R_nn = diag(r^2 diag(H R H^t)) with R over all samples pooled, for every
+        component: the matte component's S_k differs from its own-sample R_nn."""
+        estimator = train("wiener_mixture", H, [MATTE, GLOSSY], {"relative": 0.05}, GRID)
+        pooled = np.concatenate([MATTE, GLOSSY])
+        R = pooled.T @ pooled / len(pooled)
+        R_nn = np.diag(0.05**2 * np.diag(H @ R @ H.T))
+        S = H @ np.cov(MATTE.T, bias=True) @ H.T + R_nn
+        L = estimator.L[0]
+        assert_allclose(L @ L.T, S, rtol=1e-9)
