@@ -9,10 +9,15 @@ One module per concept:
 - `models.lights`: near-field light distributions resolved onto a grid or as exact rays.
 - `models.noise`: camera noise models.
 - `models.system`: the system matrix H, the forward model, calibration of s.
-- `models.estimators`: inverse, pseudo-inverse and Wiener estimators as values.
+- `models.sample_sets`: training sets by recipe: grids, random draws, layered materials.
+- `models.priors`: named priors (documented sample sets, mixture components).
+- `models.estimators`: inverse, pseudo-inverse, Wiener and mixture-prior Wiener
+  estimators as values.
 - `models.fitting`: the patent's conventional Ward-fitting baselines.
 - `models.least_squares`: the batched bounded damped-Newton (Levenberg-Marquardt) solver.
 - `models.model_fit`: model-constrained estimation at Wiener speed.
 - `models.simulation`: the patent's simulation (``python -m models.simulation``).
 - `models.bench`: throughput benchmarks (``python -m models.bench``).
+- `models.bench_accuracy`: accuracy on held-out materials of several families
+  (``python -m models.bench_accuracy``).
 """

@@ -111,19 +111,28 @@ TEST_FAMILIES: tuple[TestFamily, ...] = (
         "ward-patent",
     ),
     TestFamily(
+        "GGX (dielectric)",
+        _random(
+            "ggx",
+            {"rho_d": [0.05, 0.8], "rho_s": [0.1, 0.9], "alpha": [0.08, 0.4], "f0": [0.03, 0.08]},
+            102,
+        ),
+        "dielectric-ggx",
+    ),
+    TestFamily(
         "Cook-Torrance",
         _random(
             "cook_torrance",
             {"rho_d": [0.05, 0.8], "rho_s": [0.1, 0.9], "m": [0.08, 0.4], "f0": [0.03, 0.08]},
             103,
         ),
-        "dielectric",
+        "dielectric-cook-torrance",
     ),
     TestFamily(
-        "metal (Cook-Torrance)",
+        "metal (GGX)",
         _random(
-            "cook_torrance",
-            {"rho_d": 0.0, "rho_s": [0.3, 0.9], "m": [0.1, 0.4], "f0": [0.6, 0.95]},
+            "ggx",
+            {"rho_d": 0.0, "rho_s": [0.3, 0.9], "alpha": [0.1, 0.4], "f0": [0.6, 0.95]},
             104,
         ),
         "metal",

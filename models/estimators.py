@@ -10,6 +10,12 @@ patent's three estimators, and an affine variant, are:
   <rho v^t><v v^t>^-1 computed from the samples (eq. 15);
 - ``wiener_affine``: the linear MMSE estimator with a mean: mu = <rho>, C the samples'
   covariance, W = C H^t (H C H^t + R_nn)^-1 and b = mu - W H mu.
+- ``wiener_mixture``: the MMSE estimator under a Gaussian-mixture prior (DESIGN section 2,
+  issue 10): K components (pi_k, mu_k, C_k), one per sample set or from a k-means split,
+  each with its affine W_k, b_k and S_k = H C_k H^t + R_nn; rho_hat(v) =
+  sum_k w_k(v) (W_k v + b_k) with w_k proportional to pi_k N(v; H mu_k, S_k), computed in
+  log space; with the posterior weights and the posterior error std per pixel. It is the
+  one non-linear estimator here (`MixtureEstimator`).
 
 The systems are solved, never inverted: the symmetric positive definite
 H R H^t + R_nn is equilibrated (scaled to unit diagonal) and Cholesky-factored after its
@@ -23,12 +29,17 @@ Offers
 ------
 - `Estimator`: the trained value (W, b, angles, method, noise model, summary, predicted
   error) with `Estimator.estimate` and `Estimator.to_stored` / `Estimator.from_stored`.
+- `MixtureEstimator`, `MixturePosterior`: the ``wiener_mixture`` value and what its
+  `MixtureEstimator.posterior` returns (mean, weights, error std).
 - `train`: the dispatcher over `METHODS` (name -> training function on validated
-  inputs); adding a method is one function and one entry.
+  inputs; adding a method is one function and one entry) and ``wiener_mixture``.
 - `MAX_CONDITION_INVERSE`, `MAX_CONDITION_SYSTEM`: the conditioning thresholds.
 
 Reference: the patent's eqs. 7-22 (claims 1-3); the affine form is the standard linear
-MMSE estimator with a non-zero prior mean.
+MMSE estimator with a non-zero prior mean; the mixture form is the MMSE estimator of a
+Gaussian-mixture prior under a linear Gaussian model (e.g. C. M. Bishop, Pattern
+Recognition and Machine Learning, 2006, sections 2.3.3 and 9.2), with the posterior
+covariance of a mixture (the law of total variance).
 """
 
 from __future__ import annotations

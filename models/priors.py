@@ -81,20 +81,30 @@ _WARD_PATENT = (
         "parameters": {k: list(v) for k, v in SimulationConfig().training_parameters.items()},
     },
 )
-_DIELECTRIC = (
-    "dielectric",
+_DIELECTRIC_GGX = (
+    "dielectric-ggx",
+    {
+        "model": "ggx",
+        "ranges": {"rho_d": [0.0, 0.9], "rho_s": [0.05, 1.0], "alpha": [0.05, 0.5],
+                   "f0": [0.02, 0.1]},
+        "count": _COUNT,
+        "seed": 11,
+    },
+)  # fmt: skip
+_DIELECTRIC_CT = (
+    "dielectric-cook-torrance",
     {
         "model": "cook_torrance",
         "ranges": {"rho_d": [0.0, 0.9], "rho_s": [0.05, 1.0], "m": [0.05, 0.5], "f0": [0.02, 0.1]},
         "count": _COUNT,
-        "seed": 11,
+        "seed": 16,
     },
 )
 _METAL = (
     "metal",
     {
-        "model": "cook_torrance",
-        "ranges": {"rho_d": 0.0, "rho_s": [0.2, 1.0], "m": [0.08, 0.5], "f0": [0.5, 1.0]},
+        "model": "ggx",
+        "ranges": {"rho_d": 0.0, "rho_s": [0.2, 1.0], "alpha": [0.08, 0.5], "f0": [0.5, 1.0]},
         "count": _COUNT,
         "seed": 12,
     },
@@ -138,13 +148,12 @@ PRIORS: dict[str, Prior] = {
         Prior(
             "dielectrics",
             "Plastics, paint, varnish, glazed ceramics: diffuse plus a Fresnel-weak "
-            "microfacet lobe (f0 0.02-0.1).",
-            (_DIELECTRIC,),
+            "microfacet lobe (GGX or Cook-Torrance, f0 0.02-0.1).",
+            (_DIELECTRIC_GGX, _DIELECTRIC_CT),
         ),
         Prior(
             "metals",
-            "Bare and polished metals, gilding: no diffuse term, a strong microfacet lobe "
-            "(f0 0.5-1).",
+            "Bare and polished metals, gilding: no diffuse term, a strong GGX lobe (f0 0.5-1).",
             (_METAL,),
         ),
         Prior(
@@ -162,7 +171,15 @@ PRIORS: dict[str, Prior] = {
         Prior(
             "common-materials",
             "All of the above as mixture components: the default when the material is not known.",
-            (_WARD_PATENT, _DIELECTRIC, _METAL, _LAMBERT, _ROUGH_DIFFUSE, _TWO_LOBE),
+            (
+                _WARD_PATENT,
+                _DIELECTRIC_GGX,
+                _DIELECTRIC_CT,
+                _METAL,
+                _LAMBERT,
+                _ROUGH_DIFFUSE,
+                _TWO_LOBE,
+            ),
         ),
     )
 }

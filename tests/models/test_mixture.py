@@ -19,7 +19,8 @@ from models.lights import SourceArray
 from models.reflectance import sample_brdfs
 from models.system import system_matrix
 
-MONTE_CARLO = 0.04  # "within a few per cent": 4 % on a mean square over 100,000 draws
+MONTE_CARLO = 0.03  # "within a few per cent": a mean square over 200,000 draws
+MONTE_CARLO_HALF = 0.05  # over half of them, where a few mixed pixels weigh much
 FLOAT32 = 2e-4  # float32 against float64 results, relative to the result's scale
 ROUNDING = 1e-9
 
@@ -148,7 +149,7 @@ def _shared_mixture() -> MixtureEstimator:
 class TestPosteriorError:
     """The posterior error std against Monte Carlo draws from the mixture itself."""
 
-    DRAWS = 100_000
+    DRAWS = 200_000
 
     def _draws(self, estimator: MixtureEstimator, rng: np.random.Generator) -> tuple:
         """rho from the mixture prior (pi_k, mu_k, C_k), v = H rho + N(0, sigma^2 I)."""
@@ -177,7 +178,7 @@ class TestPosteriorError:
         uncertainty = posterior.error_std.mean(axis=1)
         low = uncertainty <= np.median(uncertainty)
         for half in (low, ~low):
-            assert_allclose(squared[half].mean(), predicted[half].mean(), rtol=MONTE_CARLO)
+            assert_allclose(squared[half].mean(), predicted[half].mean(), rtol=MONTE_CARLO_HALF)
         # the estimate is unbiased given v: errors average to zero (in units of the std)
         bias = (rho - posterior.brdf).mean(axis=0) / np.sqrt(predicted.mean(axis=0))
         assert np.all(np.abs(bias) < 5.0 / np.sqrt(self.DRAWS) * 3)
@@ -303,3 +304,17 @@ class TestTraining:
         S = H @ np.cov(MATTE.T, bias=True) @ H.T + R_nn
         L = estimator.L[0]
         assert_allclose(L @ L.T, S, rtol=1e-9)
+
+
+def test_bench_accuracy_computes_its_table() -> None:
+    """One family, no model_fit and no timing: the table's rows, columns and goals."""
+    from models.bench_accuracy import TEST_FAMILIES, format_table, run_accuracy
+
+    result = run_accuracy(TEST_FAMILIES[-1:], throughput_pixels=0, model_fit=False)
+    (row,) = result.rmse.values()
+    assert row["wiener, own prior"] < row["wiener, Ward prior"]
+    assert row["wiener_mixture"] < row["wiener, pooled"]
+    assert row["model_fit ward"] is None
+    table = format_table(result)
+    assert "| Lambertian |" in table and "goals:" in table
+    assert all(met for _, met in result.goals)
