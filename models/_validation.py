@@ -10,6 +10,8 @@ what was expected. ``what`` names the value in the message (e.g. ``"sensitivity 
 - `finite_array`: the same, with NaN and inf refused (the first one's index named).
 - `matrix`: a non-empty finite two-dimensional array, such as H or L.
 - `angle_grid`: an `models.grid.AngleGrid`, as functions that need one require.
+- `pixel_vectors`: pixel vectors (..., m) for an estimator: real, m values on the last
+  axis, finite; float32 and float64 kept, other real types as float64.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ __all__ = [
     "matrix",
     "non_negative",
     "number",
+    "pixel_vectors",
     "positive",
     "positive_int",
     "real_array",
@@ -131,3 +134,43 @@ def angle_grid(grid: object, what: str = "grid") -> AngleGrid:
             "with AngleGrid.from_spec"
         )
     return grid
+
+
+def pixel_vectors(v: object, m: int) -> NDArray[np.floating]:
+    """Pixel vectors for an estimator of m illuminations, checked once.
+
+    float32 and float64 arrays are kept as they are (float32 in, float32 out); other real
+    arrays and sequences become float64.
+
+    Raises
+    ------
+    InvalidInputError
+        If the values are not real numbers.
+    ShapeError
+        If the last axis does not hold m values.
+    NonFiniteError
+        If a value is NaN or inf (the first one's index named).
+    """
+    array = v if isinstance(v, np.ndarray) else real_array(v, "pixel values")
+    if array.dtype != np.float32 and array.dtype != np.float64:
+        if array.dtype.kind not in "iuf":
+            raise InvalidInputError(
+                f"pixel values must be real numbers, got an array of dtype {array.dtype}"
+            )
+        array = array.astype(np.float64)
+    if array.ndim == 0 or array.shape[-1] != m:
+        raise ShapeError(
+            f"pixel values must have m = {m} values (one per illumination) on the last "
+            f"axis, got shape {array.shape}"
+        )
+    # one pass without a temporary; NaN and inf propagate into the sum, and only a sum
+    # that overflows needs the element-wise look
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflowing sum is expected
+        total = array.sum()
+    if not np.isfinite(total) and not np.all(np.isfinite(array)):
+        bad = np.argwhere(~np.isfinite(array))[0]
+        raise NonFiniteError(
+            f"pixel values contain NaN or inf (first at index {tuple(int(i) for i in bad)}); "
+            "expected finite values"
+        )
+    return array

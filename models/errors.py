@@ -13,16 +13,22 @@ Every error `models` raises for bad input or an unsolvable system is a `BRDFMode
 - `UnknownNameError`: an unknown method, family or noise model name.
 - `IllConditionedError`: a system that cannot be solved reliably (carries its
   condition number).
+- `OverflowRangeError`: finite pixel values whose estimate leaves the floating-point range.
+- `FlatFieldError`: white frames not brighter than the dark level (carries where).
+- `NonFiniteSampleError`: NaN or inf in image samples (carries where).
 """
 
 from __future__ import annotations
 
 __all__ = [
     "BRDFModelError",
+    "FlatFieldError",
     "GridError",
     "IllConditionedError",
     "InvalidInputError",
     "NonFiniteError",
+    "NonFiniteSampleError",
+    "OverflowRangeError",
     "ParameterRangeError",
     "RayOffGridError",
     "ShapeError",
@@ -74,3 +80,45 @@ class IllConditionedError(BRDFModelError):
     def __init__(self, message: str, condition_number: float | None = None) -> None:
         super().__init__(message)
         self.condition_number = condition_number
+
+
+class OverflowRangeError(NonFiniteError):
+    """Finite pixel values that an estimator takes beyond the floating-point range.
+
+    Attributes
+    ----------
+    peak : float
+        The largest magnitude of the pixel values.
+    """
+
+    def __init__(self, message: str, peak: float) -> None:
+        super().__init__(message)
+        self.peak = peak
+
+
+class _Located:
+    """Where in a stack (m, ...) the first offending sample is, and how many there are."""
+
+    def __init__(self, message: str, frame: int, position: tuple[int, ...], count: int) -> None:
+        super().__init__(message)  # type: ignore[call-arg]
+        self.frame = frame
+        self.position = position
+        self.count = count
+
+
+class FlatFieldError(_Located, InvalidInputError):
+    """White frames not brighter than the dark level somewhere: no flat-field possible.
+
+    Attributes
+    ----------
+    frame : int
+        The first offending frame (0-based illumination index).
+    position : tuple of int
+        Its index within the frame (e.g. row, column, channel).
+    count : int
+        How many samples are offending.
+    """
+
+
+class NonFiniteSampleError(_Located, NonFiniteError):
+    """Image samples that are NaN or inf (attributes as `FlatFieldError`)."""

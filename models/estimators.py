@@ -33,6 +33,9 @@ Offers
   `MixtureEstimator.posterior` returns (mean, weights, error std).
 - `train`: the dispatcher over `METHODS` (name -> training function on validated
   inputs; adding a method is one function and one entry) and ``wiener_mixture``.
+- `LinearOperator`: y = W v + b prepared for one dtype, the one way to apply a linear
+  estimator: to pixel vectors in rows (`Estimator.estimate`) and to image tiles in
+  columns (the service's image pipeline), with one overflow rule.
 - `MAX_CONDITION_INVERSE`, `MAX_CONDITION_SYSTEM`: the conditioning thresholds.
 
 Reference: the patent's eqs. 7-22 (claims 1-3); the affine form is the standard linear
@@ -51,22 +54,23 @@ import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from models._validation import finite_array, matrix
+from models._validation import finite_array, matrix, pixel_vectors
 from models.errors import (
     IllConditionedError,
     InvalidInputError,
-    NonFiniteError,
+    OverflowRangeError,
     ShapeError,
     UnknownNameError,
 )
 from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
+from models.system import singular_value_ratio
 
 __all__ = [
     "MAX_COMPONENTS",
@@ -74,6 +78,7 @@ __all__ = [
     "MAX_CONDITION_SYSTEM",
     "METHODS",
     "Estimator",
+    "LinearOperator",
     "MixtureEstimator",
     "MixturePosterior",
     "train",
@@ -151,7 +156,7 @@ class Estimator:
     noise: NoiseModel
     summary: dict[str, Any]
     error_covariance: NDArray[np.float64]
-    _operator: dict[Any, NDArray[Any]] = field(init=False, repr=False, compare=False)
+    _operator: dict[Any, LinearOperator] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -190,16 +195,11 @@ class Estimator:
         set_(self, "error_covariance", _read_only(E))
         set_(self, "noise", noise_from_spec(self.noise))
         set_(self, "summary", copy.deepcopy(dict(self.summary)))
-        # W^t contiguous, so v (P, m) @ W^t (m, n) is one GEMM, cast once per dtype; with an
-        # offset, [W^t; b^t] (m + 1, n) applied to [v, 1] adds b inside the same GEMM
-        operator = np.vstack([W.T, b]) if np.any(b) else W.T
+        # the operands of the product, cast once per dtype
         set_(
             self,
             "_operator",
-            {
-                np.dtype(t): np.ascontiguousarray(operator, dtype=t)
-                for t in (np.float32, np.float64)
-            },
+            {np.dtype(t): LinearOperator(W, b, t) for t in (np.float32, np.float64)},
         )
 
     @property
@@ -223,7 +223,12 @@ class Estimator:
         return math.sqrt(max(float(np.trace(self.error_covariance)), 0.0) / self.n)
 
     def estimate(
-        self, v: ArrayLike, *, out: NDArray[Any] | None = None, workers: int | None = None
+        self,
+        v: ArrayLike,
+        *,
+        out: NDArray[Any] | None = None,
+        workers: int | None = None,
+        overflow: Literal["inf", "raise"] = "inf",
     ) -> NDArray[Any]:
         """Estimate BRDFs from pixel values: rho_hat = W v + b.
 
@@ -238,6 +243,9 @@ class Estimator:
         workers : int, optional
             Threads to use for large batches (default: the CPUs available). The matrix
             product releases the GIL, so the threads run in parallel.
+        overflow : {"inf", "raise"}
+            What a product that leaves the floating-point range gives: inf, or an
+            `OverflowRangeError` (`LinearOperator.apply`).
 
         Returns
         -------
@@ -247,6 +255,8 @@ class Estimator:
 
         Raises
         ------
+        OverflowRangeError
+            With ``overflow="raise"``, if the product leaves the floating-point range.
         ShapeError
             If the last axis of `v` does not hold m values.
         NonFiniteError
@@ -254,29 +264,8 @@ class Estimator:
         InvalidInputError
             If `v` is not real-valued.
         """
-        v = np.asarray(v)
-        if v.dtype != np.float32 and v.dtype != np.float64:
-            if not (np.issubdtype(v.dtype, np.integer) or np.issubdtype(v.dtype, np.floating)):
-                raise InvalidInputError(
-                    f"pixel values must be real numbers, got an array of dtype {v.dtype}"
-                )
-            v = v.astype(np.float64)
+        v = pixel_vectors(v if isinstance(v, np.ndarray) else np.asarray(v), self.m)
         m = self.m
-        if v.ndim == 0 or v.shape[-1] != m:
-            raise ShapeError(
-                f"pixel values must have m = {m} values (one per illumination) on the last "
-                f"axis, got shape {v.shape}"
-            )
-        # one pass without a temporary; NaN and inf propagate into the sum, and only a sum
-        # that overflows needs the element-wise look
-        with np.errstate(over="ignore", invalid="ignore"):  # an overflowing sum is expected
-            total = v.sum()
-        if not np.isfinite(total) and not np.all(np.isfinite(v)):
-            bad = np.argwhere(~np.isfinite(v))[0]
-            raise NonFiniteError(
-                f"pixel values contain NaN or inf (first at index {tuple(int(i) for i in bad)}); "
-                "expected finite values"
-            )
         shape = (*v.shape[:-1], self.n)
         if out is None:
             out = np.empty(shape, dtype=v.dtype)
@@ -293,11 +282,11 @@ class Estimator:
             )
         if np.may_share_memory(out, v):
             raise InvalidInputError("out must not share memory with the pixel values v")
-        _apply(
+        self._operator[v.dtype].apply(
             v.reshape(-1, m),
-            self._operator[v.dtype],
             out.reshape(-1, self.n),
-            _default_workers() if workers is None else max(1, int(workers)),
+            workers=_default_workers() if workers is None else max(1, int(workers)),
+            overflow=overflow,
         )
         return out
 
@@ -383,39 +372,158 @@ class Estimator:
         )
 
 
-def _apply(v: NDArray[Any], operator: NDArray[Any], out: NDArray[Any], workers: int) -> None:
-    """out = v @ W^t (+ b), in cache-sized row blocks, split over `workers` threads.
+class LinearOperator:
+    """y = W v + b for many vectors v at once, prepared for one dtype.
 
-    `operator` is W^t (m, n), or [W^t; b^t] (m + 1, n) which is applied to [v, 1] so the
-    offset costs no extra pass over the output.
+    The one way a linear estimator is applied: to pixel vectors in rows (``v`` (P, m) ->
+    ``y`` (P, k), `Estimator.estimate`) and to image tiles in columns (``v`` (m, Q) ->
+    ``y`` (k, Q), the service's tiled float32 image path), with one overflow rule.
+
+    Overflow rule: finite pixel values whose product leaves the dtype's range overflow.
+    The bound ``max|v| * max_i sum_j |W_ij| + max|b| <= max(dtype) / 2`` proves, from the
+    m inputs alone, that no result of a batch can; only a batch that fails the bound has
+    its results looked at (``headroom`` multiplies the bound and the results, for a gain
+    applied afterwards). An overflowing batch gives inf (``overflow="inf"``) or an
+    `OverflowRangeError` (``overflow="raise"``).
+
+    Parameters
+    ----------
+    W : (k, m) array_like
+        The map.
+    b : (k,) array_like, optional
+        The offset (zero when omitted).
+    dtype : {numpy.float32, numpy.float64}
+        The dtype of the vectors and results.
+    headroom : float, optional
+        Factor (>= 1) by which the results are scaled afterwards (a channel gain).
+
+    Examples
+    --------
+    >>> op = LinearOperator(np.array([[1.0, 2.0], [0.0, 1.0]]), np.array([0.5, 0.0]), np.float64)
+    >>> op.apply(np.array([[1.0, 1.0]]), np.empty((1, 2))).tolist()
+    [[3.5, 1.0]]
+    >>> op.apply(np.array([[1.0], [1.0]]), np.empty((2, 1)), layout="columns").ravel().tolist()
+    [3.5, 1.0]
+    >>> op.apply(np.full((1, 2), 1e308), np.empty((1, 2)), overflow="raise")
+    Traceback (most recent call last):
+    ...
+    models.errors.OverflowRangeError: the pixel values reach magnitude 1e+308, ...
     """
-    P, n = out.shape
-    m = v.shape[1]
-    affine = operator.shape[0] == m + 1
-    rows = max(64, _BLOCK_BYTES // (n * out.itemsize))
 
-    def run(lo: int, hi: int) -> None:
-        if affine:
-            augmented = np.ones((rows, m + 1), dtype=v.dtype)
-        for start in range(lo, hi, rows):
-            stop = min(start + rows, hi)
-            if affine:
-                block_v = augmented[: stop - start]
-                block_v[:, :m] = v[start:stop]
-            else:
-                block_v = v[start:stop]
-            # finite values beyond the float range give inf, for the caller to judge
+    def __init__(
+        self, W: ArrayLike, b: ArrayLike | None, dtype: Any, *, headroom: float = 1.0
+    ) -> None:
+        self.dtype = np.dtype(dtype)
+        W64 = np.asarray(W, dtype=np.float64)
+        k = W64.shape[0]
+        b64 = np.zeros(k) if b is None else np.asarray(b, dtype=np.float64)
+        self.k, self.m = int(k), int(W64.shape[1])
+        self.affine = bool(np.any(b64))
+        # rows: v (P, m) @ W^t (m, k) is one GEMM; with an offset, [W^t; b^t] (m + 1, k)
+        # applied to [v, 1] adds b inside the same GEMM
+        rows = np.vstack([W64.T, b64]) if self.affine else W64.T
+        self._rows = np.ascontiguousarray(rows, dtype=self.dtype)
+        # columns: W (k, m) @ v (m, Q): OpenBLAS runs this shape well on several threads,
+        # while (Q, m) @ (m, k) straight into fresh output pages was measured several
+        # times slower
+        self._columns = np.ascontiguousarray(W64, dtype=self.dtype)
+        self._offset = np.asarray(b64, dtype=self.dtype)[:, None]
+        self.row_norm = float(np.max(np.abs(W64).sum(axis=1), initial=0.0))
+        self.headroom = float(headroom)
+        self._bound_offset = float(np.max(np.abs(b64), initial=0.0))
+        self._safe = float(np.finfo(self.dtype).max) / 2
+
+    def apply(
+        self,
+        v: NDArray[Any],
+        out: NDArray[Any],
+        *,
+        layout: Literal["rows", "columns"] = "rows",
+        workers: int = 1,
+        overflow: Literal["inf", "raise"] = "inf",
+    ) -> NDArray[Any]:
+        """out = W v + b for every vector.
+
+        Parameters
+        ----------
+        v : (P, m) or (m, Q) ndarray
+            Finite vectors of the operator's dtype, in rows or in columns.
+        out : (P, k) or (k, Q) ndarray
+            C-contiguous output of the operator's dtype (written and returned).
+        layout : {"rows", "columns"}
+            Where the vectors are.
+        workers : int
+            Threads for large batches in rows (the product releases the GIL).
+        overflow : {"inf", "raise"}
+            See the class's overflow rule.
+
+        Returns
+        -------
+        out : ndarray
+
+        Raises
+        ------
+        OverflowRangeError
+            With ``overflow="raise"``, for a batch whose results leave the range.
+        """
+        if layout == "columns":
+            # finite values beyond the float range give inf, for the rule to judge
             with np.errstate(over="ignore", invalid="ignore"):
-                np.matmul(block_v, operator, out=out[start:stop])
+                np.matmul(self._columns, v, out=out)
+                if self.affine:
+                    out += self._offset
+        else:
+            self._apply_rows(v, out, workers)
+        if overflow == "raise":
+            self.check_overflow(v, out)
+        return out
 
-    if workers <= 1 or P < _PARALLEL_MIN_ROWS:
-        run(0, P)
-        return
-    edges = np.linspace(0, P, workers + 1).astype(np.int64)
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(run, int(lo), int(hi)) for lo, hi in itertools.pairwise(edges)]
-        for future in futures:
-            future.result()
+    def check_overflow(self, v: NDArray[Any], out: NDArray[Any]) -> None:
+        """Raise `OverflowRangeError` if the results ``out`` of ``v`` overflow (the rule)."""
+        peak = float(max(v.max(), -v.min())) if v.size else 0.0
+        if (peak * self.row_norm + self._bound_offset) * self.headroom <= self._safe:
+            return
+        with np.errstate(over="ignore", invalid="ignore"):
+            largest = float(np.max(np.abs(out), initial=0.0)) * self.headroom
+        if math.isfinite(largest) and largest <= float(np.finfo(self.dtype).max):
+            return
+        raise OverflowRangeError(
+            f"the pixel values reach magnitude {peak:.3g}, which this estimator (largest "
+            f"absolute row sum {self.row_norm:.3g}) takes beyond the {self.dtype.name} range "
+            "(the estimate would overflow); expected pixel values on the scale of the rig's",
+            peak,
+        )
+
+    def _apply_rows(self, v: NDArray[Any], out: NDArray[Any], workers: int) -> None:
+        """out = v @ W^t (+ b), in cache-sized row blocks, split over `workers` threads."""
+        P, n = out.shape
+        m = v.shape[1]
+        operator = self._rows
+        affine = self.affine
+        rows = max(64, _BLOCK_BYTES // (n * out.itemsize))
+
+        def run(lo: int, hi: int) -> None:
+            if affine:
+                augmented = np.ones((rows, m + 1), dtype=v.dtype)
+            for start in range(lo, hi, rows):
+                stop = min(start + rows, hi)
+                if affine:
+                    block_v = augmented[: stop - start]
+                    block_v[:, :m] = v[start:stop]
+                else:
+                    block_v = v[start:stop]
+                # finite values beyond the float range give inf, for the rule to judge
+                with np.errstate(over="ignore", invalid="ignore"):
+                    np.matmul(block_v, operator, out=out[start:stop])
+
+        if workers <= 1 or P < _PARALLEL_MIN_ROWS:
+            run(0, P)
+            return
+        edges = np.linspace(0, P, workers + 1).astype(np.int64)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(run, int(lo), int(hi)) for lo, hi in itertools.pairwise(edges)]
+            for future in futures:
+                future.result()
 
 
 # --- training --------------------------------------------------------------------------
@@ -474,8 +582,7 @@ def _singular_values(H: NDArray[np.float64]) -> NDArray[np.float64]:
     return scipy.linalg.svdvals(H)
 
 
-def _condition(svals: NDArray[np.float64]) -> float:
-    return float(svals[0] / svals[-1]) if svals[-1] > 0 else math.inf
+_condition = singular_value_ratio
 
 
 def _solve_spd(

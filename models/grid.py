@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from models._validation import number, real_array
 from models.errors import GridError, InvalidInputError
 
-__all__ = ["MAX_GRID_SIZE", "AngleGrid"]
+__all__ = ["MAX_GRID_SIZE", "AngleGrid", "grid_size"]
 
 MAX_GRID_SIZE = 100_000
 """Largest number of angles in a grid (a step of 0.002 degrees over (-90, 90)); beyond it
@@ -74,7 +74,8 @@ class AngleGrid:
     def from_range(cls, start: float, stop: float, step: float) -> AngleGrid:
         """Build the grid ``start, start + step, ...`` up to ``stop``.
 
-        ``stop`` is included when it falls on the grid (within ``1e-9 * step``).
+        ``stop`` is included when it falls on the grid (within ``1e-9 * step``, see
+        `grid_size`).
         The angles are computed as ``start + k * step`` so they do not accumulate
         rounding error.
 
@@ -110,9 +111,9 @@ class AngleGrid:
                 f"angle grid from {start_f!r} to {stop_f!r} by {step_f!r} degrees would hold "
                 f"about {math.floor(span) + 1} angles; at most {MAX_GRID_SIZE} are allowed"
             )
-        count = math.floor(span + 1e-9) + 1
+        count = grid_size(start_f, stop_f, step_f)
         degrees = start_f + step_f * np.arange(count, dtype=np.float64)
-        if abs(degrees[-1] - stop_f) <= 1e-9 * step_f:
+        if abs(degrees[-1] - stop_f) <= _STOP_TOLERANCE * step_f:
             degrees[-1] = stop_f  # the stop the user wrote, not start + k * step rounded
         return cls(degrees)
 
@@ -223,6 +224,36 @@ class AngleGrid:
         if hasattr(self, "_radians"):
             raise AttributeError("AngleGrid is immutable")
         object.__setattr__(self, name, value)
+
+
+_STOP_TOLERANCE = 1e-9
+"""A stop within this fraction of a step of a grid angle is on the grid (rounding)."""
+
+
+def grid_size(start: float, stop: float, step: float) -> int:
+    """Number of angles of the grid ``start, start + step, ...`` up to ``stop``.
+
+    The one count of a range grid (`AngleGrid.from_range` builds it; the service checks
+    its limits with it before building anything): ``stop`` counts when it lies within
+    ``1e-9 * step`` of a grid angle.
+
+    Parameters
+    ----------
+    start, stop : float
+        First angle and upper end, in degrees (``stop >= start``).
+    step : float
+        Spacing in degrees, > 0.
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> grid_size(0, 89, 1), grid_size(0, 0.3, 0.1), grid_size(10, 10, 5)
+    (90, 4, 1)
+    """
+    return math.floor((stop - start) / step + _STOP_TOLERANCE) + 1
 
 
 def _validated_degrees(degrees: ArrayLike) -> NDArray[np.float64]:

@@ -81,13 +81,12 @@ from models._validation import (
     matrix,
     non_negative,
     number,
+    pixel_vectors,
     positive,
     positive_int,
-    real_array,
 )
 from models.errors import (
     InvalidInputError,
-    NonFiniteError,
     ParameterRangeError,
     ShapeError,
     UnknownNameError,
@@ -692,24 +691,7 @@ class _Fitter:
     ) -> tuple[np.ndarray, float | None]:
         """Pixel vectors (..., m) as an array (its dtype kept) and the saturation level,
         checked: real, finite, m values on the last axis."""
-        # an array keeps its dtype (float32 in, float32 out); anything else is converted
-        # with the shared check, which names ragged or non-numeric input
-        pixels = v if isinstance(v, np.ndarray) else real_array(v, "pixel vectors v")
-        if pixels.dtype.kind not in "fiu" or pixels.ndim == 0:
-            raise InvalidInputError(
-                f"pixel vectors must be a real array of shape (..., {self.m}), "
-                f"got dtype {pixels.dtype} and shape {pixels.shape}"
-            )
-        if pixels.shape[-1] != self.m:
-            raise ShapeError(
-                f"pixel vectors must have m = {self.m} values on their last axis, "
-                f"got shape {pixels.shape}"
-            )
-        if not np.all(np.isfinite(pixels)):
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(pixels))[0])
-            raise NonFiniteError(
-                f"pixel vectors contain NaN or inf (first at index {bad}); expected finite values"
-            )
+        pixels = pixel_vectors(v, self.m)  # float32 in, float32 out
         if saturation is not None:
             saturation = number(saturation, "saturation")
         return pixels, saturation

@@ -16,19 +16,28 @@ Offers
 - `calibrate_sensitivity`: least-squares s from white-reference pixel values.
 - `white_response`: the pixel values H rho_white of a diffuse white reference, the
   factor that flat-field normalisation of photographs scales by.
+- `flat_field`: photographs (with dark and white frames) to pixel values in the rig's
+  units, float32, the one home of that normalisation.
+- `condition_number`: the 2-norm condition number of H (inf when singular).
 
 Reference: the patent's eqs. 1-5 (v_i = s rho^t l_i, H = s [l_1 .. l_m]^t).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from models._validation import finite_array, matrix, positive
-from models.errors import InvalidInputError, ShapeError
+from models.errors import (
+    FlatFieldError,
+    InvalidInputError,
+    NonFiniteSampleError,
+    ShapeError,
+)
 from models.grid import AngleGrid
 from models.lights import Illumination, light_matrix, ray_matrix
 from models.noise import NoiseModel, noise_from_spec
@@ -36,9 +45,12 @@ from models.reflectance import ReflectanceFamily, get_family
 
 __all__ = [
     "calibrate_sensitivity",
+    "condition_number",
+    "flat_field",
     "forward",
     "simulate",
     "simulate_exact",
+    "singular_value_ratio",
     "system_matrix",
     "white_response",
 ]
@@ -288,3 +300,138 @@ def white_response(H: ArrayLike, rho_white: float | ArrayLike = 1.0) -> NDArray[
     if np.any(rho <= 0.0):
         raise InvalidInputError(f"rho_white must be > 0 (a white reference reflects), got {rho}")
     return H @ np.broadcast_to(rho, (n,))
+
+
+def flat_field(
+    raw: ArrayLike,
+    white_response: ArrayLike,
+    *,
+    dark: ArrayLike | None = None,
+    white: ArrayLike | None = None,
+    channel_gain: ArrayLike | None = None,
+) -> NDArray[np.float32]:
+    """Return photographs as pixel values in the rig's units (flat-field normalisation).
+
+    For frame i, with an optional dark frame d and a white frame w_i of a diffuse target
+    photographed under the same illumination:
+
+    - with white frames: ``v_i = (raw_i - d) / (w_i - d) * white_i``, ``white_i`` the
+      target's pixel value in the rig's units (`white_response`; the sensitivity and the
+      lights' spatial fall-off cancel in the ratio, and the factor puts the result in the
+      rig's units, so the rig's estimator applies);
+    - without: ``v_i = (raw_i - d) / g_c`` with ``g_c = s_c / s`` the relative sensitivity
+      of channel c when the rig gives one per channel (else 1).
+
+    Parameters
+    ----------
+    raw : (m, ...) array_like
+        The m frames (any real dtype), e.g. (m, H, W, C) or a band of rows of them.
+    white_response : (m,) array_like
+        The white target's pixel value under each illumination (used with `white`).
+    dark : (1, ...) or (m, ...) array_like, optional
+        Dark frame(s): one for all illuminations, or one each.
+    white : (m, ...) array_like, optional
+        White-target frames, one per illumination.
+    channel_gain : (C,) array_like, optional
+        ``s_c / s`` per channel (the last axis), used only without white frames.
+
+    Returns
+    -------
+    v : (m, ...) float32 ndarray
+        The pixel values (a new array).
+
+    Raises
+    ------
+    FlatFieldError
+        A white frame not brighter than the dark level somewhere (its ``frame``,
+        ``position`` within the frame and ``count`` say where).
+    NonFiniteSampleError
+        NaN or inf in the result (from NaN or inf samples; where, likewise).
+
+    Examples
+    --------
+    >>> raw = np.array([[[10.0]], [[30.0]]])            # 2 frames of one pixel
+    >>> white = np.array([[[20.0]], [[40.0]]])
+    >>> flat_field(raw, [0.5, 2.0], dark=np.array([[[0.0]]]) + 10.0, white=white).ravel()
+    array([0.       , 1.3333334], dtype=float32)
+    """
+    v = np.asarray(raw).astype(np.float32)
+    dark_frames = None if dark is None else np.asarray(dark)  # subtracted in its own dtype
+    if dark_frames is not None:
+        v -= dark_frames
+    if white is not None:
+        span = np.asarray(white).astype(np.float32)
+        if dark_frames is not None:
+            span -= dark_frames
+        bad = ~(span > 0)
+        if bad.any():
+            first = tuple(int(i) for i in np.argwhere(bad)[0])
+            count = int(bad.sum())
+            raise FlatFieldError(
+                f"white frame {first[0] + 1} is not brighter than the dark level at {count} "
+                f"samples (first at index {first[1:]}); flat-field normalisation needs "
+                "white > dark everywhere",
+                first[0],
+                first[1:],
+                count,
+            )
+        scale = np.asarray(white_response, dtype=np.float32)
+        v /= span
+        v *= scale.reshape(scale.shape + (1,) * (v.ndim - 1))
+    elif channel_gain is not None:
+        v /= np.asarray(channel_gain, dtype=np.float32)
+    if not np.isfinite(v).all():
+        bad = ~np.isfinite(v)
+        first = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise NonFiniteSampleError(
+            f"image {first[0] + 1} (or its dark frame) has NaN or inf samples (first at index "
+            f"{first[1:]}); expected finite pixel values",
+            first[0],
+            first[1:],
+            int(bad.sum()),
+        )
+    return v
+
+
+def condition_number(H: ArrayLike) -> float:
+    """Return the 2-norm condition number s_max / s_min of a matrix (inf when singular).
+
+    Parameters
+    ----------
+    H : (m, n) array_like
+        The matrix, e.g. the system matrix; s_min is its min(m, n)-th singular value.
+
+    Returns
+    -------
+    float
+        ``inf`` for a rank-deficient (or overflowing) matrix.
+
+    Examples
+    --------
+    >>> condition_number([[2.0, 0.0], [0.0, 0.5]])
+    4.0
+    >>> condition_number([[1.0, 0.0], [0.0, 0.0]])
+    inf
+    """
+    return singular_value_ratio(np.linalg.svd(matrix(H, "matrix H"), compute_uv=False))
+
+
+def singular_value_ratio(singular_values: ArrayLike) -> float:
+    """s_max / s_min of singular values in decreasing order (inf when s_min is 0).
+
+    The one formula of the condition number, for callers that have the singular values.
+
+    Parameters
+    ----------
+    singular_values : (k,) array_like
+        Non-negative, decreasing (as `numpy.linalg.svd` returns them).
+
+    Returns
+    -------
+    float
+    """
+    s = np.asarray(singular_values, dtype=np.float64)
+    if s.size == 0 or not s[-1] > 0:
+        return math.inf
+    value = float(s[0] / s[-1])
+    return value if math.isfinite(value) else math.inf

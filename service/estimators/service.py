@@ -477,7 +477,9 @@ def estimate(
     PayloadTooLarge
         For more than ``max_pixels_per_request`` pixel vectors.
     models.errors.ShapeError, models.errors.NonFiniteError
-        For vectors of the wrong length (naming m) or with NaN/inf (422).
+        For vectors of the wrong length (naming m) or with NaN/inf (422), and
+        (`models.errors.OverflowRangeError`) for finite ones whose estimate leaves the
+        floating-point range.
     """
     count = int(np.prod(pixels.shape[:-1])) if pixels.ndim > 1 else 1
     limit = settings.max_pixels_per_request
@@ -504,15 +506,8 @@ def estimate(
         raise Unprocessable(
             f"saturation applies to model_fit estimators; this one is {estimator.method}"
         )
-    brdf = estimator.estimate(pixels)
-    with np.errstate(over="ignore", invalid="ignore"):  # inf + -inf in the sum is expected
-        total = brdf.sum()
-    if not np.isfinite(total) and not np.all(np.isfinite(brdf)):
-        raise Unprocessable(
-            "the estimated BRDFs overflow the floating-point range; the pixel values are far "
-            f"too large (largest magnitude {float(np.max(np.abs(pixels))):.3g}) for this "
-            "estimator"
-        )
+    # finite pixels whose estimate leaves the float range: models' one overflow rule (422)
+    brdf = estimator.estimate(pixels, overflow="raise")
     return EstimateOut.model_construct(
         estimator_id=estimator_id, angles_deg=estimator.angles_deg, brdf=brdf
     )

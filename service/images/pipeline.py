@@ -5,15 +5,11 @@ turns them into BRDF maps, the compact coefficient stack, or relit images. Only 
 tile of float32 temporaries exists at a time, so peak memory stays near the decoded
 input plus the output plus a constant.
 
-Normalisation. For frame i of a stack, with an optional dark frame d and white frame w
-of a diffuse target photographed under the same illumination:
-
-- flat-field:  v_i = (raw_i - d) / (w_i - d) * white_i, where white_i is the target's
-  pixel value in the rig's units (`models.system.white_response`; the sensitivity and
-  the spatial fall-off of the lights cancel in the ratio, and the factor puts the
-  result in the rig's pixel units, so the rig's estimator applies);
-- without white: v_i = (raw_i - d) / g_c, with g_c = s_c / s the relative sensitivity
-  of channel c when the rig gives one sensitivity per channel (else 1).
+Normalisation is `models.system.flat_field` (dark, white frames, the rig's white
+response and channel gains), one band of rows at a time; the linear map is
+`models.estimators.LinearOperator` (with its one overflow rule), applied to each tile in
+columns. This module holds the tiling and turns their domain errors into the image
+errors that name rows and columns.
 
 Offers:
 
@@ -33,6 +29,9 @@ from typing import Literal
 
 import numpy as np
 
+from models import errors as model_errors
+from models.estimators import LinearOperator
+from models.system import flat_field
 from service.images.decode import ImageError
 
 __all__ = [
@@ -46,8 +45,6 @@ __all__ = [
 ]
 
 DEFAULT_TILE_PIXELS = 1 << 18
-#: Results of linear maps must stay below this (half the float32 maximum: room for rounding).
-_FLOAT32_SAFE = float(np.finfo(np.float32).max) / 2
 
 #: ``function(v, out)``: the outputs (k, Q) of Q normalised pixel vectors v (m, Q).
 TileFunction = Callable[[np.ndarray, np.ndarray], None]
@@ -132,33 +129,25 @@ def linear_map(
         NaN or inf in floating-point frames, or inputs whose results would overflow
         float32.
     """
-    A32 = np.ascontiguousarray(np.asarray(A, dtype=np.float32).T)  # (k, m)
-    c32 = np.asarray(c, dtype=np.float32)[:, None]
-    # |A^t v + c| <= max|v| * (largest row sum of |A^t|) + max|c|: a bound checked on the
-    # m inputs of a tile is much cheaper than checking its k outputs for overflow.
     gain_peak = 1.0 if out_gain is None else float(np.max(np.abs(out_gain)))
-    row_norm = float(np.max(np.abs(A32).sum(axis=1), initial=0.0)) * gain_peak
-    offset = float(np.max(np.abs(c32), initial=0.0)) * gain_peak
+    A_t = np.asarray(A, dtype=np.float64).T  # (k, m)
+    operator = LinearOperator(A_t, c, np.float32, headroom=max(gain_peak, 1.0))
 
     def product(v: np.ndarray, out: np.ndarray) -> None:
-        peak = float(max(v.max(), -v.min())) if v.size else 0.0
-        if peak * row_norm + offset > _FLOAT32_SAFE:
+        try:
+            operator.apply(v, out, layout="columns", overflow="raise")
+        except model_errors.OverflowRangeError as exc:
             raise NonFiniteImageError(
-                f"the normalised pixel values reach magnitude {peak:.3g}, which this map "
-                f"(largest absolute row sum {row_norm:.3g}) takes beyond the float32 range; "
-                "expected pixel values (and target intensities) on the scale of the rig's"
-            )
-        # (k, m) @ (m, Q): OpenBLAS runs this shape well on several threads, while
-        # (Q, m) @ (m, k) straight into fresh output pages was measured several times
-        # slower.
-        np.matmul(A32, v, out=out)
-        out += c32
+                f"the normalised pixel values reach magnitude {exc.peak:.3g}, which this map "
+                f"(largest absolute row sum {operator.row_norm:.3g}) takes beyond the float32 "
+                "range; expected pixel values (and target intensities) on the scale of the rig's"
+            ) from None
 
     return map_tiles(
         stack,
         normalisation,
         product,
-        A32.shape[0],
+        operator.k,
         layout=layout,
         out_gain=out_gain,
         tile_pixels=tile_pixels,
@@ -228,32 +217,25 @@ def _normalised_tile(
     stack: np.ndarray, normalisation: Normalisation, r0: int, r1: int
 ) -> np.ndarray:
     """Rows ``r0:r1`` of all frames in the rig's units, ``(m, rows, W, C)`` float32."""
-    v = stack[:, r0:r1].astype(np.float32)
-    dark = normalisation.dark
-    if dark is not None:
-        v -= dark[:, r0:r1]
-    white = normalisation.white
-    if white is not None:
-        span = white[:, r0:r1].astype(np.float32)
-        if dark is not None:
-            span -= dark[:, r0:r1]
-        bad = ~(span > 0)
-        if bad.any():
-            frame, row, column, _ = np.argwhere(bad)[0]
-            raise FlatFieldError(
-                f"white frame {frame + 1} is not brighter than the dark level at "
-                f"{int(bad.sum())} samples (first at row {r0 + row}, column {column}); "
-                "flat-field normalisation needs white > dark everywhere"
-            )
-        scale = np.asarray(normalisation.white_response, dtype=np.float32)
-        v /= span
-        v *= scale[:, None, None, None]
-    elif normalisation.channel_gain is not None:
-        v /= np.asarray(normalisation.channel_gain, dtype=np.float32)
-    if not np.isfinite(v).all():
-        frame, row, column, _ = np.argwhere(~np.isfinite(v))[0]
-        raise NonFiniteImageError(
-            f"image {frame + 1} (or its dark frame) has NaN or inf samples (first at row "
-            f"{r0 + row}, column {column}); expected finite pixel values"
+    dark, white = normalisation.dark, normalisation.white
+    try:
+        return flat_field(
+            stack[:, r0:r1],
+            normalisation.white_response,
+            dark=None if dark is None else dark[:, r0:r1],
+            white=None if white is None else white[:, r0:r1],
+            channel_gain=normalisation.channel_gain,
         )
-    return v
+    except model_errors.FlatFieldError as exc:
+        row, column = exc.position[0], exc.position[1]
+        raise FlatFieldError(
+            f"white frame {exc.frame + 1} is not brighter than the dark level at "
+            f"{exc.count} samples (first at row {r0 + row}, column {column}); "
+            "flat-field normalisation needs white > dark everywhere"
+        ) from None
+    except model_errors.NonFiniteSampleError as exc:
+        row, column = exc.position[0], exc.position[1]
+        raise NonFiniteImageError(
+            f"image {exc.frame + 1} (or its dark frame) has NaN or inf samples (first at row "
+            f"{r0 + row}, column {column}); expected finite pixel values"
+        ) from None

@@ -58,6 +58,7 @@ from models.errors import BRDFModelError, InvalidInputError
 from models.estimators import Estimator
 from models.grid import AngleGrid
 from models.lights import illumination_from_spec
+from models.relighting import relight_brdf, relighting_operator
 from models.system import system_matrix, white_response
 from service.estimators.service import load_estimator
 from service.images import encode
@@ -677,12 +678,12 @@ def relight_images(
     channel_axis = prepared.header.channel_axis
     gain = prepared.normalisation.channel_gain
     if context.linear:
-        A = (h_new @ context.W).T  # (m, T): s l_new^t W, one dot product per target
-        c = h_new @ context.b
+        # s l_new^t W (T, m): one dot product per target with the pixel vector itself
+        A, c = relighting_operator(h_new, context.W, context.b)
         images = linear_map(
             prepared.stack,
             prepared.normalisation,
-            A,
+            A.T,
             c,
             layout="first",
             out_gain=gain,
@@ -830,10 +831,9 @@ def _fit_parameters(
 
 def _fit_relit(context: ImageContext, h_new: np.ndarray) -> TileFunction:
     """Tile function of a model fit: ``s l_new^t rho_fit`` per target."""
-    h32 = np.asarray(h_new, dtype=np.float32)
 
     def function(v: np.ndarray, out: np.ndarray) -> None:
-        np.matmul(h32, context.model_fit.estimate(v.T).brdf.T, out=out)
+        out[...] = relight_brdf(context.model_fit.estimate(v.T).brdf, h_new).T
 
     return function
 

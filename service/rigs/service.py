@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from models.errors import BRDFModelError
-from models.grid import AngleGrid
+from models.grid import AngleGrid, grid_size
 from models.lights import (
     DistantSource,
     PointSources,
@@ -43,8 +43,8 @@ from models.lights import (
 )
 from models.noise import NoNoise
 from models.reflectance import parameter_combinations, sample_brdfs
+from models.system import condition_number, simulate_exact, system_matrix
 from models.system import simulate as simulate_on_grid
-from models.system import simulate_exact, system_matrix
 from service.errors import RigNotFound
 from service.identity import rig_id as make_rig_id
 from service.limits import too_large
@@ -181,9 +181,9 @@ def _grid_size(angles: AngleRange | list[float]) -> int:
     """Number of angles a grid spec makes, computed without building it."""
     if isinstance(angles, list):
         return len(angles)
-    if angles.stop < angles.start:
+    if not angles.step > 0 or angles.stop < angles.start:
         return 0  # models refuses it with a clear message
-    return math.floor((angles.stop - angles.start) / angles.step * (1 + 1e-12)) + 1
+    return grid_size(angles.start, angles.stop, angles.step)
 
 
 def _check_rig_limits(request: RigDefinition, settings: Settings) -> None:
@@ -370,10 +370,8 @@ def delete_rig(
 
 
 def _condition_number(H: np.ndarray) -> float | None:
-    singular = np.linalg.svd(H, compute_uv=False)
-    if singular.size == 0 or singular[-1] <= 0.0:
-        return None
-    value = float(singular[0] / singular[-1])
+    """`models.system.condition_number`, None (JSON null) when H is singular."""
+    value = condition_number(H)
     return value if math.isfinite(value) else None
 
 

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose, assert_array_equal
 
 from models.errors import GridError, InvalidInputError
-from models.grid import MAX_GRID_SIZE, AngleGrid
+from models.grid import MAX_GRID_SIZE, AngleGrid, grid_size
 
 EXACT = 0.0
 ROUNDING = 1e-12
@@ -164,3 +164,26 @@ def test_pickle_and_deepcopy() -> None:
     grid = AngleGrid.from_range(-30, 30, 0.5)
     assert pickle.loads(pickle.dumps(grid)) == grid
     assert copy.deepcopy(grid) == grid
+
+
+class TestGridSize:
+    """One count of a range grid, for the limit checks and for building it."""
+
+    @settings(max_examples=200, deadline=None)
+    @given(
+        start=st.floats(-89.0, 0.0),
+        steps=st.integers(0, 500),
+        step=st.floats(0.001, 5.0),
+        off=st.sampled_from([0.0, 1e-12, -1e-12, 0.3, 0.7]),
+    )
+    def test_is_the_size_of_the_grid_built(
+        self, start: float, steps: int, step: float, off: float
+    ) -> None:
+        stop = start + (steps + off) * step
+        if stop >= 90.0 or stop < start:
+            return
+        assert grid_size(start, stop, step) == AngleGrid.from_range(start, stop, step).n
+
+    def test_a_stop_a_rounding_off_the_grid_counts(self) -> None:
+        assert grid_size(0.0, 0.3, 0.1) == 4  # 0.3 / 0.1 = 2.9999999999999996
+        assert grid_size(0.0, 0.29, 0.1) == 3

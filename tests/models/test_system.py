@@ -11,8 +11,10 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from models.errors import (
+    FlatFieldError,
     InvalidInputError,
     NonFiniteError,
+    NonFiniteSampleError,
     ParameterRangeError,
     RayOffGridError,
     ShapeError,
@@ -30,9 +32,12 @@ from models.noise import RelativeNoise
 from models.reflectance import LAMBERT, WARD
 from models.system import (
     calibrate_sensitivity,
+    condition_number,
+    flat_field,
     forward,
     simulate,
     simulate_exact,
+    singular_value_ratio,
     system_matrix,
     white_response,
 )
@@ -230,3 +235,58 @@ class TestWhiteResponse:
             white_response(H, np.ones(3))
         with pytest.raises(NonFiniteError):
             white_response(H, np.nan)
+
+
+class TestFlatField:
+    """Photographs to pixel values in the rig's units: the one normalisation."""
+
+    def test_with_dark_and_white_frames(self) -> None:
+        rng = np.random.default_rng(0)
+        m, shape = 3, (4, 5, 2)
+        raw = rng.integers(100, 4000, size=(m, *shape)).astype(np.uint16)
+        dark = rng.integers(0, 50, size=(1, *shape)).astype(np.uint16)
+        white = rng.integers(5000, 9000, size=(m, *shape)).astype(np.uint16)
+        response = np.array([0.5, 2.0, 4.0])
+        v = flat_field(raw, response, dark=dark, white=white)
+        expected = (raw - dark.astype(float)) / (white - dark.astype(float))
+        expected *= response[:, None, None, None]
+        assert v.dtype == np.float32 and v.shape == raw.shape
+        assert_allclose(v, expected, rtol=1e-6)
+
+    def test_without_white_the_channel_gain_divides(self) -> None:
+        raw = np.full((2, 3, 4, 3), 12.0, dtype=np.float32)
+        dark = np.full((2, 3, 4, 3), 2.0, dtype=np.float32)
+        v = flat_field(raw, [9.0, 9.0], dark=dark, channel_gain=[1.0, 2.0, 4.0])
+        assert_allclose(v[..., 0], 10.0)
+        assert_allclose(v[..., 2], 2.5)
+        assert_allclose(flat_field(raw, [9.0, 9.0]), raw)  # nothing given: the raw values
+
+    def test_white_not_above_dark_names_the_place(self) -> None:
+        raw = np.ones((3, 6, 8, 1))
+        white = np.full((3, 6, 8, 1), 5.0)
+        white[2, 4, 7, 0] = 1.0  # equal to the dark level
+        white[2, 5, 1, 0] = 0.5
+        with pytest.raises(FlatFieldError, match=r"white frame 3 .* at 2 samples") as info:
+            flat_field(raw, np.ones(3), dark=np.ones((1, 6, 8, 1)), white=white)
+        assert (info.value.frame, info.value.position, info.value.count) == (2, (4, 7, 0), 2)
+
+    @pytest.mark.parametrize("bad", [np.nan, np.inf])
+    def test_non_finite_samples_name_the_place(self, bad: float) -> None:
+        raw = np.ones((3, 6, 8, 1), dtype=np.float32)
+        raw[1, 2, 3, 0] = bad
+        with pytest.raises(NonFiniteSampleError, match="image 2") as info:
+            flat_field(raw, np.ones(3))
+        assert (info.value.frame, info.value.position) == (1, (2, 3, 0))
+
+
+class TestConditionNumber:
+    @settings(max_examples=20, deadline=None)
+    @given(st.integers(1, 6), st.integers(1, 6), st.integers(0, 2**31))
+    def test_is_numpys(self, m: int, n: int, seed: int) -> None:
+        H = np.random.default_rng(seed).normal(size=(m, n))
+        assert_allclose(condition_number(H), np.linalg.cond(H), rtol=1e-10)
+
+    def test_singular_is_inf(self) -> None:
+        assert condition_number(np.diag([1.0, 0.0])) == math.inf
+        assert singular_value_ratio([]) == math.inf
+        assert singular_value_ratio([3.0, 1.5]) == 2.0
