@@ -1159,25 +1159,7 @@ class MixtureEstimator:
         return math.sqrt(max(float(np.trace(self.error_covariance)), 0.0) / self.n)
 
     def _pixels(self, v: ArrayLike) -> NDArray[Any]:
-        v = np.asarray(v)
-        if v.dtype != np.float32 and v.dtype != np.float64:
-            if not (np.issubdtype(v.dtype, np.integer) or np.issubdtype(v.dtype, np.floating)):
-                raise InvalidInputError(
-                    f"pixel values must be real numbers, got an array of dtype {v.dtype}"
-                )
-            v = v.astype(np.float64)
-        if v.ndim == 0 or v.shape[-1] != self.m:
-            raise ShapeError(
-                f"pixel values must have m = {self.m} values (one per illumination) on the last "
-                f"axis, got shape {v.shape}"
-            )
-        if not np.all(np.isfinite(v)):
-            bad = np.argwhere(~np.isfinite(v))[0]
-            raise NonFiniteError(
-                f"pixel values contain NaN or inf (first at index {tuple(int(i) for i in bad)}); "
-                "expected finite values"
-            )
-        return v
+        return pixel_vectors(v if isinstance(v, np.ndarray) else np.asarray(v), self.m)
 
     def _weights(
         self, v: NDArray[Any], buffer: NDArray[np.float64] | None = None
