@@ -26,9 +26,9 @@ from fastapi.openapi.utils import get_openapi
 from pydantic import BaseModel, Field
 
 from service import __doc__ as service_doc
-from service.arrays import OrjsonResponse, extra_openapi_schemas
-from service.auth import warn_if_open
-from service.deps import StoreDep
+from service.arrays import OrjsonResponse
+from service.auth import require_write, warn_if_open
+from service.deps import StoreDep, get_store
 from service.docs import docs_router
 from service.errors import install_error_handlers, problem_responses
 from service.estimators.router import estimator_router, rig_estimators_router
@@ -42,6 +42,7 @@ from service.observability import (
     configure_logging,
     metrics_router,
 )
+from service.openapi_parts import complete_openapi
 from service.rigs.router import router as rigs_router
 from service.settings import Settings
 from service.storage import open_store
@@ -93,7 +94,11 @@ def ready(store: StoreDep) -> Health:
 
 
 def _openapi(app: FastAPI) -> dict[str, Any]:
-    """OpenAPI document with the schemas of the bodies endpoints parse themselves."""
+    """The OpenAPI document, completed by `service.openapi_parts.complete_openapi`.
+
+    That adds the schemas of bodies endpoints parse themselves, the `Problem` of every
+    error, the response headers, the bearer scheme on writes and the default server.
+    """
     if app.openapi_schema is None:
         schema = get_openapi(
             title=app.title,
@@ -101,10 +106,12 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
             description=app.description,
             routes=app.routes,
         )
-        components = schema.setdefault("components", {}).setdefault("schemas", {})
-        for name, definition in extra_openapi_schemas().items():
-            components.setdefault(name, definition)
-        app.openapi_schema = schema
+        app.openapi_schema = complete_openapi(
+            schema,
+            app.routes,
+            write_auth=require_write,
+            store=get_store,
+        )
     return app.openapi_schema
 
 

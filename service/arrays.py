@@ -29,8 +29,9 @@ Offers:
 - `npy_response(array)`: an ``application/x-npy`` response (`brdf_client.wire.encode_npy`).
 - `immutable_response(request, identity, media, build)`: ``ETag`` / ``If-None-Match``
   (304) for the representations of content-addressed (immutable) objects.
-- `register_openapi_schema(model)`, `extra_openapi_schemas()`, `body_openapi(model, npy)`:
-  document bodies that endpoints parse themselves (they accept both JSON and .npy).
+- `body_openapi(model, npy)`: document a body that the endpoint parses itself (JSON, and
+  optionally .npy); `register_openapi_schema` and `extra_openapi_schemas` are those of
+  `service.openapi_parts`, re-exported.
 """
 
 from __future__ import annotations
@@ -49,6 +50,12 @@ from starlette.responses import JSONResponse, Response
 
 from brdf_client.wire import JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, encode_npy, json_default, media_type
 from service.errors import BadRequest, NotAcceptable, Unprocessable, UnsupportedMediaType
+from service.openapi_parts import (
+    binary_content,
+    extra_openapi_schemas,
+    json_content,
+    register_openapi_schema,
+)
 
 __all__ = [
     "NPY_CONTENT",
@@ -71,7 +78,7 @@ __all__ = [
 ]
 
 #: The OpenAPI ``content`` of a binary ``.npy`` body or answer.
-NPY_CONTENT: dict[str, Any] = {NPY_MEDIA_TYPE: {"schema": {"type": "string", "format": "binary"}}}
+NPY_CONTENT: dict[str, Any] = binary_content(NPY_MEDIA_TYPE)
 
 _ACCEPTED_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 _NPY_MAX_HEADER = 10_000
@@ -455,26 +462,6 @@ def immutable_response(
 
 # -- OpenAPI for bodies parsed by the endpoints -------------------------------------------
 
-_EXTRA_SCHEMAS: dict[str, type[BaseModel]] = {}
-_REF_TEMPLATE = "#/components/schemas/{model}"
-
-
-def register_openapi_schema(model: type[M]) -> type[M]:
-    """Add ``model`` (and the models it uses) to the OpenAPI components; returns it."""
-    _EXTRA_SCHEMAS[model.__name__] = model
-    return model
-
-
-def extra_openapi_schemas() -> dict[str, Any]:
-    """Return the JSON schemas of the registered models, keyed by component name."""
-    schemas: dict[str, Any] = {}
-    for name, model in _EXTRA_SCHEMAS.items():
-        schema = model.model_json_schema(ref_template=_REF_TEMPLATE, mode="validation")
-        for def_name, definition in schema.pop("$defs", {}).items():
-            schemas.setdefault(def_name, definition)
-        schemas[name] = schema
-    return schemas
-
 
 def body_openapi(model: type[BaseModel], npy_description: str | None = None) -> dict[str, Any]:
     """Return ``openapi_extra`` documenting a JSON body of ``model`` (and optionally .npy).
@@ -491,12 +478,7 @@ def body_openapi(model: type[BaseModel], npy_description: str | None = None) -> 
     dict
         For ``openapi_extra=`` of a route.
     """
-    register_openapi_schema(model)
-    content: dict[str, Any] = {
-        JSON_MEDIA_TYPE: {"schema": {"$ref": _REF_TEMPLATE.format(model=model.__name__)}}
-    }
+    content = json_content(model)
     if npy_description is not None:
-        content[NPY_MEDIA_TYPE] = {
-            "schema": {"type": "string", "format": "binary", "description": npy_description}
-        }
+        content.update(binary_content(NPY_MEDIA_TYPE, description=npy_description))
     return {"requestBody": {"required": True, "content": content}}

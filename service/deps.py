@@ -16,6 +16,9 @@ Offers:
   path parameters.
 - `WriteAuth`, `ReadAuth`: dependencies (for ``dependencies=[...]``) that enforce the API
   key on state-changing requests and, when ``auth_reads`` is set, on reads.
+- `ConditionalGet`: dependency (for ``dependencies=[...]``) that declares the
+  ``If-None-Match`` header of a GET that can answer 304 (`service.arrays.immutable_response`
+  reads it).
 
 These dependencies only read application state, so they are ``async def``: FastAPI runs a
 plain ``def`` dependency in the thread pool, and a hop there per dependency per request
@@ -27,7 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Any
 
-from fastapi import Depends, Path, Query, Request
+from fastapi import Depends, Header, Path, Query, Request
 
 from service.auth import require_read, require_write
 from service.errors import ServiceUnavailable, Unprocessable
@@ -40,6 +43,7 @@ from service.storage.chunks import ChunkStore
 __all__ = [
     "CacheDep",
     "ChunksDep",
+    "ConditionalGet",
     "EstimatorId",
     "MetricsDep",
     "ObjectId",
@@ -171,3 +175,23 @@ ObjectId = Annotated[
 WriteAuth = Depends(require_write)
 #: Use as ``dependencies=[ReadAuth]`` on reads and estimation.
 ReadAuth = Depends(require_read)
+
+
+async def _if_none_match(
+    if_none_match: Annotated[
+        str | None,
+        Header(
+            alias="If-None-Match",
+            max_length=8192,
+            description=(
+                "ETags of representations the client holds (comma-separated, or *); when "
+                "one matches, the answer is 304 Not Modified without a body."
+            ),
+        ),
+    ] = None,
+) -> None:
+    """Declare ``If-None-Match`` (`service.arrays.immutable_response` answers it)."""
+
+
+#: Use as ``dependencies=[ConditionalGet]`` on GETs that answer 304 for a matching ETag.
+ConditionalGet = Depends(_if_none_match)

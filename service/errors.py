@@ -16,9 +16,12 @@ Offers:
   `PayloadTooLarge` (413, names the limit), `UnsupportedMediaType` (415),
   `Unprocessable` (422), `ValidationFailed` (422), `ServiceUnavailable` (503),
   `InternalError` (500).
+- `Problem`, `ValidationIssue`: the body of every error answer as a schema (the
+  ``Problem`` component that every error response of the OpenAPI document references).
 - `problem_response(...)`: the response of a problem (also used by middleware).
 - `problem_responses({status: description}, *statuses)`: the OpenAPI ``responses`` of an
-  endpoint's problems (each as ``application/problem+json``).
+  endpoint's problems (each ``application/problem+json`` with ``$ref Problem``, and the
+  headers of the status: ``WWW-Authenticate`` on 401, ``Retry-After`` on 503).
 - `install_error_handlers(app)`: register the handlers on a FastAPI app.
 
 Mapping of errors that are not `ProblemError`:
@@ -44,10 +47,16 @@ from typing import Any, ClassVar
 import orjson
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 
 from models.errors import BRDFModelError, IllConditionedError
+from service.openapi_parts import (
+    PROBLEM_MEDIA_TYPE,
+    problem_response_object,
+    register_openapi_schema,
+)
 from service.schemas import TAG_PREFIX
 from service.storage.base import (
     HasEstimatorsError,
@@ -68,6 +77,7 @@ __all__ = [
     "NotFound",
     "ObjectNotFound",
     "PayloadTooLarge",
+    "Problem",
     "ProblemError",
     "RigNotFound",
     "ServiceUnavailable",
@@ -75,6 +85,7 @@ __all__ = [
     "Unprocessable",
     "UnsupportedMediaType",
     "ValidationFailed",
+    "ValidationIssue",
     "install_error_handlers",
     "problem_response",
     "problem_responses",
@@ -82,12 +93,83 @@ __all__ = [
 
 logger = logging.getLogger("service.errors")
 
-PROBLEM_MEDIA_TYPE = "application/problem+json"
 #: Base URI of the problem ``type`` members; each problem appends its slug.
 PROBLEM_BASE = "https://brdf.example/problems/"
 
 # Members of the envelope that subclasses may not overwrite with extras.
 _RESERVED = frozenset({"type", "title", "status", "detail", "instance"})
+
+
+class ValidationIssue(BaseModel):
+    """One way in which a request does not match its schema."""
+
+    loc: list[str | int] = Field(
+        description=(
+            'Where: the JSON path of the member, e.g. ["body", "illuminations", 0, "x_cm"] '
+            '(or ["query", "limit"]).'
+        ),
+        max_length=100,
+    )
+    msg: str = Field(description="What is wrong there and what was expected.")
+    type: str = Field(description="Machine-readable kind of the error (pydantic's type).")
+
+
+@register_openapi_schema
+class Problem(BaseModel):
+    """An error answer (RFC 9457 ``application/problem+json``) with this service's members.
+
+    The five RFC members are always present except ``instance``; the others appear where
+    they apply. Members not listed here may be added (``additionalProperties``).
+    """
+
+    model_config = ConfigDict(extra="allow")
+
+    type: str = Field(
+        description=(
+            "URI of the problem kind, https://brdf.example/problems/<slug> (e.g. "
+            "rig-not-found, validation-error, payload-too-large)."
+        ),
+        json_schema_extra={"format": "uri"},
+    )
+    title: str = Field(description="Short, fixed summary of the problem kind.")
+    status: int = Field(ge=100, le=599, description="The HTTP status code of the answer.")
+    detail: str = Field(description="What was wrong and what was expected, for a person.")
+    instance: str | None = Field(default=None, description="The path of the request.")
+    request_id: str | None = Field(
+        default=None, description="The request's id (also the X-Request-ID header)."
+    )
+    errors: list[ValidationIssue] | None = Field(
+        default=None, description="Validation failures (422 validation-error): each issue."
+    )
+    error: str | None = Field(
+        default=None,
+        description=(
+            "Class of the domain error of the numerical core behind a 422 (e.g. "
+            "IllConditionedError, ShapeError)."
+        ),
+    )
+    condition_number: float | None = Field(
+        default=None,
+        description="For IllConditionedError: the condition number that was too large.",
+    )
+    limit: int | None = Field(
+        default=None, description="For a limit that was exceeded (413, or limit in 422)."
+    )
+    setting: str | None = Field(
+        default=None, description="For a 413: the setting that configures the limit."
+    )
+    accepted: list[str] | None = Field(
+        default=None, description="For a 415: the media types or formats that are accepted."
+    )
+    rig_id: str | None = Field(default=None, description="The rig the problem is about.")
+    estimator_id: str | None = Field(
+        default=None, description="The estimator the problem is about."
+    )
+    estimator_count: int | None = Field(
+        default=None, description="For a 409 on deleting a rig: its number of estimators."
+    )
+    kind: str | None = Field(default=None, description="For a 404: the kind of object missing.")
+    id: str | None = Field(default=None, description="For a 404: the id that was not found.")
 
 
 class ProblemError(Exception):
@@ -317,10 +399,12 @@ def problem_responses(
     Returns
     -------
     dict
-        ``{status: {"description": ..., "content": {"application/problem+json": {}}}}``.
+        ``{status: {"description": ..., "content": {"application/problem+json":
+        {"schema": {"$ref": "#/components/schemas/Problem"}}}}}``, with the headers of
+        401 (``WWW-Authenticate``) and 503 (``Retry-After``).
     """
     return {
-        status: {"description": descriptions[status], "content": {PROBLEM_MEDIA_TYPE: {}}}
+        status: problem_response_object(status, descriptions[status])
         for status in statuses or descriptions
     }
 

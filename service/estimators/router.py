@@ -5,9 +5,12 @@ Offers two routers (mounted under ``/v1``):
 ``rig_estimators_router``:
 
 - ``POST /rigs/{rig_id}/estimators`` (trainEstimator): 201 + ``Location`` for a new
-  estimator, 200 for a stored one. The body is JSON (`TrainRequest`) or the sample BRDFs
-  as ``application/x-npy`` (N, n) with ``?method=`` and optionally ``?noise_relative=``
-  or ``?noise_sigma=``.
+  estimator, 200 for a stored one. The body is JSON (`TrainRequest`); for compatibility
+  it may also be the sample BRDFs as ``application/x-npy`` with the query parameters of
+  trainEstimatorNpy (not in the document: they apply to .npy bodies only).
+- ``POST /rigs/{rig_id}/estimators.npy`` (trainEstimatorNpy): the sample BRDFs as
+  ``application/x-npy`` (N, n) with ``?method=`` and optionally ``?noise_relative=`` or
+  ``?noise_sigma=``.
 - ``GET /rigs/{rig_id}/estimators`` (listEstimators): pages with ``total``.
 
 ``estimator_router``:
@@ -15,15 +18,20 @@ Offers two routers (mounted under ``/v1``):
 - ``GET /estimators/{estimator_id}`` (getEstimator): with the predicted error
   (``error_std`` per angle, ``predicted_rmse``) and the training summary.
 - ``DELETE /estimators/{estimator_id}`` (deleteEstimator): 204.
-- ``GET /estimators/{estimator_id}/matrix`` (getEstimatorMatrix): W as JSON or ``.npy``.
+- ``GET /estimators/{estimator_id}/matrix`` (getEstimatorMatrix): W as JSON or ``.npy``;
+  ``GET /estimators/{estimator_id}/matrix.npy`` (getEstimatorMatrixNpy): always ``.npy``.
 - ``POST /estimators/{estimator_id}/estimate`` (estimate): pixels as JSON
   ``{"pixels": [[...]]}`` or ``.npy`` (P, m); BRDFs back as JSON or ``.npy`` (P, n) by
   ``Accept``. model_fit estimators add ``parameters``, ``residual`` and ``converged`` (JSON).
+  ``POST /estimators/{estimator_id}/estimate.npy`` (estimateNpy): ``.npy`` both ways.
+
+The ``.npy`` paths are the binary forms of the negotiated operations, as separate
+operations so that a client generated from the OpenAPI document types both forms.
 """
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Depends, Query, Request
@@ -32,7 +40,6 @@ from starlette.responses import Response
 from brdf_client.wire import NPY_MEDIA_TYPE
 from models.noise import NoiseModel
 from service.arrays import (
-    NPY_CONTENT,
     OrjsonResponse,
     body_openapi,
     immutable_response,
@@ -48,6 +55,7 @@ from service.arrays import (
 )
 from service.deps import (
     CacheDep,
+    ConditionalGet,
     EstimatorId,
     MetricsDep,
     PageDep,
@@ -62,6 +70,7 @@ from service.errors import BadRequest, Unprocessable, UnsupportedMediaType, prob
 from service.estimators import service
 from service.estimators.schemas import (
     ESTIMATE_NPY_DESCRIPTION,
+    LINEAR_METHODS,
     TRAIN_NPY_DESCRIPTION,
     EstimateOut,
     EstimateRequest,
@@ -70,6 +79,7 @@ from service.estimators.schemas import (
     EstimatorPage,
     TrainRequest,
 )
+from service.openapi_parts import binary_content, header_refs
 from service.schemas import MAX_NOISE, MAX_RELATIVE_NOISE, NoiseSpec
 
 __all__ = ["estimator_router", "rig_estimators_router"]
@@ -91,6 +101,58 @@ _PROBLEMS = {
 }
 
 
+_W_NPY = "W, shape (n, m), float64, as an .npy file (numpy.load reads it)."
+_BRDF_NPY = (
+    "The estimated BRDFs, shape (P, n) ((n,) for one pixel vector given as (m,)), float32 "
+    "for float32 pixels, else float64, as an .npy file."
+)
+_IMMUTABLE = header_refs("ETag", "Vary")
+_NOT_MODIFIED = {
+    304: {"description": "Not modified: If-None-Match names the ETag.", "headers": _IMMUTABLE}
+}
+_STORED = {
+    201: {"description": "Trained: the new estimator.", "headers": header_refs("Location")},
+    200: {
+        "description": "Already stored: the stored estimator.",
+        "model": EstimatorOut,
+        "headers": header_refs("Location"),
+    },
+}
+_NPY_BODY = "For an .npy body"
+
+# The query parameters of an .npy training body (hidden on trainEstimator, whose documented
+# body is JSON; declared on trainEstimatorNpy).
+NpyMethod = Literal[LINEAR_METHODS]  # type: ignore[valid-type]
+
+
+def _method_query(include: bool) -> Any:
+    return Query(
+        description=(
+            "The training method of the .npy sample BRDFs (a linear method; model_fit takes "
+            "a JSON parameter grid)."
+        ),
+        include_in_schema=include,
+    )
+
+
+def _relative_query(include: bool) -> Any:
+    return Query(
+        ge=0.0,
+        le=MAX_RELATIVE_NOISE,
+        description="Relative camera noise r (give at most one of noise_relative, noise_sigma).",
+        include_in_schema=include,
+    )
+
+
+def _sigma_query(include: bool) -> Any:
+    return Query(
+        ge=0.0,
+        le=MAX_NOISE,
+        description="Absolute camera noise sigma (at most one of noise_relative, noise_sigma).",
+        include_in_schema=include,
+    )
+
+
 def _npy_noise(relative: float | None, sigma: float | None) -> NoiseModel:
     if relative is not None and sigma is not None:
         raise Unprocessable("give at most one of noise_relative and noise_sigma")
@@ -103,12 +165,9 @@ def _npy_noise(relative: float | None, sigma: float | None) -> NoiseModel:
     summary="Train an estimator",
     status_code=201,
     response_model=EstimatorOut,
-    responses={
-        200: {"description": "Already stored.", "model": EstimatorOut},
-        **problem_responses(_PROBLEMS, 400, 401, 404, 413, 415, 422),
-    },
+    responses={**_STORED, **problem_responses(_PROBLEMS, 400, 401, 404, 413, 415, 422)},
     dependencies=[WriteAuth],
-    openapi_extra=body_openapi(TrainRequest, TRAIN_NPY_DESCRIPTION),
+    openapi_extra=body_openapi(TrainRequest),
 )
 def train_estimator(
     rig_id: RigId,
@@ -118,31 +177,17 @@ def train_estimator(
     cache: CacheDep,
     rigs: RigsDep,
     settings: SettingsDep,
-    method: Annotated[
-        str | None,
-        Query(
-            description="For an .npy body: the method (inverse, pseudo_inverse, wiener, "
-            "wiener_affine).",
-            max_length=32,
-        ),
-    ] = None,
-    noise_relative: Annotated[
-        float | None,
-        Query(ge=0.0, le=MAX_RELATIVE_NOISE, description="For an .npy body: relative noise r."),
-    ] = None,
-    noise_sigma: Annotated[
-        float | None,
-        Query(ge=0.0, le=MAX_NOISE, description="For an .npy body: absolute noise sigma."),
-    ] = None,
+    method: Annotated[str | None, _method_query(False)] = None,
+    noise_relative: Annotated[float | None, _relative_query(False)] = None,
+    noise_sigma: Annotated[float | None, _sigma_query(False)] = None,
 ) -> Response:
     """Train an estimator for the rig; its id is the hash of the rig id and the request.
 
-    JSON body: ``{"method": "wiener", "samples": {...}, "noise": {...}}`` (see
-    `TrainRequest`; ``model_fit`` adds ``"model": "ward"``). ``.npy`` body
-    (``Content-Type: application/x-npy``): the sample BRDFs (N, n), with the method and
-    noise as query parameters, e.g.
-    ``POST /v1/rigs/{id}/estimators?method=wiener&noise_relative=0.02``.
-    The same request again returns the stored estimator with 200.
+    The body: ``{"method": "wiener", "samples": {...}, "noise": {...}}`` (see
+    `TrainRequest`; ``model_fit`` adds ``"model": "ward"``). Sample BRDFs too large for
+    JSON go as ``.npy`` to trainEstimatorNpy (``POST /v1/rigs/{id}/estimators.npy``; this
+    path also still reads them, with the same query parameters). The same request again
+    returns the stored estimator with 200.
     """
     media = request_media_type(request)
     if media == NPY_MEDIA_TYPE:
@@ -161,8 +206,66 @@ def train_estimator(
     else:
         raise UnsupportedMediaType(
             f"the request has Content-Type {media!r}; this endpoint reads application/json "
-            f"(a TrainRequest) or {NPY_MEDIA_TYPE} (sample BRDFs)"
+            f"(a TrainRequest) or {NPY_MEDIA_TYPE} (sample BRDFs, better sent to POST "
+            f"{request.url.path}.npy)"
         )
+    return _train(store, cache, rigs, settings, rig_id, job)
+
+
+@rig_estimators_router.post(
+    "/rigs/{rig_id}/estimators.npy",
+    operation_id="trainEstimatorNpy",
+    summary="Train an estimator from .npy sample BRDFs",
+    status_code=201,
+    response_model=EstimatorOut,
+    responses={**_STORED, **problem_responses(_PROBLEMS, 400, 401, 404, 413, 415, 422)},
+    dependencies=[WriteAuth],
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": binary_content(NPY_MEDIA_TYPE, description=TRAIN_NPY_DESCRIPTION),
+        }
+    },
+)
+def train_estimator_npy(
+    rig_id: RigId,
+    request: Request,
+    body: Body,
+    store: StoreDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+    settings: SettingsDep,
+    method: Annotated[NpyMethod, _method_query(True)],
+    noise_relative: Annotated[float | None, _relative_query(True)] = None,
+    noise_sigma: Annotated[float | None, _sigma_query(True)] = None,
+) -> Response:
+    """Train a linear estimator from sample BRDFs sent as ``.npy`` (N, n) on the rig's grid.
+
+    E.g. ``POST /v1/rigs/{id}/estimators.npy?method=wiener&noise_relative=0.02`` with
+    ``Content-Type: application/x-npy``. The estimator is the one the JSON request
+    ``{"method": ..., "samples": {"brdfs": ...}, "noise": ...}`` trains (the same id).
+    """
+    media = request_media_type(request)
+    if media != NPY_MEDIA_TYPE:
+        raise UnsupportedMediaType(
+            f"the request has Content-Type {media!r}; this endpoint reads {NPY_MEDIA_TYPE} "
+            "(sample BRDFs (N, n)); a JSON TrainRequest goes to POST /v1/rigs/{rig_id}/estimators",
+            accepted=[NPY_MEDIA_TYPE],
+        )
+    job = service.job_from_npy(
+        parse_npy(body, "sample BRDFs (N, n)"), method, _npy_noise(noise_relative, noise_sigma)
+    )
+    return _train(store, cache, rigs, settings, rig_id, job)
+
+
+def _train(
+    store: StoreDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+    settings: SettingsDep,
+    rig_id: str,
+    job: Any,
+) -> Response:
     stored, created = service.train_estimator(store, cache, rigs, settings, rig_id, job)
     estimator = service.cached_estimator(cache, stored).estimator
     return OrjsonResponse(
@@ -228,11 +331,15 @@ def delete_estimator(estimator_id: EstimatorId, store: StoreDep, cache: CacheDep
     summary="The estimator matrix W",
     response_model=EstimatorMatrixOut,
     responses={
-        200: {"description": "W as JSON or (n, m) float64 .npy.", "content": NPY_CONTENT},
-        304: {"description": "Not modified (If-None-Match names the ETag)."},
+        200: {
+            "description": "W and b as JSON, or W as (n, m) float64 .npy (getEstimatorMatrixNpy).",
+            "content": binary_content(NPY_MEDIA_TYPE, description=_W_NPY),
+            "headers": _IMMUTABLE,
+        },
+        **_NOT_MODIFIED,
         **problem_responses(_PROBLEMS, 401, 404, 406, 409, 422),
     },
-    dependencies=[ReadAuth],
+    dependencies=[ReadAuth, ConditionalGet],
 )
 def get_estimator_matrix(
     estimator_id: EstimatorId, request: Request, store: StoreDep, cache: CacheDep
@@ -241,7 +348,36 @@ def get_estimator_matrix(
 
     W never changes for an estimator id: the ``ETag`` answers ``If-None-Match`` with 304.
     """
-    media = negotiate(request)
+    return _estimator_matrix(estimator_id, request, store, cache, negotiate(request))
+
+
+@estimator_router.get(
+    "/estimators/{estimator_id}/matrix.npy",
+    operation_id="getEstimatorMatrixNpy",
+    summary="The estimator matrix W as .npy",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "W as an (n, m) float64 .npy file.",
+            "content": binary_content(NPY_MEDIA_TYPE, description=_W_NPY),
+            "headers": _IMMUTABLE,
+        },
+        **_NOT_MODIFIED,
+        **problem_responses(_PROBLEMS, 401, 404, 406, 409, 422),
+    },
+    dependencies=[ReadAuth, ConditionalGet],
+)
+def get_estimator_matrix_npy(
+    estimator_id: EstimatorId, request: Request, store: StoreDep, cache: CacheDep
+) -> Response:
+    """W (n x m) as ``.npy``, whatever ``Accept`` prefers (406 if it excludes .npy)."""
+    media = negotiate(request, (NPY_MEDIA_TYPE,))
+    return _estimator_matrix(estimator_id, request, store, cache, media)
+
+
+def _estimator_matrix(
+    estimator_id: str, request: Request, store: StoreDep, cache: CacheDep, media: str
+) -> Response:
     estimator = service.load_estimator(store, cache, estimator_id).estimator
     body = service.matrix_out(estimator_id, estimator)
 
@@ -269,7 +405,10 @@ def _json_pixels(body: bytes) -> np.ndarray:
     summary="Estimate BRDFs from pixel vectors",
     response_model=EstimateOut,
     responses={
-        200: {"description": "BRDFs; .npy holds brdf (P, n).", "content": NPY_CONTENT},
+        200: {
+            "description": "BRDFs; .npy holds brdf (P, n) (see estimateNpy).",
+            "content": binary_content(NPY_MEDIA_TYPE, description=_BRDF_NPY),
+        },
         **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
     },
     dependencies=[ReadAuth],
@@ -299,11 +438,7 @@ def estimate(
     accept = negotiate(request)
     media = request_media_type(request)
     if media == NPY_MEDIA_TYPE:
-        pixels = parse_npy(body, "pixel vectors (P, m)")
-        if pixels.ndim not in (1, 2) or pixels.shape[0] == 0:
-            raise Unprocessable(
-                f"the .npy pixels have shape {pixels.shape}; expected (P, m) with P >= 1, or (m,)"
-            )
+        pixels = _npy_pixels(body)
     elif is_json_media_type(media):
         pixels = _json_pixels(body)
     else:
@@ -311,6 +446,79 @@ def estimate(
             f"the request has Content-Type {media!r}; this endpoint reads application/json "
             f'({{"pixels": [[...]]}}) or {NPY_MEDIA_TYPE} (P, m)'
         )
+    return _estimate(estimator_id, pixels, accept, store, cache, settings, metrics, saturation)
+
+
+@estimator_router.post(
+    "/estimators/{estimator_id}/estimate.npy",
+    operation_id="estimateNpy",
+    summary="Estimate BRDFs from .npy pixel vectors, as .npy",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "The BRDFs as an .npy file (P, n).",
+            "content": binary_content(NPY_MEDIA_TYPE, description=_BRDF_NPY),
+        },
+        **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
+    },
+    dependencies=[ReadAuth],
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": binary_content(NPY_MEDIA_TYPE, description=ESTIMATE_NPY_DESCRIPTION),
+        }
+    },
+)
+def estimate_npy(
+    estimator_id: EstimatorId,
+    request: Request,
+    body: Body,
+    store: StoreDep,
+    cache: CacheDep,
+    settings: SettingsDep,
+    metrics: MetricsDep,
+    saturation: Annotated[
+        float | None,
+        Query(gt=0.0, description="model_fit only: flag pixels with a value at or above it."),
+    ] = None,
+) -> Response:
+    """BRDFs (P, n) as ``.npy`` for pixel vectors (P, m) sent as ``.npy``.
+
+    The batch form of estimate: float32 pixels give float32 BRDFs. model_fit estimators
+    answer their BRDFs only (their parameters come from estimate's JSON answer).
+    """
+    accept = negotiate(request, (NPY_MEDIA_TYPE,))
+    media = request_media_type(request)
+    if media != NPY_MEDIA_TYPE:
+        raise UnsupportedMediaType(
+            f"the request has Content-Type {media!r}; this endpoint reads {NPY_MEDIA_TYPE} "
+            "(pixel vectors (P, m)); JSON pixels go to POST "
+            "/v1/estimators/{estimator_id}/estimate",
+            accepted=[NPY_MEDIA_TYPE],
+        )
+    pixels = _npy_pixels(body)
+    return _estimate(estimator_id, pixels, accept, store, cache, settings, metrics, saturation)
+
+
+def _npy_pixels(body: bytes) -> np.ndarray:
+    pixels = parse_npy(body, "pixel vectors (P, m)")
+    if pixels.ndim not in (1, 2) or pixels.shape[0] == 0:
+        raise Unprocessable(
+            f"the .npy pixels have shape {pixels.shape}; expected (P, m) with P >= 1, or (m,)"
+        )
+    return pixels
+
+
+def _estimate(
+    estimator_id: str,
+    pixels: np.ndarray,
+    accept: str,
+    store: StoreDep,
+    cache: CacheDep,
+    settings: SettingsDep,
+    metrics: MetricsDep,
+    saturation: float | None,
+) -> Response:
     estimator = service.load_estimator(store, cache, estimator_id).estimator
     result = service.estimate(estimator_id, estimator, pixels, settings, saturation)
     metrics.count_pixels(estimator.method, 1 if pixels.ndim == 1 else int(pixels.shape[0]))

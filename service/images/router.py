@@ -62,6 +62,7 @@ from service.images.decode import (
     ImageTooLargeError,
 )
 from service.images.schemas import EstimateImagesOptions, RelightOptions, multipart_openapi
+from service.openapi_parts import binary_content, header_refs
 from service.settings import Settings
 
 __all__ = ["router"]
@@ -220,11 +221,16 @@ async def _run(work: Callable[..., service.EncodedResult], *args: Any, **kwargs:
     responses={
         200: {
             "description": "The BRDF maps or coefficients (X-Angles-Deg lists the angles).",
-            "content": {
-                NPY_MEDIA_TYPE: {},
-                TIFF_MEDIA_TYPE: {},
-                NPZ_MEDIA_TYPE: {},
-            },
+            "content": binary_content(
+                NPY_MEDIA_TYPE,
+                TIFF_MEDIA_TYPE,
+                NPZ_MEDIA_TYPE,
+                description=(
+                    "format=npy: .npy (H, W, [C,] k) float32; tiff: multi-page float32 TIFF; "
+                    "npz, coefficients, parameters: an .npz archive (see the format field)."
+                ),
+            ),
+            "headers": header_refs("Content-Disposition", "X-Angles-Deg", "X-Parameters"),
         },
         **_ERRORS,
     },
@@ -273,12 +279,18 @@ async def estimate_images(
     responses={
         200: {
             "description": "One image per target: PNG (zip of PNGs), TIFF pages or .npy.",
-            "content": {
-                PNG_MEDIA_TYPE: {},
-                ZIP_MEDIA_TYPE: {},
-                TIFF_MEDIA_TYPE: {},
-                NPY_MEDIA_TYPE: {},
-            },
+            "content": binary_content(
+                PNG_MEDIA_TYPE,
+                ZIP_MEDIA_TYPE,
+                TIFF_MEDIA_TYPE,
+                NPY_MEDIA_TYPE,
+                description=(
+                    "format=png: one 16-bit PNG, or a zip of target_01.png, ... for several "
+                    "targets; tiff: float32 TIFF, one page per target; npy: (T, H, W, [C]) "
+                    "float32."
+                ),
+            ),
+            "headers": header_refs("Content-Disposition", "X-Targets"),
         },
         **_ERRORS,
     },

@@ -7,8 +7,13 @@ Offers ``router`` (mounted under ``/v1``):
 - ``GET /rigs/{rig_id}`` (getRig), ``DELETE /rigs/{rig_id}`` (deleteRig, 204; 409 while
   the rig has estimators unless ``?cascade=true``).
 - ``GET /rigs/{rig_id}/system-matrix`` (getSystemMatrix): H as JSON or, with
-  ``Accept: application/x-npy``, as an (m, n) float64 ``.npy``.
-- ``POST /rigs/{rig_id}/simulate`` (simulate): pixel values as JSON or ``.npy`` (P, m).
+  ``Accept: application/x-npy``, as an (m, n) float64 ``.npy``;
+  ``GET /rigs/{rig_id}/system-matrix.npy`` (getSystemMatrixNpy): always the ``.npy``.
+- ``POST /rigs/{rig_id}/simulate`` (simulate): pixel values as JSON or ``.npy`` (P, m);
+  ``POST /rigs/{rig_id}/simulate.npy`` (simulateNpy): always the ``.npy``.
+
+The ``.npy`` paths are the binary forms of the negotiated operations, as separate
+operations so that a client generated from the OpenAPI document types both answers.
 """
 
 from __future__ import annotations
@@ -20,7 +25,6 @@ from starlette.responses import Response
 
 from brdf_client.wire import NPY_MEDIA_TYPE
 from service.arrays import (
-    NPY_CONTENT,
     OrjsonResponse,
     immutable_response,
     negotiate,
@@ -29,6 +33,7 @@ from service.arrays import (
 )
 from service.deps import (
     CacheDep,
+    ConditionalGet,
     PageDep,
     ReadAuth,
     RigId,
@@ -38,6 +43,7 @@ from service.deps import (
     WriteAuth,
 )
 from service.errors import problem_responses
+from service.openapi_parts import binary_content, header_refs
 from service.rigs import service
 from service.rigs.schemas import (
     RigDefinition,
@@ -63,6 +69,12 @@ _PROBLEMS = {
     422: "Invalid content (see detail).",
 }
 _JSON = Depends(require_json)
+_H_NPY = "H, shape (m, n), float64, as an .npy file (numpy.load reads it)."
+_PIXELS_NPY = "The simulated pixel values, shape (P, m), float64, as an .npy file."
+_IMMUTABLE = header_refs("ETag", "Vary")
+_NOT_MODIFIED = {
+    304: {"description": "Not modified: If-None-Match names the ETag.", "headers": _IMMUTABLE}
+}
 
 
 @router.post(
@@ -72,7 +84,12 @@ _JSON = Depends(require_json)
     status_code=201,
     response_model=RigOut,
     responses={
-        200: {"description": "Already stored.", "model": RigOut},
+        201: {"description": "Registered: the new rig.", "headers": header_refs("Location")},
+        200: {
+            "description": "Already stored: the stored rig.",
+            "model": RigOut,
+            "headers": header_refs("Location"),
+        },
         **problem_responses(_PROBLEMS, 400, 401, 413, 415, 422),
     },
     dependencies=[WriteAuth, _JSON],
@@ -156,18 +173,53 @@ def delete_rig(
     summary="The system matrix H",
     response_model=SystemMatrixOut,
     responses={
-        200: {"description": "H as JSON or (m, n) float64 .npy.", "content": NPY_CONTENT},
-        304: {"description": "Not modified (If-None-Match names the ETag)."},
+        200: {
+            "description": "H as JSON, or as (m, n) float64 .npy (see getSystemMatrixNpy).",
+            "content": binary_content(NPY_MEDIA_TYPE, description=_H_NPY),
+            "headers": _IMMUTABLE,
+        },
+        **_NOT_MODIFIED,
         **problem_responses(_PROBLEMS, 401, 404, 406, 422),
     },
-    dependencies=[ReadAuth],
+    dependencies=[ReadAuth, ConditionalGet],
 )
 def get_system_matrix(rig_id: RigId, request: Request, store: StoreDep, rigs: RigsDep) -> Response:
     """H (m x n) as JSON, or as ``.npy`` with ``Accept: application/x-npy``.
 
     H never changes for a rig id: the ``ETag`` answers ``If-None-Match`` with 304.
     """
-    media = negotiate(request)
+    return _system_matrix(rig_id, request, store, rigs, negotiate(request))
+
+
+@router.get(
+    "/rigs/{rig_id}/system-matrix.npy",
+    operation_id="getSystemMatrixNpy",
+    summary="The system matrix H as .npy",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "H as an (m, n) float64 .npy file.",
+            "content": binary_content(NPY_MEDIA_TYPE, description=_H_NPY),
+            "headers": _IMMUTABLE,
+        },
+        **_NOT_MODIFIED,
+        **problem_responses(_PROBLEMS, 401, 404, 406, 422),
+    },
+    dependencies=[ReadAuth, ConditionalGet],
+)
+def get_system_matrix_npy(
+    rig_id: RigId, request: Request, store: StoreDep, rigs: RigsDep
+) -> Response:
+    """H (m x n) as ``.npy``, whatever ``Accept`` prefers (406 if it excludes .npy).
+
+    The same bytes and ``ETag`` as getSystemMatrix with ``Accept: application/x-npy``.
+    """
+    return _system_matrix(rig_id, request, store, rigs, negotiate(request, (NPY_MEDIA_TYPE,)))
+
+
+def _system_matrix(
+    rig_id: str, request: Request, store: StoreDep, rigs: RigsDep, media: str
+) -> Response:
     rig = service.read_rig(store, rigs, rig_id)
 
     def build() -> Response:
@@ -184,7 +236,10 @@ def get_system_matrix(rig_id: RigId, request: Request, store: StoreDep, rigs: Ri
     summary="Simulate pixel values",
     response_model=SimulateOut,
     responses={
-        200: {"description": "Pixel values; .npy holds pixels (P, m).", "content": NPY_CONTENT},
+        200: {
+            "description": "Pixel values; .npy holds pixels (P, m) (see simulateNpy).",
+            "content": binary_content(NPY_MEDIA_TYPE, description=_PIXELS_NPY),
+        },
         **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
     },
     dependencies=[ReadAuth, _JSON],
@@ -204,7 +259,43 @@ def simulate(
     model. ``noise`` adds seeded noise (same ``seed``, same values). With
     ``Accept: application/x-npy`` only the pixels (P, m) are returned.
     """
-    media = negotiate(request)
+    return _simulate(rig_id, body, store, rigs, settings, negotiate(request))
+
+
+@router.post(
+    "/rigs/{rig_id}/simulate.npy",
+    operation_id="simulateNpy",
+    summary="Simulate pixel values as .npy",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "The pixel values as a (P, m) float64 .npy file.",
+            "content": binary_content(NPY_MEDIA_TYPE, description=_PIXELS_NPY),
+        },
+        **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
+    },
+    dependencies=[ReadAuth, _JSON],
+)
+def simulate_npy(
+    rig_id: RigId,
+    body: SimulateRequest,
+    request: Request,
+    store: StoreDep,
+    rigs: RigsDep,
+    settings: SettingsDep,
+) -> Response:
+    """The pixel values (P, m) of simulate as ``.npy``, whatever ``Accept`` prefers."""
+    return _simulate(rig_id, body, store, rigs, settings, negotiate(request, (NPY_MEDIA_TYPE,)))
+
+
+def _simulate(
+    rig_id: str,
+    body: SimulateRequest,
+    store: StoreDep,
+    rigs: RigsDep,
+    settings: SettingsDep,
+    media: str,
+) -> Response:
     result = service.simulate(service.load_rig(store, rigs, rig_id), body, settings)
     if media == NPY_MEDIA_TYPE:
         return npy_response(result.pixels)

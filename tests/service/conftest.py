@@ -18,7 +18,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.app import create_app
-from service.errors import PROBLEM_MEDIA_TYPE
+from service.errors import PROBLEM_MEDIA_TYPE, Problem
 from service.settings import Settings
 
 #: A rig of five source arrays over a 9-angle grid (0..80 degrees in steps of 10).
@@ -77,10 +77,14 @@ NPY_BOTH = {"content-type": "application/x-npy", "accept": "application/x-npy"}
 
 
 def assert_problem(response: Any, status: int, *fragments: str) -> dict[str, Any]:
-    """Assert an RFC 9457 problem of ``status`` whose detail contains every fragment."""
+    """Assert an RFC 9457 problem of ``status`` whose detail contains every fragment.
+
+    The body must also match the `Problem` schema that the OpenAPI document declares.
+    """
     assert response.status_code == status, response.text
     assert response.headers["content-type"].startswith(PROBLEM_MEDIA_TYPE)
     body = response.json()
+    Problem.model_validate(body)
     assert body["status"] == status
     assert body["type"].startswith("https://")
     assert isinstance(body["title"], str) and body["title"]

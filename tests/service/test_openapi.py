@@ -138,3 +138,147 @@ class TestGenerator:
 
     def test_check_fails_when_missing(self, tmp_path: Path) -> None:
         assert main(["--check", "--output", str(tmp_path / "absent.json")]) == 1
+
+
+def _responses(spec: dict[str, Any]) -> Iterator[tuple[str, str, dict[str, Any]]]:
+    for path, method, operation in _operations(spec):
+        for status, response in operation["responses"].items():
+            yield f"{method.upper()} {path} {status}", status, response
+
+
+class TestTypedSpec:
+    """What client generators need (issue 13): every body typed, problems, auth, headers."""
+
+    def test_valid_openapi_3_1(self, spec: dict[str, Any]) -> None:
+        from openapi_spec_validator import validate
+
+        assert spec["openapi"].startswith("3.1.")
+        validate(spec)
+
+    def test_every_error_response_is_a_problem(self, spec: dict[str, Any]) -> None:
+        wrong = [
+            where
+            for where, status, response in _responses(spec)
+            if (status == "default" or int(status) >= 400)
+            and response.get("content")
+            != {"application/problem+json": {"schema": {"$ref": "#/components/schemas/Problem"}}}
+        ]
+        assert wrong == []
+        problem = spec["components"]["schemas"]["Problem"]
+        assert {"type", "title", "status", "detail"} <= set(problem["required"])
+        assert {"instance", "request_id", "errors", "condition_number"} <= set(
+            problem["properties"]
+        )
+
+    def test_every_operation_has_a_default_problem(self, spec: dict[str, Any]) -> None:
+        missing = [f"{m} {p}" for p, m, op in _operations(spec) if "default" not in op["responses"]]
+        assert missing == []
+
+    def test_every_body_has_a_schema(self, spec: dict[str, Any]) -> None:
+        bodies = [
+            (f"{m.upper()} {p} request {media}", content)
+            for p, m, op in _operations(spec)
+            for media, content in op.get("requestBody", {}).get("content", {}).items()
+        ] + [
+            (f"{where} {media}", content)
+            for where, _, response in _responses(spec)
+            for media, content in response.get("content", {}).items()
+        ]
+        untyped = [where for where, content in bodies if not content.get("schema")]
+        assert untyped == []
+        json_inline = [
+            where
+            for where, content in bodies
+            if where.endswith("application/json") and "$ref" not in content["schema"]
+        ]
+        assert json_inline == []
+
+    def test_binary_bodies_are_binary_strings(self, spec: dict[str, Any]) -> None:
+        binary = ("application/x-npy", "application/x-npz", "application/zip", "image/")
+        wrong = []
+        for p, m, op in _operations(spec):
+            contents = [("request", op.get("requestBody", {}).get("content", {}))] + [
+                (status, response.get("content", {}))
+                for status, response in op["responses"].items()
+            ]
+            for where, content in contents:
+                for media, entry in content.items():
+                    schema = entry.get("schema", {})
+                    if media.startswith(binary) and (
+                        schema.get("type") != "string"
+                        or schema.get("format") != "binary"
+                        or schema.get("contentMediaType") != media
+                    ):
+                        wrong.append(f"{m.upper()} {p} {where} {media}")
+        assert wrong == []
+
+    def test_the_generator_config_maps_every_binary_media_type(self, spec: dict[str, Any]) -> None:
+        config = (SPEC_PATH.parent / "openapi-python-client.yaml").read_text(encoding="utf-8")
+        mapped = {
+            line.split(":")[0].strip()
+            for line in config.splitlines()
+            if line.strip().endswith(": application/octet-stream")
+        }
+        used = {
+            media
+            for _, _, op in _operations(spec)
+            for content in [op.get("requestBody", {}).get("content", {})]
+            + [response.get("content", {}) for response in op["responses"].values()]
+            for media in content
+            if not media.endswith("json") and media != "multipart/form-data"
+        }
+        assert used - mapped == set()
+
+    def test_writes_declare_the_bearer_scheme(self, spec: dict[str, Any]) -> None:
+        scheme = spec["components"]["securitySchemes"]["bearerAuth"]
+        assert (scheme["type"], scheme["scheme"]) == ("http", "bearer")
+        secured = {op["operationId"] for _, _, op in _operations(spec) if op.get("security")}
+        assert {
+            "registerRig",
+            "deleteRig",
+            "trainEstimator",
+            "trainEstimatorNpy",
+            "deleteEstimator",
+        } <= secured
+        assert not {"health", "ready", "getRig", "estimate", "estimateNpy"} & secured
+        for _, _, op in _operations(spec):
+            if op.get("security"):
+                assert op["security"] == [{"bearerAuth": []}]
+                assert "401" in op["responses"], op["operationId"]
+
+    def test_servers_name_the_default_local_url(self, spec: dict[str, Any]) -> None:
+        assert spec["servers"][0]["url"] == "http://127.0.0.1:8000"
+
+    def test_headers_are_declared(self, spec: dict[str, Any]) -> None:
+        headers = spec["components"]["headers"]
+        for where, status, response in _responses(spec):
+            assert "X-Request-ID" in response.get("headers", {}), where
+            for ref in response.get("headers", {}).values():
+                assert ref["$ref"].removeprefix("#/components/headers/") in headers
+            if status == "201":
+                assert "Location" in response["headers"], where
+            if status == "401":
+                assert "WWW-Authenticate" in response["headers"], where
+            if status == "503":
+                assert "Retry-After" in response["headers"], where
+        for path, method, op in _operations(spec):
+            if "304" in op["responses"]:
+                assert "ETag" in op["responses"]["200"]["headers"], path
+                assert "ETag" in op["responses"]["304"]["headers"], path
+                names = {(p["in"], p["name"]) for p in op.get("parameters", [])}
+                assert ("header", "If-None-Match") in names, f"{method} {path}"
+
+    def test_npy_query_parameters_only_on_the_npy_training(self, spec: dict[str, Any]) -> None:
+        def names(path: str) -> set[str]:
+            return {p["name"] for p in spec["paths"][path]["post"].get("parameters", [])}
+
+        json_path = "/v1/rigs/{rig_id}/estimators"
+        assert names(json_path) == {"rig_id"}
+        assert set(spec["paths"][json_path]["post"]["requestBody"]["content"]) == {
+            "application/json"
+        }
+        npy = spec["paths"][json_path + ".npy"]["post"]
+        method = next(p for p in npy["parameters"] if p["name"] == "method")
+        assert method["required"] is True
+        assert "wiener" in method["schema"]["enum"]
+        assert "model_fit" not in method["schema"]["enum"]
