@@ -55,7 +55,6 @@ from service.errors import (
 )
 from service.images import service
 from service.images.decode import (
-    ACCEPTED_FORMATS,
     FrameSource,
     ImageError,
     ImageLimits,
@@ -100,7 +99,10 @@ def _problem(error: ImageError) -> ProblemError:
             setting=_SETTING_OF_LIMIT.get(error.limit_name or ""),
         )
     if error.status == 415:
-        return UnsupportedMediaType(detail, accepted=ACCEPTED_FORMATS)
+        # the detail describes the formats (ACCEPTED_FORMATS); `accepted` lists media types
+        return UnsupportedMediaType(
+            detail, accepted=[TIFF_MEDIA_TYPE, PNG_MEDIA_TYPE, NPY_MEDIA_TYPE]
+        )
     if error.status == 400:
         return BadRequest(detail)
     return Unprocessable(detail)

@@ -258,7 +258,7 @@ class TestEstimateImages:
     def test_unknown_format_is_415_listing_the_accepted_ones(self, client):
         files = [("images", ("photo.jpg", b"\xff\xd8\xff\xe0 JFIF data", "image/jpeg"))]
         body = assert_problem(_estimate(client, files), 415, "photo.jpg", "TIFF", "PNG", ".npy")
-        assert "accepted" in body
+        assert body["accepted"] == ["image/tiff", "image/png", "application/x-npy"]
 
     def test_mismatched_shapes_are_422_naming_the_odd_image(self, client, scene):
         files = _parts(scene, images="png", dark=False, white=False)
