@@ -97,6 +97,10 @@ HEADERS: dict[str, dict[str, Any]] = {
         "description": "Accept: the representation depends on the Accept header.",
         "schema": _TOKEN,
     },
+    "Cache-Control": {
+        "description": "How long the answer may be cached (immutable answers: a year).",
+        "schema": {"type": "string", "maxLength": 200},
+    },
     "Location": {
         "description": "Path of the stored resource (its id is in the body too).",
         "schema": {"type": "string", "maxLength": 300},

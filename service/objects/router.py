@@ -24,10 +24,12 @@ from fastapi import APIRouter, Depends, Path, Query, Request
 from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
+from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
 from service.arrays import OrjsonResponse
 from service.deps import (
     CacheDep,
     ChunksDep,
+    ConditionalGet,
     ObjectId,
     ObjectsDep,
     PageDep,
@@ -43,6 +45,7 @@ from service.images.router import _form, _limits, _options, _problem, _uploads
 from service.images.schemas import multipart_openapi
 from service.objects import service
 from service.objects.schemas import CreateObjectOptions, ObjectOut, ObjectPage, PixelOut
+from service.openapi_parts import binary_content, header_refs
 
 __all__ = ["IMMUTABLE", "LightQuery", "exposure", "light_of", "router"]
 
@@ -59,7 +62,8 @@ _PROBLEMS = {
 }
 #: Cache-Control of renderings: an object id and a query always give the same bytes.
 IMMUTABLE = "public, max-age=31536000, immutable"
-_BINARY = {"schema": {"type": "string", "format": "binary"}}
+_TILE = "A relit tile: 8- or 16-bit PNG, or a float32 TIFF (format tif, tiff)."
+_TILE_HEADERS = header_refs("ETag", "Cache-Control")
 
 
 class LightQuery:
@@ -171,7 +175,12 @@ def _rendering(request: Request, tag: str, build: Any) -> Response:
     status_code=201,
     response_model=ObjectOut,
     responses={
-        200: {"description": "The same upload was stored before.", "model": ObjectOut},
+        201: {"description": "Stored: the new object.", "headers": header_refs("Location")},
+        200: {
+            "description": "The same upload was stored before.",
+            "model": ObjectOut,
+            "headers": header_refs("Location"),
+        },
         **problem_responses(_PROBLEMS, 400, 401, 413, 415, 422),
     },
     dependencies=[WriteAuth],
@@ -279,12 +288,16 @@ def delete_object(
     responses={
         200: {
             "description": "The tile (edge tiles are smaller than 256 x 256).",
-            "content": {"image/png": _BINARY, "image/tiff": _BINARY},
+            "content": binary_content(PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE, description=_TILE),
+            "headers": _TILE_HEADERS,
         },
-        304: {"description": "Not modified (If-None-Match names the ETag)."},
+        304: {
+            "description": "Not modified (If-None-Match names the ETag).",
+            "headers": _TILE_HEADERS,
+        },
         **problem_responses(_PROBLEMS, 400, 401, 404, 422),
     },
-    dependencies=[ReadAuth],
+    dependencies=[ReadAuth, ConditionalGet],
 )
 def get_tile(
     object_id: ObjectId,
