@@ -43,6 +43,7 @@ from service.observability import (
     metrics_router,
 )
 from service.openapi_parts import complete_openapi
+from service.priors.router import router as priors_router
 from service.rigs.router import router as rigs_router
 from service.settings import Settings
 from service.storage import open_store
@@ -210,6 +211,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(estimator_router, prefix=API_PREFIX)
     app.include_router(images_router, prefix=API_PREFIX)
     app.include_router(objects_router, prefix=API_PREFIX)
+    app.include_router(priors_router, prefix=API_PREFIX)
     app.include_router(metrics_router)
     app.include_router(docs_router)
     app.mount("/viewer", ViewerApp(settings.viewer_vendor_dir or default_vendor_dir()))

@@ -6,8 +6,11 @@ Offers:
   infinities are refused (JSON cannot carry them, but lenient parsers accept ``NaN``).
 - `NoiseSpec`: a camera noise model, ``{"relative": r}``, ``{"sigma": s}``,
   ``{"covariance": [[...]]}`` or ``{}`` (none).
-- `BrdfSamples`, `ModelSamples`, `Samples`: a set of BRDFs given explicitly on the rig's
-  grid, or as all combinations of a reflectance family's parameter lists.
+- `BrdfSamples`, `ModelSamples`, `RandomSamples`, `LayeredSamples` (of `LobeSpec`),
+  `PriorSamples`, `Samples`: a set of BRDFs given explicitly on the rig's grid, as all
+  combinations of a reflectance family's parameter lists, as quasi-random draws over
+  parameter ranges, as layered materials, or as a named prior (`models.sample_sets`).
+- `MixtureSamples`: the component sets (and weights) of a wiener_mixture estimator.
 - `Matrix`: a list of equally long lists of numbers (a ragged one is a 422);
   `BrdfMatrix`, `CovarianceMatrix`: the same with bounded entries.
 - `MAX_*` bounds of physical magnitudes (lengths, intensities, reflectances, noise) that
@@ -18,7 +21,7 @@ Offers:
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     AfterValidator,
@@ -30,17 +33,25 @@ from pydantic import (
     model_validator,
 )
 
+from models.estimators import MAX_COMPONENTS
 from models.noise import AbsoluteNoise, CovarianceNoise, NoiseModel, NoNoise, RelativeNoise
+from models.priors import PRIORS
 from models.reflectance import FAMILIES
+from models.sample_sets import MAX_COUNT as MAX_DRAWS
 
 __all__ = [
     "ID_DESCRIPTION",
     "ApiModel",
     "BrdfSamples",
+    "LayeredSamples",
+    "LobeSpec",
     "Matrix",
+    "MixtureSamples",
     "ModelSamples",
     "NoiseSpec",
     "Page",
+    "PriorSamples",
+    "RandomSamples",
     "Samples",
 ]
 
@@ -196,32 +207,153 @@ class ModelSamples(ApiModel):
     )
 
 
+#: A parameter's range in a random or layered sample set: [low, high], or one value.
+ParameterRange = Annotated[list[float], Field(min_length=2, max_length=2)] | float
+
+_RANGES_DESCRIPTION = (
+    "One range per parameter of the family: [low, high] (inside the parameter's valid "
+    "range) or one number to hold it fixed."
+)
+_SAMPLER_DESCRIPTION = (
+    "sobol (scrambled Sobol sequence, the default) or lhs (Latin hypercube), from "
+    "scipy.stats.qmc; the same seed gives the same draws."
+)
+
+
+class RandomSamples(ApiModel):
+    """Quasi-random draws of a reflectance family's parameters, uniform over ranges."""
+
+    model: str = Field(
+        min_length=1,
+        max_length=_NAME_MAX,
+        description=f"Reflectance family: {', '.join(FAMILY_NAMES[:-1])} or {FAMILY_NAMES[-1]}.",
+    )
+    ranges: dict[str, ParameterRange] = Field(
+        max_length=16,
+        description=_RANGES_DESCRIPTION + ' E.g. {"rho_d": [0, 0.5], "rho_s": [0.1, 0.9], '
+        '"alpha": [0.05, 0.5], "f0": 0.04} for ggx.',
+    )
+    count: int = Field(ge=1, le=MAX_DRAWS, description="Number of draws N (<= max_samples).")
+    seed: int = Field(default=0, ge=0, le=2**32 - 1, description="Seed of the draws.")
+    sampler: Literal["sobol", "lhs"] = Field(default="sobol", description=_SAMPLER_DESCRIPTION)
+
+
+class LobeSpec(ApiModel):
+    """One lobe of a layered material: a family and its parameter ranges."""
+
+    model: str = Field(
+        min_length=1,
+        max_length=_NAME_MAX,
+        description=(
+            "A diffuse family (lambert, oren_nayar) or a specular one (ward, cook_torrance, "
+            "ggx, blinn_phong)."
+        ),
+    )
+    ranges: dict[str, ParameterRange] = Field(
+        max_length=16,
+        description=_RANGES_DESCRIPTION + " A specular lobe's rho_d is 0 unless given.",
+    )
+
+
+class LayeredSamples(ApiModel):
+    """Layered materials: the sum of a diffuse lobe and one or two specular lobes."""
+
+    lobes: list[LobeSpec] = Field(
+        min_length=1,
+        max_length=3,
+        description=(
+            "At most one diffuse lobe and one or two specular lobes (e.g. a broad base and a "
+            "sharp coat); their parameters are drawn jointly."
+        ),
+    )
+    count: int = Field(ge=1, le=MAX_DRAWS, description="Number of draws N (<= max_samples).")
+    seed: int = Field(default=0, ge=0, le=2**32 - 1, description="Seed of the draws.")
+    sampler: Literal["sobol", "lhs"] = Field(default="sobol", description=_SAMPLER_DESCRIPTION)
+
+
+PriorName = Literal[tuple(PRIORS)]  # type: ignore[valid-type]
+
+
+class PriorSamples(ApiModel):
+    """A named prior (GET /v1/priors lists them)."""
+
+    prior: PriorName = Field(
+        description=(
+            "The prior's name. wiener_mixture makes one component of each of its "
+            "components; the other methods pool them into one set."
+        ),
+    )
+
+
 def _samples_kind(value: Any) -> str | None:
     if isinstance(value, dict):
-        if "brdfs" in value:
-            return TAG_PREFIX + "brdfs"
+        for key, kind in (("brdfs", "brdfs"), ("prior", "prior"), ("lobes", "lobes"),
+                          ("ranges", "random")):  # fmt: skip
+            if key in value:
+                return TAG_PREFIX + kind
         if "model" in value or "parameters" in value:
             return TAG_PREFIX + "model"
         return None
-    if isinstance(value, BrdfSamples):
-        return TAG_PREFIX + "brdfs"
-    if isinstance(value, ModelSamples):
-        return TAG_PREFIX + "model"
+    for schema, kind in _SAMPLE_KINDS.items():
+        if isinstance(value, schema):
+            return TAG_PREFIX + kind
     return None
 
 
+_SAMPLE_KINDS: dict[type, str] = {
+    BrdfSamples: "brdfs",
+    ModelSamples: "model",
+    RandomSamples: "random",
+    LayeredSamples: "lobes",
+    PriorSamples: "prior",
+}
+
 Samples = Annotated[
     Annotated[BrdfSamples, Tag(TAG_PREFIX + "brdfs")]
-    | Annotated[ModelSamples, Tag(TAG_PREFIX + "model")],
+    | Annotated[ModelSamples, Tag(TAG_PREFIX + "model")]
+    | Annotated[RandomSamples, Tag(TAG_PREFIX + "random")]
+    | Annotated[LayeredSamples, Tag(TAG_PREFIX + "lobes")]
+    | Annotated[PriorSamples, Tag(TAG_PREFIX + "prior")],
     Discriminator(
         _samples_kind,
         custom_error_type="samples_kind",
         custom_error_message=(
-            'samples must be {"brdfs": [[...], ...]} or {"model": NAME, "parameters": {...}}'
+            'samples must be {"brdfs": [[...], ...]}, {"model": NAME, "parameters": {...}}, '
+            '{"model": NAME, "ranges": {...}, "count": N, "seed": S}, {"lobes": [...], '
+            '"count": N} or {"prior": NAME}'
         ),
     ),
 ]
-"""Explicit BRDFs or a model parameter grid, told apart by their members."""
+"""One sample set, told apart by its members."""
+
+
+class MixtureSamples(ApiModel):
+    """The components of a wiener_mixture estimator: one sample set each."""
+
+    mixture: list[Samples] = Field(
+        min_length=1,
+        max_length=MAX_COMPONENTS,
+        description=(
+            "One sample set per component (any form; a prior's components are pooled into "
+            "one), at most 32."
+        ),
+    )
+    weights: list[Annotated[float, Field(gt=0.0, le=1e12)]] | None = Field(
+        default=None,
+        description=(
+            "Prior weights pi_k, one per component (normalised to sum to 1); default: "
+            "proportional to the components' sample counts."
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _one_weight_each(self) -> MixtureSamples:
+        if self.weights is not None and len(self.weights) != len(self.mixture):
+            raise ValueError(
+                f"weights has {len(self.weights)} values for {len(self.mixture)} components; "
+                "expected one per component"
+            )
+        return self
 
 
 class Page(BaseModel):

@@ -37,7 +37,8 @@ import numpy as np
 from fastapi import APIRouter, Depends, Query, Request
 from starlette.responses import Response
 
-from brdf_client.wire import NPY_MEDIA_TYPE
+from brdf_client.wire import JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, NPZ_MEDIA_TYPE
+from models.estimators import MixtureEstimator
 from models.noise import NoiseModel
 from service.arrays import (
     OrjsonResponse,
@@ -79,6 +80,7 @@ from service.estimators.schemas import (
     EstimatorPage,
     TrainRequest,
 )
+from service.images.encode import npz_chunks
 from service.openapi_parts import binary_content, header_refs
 from service.schemas import MAX_NOISE, MAX_RELATIVE_NOISE, NoiseSpec
 
@@ -105,6 +107,11 @@ _W_NPY = "W, shape (n, m), float64, as an .npy file (numpy.load reads it)."
 _BRDF_NPY = (
     "The estimated BRDFs, shape (P, n) ((n,) for one pixel vector given as (m,)), float32 "
     "for float32 pixels, else float64, as an .npy file."
+)
+_ESTIMATE_NPZ = (
+    "Every array of the estimate as one .npz: brdf (P, n) and angles_deg, with weights "
+    "(P, K) and error_std (P, n) for wiener_mixture, residual, converged and "
+    "parameter_NAME (P,) for model_fit."
 )
 _IMMUTABLE = header_refs("ETag", "Vary")
 _NOT_MODIFIED = {
@@ -406,8 +413,15 @@ def _json_pixels(body: bytes) -> np.ndarray:
     response_model=EstimateOut,
     responses={
         200: {
-            "description": "BRDFs; .npy holds brdf (P, n) (see estimateNpy).",
-            "content": binary_content(NPY_MEDIA_TYPE, description=_BRDF_NPY),
+            "description": (
+                "BRDFs; .npy holds brdf (P, n) (see estimateNpy); .npz holds brdf and, for "
+                "wiener_mixture, weights (P, K) and error_std (P, n) (model_fit: its "
+                "parameters, residual and converged)."
+            ),
+            "content": {
+                **binary_content(NPY_MEDIA_TYPE, description=_BRDF_NPY),
+                **binary_content(NPZ_MEDIA_TYPE, description=_ESTIMATE_NPZ),
+            },
         },
         **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
     },
@@ -426,6 +440,18 @@ def estimate(
         float | None,
         Query(gt=0.0, description="model_fit only: flag pixels with a value at or above it."),
     ] = None,
+    include: Annotated[
+        str | None,
+        Query(
+            max_length=64,
+            pattern=r"^[a-z_]+(,[a-z_]+)*$",
+            description=(
+                "wiener_mixture only, comma-separated: weights (posterior weights P x K, with "
+                "the components' labels) and/or error_std (posterior error std P x n) in the "
+                "JSON response. An application/x-npz response holds them all."
+            ),
+        ),
+    ] = None,
 ) -> Response:
     """BRDFs on the estimator's grid for every pixel vector.
 
@@ -434,8 +460,12 @@ def estimate(
     ``Accept: application/x-npy`` the BRDFs come back as ``.npy`` (P, n), float32 for
     float32 input. model_fit estimators add ``parameters``, ``residual`` and
     ``converged`` to the JSON response (the ``.npy`` response holds the BRDFs).
+    wiener_mixture estimators add ``weights`` and ``error_std`` with ``?include=``;
+    ``Accept: application/x-npz`` gives every array of the answer (for a mixture:
+    ``brdf``, ``weights``, ``error_std``; for model_fit also its parameters, ``residual``
+    and ``converged``) as one ``.npz``.
     """
-    accept = negotiate(request)
+    accept = negotiate(request, (JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, NPZ_MEDIA_TYPE))
     media = request_media_type(request)
     if media == NPY_MEDIA_TYPE:
         pixels = _npy_pixels(body)
@@ -446,7 +476,9 @@ def estimate(
             f"the request has Content-Type {media!r}; this endpoint reads application/json "
             f'({{"pixels": [[...]]}}) or {NPY_MEDIA_TYPE} (P, m)'
         )
-    return _estimate(estimator_id, pixels, accept, store, cache, settings, metrics, saturation)
+    return _estimate(
+        estimator_id, pixels, accept, store, cache, settings, metrics, saturation, include
+    )
 
 
 @estimator_router.post(
@@ -518,10 +550,17 @@ def _estimate(
     settings: SettingsDep,
     metrics: MetricsDep,
     saturation: float | None,
+    include: str | None = None,
 ) -> Response:
     estimator = service.load_estimator(store, cache, estimator_id).estimator
-    result = service.estimate(estimator_id, estimator, pixels, settings, saturation)
+    includes = frozenset(include.split(",")) if include else frozenset()
+    if accept == NPZ_MEDIA_TYPE and isinstance(estimator, MixtureEstimator):
+        includes = frozenset(service.INCLUDES)
+    result = service.estimate(estimator_id, estimator, pixels, settings, saturation, includes)
     metrics.count_pixels(estimator.method, 1 if pixels.ndim == 1 else int(pixels.shape[0]))
     if accept == NPY_MEDIA_TYPE:
         return npy_response(result.brdf)
+    if accept == NPZ_MEDIA_TYPE:
+        return Response(b"".join(npz_chunks(service.estimate_arrays(result))),
+                        media_type=NPZ_MEDIA_TYPE)  # fmt: skip
     return OrjsonResponse(result)

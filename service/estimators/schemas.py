@@ -16,9 +16,20 @@ from typing import Any, Literal, get_args
 
 from pydantic import BaseModel, Field, model_validator
 
+from models.estimators import MAX_COMPONENTS
 from models.estimators import METHODS as LINEAR_TRAINERS
 from models.model_fit import MODEL_FIT_FAMILIES
-from service.schemas import ID_DESCRIPTION, ApiModel, Matrix, ModelSamples, NoiseSpec, Page, Samples
+from service.schemas import (
+    ID_DESCRIPTION,
+    ApiModel,
+    Matrix,
+    MixtureSamples,
+    ModelSamples,
+    NoiseSpec,
+    Page,
+    PriorSamples,
+    Samples,
+)
 
 __all__ = [
     "ESTIMATE_NPY_DESCRIPTION",
@@ -37,7 +48,7 @@ __all__ = [
 
 #: The linear methods are `models.estimators.METHODS` (one list, in the core).
 LINEAR_METHODS: tuple[str, ...] = tuple(LINEAR_TRAINERS)
-Method = Literal[(*LINEAR_METHODS, "model_fit")]  # type: ignore[valid-type]
+Method = Literal[(*LINEAR_METHODS, "wiener_mixture", "model_fit")]  # type: ignore[valid-type]
 METHODS: tuple[str, ...] = get_args(Method)
 
 TRAIN_NPY_DESCRIPTION = (
@@ -57,17 +68,30 @@ class TrainRequest(ApiModel):
     method: Method = Field(
         description=(
             "inverse (H^-1, square well-conditioned H), pseudo_inverse, wiener "
-            "(W = R H^t (H R H^t + R_nn)^-1), wiener_affine (mean and covariance) or "
-            "model_fit (per-pixel fit of a reflectance family, issue 5)."
+            "(W = R H^t (H R H^t + R_nn)^-1), wiener_affine (mean and covariance), "
+            "wiener_mixture (Gaussian-mixture prior: one component per sample set, posterior "
+            "weights per pixel) or model_fit (per-pixel fit of a reflectance family, issue 5)."
         ),
     )
-    samples: Samples | None = Field(
+    samples: Samples | MixtureSamples | None = Field(
         default=None,
         description=(
-            'Training BRDFs: {"brdfs": [[...n values...], ...]} on the rig\'s grid, or '
-            '{"model": "ward", "parameters": {...}} meaning all combinations. Required by '
-            "wiener and wiener_affine; for inverse and pseudo_inverse they are the prior of "
-            "the predicted error; for model_fit the parameter ranges bound the fit."
+            'Training BRDFs: {"brdfs": [[...n values...], ...]} on the rig\'s grid, '
+            '{"model": "ward", "parameters": {...}} meaning all combinations, {"model", '
+            '"ranges", "count", "seed"} random draws, {"lobes": [...], "count"} layered '
+            'materials or {"prior": NAME} (GET /v1/priors); for wiener_mixture also '
+            '{"mixture": [set_1, ...], "weights": [...]} (one component per set). Required '
+            "by the Wiener methods; for inverse and pseudo_inverse they are the prior of the "
+            "predicted error; for model_fit the parameter ranges bound the fit."
+        ),
+    )
+    components: int | None = Field(
+        default=None,
+        ge=1,
+        le=MAX_COMPONENTS,
+        description=(
+            "wiener_mixture with one sample set: split it into this many components "
+            "(k-means++ in BRDF space, fixed seed). Default: a prior's own components, or 1."
         ),
     )
     noise: NoiseSpec | None = Field(default=None, description="Camera noise model; absent: none.")
@@ -104,12 +128,32 @@ class TrainRequest(ApiModel):
                 'takes no "samples"; train one family (e.g. "model": "ward") to bound its '
                 "parameters"
             )
+        if self.method != "wiener_mixture":
+            if isinstance(self.samples, MixtureSamples):
+                raise ValueError(
+                    f'samples {{"mixture": [...]}} apply to wiener_mixture only, not {self.method}'
+                )
+            if self.components is not None:
+                raise ValueError(f'"components" applies to wiener_mixture only, not {self.method}')
+        elif self.samples is None:
+            raise ValueError(
+                'wiener_mixture needs samples: {"mixture": [set_1, ...]}, {"prior": NAME} or '
+                'one set with "components"'
+            )
+        elif isinstance(self.samples, MixtureSamples) and self.components is not None:
+            raise ValueError(
+                '"components" splits one sample set; a mixture list is one component per set'
+            )
         if self.method == "model_fit":
             if self.model is None:
                 raise ValueError('model_fit needs "model", the family to fit (e.g. "ward")')
-            if self.samples is not None and not isinstance(self.samples, ModelSamples):
+            if self.samples is not None and not isinstance(
+                self.samples, ModelSamples | PriorSamples
+            ):
                 raise ValueError(
-                    'model_fit takes samples as {"model": ..., "parameters": {...}}, not brdfs'
+                    'model_fit takes samples as {"model": ..., "parameters": {...}} or '
+                    '{"prior": NAME}, whose ranges bound the fit; not brdfs, random draws, '
+                    "layered sets or mixtures"
                 )
             if isinstance(self.samples, ModelSamples) and self.samples.model != self.model:
                 raise ValueError(
@@ -207,5 +251,23 @@ class EstimateOut(BaseModel):
             'model_fit with model "auto": the family chosen for each pixel (null: no '
             "signal); `parameters` then holds every family's names, null where the chosen "
             "family has no such parameter."
+        ),
+    )
+    components: list[str] | None = Field(
+        default=None,
+        description="wiener_mixture with include=weights: the labels of the weights' columns.",
+    )
+    weights: list[list[float]] | None = Field(
+        default=None,
+        description=(
+            "wiener_mixture with include=weights: posterior weights of the K components per "
+            "pixel (P x K, rows sum to 1)."
+        ),
+    )
+    error_std: list[list[float]] | None = Field(
+        default=None,
+        description=(
+            "wiener_mixture with include=error_std: posterior standard deviation of the BRDF "
+            "per pixel and angle (P x n)."
         ),
     )

@@ -32,7 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from models.estimators import Estimator, train
+from models.errors import OverflowRangeError
+from models.estimators import Estimator, MixtureEstimator, train
 from models.model_fit import (
     ModelFitEstimator,
     ModelSelectionEstimator,
@@ -40,7 +41,9 @@ from models.model_fit import (
     train_model_fit,
 )
 from models.noise import NoiseModel, NoNoise
+from models.priors import get_prior
 from models.reflectance import sample_brdfs
+from models.sample_sets import sample_set
 from service.errors import Conflict, EstimatorNotFound, RigNotFound, Unprocessable
 from service.estimators.schemas import (
     LINEAR_METHODS,
@@ -53,17 +56,26 @@ from service.estimators.schemas import (
 from service.identity import array_digest, estimator_id
 from service.limits import too_large
 from service.rigs.service import Rig, count_combinations, load_rig
-from service.schemas import MAX_REFLECTANCE, BrdfSamples, ModelSamples
+from service.schemas import (
+    MAX_REFLECTANCE,
+    BrdfSamples,
+    MixtureSamples,
+    ModelSamples,
+    PriorSamples,
+    RandomSamples,
+)
 from service.settings import Settings
 from service.storage.base import NotFoundError, Store, StoredEstimator, utc_now
 from service.storage.cache import ValueCache
 
 __all__ = [
+    "INCLUDES",
     "LoadedEstimator",
     "TrainingJob",
     "cached_estimator",
     "delete_estimator",
     "estimate",
+    "estimate_arrays",
     "estimator_out",
     "get_estimator",
     "job_from_json",
@@ -75,8 +87,11 @@ __all__ = [
     "train_estimator",
 ]
 
-AnyEstimator = Estimator | ModelFitEstimator | ModelSelectionEstimator
+AnyEstimator = Estimator | MixtureEstimator | ModelFitEstimator | ModelSelectionEstimator
 _MODEL_FIT = (ModelFitEstimator, ModelSelectionEstimator)
+
+INCLUDES = ("weights", "error_std")
+"""What ``?include=`` adds to a wiener_mixture estimate."""
 
 
 @dataclass(frozen=True)
@@ -113,6 +128,17 @@ class TrainingJob:
         The noise (its ``to_spec()`` is the form hashed and stored).
     families : tuple of str or None
         For model_fit with model "auto": the families to choose from (None: all).
+    components : tuple of (str, tuple of dict), optional
+        The sample sets of the forms of issue 10 (random, layered, prior, mixture, and
+        any form for wiener_mixture): per component its label and its sets (in the
+        `models.sample_sets.sample_set` form, explicit BRDFs as arrays), pooled into one
+        component. The other methods pool every component into one set.
+    spec : dict, optional
+        The canonical JSON of those samples (explicit BRDFs as their digest).
+    split : int, optional
+        wiener_mixture: split the one pooled set into this many components.
+    weights : tuple of float, optional
+        wiener_mixture: the components' prior weights.
     """
 
     method: str
@@ -121,6 +147,10 @@ class TrainingJob:
     parameters: dict[str, list[float]] | None
     noise: NoiseModel
     families: tuple[str, ...] | None = None
+    components: tuple[tuple[str, tuple[dict[str, Any], ...]], ...] | None = None
+    spec: dict[str, Any] | None = None
+    split: int | None = None
+    weights: tuple[float, ...] | None = None
 
     def canonical(self) -> dict[str, Any]:
         """The canonical training request (hashed with the rig id into the estimator id).
@@ -129,7 +159,10 @@ class TrainingJob:
         or as .npy (float64 values) give the same estimator.
         """
         request: dict[str, Any] = {"method": self.method, "noise": self.noise.to_spec()}
-        if self.brdfs is not None:
+        if self.spec is not None:
+            request["samples"] = self.spec
+            request["components"] = self.split
+        elif self.brdfs is not None:
             request["samples"] = {
                 "brdfs": {"sha256": array_digest(self.brdfs), "shape": list(self.brdfs.shape)}
             }
@@ -149,18 +182,92 @@ def _lists(parameters: Mapping[str, list[float] | float]) -> dict[str, list[floa
     }
 
 
+def _set_spec(samples: Any) -> tuple[str, tuple[dict[str, Any], ...], dict[str, Any]]:
+    """One sample-set schema -> its label, its `models` sets, and its canonical JSON."""
+    if isinstance(samples, BrdfSamples):
+        brdfs = np.asarray(samples.brdfs, dtype=np.float64)
+        digest = {"sha256": array_digest(brdfs), "shape": list(brdfs.shape)}
+        return "brdfs", ({"brdfs": brdfs},), {"brdfs": digest}
+    if isinstance(samples, ModelSamples):
+        spec = {"model": samples.model, "parameters": _lists(samples.parameters)}
+        return samples.model, (spec,), spec
+    if isinstance(samples, PriorSamples):
+        prior = get_prior(samples.prior)
+        return prior.name, tuple(s.to_spec() for _, s in prior.components), {"prior": prior.name}
+    # random and layered sets: their canonical form is the models value's own
+    canonical = sample_set(samples.model_dump()).to_spec()
+    label = samples.model if isinstance(samples, RandomSamples) else "layered"
+    return label, (canonical,), canonical
+
+
+def _prior_bounds(name: str, family: str) -> dict[str, list[float]]:
+    """model_fit with a prior: each parameter's range over the prior's `family` sets."""
+    bounds: dict[str, list[float]] = {}
+    for _, samples in get_prior(name).components:
+        spec = samples.to_spec()
+        if spec.get("model") != family:
+            continue
+        for parameter, values in (spec.get("parameters") or spec.get("ranges") or {}).items():
+            values = values if isinstance(values, list) else [values]
+            low, high = bounds.get(parameter, [min(values), max(values)])
+            bounds[parameter] = [min(low, *values), max(high, *values)]
+    if not bounds:
+        raise Unprocessable(
+            f"prior {name!r} has no {family} sample set to bound a {family} fit; give "
+            f'{{"model": "{family}", "parameters": {{...}}}} or a prior with {family} sets'
+        )
+    return bounds
+
+
 def job_from_json(request: TrainRequest) -> TrainingJob:
-    """Build a training job from the JSON request."""
+    """Build a training job from the JSON request.
+
+    Explicit BRDFs and parameter grids for the methods other than wiener_mixture keep
+    the canonical form they had before issue 10, so their estimator ids do not change.
+
+    Raises
+    ------
+    models.errors.BRDFModelError
+        For a sample set the core refuses (unknown family or parameter, a range outside
+        a parameter's valid range, ...), rendered as 422.
+    """
     noise = request.noise.to_noise() if request.noise is not None else NoNoise()
     samples = request.samples
-    if isinstance(samples, BrdfSamples):
+    method = request.method
+    if method == "model_fit" and isinstance(samples, PriorSamples):
+        assert request.model is not None
         return TrainingJob(
-            request.method, np.asarray(samples.brdfs, dtype=np.float64), None, None, noise
+            method, None, request.model, _prior_bounds(samples.prior, request.model), noise
         )
-    if isinstance(samples, ModelSamples):
-        return TrainingJob(request.method, None, samples.model, _lists(samples.parameters), noise)
-    families = tuple(request.families) if request.families is not None else None
-    return TrainingJob(request.method, None, request.model, None, noise, families)
+    if method != "wiener_mixture":
+        if isinstance(samples, BrdfSamples):
+            return TrainingJob(method, np.asarray(samples.brdfs, dtype=np.float64), None, None,
+                               noise)  # fmt: skip
+        if isinstance(samples, ModelSamples):
+            return TrainingJob(method, None, samples.model, _lists(samples.parameters), noise)
+        if samples is None:
+            families = tuple(request.families) if request.families is not None else None
+            return TrainingJob(method, None, request.model, None, noise, families)
+    if isinstance(samples, MixtureSamples):
+        parts = [_set_spec(entry) for entry in samples.mixture]
+        weights = None if samples.weights is None else tuple(samples.weights)
+        spec: dict[str, Any] = {"mixture": [canonical for _, _, canonical in parts]}
+        if weights is not None:
+            spec["weights"] = list(weights)
+        components = tuple((label, sets) for label, sets, _ in parts)
+        return TrainingJob(method, None, None, None, noise, components=components, spec=spec,
+                           weights=weights)  # fmt: skip
+    label, sets, spec = _set_spec(samples)
+    if method == "wiener_mixture" and isinstance(samples, PriorSamples) and not request.components:
+        # a prior's own components, one Gaussian each
+        components = tuple(
+            (component_label, (s.to_spec(),))
+            for component_label, s in get_prior(samples.prior).components
+        )
+        return TrainingJob(method, None, None, None, noise, components=components, spec=spec)
+    split = request.components if method == "wiener_mixture" else None
+    return TrainingJob(method, None, None, None, noise, components=((label, sets),), spec=spec,
+                       split=split)  # fmt: skip
 
 
 def job_from_npy(samples: np.ndarray, method: str | None, noise: NoiseModel) -> TrainingJob:
@@ -199,8 +306,18 @@ def job_from_npy(samples: np.ndarray, method: str | None, noise: NoiseModel) -> 
     return TrainingJob(method, brdfs, None, None, noise)
 
 
+def _set_count(spec: Mapping[str, Any]) -> int:
+    if "brdfs" in spec:
+        return int(np.shape(spec["brdfs"])[0])
+    if "parameters" in spec:
+        return count_combinations(spec["parameters"])
+    return int(spec["count"])
+
+
 def _check_sample_limits(job: TrainingJob, n: int, settings: Settings) -> None:
-    if job.brdfs is not None:
+    if job.components is not None:
+        count = sum(_set_count(spec) for _, sets in job.components for spec in sets)
+    elif job.brdfs is not None:
         count = int(job.brdfs.shape[0])
     elif job.parameters is not None:
         count = count_combinations(job.parameters)
@@ -255,6 +372,8 @@ def _train(job: TrainingJob, rig: Rig) -> AnyEstimator:
             noise=job.noise,
             families=job.families,
         )
+    if job.components is not None:
+        return _train_sets(job, rig)
     samples = job.brdfs
     if samples is None and job.parameters is not None:
         assert job.model is not None
@@ -266,6 +385,39 @@ def _train(job: TrainingJob, rig: Rig) -> AnyEstimator:
             n=rig.n,
         )
     return train(job.method, rig.H, samples, job.noise, angles_deg=rig.grid.degrees)
+
+
+def _component_brdfs(sets: tuple[dict[str, Any], ...], rig: Rig) -> np.ndarray:
+    brdfs = np.concatenate([sample_set(spec).brdfs(rig.grid, rig.view_deg) for spec in sets])
+    if not np.all(np.isfinite(brdfs)) or float(np.max(np.abs(brdfs))) > MAX_REFLECTANCE:
+        raise Unprocessable(
+            f"a sample set evaluates to BRDF values beyond +-{MAX_REFLECTANCE:g} on this rig's "
+            "grid (e.g. a very sharp lobe at grazing angles); narrow its ranges"
+        )
+    return brdfs
+
+
+def _train_sets(job: TrainingJob, rig: Rig) -> AnyEstimator:
+    """Train from the sample sets of issue 10 (random, layered, prior, mixture)."""
+    assert job.components is not None
+    components = [(label, _component_brdfs(sets, rig)) for label, sets in job.components]
+    if job.method != "wiener_mixture":
+        pooled = np.concatenate([brdfs for _, brdfs in components])
+        return train(job.method, rig.H, pooled, job.noise, angles_deg=rig.grid.degrees)
+    if job.split:
+        ((label, pooled),) = components
+        labels = [label] if job.split == 1 else [f"{label} {k}" for k in range(job.split)]
+        return train("wiener_mixture", rig.H, pooled, job.noise, rig.grid.degrees,
+                     components=job.split, labels=labels)  # fmt: skip
+    return train(
+        "wiener_mixture",
+        rig.H,
+        [brdfs for _, brdfs in components],
+        job.noise,
+        rig.grid.degrees,
+        weights=job.weights,
+        labels=[label for label, _ in components],
+    )
 
 
 def train_estimator(
@@ -325,6 +477,8 @@ def rebuild(stored: StoredEstimator) -> AnyEstimator:
     kind = stored.metadata.get("kind")
     if kind == "model_fit":
         return model_fit_from_stored(stored.arrays, stored.metadata)
+    if kind == "mixture":
+        return MixtureEstimator.from_stored(stored.arrays, stored.metadata)
     return Estimator.from_stored(stored.arrays, stored.metadata)
 
 
@@ -352,7 +506,7 @@ def load_estimator(store: Store, cache: ValueCache[Any], estimator_id: str) -> L
 
 
 def _predicted(metadata: Mapping[str, Any], estimator: AnyEstimator | None) -> PredictedError:
-    if isinstance(estimator, Estimator):
+    if isinstance(estimator, Estimator | MixtureEstimator):
         return PredictedError.model_construct(
             error_std=estimator.error_std, predicted_rmse=estimator.predicted_rmse
         )
@@ -366,8 +520,8 @@ def _predicted(metadata: Mapping[str, Any], estimator: AnyEstimator | None) -> P
 def _sizes(stored: StoredEstimator) -> tuple[int, int]:
     metadata = stored.metadata
     n = len(metadata.get("angles_deg", ()))
-    if "W" in stored.arrays:
-        return int(stored.arrays["W"].shape[1]), n
+    if "W" in stored.arrays:  # W is (n, m), or (K, n, m) for a mixture
+        return int(stored.arrays["W"].shape[-1]), n
     return int(metadata.get("illumination_count", 0)), n
 
 
@@ -435,10 +589,15 @@ def matrix_out(estimator_id: str, estimator: AnyEstimator) -> EstimatorMatrixOut
     The arrays stay ndarrays (written by the orjson response, not validated into lists).
     """
     if not isinstance(estimator, Estimator):
+        how = (
+            "weighs K linear estimators per pixel and"
+            if isinstance(estimator, MixtureEstimator)
+            else "fits a model per pixel and"
+        )
         raise Conflict(
-            f"estimator {estimator_id!r} uses method {estimator.method}, which estimates by "
-            "fitting a model per pixel and has no linear matrix W; use a linear method "
-            "(inverse, pseudo_inverse, wiener, wiener_affine) for a matrix"
+            f"estimator {estimator_id!r} uses method {estimator.method}, which {how} has "
+            "no linear matrix W; use a linear method (inverse, pseudo_inverse, wiener, "
+            "wiener_affine) for a matrix"
         )
     return EstimatorMatrixOut.model_construct(
         estimator_id=estimator_id,
@@ -450,12 +609,25 @@ def matrix_out(estimator_id: str, estimator: AnyEstimator) -> EstimatorMatrixOut
     )
 
 
+def estimate_arrays(result: EstimateOut) -> dict[str, np.ndarray]:
+    """The arrays of an estimate, by name, for an ``.npz`` answer."""
+    arrays = {"brdf": np.asarray(result.brdf), "angles_deg": np.asarray(result.angles_deg)}
+    for name in ("weights", "error_std", "residual", "converged"):
+        value = getattr(result, name, None)
+        if value is not None:
+            arrays[name] = np.asarray(value)
+    for name, values in (getattr(result, "parameters", None) or {}).items():
+        arrays[f"parameter_{name}"] = np.asarray(values, dtype=np.float64)
+    return arrays
+
+
 def estimate(
     estimator_id: str,
     estimator: AnyEstimator,
     pixels: np.ndarray,
     settings: Settings,
     saturation: float | None = None,
+    include: frozenset[str] = frozenset(),
 ) -> EstimateOut:
     """Estimate BRDFs from pixel vectors (``brdf`` an ndarray, written by orjson).
 
@@ -471,6 +643,9 @@ def estimate(
         ``max_pixels_per_request``.
     saturation : float, optional
         model_fit only: flag pixels with a value at or above it.
+    include : frozenset of str
+        wiener_mixture only: ``weights`` (P, K) and/or ``error_std`` (P, n) to return
+        beside the BRDFs (`INCLUDES`).
 
     Raises
     ------
@@ -506,8 +681,35 @@ def estimate(
         raise Unprocessable(
             f"saturation applies to model_fit estimators; this one is {estimator.method}"
         )
-    # finite pixels whose estimate leaves the float range: models' one overflow rule (422)
-    brdf = estimator.estimate(pixels, overflow="raise")
+    unknown = sorted(include - set(INCLUDES))
+    if unknown:
+        raise Unprocessable(f"include {unknown} is not one of {', '.join(INCLUDES)}")
+    extra: dict[str, Any] = {}
+    if include and not isinstance(estimator, MixtureEstimator):
+        raise Unprocessable(
+            f"include={','.join(sorted(include))} applies to wiener_mixture estimators; this "
+            f"one is {estimator.method}"
+        )
+    if isinstance(estimator, MixtureEstimator):
+        posterior = estimator.posterior(
+            pixels, weights="weights" in include, error_std="error_std" in include
+        )
+        brdf = posterior.brdf
+        if not np.all(np.isfinite(brdf)):
+            peak = float(np.max(np.abs(pixels)))
+            raise OverflowRangeError(
+                f"the pixel values reach magnitude {peak:.3g}, which this estimator takes "
+                "beyond the floating-point range (the estimate would overflow); expected "
+                "pixel values on the scale of the rig's",
+                peak,
+            )
+        if posterior.weights is not None:
+            extra.update(components=list(estimator.labels), weights=posterior.weights)
+        if posterior.error_std is not None:
+            extra["error_std"] = posterior.error_std
+    else:
+        # finite pixels whose estimate leaves the float range: models' one overflow rule (422)
+        brdf = estimator.estimate(pixels, overflow="raise")
     return EstimateOut.model_construct(
-        estimator_id=estimator_id, angles_deg=estimator.angles_deg, brdf=brdf
+        estimator_id=estimator_id, angles_deg=estimator.angles_deg, brdf=brdf, **extra
     )

@@ -1,0 +1,1 @@
+"""The named priors resource: ``GET /v1/priors`` (issue 10)."""
