@@ -13,15 +13,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 from models.errors import InvalidInputError, RayOffGridError, UnknownNameError
 from models.estimators import train
 from models.reflectance import WARD, sample_brdfs
-from models.simulation import (
-    PATENT_TABLE_6,
-    SimulationConfig,
-    gap_sweep,
-    main,
-    run_simulation,
-    to_json,
-    write_plots,
-)
+from models.simulation import PATENT_TABLE_6, SimulationConfig, gap_sweep, run_simulation
+from models.simulation_report import main, to_json, write_plots
 from models.system import system_matrix
 
 ROUNDING = 1e-12
