@@ -8,16 +8,20 @@ One module per concept:
   Blinn-Phong, Oren-Nayar) as luminance factors, and sample-set builders.
 - `models.lights`: near-field light distributions resolved onto a grid or as exact rays.
 - `models.noise`: camera noise models.
-- `models.system`: the system matrix H, the forward model, calibration of s.
+- `models.system`: the system matrix H, the forward model, calibration of s, flat-field
+  normalisation, the condition number.
 - `models.sample_sets`: training sets by recipe: grids, random draws, layered materials.
 - `models.priors`: named priors (documented sample sets, mixture components).
 - `models.estimators`: inverse, pseudo-inverse, Wiener and mixture-prior Wiener
-  estimators as values.
+  estimators as values, and `LinearOperator`, the one way to apply a linear one.
 - `models.fitting`: the patent's conventional Ward-fitting baselines.
 - `models.least_squares`: the batched bounded damped-Newton (Levenberg-Marquardt) solver.
 - `models.model_fit`: model-constrained estimation at Wiener speed.
-- `models.simulation`: the patent's simulation (``python -m models.simulation``).
-- `models.bench`: throughput benchmarks (``python -m models.bench``).
-- `models.bench_accuracy`: accuracy on held-out materials of several families
-  (``python -m models.bench_accuracy``).
+- `models.relighting`: s l_new^t rho, and its linear form for stored pixel vectors.
+- `models.simulation`: the patent's simulation; `models.simulation_report` its table,
+  JSON, plots and command line (``python -m models.simulation``).
+
+Benchmarks live outside the package, in ``benchmarks/``: throughput (``python -m
+benchmarks.bench``) and accuracy on held-out materials (``python -m
+benchmarks.bench_accuracy``).
 """

@@ -147,6 +147,14 @@ class Estimator:
 
     The arrays are stored as read-only float64 copies. Two estimators are equal when
     all their parts are.
+
+    Examples
+    --------
+    >>> W = Estimator(np.eye(2), np.zeros(2), [0.0, 10.0], 'inverse', None, {}, np.zeros((2, 2)))
+    >>> W.estimate(np.array([[1.0, 2.0]], dtype=np.float32))
+    array([[1., 2.]], dtype=float32)
+    >>> W.m, W.n, W.predicted_rmse
+    (2, 2, 0.0)
     """
 
     W: NDArray[np.float64]
@@ -882,6 +890,23 @@ def train(
         the condition number.
     ShapeError, NonFiniteError, InvalidInputError
         For inputs of the wrong shape, with NaN or inf, or missing samples.
+
+    Examples
+    --------
+    >>> from models.grid import AngleGrid
+    >>> from models.lights import SourceArray
+    >>> from models.reflectance import sample_brdfs
+    >>> from models.system import system_matrix
+    >>> grid = AngleGrid.from_range(0, 89, 1)
+    >>> rig = [SourceArray(centre_deg=c, distance_cm=10) for c in range(15, 80, 10)]
+    >>> H = system_matrix(rig, grid)
+    >>> values = {'rho_d': [0.1, 0.5, 0.9], 'rho_s': [0.1, 0.5], 'alpha': [0.1, 0.3]}
+    >>> samples = sample_brdfs('ward', grid, 45.0, values)
+    >>> W = train('wiener', H, samples, {'relative': 0.02}, angles_deg=grid)
+    >>> W.method, W.W.shape, round(W.predicted_rmse, 4)
+    ('wiener', (90, 7), 0.0479)
+    >>> W.estimate(H @ samples[0]).shape
+    (90,)
     """
     if method == "wiener_mixture":
         H = matrix(H, "system matrix H")

@@ -142,6 +142,12 @@ def centre_ray(illumination: Illumination, grid: AngleGrid | None = None) -> Ray
     ------
     InvalidInputError
         If the illumination delivers no positive total irradiance.
+
+    Examples
+    --------
+    >>> from models.lights import SourceArray
+    >>> np.degrees(centre_ray(SourceArray(centre_deg=30, distance_cm=10)).theta)
+    array([30.])
     """
     total = float(rays(illumination, grid).E.sum())
     if not total > 0.0:
@@ -377,6 +383,17 @@ def fit_reflectance(
         parameter.
     InvalidInputError
         For invalid bounds, counts, sensitivity or view, or no illuminations.
+
+    Examples
+    --------
+    >>> from models.grid import AngleGrid
+    >>> from models.lights import SourceArray
+    >>> from models.system import simulate_exact
+    >>> rig = [SourceArray(centre_deg=c, distance_cm=10) for c in range(15, 80, 10)]
+    >>> v = simulate_exact('ward', {'rho_d': 0.3, 'rho_s': 0.5, 'alpha': 0.15}, rig, 45.0)
+    >>> fit = fit_reflectance(v, rig, AngleGrid.from_range(0, 89, 1), 45.0)
+    >>> {k: round(float(x), 4) for k, x in fit.parameters.items()}
+    {'rho_d': 0.3, 'rho_s': 0.5, 'alpha': 0.15}
     """
     fam = get_family(family)
     grid = angle_grid(grid)

@@ -58,6 +58,14 @@ class AngleGrid:
     GridError
         If the grid is empty, too large, not one-dimensional, not finite, not strictly
         increasing or not inside (-90, 90) degrees.
+
+    Examples
+    --------
+    >>> grid = AngleGrid.from_range(0, 89, 1)
+    >>> grid.n, float(grid.degrees[-1])
+    (90, 89.0)
+    >>> AngleGrid.from_list([-30, 0, 45]).radians.round(4)
+    array([-0.5236,  0.    ,  0.7854])
     """
 
     __slots__ = ("_degrees", "_radians")

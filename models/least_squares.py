@@ -313,7 +313,13 @@ def quadratic(
     h1: FloatArray,
     h2: FloatArray,
 ) -> FloatArray:
-    """c^t G c - 2 h^t c for c = (c1, c2): the squared residual less |W v|^2."""
+    """c^t G c - 2 h^t c for c = (c1, c2): the squared residual less |W v|^2.
+
+    Examples
+    --------
+    >>> quadratic(1.0, 0.25, 1.0, 0.0, 1.0, 2.0, 0.25)
+    -3.0625
+    """
     return c1 * (G11 * c1 + 2.0 * G12 * c2 - 2.0 * h1) + c2 * (G22 * c2 - 2.0 * h2)
 
 
@@ -330,6 +336,13 @@ def box_least_squares(
 
     A convex two-variable quadratic: its interior minimum when that is feasible, else the
     best of the minima on the four edges of the box.
+
+    Examples
+    --------
+    >>> G11, G12, G22 = np.array([1.0]), np.array([0.0]), np.array([1.0])
+    >>> h1, h2 = np.array([2.0]), np.array([0.25])
+    >>> box_least_squares(G11, G12, G22, h1, h2, np.array([0.0, 0.0]), np.array([1.0, 1.0]))
+    (array([1.]), array([0.25]))
     """
     lo1, lo2, hi1, hi2 = low[0], low[1], high[0], high[1]
 

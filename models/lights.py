@@ -112,6 +112,13 @@ class PointSource:
     axis : (2,) tuple of float or None
         Direction (ax, az) the source points along; normalised to unit length on
         construction. None (default) points at the measured point (the origin).
+
+    Examples
+    --------
+    >>> source = PointSource(x_cm=1.7, z_cm=9.8, anisotropy=1.0)
+    >>> r = rays(source)
+    >>> round(float(np.degrees(r.theta[0])), 3), r.theta.shape
+    (9.841, (1,))
     """
 
     x_cm: float
@@ -152,6 +159,12 @@ class PointSources:
     ----------
     sources : tuple of PointSource
         At least one source (a list is converted to a tuple).
+
+    Examples
+    --------
+    >>> pair = PointSources((PointSource(1.0, 9.0), PointSource(-1.0, 9.0)))
+    >>> rays(pair).theta.shape
+    (2,)
     """
 
     sources: tuple[PointSource, ...]
@@ -197,6 +210,14 @@ class SourceArray:
         Intensity of each source, >= 0.
     anisotropy : float
         mu >= 0 of each source.
+
+    Examples
+    --------
+    >>> array = SourceArray(centre_deg=30, distance_cm=10, count=5, spacing_cm=0.17)
+    >>> array.positions_cm().shape
+    (5, 2)
+    >>> np.degrees(rays(array).theta).round(2)
+    array([28.05, 29.03, 30.  , 30.97, 31.95])
     """
 
     centre_deg: float
@@ -265,6 +286,11 @@ class DistantSource:
         Incidence angle in (-90, 90) degrees.
     irradiance : float
         Irradiance of a surface facing the light, >= 0.
+
+    Examples
+    --------
+    >>> np.degrees(rays(DistantSource(30.0)).theta)
+    array([30.])
     """
 
     theta_deg: float
@@ -285,6 +311,13 @@ class MeasuredDistribution:
     ----------
     values : (n,) tuple of float
         l(theta_1) .. l(theta_n), finite and >= 0, in the units of E.
+
+    Examples
+    --------
+    >>> from models.grid import AngleGrid
+    >>> grid = AngleGrid.from_list([0, 10, 20])
+    >>> distribution_on_grid(MeasuredDistribution((0.0, 0.5, 0.25)), grid)
+    array([0.  , 0.5 , 0.25])
     """
 
     values: tuple[float, ...]
@@ -324,6 +357,12 @@ class Rays:
         Incidence angle of each ray in radians.
     E : (k,) ndarray
         Irradiance each ray delivers to the point.
+
+    Examples
+    --------
+    >>> r = rays(DistantSource(20.0, irradiance=2.0))
+    >>> np.degrees(r.theta), r.E
+    (array([20.]), array([1.87938524]))
     """
 
     theta: NDArray[np.float64]
@@ -395,6 +434,11 @@ def rays(illumination: Illumination, grid: AngleGrid | None = None) -> Rays:
         For an unknown illumination type, or a measured distribution without a grid.
     ShapeError
         If a measured distribution's length differs from the grid's.
+
+    Examples
+    --------
+    >>> np.degrees(rays(SourceArray(centre_deg=45, distance_cm=10, count=3)).theta).round(2)
+    array([44.03, 45.  , 45.97])
     """
     _check_illumination(illumination)
     if isinstance(illumination, PointSource):
@@ -464,6 +508,13 @@ def distribution_on_grid(illumination: Illumination, grid: AngleGrid) -> NDArray
         the illumination and the range.
     ShapeError
         If a measured distribution's length differs from the grid's.
+
+    Examples
+    --------
+    >>> from models.grid import AngleGrid
+    >>> grid = AngleGrid.from_range(0, 40, 10)
+    >>> distribution_on_grid(DistantSource(25.0), grid).round(4)
+    array([0.    , 0.    , 0.4532, 0.4532, 0.    ])
     """
     _check_illumination(illumination)
     grid = angle_grid(grid)
@@ -529,6 +580,14 @@ def light_matrix(illuminations: Sequence[Illumination], grid: AngleGrid) -> NDAr
     InvalidInputError
         If there is no illumination; errors of `distribution_on_grid` are re-raised with
         the illumination's index in front.
+
+    Examples
+    --------
+    >>> from models.grid import AngleGrid
+    >>> grid = AngleGrid.from_range(0, 40, 10)
+    >>> light_matrix([DistantSource(10.0), DistantSource(35.0)], grid).round(4)
+    array([[0.    , 0.9848, 0.    , 0.    , 0.    ],
+           [0.    , 0.    , 0.    , 0.4096, 0.4096]])
     """
     return np.stack(_each(illuminations, lambda i: distribution_on_grid(i, grid)))
 
@@ -566,6 +625,16 @@ def ray_matrix(
     InvalidInputError
         If there is no illumination; errors of `to_rays` are re-raised with the
         illumination's index in front.
+
+    Examples
+    --------
+    >>> from models.grid import AngleGrid
+    >>> rig = [DistantSource(10.0), SourceArray(centre_deg=30, distance_cm=10, count=2)]
+    >>> theta, A = ray_matrix(rig, AngleGrid.from_range(0, 40, 10))
+    >>> theta.shape, A.shape
+    ((3,), (2, 3))
+    >>> (A > 0).sum(axis=1)
+    array([1, 2])
     """
     resolve = rays if to_rays is None else to_rays
     ray_sets = _each(illuminations, lambda i: resolve(i, grid))
@@ -601,6 +670,13 @@ def nominal_angle_deg(illumination: Illumination, grid: AngleGrid | None = None)
     ------
     InvalidInputError
         If the illumination delivers no light (its mean angle is undefined).
+
+    Examples
+    --------
+    >>> nominal_angle_deg(SourceArray(centre_deg=35, distance_cm=10))
+    35.0
+    >>> round(nominal_angle_deg(PointSource(x_cm=10.0, z_cm=10.0)), 6)
+    45.0
     """
     _check_illumination(illumination)
     if isinstance(illumination, SourceArray):
@@ -668,6 +744,13 @@ def illumination_from_spec(spec: Mapping[str, Any]) -> Illumination:
         If the kind is not one of the four.
     InvalidInputError
         If the form or a value is invalid.
+
+    Examples
+    --------
+    >>> illumination_from_spec({'distant': {'theta_deg': 30}})
+    DistantSource(theta_deg=30.0, irradiance=1.0)
+    >>> illumination_from_spec({'source_array': {'centre_deg': 15, 'distance_cm': 10}}).count
+    5
     """
     if not isinstance(spec, Mapping) or len(spec) != 1:
         raise InvalidInputError(
@@ -712,6 +795,11 @@ def illumination_to_spec(illumination: Illumination) -> dict[str, Any]:
         One key (``measured``, ``point_sources``, ``source_array`` or ``distant``) with
         its JSON-able body. A single `PointSource` is written as ``point_sources`` with
         one entry.
+
+    Examples
+    --------
+    >>> illumination_to_spec(DistantSource(30.0))
+    {'distant': {'theta_deg': 30.0, 'irradiance': 1.0}}
     """
     _check_illumination(illumination)
     if isinstance(illumination, MeasuredDistribution):

@@ -1450,6 +1450,22 @@ def train_model_selection(
         For a family that cannot be fitted, or parameters for a family not listed.
     InvalidInputError
         For an empty or repeated list of families; as `train_model_fit` otherwise.
+
+    Examples
+    --------
+    >>> from models.lights import SourceArray
+    >>> from models.system import simulate_exact
+    >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+    >>> grid = {'start': 0, 'stop': 89, 'step': 1}
+    >>> auto = train_model_selection(rig, grid, 45.0, noise={'relative': 0.01}, predict=False)
+    >>> auto.families
+    ('ward', 'cook_torrance', 'ggx')
+    >>> v = simulate_exact('ggx', {'rho_d': 0.3, 'rho_s': 0.5, 'alpha': 0.2, 'f0': 0.3}, rig, 45.0)
+    >>> result = auto.estimate(v)
+    >>> str(result.family), round(float(result.parameters['alpha']), 6)
+    ('ggx', 0.2)
+    >>> bool(np.isnan(result.parameters['m']))  # not a GGX parameter
+    True
     """
     names = MODEL_FIT_FAMILIES if families is None else tuple(families)
     if isinstance(families, str) or not names:

@@ -47,6 +47,16 @@ class NoiseModel:
 
     Subclasses implement `covariance`, `sample` and `to_spec`; models are immutable
     values that compare equal when their specifications are equal.
+
+    Examples
+    --------
+    >>> noise = noise_from_spec({'relative': 0.02})
+    >>> noise.to_spec()
+    {'relative': 0.02}
+    >>> H = np.array([[1.0, 1.0], [0.0, 2.0]])
+    >>> noise.covariance(H, R=np.eye(2)).round(6)
+    array([[0.0008, 0.    ],
+           [0.    , 0.0016]])
     """
 
     __slots__ = ()
@@ -114,7 +124,17 @@ class NoiseModel:
 
 
 class NoNoise(NoiseModel):
-    """No noise: R_nn = 0 and sampling returns the values unchanged."""
+    """No noise: R_nn = 0 and sampling returns the values unchanged.
+
+    Examples
+    --------
+    >>> NoNoise().to_spec() is None
+    True
+    >>> NoNoise().covariance(np.ones((3, 2)))
+    array([[0., 0., 0.],
+           [0., 0., 0.],
+           [0., 0., 0.]])
+    """
 
     __slots__ = ()
 
@@ -140,6 +160,15 @@ class RelativeNoise(NoiseModel):
     ----------
     r : float
         Relative standard deviation, >= 0 (0.02 for the patent's 2 %).
+
+    Examples
+    --------
+    >>> noise = RelativeNoise(0.1)
+    >>> noise.covariance(np.array([[1.0, 0.0], [0.0, 3.0]]), R=np.eye(2)).round(6)
+    array([[0.01, 0.  ],
+           [0.  , 0.09]])
+    >>> noise.sample(np.ones((2, 2)), np.random.default_rng(0)).shape
+    (2, 2)
     """
 
     __slots__ = ("r",)
@@ -183,6 +212,12 @@ class AbsoluteNoise(NoiseModel):
     ----------
     sigma : float
         Standard deviation in pixel units, >= 0.
+
+    Examples
+    --------
+    >>> AbsoluteNoise(0.5).covariance(np.ones((2, 4)))
+    array([[0.25, 0.  ],
+           [0.  , 0.25]])
     """
 
     __slots__ = ("sigma",)
@@ -224,6 +259,11 @@ class CovarianceNoise(NoiseModel):
     Its specification (`to_spec`) holds the matrix as given, not the symmetrised one, so
     a model serialises back to the numbers it was made from (a request and the stored
     estimator carry one form of the noise, bit for bit).
+
+    Examples
+    --------
+    >>> CovarianceNoise([[1.0, 0.5], [0.5, 2.0]]).to_spec()
+    {'covariance': [[1.0, 0.5], [0.5, 2.0]]}
     """
 
     __slots__ = ("_factor", "_given", "matrix")
@@ -321,6 +361,13 @@ def noise_from_spec(spec: Mapping[str, Any] | NoiseModel | None) -> NoiseModel:
         For a key other than relative, sigma and covariance.
     InvalidInputError
         For more than one key or an invalid value.
+
+    Examples
+    --------
+    >>> noise_from_spec({'sigma': 0.01})
+    noise_from_spec({'sigma': 0.01})
+    >>> noise_from_spec(None)
+    noise_from_spec(None)
     """
     if spec is None:
         return NoNoise()

@@ -132,6 +132,12 @@ class Parameter:
         What the parameter means, with its unit.
     low_open, high_open : bool
         Whether the bound is excluded from the range.
+
+    Examples
+    --------
+    >>> p = WARD.parameter('alpha')
+    >>> p.range_text, bool(p.contains(0.1)), bool(p.contains(0.0))
+    ('[0.001, 1]', True, False)
     """
 
     name: str
@@ -245,6 +251,16 @@ class ReflectanceFamily:
         For a family of the form ``rho = rho_d + rho_s g(theta; q)`` (its first two
         parameters are ``rho_d`` and ``rho_s``): the lobe ``g`` with its derivatives,
         which ``kernel`` evaluates through. None for the other families.
+
+    Examples
+    --------
+    >>> import math
+    >>> theta, view = np.radians([0.0, 45.0]), math.radians(45.0)
+    >>> rho = WARD.evaluate(theta, view, rho_d=0.3, rho_s=0.2, alpha=0.15)
+    >>> rho.round(4)
+    array([0.3013, 3.4427])
+    >>> GGX.parameter_names
+    ('rho_d', 'rho_s', 'alpha', 'f0')
     """
 
     name: str
@@ -410,6 +426,15 @@ class Lobe:
     derivatives : callable
         ``derivatives(geometry, q) -> (g, dg, d2g)``: ``g`` (S), ``dg`` (Q_s, *S) the
         first and ``d2g`` (Q_s, Q_s, *S) the second derivatives with respect to ``q``.
+
+    Examples
+    --------
+    >>> import math
+    >>> lobe = GGX.lobe
+    >>> q = lobe.coordinates({'alpha': 0.2, 'f0': 0.04})
+    >>> g, dg, d2g = lobe.derivatives(lobe.geometry(np.radians([45.0]), math.radians(45.0)), q)
+    >>> g.round(6), dg.shape, d2g.shape
+    (array([0.515654]), (2, 1), (2, 2, 1))
     """
 
     shapes: tuple[str, ...]
@@ -833,6 +858,13 @@ def get_family(name: str | ReflectanceFamily) -> ReflectanceFamily:
     ------
     UnknownNameError
         No family has that name.
+
+    Examples
+    --------
+    >>> get_family('ward').parameter_names
+    ('rho_d', 'rho_s', 'alpha')
+    >>> get_family('cook_torrance').formula[:28]
+    "rho = rho_d + rho_s D' F G /"
     """
     if isinstance(name, ReflectanceFamily):
         return name
@@ -874,6 +906,13 @@ def parameter_combinations(
         As `ReflectanceFamily.validate`.
     ShapeError
         A list is empty or not one-dimensional.
+
+    Examples
+    --------
+    >>> values = {'rho_d': [0.1, 0.5], 'rho_s': 0.2, 'alpha': [0.1, 0.2, 0.3]}
+    >>> combos = parameter_combinations('ward', values)
+    >>> combos['rho_d'].tolist(), combos['alpha'].tolist()
+    ([0.1, 0.1, 0.1, 0.5, 0.5, 0.5], [0.1, 0.2, 0.3, 0.1, 0.2, 0.3])
     """
     fam = get_family(family)
     if not isinstance(values, Mapping):
@@ -928,6 +967,14 @@ def sample_brdfs(
     -------
     rho : (N, n) ndarray
         One luminance-factor BRDF per row, rows in `parameter_combinations` order.
+
+    Examples
+    --------
+    >>> from models.grid import AngleGrid
+    >>> values = {'rho_d': [0.1, 0.5], 'rho_s': [0.3], 'alpha': [0.1, 0.2], 'f0': 0.04}
+    >>> rho = sample_brdfs('ggx', AngleGrid.from_range(0, 89, 1), 45.0, values)
+    >>> rho.shape
+    (4, 90)
     """
     fam = get_family(family)
     grid = angle_grid(grid)

@@ -59,6 +59,13 @@ def relighting_operator(
     ------
     ShapeError
         If the shapes do not chain (H_new's n against W's n, b's length).
+
+    Examples
+    --------
+    >>> H_new = np.array([[0.0, 1.0, 0.0]])
+    >>> W = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
+    >>> relighting_operator(H_new, W, np.array([0.0, 0.1, 0.0]))
+    (array([[0.5, 0.5]]), array([0.1]))
     """
     H_new = matrix(H_new, "new system matrix H_new")
     W = matrix(W, "estimator matrix W")
@@ -94,6 +101,12 @@ def relight_pixels(v: ArrayLike, A: ArrayLike, c: ArrayLike) -> NDArray[np.float
     ------
     ShapeError
         If the last axis of ``v`` is not m.
+
+    Examples
+    --------
+    >>> A, c = np.array([[0.5, 0.5]]), np.array([0.1])
+    >>> relight_pixels(np.array([[1.0, 3.0]]), A, c)
+    array([[2.1]])
     """
     v = np.asarray(v)
     dtype = np.float32 if v.dtype == np.float32 else np.float64
@@ -125,6 +138,11 @@ def relight_brdf(rho: ArrayLike, H_new: ArrayLike) -> NDArray[np.floating]:
     ------
     ShapeError
         If the last axis of ``rho`` is not n.
+
+    Examples
+    --------
+    >>> relight_brdf(np.array([[1.0, 2.0, 3.0]]), np.array([[0.0, 1.0, 0.0], [0.5, 0.0, 0.5]]))
+    array([[2., 2.]])
     """
     rho = np.asarray(rho)
     dtype = np.float32 if rho.dtype == np.float32 else np.float64

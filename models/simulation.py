@@ -162,6 +162,14 @@ class SimulationConfig:
     gap_sweep_spacing_cm : tuple of float
         Spacings tried, in order, when the gap between conditions 1 and 2 is much smaller
         than the patent's; the sweep stops at the first that reaches the patent's gap.
+
+    Examples
+    --------
+    >>> config = SimulationConfig()
+    >>> len(config.illuminations()), config.view_deg, config.noise
+    (7, 45.0, 0.02)
+    >>> round(ray_spread_deg(config), 2)
+    3.89
     """
 
     view_deg: float = 45.0
@@ -421,7 +429,13 @@ def _model_fit_condition(
 
 
 def ray_spread_deg(config: SimulationConfig) -> float:
-    """Angular width (degrees) of the rays of the illumination nearest the mirror angle."""
+    """Angular width (degrees) of the rays of the illumination nearest the mirror angle.
+
+    Examples
+    --------
+    >>> round(ray_spread_deg(SimulationConfig(spacing_cm=0.595)), 2)
+    13.57
+    """
     illuminations = config.illuminations()
     nearest = min(
         range(len(illuminations)),

@@ -86,6 +86,15 @@ def system_matrix(
         If a ray of an illumination lies outside the grid (see `models.lights`).
     InvalidInputError
         For an invalid sensitivity or illumination.
+
+    Examples
+    --------
+    >>> from models.grid import AngleGrid
+    >>> from models.lights import SourceArray
+    >>> rig = [SourceArray(centre_deg=c, distance_cm=10) for c in (15, 45, 75)]
+    >>> H = system_matrix(rig, AngleGrid.from_range(0, 89, 1), sensitivity=2.0)
+    >>> H.shape, bool((H >= 0).all())
+    ((3, 90), True)
     """
     return positive(sensitivity, "sensitivity s") * light_matrix(illuminations, grid)
 
@@ -110,6 +119,12 @@ def forward(H: ArrayLike, rho: ArrayLike) -> NDArray[np.float64]:
         If the last axis of `rho` is not n.
     NonFiniteError
         If an input holds NaN or inf.
+
+    Examples
+    --------
+    >>> H = np.array([[0.5, 0.5, 0.0], [0.0, 0.5, 0.5]])
+    >>> forward(H, [1.0, 2.0, 3.0])
+    array([1.5, 2.5])
     """
     H = matrix(H, "system matrix H")
     rho = finite_array(rho, "BRDFs rho")
@@ -143,6 +158,13 @@ def simulate(
     Returns
     -------
     v : (..., m) ndarray
+
+    Examples
+    --------
+    >>> H = np.array([[0.5, 0.5], [0.0, 1.0]])
+    >>> v = simulate(H, np.ones((4, 2)), {'relative': 0.02}, seed=1)
+    >>> v.shape, bool(np.allclose(v, [1.0, 1.0], rtol=0.1))
+    ((4, 2), True)
     """
     v = forward(H, rho)
     return noise_from_spec(noise).sample(v, _generator(seed))
@@ -192,6 +214,13 @@ def simulate_exact(
         For invalid parameters (see `models.reflectance`).
     InvalidInputError
         For invalid illuminations, sensitivity or view angle.
+
+    Examples
+    --------
+    >>> from models.lights import SourceArray
+    >>> rig = [SourceArray(centre_deg=c, distance_cm=10) for c in (15, 45, 75)]
+    >>> simulate_exact('lambert', {'rho_d': 0.5}, rig, 45.0).round(6)
+    array([0.024127, 0.017662, 0.006465])
     """
     fam = get_family(family)
     s = positive(sensitivity, "sensitivity s")
@@ -235,6 +264,17 @@ def calibrate_sensitivity(
         If the shapes do not match L.
     InvalidInputError
         If the reference receives no light or s comes out <= 0.
+
+    Examples
+    --------
+    >>> from models.grid import AngleGrid
+    >>> from models.lights import DistantSource
+    >>> grid = AngleGrid.from_range(0, 40, 10)
+    >>> rig = [DistantSource(10.0), DistantSource(30.0)]
+    >>> v_white = system_matrix(rig, grid, 3.0).sum(axis=1)
+    >>> from models.lights import light_matrix
+    >>> round(calibrate_sensitivity(v_white, light_matrix(rig, grid)), 12)
+    3.0
     """
     L = matrix(L, "light matrix L")
     m, n = L.shape
@@ -291,6 +331,11 @@ def white_response(H: ArrayLike, rho_white: float | ArrayLike = 1.0) -> NDArray[
         If rho_white is neither a number nor one value per grid angle.
     InvalidInputError
         If rho_white is not > 0.
+
+    Examples
+    --------
+    >>> white_response(np.array([[0.5, 0.5], [0.2, 0.0]]), 0.9)
+    array([0.9 , 0.18])
     """
     H = matrix(H, "system matrix H")
     n = H.shape[1]
@@ -429,6 +474,11 @@ def singular_value_ratio(singular_values: ArrayLike) -> float:
     Returns
     -------
     float
+
+    Examples
+    --------
+    >>> singular_value_ratio([4.0, 2.0, 0.5])
+    8.0
     """
     s = np.asarray(singular_values, dtype=np.float64)
     if s.size == 0 or not s[-1] > 0:

@@ -1,4 +1,4 @@
-"""Tests of models.bench: the figures it reports and side-effect-free plugin discovery.
+"""Tests of benchmarks.bench: the figures it reports and side-effect-free plugin discovery.
 
 Timings are never asserted (they belong to the benchmark's output); only what the
 figures are and how they relate.
@@ -12,7 +12,7 @@ import sys
 import pytest
 from numpy.testing import assert_allclose
 
-from models.bench import BENCHMARKS, BenchConfig, format_figures, main, plugin_names, run
+from benchmarks.bench import BENCHMARKS, BenchConfig, format_figures, main, plugin_names, run
 
 TINY = BenchConfig(repeat=1, pixels=2_000, samples=500, seed=1)
 
@@ -65,18 +65,18 @@ def test_plugins_are_found_without_being_imported() -> None:
     assert "model_fit" in plugin_names()
     code = (
         "import os, sys\n"
-        "from models.bench import BenchConfig, main, plugin_names, run\n"
+        "from benchmarks.bench import BenchConfig, main, plugin_names, run\n"
         "before = dict(os.environ)\n"
         "assert 'model_fit' in plugin_names()\n"
         "assert main(['--list']) == 0\n"
         "run(['apply'], BenchConfig(repeat=1, pixels=100))\n"
-        "assert 'models.bench_model_fit' not in sys.modules\n"
+        "assert 'benchmarks.bench_model_fit' not in sys.modules\n"
         "assert dict(os.environ) == before\n"
         "try:\n"
         "    run(['model_fit'], BenchConfig(repeat=1, pixels=100))\n"
         "except KeyError as exc:\n"
         "    assert 'defines no BENCHMARKS' in str(exc), exc\n"
-        "assert 'models.bench_model_fit' in sys.modules\n"
+        "assert 'benchmarks.bench_model_fit' in sys.modules\n"
     )
     done = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False

@@ -308,7 +308,7 @@ class TestTraining:
 
 def test_bench_accuracy_computes_its_table() -> None:
     """One family, no model_fit and no timing: the table's rows, columns and goals."""
-    from models.bench_accuracy import TEST_FAMILIES, format_table, run_accuracy
+    from benchmarks.bench_accuracy import TEST_FAMILIES, format_table, run_accuracy
 
     result = run_accuracy(TEST_FAMILIES[-1:], throughput_pixels=0, model_fit=False)
     (row,) = result.rmse.values()

@@ -665,12 +665,12 @@ class TestGlobalOptimum:
 
 
 class TestBenchmarkPlugin:
-    """models.bench_model_fit is a `models.bench` plugin whose accuracy figures are the
+    """benchmarks.bench_model_fit is a `benchmarks.bench` plugin whose accuracy figures are the
     issue's requirement on the simulation's test set (its timings are only printed)."""
 
     def test_figures_on_the_simulations_test_set(self) -> None:
-        from models.bench import BenchConfig
-        from models.bench_model_fit import BENCHMARKS
+        from benchmarks.bench import BenchConfig
+        from benchmarks.bench_model_fit import BENCHMARKS
 
         figures = {f.name: f for f in BENCHMARKS["model_fit"](BenchConfig(repeat=1, pixels=1))}
         assert figures["BLAS threads while timed"].met
@@ -691,7 +691,7 @@ class TestBenchmarkPlugin:
             "    return dict(os.environ), pools\n"
             "before = state()\n"
             "assert len(before[1]) >= 1\n"
-            "import models.bench_model_fit\n"
+            "import benchmarks.bench_model_fit\n"
             "assert state() == before, (state(), before)\n"
         )
         done = subprocess.run(

@@ -1,4 +1,4 @@
-"""Throughput benchmarks of the numerical core: ``python -m models.bench``.
+"""Throughput benchmarks of the numerical core: ``python -m benchmarks.bench``.
 
 Prints figures, never asserts on them (timings belong in benchmarks, not tests):
 
@@ -21,11 +21,11 @@ Offers
 - `BENCHMARKS`: the built-in benchmarks by name; `plugin_names`: the plugins found.
 - `run`, `format_figures`, `main`.
 
-Plugin hook: a module ``models/bench_<name>.py`` that defines
+Plugin hook: a module ``benchmarks/bench_<name>.py`` that defines
 ``BENCHMARKS: Mapping[str, Benchmark]`` is a plugin called ``<name>``; ``--only <name>``
 imports it and runs its benchmarks (it can reuse `best_times`, `Figure` and
 `BenchConfig`). Plugins are found without importing them and are imported only when
-selected, so a plain ``python -m models.bench`` runs none of their import-time code.
+selected, so a plain ``python -m benchmarks.bench`` runs none of their import-time code.
 """
 
 from __future__ import annotations
@@ -254,28 +254,28 @@ _PLUGIN_PREFIX = "bench_"
 
 
 def plugin_names() -> list[str]:
-    """Names of the benchmark plugins: ``X`` for each module ``models/bench_X.py``.
+    """Names of the benchmark plugins: ``X`` for each module ``benchmarks/bench_X.py``.
 
     The modules are found on disk, not imported: a plugin's import side effects (such
     as setting BLAS thread variables) happen only when it is selected.
     """
-    import models
+    import benchmarks
 
     return sorted(
         info.name.removeprefix(_PLUGIN_PREFIX)
-        for info in pkgutil.iter_modules(models.__path__)
+        for info in pkgutil.iter_modules(benchmarks.__path__)
         if info.name.startswith(_PLUGIN_PREFIX)
     )
 
 
 def _plugin_benchmarks(name: str) -> dict[str, Benchmark]:
-    """Import ``models.bench_<name>`` and return its ``BENCHMARKS``."""
-    module = importlib.import_module(f"models.{_PLUGIN_PREFIX}{name}")
+    """Import ``benchmarks.bench_<name>`` and return its ``BENCHMARKS``."""
+    module = importlib.import_module(f"benchmarks.{_PLUGIN_PREFIX}{name}")
     found = getattr(module, "BENCHMARKS", None)
     if not isinstance(found, Mapping) or not found:
         raise KeyError(
-            f"benchmark plugin models.{_PLUGIN_PREFIX}{name} defines no BENCHMARKS; run it "
-            f"on its own with python -m models.{_PLUGIN_PREFIX}{name}"
+            f"benchmark plugin benchmarks.{_PLUGIN_PREFIX}{name} defines no BENCHMARKS; run it "
+            f"on its own with python -m benchmarks.{_PLUGIN_PREFIX}{name}"
         )
     return dict(found)
 
@@ -336,9 +336,9 @@ def format_figures(figures: Sequence[Figure]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m models.bench [--only NAME ...] [--repeat N] [--json]``."""
+    """Command line: ``python -m benchmarks.bench [--only NAME ...] [--repeat N] [--json]``."""
     parser = argparse.ArgumentParser(
-        prog="python -m models.bench", description=__doc__.split("\n")[0]
+        prog="python -m benchmarks.bench", description=__doc__.split("\n")[0]
     )
     parser.add_argument(
         "--only",

@@ -1,7 +1,7 @@
-"""Benchmark of model-constrained estimation: a `models.bench` plugin.
+"""Benchmark of model-constrained estimation: a `benchmarks.bench` plugin.
 
-Run it with ``python -m models.bench --only model_fit`` (beside the other benchmarks, in
-their table) or on its own with ``python -m models.bench_model_fit``. On the patent's
+Run it with ``python -m benchmarks.bench --only model_fit`` (beside the other benchmarks, in
+their table) or on its own with ``python -m benchmarks.bench_model_fit``. On the patent's
 simulation (`models.simulation.SimulationConfig` defaults: 7 illuminations of 5 point
 sources 0.17 cm apart at 10 cm, view 45 degrees, 2 % relative noise, the 120 Ward test
 patterns, the Ward training table as the fitting range) it measures
@@ -30,7 +30,7 @@ the best of ``BenchConfig.repeat`` runs, and condition 2 is timed once.
 
 Offers
 ------
-- `BENCHMARKS`: the plugin's benchmarks by name (``"model_fit"``), for `models.bench`.
+- `BENCHMARKS`: the plugin's benchmarks by name (``"model_fit"``), for `benchmarks.bench`.
 - `bench_model_fit`: the benchmark, ``(BenchConfig) -> list[Figure]``.
 - `PIXELS`, `GOAL_MICROSECONDS`, `REQUIRED_SPEEDUP`.
 - `main`: the command line (``--pixels``, ``--repeat``, ``--json``).
@@ -48,7 +48,7 @@ from collections.abc import Sequence
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from models.bench import BenchConfig, Benchmark, Figure, best_times, format_figures
+from benchmarks.bench import BenchConfig, Benchmark, Figure, best_times, format_figures
 from models.fitting import WEIGHTINGS, fit_reflectance
 from models.model_fit import train_model_fit
 from models.reflectance import WARD, parameter_combinations
@@ -223,13 +223,13 @@ def bench_model_fit(config: BenchConfig) -> list[Figure]:
 
 
 BENCHMARKS: dict[str, Benchmark] = {_NAME: bench_model_fit}
-"""This plugin's benchmarks by name (`models.bench` runs them with ``--only model_fit``)."""
+"""This plugin's benchmarks by name (`benchmarks.bench` runs them with ``--only model_fit``)."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m models.bench_model_fit [--pixels N] [--repeat R] [--json]``."""
+    """Command line: ``python -m benchmarks.bench_model_fit [--pixels N] [--repeat R] [--json]``."""
     parser = argparse.ArgumentParser(
-        prog="python -m models.bench_model_fit",
+        prog="python -m benchmarks.bench_model_fit",
         description="Time model-constrained estimation on one core against condition 2.",
     )
     parser.add_argument(

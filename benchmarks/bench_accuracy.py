@@ -1,4 +1,4 @@
-"""Accuracy on real materials: ``python -m models.bench_accuracy`` (issue 10, section 5).
+"""Accuracy on real materials: ``python -m benchmarks.bench_accuracy`` (issue 10, section 5).
 
 Held-out test materials of several families, each drawn at random (scrambled Sobol,
 fixed seeds, ranges inside the families' priors but never the training grid points),
@@ -29,7 +29,7 @@ Offers
 ------
 - `TestFamily`, `TEST_FAMILIES`: the held-out test materials and their own priors.
 - `AccuracyResult`, `run_accuracy`, `format_table`, `main`.
-- `BENCHMARKS`: the `models.bench` plugin hook (``python -m models.bench --only
+- `BENCHMARKS`: the `benchmarks.bench` plugin hook (``python -m benchmarks.bench --only
   accuracy``).
 """
 
@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from models.bench import BenchConfig, Benchmark, Figure
+from benchmarks.bench import BenchConfig, Benchmark, Figure
 from models.estimators import train
 from models.lights import ray_matrix
 from models.noise import RelativeNoise
@@ -352,13 +352,13 @@ def _figures(config: BenchConfig) -> list[Figure]:
 
 
 BENCHMARKS: Mapping[str, Benchmark] = {"accuracy": _figures}
-"""The `models.bench` plugin hook."""
+"""The `benchmarks.bench` plugin hook."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m models.bench_accuracy [--no-model-fit] [--json]``."""
+    """Command line: ``python -m benchmarks.bench_accuracy [--no-model-fit] [--json]``."""
     parser = argparse.ArgumentParser(
-        prog="python -m models.bench_accuracy", description=__doc__.split("\n")[0]
+        prog="python -m benchmarks.bench_accuracy", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--pixels", type=int, default=THROUGHPUT_PIXELS,
                         help="pixels of the throughput figures (0: skip)")  # fmt: skip

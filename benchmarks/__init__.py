@@ -1,0 +1,14 @@
+"""Benchmarks of the project, kept out of the importable packages ``models`` and ``service``.
+
+Run them from the clone's root (README, "Benchmarks"):
+
+- ``python -m benchmarks.bench``: applying W to 4M float32 pixels against a memory-bound
+  copy, and training; plugins ``benchmarks/bench_<name>.py`` run with ``--only <name>``.
+- ``python -m benchmarks.bench_model_fit``: model_fit, us/pixel on 1M pixels on one core,
+  and its RMSE against the patent's condition 2.
+- ``python -m benchmarks.bench_accuracy``: RMSE on held-out materials of several families
+  for each estimator, and mixture against plain Wiener throughput (issue 10, section 5).
+
+They print figures (ratios against a baseline measured in the same process); tests check
+what the figures are, never the wall time.
+"""
