@@ -174,7 +174,7 @@ class TestOverview:
         tab, log = page
         _open(tab, f"{server.url}/viewer/", log)
         assert tab.locator("#rigs").get_by_role("link", name=VIEWER_RIG["label"]).count() == 1
-        tab.get_by_role("link", name="wiener").first.click()
+        tab.locator(f"#estimators a[href='estimator.html?id={estimator['id']}']").click()
         tab.wait_for_selector(READY, state="attached")
         assert estimator["id"] in tab.url
         tab.go_back()

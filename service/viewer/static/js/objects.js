@@ -2,7 +2,20 @@
 
 import { apiUrl } from "./api.js";
 
-/** A small relit picture of the object (the rig's first illumination, auto exposure). */
-export function objectThumbnailUrl(object) {
-  return apiUrl(`objects/${encodeURIComponent(object.id)}/thumbnail.png`).href;
+/** The deep-zoom level at which the whole object fits in one tile. */
+export function thumbnailLevel(object) {
+  const over = Math.max(object.width, object.height) / object.tile_size;
+  return Math.max(0, object.max_level - Math.max(0, Math.ceil(Math.log2(over))));
 }
+
+/** The URL of one tile (query: light, layer, angle_deg, scale, gain ...). */
+export function tileUrl(object, level, col, row, query = {}) {
+  return apiUrl(`objects/${encodeURIComponent(object.id)}/tiles/${level}/${col}/${row}.png`, query)
+    .href;
+}
+
+/** A small relit picture of the object: the one tile of the level that fits in it. */
+export function objectThumbnailUrl(object) {
+  return tileUrl(object, thumbnailLevel(object), 0, 0);
+}
+

@@ -60,8 +60,8 @@ export function linePlot(container, spec) {
     if (item.band) {
       data.push(item.band.upper, item.band.lower);
       const band = { stroke: withAlpha(item.colour, 0.35), width: 1 };
-      series.push({ label: `${item.label} + 1 std`, ...band, points: { show: false } });
-      series.push({ label: `${item.label} \u2212 1 std`, ...band, points: { show: false } });
+      series.push({ label: `${item.label} + 1 std`, ...band, band: true, points: { show: false } });
+      series.push({ label: `${item.label} \u2212 1 std`, ...band, band: true, points: { show: false } });
       bands.push({ series: [index + 1, index + 2], fill: withAlpha(item.colour, 0.15) });
     }
   }
@@ -81,6 +81,11 @@ export function linePlot(container, spec) {
     hooks: spec.markers ? { draw: [markerHook(spec.markers)] } : {},
   };
   const plot = new uPlot(options, data, container);
+  // the band's edges are series for uPlot, but not entries a reader needs in the legend
+  const rows = plot.root.querySelectorAll(".u-legend .u-series");
+  series.forEach((s, i) => {
+    if (s.band && rows[i]) rows[i].style.display = "none";
+  });
   plot.root.setAttribute("role", "img");
   plot.root.setAttribute("aria-label", spec.ariaLabel ?? spec.yLabel ?? "plot");
   container.plot = plot;

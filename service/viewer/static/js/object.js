@@ -1,0 +1,436 @@
+// The object page: a deep-zoom view of a stored object relit under a virtual light.
+//
+// Tiles come from GET /v1/objects/{id}/tiles/{level}/{col}/{row}.png?light=...; the light
+// is the rig's first illumination moved to the direction theta chosen with the slider or
+// the half-sphere (a source array keeps its distance, count and spacing; point sources
+// turn about the measured point; a distant or measured light becomes a distant light).
+// Clicking the image plots the BRDF there (GET /v1/objects/{id}/pixels/{x},{y}) with its
+// predicted error band; a second click adds a point to compare.
+//
+// A change of light, layer or exposure loads a second image on top of the first and
+// removes the first once every tile of the second is drawn, so the view never goes blank;
+// the time from the input to that moment is the repaint time shown (and kept on
+// document.body.dataset.repaintMs for the browser tests).
+
+import { apiKey, authHeaders, getJSON, pageParam } from "./api.js";
+import { colour, fmt, h, keyValueTable, showError } from "./dom.js";
+import { hemisphere } from "./hemisphere.js";
+import {
+  actualPixels,
+  chooseDrawer,
+  crispWhenMagnified,
+  exactTilesWhenPixelAligned,
+  OSD,
+} from "./deepzoom.js";
+import { tileUrl } from "./objects.js";
+import { linePlot } from "./plot.js";
+
+const STEP_DEG = 0.5;
+const LAYER_NAMES = {
+  relit: "Relit (virtual light)",
+  brdf: "BRDF at one angle",
+  residual: "Fit residual",
+  converged: "Fit converged",
+  class: "Class map",
+  uncertainty: "Uncertainty (predicted error)",
+};
+
+function degrees(rad) {
+  return (rad * 180) / Math.PI;
+}
+
+/** The virtual light's family, from the rig's first illumination. */
+export function lightModel(rig) {
+  const first = rig.definition.illuminations[0];
+  const geometry = rig.geometry[0];
+  const nominals = rig.geometry.map((g) => g.nominal_deg).filter((d) => d !== null);
+  const grid = rig.angles_deg;
+  // how far the first illumination's rays spread around its nominal angle
+  const spread = Math.max(
+    0,
+    ...geometry.sources.map((s) => Math.abs(degrees(Math.atan2(s.x_cm, s.z_cm)) - geometry.nominal_deg)),
+  );
+  let min = Math.min(...nominals);
+  let max = Math.max(...nominals);
+  if (!(max > min)) {
+    min = grid[0];
+    max = grid[grid.length - 1];
+  }
+  min = Math.max(min, grid[0] + spread);
+  max = Math.min(max, grid[grid.length - 1] - spread);
+  const snap = (d) => Math.round(d / STEP_DEG) * STEP_DEG;
+  const start = geometry.nominal_deg ?? (min + max) / 2;
+  let spec;
+  if (first.source_array) {
+    spec = (theta) => ({ source_array: { ...first.source_array, centre_deg: theta } });
+  } else if (first.point_sources) {
+    spec = (theta) => {
+      const turn = ((theta - geometry.nominal_deg) * Math.PI) / 180;
+      const [c, s] = [Math.cos(turn), Math.sin(turn)];
+      return {
+        point_sources: first.point_sources.map(({ axis, ...source }) => ({
+          ...source,
+          x_cm: source.x_cm * c + source.z_cm * s,
+          z_cm: -source.x_cm * s + source.z_cm * c,
+        })),
+      };
+    };
+  } else {
+    spec = (theta) => ({ distant: { theta_deg: theta } });
+  }
+  return {
+    min: Math.ceil(min / STEP_DEG) * STEP_DEG,
+    max: Math.floor(max / STEP_DEG) * STEP_DEG,
+    start: snap(Math.min(max, Math.max(min, start))),
+    spec,
+  };
+}
+
+async function main() {
+  const page = document.getElementById("page");
+  const id = pageParam("id");
+  if (!id) {
+    showError(page, "No object given: open this page as object.html?id=<object id>.");
+    return;
+  }
+  try {
+    const object = await getJSON(`objects/${encodeURIComponent(id)}`);
+    const [rig, estimator] = await Promise.all([
+      getJSON(`rigs/${encodeURIComponent(object.rig_id)}`),
+      getJSON(`estimators/${encodeURIComponent(object.estimator_id)}`),
+    ]);
+    render(page, object, rig, estimator);
+  } catch (error) {
+    showError(page, error);
+    document.body.dataset.ready = "true";
+  }
+}
+
+function render(page, object, rig, estimator) {
+  const label = object.label || "(no label)";
+  document.title = `${label} \u2014 BRDF viewer`;
+  document.getElementById("title").textContent = `Object: ${label}`;
+  document.getElementById("subtitle").replaceChildren(
+    `${object.width} \u00d7 ${object.height} px, ${object.channels} channel${object.channels > 1 ? "s" : ""}, m = ${object.m} \u00b7 estimator `,
+    h("a", { href: `estimator.html?id=${encodeURIComponent(estimator.id)}` }, estimator.method),
+    " \u00b7 rig ",
+    h("a", { href: `rig.html?id=${encodeURIComponent(rig.id)}` }, rig.label || rig.id.slice(0, 12)),
+  );
+  const model = lightModel(rig);
+  const state = {
+    theta: model.start,
+    layer: "relit",
+    angle: estimator.angles_deg[Math.floor(estimator.angles_deg.length / 2)],
+    stops: 0,
+    points: [],
+  };
+
+  // -- the controls ------------------------------------------------------------------
+  const slider = h("input", {
+    type: "range",
+    id: "light-slider",
+    min: model.min,
+    max: model.max,
+    step: STEP_DEG,
+    value: state.theta,
+    "aria-describedby": "light-help",
+  });
+  const sliderOut = h("output", { for: "light-slider", id: "light-value" }, `${fmt(state.theta)}\u00b0`);
+  const hemiBox = h("div", { id: "hemisphere" });
+  const exposure = h("input", { type: "range", id: "exposure", min: -4, max: 4, step: 0.5, value: 0 });
+  const exposureOut = h("output", { for: "exposure" }, "auto");
+  const layerSelect = h(
+    "select",
+    { id: "layer" },
+    object.layers.map((name) => h("option", { value: name }, LAYER_NAMES[name] ?? name)),
+  );
+  const angleSelect = h(
+    "select",
+    { id: "layer-angle", disabled: true },
+    estimator.angles_deg.map((a) => h("option", { value: a, selected: a === state.angle }, `${fmt(a)}\u00b0`)),
+  );
+  const status = h("p", { class: "status", id: "status", "aria-live": "polite" }, "\u00a0");
+  const save = h("button", { type: "button", class: "primary", id: "save-png" }, "Save view as PNG");
+  const actual = h("button", { type: "button", class: "secondary", id: "actual-pixels" }, "1:1 pixels");
+  const clear = h("button", { type: "button", class: "secondary", id: "clear-points" }, "Clear points");
+  const xInput = h("input", { type: "number", id: "pick-x", min: 0, max: object.width - 1, value: 0, style: "width:6em" });
+  const yInput = h("input", { type: "number", id: "pick-y", min: 0, max: object.height - 1, value: 0, style: "width:6em" });
+  const pickForm = h(
+    "form",
+    { id: "pick-form" },
+    h("label", { for: "pick-x" }, "Column x ", xInput),
+    h("label", { for: "pick-y" }, "Row y ", yInput),
+    h("button", { type: "submit", class: "secondary" }, "Inspect pixel"),
+  );
+  const osdBox = h("div", { id: "osd", role: "application", "aria-label": `Deep-zoom view of ${label}; click a point to plot its BRDF` });
+  const plotBox = h("div", { id: "brdf-plot" }, h("p", { class: "empty" }, "Click the image (or inspect a pixel) to plot the BRDF there; a second click compares two points."));
+  const pointInfo = h("div", { id: "point-info" });
+
+  const controls = h(
+    "div",
+    { class: "controls" },
+    h(
+      "fieldset",
+      {},
+      h("legend", {}, "Virtual light"),
+      h("label", { for: "light-slider" }, "Direction \u03b8 (deg) ", sliderOut),
+      slider,
+      h("p", { class: "sub", id: "light-help" }, `From ${fmt(model.min)}\u00b0 to ${fmt(model.max)}\u00b0, the rig's range; arrow keys move it by ${STEP_DEG}\u00b0. Or drag the light on the half-sphere:`),
+      hemiBox,
+    ),
+    h(
+      "fieldset",
+      {},
+      h("legend", {}, "Display"),
+      h("label", { for: "exposure" }, "Exposure (stops from auto) ", exposureOut),
+      exposure,
+      h("label", { for: "layer" }, "Layer "),
+      layerSelect,
+      h("label", { for: "layer-angle" }, "Angle of the BRDF layer "),
+      angleSelect,
+    ),
+    h("div", {}, save, " ", actual),
+    status,
+
+  );
+  page.replaceChildren(
+    object.warnings?.length ? h("div", { class: "error", role: "note" }, object.warnings.join(" ")) : "",
+    h("div", { class: "object-layout" }, osdBox, controls),
+    h(
+      "section",
+      { class: "card", "aria-labelledby": "brdf-h", style: "margin-top:1rem" },
+      h("h2", { id: "brdf-h" }, "BRDF at a point"),
+      h("div", { style: "display:flex;gap:1rem;flex-wrap:wrap;align-items:end" }, pickForm, clear),
+      plotBox,
+      pointInfo,
+    ),
+  );
+
+  // -- the deep-zoom view ------------------------------------------------------------
+  const query = () => {
+    const q = { layer: state.layer === "relit" ? undefined : state.layer };
+    if (state.layer === "relit") q.light = JSON.stringify(model.spec(state.theta));
+    if (state.layer === "brdf") q.angle_deg = state.angle;
+    if (state.stops !== 0) q.gain = 2 ** state.stops;
+    return q;
+  };
+  const tileSource = (q) => ({
+    width: object.width,
+    height: object.height,
+    tileSize: object.tile_size,
+    tileOverlap: 0,
+    minLevel: 0,
+    maxLevel: object.max_level,
+    getTileUrl: (level, x, y) => tileUrl(object, level, x, y, q),
+  });
+  const viewer = OSD({
+    element: osdBox,
+    prefixUrl: "vendor/openseadragon/images/",
+    drawer: chooseDrawer(),
+    showNavigator: true,
+    navigatorPosition: "BOTTOM_RIGHT",
+    gestureSettingsMouse: { clickToZoom: false },
+    gestureSettingsTouch: { clickToZoom: false },
+    loadTilesWithAjax: Boolean(apiKey()),
+    ajaxHeaders: authHeaders(),
+    maxZoomPixelRatio: 8,
+    // at 1:1 and beyond draw the full-resolution tiles (OSD's default 0.5 would show the
+    // level below, enlarged, down to half a tile pixel per screen pixel)
+    minPixelRatio: 0.9,
+    // the image being replaced stays on screen: load the level needed at once, not the
+    // blurry lower levels first
+    immediateRender: true,
+    blendTime: 0,
+    crossOriginPolicy: false,
+  });
+  osdBox.viewer = viewer;
+  exactTilesWhenPixelAligned(viewer);
+  crispWhenMagnified(viewer);
+  viewer.world.addOnceHandler("add-item", (event) => {
+    const ready = () => {
+      document.body.dataset.ready = "true";
+      document.body.dataset.lightDeg = String(state.theta);
+      document.body.dataset.query = JSON.stringify(query());
+    };
+    if (event.item.getFullyLoaded()) ready();
+    else event.item.addOnceHandler("fully-loaded-change", ready);
+  });
+  viewer.addTiledImage({ tileSource: tileSource(query()), index: 0 });
+
+  let loading = null; // {item, started}
+  let queued = null; // time of the newest input waiting for the current load
+  const repaints = [];
+  function reload(started = performance.now()) {
+    if (loading) {
+      queued = queued ?? started;
+      return;
+    }
+    document.body.dataset.repainting = "true";
+    const wanted = query();
+    const theta = state.theta;
+    const key = JSON.stringify(wanted);
+    loading = { item: null, started, key, theta };
+    viewer.addTiledImage({
+      tileSource: tileSource(wanted),
+      index: viewer.world.getItemCount(),
+      success: ({ item }) => {
+        loading.item = item;
+        const finish = () => {
+          // wait for the frame that draws it, then drop the image below
+          requestAnimationFrame(() => {
+            while (viewer.world.getItemCount() > 1) viewer.world.removeItem(viewer.world.getItemAt(0));
+            requestAnimationFrame(() => {
+              const ms = performance.now() - loading.started;
+              repaints.push(ms);
+              document.body.dataset.repaintMs = ms.toFixed(1);
+              document.body.dataset.repaints = String(repaints.length);
+              document.body.dataset.lightDeg = String(loading.theta);
+              document.body.dataset.query = loading.key;
+              status.textContent = `Repainted in ${ms.toFixed(0)} ms`;
+              loading = null;
+              delete document.body.dataset.repainting;
+              if (queued !== null) {
+                const next = queued;
+                queued = null;
+                reload(next);
+              }
+            });
+          });
+        };
+        if (item.getFullyLoaded()) finish();
+        else item.addOnceHandler("fully-loaded-change", finish);
+      },
+      error: (event) => {
+        loading = null;
+        status.textContent = `The tiles could not be loaded: ${event.message}`;
+      },
+    });
+  }
+
+  // -- light, exposure, layer --------------------------------------------------------
+  const hemi = hemisphere(hemiBox, {
+    min: model.min,
+    max: model.max,
+    step: STEP_DEG,
+    value: state.theta,
+    viewDeg: rig.view_deg,
+    label: "Light direction on the half-sphere (drag, or arrow keys)",
+    onInput: (value) => setTheta(value),
+  });
+  function setTheta(value) {
+    const started = performance.now();
+    if (value === state.theta) return;
+    state.theta = value;
+    slider.value = String(value);
+    sliderOut.textContent = `${fmt(value)}\u00b0`;
+    hemi.set(value);
+    reload(started);
+  }
+  slider.addEventListener("input", () => setTheta(Number(slider.value)));
+  exposure.addEventListener("input", () => {
+    state.stops = Number(exposure.value);
+    exposureOut.textContent = state.stops === 0 ? "auto" : `auto ${state.stops > 0 ? "+" : ""}${state.stops}`;
+    reload();
+  });
+  layerSelect.addEventListener("change", () => {
+    state.layer = layerSelect.value;
+    angleSelect.disabled = state.layer !== "brdf";
+    const lit = state.layer === "relit";
+    slider.disabled = !lit;
+    hemi.element.setAttribute("aria-disabled", String(!lit));
+    hemi.element.style.opacity = lit ? "" : "0.4";
+    reload();
+  });
+  angleSelect.addEventListener("change", () => {
+    state.angle = Number(angleSelect.value);
+    reload();
+  });
+
+  // -- points and their BRDFs --------------------------------------------------------
+  async function pick(x, y) {
+    if (!(x >= 0 && y >= 0 && x < object.width && y < object.height)) return;
+    if (state.points.length >= 2) clearPoints();
+    const letter = state.points.length === 0 ? "A" : "B";
+    const marker = h("div", { class: "point-marker", title: `point ${letter}: ${x}, ${y}`, style: `width:14px;height:14px;border-radius:50%;border:2px solid #fff;background:${colour(state.points.length)};box-shadow:0 0 0 1px #000;color:#fff;font-size:9px;text-align:center;line-height:14px` }, letter);
+    const item = viewer.world.getItemAt(0);
+    viewer.addOverlay({ element: marker, location: item.imageToViewportCoordinates(x + 0.5, y + 0.5), placement: OSD.Placement.CENTER });
+    const entry = { x, y, letter, marker, data: null };
+    state.points.push(entry);
+    try {
+      entry.data = await getJSON(`objects/${encodeURIComponent(object.id)}/pixels/${x},${y}`);
+    } catch (error) {
+      showError(pointInfo, error);
+      return;
+    }
+    drawPoints();
+  }
+  function clearPoints() {
+    for (const p of state.points) viewer.removeOverlay(p.marker);
+    state.points = [];
+    plotBox.replaceChildren(h("p", { class: "empty" }, "No point chosen."));
+    pointInfo.replaceChildren();
+  }
+  function drawPoints() {
+    const ready = state.points.filter((p) => p.data);
+    if (ready.length === 0) return;
+    const series = ready.map((p, k) => {
+      const { brdf, error_std: std } = p.data;
+      const s = { label: `${p.letter} (${p.x}, ${p.y})`, values: brdf, colour: colour(k) };
+      if (Array.isArray(std)) {
+        s.band = { upper: brdf.map((b, i) => b + std[i]), lower: brdf.map((b, i) => b - std[i]) };
+      }
+      return s;
+    });
+    linePlot(plotBox, {
+      x: ready[0].data.angles_deg,
+      series,
+      yLabel: "BRDF (luminance factor)",
+      ariaLabel: "Estimated BRDF against the incidence angle at the chosen points, with \u00b11 standard deviation bands",
+      markers: [{ x: rig.view_deg, label: "mirror" }],
+      height: 280,
+    });
+    pointInfo.replaceChildren(
+      ...ready.map((p) =>
+        keyValueTable(
+          {
+            point: `${p.letter}: x = ${p.x}, y = ${p.y}`,
+            "pixel values v": p.data.v.map((row) => row.map((value) => fmt(value, 4)).join(", ")).join(" | "),
+            ...(p.data.parameters ?? {}),
+            ...(p.data.extra ?? {}),
+          },
+        ),
+      ),
+    );
+    document.body.dataset.points = String(ready.length);
+  }
+  viewer.addHandler("canvas-click", (event) => {
+    if (!event.quick) return;
+    const item = viewer.world.getItemAt(viewer.world.getItemCount() - 1);
+    const p = item.viewerElementToImageCoordinates(event.position);
+    pick(Math.floor(p.x), Math.floor(p.y));
+  });
+  pickForm.addEventListener("submit", (event) => {
+    event.preventDefault();
+    pick(Number(xInput.value), Number(yInput.value));
+  });
+  clear.addEventListener("click", clearPoints);
+
+  // -- view tools --------------------------------------------------------------------
+  actual.addEventListener("click", () => actualPixels(viewer));
+  save.addEventListener("click", () => {
+    viewer.drawer.canvas.toBlob((blob) => {
+      const link = h("a", {
+        href: URL.createObjectURL(blob),
+        download: `${(object.label || object.id.slice(0, 12)).replace(/[^\w.-]+/g, "_")}-${state.layer}-${fmt(state.theta)}deg.png`,
+      });
+      document.body.append(link);
+      link.click();
+      setTimeout(() => {
+        URL.revokeObjectURL(link.href);
+        link.remove();
+      }, 1000);
+    }, "image/png");
+  });
+}
+
+main();
