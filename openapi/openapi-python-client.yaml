@@ -12,5 +12,6 @@ content_type_overrides:
   application/x-npy: application/octet-stream
   application/x-npz: application/octet-stream
   application/zip: application/octet-stream
+  image/jpeg: application/octet-stream
   image/png: application/octet-stream
   image/tiff: application/octet-stream

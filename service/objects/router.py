@@ -13,7 +13,10 @@ Offers ``router`` (mounted under ``/v1``):
   caching, ``If-None-Match`` answers 304.
 - ``GET /objects/{object_id}/pixels/{x},{y}`` (getObjectPixel): the BRDF at a pixel.
 
-The IIIF Image API of objects is `service.objects.iiif`.
+- ``GET /objects/{object_id}/iiif/{view}`` (303 to its info.json),
+  ``.../iiif/{view}/info.json`` (getObjectIIIFInfo) and
+  ``.../iiif/{view}/{region}/{size}/{rotation}/{quality}.{format}`` (getObjectIIIFImage):
+  the IIIF Image API 3.0 (level 2) of the object under a view (`service.objects.iiif`).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Path, Query, Request
 from starlette.concurrency import run_in_threadpool
-from starlette.responses import Response
+from starlette.responses import RedirectResponse, Response
 
 from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
 from service.arrays import OrjsonResponse
@@ -43,9 +46,15 @@ from service.errors import BadRequest, Unprocessable, problem_responses
 from service.images.decode import ImageError
 from service.images.router import _form, _limits, _options, _problem, _uploads
 from service.images.schemas import multipart_openapi
-from service.objects import service
-from service.objects.schemas import CreateObjectOptions, ObjectOut, ObjectPage, PixelOut
-from service.openapi_parts import binary_content, header_refs
+from service.objects import iiif, service
+from service.objects.schemas import (
+    CreateObjectOptions,
+    IIIFInfo,
+    ObjectOut,
+    ObjectPage,
+    PixelOut,
+)
+from service.openapi_parts import binary_content, header_refs, json_content
 
 __all__ = ["IMMUTABLE", "LightQuery", "exposure", "light_of", "router"]
 
@@ -160,8 +169,10 @@ def _not_modified(request: Request, tag: str) -> bool:
     return tag in candidates or "*" in candidates
 
 
-def _rendering(request: Request, tag: str, build: Any) -> Response:
-    headers = {"ETag": tag, "Cache-Control": IMMUTABLE}
+def _rendering(
+    request: Request, tag: str, build: Any, extra: dict[str, str] | None = None
+) -> Response:
+    headers = {"ETag": tag, "Cache-Control": IMMUTABLE, **(extra or {})}
     if _not_modified(request, tag):
         return Response(status_code=304, headers=headers)
     content, media_type = build()
@@ -386,3 +397,141 @@ def get_pixel(
     """The estimated BRDF at column x, row y (full resolution) with its predicted error."""
     loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
     return OrjsonResponse(service.pixel(loaded, x, y))
+
+
+# -- IIIF Image API 3.0 ---------------------------------------------------------------------
+
+#: IIIF clients run on other origins (archive viewers): the image API is readable by all.
+_CORS = {"Access-Control-Allow-Origin": "*"}
+_IIIF_MEDIA = 'application/ld+json;profile="http://iiif.io/api/image/3/context.json"'
+_VIEW = Annotated[
+    str,
+    Path(
+        min_length=1,
+        max_length=20_000,
+        description=(
+            "default, illumination-K (the rig's illumination K), or base64url of a JSON "
+            "object with light, illumination, scale, layer, angle_deg."
+        ),
+    ),
+]
+
+
+def _iiif_light(view: iiif.View, loaded: service.LoadedObject, settings: Any) -> service.Light:
+    light = service.parse_light(view.light, {}, view.illumination, settings)
+    return service.resolve_light(loaded, light)
+
+
+@router.get(
+    "/objects/{object_id}/iiif/{view}",
+    operation_id="getObjectIIIFBase",
+    summary="IIIF image service base URI (redirects to info.json)",
+    status_code=303,
+    response_class=Response,
+    responses={303: {"description": "See info.json."}},
+    dependencies=[ReadAuth],
+)
+def iiif_base(object_id: ObjectId, view: _VIEW, request: Request) -> Response:
+    """Redirect to the image information document, as the Image API asks of a base URI."""
+    return RedirectResponse(f"{request.url.path}/info.json", status_code=303, headers=_CORS)
+
+
+@router.get(
+    "/objects/{object_id}/iiif/{view}/info.json",
+    operation_id="getObjectIIIFInfo",
+    summary="IIIF image information (info.json)",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "The IIIF Image API 3.0 image information document.",
+            "content": {
+                **json_content(IIIFInfo),
+                "application/ld+json": json_content(IIIFInfo)["application/json"],
+            },
+        },
+        **problem_responses(_PROBLEMS, 400, 401, 404, 422),
+    },
+    dependencies=[ReadAuth],
+)
+def iiif_info(
+    object_id: ObjectId,
+    view: _VIEW,
+    request: Request,
+    store: StoreDep,
+    chunks: ChunksDep,
+    objects: ObjectsDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+    settings: SettingsDep,
+) -> Response:
+    """The info.json of the object's image service under ``view`` (level 2, tiled)."""
+    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    _iiif_light(iiif.parse_view(view), loaded, settings)  # a bad view fails here, not later
+    base = str(request.url.replace(query=None)).removesuffix("/info.json")
+    document = iiif.info(loaded, base, settings.object_max_region_pixels)
+    accept = request.headers.get("accept", "")
+    media = _IIIF_MEDIA if "application/ld+json" in accept else "application/json"
+    return OrjsonResponse(document, media_type=media, headers=_CORS)
+
+
+@router.get(
+    "/objects/{object_id}/iiif/{view}/{region}/{size}/{rotation}/{quality}.{format}",
+    operation_id="getObjectIIIFImage",
+    summary="IIIF image request",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "The image (jpg, png, or tif holding float32 values).",
+            "content": binary_content(
+                "image/jpeg", PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE, description="The image."
+            ),
+            "headers": _TILE_HEADERS,
+        },
+        304: {
+            "description": "Not modified (If-None-Match names the ETag).",
+            "headers": _TILE_HEADERS,
+        },
+        **problem_responses(_PROBLEMS, 400, 401, 404, 422),
+    },
+    dependencies=[ReadAuth, ConditionalGet],
+)
+def iiif_image(
+    object_id: ObjectId,
+    view: _VIEW,
+    region: Annotated[str, Path(max_length=200, description="full, square, x,y,w,h, pct:...")],
+    size: Annotated[str, Path(max_length=100, description="max, w,, ,h, pct:n, w,h, !w,h, ^...")],
+    rotation: Annotated[str, Path(max_length=32, description="0, 90, 180, 270, !n (mirror).")],
+    quality: Annotated[str, Path(max_length=32, description="default, color, gray, bitonal.")],
+    format: Annotated[str, Path(max_length=8, description="jpg, png or tif (float32).")],
+    request: Request,
+    store: StoreDep,
+    chunks: ChunksDep,
+    objects: ObjectsDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+    settings: SettingsDep,
+) -> Response:
+    """A region of the relit object, scaled, rotated and encoded (Image API section 4)."""
+    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    parsed = iiif.parse_view(view)
+    light = _iiif_light(parsed, loaded, settings)
+    box = iiif.parse_region(region, loaded.width, loaded.height)
+    shape = iiif.parse_size(size, box[2], box[3], settings.object_max_region_pixels)
+    turn = iiif.parse_rotation(rotation)
+    if quality not in iiif.QUALITIES:
+        raise iiif.IIIFError(f"quality {quality!r} is not one of {list(iiif.QUALITIES)}")
+    if format not in iiif.FORMATS:
+        raise iiif.IIIFError(f"format {format!r} is not one of {list(iiif.FORMATS)}")
+    tag = service.etag(
+        {
+            "object": object_id,
+            "light": light.key,
+            "view": [parsed.scale, parsed.layer, parsed.angle_deg],
+            "iiif": [list(box), list(shape), list(turn), quality, format],
+        }
+    )
+
+    def build() -> tuple[bytes, str]:
+        return iiif.render(loaded, light, parsed, box, shape, turn, quality, format)
+
+    return _rendering(request, tag, build, _CORS)

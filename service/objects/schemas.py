@@ -21,6 +21,9 @@ from service.schemas import Page
 __all__ = [
     "TILE_SIZE",
     "CreateObjectOptions",
+    "IIIFInfo",
+    "IIIFSize",
+    "IIIFTiles",
     "ObjectOut",
     "ObjectPage",
     "PixelOut",
@@ -164,3 +167,38 @@ class PixelOut(BaseModel):
     extra: dict[str, Any] | None = Field(
         default=None, description="Estimator-specific members (e.g. mixture weights)."
     )
+
+
+class IIIFSize(BaseModel):
+    """A size the image service offers (one pyramid level)."""
+
+    width: int = Field(ge=1, description="Width in pixels.")
+    height: int = Field(ge=1, description="Height in pixels.")
+
+
+class IIIFTiles(BaseModel):
+    """The tiles of the image service."""
+
+    width: int = Field(ge=1, description="Tile width in pixels.")
+    height: int = Field(ge=1, description="Tile height in pixels.")
+    scaleFactors: list[int] = Field(description="Resolutions served as tiles, 1 = full.")  # noqa: N815
+
+
+class IIIFInfo(BaseModel):
+    """The IIIF Image API 3.0 image information document (info.json)."""
+
+    model_config = ConfigDict(populate_by_name=True)
+
+    context: str = Field(alias="@context", description="http://iiif.io/api/image/3/context.json")
+    id: str = Field(description="The base URI of the image service.")
+    type: str = Field(description="ImageService3.")
+    protocol: str = Field(description="http://iiif.io/api/image.")
+    profile: str = Field(description="Compliance level: level2.")
+    width: int = Field(ge=1, description="Full-resolution width.")
+    height: int = Field(ge=1, description="Full-resolution height.")
+    maxArea: int = Field(ge=1, description="Most pixels of one image answer.")  # noqa: N815
+    sizes: list[IIIFSize] = Field(description="Sizes offered whole (pyramid levels).")
+    tiles: list[IIIFTiles] = Field(description="Tile sizes and scale factors.")
+    extraQualities: list[str] = Field(description="Qualities beyond default.")  # noqa: N815
+    extraFormats: list[str] = Field(description="Formats beyond jpg and png.")  # noqa: N815
+    extraFeatures: list[str] = Field(description="Features beyond level 2.")  # noqa: N815

@@ -52,13 +52,13 @@ HEIGHT, WIDTH = 260, 300  # 2 x 2 tiles at full resolution, max_level 9
 PROBLEM = "application/problem+json"
 
 
-@pytest.fixture(scope="module")
-def scene():
+def make_scene():
+    """The synthetic object of these tests (2 x 2 tiles at full resolution)."""
     return make_object(height=HEIGHT, width=WIDTH)
 
 
-@pytest.fixture(scope="module")
-def estimator(scene):
+def train_estimator(scene):
+    """A Wiener estimator of the scene's rig, trained in process."""
     samples = sample_brdfs(WARD, GRID, VIEW_DEG, TRAINING)
     return train(
         "wiener",
@@ -67,6 +67,16 @@ def estimator(scene):
         noise=RelativeNoise(NOISE_RELATIVE),
         angles_deg=GRID.degrees,
     )
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return make_scene()
+
+
+@pytest.fixture(scope="module")
+def estimator(scene):
+    return train_estimator(scene)
 
 
 def _open(data_dir, scene, estimator, **settings):
