@@ -428,7 +428,10 @@ def _iiif_light(view: iiif.View, loaded: service.LoadedObject, settings: Any) ->
     summary="IIIF image service base URI (redirects to info.json)",
     status_code=303,
     response_class=Response,
-    responses={303: {"description": "See info.json."}},
+    responses={
+        303: {"description": "See info.json."},
+        **problem_responses(_PROBLEMS, 401, 422),
+    },
     dependencies=[ReadAuth],
 )
 def iiif_base(object_id: ObjectId, view: _VIEW, request: Request) -> Response:
