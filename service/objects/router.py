@@ -14,8 +14,8 @@ Offers ``router`` (mounted under ``/v1``):
 - ``GET /objects/{object_id}/pixels/{x},{y}`` (getObjectPixel): the BRDF at a pixel.
 
 - ``GET /objects/{object_id}/iiif/{view}`` (303 to its info.json),
-  ``.../iiif/{view}/info.json`` (getObjectIIIFInfo) and
-  ``.../iiif/{view}/{region}/{size}/{rotation}/{quality}.{format}`` (getObjectIIIFImage):
+  ``.../iiif/{view}/info.json`` (getObjectIiifInfo) and
+  ``.../iiif/{view}/{region}/{size}/{rotation}/{quality}.{format}`` (getObjectIiifImage):
   the IIIF Image API 3.0 (level 2) of the object under a view (`service.objects.iiif`).
 """
 
@@ -424,7 +424,7 @@ def _iiif_light(view: iiif.View, loaded: service.LoadedObject, settings: Any) ->
 
 @router.get(
     "/objects/{object_id}/iiif/{view}",
-    operation_id="getObjectIIIFBase",
+    operation_id="getObjectIiifBase",
     summary="IIIF image service base URI (redirects to info.json)",
     status_code=303,
     response_class=Response,
@@ -441,7 +441,7 @@ def iiif_base(object_id: ObjectId, view: _VIEW, request: Request) -> Response:
 
 @router.get(
     "/objects/{object_id}/iiif/{view}/info.json",
-    operation_id="getObjectIIIFInfo",
+    operation_id="getObjectIiifInfo",
     summary="IIIF image information (info.json)",
     response_class=Response,
     responses={
@@ -479,7 +479,7 @@ def iiif_info(
 
 @router.get(
     "/objects/{object_id}/iiif/{view}/{region}/{size}/{rotation}/{quality}.{format}",
-    operation_id="getObjectIIIFImage",
+    operation_id="getObjectIiifImage",
     summary="IIIF image request",
     response_class=Response,
     responses={
