@@ -91,6 +91,9 @@ class Figure:
         The target, e.g. ``">= 0.5"`` (empty if none).
     met : bool or None
         Whether the goal was met (None if there is no goal).
+    key : str
+        A stable identifier for programs (tests) that look a figure up; the name is for
+        readers and may change ("" when nothing looks it up).
     """
 
     benchmark: str
@@ -99,6 +102,7 @@ class Figure:
     unit: str
     goal: str = ""
     met: bool | None = None
+    key: str = ""
 
 
 @dataclass(frozen=True)

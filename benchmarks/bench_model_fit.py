@@ -176,7 +176,7 @@ def bench_model_fit(config: BenchConfig) -> list[Figure]:
     failures = int(np.count_nonzero(~condition_2.success))
     return [
         Figure(_NAME, f"training (Ward, table of {table} lobe widths)", training_seconds, "s"),
-        Figure(_NAME, "BLAS threads while timed", threads, "count", "1", threads == 1),
+        Figure(_NAME, "BLAS threads while timed", threads, "count", "1", threads == 1, "threads"),
         Figure(
             _NAME,
             f"estimate {pixels:,} float32 pixels, wall time per pixel",
@@ -187,9 +187,15 @@ def bench_model_fit(config: BenchConfig) -> list[Figure]:
         ),
         Figure(_NAME, "  process CPU time per pixel", cpu / pixels * 1e6, "us"),
         Figure(_NAME, "  RMSE over the batch", _rmse(batch.brdf, truth[pattern_of]), "rho"),
-        Figure(_NAME, "  pixels flagged", int(np.count_nonzero(~batch.converged)), "count"),
-        Figure(_NAME, f"RMSE of model_fit, the {patterns} test pixels", rmse, "rho"),
-        Figure(_NAME, "RMSE of condition 2, the same pixels", rmse_2, "rho"),
+        Figure(
+            _NAME,
+            "  pixels flagged",
+            int(np.count_nonzero(~batch.converged)),
+            "count",
+            key="flagged",
+        ),
+        Figure(_NAME, f"RMSE of model_fit, the {patterns} test pixels", rmse, "rho", key="rmse"),
+        Figure(_NAME, "RMSE of condition 2, the same pixels", rmse_2, "rho", key="rmse_2"),
         Figure(
             _NAME,
             "  relative RMSE excess of model_fit over condition 2",
@@ -197,6 +203,7 @@ def bench_model_fit(config: BenchConfig) -> list[Figure]:
             "ratio",
             f"<= {SAME_RMSE:g}",
             rmse <= rmse_2 * (1.0 + SAME_RMSE),
+            "rmse_excess",
         ),
         Figure(
             _NAME,
@@ -205,6 +212,7 @@ def bench_model_fit(config: BenchConfig) -> list[Figure]:
             "count",
             f"{patterns}",
             lower_or_equal == patterns,
+            "patterns_no_worse",
         ),
         Figure(_NAME, "  largest relative cost excess", float(excess.max()), "ratio"),
         Figure(_NAME, "condition 2 fits not converged", failures, "count"),

@@ -65,6 +65,9 @@ OPTIMUM_RTOL = 1e-7
 """Model fit's weighted cost is at most condition 2's up to this relative slack (the
 optimiser tolerance of condition 2's least_squares)."""
 ROUNDING = 1e-12
+SAME_RUN_RTOL = 1e-9
+"""The benchmark and the simulation fit the same pixels with the same settings: their
+RMSEs agree to the optimisers' tolerances."""
 
 
 @pytest.fixture(scope="module")
@@ -672,12 +675,27 @@ class TestBenchmarkPlugin:
         from benchmarks.bench import BenchConfig
         from benchmarks.bench_model_fit import BENCHMARKS
 
-        figures = {f.name: f for f in BENCHMARKS["model_fit"](BenchConfig(repeat=1, pixels=1))}
-        assert figures["BLAS threads while timed"].met
+        figures = {
+            f.key: f for f in BENCHMARKS["model_fit"](BenchConfig(repeat=1, pixels=1)) if f.key
+        }
+        assert figures["threads"].met
         # at most condition 2's RMSE, and no worse an optimum for any of the 120 patterns
-        assert figures["  relative RMSE excess of model_fit over condition 2"].met
-        assert figures["patterns where model_fit's weighted cost <= condition 2's"].value == 120
-        assert figures["  pixels flagged"].value == 0
+        assert figures["rmse_excess"].met
+        assert figures["patterns_no_worse"].value == 120
+        assert figures["flagged"].value == 0
+        # the figures are those of the simulation's own conditions on the same 120 noisy
+        # pixels, computed there by another path (models.simulation), so a figure that
+        # measured something else, or a goal judged on the wrong numbers, fails here
+        from models.simulation import SimulationConfig, run_simulation
+
+        run = run_simulation(SimulationConfig(timing_repeats=1, gap_sweep_spacing_cm=()))
+        model_fit, condition_2 = run.condition("model_fit"), run.condition("2")
+        assert_allclose(figures["rmse"].value, model_fit.rmse, rtol=SAME_RUN_RTOL)
+        assert_allclose(figures["rmse_2"].value, condition_2.rmse, rtol=SAME_RUN_RTOL)
+        assert model_fit.rmse <= condition_2.rmse * (1 + 1e-6)
+        assert figures["rmse_excess"].value == pytest.approx(
+            model_fit.rmse / condition_2.rmse - 1.0, rel=1e-6, abs=1e-9
+        )
 
     def test_import_sets_no_thread_variables(self) -> None:
         # a fresh interpreter: importing the plugin leaves the environment and NumPy's

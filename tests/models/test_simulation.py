@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
+import types
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
+from models import simulation
 from models.errors import InvalidInputError, RayOffGridError, UnknownNameError
 from models.estimators import train
-from models.reflectance import WARD, sample_brdfs
+from models.reflectance import WARD, parameter_combinations, sample_brdfs
 from models.simulation import PATENT_TABLE_6, SimulationConfig, gap_sweep, run_simulation
 from models.simulation_report import main, to_json, write_plots
-from models.system import system_matrix
+from models.system import simulate_exact, system_matrix
 
 ROUNDING = 1e-12
 
@@ -66,6 +69,53 @@ class TestRun:
             assert_allclose(c.rmse, expected, rtol=ROUNDING)
             assert_allclose(c.pattern_rmse, np.sqrt(np.mean((c.brdf - small_run.truth) ** 2, 1)))
             assert c.seconds > 0.0
+
+    def test_truth_pixels_and_rmse_against_the_closed_form(self, small_run) -> None:
+        """The truth is DESIGN's Ward formula on the grid for every combination of the
+        test table (first parameter slowest), the pixels carry the configured 2 %
+        relative noise, and condition 3's RMSE is that of a Wiener estimator trained
+        here against that truth: each figure computed without the module's own code."""
+        theta, view = SMALL.grid().radians, math.radians(SMALL.view_deg)
+        rows = []
+        table = SMALL.test_parameters
+        for rho_d, rho_s, alpha in itertools.product(
+            table["rho_d"], table["rho_s"], table["alpha"]
+        ):
+            lobe = np.exp(-(np.tan((theta - view) / 2) ** 2) / alpha**2)
+            rows.append(
+                rho_d + rho_s * lobe / (4 * alpha**2 * np.sqrt(np.cos(theta) * np.cos(view)))
+            )
+        truth = np.array(rows)
+        assert_allclose(small_run.truth, truth, rtol=1e-12)
+        clean = simulate_exact(WARD, parameter_combinations(WARD, table), SMALL.illuminations(),
+                               SMALL.view_deg, sensitivity=SMALL.sensitivity)  # fmt: skip
+        relative = (small_run.pixels - clean) / clean
+        assert 0.5 * SMALL.noise < np.sqrt(np.mean(relative**2)) < 2.0 * SMALL.noise
+        H = system_matrix(SMALL.illuminations(), SMALL.grid(), SMALL.sensitivity)
+        samples = sample_brdfs(WARD, SMALL.grid(), SMALL.view_deg, SMALL.training_parameters)
+        W = train("wiener", H, samples, noise=SMALL.noise_model())
+        rmse_3 = math.sqrt(np.mean((W.estimate(small_run.pixels) - truth) ** 2))
+        assert_allclose(small_run.condition("3").rmse, rmse_3, rtol=1e-9)
+
+    def test_seconds_are_the_measured_wall_times(self, monkeypatch) -> None:
+        """With a clock whose intervals are known (5, 1, 2, 5, 1, 2, ... seconds between a
+        start and its stop), a one-shot condition reports one interval and a repeated one
+        the median of three (2, not the mean 2.67): the timing is what is reported."""
+        calls = itertools.count()
+        intervals = (5.0, 1.0, 2.0)
+
+        def clock() -> float:
+            call = next(calls)
+            pair, stop = divmod(call, 2)
+            return 100.0 * pair + (intervals[pair % 3] if stop else 0.0)
+
+        monkeypatch.setattr(simulation, "time", types.SimpleNamespace(perf_counter=clock))
+        run = run_simulation(dataclasses.replace(SMALL, timing_repeats=3))
+        assert run.condition("3").training_seconds == 5.0
+        assert (run.condition("1").seconds, run.condition("2").seconds) == (1.0, 2.0)
+        assert run.condition("3").seconds == 2.0
+        assert run.condition("model_fit").seconds == 2.0
+        assert to_json(run)["conditions"][0]["speedup_vs_wiener"] == 0.5
 
     def test_wiener_condition_is_the_estimator(self, small_run) -> None:
         H = system_matrix(SMALL.illuminations(), SMALL.grid(), SMALL.sensitivity)
