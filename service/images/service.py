@@ -663,7 +663,7 @@ def relight_images(
         try:
             illuminations.append(illumination_from_spec(spec))
         except InvalidInputError as exc:
-            raise type(exc)(f"target {index + 1}: {exc}") from None
+            raise type(exc)(f"target {index}: {exc}") from None
     h_new = system_matrix(illuminations, context.grid, context.sensitivity)  # (T, n)
     T = h_new.shape[0]
     prepared = _prepare(

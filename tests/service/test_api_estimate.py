@@ -7,30 +7,51 @@ import pytest
 from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose
 
+from models.grid import AngleGrid
+from models.lights import illumination_from_spec
+from models.reflectance import sample_brdfs
+from models.system import system_matrix
 from tests.service.conftest import (
     NPY,
     NPY_BOTH,
+    SMALL_RIG,
     WARD_GRID,
+    WIENER_REQUEST,
     ClientFactory,
     assert_problem,
     load_npy,
     npy_bytes,
 )
 
-#: JSON carries float64 exactly (shortest round-trip), so W v is reproduced to rounding.
-GEMM_RTOL = 1e-12
+#: The service's W against eq. 22 solved here with numpy.linalg.solve instead of the
+#: service's Cholesky factorisation (H R H^t + R_nn has condition ~1e4 for this rig).
+EQ22_RTOL = 1e-9
 #: float32 estimates against a float64 product of the same numbers.
 FLOAT32_RTOL = 1e-5
 #: model_fit on noise-free ray-exact pixels gives back the parameters closely.
 FIT_RTOL = 1e-3
 
 
-def _W(client: TestClient, estimator_id: str) -> np.ndarray:
-    return load_npy(
-        client.get(
-            f"/v1/estimators/{estimator_id}/matrix", headers={"accept": "application/x-npy"}
-        ).content
-    )
+def _wiener_W() -> np.ndarray:
+    """W of the ``wiener_id`` fixture (`WIENER_REQUEST` on `SMALL_RIG`), computed here.
+
+    Patent eq. 22 written out: W = R H^t (H R H^t + R_nn)^-1 with R = <rho rho^t> over
+    the Ward training grid and, for relative noise r, R_nn = diag(r^2 <(H rho)_i^2>).
+    Only H (the rig's light distributions) and the sample BRDFs come from `models`.
+    """
+    grid = AngleGrid.from_spec(SMALL_RIG["angles_deg"])
+    lights = [illumination_from_spec(spec) for spec in SMALL_RIG["illuminations"]]
+    H = system_matrix(lights, grid, SMALL_RIG["sensitivity"])
+    samples = WIENER_REQUEST["samples"]
+    rho = sample_brdfs(samples["model"], grid, SMALL_RIG["view_deg"], samples["parameters"])
+    R = rho.T @ rho / rho.shape[0]
+    r = WIENER_REQUEST["noise"]["relative"]
+    R_nn = np.diag(r**2 * np.mean((rho @ H.T) ** 2, axis=0))
+    # W^t = (H R H^t + R_nn)^-1 H R, both matrices symmetric
+    return np.linalg.solve(H @ R @ H.T + R_nn, H @ R).T
+
+
+W_EQ22 = _wiener_W()
 
 
 def _pixels(count: int = 6, seed: int = 0) -> np.ndarray:
@@ -46,7 +67,7 @@ class TestEstimate:
         assert set(body) == {"estimator_id", "angles_deg", "brdf"}
         assert body["estimator_id"] == wiener_id
         assert body["angles_deg"] == [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0]
-        assert_allclose(np.array(body["brdf"]), v @ _W(client, wiener_id).T, rtol=GEMM_RTOL)
+        assert_allclose(np.array(body["brdf"]), v @ W_EQ22.T, rtol=EQ22_RTOL)
 
     def test_npy_float64_in_and_out(self, client: TestClient, wiener_id: str) -> None:
         v = _pixels(50)
@@ -56,7 +77,7 @@ class TestEstimate:
         assert response.headers["content-type"] == "application/x-npy"
         rho = load_npy(response.content)
         assert rho.dtype == np.float64 and rho.shape == (50, 9)
-        assert_allclose(rho, v @ _W(client, wiener_id).T, rtol=GEMM_RTOL)
+        assert_allclose(rho, v @ W_EQ22.T, rtol=EQ22_RTOL)
 
     def test_npy_float32_stays_float32(self, client: TestClient, wiener_id: str) -> None:
         v = _pixels(20).astype(np.float32)
@@ -65,7 +86,7 @@ class TestEstimate:
         )
         rho = load_npy(response.content)
         assert rho.dtype == np.float32
-        expected = v.astype(np.float64) @ _W(client, wiener_id).T
+        expected = v.astype(np.float64) @ W_EQ22.T
         assert_allclose(rho, expected, rtol=FLOAT32_RTOL, atol=1e-7)
 
     def test_npy_big_endian_and_fortran_order(self, client: TestClient, wiener_id: str) -> None:
@@ -73,7 +94,7 @@ class TestEstimate:
         response = client.post(
             f"/v1/estimators/{wiener_id}/estimate", content=npy_bytes(v), headers=NPY_BOTH
         )
-        assert_allclose(load_npy(response.content), v @ _W(client, wiener_id).T, rtol=GEMM_RTOL)
+        assert_allclose(load_npy(response.content), v @ W_EQ22.T, rtol=EQ22_RTOL)
 
     def test_npy_in_json_out(self, client: TestClient, wiener_id: str) -> None:
         v = _pixels(3)

@@ -536,6 +536,17 @@ class TestRelight:
             "targets",
         )
 
+    def test_targets_are_numbered_from_0_in_every_message(self, client, scene):
+        """Validation errors say targets[1]; the models' refusal says target 1 too."""
+        zero_axis = {"point_sources": [{"x_cm": 1.0, "z_cm": 5.0, "axis": [0.0, 0.0]}]}
+        body = assert_problem(
+            self._relight(client, _parts(scene), [{"distant": {"theta_deg": 10}}, zero_axis]),
+            422,
+            "target 1: ",
+            "zero vector",
+        )
+        assert "target 2" not in body["detail"]
+
     def test_a_target_over_max_sources_is_413_naming_the_limit(self, tmp_path, scene, estimator):
         client = _app(tmp_path, scene, estimator, max_sources=10)
         try:
