@@ -10,7 +10,8 @@ Offers:
   one, returns it in the ``X-Request-ID`` header and as ``request.state.request_id``,
   times the request, counts it, writes one JSON access-log line, and turns an unexpected
   exception into a logged 500 problem (with traceback) instead of a bare error page.
-- `JsonFormatter`, `configure_logging()`: JSON log lines for the ``service`` loggers.
+- `JsonFormatter`, `configure_logging()`: JSON log lines for the ``service`` loggers,
+  rendered by structlog (the access log, errors, and every other ``service.*`` record).
 - `metrics_router`: ``GET /metrics`` in the Prometheus text format.
 
 With several uvicorn workers each process has its own registry; scrape each worker or
@@ -19,16 +20,15 @@ run one worker per container.
 
 from __future__ import annotations
 
-import json
 import logging
 import re
 import time
-import traceback
 import uuid
 from collections.abc import Iterable
-from datetime import UTC, datetime
 from typing import Any
 
+import orjson
+import structlog
 from fastapi import APIRouter, Request
 from prometheus_client import (
     CONTENT_TYPE_LATEST,
@@ -42,6 +42,7 @@ from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+from structlog.typing import EventDict
 
 from service.errors import InternalError, problem_response
 
@@ -152,26 +153,49 @@ class Metrics:
 # -- logging ------------------------------------------------------------------------------
 
 
-class JsonFormatter(logging.Formatter):
-    """Formats a record as one JSON object per line.
+def _merge_fields(_: Any, __: str, event: EventDict) -> EventDict:
+    """Merge the mapping a stdlib record carries as ``extra={"fields": {...}}``."""
+    fields = getattr(event.get("_record"), "fields", None)
+    if isinstance(fields, dict):
+        event.update(fields)
+    return event
+
+
+def _traceback_as_exc_info(_: Any, __: str, event: EventDict) -> EventDict:
+    """Name the rendered traceback ``exc_info``, as the service's log lines always have."""
+    if "exception" in event:
+        event["exc_info"] = event.pop("exception")
+    return event
+
+
+def _dumps(value: Any, **_: Any) -> str:
+    return orjson.dumps(value, default=str).decode()
+
+
+class JsonFormatter(structlog.stdlib.ProcessorFormatter):
+    """Formats a stdlib record as one JSON object per line, by structlog.
 
     Members: ``ts`` (ISO 8601 UTC), ``level``, ``logger``, ``message``, the mapping passed
-    as ``extra={"fields": {...}}`` merged in, and ``exc_info`` as a traceback string.
+    as ``extra={"fields": {...}}`` merged in, and ``exc_info`` as a traceback string (its
+    newlines escaped, so a traceback stays on its line).
     """
 
-    def format(self, record: logging.LogRecord) -> str:
-        entry: dict[str, Any] = {
-            "ts": datetime.fromtimestamp(record.created, UTC).isoformat(timespec="milliseconds"),
-            "level": record.levelname.lower(),
-            "logger": record.name,
-            "message": record.getMessage(),
-        }
-        fields = getattr(record, "fields", None)
-        if isinstance(fields, dict):
-            entry.update(fields)
-        if record.exc_info:
-            entry["exc_info"] = "".join(traceback.format_exception(*record.exc_info))
-        return json.dumps(entry, default=str, ensure_ascii=False)
+    def __init__(self) -> None:
+        super().__init__(
+            foreign_pre_chain=[
+                structlog.processors.TimeStamper(fmt="iso", utc=True, key="ts"),
+                structlog.stdlib.add_log_level,
+                structlog.stdlib.add_logger_name,
+            ],
+            processors=[
+                _merge_fields,
+                structlog.stdlib.ProcessorFormatter.remove_processors_meta,
+                structlog.processors.format_exc_info,
+                _traceback_as_exc_info,
+                structlog.processors.EventRenamer("message"),
+                structlog.processors.JSONRenderer(serializer=_dumps),
+            ],
+        )
 
 
 def configure_logging(level: int = logging.INFO) -> None:

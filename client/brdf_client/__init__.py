@@ -1,7 +1,7 @@
 """The Python client of the BRDF estimation service (distribution ``brdf-client``).
 
-It needs only httpx and NumPy (orjson and tqdm are used when installed), so an ingest
-machine installs it without the server's dependencies::
+It needs only httpx, NumPy and tenacity (orjson and tqdm are used when installed), so
+an ingest machine installs it without the server's dependencies::
 
     pip install ./client            # from a clone; the server's install includes it too
 

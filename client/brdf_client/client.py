@@ -3,7 +3,7 @@
 One method per endpoint of the v1 contract. Arrays go in and out as NumPy arrays,
 carried over the wire as ``.npy`` (``application/x-npy``) where the service offers it and
 as JSON elsewhere. Connection failures and ``503 Service Unavailable`` are retried with
-bounded exponential backoff; no other status is (a 4xx is the caller's to fix). Repeating
+bounded exponential backoff (tenacity); no other status is (a 4xx is the caller's to fix). Repeating
 a request cannot apply it twice: the POSTs that store (registering a rig, training) are
 idempotent because ids are derived from the content, so a repeat finds what the first
 attempt stored; the other POSTs are pure computations and the GETs are reads. A DELETE is
@@ -31,13 +31,14 @@ Example
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, Self
 
 import httpx
 import numpy as np
+import tenacity
 from numpy.typing import ArrayLike, NDArray
 
 from brdf_client.transfer import (
@@ -161,6 +162,25 @@ def _retry_after_s(response: httpx.Response) -> float:
     return seconds if np.isfinite(seconds) else _MAX_DELAY_S
 
 
+class _BusyError(Exception):
+    """A 503 answer, raised inside the retry loop so that tenacity retries it."""
+
+    def __init__(self, response: httpx.Response) -> None:
+        super().__init__(f"503 {response.reason_phrase}")
+        self.response = response
+
+
+def _retried(method: str) -> Callable[[BaseException], bool]:
+    """Which failures of a ``method`` request are repeated (see the module docstring)."""
+
+    def retried(error: BaseException) -> bool:
+        if isinstance(error, (_BusyError, *_UNSENT_ERRORS)):
+            return True
+        return isinstance(error, _DROPPED_ERRORS) and method not in _NOT_REPEATED_WHEN_DROPPED
+
+    return retried
+
+
 def _stored_from(response: httpx.Response) -> Stored:
     """`Stored` from a 200 (already stored) or 201 (created) answer."""
     payload = loads_json(response.content)
@@ -237,10 +257,12 @@ class BRDFClient:
 
     # -- transport ---------------------------------------------------------------------
 
-    def _delay(self, attempt: int, response: httpx.Response | None) -> float:
-        delay = self.backoff * 2**attempt
-        if response is not None:
-            delay = max(delay, _retry_after_s(response))
+    def _wait(self, state: tenacity.RetryCallState) -> float:
+        """Seconds before the next attempt: backoff doubling per attempt, or Retry-After."""
+        delay = self.backoff * 2 ** (state.attempt_number - 1)
+        error = state.outcome.exception() if state.outcome is not None else None
+        if isinstance(error, _BusyError):
+            delay = max(delay, _retry_after_s(error.response))
         return min(delay, _MAX_DELAY_S)
 
     def _unreachable(self, method: str, path: str, error: Exception) -> ServiceUnreachableError:
@@ -268,41 +290,45 @@ class BRDFClient:
             content = dumps_json(json)
             request_headers.setdefault("Content-Type", JSON_MEDIA_TYPE)
         query = {key: value for key, value in (params or {}).items() if value is not None}
-        for attempt in range(self.retries + 1):
-            last = attempt == self.retries
-            try:
-                response = self._http.request(
-                    method,
-                    path,
-                    content=content,
-                    headers=request_headers,
-                    params=query,
-                    files=files,
-                    data=data,
-                )
-            except _DROPPED_ERRORS as error:
-                if method in _NOT_REPEATED_WHEN_DROPPED:
-                    raise ServiceUnreachableError(
-                        f"{method} {self._http.base_url}{path}: the connection dropped "
-                        f"without an answer, so it may have been applied; not repeated "
-                        f"(a repeat would answer 404): {error}"
-                    ) from error
-                if last:
-                    raise self._unreachable(method, path, error) from error
-                time.sleep(self._delay(attempt, None))
-                continue
-            except _UNSENT_ERRORS as error:
-                if last:
-                    raise self._unreachable(method, path, error) from error
-                time.sleep(self._delay(attempt, None))
-                continue
-            if response.status_code == _RETRIED_STATUS and not last:
-                time.sleep(self._delay(attempt, response))
-                continue
-            if response.status_code not in expect:
-                raise ClientError.from_response(response)
+
+        def attempt() -> httpx.Response:
+            response = self._http.request(
+                method,
+                path,
+                content=content,
+                headers=request_headers,
+                params=query,
+                files=files,
+                data=data,
+            )
+            if response.status_code == _RETRIED_STATUS:
+                raise _BusyError(response)
             return response
-        raise AssertionError("unreachable: the last attempt returns or raises")
+
+        retrying = tenacity.Retrying(
+            stop=tenacity.stop_after_attempt(self.retries + 1),
+            wait=self._wait,
+            retry=tenacity.retry_if_exception(_retried(method)),
+            sleep=time.sleep,
+            reraise=True,
+        )
+        try:
+            response = retrying(attempt)
+        except _BusyError as busy:  # still 503 on the last attempt
+            response = busy.response
+        except _DROPPED_ERRORS as error:
+            if method in _NOT_REPEATED_WHEN_DROPPED:
+                raise ServiceUnreachableError(
+                    f"{method} {self._http.base_url}{path}: the connection dropped "
+                    f"without an answer, so it may have been applied; not repeated "
+                    f"(a repeat would answer 404): {error}"
+                ) from error
+            raise self._unreachable(method, path, error) from error
+        except _UNSENT_ERRORS as error:
+            raise self._unreachable(method, path, error) from error
+        if response.status_code not in expect:
+            raise ClientError.from_response(response)
+        return response
 
     def _json(self, method: str, path: str, **kwargs: Any) -> Any:
         return loads_json(self._request(method, path, **kwargs).content)

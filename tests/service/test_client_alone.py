@@ -1,9 +1,10 @@
-"""The client installs and runs alone: it needs only httpx and NumPy (issue 9 section 4).
+"""The client installs and runs alone, without the server's stack (issue 9 section 4).
 
-The distribution ``brdf-client`` (``client/pyproject.toml``) declares exactly those two,
-and a fresh interpreter that cannot import the server's dependencies (FastAPI, Starlette,
-pydantic, SciPy, orjson, tqdm, ...) nor the ``service`` and ``models`` packages imports
-every client module and does its wire work (JSON and ``.npy``) with the standard library.
+The distribution ``brdf-client`` (``client/pyproject.toml``) declares httpx, NumPy and
+tenacity (its retries), and a fresh interpreter that cannot import the server's
+dependencies (FastAPI, Starlette, pydantic, SciPy, orjson, tqdm, structlog, ...) nor the
+``service`` and ``models`` packages imports every client module and does its wire work
+(JSON and ``.npy``) with the standard library.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ BLOCKED = (
     "imagecodecs",
     "multipart",
     "prometheus_client",
+    "structlog",
     "service",
     "models",
 )
@@ -69,10 +71,10 @@ _SCRIPT = textwrap.dedent(
 )
 
 
-def test_the_client_distribution_declares_only_httpx_and_numpy() -> None:
+def test_the_client_distribution_declares_only_httpx_numpy_and_tenacity() -> None:
     project = tomllib.loads((CLIENT / "pyproject.toml").read_text())["project"]
     names = {re.match(r"[A-Za-z0-9._-]+", spec)[0].lower() for spec in project["dependencies"]}
-    assert names == {"httpx", "numpy"}
+    assert names == {"httpx", "numpy", "tenacity"}
     assert project["name"] == "brdf-client"
 
 
