@@ -6,13 +6,18 @@ fresh data directory, registers the patent's rig (`service.bench.patent_rig`) an
 a Wiener estimator for it through the API, and times, through HTTP with
 `brdf_client.client.BRDFClient`:
 
-- ``coefficients``: the normalised 7-channel stack plus W and b (npz);
-- 5 selected angles as ``.npy`` (H, W, 5) float32;
+- ``coefficients``: the normalised 7-channel stack plus W and b (npz), multipart;
+- 5 selected angles as ``.npy`` (H, W, 5) float32, multipart (7 TIFF parts and a dark);
+- the same 5 angles with the stack as the request body (issue 9 section 6): one
+  ``(7, H, W)`` uint16 ``.npy`` (``application/x-npy``) and one 7-page TIFF
+  (``image/tiff``), options in the query, no dark frame;
 
-and the same 5-angle estimate in process (the stored estimator loaded as the server
+and the same 5-angle estimates in process (the stored estimator loaded as the server
 loads it, then decode, normalise and estimate with
-`service.images.service.estimate_images`, output encoded), printing megapixels per
-second (image pixels over wall time, upload and download included) and the peak memory:
+`service.images.service.estimate_images`, output encoded) from the 7 TIFF files with the
+dark frame and from the ``.npy`` stack, printing megapixels per second (image pixels over
+wall time, upload and download included), the HTTP/in-process ratio of each pair of
+equal inputs, and the peak memory:
 the server process's peak resident set (``VmHWM`` from ``/proc``, reset before each case
 through ``/proc/PID/clear_refs``) and, in process, the tracemalloc peak of the request.
 The full grid (90 angles) is also asked for once, to show the 413 that suggests the two
@@ -61,6 +66,16 @@ def write_stack(folder: Path, height: int, width: int, m: int, seed: int) -> lis
     return [*paths, dark]
 
 
+def write_stack_files(images: Sequence[Path], folder: Path) -> tuple[Path, Path]:
+    """The frames of ``images`` as one ``(m, H, W)`` ``.npy`` and one m-page TIFF."""
+    frames = np.stack([tifffile.imread(path) for path in images])
+    npy = folder / "stack.npy"
+    np.save(npy, frames)
+    tiff = folder / "stack.tif"
+    tifffile.imwrite(tiff, frames, photometric="minisblack")
+    return npy, tiff
+
+
 def _peak_rss_bytes(pid: int) -> int:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmHWM:"):
@@ -96,6 +111,38 @@ def _image_context(data_dir: Path, estimator_id: str) -> Any:
         store.close()
 
 
+def _in_process(
+    context: Any, paths: Sequence[Path], angles: Sequence[float], repeat: int
+) -> tuple[float, int]:
+    """Best seconds and tracemalloc peak of ``estimate_images`` on files (the last of
+    several is the dark frame), the output encoded into memory."""
+    from service.images.decode import FrameSource
+    from service.images.service import Uploads, estimate_images
+
+    best, peak = float("inf"), 0
+    for _ in range(repeat):
+        files = [path.open("rb") for path in paths]
+        sources = [FrameSource(path.name, file) for path, file in zip(paths, files, strict=True)]
+        uploads = (
+            Uploads(images=sources[:-1], dark=sources[-1:])
+            if len(sources) > 1
+            else Uploads(images=sources)
+        )
+        tracemalloc.start()
+        started = time.perf_counter()
+        result = estimate_images(context, uploads, output_format="npy", angles_deg=angles)
+        sink = io.BytesIO()
+        for chunk in result.chunks:
+            sink.write(chunk)
+        best = min(best, time.perf_counter() - started)
+        peak = max(peak, tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+        for file in files:
+            file.close()
+        del sink, result
+    return best, peak
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print its figures (see the module docstring)."""
     parser = argparse.ArgumentParser(
@@ -108,9 +155,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seed of the image texture")
     args = parser.parse_args(argv)
 
-    from service.images.decode import FrameSource
-    from service.images.service import Uploads, estimate_images
-
     rig = patent_rig()
     m = len(rig["illuminations"])
     megapixels = args.height * args.width / _MPX
@@ -120,6 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         folder.mkdir()
         started = time.perf_counter()
         *images, dark = write_stack(folder, args.height, args.width, m, args.seed)
+        stack_npy, stack_tiff = write_stack_files(images, folder)
         written_s = time.perf_counter() - started
         upload_mb = sum(p.stat().st_size for p in [*images, dark]) / _MPX
         print(
@@ -134,6 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "samples": {"model": "ward", "parameters": ward_training_grid()},
             "noise": {"relative": 0.02},
         }
+        http_s: dict[str, float] = {}
         with (
             ServerProcess(data_dir, workers=1, env=env) as server,
             BRDFClient(server.url, retries=0, timeout=600.0) as client,
@@ -143,59 +189,53 @@ def main(argv: Sequence[str] | None = None) -> int:
             pid = server.process.pid
             idle_rss = _current_rss_bytes(pid)
             print(f"server idle resident set: {idle_rss / _MPX:.0f} MB")
+            five = {"format": "npy", "angles_deg": angles}
             cases = [
-                ("HTTP coefficients", {"format": "coefficients"}),
-                ("HTTP 5 angles (.npy)", {"format": "npy", "angles_deg": angles}),
+                ("HTTP coefficients", images, dark, {"format": "coefficients"}),
+                ("HTTP 5 angles multipart", images, dark, five),
+                ("HTTP 5 angles .npy body", stack_npy, None, five),
+                ("HTTP 5 angles TIFF body", stack_tiff, None, five),
             ]
-            for label, options in cases:
+            for label, sent, sent_dark, options in cases:
                 best = float("inf")
                 peak = 0
                 for _ in range(args.repeat):
                     _reset_peak(pid)
                     started = time.perf_counter()
-                    result = client.estimate_images(estimator_id, images, dark=dark, **options)
+                    result = client.estimate_images(estimator_id, sent, dark=sent_dark, **options)
                     best = min(best, time.perf_counter() - started)
                     peak = max(peak, _peak_rss_bytes(pid))
                     size = len(result.content)
                     del result
+                http_s[label] = best
                 print(
-                    f"{label:<24} {megapixels / best:7.2f} Mpx/s  {best:6.2f} s/stack  "
+                    f"{label:<28} {megapixels / best:7.2f} Mpx/s  {best:6.2f} s/stack  "
                     f"server peak RSS {peak / _MPX:6.0f} MB  (answer {size / _MPX:.0f} MB)"
                 )
             try:
                 client.estimate_images(estimator_id, images, dark=dark, format="npy")
                 print(
-                    "HTTP all 90 angles       accepted: this stack is within "
+                    f"{'HTTP all 90 angles':<28} accepted: this stack is within "
                     "BRDF_IMAGE_MAX_OUTPUT_VALUES (the 24 Mpx default stack is not)"
                 )
             except ClientError as exc:
-                print(f"HTTP all 90 angles       {exc.status}: {exc.detail}")
+                print(f"{'HTTP all 90 angles':<28} {exc.status}: {exc.detail}")
 
         context = _image_context(data_dir, estimator_id)
-        best = float("inf")
-        peak = 0
-        for _ in range(args.repeat):
-            files = [p.open("rb") for p in [*images, dark]]
-            uploads = Uploads(
-                images=[FrameSource(p.name, f) for p, f in zip(images, files, strict=False)],
-                dark=[FrameSource(dark.name, files[-1])],
+        in_process = [
+            ("in process 5 angles TIFFs", [*images, dark], "HTTP 5 angles multipart"),
+            ("in process 5 angles .npy", [stack_npy], "HTTP 5 angles .npy body"),
+        ]
+        for label, paths, http_label in in_process:
+            best, peak = _in_process(context, paths, angles, args.repeat)
+            print(
+                f"{label:<28} {megapixels / best:7.2f} Mpx/s  {best:6.2f} s/stack  "
+                f"tracemalloc peak {peak / _MPX:6.0f} MB  (HTTP/in-process rate "
+                f"{best / http_s[http_label]:.2f} for '{http_label}')"
             )
-            tracemalloc.start()
-            started = time.perf_counter()
-            result = estimate_images(context, uploads, output_format="npy", angles_deg=angles)
-            sink = io.BytesIO()
-            for chunk in result.chunks:
-                sink.write(chunk)
-            best = min(best, time.perf_counter() - started)
-            peak = max(peak, tracemalloc.get_traced_memory()[1])
-            tracemalloc.stop()
-            for file in files:
-                file.close()
-            del sink, result
         print(
-            f"{'in process 5 angles':<24} {megapixels / best:7.2f} Mpx/s  {best:6.2f} s/stack  "
-            f"tracemalloc peak {peak / _MPX:6.0f} MB  (input {m * megapixels * 2:.0f} MB "
-            f"uint16, output {megapixels * 5 * 4:.0f} MB float32)"
+            f"(input {m * megapixels * 2:.0f} MB uint16, 5-angle output "
+            f"{megapixels * 5 * 4:.0f} MB float32)"
         )
     return 0
 

@@ -47,6 +47,7 @@ from brdf_client.transfer import (
     Part,
     image_parts,
     result_from_response,
+    stack_body,
 )
 from brdf_client.wire import (
     JSON_MEDIA_TYPE,
@@ -76,6 +77,8 @@ _DROPPED_ERRORS = (httpx.RemoteProtocolError,)
 #: Methods whose repeat after an applied attempt would answer differently (404).
 _NOT_REPEATED_WHEN_DROPPED = frozenset({"DELETE"})
 _RETRIED_STATUS = 503
+#: How image stacks are sent (`BRDFClient.estimate_images`).
+_TRANSFERS = ("auto", "body", "multipart")
 #: Upper bound of one backoff delay, seconds (also caps a server's Retry-After).
 _MAX_DELAY_S = 10.0
 
@@ -560,9 +563,31 @@ class BRDFClient:
         images: ImageInput | Sequence[ImageInput],
         dark: ImageInput | Sequence[ImageInput] | None,
         white: ImageInput | Sequence[ImageInput] | None,
+        transfer: str,
     ) -> ImageResult:
-        """POST a multipart image request: the stacks as file parts, ``form`` as fields."""
+        """POST an image request: the stack as the body (options in the query) or a form.
+
+        ``transfer``: ``"body"`` sends one stack (multi-page TIFF or ``.npy``) as the
+        request body, which the server writes to disk as it arrives; ``"multipart"`` sends
+        a form (file parts and fields); ``"auto"`` the body when it can (one stack, no
+        dark or white frames), else the form.
+        """
+        if transfer not in _TRANSFERS:
+            raise ValueError(f"transfer must be one of {', '.join(_TRANSFERS)}, got {transfer!r}")
         fields = {key: value for key, value in form.items() if value is not None}
+        if transfer != "multipart" and dark is None and white is None:
+            with stack_body(images) as body:
+                if body is not None:
+                    headers = {"Content-Type": body.media_type, "Content-Length": str(body.length)}
+                    response = self._request(
+                        "POST", path, content=body.content, headers=headers, params=fields
+                    )
+                    return result_from_response(response)
+        if transfer == "body":
+            raise ValueError(
+                "transfer='body' needs one stack (a multi-page TIFF or .npy path, its bytes, or "
+                "an (m, H, W[, C]) array) and no dark or white frames; use 'multipart'"
+            )
         with image_parts(images=images, dark=dark, white=white) as files:
             response = self._request("POST", path, files=files, data=fields)
         return result_from_response(response)
@@ -577,8 +602,9 @@ class BRDFClient:
         white_reflectance: float | None = None,
         format: str = "npy",
         angles_deg: Sequence[float] | None = None,
+        transfer: str = "auto",
     ) -> ImageResult:
-        """``POST /v1/estimators/{estimator_id}/estimate/images`` (multipart).
+        """``POST /v1/estimators/{estimator_id}/estimate/images``.
 
         Parameters
         ----------
@@ -596,6 +622,11 @@ class BRDFClient:
             estimators).
         angles_deg : sequence of float, optional
             Subset of grid angles.
+        transfer : {"auto", "body", "multipart"}
+            ``body``: one stack (multi-page TIFF or ``.npy``) as the request body, options
+            in the query (fastest: the server writes it to disk as it arrives);
+            ``multipart``: a form; ``auto``: the body when the images are one stack and
+            there are no dark or white frames, else the form.
 
         Returns
         -------
@@ -605,7 +636,7 @@ class BRDFClient:
         angles = None if angles_deg is None else ",".join(f"{float(a):.17g}" for a in angles_deg)
         form = {"format": format, "white_reflectance": white_reflectance, "angles_deg": angles}
         return self._post_images(
-            f"/v1/estimators/{estimator_id}/estimate/images", form, images, dark, white
+            f"/v1/estimators/{estimator_id}/estimate/images", form, images, dark, white, transfer
         )
 
     def relight(
@@ -619,14 +650,15 @@ class BRDFClient:
         white_reflectance: float | None = None,
         format: str = "png",
         scale: float | None = None,
+        transfer: str = "auto",
     ) -> ImageResult:
-        """``POST /v1/estimators/{estimator_id}/relight`` (multipart).
+        """``POST /v1/estimators/{estimator_id}/relight``.
 
         Parameters
         ----------
         estimator_id : str
             The estimator.
-        images, dark, white, white_reflectance
+        images, dark, white, white_reflectance, transfer
             As in `estimate_images`.
         targets : sequence of mapping
             Illuminations in the rig's JSON forms.
@@ -647,5 +679,5 @@ class BRDFClient:
             "scale": scale,
         }
         return self._post_images(
-            f"/v1/estimators/{estimator_id}/relight", form, images, dark, white
+            f"/v1/estimators/{estimator_id}/relight", form, images, dark, white, transfer
         )

@@ -11,6 +11,10 @@ Offers:
   files on disk are streamed from open file objects (never read whole into memory), which
   httpx rewinds before each send, so a retried request sends the same body again; they
   are closed on exit.
+- `StackBody`, `stack_body(images)`: one stack (a multi-page TIFF or an ``.npy`` file,
+  its bytes, or an array) as the whole request body instead of a multipart form: the
+  server writes it to disk as it arrives (no multipart parsing); files are streamed in
+  1 MiB reads, from the start again on every attempt.
 - `ImageResult`: an answer (content, media type, file name, angles) with `decode()`;
   `result_from_response(response)` builds one.
 """
@@ -20,7 +24,7 @@ from __future__ import annotations
 import io
 import os
 import zipfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,15 +36,25 @@ from brdf_client.wire import (
     IMAGE_MEDIA_TYPES,
     NPY_MEDIA_TYPE,
     NPZ_MEDIA_TYPE,
+    TIFF_MEDIA_TYPE,
     ZIP_MEDIA_TYPE,
     decode_npy,
+    encode_npy,
     media_type,
 )
 
 if TYPE_CHECKING:
     import httpx
 
-__all__ = ["ImageInput", "ImageResult", "Part", "image_parts", "result_from_response"]
+__all__ = [
+    "ImageInput",
+    "ImageResult",
+    "Part",
+    "StackBody",
+    "image_parts",
+    "result_from_response",
+    "stack_body",
+]
 
 ImageInput: TypeAlias = "str | os.PathLike[str] | bytes | np.ndarray"
 
@@ -92,6 +106,86 @@ def image_parts(**fields: ImageInput | Sequence[ImageInput] | None) -> Iterator[
             for field_name, items in fields.items()
             for index, item in enumerate(_as_sequence(items))
         ]
+
+
+_BODY_CHUNK = 1 << 20
+_TIFF_MAGICS = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+_NPY_MAGIC = b"\x93NUMPY"
+
+
+class _FileBody:
+    """A file as a request body: 1 MiB reads, from the start at every (re)send."""
+
+    def __init__(self, file: BinaryIO) -> None:
+        self._file = file
+
+    def __iter__(self) -> Iterator[bytes]:
+        self._file.seek(0)
+        while chunk := self._file.read(_BODY_CHUNK):
+            yield chunk
+
+
+@dataclass(frozen=True)
+class StackBody:
+    """One image stack as a whole request body.
+
+    Attributes
+    ----------
+    content : bytes or iterable of bytes
+        The body (a file is streamed, never read whole).
+    media_type : str
+        ``image/tiff`` or ``application/x-npy``.
+    length : int
+        Its size in bytes (sent as ``Content-Length``).
+    """
+
+    content: bytes | Iterable[bytes]
+    media_type: str
+    length: int
+
+
+def _sniff(head: bytes) -> str | None:
+    if head.startswith(_TIFF_MAGICS):
+        return TIFF_MEDIA_TYPE
+    if head.startswith(_NPY_MAGIC):
+        return NPY_MEDIA_TYPE
+    return None
+
+
+@contextmanager
+def stack_body(images: ImageInput | Sequence[ImageInput]) -> Iterator[StackBody | None]:
+    """The stack as one request body, or None when it cannot go as one.
+
+    Parameters
+    ----------
+    images : ImageInput or sequence of ImageInput
+        One item: a path to a multi-page TIFF or an ``.npy``, its bytes, or an array
+        ``(m, H, W[, C])`` (sent as ``.npy``). Anything else (several files, PNG) gives
+        None: send it as a multipart form (`image_parts`).
+
+    Yields
+    ------
+    StackBody or None
+        A file is open for the block and closed after.
+    """
+    items = _as_sequence(images)
+    if len(items) != 1:
+        yield None
+        return
+    (item,) = items
+    if isinstance(item, np.ndarray):
+        content = encode_npy(item) if item.ndim >= 3 else None
+        yield None if content is None else StackBody(content, NPY_MEDIA_TYPE, len(content))
+        return
+    if isinstance(item, bytes | bytearray | memoryview):
+        content = bytes(item)
+        kind = _sniff(content[:8])
+        yield None if kind is None else StackBody(content, kind, len(content))
+        return
+    with Path(os.fspath(item)).open("rb") as file:
+        kind = _sniff(file.read(8))
+        size = os.fstat(file.fileno()).st_size
+        yield None if kind is None else StackBody(_FileBody(file), kind, size)
 
 
 def _as_sequence(items: ImageInput | Sequence[ImageInput] | None) -> Sequence[ImageInput]:

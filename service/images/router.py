@@ -22,9 +22,11 @@ override).
 
 from __future__ import annotations
 
+import tempfile
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
-from typing import Any, TypeVar
+from dataclasses import dataclass
+from typing import IO, Any, TypeVar
 
 import anyio
 from fastapi import APIRouter, Request
@@ -63,6 +65,8 @@ from service.images.decode import (
 from service.images.schemas import EstimateImagesOptions, RelightOptions, multipart_openapi
 from service.openapi_parts import binary_content, header_refs
 from service.settings import Settings
+from service.storage.base import Store
+from service.storage.cache import ValueCache
 
 __all__ = ["router"]
 
@@ -86,6 +90,43 @@ _ERRORS = problem_responses(
 )
 
 router = APIRouter(tags=["images"])
+
+
+def _stack_openapi(options: type[BaseModel], description: str) -> dict[str, Any]:
+    """The request of an image endpoint: the multipart form, or the stack as the body.
+
+    The options of a stack body are query parameters with the form fields' names.
+    """
+    extra = multipart_openapi(options, description)
+    stack = {
+        "schema": {"type": "string", "format": "binary"},
+    }
+    extra["requestBody"]["content"][TIFF_MEDIA_TYPE] = {
+        **stack,
+        "description": "The stack as one multi-page TIFF (one page per illumination).",
+    }
+    extra["requestBody"]["content"][NPY_MEDIA_TYPE] = {
+        **stack,
+        "description": "The stack as one .npy of shape (m, H, W) or (m, H, W, C).",
+    }
+    schema = options.model_json_schema()
+    extra["parameters"] = [
+        {
+            "name": name,
+            "in": "query",
+            "required": False,
+            "description": (
+                f"With an {TIFF_MEDIA_TYPE} or {NPY_MEDIA_TYPE} body (the stack itself): the "
+                f"option {name}{' (required then)' if name in schema.get('required', []) else ''}. "
+                f"{field.get('description', '')}"
+            ),
+            "schema": {key: value for key, value in field.items() if key != "description"},
+        }
+        for name, field in schema.get("properties", {}).items()
+    ]
+    return extra
+
+
 Options = TypeVar("Options", bound=BaseModel)
 
 
@@ -125,38 +166,114 @@ def _slots(request: Request, settings: Settings) -> anyio.Semaphore:
     return slots
 
 
+#: Media types of a request body that is the image stack itself (options in the query).
+_BODY_MEDIA_TYPES = (TIFF_MEDIA_TYPE, NPY_MEDIA_TYPE)
+_ACCEPTED_BODIES = [MULTIPART_MEDIA_TYPE, *_BODY_MEDIA_TYPES]
+#: Bytes of request body gathered before one write to the spool file (bounds memory).
+_SPOOL_WRITE_BYTES = 8 << 20
+
+
+@dataclass
+class _Frames:
+    """What an image request brings: the options' fields, where they were, the files."""
+
+    fields: dict[str, str]
+    location: str
+    uploads: service.Uploads
+
+
 @asynccontextmanager
-async def _form(request: Request, settings: Settings) -> AsyncIterator[FormData]:
-    """The multipart form of the request (uploaded files spool to disk); closed after.
+async def _frames(request: Request, settings: Settings) -> AsyncIterator[_Frames]:
+    """The request's options and frames, from a multipart form or from a stack body.
+
+    ``multipart/form-data``: file parts ``images`` (``dark``, ``white``) and text fields.
+    ``image/tiff`` (a multi-page TIFF, one page per illumination) or ``application/x-npy``
+    (``(m, H, W[, C])``): the body is the image stack, written to a temporary file as it
+    arrives (never held in memory whole), and the options are the query parameters.
 
     Holds one of ``image_max_concurrent`` slots from before the upload is read until the
     answer is encoded, so the memory of concurrent stacks stays bounded.
     """
     media_type = request_media_type(request)
-    if media_type != MULTIPART_MEDIA_TYPE:
+    if media_type not in _ACCEPTED_BODIES:
         raise UnsupportedMediaType(
             f"the body is {media_type or 'untyped'}; expected {MULTIPART_MEDIA_TYPE} with file "
-            "parts images (and optionally dark, white) and the documented text fields",
-            accepted=[MULTIPART_MEDIA_TYPE],
+            "parts images (and optionally dark, white) and the documented text fields, or "
+            f"the image stack itself as {TIFF_MEDIA_TYPE} (one page per illumination) or "
+            f"{NPY_MEDIA_TYPE} ((m, H, W) or (m, H, W, C)) with the options in the query",
+            accepted=_ACCEPTED_BODIES,
         )
-    max_files = 3 * settings.max_illuminations + 1
     async with _slots(request, settings):
-        try:
-            form = await request.form(max_files=max_files, max_fields=_MAX_TEXT_FIELDS)
-        except StarletteHTTPException as exc:  # Starlette's 400 for a malformed form
-            raise BadRequest(
-                f"the multipart body could not be read ({exc.detail}); expected "
-                f"multipart/form-data with at most {max_files} files (images, dark, white) "
-                f"and {_MAX_TEXT_FIELDS} text fields"
-            ) from None
-        try:
-            yield form
-        finally:
-            await form.close()
+        if media_type == MULTIPART_MEDIA_TYPE:
+            async with _form(request, settings) as form:
+                yield _Frames(_form_fields(form), "body", _uploads(form))
+            return
+        fields = _query_fields(request)
+        with tempfile.TemporaryFile(prefix="brdf-body-") as spool:
+            size = await _spool(request, spool)
+            if size == 0:
+                raise Unprocessable(
+                    f"the {media_type} body is empty; expected the m images in illumination "
+                    "order as one multi-page TIFF or one .npy stack"
+                )
+            label = f"the request body ({media_type}, {size} bytes)"
+            yield _Frames(fields, "query", service.Uploads(images=[FrameSource(label, spool)]))
 
 
-def _options(model: type[Options], form: FormData) -> Options:
-    """Validate the text fields of the form (unknown fields are refused)."""
+async def _spool(request: Request, spool: IO[bytes]) -> int:
+    """Write the request body to ``spool`` as it arrives (in a worker thread, in batches)."""
+    pending: list[bytes] = []
+    pending_bytes = total = 0
+    async for chunk in request.stream():
+        pending.append(chunk)
+        pending_bytes += len(chunk)
+        if pending_bytes >= _SPOOL_WRITE_BYTES:
+            await run_in_threadpool(spool.writelines, pending)
+            total += pending_bytes
+            pending, pending_bytes = [], 0
+    if pending:
+        await run_in_threadpool(spool.writelines, pending)
+        total += pending_bytes
+    spool.seek(0)
+    return total
+
+
+@asynccontextmanager
+async def _form(request: Request, settings: Settings) -> AsyncIterator[FormData]:
+    """The multipart form of the request (uploaded files spool to disk); closed after."""
+    max_files = 3 * settings.max_illuminations + 1
+    try:
+        form = await request.form(max_files=max_files, max_fields=_MAX_TEXT_FIELDS)
+    except StarletteHTTPException as exc:  # Starlette's 400 for a malformed form
+        raise BadRequest(
+            f"the multipart body could not be read ({exc.detail}); expected "
+            f"multipart/form-data with at most {max_files} files (images, dark, white) "
+            f"and {_MAX_TEXT_FIELDS} text fields"
+        ) from None
+    try:
+        yield form
+    finally:
+        await form.close()
+
+
+def _query_fields(request: Request) -> dict[str, str]:
+    """The options of a stack body: its query parameters, each at most once."""
+    fields: dict[str, str] = {}
+    for key, value in request.query_params.multi_items():
+        if key in _FILE_FIELDS:
+            raise Unprocessable(
+                f"the query parameter {key!r} names a file part; with an image stack as the "
+                "body, the body holds the images and dark or white frames need a multipart "
+                "body"
+            )
+        if key in fields:
+            raise Unprocessable(f"the query parameter {key!r} is given more than once")
+        fields[key] = value
+    return fields
+
+
+def _form_fields(form: FormData) -> dict[str, str]:
+    """The text fields of the form (file parts only under the file fields' names)."""
     fields: dict[str, str] = {}
     for key, value in form.multi_items():
         if key in _FILE_FIELDS:
@@ -172,10 +289,15 @@ def _options(model: type[Options], form: FormData) -> Options:
         if key in fields:
             raise Unprocessable(f"the field {key!r} is given more than once")
         fields[key] = value
+    return fields
+
+
+def _options(model: type[Options], fields: dict[str, str], at: str) -> Options:
+    """Validate the options (unknown ones are refused); errors located in ``at``."""
     try:
         return model.model_validate(fields)
     except ValidationError as exc:
-        raise _invalid(exc, ("body",)) from None
+        raise _invalid(exc, (at,)) from None
 
 
 def _invalid(error: ValidationError, at: tuple[str, ...]) -> RequestValidationError:
@@ -236,7 +358,7 @@ async def _run(work: Callable[..., service.EncodedResult], *args: Any, **kwargs:
         },
         **_ERRORS,
     },
-    openapi_extra=multipart_openapi(
+    openapi_extra=_stack_openapi(
         EstimateImagesOptions,
         "One photograph per illumination, optional dark and white frames, and options.",
     ),
@@ -255,21 +377,27 @@ async def estimate_images(
     (``(v - dark) / (white - dark) * white_reflectance * sum_k H_ik``, the rig's pixel
     units), and estimated per pixel and channel with the estimator, in tiles.
     """
-    context = await run_in_threadpool(service.load_context, store, cache, rigs, estimator_id)
-    async with _form(request, settings) as form:
-        options = _options(EstimateImagesOptions, form)
-        uploads = _uploads(form)
-        return await _run(
-            service.estimate_images,
+
+    def work(
+        context: service.ImageContext,
+        uploads: service.Uploads,
+        options: EstimateImagesOptions,
+        location: str,
+    ) -> service.EncodedResult:
+        return service.estimate_images(
             context,
             uploads,
             output_format=options.format,
-            angles_deg=_parse(service.parse_angles, options.angles_deg),
+            angles_deg=service.parse_angles(options.angles_deg),
             white_reflectance=options.white_reflectance,
             limits=_limits(settings),
             max_output_values=settings.image_max_output_values,
             tile_pixels=settings.image_tile_pixels,
         )
+
+    return await _image_request(
+        request, estimator_id, store, cache, rigs, settings, EstimateImagesOptions, work
+    )
 
 
 @router.post(
@@ -296,7 +424,7 @@ async def estimate_images(
         },
         **_ERRORS,
     },
-    openapi_extra=multipart_openapi(
+    openapi_extra=_stack_openapi(
         RelightOptions,
         "The photographs (as for estimate/images) and the target illuminations.",
     ),
@@ -313,16 +441,18 @@ async def relight(
 
     Per pixel ``s l_new^t (W v + b)``: one dot product with ``W^t (s l_new)`` per target.
     """
-    context = await run_in_threadpool(service.load_context, store, cache, rigs, estimator_id)
-    async with _form(request, settings) as form:
-        options = _options(RelightOptions, form)
-        uploads = _uploads(form)
+
+    def work(
+        context: service.ImageContext,
+        uploads: service.Uploads,
+        options: RelightOptions,
+        location: str,
+    ) -> service.EncodedResult:
         try:
-            targets = _parse(service.parse_targets, options.targets, settings)
+            targets = service.parse_targets(options.targets, settings)
         except ValidationError as exc:
-            raise _invalid(exc, ("body", "targets")) from None
-        return await _run(
-            service.relight_images,
+            raise _invalid(exc, (location, "targets")) from None
+        return service.relight_images(
             context,
             uploads,
             targets,
@@ -334,9 +464,28 @@ async def relight(
             tile_pixels=settings.image_tile_pixels,
         )
 
+    return await _image_request(
+        request, estimator_id, store, cache, rigs, settings, RelightOptions, work
+    )
 
-def _parse(parser: Callable[..., Any], text: str | None, *args: Any) -> Any:
-    try:
-        return parser(text, *args)
-    except ImageError as exc:
-        raise _problem(exc) from None
+
+async def _image_request(
+    request: Request,
+    estimator_id: str,
+    store: Store,
+    cache: ValueCache[Any],
+    rigs: ValueCache[Any],
+    settings: Settings,
+    model: type[Options],
+    work: Callable[[service.ImageContext, service.Uploads, Options, str], service.EncodedResult],
+) -> Response:
+    """The one body of both image endpoints: estimator, frames, options, work, answer.
+
+    ``work(context, uploads, options, location)`` runs in the thread pool (``location``:
+    where the options came from, ``"body"`` or ``"query"``, for validation errors); image
+    errors become problems, and the answer streams out (`EncodedResult` chunks).
+    """
+    context = await run_in_threadpool(service.load_context, store, cache, rigs, estimator_id)
+    async with _frames(request, settings) as frames:
+        options = _options(model, frames.fields, frames.location)
+        return await _run(work, context, frames.uploads, options, frames.location)

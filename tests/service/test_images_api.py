@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 import tifffile
 from fastapi.testclient import TestClient
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
+from brdf_client.client import BRDFClient
 from models.estimators import train
 from models.lights import illumination_to_spec
 from models.model_fit import train_model_fit
@@ -656,3 +657,108 @@ class TestModelFit:
 
     def test_parameters_need_a_model_fit(self, client, scene):
         assert_problem(_estimate(client, _parts(scene), format="parameters"), 422, "model_fit")
+
+
+# -- the stack as the request body (issue 9 section 6) ---------------------------------------
+# ``Content-Type: image/tiff`` (a multi-page TIFF) or ``application/x-npy`` (m, H, W[, C]),
+# options in the query: the answers of the multipart form of the same stack, the same checks.
+
+STACK_ESTIMATE = f"/v1/estimators/{ESTIMATOR_ID}/estimate/images"
+STACK_RELIGHT = f"/v1/estimators/{ESTIMATOR_ID}/relight"
+STACK_TARGETS = (
+    '[{"distant": {"theta_deg": 20}}, {"source_array": {"centre_deg": 35, "distance_cm": 10}}]'
+)
+
+
+def _stack_form(client, url, stack_bytes, media_type, **data):
+    files = [("images", ("stack", stack_bytes, media_type))]
+    return client.post(url, files=files, data=data)
+
+
+def _stack_body(client, url, stack_bytes, media_type, **params):
+    return client.post(
+        url, content=stack_bytes, headers={"content-type": media_type}, params=params
+    )
+
+
+@pytest.mark.parametrize(
+    ("encode", "media_type"), [(npy_bytes, "application/x-npy"), (tiff_bytes, "image/tiff")]
+)
+class TestStackBody:
+    def test_estimate_answers_as_the_multipart_form(self, client, scene, encode, media_type):
+        stack = encode(scene.raw)
+        options = {"format": "npy", "angles_deg": "0,40,-20"}
+        body = _stack_body(client, STACK_ESTIMATE, stack, media_type, **options)
+        form = _stack_form(client, STACK_ESTIMATE, stack, media_type, **options)
+        assert body.status_code == 200, body.text
+        assert body.headers["x-angles-deg"] == form.headers["x-angles-deg"] == "0,40,-20"
+        assert body.headers["content-length"] == form.headers["content-length"]
+        assert body.content == form.content
+        assert np.load(io.BytesIO(body.content)).shape == (*scene.raw.shape[1:], 3)
+
+    def test_relight_answers_as_the_multipart_form(self, client, scene, encode, media_type):
+        stack = encode(scene.raw)
+        body = _stack_body(
+            client, STACK_RELIGHT, stack, media_type, targets=STACK_TARGETS, format="npy"
+        )
+        form = _stack_form(
+            client, STACK_RELIGHT, stack, media_type, targets=STACK_TARGETS, format="npy"
+        )
+        assert body.status_code == 200, body.text
+        assert_array_equal(np.load(io.BytesIO(body.content)), np.load(io.BytesIO(form.content)))
+
+
+class TestStackBodyProblems:
+    def test_options_are_validated_in_the_query(self, client, scene):
+        stack = npy_bytes(scene.raw)
+        response = _stack_body(client, STACK_ESTIMATE, stack, "application/x-npy", format="jpeg")
+        body = assert_problem(response, 422)
+        assert body["errors"][0]["loc"][:2] == ["query", "format"]
+        assert_problem(
+            _stack_body(client, STACK_ESTIMATE, stack, "application/x-npy", colour="red"), 422
+        )
+        response = _stack_body(
+            client, STACK_RELIGHT, stack, "application/x-npy", targets='[{"laser": {}}]'
+        )
+        assert assert_problem(response, 422)["errors"][0]["loc"][:3] == ["query", "targets", 0]
+
+    def test_dark_or_white_frames_need_the_multipart_form(self, client, scene):
+        response = _stack_body(
+            client, STACK_ESTIMATE, npy_bytes(scene.raw), "application/x-npy", dark="x"
+        )
+        assert_problem(response, 422, "multipart")
+
+    def test_an_empty_or_wrong_stack_is_refused(self, client, scene):
+        assert_problem(_stack_body(client, STACK_ESTIMATE, b"", "image/tiff"), 422, "empty")
+        assert_problem(
+            _stack_body(client, STACK_ESTIMATE, npy_bytes(scene.raw[:2]), "application/x-npy"), 422
+        )
+        assert_problem(
+            _stack_body(client, STACK_ESTIMATE, b"\x89PNG not a tiff", "image/tiff"), 415
+        )
+
+    def test_another_media_type_is_415_listing_the_accepted_ones(self, client, scene):
+        body = assert_problem(
+            _stack_body(client, STACK_ESTIMATE, b"1,2,3", "text/csv"), 415, "image/tiff"
+        )
+        assert body["accepted"] == ["multipart/form-data", "image/tiff", "application/x-npy"]
+
+
+class TestClientStackBody:
+    def test_the_client_sends_one_stack_as_the_body(self, client, scene, tmp_path, monkeypatch):
+        sent = []
+        original = client.request
+
+        def recording(method, url, **kwargs):
+            sent.append(kwargs.get("headers", {}).get("Content-Type"))
+            return original(method, url, **kwargs)
+
+        path = tmp_path / "stack.npy"
+        np.save(path, scene.raw)
+        brdf = BRDFClient("http://testserver", retries=0)
+        monkeypatch.setattr(brdf, "_http", client)
+        monkeypatch.setattr(client, "request", recording)
+        body = brdf.estimate_images(ESTIMATOR_ID, path, angles_deg=[0, 40])
+        form = brdf.estimate_images(ESTIMATOR_ID, path, angles_deg=[0, 40], transfer="multipart")
+        assert sent == ["application/x-npy", None]
+        assert_array_equal(body.decode(), form.decode())
