@@ -16,6 +16,9 @@ Offers:
 - `require_json`: dependency of JSON-only endpoints: a body of another media type is a 415.
 - `load_json(body, expected)`: orjson-decode a body (400 if it is not JSON).
 - `numeric_matrix(rows, name, what)`: decoded JSON rows -> strict 2-D float64 array.
+- `written_as_float32(values)`: whether decoded JSON numbers were float32 written in
+  their shortest round-trip form (as NumPy and orjson write float32), so that an answer
+  computed from them is float32 too.
 - `parse_json(body, model)`: orjson-decode and validate against a pydantic model; a
   malformed document is a 400, a schema mismatch the usual 422 validation problem.
 - `read_npy_header(stream)`: the one reader of untrusted ``.npy`` headers (versions 1.0
@@ -75,6 +78,7 @@ __all__ = [
     "register_openapi_schema",
     "request_media_type",
     "require_json",
+    "written_as_float32",
 ]
 
 #: The OpenAPI ``content`` of a binary ``.npy`` body or answer.
@@ -207,6 +211,33 @@ def numeric_matrix(rows: Any, name: str, what: str) -> np.ndarray:
             f"got an array of shape {array.shape} and dtype kind {array.dtype.kind!r}"
         )
     return array.astype(np.float64, copy=False)
+
+
+def written_as_float32(values: np.ndarray) -> bool:
+    """Whether JSON numbers (decoded as float64) are float32 values in shortest form.
+
+    True when every value is the float64 reading of its float32's shortest round-trip
+    decimal (``0.1`` for float32 0.1, as ``numpy`` and ``orjson`` write float32) and not
+    every value is an integer (integers say nothing about the writer's precision, and
+    their answers stay float64 as before).
+
+    Parameters
+    ----------
+    values : ndarray of float64
+        The decoded numbers.
+
+    Returns
+    -------
+    bool
+    """
+    if values.size == 0 or np.array_equal(values, np.trunc(values)):
+        return False
+    with np.errstate(over="ignore"):
+        narrowed = values.astype(np.float32)
+    if not np.all(np.isfinite(narrowed)):
+        return False
+    shortest = orjson.loads(orjson.dumps(narrowed, option=orjson.OPT_SERIALIZE_NUMPY))
+    return bool(np.array_equal(np.asarray(shortest, dtype=np.float64), values))
 
 
 def parse_json(body: bytes, model: type[M]) -> M:

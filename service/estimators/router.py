@@ -53,6 +53,7 @@ from service.arrays import (
     parse_npy,
     read_body,
     request_media_type,
+    written_as_float32,
 )
 from service.deps import (
     CacheDep,
@@ -397,13 +398,20 @@ def _estimator_matrix(
 
 
 def _json_pixels(body: bytes) -> np.ndarray:
-    """``{"pixels": [[...], ...]}`` -> (P, m) float64 (no strings, no booleans)."""
+    """``{"pixels": [[...], ...]}`` -> (P, m) float64, or float32 when written as float32.
+
+    No strings, no booleans. Numbers that are all float32 in shortest form
+    (`service.arrays.written_as_float32`) are read as float32, so the answer is float32
+    numbers, as for a float32 ``.npy`` body.
+    """
     document = load_json(body, 'an object {"pixels": [[v_1, ..., v_m], ...]}')
     if isinstance(document, dict) and set(document) == {"pixels"}:
-        return numeric_matrix(document["pixels"], "pixels", "pixel vectors")
-    # not the expected members: the schema says what is missing or extra (422)
-    request = parse_json(body, EstimateRequest)
-    return numeric_matrix(request.pixels, "pixels", "pixel vectors")
+        pixels = numeric_matrix(document["pixels"], "pixels", "pixel vectors")
+    else:
+        # not the expected members: the schema says what is missing or extra (422)
+        request = parse_json(body, EstimateRequest)
+        pixels = numeric_matrix(request.pixels, "pixels", "pixel vectors")
+    return pixels.astype(np.float32) if written_as_float32(pixels) else pixels
 
 
 @estimator_router.post(
@@ -456,9 +464,11 @@ def estimate(
     """BRDFs on the estimator's grid for every pixel vector.
 
     JSON ``{"pixels": [[v_1 .. v_m], ...]}`` gives ``{"estimator_id", "angles_deg",
-    "brdf"}``; an ``.npy`` body (P, m) float32/float64 is read as is, and with
-    ``Accept: application/x-npy`` the BRDFs come back as ``.npy`` (P, n), float32 for
-    float32 input. model_fit estimators add ``parameters``, ``residual`` and
+    "brdf"}`` (float32 numbers, in shortest form, when every pixel value is a float32
+    written in shortest form, as NumPy and orjson write float32; else float64); an
+    ``.npy`` body (P, m) float32/float64 is read as is, and with ``Accept:
+    application/x-npy`` the BRDFs come back as ``.npy`` (P, n), float32 for float32
+    input. model_fit estimators add ``parameters``, ``residual`` and
     ``converged`` to the JSON response (the ``.npy`` response holds the BRDFs).
     wiener_mixture estimators add ``weights`` and ``error_std`` with ``?include=``;
     ``Accept: application/x-npz`` gives every array of the answer (for a mixture:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import orjson
 import pytest
 from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose
@@ -52,6 +53,7 @@ def _wiener_W() -> np.ndarray:
 
 
 W_EQ22 = _wiener_W()
+SERIALIZE = orjson.OPT_SERIALIZE_NUMPY
 
 
 def _pixels(count: int = 6, seed: int = 0) -> np.ndarray:
@@ -88,6 +90,36 @@ class TestEstimate:
         assert rho.dtype == np.float32
         expected = v.astype(np.float64) @ W_EQ22.T
         assert_allclose(rho, expected, rtol=FLOAT32_RTOL, atol=1e-7)
+
+    def test_json_float32_numbers_answer_float32_numbers(
+        self, client: TestClient, wiener_id: str
+    ) -> None:
+        v = _pixels(20).astype(np.float32)
+        url = f"/v1/estimators/{wiener_id}/estimate"
+        as_json = client.post(
+            url,
+            content=orjson.dumps({"pixels": v}, option=orjson.OPT_SERIALIZE_NUMPY),
+            headers={"content-type": "application/json"},
+        )
+        as_npy = client.post(url, content=npy_bytes(v), headers=NPY)
+        assert as_json.status_code == 200, as_json.text
+        # the float32 estimate, each number in its shortest float32 form
+        assert as_json.content == as_npy.content
+        brdf = load_npy(client.post(url, content=npy_bytes(v), headers=NPY_BOTH).content)
+        assert brdf.dtype == np.float32
+        assert as_json.json()["brdf"] == orjson.loads(orjson.dumps(brdf, option=SERIALIZE))
+        expected = v.astype(np.float64) @ W_EQ22.T
+        # float32 rounding of a sum of terms up to max |rho| in size
+        atol = FLOAT32_RTOL * float(np.abs(expected).max())
+        assert_allclose(np.array(as_json.json()["brdf"]), expected, rtol=FLOAT32_RTOL, atol=atol)
+
+    def test_json_integers_and_float64_numbers_answer_float64(
+        self, client: TestClient, wiener_id: str
+    ) -> None:
+        url = f"/v1/estimators/{wiener_id}/estimate"
+        for v in (np.arange(1.0, 11.0).reshape(2, 5), _pixels(3)):
+            brdf = np.array(client.post(url, json={"pixels": v.tolist()}).json()["brdf"])
+            assert_allclose(brdf, v @ W_EQ22.T, rtol=EQ22_RTOL)
 
     def test_npy_big_endian_and_fortran_order(self, client: TestClient, wiener_id: str) -> None:
         v = np.asfortranarray(_pixels(4).astype(">f8"))
