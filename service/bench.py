@@ -46,7 +46,7 @@ import numpy as np
 import orjson
 
 from brdf_client.client import BRDFClient
-from brdf_client.wire import NPY_MEDIA_TYPE, encode_npy
+from brdf_client.wire import JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, encode_npy
 from models.estimators import train
 from models.grid import AngleGrid
 from models.noise import RelativeNoise
@@ -525,7 +525,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             server.url,
             path,
             orjson.dumps({"pixels": v}, option=orjson.OPT_SERIALIZE_NUMPY),
-            "application/json",
+            JSON_MEDIA_TYPE,
         )
         try:
             if not np.array_equal(lean_npy.npy(), served):

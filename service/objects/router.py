@@ -44,7 +44,7 @@ from service.deps import (
 )
 from service.errors import BadRequest, Unprocessable, problem_responses
 from service.images.decode import ImageError
-from service.images.router import _form, _limits, _options, _problem, _uploads
+from service.images.router import _frames, _limits, _options, _problem
 from service.images.schemas import multipart_openapi
 from service.objects import iiif, service
 from service.objects.schemas import (
@@ -214,9 +214,9 @@ async def create_object(
     units, kept as float32 (or float16 with ``BRDF_OBJECT_DTYPE=float16``) in a pyramid
     of 256 x 256 chunks. The id is a content hash: the same upload again answers 200.
     """
-    async with _form(request, settings) as form:
-        options = _options(CreateObjectOptions, form)
-        uploads = _uploads(form)
+    async with _frames(request, settings) as frames:
+        options = _options(CreateObjectOptions, frames.fields, frames.location)
+        uploads = frames.uploads
         try:
             stored, created = await run_in_threadpool(
                 service.create_object,

@@ -40,6 +40,7 @@ import numpy as np
 import tifffile
 from pydantic import TypeAdapter, ValidationError
 
+from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
 from models.lights import illumination_from_spec
 from models.relighting import relighting_operator
 from models.system import system_matrix, white_response
@@ -768,7 +769,7 @@ def encode_image(
         buffer = io.BytesIO()
         data = image if scale is None else image * np.float32(scale)
         tifffile.imwrite(buffer, np.ascontiguousarray(data, dtype=np.float32))
-        return buffer.getvalue(), "image/tiff"
+        return buffer.getvalue(), TIFF_MEDIA_TYPE
     full = 255.0 if output == "png8" else 65535.0
     factor = full / reference if scale is None and reference > 0 else (scale or 1.0)
     scaled = np.multiply(image, np.float32(factor), dtype=np.float32)
@@ -776,7 +777,7 @@ def encode_image(
     np.clip(scaled, 0.0, full, out=scaled)
     np.rint(scaled, out=scaled)
     pixels = scaled.astype(np.uint8 if output == "png8" else np.uint16)
-    return bytes(imagecodecs.png_encode(pixels, level=1)), "image/png"
+    return bytes(imagecodecs.png_encode(pixels, level=1)), PNG_MEDIA_TYPE
 
 
 # -- one pixel ------------------------------------------------------------------------------
