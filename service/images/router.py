@@ -98,17 +98,13 @@ def _stack_openapi(options: type[BaseModel], description: str) -> dict[str, Any]
     The options of a stack body are query parameters with the form fields' names.
     """
     extra = multipart_openapi(options, description)
-    stack = {
-        "schema": {"type": "string", "format": "binary"},
-    }
-    extra["requestBody"]["content"][TIFF_MEDIA_TYPE] = {
-        **stack,
-        "description": "The stack as one multi-page TIFF (one page per illumination).",
-    }
-    extra["requestBody"]["content"][NPY_MEDIA_TYPE] = {
-        **stack,
-        "description": "The stack as one .npy of shape (m, H, W) or (m, H, W, C).",
-    }
+    content = extra["requestBody"]["content"]
+    content |= binary_content(
+        TIFF_MEDIA_TYPE, description="The stack as one multi-page TIFF (a page per illumination)."
+    )
+    content |= binary_content(
+        NPY_MEDIA_TYPE, description="The stack as one .npy of shape (m, H, W) or (m, H, W, C)."
+    )
     schema = options.model_json_schema()
     extra["parameters"] = [
         {
