@@ -112,7 +112,7 @@ def _image_context(data_dir: Path, estimator_id: str) -> Any:
 
 
 def _in_process(
-    context: Any, paths: Sequence[Path], angles: Sequence[float], repeat: int
+    context: Any, paths: Sequence[Path], angles: Sequence[float], repeat: int, **options: Any
 ) -> tuple[float, int]:
     """Best seconds and tracemalloc peak of ``estimate_images`` on files (the last of
     several is the dark frame), the output encoded into memory."""
@@ -130,7 +130,9 @@ def _in_process(
         )
         tracemalloc.start()
         started = time.perf_counter()
-        result = estimate_images(context, uploads, output_format="npy", angles_deg=angles)
+        result = estimate_images(
+            context, uploads, output_format="npy", angles_deg=angles, **options
+        )
         sink = io.BytesIO()
         for chunk in result.chunks:
             sink.write(chunk)
@@ -153,6 +155,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--width", type=int, default=6000, help="image width in pixels")
     parser.add_argument("--repeat", type=int, default=2, help="timed runs per case (best)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the image texture")
+    parser.add_argument(
+        "--tile-pixels",
+        type=int,
+        default=None,
+        help="pixels per tile, in the server (BRDF_IMAGE_TILE_PIXELS) and in process "
+        "(default: the service's default)",
+    )
     args = parser.parse_args(argv)
 
     rig = patent_rig()
@@ -174,6 +183,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         data_dir = Path(scratch) / "data"
         env = {"BRDF_IMAGE_MAX_BODY_BYTES": str(8 << 30)}
+        tile = {} if args.tile_pixels is None else {"tile_pixels": args.tile_pixels}
+        if args.tile_pixels is not None:
+            env["BRDF_IMAGE_TILE_PIXELS"] = str(args.tile_pixels)
         training = {
             "method": "wiener",
             "samples": {"model": "ward", "parameters": ward_training_grid()},
@@ -227,7 +239,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             ("in process 5 angles .npy", [stack_npy], "HTTP 5 angles .npy body"),
         ]
         for label, paths, http_label in in_process:
-            best, peak = _in_process(context, paths, angles, args.repeat)
+            best, peak = _in_process(context, paths, angles, args.repeat, **tile)
             print(
                 f"{label:<28} {megapixels / best:7.2f} Mpx/s  {best:6.2f} s/stack  "
                 f"tracemalloc peak {peak / _MPX:6.0f} MB  (HTTP/in-process rate "
