@@ -98,11 +98,14 @@ def _plain(value: Any) -> Any:
     """
     if isinstance(value, BaseModel):
         fields_set = value.model_fields_set
-        return {
+        plain = {
             name: _plain(getattr(value, name))
             for name in type(value).model_fields
             if name in fields_set
         }
+        # members of models that allow more than they declare (extra="allow")
+        plain.update((name, _plain(item)) for name, item in (value.model_extra or {}).items())
+        return plain
     if isinstance(value, list) and value and isinstance(value[0], BaseModel):
         return [_plain(item) for item in value]
     return value
@@ -265,7 +268,9 @@ def parse_json(body: bytes, model: type[M]) -> M:
     try:
         return model.model_validate(document)
     except ValidationError as exc:
-        errors = exc.errors(include_url=False, include_context=False, include_input=False)
+        # inputs are references into the decoded document (no copies); the problem shows
+        # only the wrong name of a fixed vocabulary (service.errors)
+        errors = exc.errors(include_url=False, include_context=False)
         for error in errors:
             error["loc"] = ("body", *error.get("loc", ()))
         raise RequestValidationError(errors) from exc

@@ -484,6 +484,23 @@ def _location(loc: Sequence[Any]) -> str:
     return text or "request"
 
 
+# errors of a fixed vocabulary: the message lists the accepted values, not the one given
+_NAMES_EXPECTED = frozenset({"literal_error", "enum"})
+_SHOWN_INPUT_CHARS = 60
+
+
+def _message(item: Mapping[str, Any]) -> str:
+    """The message of one validation error; a wrong name of a vocabulary is quoted in it."""
+    message = str(item.get("msg", ""))
+    given = item.get("input")
+    if item.get("type") in _NAMES_EXPECTED and isinstance(given, str | int | float):
+        shown = repr(given)
+        if len(shown) > _SHOWN_INPUT_CHARS:
+            shown = shown[: _SHOWN_INPUT_CHARS - 3] + "..."
+        message += f", got {shown}"
+    return message
+
+
 def _validation_problem(error: RequestValidationError) -> ValidationFailed:
     items = []
     for item in error.errors():
@@ -494,7 +511,7 @@ def _validation_problem(error: RequestValidationError) -> ValidationFailed:
                     for p in item.get("loc", ())
                     if not (isinstance(p, str) and p.startswith(TAG_PREFIX))
                 ],
-                "msg": str(item.get("msg", "")),
+                "msg": _message(item),
                 "type": str(item.get("type", "")),
             }
         )

@@ -19,6 +19,8 @@ Offers:
 - `register_openapi_schema(model)`, `extra_openapi_schemas()`: models that appear in the
   document although no route declares them as its body (bodies that endpoints parse
   themselves, the `Problem` of every error).
+- `COMPONENT_MARK`: marks the schema of a type that is no model (a named enum or union,
+  `service.schemas.named_enum`, `kinded_union`); `complete_openapi` makes it a component.
 - `complete_openapi(schema, routes, write_auth=)`: add the components, the
   ``security`` of each operation (from its auth dependencies), ``X-Request-ID`` on every
   response, and the ``servers``.
@@ -34,6 +36,7 @@ from fastapi.dependencies.models import Dependant
 from pydantic import BaseModel
 
 __all__ = [
+    "COMPONENT_MARK",
     "HEADERS",
     "PROBLEM_MEDIA_TYPE",
     "REF_TEMPLATE",
@@ -229,6 +232,34 @@ def problem_response_object(status: int | str, description: str) -> dict[str, An
 
 _EXTRA_SCHEMAS: dict[str, type[BaseModel]] = {}
 
+#: Marks a schema (made by pydantic for a type that is no model: a named enum or union)
+#: that `complete_openapi` moves to ``components.schemas`` under the mark's value.
+COMPONENT_MARK = "x-brdf-component"
+
+
+def _hoist_components(node: Any, schemas: dict[str, Any]) -> None:
+    """Move every marked schema into ``schemas``, leaving a ``$ref`` (in place)."""
+    if isinstance(node, list):
+        for item in node:
+            _hoist_components(item, schemas)
+        return
+    if not isinstance(node, dict):
+        return
+    for value in list(node.values()):
+        _hoist_components(value, schemas)
+    if COMPONENT_MARK in node:
+        name = node.pop(COMPONENT_MARK)
+        schemas[name] = dict(node)
+        node.clear()
+        node["$ref"] = REF_TEMPLATE.format(model=name)
+    wrapped = node.get("allOf")
+    if isinstance(wrapped, list) and len(wrapped) == 1 and set(node) == {"allOf"}:
+        # nothing beside the reference: the reference itself
+        only = wrapped[0]
+        if set(only) == {"$ref"}:
+            node.clear()
+            node["$ref"] = only["$ref"]
+
 
 def register_openapi_schema(model: type[M]) -> type[M]:
     """Add ``model`` (and the models it uses) to the OpenAPI components; returns it."""
@@ -287,8 +318,8 @@ def complete_openapi(
 ) -> dict[str, Any]:
     """Add what FastAPI does not derive to a generated document (in place).
 
-    - the registered schemas (`register_openapi_schema`) and `HEADERS` as components,
-      `SECURITY_SCHEMES`, and `SERVERS`;
+    - the registered schemas (`register_openapi_schema`), the marked ones
+      (`COMPONENT_MARK`) and `HEADERS` as components, `SECURITY_SCHEMES`, and `SERVERS`;
     - ``security: [{bearerAuth: []}]`` on every operation whose route depends on
       ``write_auth`` (a key is needed whenever keys are configured, the default); reads
       and estimation need one only with ``BRDF_AUTH_READS``, which the scheme describes,
@@ -317,6 +348,7 @@ def complete_openapi(
     schemas = components.setdefault("schemas", {})
     for name, definition in extra_openapi_schemas().items():
         schemas.setdefault(name, definition)
+    _hoist_components(schema, schemas)
     components["headers"] = {**components.get("headers", {}), **HEADERS}
     components["securitySchemes"] = {**components.get("securitySchemes", {}), **SECURITY_SCHEMES}
     schema["servers"] = SERVERS

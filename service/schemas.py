@@ -17,11 +17,18 @@ Offers:
   keep the numerical core's products inside float64's range; `Reflectance`.
 - `Page`: the members every list response has (``total``, ``limit``, ``offset``).
 - `ID_DESCRIPTION`: how ids are made.
+- `named_enum(name, values, description)`: a fixed vocabulary (plain strings at run
+  time) that the OpenAPI document names as an enum component; `ReflectanceFamily`, the
+  names of `models.reflectance.FAMILIES`.
+- `kinded_union(name, variants, ...)`, `kind_field(kind)`: a union of objects told apart by
+  the one member each has (``{"distant": {...}}``) or by an explicit ``kind`` naming it;
+  in the OpenAPI document a named ``oneOf`` component with a ``kind`` discriminator.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from collections.abc import Callable, Mapping, Sequence
+from typing import Annotated, Any, Literal, Union
 
 from pydantic import (
     AfterValidator,
@@ -29,15 +36,20 @@ from pydantic import (
     ConfigDict,
     Discriminator,
     Field,
+    GetJsonSchemaHandler,
+    PlainValidator,
     Tag,
     model_validator,
 )
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import PydanticCustomError, core_schema
 
 from models.estimators import MAX_COMPONENTS
 from models.noise import AbsoluteNoise, CovarianceNoise, NoiseModel, NoNoise, RelativeNoise
 from models.priors import PRIORS
 from models.reflectance import FAMILIES
 from models.sample_sets import MAX_COUNT as MAX_DRAWS
+from service.openapi_parts import COMPONENT_MARK
 
 __all__ = [
     "ID_DESCRIPTION",
@@ -52,7 +64,11 @@ __all__ = [
     "Page",
     "PriorSamples",
     "RandomSamples",
+    "ReflectanceFamily",
     "Samples",
+    "kind_field",
+    "kinded_union",
+    "named_enum",
 ]
 
 #: Prefix of union tags; `service.errors` drops tagged segments from error locations, so
@@ -108,6 +124,219 @@ CovarianceMatrix = Annotated[
     AfterValidator(_rectangular),
 ]
 """A rectangular matrix of covariance entries within +-MAX_NOISE**2."""
+
+
+def kind_field(kind: str) -> Any:
+    """The optional ``kind`` member of one variant of a `kinded_union`.
+
+    It is never serialised (``exclude``): identities and stored forms stay those of the
+    member alone, and ``kind`` is only a way for a client (or a generated one) to say
+    which variant it means.
+    """
+    return Field(
+        default=kind,
+        exclude=True,
+        description=(
+            f"Optional: {kind!r}, the variant of this object (the member {kind!r} alone says "
+            "the same). A generated client's discriminator."
+        ),
+    )
+
+
+_UNKNOWN = TAG_PREFIX + "unknown"
+
+
+class _Component:
+    """JSON schema of a type that the OpenAPI document names as a component.
+
+    The type's schema (``schema``, or the one pydantic makes) is marked with
+    `service.openapi_parts.COMPONENT_MARK`; `service.openapi_parts.complete_openapi`
+    moves it to ``components.schemas`` and leaves a ``$ref`` in its place. It is wrapped in
+    ``allOf`` so that a field's own members (its description) stay beside the reference.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        schema: dict[str, Any] | None = None,
+        finish: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+        **members: Any,
+    ) -> None:
+        self.name = name
+        self.schema = schema
+        self.finish = finish
+        self.members = members
+
+    def __get_pydantic_json_schema__(
+        self, schema: core_schema.CoreSchema, handler: GetJsonSchemaHandler
+    ) -> JsonSchemaValue:
+        own = dict(self.schema) if self.schema is not None else dict(handler(schema))
+        if self.finish is not None:
+            own = self.finish(own)
+        return {"allOf": [{**own, **self.members, COMPONENT_MARK: self.name}]}
+
+
+def named_enum(name: str, values: Sequence[str], description: str) -> Any:
+    """A fixed vocabulary: a ``Literal`` of ``values``, named ``name`` in the OpenAPI document.
+
+    Parameters
+    ----------
+    name : str
+        The enum's component name (``ReflectanceFamily``).
+    values : sequence of str
+        The accepted values, in the order the document lists them.
+    description : str
+        What the values name.
+
+    Returns
+    -------
+    typing.Annotated
+        Validates like ``Literal[*values]`` (values stay plain strings).
+    """
+    schema = {"type": "string", "enum": list(values)}
+    return Annotated[
+        Literal[tuple(values)],  # type: ignore[valid-type]
+        _Component(name, schema, title=name, description=description),
+    ]
+
+
+def kinded_union(
+    name: str,
+    variants: Mapping[str, type[BaseModel]],
+    *,
+    what: str,
+    description: str,
+    kind_of_members: Callable[[Mapping[str, Any]], str | None] | None = None,
+    forms: str | None = None,
+) -> Any:
+    """A union of objects told apart by their members, with an optional ``kind`` member.
+
+    Parameters
+    ----------
+    name : str
+        The component's name in the OpenAPI document (``Illumination``).
+    variants : mapping of str to model class
+        Each kind and its model; each model has a ``kind`` member (`kind_field`).
+    what : str
+        What one value is, for messages ("an illumination").
+    description : str
+        The component's description.
+    kind_of_members : callable, optional
+        The kind of an object without ``kind``, from its members (None: unknown). By
+        default the one member of the object that names a kind.
+    forms : str, optional
+        The forms, for the message of an object of none of them (by default: an object
+        with exactly one of the members named by the kinds).
+
+    Returns
+    -------
+    typing.Annotated
+        The validating union. An object is validated as the variant its ``kind`` names or,
+        without ``kind``, as the variant its members say; anything else is a validation
+        error that names the members it got and the kinds there are.
+    """
+    kinds = tuple(variants)
+    listed = ", ".join(kinds)
+
+    def by_members(value: Mapping[str, Any]) -> str | None:
+        present = [kind for kind in kinds if kind in value]
+        return present[0] if len(present) == 1 else None
+
+    detect = kind_of_members or by_members
+    expected = forms or f"an object with exactly one of the members {listed}"
+
+    def refuse(value: Any) -> Any:
+        # the variant of an object that names no kind: a validation error (at the object's
+        # own location) that names what it got and what there is
+        if isinstance(value, Mapping) and value.get("kind") is not None:
+            raise PydanticCustomError(
+                f"{name.lower()}_kind",
+                "unknown kind '{kind}' of {what}; expected one of {kinds}",
+                {"kind": str(value["kind"]), "what": what, "kinds": listed},
+            )
+        members = ", ".join(map(str, value)) if isinstance(value, Mapping) else "none"
+        raise PydanticCustomError(
+            f"{name.lower()}_kind",
+            "{what} is {forms} (or has a kind naming its form: {kinds}); got the members {members}",
+            {"what": what, "forms": expected, "kinds": listed, "members": members or "none"},
+        )
+
+    def discriminate(value: Any) -> str:
+        if isinstance(value, BaseModel):
+            kind = getattr(value, "kind", None)
+            return TAG_PREFIX + kind if kind in variants else _UNKNOWN
+        if not isinstance(value, Mapping):
+            return _UNKNOWN
+        given = value.get("kind")
+        if given is not None:
+            return TAG_PREFIX + given if isinstance(given, str) and given in variants else _UNKNOWN
+        kind = detect(value)
+        return _UNKNOWN if kind is None else TAG_PREFIX + kind
+
+    def with_discriminator(schema: dict[str, Any]) -> dict[str, Any]:
+        # the variants' references, as the generator made them (the refusing branch has none)
+        refs = [branch["$ref"] for branch in schema.get("oneOf", []) if "$ref" in branch]
+        return {
+            "oneOf": [{"$ref": ref} for ref in refs],
+            "discriminator": {
+                "propertyName": "kind",
+                "mapping": dict(zip(kinds, refs, strict=True)),
+            },
+        }
+
+    members = (
+        *(Annotated[model, Tag(TAG_PREFIX + kind)] for kind, model in variants.items()),
+        Annotated[Any, PlainValidator(refuse), Tag(_UNKNOWN)],
+    )
+    return Annotated[
+        Union[members],  # noqa: UP007 - a union built from a tuple of types
+        Discriminator(discriminate),
+        _Component(name, finish=with_discriminator, title=name, description=description),
+    ]
+
+
+ReflectanceFamily = named_enum(
+    "ReflectanceFamily",
+    FAMILY_NAMES,
+    "A reflectance family of models.reflectance (luminance factors in the incidence plane).",
+)
+"""The name of a reflectance family."""
+
+
+def _parameters_component() -> dict[str, Any]:
+    """The schema of a family's parameter lists: every parameter name of every family."""
+    uses: dict[str, list[str]] = {}
+    for family in FAMILIES.values():
+        for parameter in family.parameters:
+            bounds = f"[{parameter.low:g}, {parameter.high:g}]"
+            uses.setdefault(parameter.name, []).append(
+                f"{family.name}: {parameter.description} {bounds}"
+            )
+    number = {"type": "number"}
+    return {
+        "title": "ReflectanceParameters",
+        "description": (
+            "Values of a family's parameters by name: a list (every value is combined with "
+            "every value of the others) or one number. Each family takes its own parameters "
+            "(e.g. ward: rho_d, rho_s, alpha); another family's is a 422."
+        ),
+        "type": "object",
+        "additionalProperties": False,
+        "properties": {
+            name: {
+                "anyOf": [{"type": "array", "items": number, "minItems": 1}, number],
+                "description": "; ".join(descriptions),
+            }
+            for name, descriptions in uses.items()
+        },
+    }
+
+
+#: A family's parameter lists (a plain dict at run time; named in the document).
+ReflectanceParameters = Annotated[
+    dict[str, list[float] | float],
+    _Component("ReflectanceParameters", _parameters_component()),
+]
 
 
 class ApiModel(BaseModel):
@@ -180,6 +409,8 @@ class NoiseSpec(ApiModel):
 class BrdfSamples(ApiModel):
     """BRDFs given explicitly, as luminance factors on the rig's grid."""
 
+    kind: Literal["brdfs"] = kind_field("brdfs")
+
     brdfs: BrdfMatrix = Field(
         min_length=1,
         description=(
@@ -192,12 +423,11 @@ class BrdfSamples(ApiModel):
 class ModelSamples(ApiModel):
     """All combinations of a reflectance family's parameter lists."""
 
-    model: str = Field(
-        min_length=1,
-        max_length=_NAME_MAX,
+    kind: Literal["grid"] = kind_field("grid")
+    model: ReflectanceFamily = Field(
         description=f"Reflectance family: {', '.join(FAMILY_NAMES[:-1])} or {FAMILY_NAMES[-1]}.",
     )
-    parameters: dict[str, list[float] | float] = Field(
+    parameters: ReflectanceParameters = Field(
         description=(
             "One list of values (or one number) per parameter of the family, e.g. "
             '{"rho_d": [0.1, 0.5], "rho_s": [0.05], "alpha": [0.1, 0.3]} for ward; the '
@@ -220,36 +450,62 @@ _SAMPLER_DESCRIPTION = (
 )
 
 
+Sampler = named_enum("Sampler", ("sobol", "lhs"), "A quasi-random sampler of scipy.stats.qmc.")
+
+
+def _ranges_component() -> dict[str, Any]:
+    """The schema of a family's parameter ranges: every parameter name of every family."""
+    names = dict.fromkeys(p.name for family in FAMILIES.values() for p in family.parameters)
+    number = {"type": "number"}
+    pair = {"type": "array", "items": number, "minItems": 2, "maxItems": 2}
+    return {
+        "title": "ParameterRanges",
+        "description": (
+            "A range [low, high] or one fixed number per parameter of the family (each "
+            "family takes its own, see ReflectanceParameters)."
+        ),
+        "type": "object",
+        "additionalProperties": False,
+        "properties": {
+            name: {"anyOf": [pair, number], "description": f"The range of {name}."}
+            for name in names
+        },
+    }
+
+
+#: A family's parameter ranges (a plain dict at run time; named in the document).
+ParameterRanges = Annotated[
+    dict[str, ParameterRange], _Component("ParameterRanges", _ranges_component())
+]
+
+
 class RandomSamples(ApiModel):
     """Quasi-random draws of a reflectance family's parameters, uniform over ranges."""
 
-    model: str = Field(
-        min_length=1,
-        max_length=_NAME_MAX,
+    kind: Literal["random"] = kind_field("random")
+    model: ReflectanceFamily = Field(
         description=f"Reflectance family: {', '.join(FAMILY_NAMES[:-1])} or {FAMILY_NAMES[-1]}.",
     )
-    ranges: dict[str, ParameterRange] = Field(
+    ranges: ParameterRanges = Field(
         max_length=16,
         description=_RANGES_DESCRIPTION + ' E.g. {"rho_d": [0, 0.5], "rho_s": [0.1, 0.9], '
         '"alpha": [0.05, 0.5], "f0": 0.04} for ggx.',
     )
     count: int = Field(ge=1, le=MAX_DRAWS, description="Number of draws N (<= max_samples).")
     seed: int = Field(default=0, ge=0, le=2**32 - 1, description="Seed of the draws.")
-    sampler: Literal["sobol", "lhs"] = Field(default="sobol", description=_SAMPLER_DESCRIPTION)
+    sampler: Sampler = Field(default="sobol", description=_SAMPLER_DESCRIPTION)
 
 
 class LobeSpec(ApiModel):
     """One lobe of a layered material: a family and its parameter ranges."""
 
-    model: str = Field(
-        min_length=1,
-        max_length=_NAME_MAX,
+    model: ReflectanceFamily = Field(
         description=(
             "A diffuse family (lambert, oren_nayar) or a specular one (ward, cook_torrance, "
             "ggx, blinn_phong)."
         ),
     )
-    ranges: dict[str, ParameterRange] = Field(
+    ranges: ParameterRanges = Field(
         max_length=16,
         description=_RANGES_DESCRIPTION + " A specular lobe's rho_d is 0 unless given.",
     )
@@ -257,6 +513,8 @@ class LobeSpec(ApiModel):
 
 class LayeredSamples(ApiModel):
     """Layered materials: the sum of a diffuse lobe and one or two specular lobes."""
+
+    kind: Literal["lobes"] = kind_field("lobes")
 
     lobes: list[LobeSpec] = Field(
         min_length=1,
@@ -268,14 +526,16 @@ class LayeredSamples(ApiModel):
     )
     count: int = Field(ge=1, le=MAX_DRAWS, description="Number of draws N (<= max_samples).")
     seed: int = Field(default=0, ge=0, le=2**32 - 1, description="Seed of the draws.")
-    sampler: Literal["sobol", "lhs"] = Field(default="sobol", description=_SAMPLER_DESCRIPTION)
+    sampler: Sampler = Field(default="sobol", description=_SAMPLER_DESCRIPTION)
 
 
-PriorName = Literal[tuple(PRIORS)]  # type: ignore[valid-type]
+PriorName = named_enum("PriorName", tuple(PRIORS), "A named prior (GET /v1/priors).")
 
 
 class PriorSamples(ApiModel):
     """A named prior (GET /v1/priors lists them)."""
+
+    kind: Literal["prior"] = kind_field("prior")
 
     prior: PriorName = Field(
         description=(
@@ -285,45 +545,39 @@ class PriorSamples(ApiModel):
     )
 
 
-def _samples_kind(value: Any) -> str | None:
-    if isinstance(value, dict):
-        for key, kind in (("brdfs", "brdfs"), ("prior", "prior"), ("lobes", "lobes"),
-                          ("ranges", "random")):  # fmt: skip
-            if key in value:
-                return TAG_PREFIX + kind
-        if "model" in value or "parameters" in value:
-            return TAG_PREFIX + "model"
-        return None
-    for schema, kind in _SAMPLE_KINDS.items():
-        if isinstance(value, schema):
-            return TAG_PREFIX + kind
+def _samples_kind(value: Mapping[str, Any]) -> str | None:
+    """The form of a sample set without ``kind``, from its members."""
+    for key, kind in (("brdfs", "brdfs"), ("prior", "prior"), ("lobes", "lobes"),
+                      ("ranges", "random")):  # fmt: skip
+        if key in value:
+            return kind
+    if "model" in value or "parameters" in value:
+        return "grid"
     return None
 
 
-_SAMPLE_KINDS: dict[type, str] = {
-    BrdfSamples: "brdfs",
-    ModelSamples: "model",
-    RandomSamples: "random",
-    LayeredSamples: "lobes",
-    PriorSamples: "prior",
-}
-
-Samples = Annotated[
-    Annotated[BrdfSamples, Tag(TAG_PREFIX + "brdfs")]
-    | Annotated[ModelSamples, Tag(TAG_PREFIX + "model")]
-    | Annotated[RandomSamples, Tag(TAG_PREFIX + "random")]
-    | Annotated[LayeredSamples, Tag(TAG_PREFIX + "lobes")]
-    | Annotated[PriorSamples, Tag(TAG_PREFIX + "prior")],
-    Discriminator(
-        _samples_kind,
-        custom_error_type="samples_kind",
-        custom_error_message=(
-            'samples must be {"brdfs": [[...], ...]}, {"model": NAME, "parameters": {...}}, '
-            '{"model": NAME, "ranges": {...}, "count": N, "seed": S}, {"lobes": [...], '
-            '"count": N} or {"prior": NAME}'
-        ),
+Samples = kinded_union(
+    "SampleSet",
+    {
+        "brdfs": BrdfSamples,
+        "grid": ModelSamples,
+        "random": RandomSamples,
+        "lobes": LayeredSamples,
+        "prior": PriorSamples,
+    },
+    what="a sample set",
+    description=(
+        "One sample set: explicit BRDFs, all combinations of a family's parameters (grid), "
+        "random draws, layered materials (lobes) or a named prior; told apart by their "
+        "members or an optional kind."
     ),
-]
+    kind_of_members=_samples_kind,
+    forms=(
+        '{"brdfs": [[...], ...]}, {"model": NAME, "parameters": {...}}, {"model": NAME, '
+        '"ranges": {...}, "count": N, "seed": S}, {"lobes": [...], "count": N} or '
+        '{"prior": NAME}'
+    ),
+)
 """One sample set, told apart by its members."""
 
 

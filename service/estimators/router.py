@@ -31,7 +31,7 @@ operations so that a client generated from the OpenAPI document types both forms
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, Depends, Query, Request
@@ -72,13 +72,13 @@ from service.errors import BadRequest, Unprocessable, UnsupportedMediaType, prob
 from service.estimators import service
 from service.estimators.schemas import (
     ESTIMATE_NPY_DESCRIPTION,
-    LINEAR_METHODS,
     TRAIN_NPY_DESCRIPTION,
     EstimateOut,
     EstimateRequest,
     EstimatorMatrixOut,
     EstimatorOut,
     EstimatorPage,
+    LinearMethod,
     TrainRequest,
 )
 from service.images.encode import npz_chunks
@@ -130,7 +130,6 @@ _NPY_BODY = "For an .npy body"
 
 # The query parameters of an .npy training body (hidden on trainEstimator, whose documented
 # body is JSON; declared on trainEstimatorNpy).
-NpyMethod = Literal[LINEAR_METHODS]  # type: ignore[valid-type]
 
 
 def _method_query(include: bool) -> Any:
@@ -243,7 +242,7 @@ def train_estimator_npy(
     cache: CacheDep,
     rigs: RigsDep,
     settings: SettingsDep,
-    method: Annotated[NpyMethod, _method_query(True)],
+    method: Annotated[LinearMethod, _method_query(True)],
     noise_relative: Annotated[float | None, _relative_query(True)] = None,
     noise_sigma: Annotated[float | None, _sigma_query(True)] = None,
 ) -> Response:

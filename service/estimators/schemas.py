@@ -12,9 +12,9 @@ Offers:
 
 from __future__ import annotations
 
-from typing import Any, Literal, get_args
+from typing import Any
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from models.estimators import MAX_COMPONENTS
 from models.estimators import METHODS as LINEAR_TRAINERS
@@ -29,6 +29,7 @@ from service.schemas import (
     Page,
     PriorSamples,
     Samples,
+    named_enum,
 )
 
 __all__ = [
@@ -36,20 +37,45 @@ __all__ = [
     "LINEAR_METHODS",
     "METHODS",
     "TRAIN_NPY_DESCRIPTION",
+    "CanonicalTrainRequest",
     "EstimateOut",
     "EstimateRequest",
+    "EstimatorKind",
     "EstimatorMatrixOut",
     "EstimatorOut",
     "EstimatorPage",
+    "LinearMethod",
     "Method",
+    "ModelFitFamily",
+    "ModelFitModel",
     "PredictedError",
     "TrainRequest",
+    "TrainingSummary",
 ]
 
 #: The linear methods are `models.estimators.METHODS` (one list, in the core).
 LINEAR_METHODS: tuple[str, ...] = tuple(LINEAR_TRAINERS)
-Method = Literal[(*LINEAR_METHODS, "wiener_mixture", "model_fit")]  # type: ignore[valid-type]
-METHODS: tuple[str, ...] = get_args(Method)
+METHODS: tuple[str, ...] = (*LINEAR_METHODS, "wiener_mixture", "model_fit")
+Method = named_enum("Method", METHODS, "A training method (see TrainRequest.method).")
+#: The methods that train from sample BRDFs alone (trainEstimatorNpy's ``method``).
+LinearMethod = named_enum(
+    "LinearMethod", LINEAR_METHODS, "A linear training method: rho = W v (+ b)."
+)
+#: What a model_fit estimator fits: a family, or "auto" (the best of several per pixel).
+ModelFitModel = named_enum(
+    "ModelFitModel",
+    (*MODEL_FIT_FAMILIES, "auto"),
+    'A family that model_fit fits per pixel, or "auto" (the best of `families` per pixel).',
+)
+ModelFitFamily = named_enum(
+    "ModelFitFamily", MODEL_FIT_FAMILIES, "A family that model_fit can fit per pixel."
+)
+EstimatorKind = named_enum(
+    "EstimatorKind",
+    ("linear", "mixture", "model_fit"),
+    "linear: rho = W v + b; mixture: a posterior mean over Gaussian components; model_fit: "
+    "a per-pixel fit of a reflectance family.",
+)
 
 TRAIN_NPY_DESCRIPTION = (
     "Sample BRDFs as an .npy file (numpy.save) of shape (N, n), float32 or float64, on "
@@ -95,10 +121,8 @@ class TrainRequest(ApiModel):
         ),
     )
     noise: NoiseSpec | None = Field(default=None, description="Camera noise model; absent: none.")
-    model: str | None = Field(
+    model: ModelFitModel | None = Field(
         default=None,
-        min_length=1,
-        max_length=64,
         description=(
             "For model_fit: the reflectance family to fit "
             f"({', '.join(MODEL_FIT_FAMILIES[:-1])} or {MODEL_FIT_FAMILIES[-1]}), or "
@@ -108,7 +132,7 @@ class TrainRequest(ApiModel):
             "m ln(C/m) + k ln m), the chosen family returned per pixel."
         ),
     )
-    families: list[str] | None = Field(
+    families: list[ModelFitFamily] | None = Field(
         default=None,
         min_length=1,
         max_length=8,
@@ -178,23 +202,85 @@ class PredictedError(BaseModel):
     )
 
 
+class CanonicalTrainRequest(BaseModel):
+    """A training request as it is hashed: defaults filled, explicit BRDFs as their digest."""
+
+    model_config = ConfigDict(extra="allow")
+
+    method: Method = Field(description="The training method.")
+    noise: NoiseSpec | None = Field(default=None, description="The noise model; absent: none.")
+    samples: dict[str, Any] | None = Field(
+        default=None,
+        description=(
+            'The sample set: {"brdfs": {"sha256": ..., "shape": [N, n]}} for explicit BRDFs '
+            "(JSON or .npy: the same digest), else the set as requested."
+        ),
+    )
+    model: ModelFitModel | None = Field(default=None, description="For model_fit: its model.")
+    families: list[ModelFitFamily] | None = Field(
+        default=None, description='For model "auto": the families given.'
+    )
+
+
+class TrainingSummary(BaseModel):
+    """What training found; the members depend on the estimator's kind (others may follow)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    sample_count: int | None = Field(default=None, description="N, the training samples.")
+    m: int | None = Field(default=None, description="Illuminations.")
+    n: int | None = Field(default=None, description="Grid angles.")
+    condition_number_H: float | None = Field(  # noqa: N815 - the symbol H
+        default=None, description="2-norm condition number of H (null: rank-deficient)."
+    )
+    rank_H: int | None = Field(default=None, description="Numerical rank of H.")  # noqa: N815
+    condition_number_system: float | None = Field(
+        default=None, description="Condition number of the system the method solved."
+    )
+    max_condition_number: float | None = Field(
+        default=None, description="The largest condition number the method accepts."
+    )
+    prior: str | None = Field(
+        default=None, description="samples (the error is predicted over them) or none."
+    )
+    predicted_rmse: float | None = Field(
+        default=None, description="Predicted RMSE over the prior and noise model."
+    )
+    model: str | None = Field(default=None, description="model_fit: the fitted family.")
+    illumination_count: int | None = Field(default=None, description="model_fit: m.")
+    ray_count: int | None = Field(default=None, description="model_fit: rays of all lights.")
+    table_size: int | None = Field(
+        default=None, description="model_fit: entries of the shape-parameter seeding table."
+    )
+    bounds: dict[str, list[float]] | None = Field(
+        default=None, description="model_fit: [low, high] of each fitted parameter."
+    )
+    seeding: str | None = Field(default=None, description="model_fit: how fits are started.")
+    solver: str | None = Field(default=None, description="model_fit: the solver.")
+    weighting: str | None = Field(
+        default=None, description="model_fit: relative or absolute residual weights."
+    )
+
+
 class EstimatorOut(BaseModel):
     """A stored estimator."""
 
     id: str = Field(description=ID_DESCRIPTION + " (of the rig id and training request)")
     rig_id: str = Field(description="The rig it was trained for.")
     created_at: str = Field(description="Time of training (ISO 8601 UTC).")
-    kind: str = Field(description="linear (rho = W v + b) or model_fit.")
-    method: str = Field(description="The training method.")
-    model: str | None = Field(
+    kind: EstimatorKind = Field(description="linear (rho = W v + b), mixture or model_fit.")
+    method: Method = Field(description="The training method.")
+    model: ModelFitModel | None = Field(
         default=None, description='For model_fit: the fitted family, or "auto" (see summary).'
     )
     m: int = Field(description="Pixel-vector length (the rig's illuminations).")
     n: int = Field(description="BRDF length (the rig's grid angles).")
     angles_deg: list[float] = Field(description="Angles of the estimated BRDFs, degrees.")
-    noise: dict[str, Any] | None = Field(default=None, description="The noise model assumed.")
-    request: dict[str, Any] = Field(description="The canonical training request (as hashed).")
-    summary: dict[str, Any] = Field(description="Training summary (samples, conditioning, ...).")
+    noise: NoiseSpec | None = Field(default=None, description="The noise model assumed.")
+    request: CanonicalTrainRequest = Field(
+        description="The canonical training request (as hashed into the id)."
+    )
+    summary: TrainingSummary = Field(description="Training summary (samples, conditioning, ...).")
     predicted_error: PredictedError = Field(description="Predicted estimation error.")
 
 

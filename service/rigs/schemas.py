@@ -6,8 +6,8 @@ Offers:
   per-channel sensitivities for RGB cameras), illuminations.
 - The illumination forms: `MeasuredIllumination`, `PointSourcesIllumination`,
   `SourceArrayIllumination`, `DistantIllumination` (`Illumination` is their union, told
-  apart by the one member each has), with `PointSourceSpec`, `SourceArraySpec`,
-  `DistantSpec` and `AngleRange`.
+  apart by the one member each has or an optional ``kind``), with `PointSourceSpec`,
+  `SourceArraySpec`, `DistantSpec` and `AngleRange`.
 - Responses: `RigOut` (with `IlluminationGeometry` and `SourcePosition`, what a drawing
   of the rig needs), `RigPage`, `SystemMatrixOut`.
 - `SimulateRequest`, `SimulateOut`: ``POST /v1/rigs/{rig_id}/simulate``.
@@ -20,18 +20,22 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Discriminator, Field, Tag, model_validator
+from pydantic import BaseModel, Field, WithJsonSchema, model_validator
 
+from service.openapi_parts import REF_TEMPLATE
 from service.schemas import (
     ID_DESCRIPTION,
     MAX_INTENSITY,
     MAX_LENGTH_CM,
     MIN_SENSITIVITY,
-    TAG_PREFIX,
     ApiModel,
     BrdfMatrix,
     NoiseSpec,
     Page,
+    ReflectanceFamily,
+    ReflectanceParameters,
+    kind_field,
+    kinded_union,
 )
 
 __all__ = [
@@ -133,6 +137,7 @@ class DistantSpec(ApiModel):
 class MeasuredIllumination(ApiModel):
     """A light distribution measured on the grid."""
 
+    kind: Literal["measured"] = kind_field("measured")
     measured: list[_LightValue] = Field(
         min_length=1,
         description="l(theta_1) .. l(theta_n): one value in [0, 1e12] per grid angle.",
@@ -142,6 +147,7 @@ class MeasuredIllumination(ApiModel):
 class PointSourcesIllumination(ApiModel):
     """One illumination made of several point sources."""
 
+    kind: Literal["point_sources"] = kind_field("point_sources")
     point_sources: list[PointSourceSpec] = Field(
         min_length=1, description="The sources lit together (at most max_sources)."
     )
@@ -150,42 +156,32 @@ class PointSourcesIllumination(ApiModel):
 class SourceArrayIllumination(ApiModel):
     """One illumination by a source array."""
 
+    kind: Literal["source_array"] = kind_field("source_array")
     source_array: SourceArraySpec = Field(description="The array.")
 
 
 class DistantIllumination(ApiModel):
     """One illumination by an ideal distant light."""
 
+    kind: Literal["distant"] = kind_field("distant")
     distant: DistantSpec = Field(description="The light.")
 
 
-_KINDS = ("measured", "point_sources", "source_array", "distant")
-
-
-def _illumination_kind(value: Any) -> str | None:
-    if isinstance(value, dict):
-        present = [kind for kind in _KINDS if kind in value]
-        return TAG_PREFIX + present[0] if len(present) == 1 else None
-    for kind in _KINDS:
-        if hasattr(value, kind):
-            return TAG_PREFIX + kind
-    return None
-
-
-Illumination = Annotated[
-    Annotated[MeasuredIllumination, Tag(TAG_PREFIX + "measured")]
-    | Annotated[PointSourcesIllumination, Tag(TAG_PREFIX + "point_sources")]
-    | Annotated[SourceArrayIllumination, Tag(TAG_PREFIX + "source_array")]
-    | Annotated[DistantIllumination, Tag(TAG_PREFIX + "distant")],
-    Discriminator(
-        _illumination_kind,
-        custom_error_type="illumination_kind",
-        custom_error_message=(
-            "an illumination is an object with exactly one of the members measured, "
-            "point_sources, source_array, distant"
-        ),
+Illumination = kinded_union(
+    "Illumination",
+    {
+        "measured": MeasuredIllumination,
+        "point_sources": PointSourcesIllumination,
+        "source_array": SourceArrayIllumination,
+        "distant": DistantIllumination,
+    },
+    what="an illumination",
+    description=(
+        "One illumination: exactly one of the members measured, point_sources, "
+        "source_array or distant (an optional kind member names the same)."
     ),
-]
+)
+"""One illumination in one of the four forms."""
 
 
 class RigDefinition(ApiModel):
@@ -282,7 +278,15 @@ class RigOut(BaseModel):
         default=None,
         description="Per illumination, its sources and nominal angle (not computed in lists).",
     )
-    definition: dict[str, Any] = Field(description="The canonical definition (as hashed).")
+    definition: Annotated[
+        dict[str, Any],
+        WithJsonSchema({"allOf": [{"$ref": REF_TEMPLATE.format(model="RigDefinition")}]}),
+    ] = Field(
+        description=(
+            "The canonical definition: defaults filled, no label, each illumination with its "
+            "kind (the id hashes it without the kinds)."
+        )
+    )
 
 
 class RigPage(Page):
@@ -309,13 +313,11 @@ class SimulateRequest(ApiModel):
         min_length=1,
         description="P BRDFs on the rig's grid (luminance factors); v = H rho.",
     )
-    model: str | None = Field(
+    model: ReflectanceFamily | None = Field(
         default=None,
-        min_length=1,
-        max_length=64,
         description="Reflectance family of `parameters` (ward, lambert, cook_torrance, ...).",
     )
-    parameters: dict[str, list[float] | float] | None = Field(
+    parameters: ReflectanceParameters | None = Field(
         default=None,
         max_length=16,
         description="Parameter lists of `model`; every combination is one pixel vector.",
@@ -359,5 +361,5 @@ class SimulateOut(BaseModel):
         default=None, description="For `model`: the parameters of each pixel vector."
     )
     exact: bool = Field(description="Whether the ray-exact forward model was used.")
-    noise: dict[str, Any] | None = Field(default=None, description="The noise model applied.")
+    noise: NoiseSpec | None = Field(default=None, description="The noise model applied.")
     seed: int | None = Field(default=None, description="The noise seed used.")

@@ -421,8 +421,18 @@ def rig_out(rig: Rig, *, with_condition: bool = True) -> RigOut:
         channel_sensitivity=rig.definition.get("channel_sensitivity"),
         condition_number=rig.condition_number if with_condition else None,
         geometry=rig_geometry(rig) if with_condition else None,
-        definition=rig.definition,
+        definition=_definition_out(rig.definition),
     )
+
+
+def _definition_out(definition: Mapping[str, Any]) -> dict[str, Any]:
+    """The stored definition with each illumination's ``kind`` (its one member's name).
+
+    The stored (and hashed) form has no kinds; answers carry them for clients that tell
+    the illumination forms apart by ``kind`` (the discriminator of the OpenAPI document).
+    """
+    illuminations = [{"kind": next(iter(spec)), **spec} for spec in definition["illuminations"]]
+    return {**definition, "illuminations": illuminations}
 
 
 def system_matrix_out(rig: Rig) -> SystemMatrixOut:

@@ -256,7 +256,7 @@ class TestQuickstart:
             rig.id,
             client=writer,
             body=types.File(payload=io.BytesIO(_npy(samples)), mime_type="application/x-npy"),
-            method=models.TrainEstimatorNpyMethod.PSEUDO_INVERSE,
+            method=models.LinearMethod.PSEUDO_INVERSE,
         )
         assert isinstance(trained, models.EstimatorOut)
         assert trained.method == "pseudo_inverse"

@@ -280,5 +280,43 @@ class TestTypedSpec:
         npy = spec["paths"][json_path + ".npy"]["post"]
         method = next(p for p in npy["parameters"] if p["name"] == "method")
         assert method["required"] is True
-        assert "wiener" in method["schema"]["enum"]
-        assert "model_fit" not in method["schema"]["enum"]
+        schema = method["schema"]
+        ref = schema.get("$ref") or schema["allOf"][0]["$ref"]
+        enum = spec["components"]["schemas"][ref.rsplit("/", 1)[-1]]["enum"]
+        assert "wiener" in enum
+        assert "model_fit" not in enum
+
+
+class TestNamedTypes:
+    """Fixed vocabularies are named enums; unions of forms are named, with a discriminator."""
+
+    def test_vocabularies_are_enum_components(self, spec: dict[str, Any]) -> None:
+        schemas = spec["components"]["schemas"]
+        for name in ("Method", "LinearMethod", "EstimatorKind", "ReflectanceFamily"):
+            assert schemas[name]["type"] == "string" and schemas[name]["enum"], name
+        assert "x-brdf-component" not in json.dumps(spec)
+
+    def test_illumination_is_a_discriminated_union(self, spec: dict[str, Any]) -> None:
+        schemas = spec["components"]["schemas"]
+        union = schemas["Illumination"]
+        assert union["discriminator"]["propertyName"] == "kind"
+        for kind, ref in union["discriminator"]["mapping"].items():
+            variant = schemas[ref.rsplit("/", 1)[-1]]
+            assert variant["properties"]["kind"]["const"] == kind
+            assert kind in variant["required"]
+        items = schemas["RigDefinition"]["properties"]["illuminations"]["items"]
+        assert items == {"$ref": "#/components/schemas/Illumination"}
+
+    def test_no_inline_objects_in_bodies(self, spec: dict[str, Any]) -> None:
+        """Every object schema of a JSON body is a named component (no anonymous dicts)."""
+        schemas = spec["components"]["schemas"]
+        inline = [
+            where
+            for name, schema in schemas.items()
+            for where, prop in _properties(schema, name)
+            if prop.get("type") == "object"
+            and "properties" not in prop
+            and name in {"SimulateRequest", "ModelSamples", "EstimatorOut", "SimulateOut"}
+            and where.split(".")[-1] in {"parameters", "noise", "summary", "request"}
+        ]
+        assert inline == []
