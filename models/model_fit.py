@@ -293,6 +293,16 @@ class ModelFitResult:
         for each pixel ("" for a pixel without signal); ``parameters`` then holds every
         parameter name of the listed families, NaN where the chosen family has no such
         parameter. None for a one-family estimator.
+
+    Examples
+    --------
+    >>> from models.lights import SourceArray
+    >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+    >>> fit = train_model_fit('ward', rig, {'start': 0, 'stop': 89, 'step': 1}, 45.0,
+    ...                       predict=False)
+    >>> result = fit.estimate(np.zeros((2, 7)))  # no signal: nothing to fit
+    >>> result.converged.tolist(), bool(np.isnan(result.brdf).all()), result.family
+    ([False, False], True, None)
     """
 
     parameters: dict[str, np.ndarray]
@@ -350,6 +360,18 @@ class ModelFitEstimator:
         training parameter combinations (None when not measured).
     summary : dict
         JSON-able training summary.
+
+    Examples
+    --------
+    >>> from models.lights import SourceArray
+    >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+    >>> grid = {'start': 0, 'stop': 89, 'step': 1}
+    >>> fit = train_model_fit('cook_torrance', rig, grid, 45.0, predict=False)
+    >>> fit.family, fit.parameter_names, fit.illumination_count
+    ('cook_torrance', ('rho_d', 'rho_s', 'm', 'f0'), 7)
+    >>> arrays, metadata = fit.to_stored()
+    >>> ModelFitEstimator.from_stored(arrays, metadata) == fit
+    True
     """
 
     family: str
@@ -1003,6 +1025,15 @@ class ModelSelectionEstimator:
         family's training combinations (None when not measured).
     summary : dict
         JSON-able training summary.
+
+    Examples
+    --------
+    >>> from models.lights import SourceArray
+    >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+    >>> grid = {'start': 0, 'stop': 89, 'step': 1}
+    >>> auto = train_model_fit('auto', rig, grid, 45.0, families=['ggx', 'ward'], predict=False)
+    >>> auto.family, auto.families, auto.parameter_names
+    ('auto', ('ggx', 'ward'), ('rho_d', 'rho_s', 'alpha', 'f0'))
     """
 
     estimators: tuple[ModelFitEstimator, ...]
@@ -1238,6 +1269,15 @@ def model_fit_from_stored(
     Returns
     -------
     ModelFitEstimator or ModelSelectionEstimator
+
+    Examples
+    --------
+    >>> from models.lights import SourceArray
+    >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+    >>> grid = {'start': 0, 'stop': 89, 'step': 1}
+    >>> auto = train_model_fit('auto', rig, grid, 45.0, families=['ward'], predict=False)
+    >>> type(model_fit_from_stored(*auto.to_stored())).__name__
+    'ModelSelectionEstimator'
     """
     if metadata.get("model") == AUTO:
         return ModelSelectionEstimator.from_stored(arrays, metadata)
