@@ -77,6 +77,10 @@ ESTIMATE_FORMATS: Mapping[str, str] = {
     "npz": ".npz",
     "coefficients": ".npz",
     "parameters": ".npz",
+    "class": ".png",
+    "class_npy": ".npy",
+    "weights": ".npy",
+    "uncertainty": ".npy",
 }
 #: Output formats of ``POST /v1/estimators/{id}/relight`` (a PNG answer of several
 #: targets is a zip of PNGs).

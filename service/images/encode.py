@@ -29,6 +29,7 @@ import tifffile
 
 __all__ = [
     "TIFF_SOFTWARE",
+    "encode_png8",
     "encode_png16",
     "npy_chunks",
     "npy_length",
@@ -172,6 +173,21 @@ def encode_png16(image: np.ndarray, scale: float = 1.0) -> bytes:
     np.clip(scaled, 0, _UINT16_MAX, out=scaled)
     np.rint(scaled, out=scaled)
     return bytes(imagecodecs.png_encode(scaled.astype(np.uint16), level=_PNG_LEVEL))
+
+
+def encode_png8(image: np.ndarray) -> bytes:
+    """Encode an image of small non-negative integers (e.g. class indices) as an 8-bit PNG.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, 3) ndarray
+        Values in 0 .. 255.
+
+    Returns
+    -------
+    bytes
+    """
+    return bytes(imagecodecs.png_encode(np.asarray(image, dtype=np.uint8), level=_PNG_LEVEL))
 
 
 def write_zip(file: IO[bytes], members: Iterable[tuple[str, bytes]]) -> None:

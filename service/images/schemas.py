@@ -47,7 +47,12 @@ class EstimateImagesOptions(BaseModel):
             "of the normalised m-channel stack `v` (H, W, [C,] m) with `W`, `b`, `H` and "
             "`angles_deg` (the BRDF at any angle is W v + b per pixel); `parameters` "
             "(model-fit estimators): npz of the fitted parameter maps by name, `residual`, "
-            "`converged` and `family`."
+            "`converged` and `family`. wiener_mixture estimators also give `class` (the "
+            "component of largest posterior weight per pixel, an 8-bit PNG of its index; "
+            "`class_npy` the same as uint8 .npy), `weights` ((H, W, [C,] K) float32 .npy of "
+            "the posterior weights) and `uncertainty` ((H, W, [C]) float32 .npy, the mean "
+            "over angles of the posterior error std); the header X-Components lists the "
+            "components' labels."
         ),
     )
     angles_deg: str | None = Field(

@@ -55,7 +55,7 @@ from brdf_client.wire import (
     ZIP_MEDIA_TYPE,
 )
 from models.errors import BRDFModelError, InvalidInputError
-from models.estimators import Estimator
+from models.estimators import Estimator, MixtureEstimator
 from models.grid import AngleGrid
 from models.lights import illumination_from_spec
 from models.relighting import relight_brdf, relighting_operator
@@ -138,6 +138,8 @@ class ImageContext:
         The rig's relative per-channel sensitivities g_c = s_c / s, if it gives them.
     model_fit : models.model_fit.ModelFitEstimator or None
         The estimator when it is a model fit (then W and b are None).
+    mixture : models.estimators.MixtureEstimator or None
+        The estimator when it is a wiener_mixture one (then W and b are None).
     """
 
     estimator_id: str
@@ -148,6 +150,7 @@ class ImageContext:
     sensitivity: float = 1.0
     channel_sensitivity: tuple[float, ...] | None = None
     model_fit: Any = None
+    mixture: MixtureEstimator | None = None
 
     @property
     def m(self) -> int:
@@ -157,7 +160,7 @@ class ImageContext:
     @property
     def linear(self) -> bool:
         """Whether the estimator is linear (W, b) rather than a model fit."""
-        return self.model_fit is None
+        return self.model_fit is None and self.mixture is None
 
     @property
     def grid(self) -> AngleGrid:
@@ -220,6 +223,8 @@ def load_context(
     }
     if isinstance(estimator, Estimator):
         return ImageContext(W=np.asarray(estimator.W), b=np.asarray(estimator.b), **common)
+    if isinstance(estimator, MixtureEstimator):
+        return ImageContext(W=None, b=None, mixture=estimator, **common)
     return ImageContext(W=None, b=None, model_fit=estimator, **common)
 
 
@@ -514,7 +519,13 @@ def estimate_images(
             f"format=coefficients needs a linear estimator, but {context.estimator_id} is a "
             "model fit (not one dot product per pixel); ask for npy, tiff, npz or parameters"
         )
-    if parameters and context.linear:
+    posterior = output_format in _MIXTURE_FORMATS
+    if posterior and context.mixture is None:
+        raise ImageRequestError(
+            f"format={output_format} needs a wiener_mixture estimator (posterior weights of "
+            f"its components); {context.estimator_id} is not one: ask for npy, tiff or npz"
+        )
+    if parameters and context.model_fit is None:
         raise ImageRequestError(
             "format=parameters needs a model_fit estimator (fitted reflectance parameters); "
             f"{context.estimator_id} is linear: ask for npy, tiff, npz or coefficients"
@@ -523,7 +534,12 @@ def estimate_images(
     # model selection ("auto") adds the chosen family's index per pixel
     families = tuple(getattr(context.model_fit, "families", ())) if parameters else ()
     extra = 2 + (1 if families else 0)
-    k = context.m if coefficients else len(names) + extra if parameters else selection.size
+    if posterior:
+        k = context.mixture.K if output_format == "weights" else 1
+    elif coefficients:
+        k = context.m
+    else:
+        k = len(names) + extra if parameters else selection.size
     prepared = _prepare(
         context,
         uploads,
@@ -546,6 +562,14 @@ def estimate_images(
             prepared.normalisation,
             np.eye(context.m),
             np.zeros(context.m),
+            tile_pixels=tile_pixels,
+        )
+    elif context.mixture is not None:
+        maps = map_tiles(
+            prepared.stack,
+            prepared.normalisation,
+            _mixture_function(context.mixture, output_format, selection),
+            k,
             tile_pixels=tile_pixels,
         )
     elif context.linear:
@@ -580,6 +604,8 @@ def estimate_images(
             encode.npz_chunks(arrays),
             {"X-Parameters": ",".join(names)},
         )
+    if posterior:
+        return _mixture_result(context, output_format, maps)
     headers = {"X-Angles-Deg": ",".join(f"{a:.10g}" for a in angles)}
     stem = f"brdf-{context.estimator_id[:12]}"
     if output_format == "npy":
@@ -677,7 +703,17 @@ def relight_images(
     )
     channel_axis = prepared.header.channel_axis
     gain = prepared.normalisation.channel_gain
-    if context.linear:
+    if context.mixture is not None:
+        images = map_tiles(
+            prepared.stack,
+            prepared.normalisation,
+            _mixture_relit(context.mixture, h_new),
+            T,
+            layout="first",
+            out_gain=gain,
+            tile_pixels=tile_pixels,
+        )
+    elif context.linear:
         # s l_new^t W (T, m): one dot product per target with the pixel vector itself
         A, c = relighting_operator(h_new, context.W, context.b)
         images = linear_map(
@@ -797,6 +833,65 @@ def normalised_stack(
         white=normalisation.white is not None,
         channel_gain=normalisation.channel_gain,
     )
+
+
+_MIXTURE_FORMATS = ("class", "class_npy", "weights", "uncertainty")
+"""Image outputs of wiener_mixture estimators only."""
+
+
+def _mixture_function(
+    mixture: MixtureEstimator, output_format: str, selection: np.ndarray
+) -> TileFunction:
+    """Tile function of a mixture estimator: the BRDF at the selected angles, or the
+    argmax component, the posterior weights or the mean posterior error std."""
+
+    def function(v: np.ndarray, out: np.ndarray) -> None:
+        pixels = v.T  # (Q, m)
+        if output_format in ("class", "class_npy"):
+            weights = mixture.posterior(pixels, error_std=False, workers=1).weights
+            out[0] = np.argmax(weights, axis=1)
+        elif output_format == "weights":
+            out[...] = mixture.posterior(pixels, error_std=False, workers=1).weights.T
+        elif output_format == "uncertainty":
+            std = mixture.posterior(pixels, weights=False, workers=1).error_std
+            out[0] = std.mean(axis=1)
+        else:
+            out[...] = mixture.estimate(pixels, workers=1)[:, selection].T
+
+    return function
+
+
+def _mixture_relit(mixture: MixtureEstimator, h_new: np.ndarray) -> TileFunction:
+    """Tile function of a mixture estimator: ``s l_new^t rho_hat`` per target."""
+    h32 = np.asarray(h_new, dtype=np.float32)
+
+    def function(v: np.ndarray, out: np.ndarray) -> None:
+        np.matmul(h32, mixture.estimate(v.T, workers=1).T, out=out)
+
+    return function
+
+
+def _mixture_result(context: ImageContext, output_format: str, maps: np.ndarray) -> EncodedResult:
+    """Encode the class, weights or uncertainty maps of a mixture estimator."""
+    assert context.mixture is not None
+    headers = {"X-Components": ",".join(context.mixture.labels)}
+    stem = f"{output_format.removesuffix('_npy')}-{context.estimator_id[:12]}"
+    if output_format == "weights":
+        return _npy_result(f"{stem}.npy", maps, headers)
+    image = maps[..., 0]
+    if output_format == "uncertainty":
+        return _npy_result(f"{stem}.npy", image, headers)
+    classes = image.astype(np.uint8)
+    if output_format == "class_npy":
+        return _npy_result(f"{stem}.npy", classes, headers)
+    if classes.ndim == 3 and classes.shape[-1] not in (1, 3):
+        raise ImageRequestError(
+            f"format=class writes 1 or 3 channels as PNG; these images have "
+            f"{classes.shape[-1]}: ask for class_npy"
+        )
+    content = encode.encode_png8(classes[..., 0] if classes.ndim == 3 and classes.shape[-1] == 1
+                                 else classes)  # fmt: skip
+    return EncodedResult(PNG_MEDIA_TYPE, f"{stem}.png", iter([content]), headers, len(content))
 
 
 def _fit_brdf(context: ImageContext, selection: np.ndarray) -> TileFunction:
