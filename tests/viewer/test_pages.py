@@ -162,6 +162,43 @@ class TestEstimatorPage:
         log.check()
 
 
+class TestMixtureEstimatorPage:
+    def test_components_listed_and_no_matrix_said_so(
+        self,
+        page: Any,
+        server: ServerProcess,
+        rig: dict[str, Any],
+        api: httpx.Client,
+        screenshot_dir: Path,
+    ) -> None:
+        ward = {"model": "ward", "parameters": {"rho_d": [0.1, 0.5], "rho_s": [0.05, 0.1]}}
+        ward["parameters"]["alpha"] = [0.1, 0.2]
+        shiny = {"model": "ward", "parameters": {"rho_d": [0.05], "rho_s": [0.5, 0.8]}}
+        shiny["parameters"]["alpha"] = [0.05, 0.08, 0.1]
+        request = {
+            "method": "wiener_mixture",
+            "noise": {"relative": 0.02},
+            "samples": {"mixture": [ward, shiny]},
+        }
+        response = api.post(f"/v1/rigs/{rig['id']}/estimators", json=request)
+        assert response.status_code in (200, 201), response.text
+        mixture = response.json()
+        tab, log = page
+        _open(tab, f"{server.url}/viewer/estimator.html?id={mixture['id']}", log)
+        rows = tab.locator("#components tbody tr")
+        assert rows.count() == 2
+        summary = mixture["summary"]
+        for k in range(2):
+            cells = rows.nth(k).locator("td").all_inner_texts()
+            assert float(cells[1]) == pytest.approx(summary["weights"][k], rel=1e-3)
+            assert int(cells[2]) == summary["component_counts"][k]
+        assert "No matrix W" in tab.locator("#w-heatmap").inner_text()
+        plotted = tab.evaluate("() => document.getElementById('error-plot').plot.data")
+        assert_allclose(plotted[1], mixture["predicted_error"]["error_std"], rtol=1e-12)
+        tab.screenshot(path=str(screenshot_dir / "estimator-mixture.png"), full_page=True)
+        log.check()
+
+
 class TestOverview:
     def test_lists_rigs_and_estimators(
         self,

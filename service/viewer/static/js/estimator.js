@@ -48,6 +48,7 @@ function mixtureComponents(estimator) {
     label: summary.component_labels?.[k] ?? list?.[k]?.label ?? `component ${k + 1}`,
     weight,
     count: summary.component_counts?.[k] ?? list?.[k]?.count ?? list?.[k]?.sample_count,
+    condition: summary.component_conditions?.[k] ?? null,
     mean: list?.[k]?.mean ?? list?.[k]?.mu ?? null,
     errorStd: list?.[k]?.error_std ?? null,
   }));
@@ -106,7 +107,17 @@ function render(page, estimator, rig, matrix) {
     const table = h(
       "table",
       { class: "data", id: "components" },
-      h("thead", {}, h("tr", {}, ["Component", "Weight \u03c0\u2096", "Samples"].map((t) => h("th", { scope: "col" }, t)))),
+      h(
+        "thead",
+        {},
+        h(
+          "tr",
+          {},
+          ["Component", "Weight \u03c0\u2096", "Samples", "Condition of H C\u2096 H\u1d57 + R\u2099\u2099"].map((t) =>
+            h("th", { scope: "col" }, t),
+          ),
+        ),
+      ),
       h(
         "tbody",
         {},
@@ -117,6 +128,7 @@ function render(page, estimator, rig, matrix) {
             h("td", {}, h("span", { class: "swatch", style: `background:${colour(k)}` }), c.label),
             h("td", { class: "num" }, fmt(c.weight)),
             h("td", { class: "num" }, c.count ?? "\u2014"),
+            h("td", { class: "num" }, fmt(c.condition)),
           ),
         ),
       ),
