@@ -344,6 +344,18 @@ def get_tile(
         ),
     ] = "auto",
     bits: Annotated[int, Query(ge=8, le=16, description="PNG bit depth: 8 or 16.")] = 8,
+    gain: Annotated[
+        float,
+        Query(
+            gt=0,
+            le=1e6,
+            description=(
+                "Exposure correction on top of scale (auto or a factor): the values are "
+                "multiplied by gain, so 2 is one stop brighter than auto (the viewer's "
+                "exposure control)."
+            ),
+        ),
+    ] = 1.0,
 ) -> Response:
     """A 256 x 256 tile (Deep Zoom levels, no overlap) relit under a light.
 
@@ -365,13 +377,18 @@ def get_tile(
             "layer": layer,
             "angle": angle_deg,
             "scale": factor,
+            "gain": gain,
             "output": output,
         }
     )
 
     def build() -> tuple[bytes, str]:
         values, reference = service.render_region(loaded, level, box, lit, layer, angle_deg)
-        return service.encode_image(values, output, factor, reference)
+        if factor is not None:
+            return service.encode_image(values, output, factor * gain, reference)
+        if output == "tiff" and gain != 1.0:  # auto leaves a TIFF's values as they are
+            return service.encode_image(values, output, gain, reference)
+        return service.encode_image(values, output, None, reference / gain)
 
     return _rendering(request, tag, build)
 

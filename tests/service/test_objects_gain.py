@@ -1,0 +1,80 @@
+"""GET /v1/objects/{id}/tiles/...?gain=: the exposure correction of the viewer's control."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Iterator
+from typing import Any
+
+import imagecodecs
+import numpy as np
+import pytest
+import tifffile
+from fastapi.testclient import TestClient
+
+from tests.service._images_synthetic import (
+    NOISE_RELATIVE,
+    TRAINING,
+    make_object,
+    png_bytes,
+    rig_definition,
+    tiff_bytes,
+)
+from tests.service.conftest import assert_problem
+
+TILE = "/v1/objects/{id}/tiles/{level}/0/0.{ext}"
+
+
+@pytest.fixture
+def stored(client: TestClient) -> Iterator[dict[str, Any]]:
+    scene = make_object(height=40, width=60)
+    rig = client.post("/v1/rigs", json=rig_definition(scene.sensitivity)).json()
+    training = {
+        "method": "wiener",
+        "noise": {"relative": NOISE_RELATIVE},
+        "samples": {"model": "ward", "parameters": TRAINING},
+    }
+    estimator = client.post(f"/v1/rigs/{rig['id']}/estimators", json=training).json()
+    files = [
+        ("images", ("stack.tif", tiff_bytes(scene.raw), "image/tiff")),
+        ("dark", ("dark.png", png_bytes(scene.dark), "image/png")),
+        ("white", ("white.tif", tiff_bytes(scene.white), "image/tiff")),
+    ]
+    response = client.post("/v1/objects", files=files, data={"estimator_id": estimator["id"]})
+    assert response.status_code == 201, response.text
+    yield response.json()
+
+
+def _tile(client: TestClient, stored: dict[str, Any], ext: str = "png", **params: Any) -> Any:
+    url = TILE.format(id=stored["id"], level=stored["max_level"], ext=ext)
+    response = client.get(url, params=params)
+    assert response.status_code == 200, response.text
+    return response
+
+
+class TestTileGain:
+    def test_one_stop_doubles_auto_exposure(self, client: TestClient, stored: dict) -> None:
+        auto = imagecodecs.png_decode(_tile(client, stored).content).astype(int)
+        brighter = imagecodecs.png_decode(_tile(client, stored, gain=2).content).astype(int)
+        darker = imagecodecs.png_decode(_tile(client, stored, gain=0.5).content).astype(int)
+        assert auto.max() > 20 and (2 * auto < 255).mean() > 0.5  # mostly room to double
+        # each is rint(value * factor): doubling a rounded value is off by at most 1
+        assert np.abs(brighter - np.minimum(2 * auto, 255)).max() <= 1
+        assert np.abs(2 * darker - auto).max() <= 1
+
+    def test_multiplies_a_given_scale_and_a_tiff(self, client: TestClient, stored: dict) -> None:
+        given = imagecodecs.png_decode(_tile(client, stored, scale="0.01").content).astype(int)
+        both = imagecodecs.png_decode(_tile(client, stored, scale="0.005", gain=2).content)
+        assert np.abs(both.astype(int) - given).max() <= 1
+        raw = tifffile.imread(io.BytesIO(_tile(client, stored, ext="tif").content))
+        doubled = tifffile.imread(io.BytesIO(_tile(client, stored, ext="tif", gain=2).content))
+        np.testing.assert_allclose(doubled, 2 * raw, rtol=1e-6)
+
+    def test_cached_apart(self, client: TestClient, stored: dict) -> None:
+        plain, brighter = _tile(client, stored), _tile(client, stored, gain=2)
+        assert plain.headers["etag"] != brighter.headers["etag"]
+
+    @pytest.mark.parametrize("gain", ["0", "-1", "nan", "1e7"])
+    def test_out_of_range_is_422(self, client: TestClient, stored: dict, gain: str) -> None:
+        url = TILE.format(id=stored["id"], level=stored["max_level"], ext="png")
+        assert_problem(client.get(url, params={"gain": gain}), 422, "gain")
