@@ -252,6 +252,18 @@ class TestObjectPage:
         assert float(tab.locator("#light-slider").input_value()) == now
         tab.wait_for_function(f"() => Number(document.body.dataset.lightDeg) === {now}")
 
+        # exposure: one stop up asks the server for gain 2
+        before = _repaints(tab)
+        tab.locator("#exposure").focus()
+        tab.keyboard.press("ArrowRight")
+        tab.keyboard.press("ArrowRight")
+        _wait_repaint(tab, before)
+        tab.wait_for_function(
+            "() => JSON.parse(document.body.dataset.query).gain === 2 "
+            "&& !document.body.dataset.repainting"
+        )
+        assert tab.get_by_label("Exposure (stops from auto)").input_value() == "1"
+
         # the BRDF layer at a grid angle
         before = _repaints(tab)
         tab.locator("#layer").select_option("brdf")
@@ -321,4 +333,57 @@ class TestObjectList:
         image.click()
         tab.wait_for_selector(READY, state="attached", timeout=30_000)
         assert stored_object["id"] in tab.url
+        log.check()
+
+
+class TestIIIF:
+    def test_openseadragon_opens_the_image_service(
+        self,
+        page: Any,
+        server: ServerProcess,
+        api: httpx.Client,
+        stored_object: dict[str, Any],
+        screenshot_dir: Path,
+    ) -> None:
+        """OpenSeadragon's own IIIF support draws what the image service's regions hold."""
+        tab, log = page
+        base = stored_object["iiif"]
+        tab.goto(f"{server.url}/viewer/iiif.html?url={base}/info.json")
+        tab.wait_for_selector(READY, state="attached", timeout=30_000)
+        tab.screenshot(path=str(screenshot_dir / "iiif.png"))
+        tab.locator("#actual-pixels").click()
+        tab.wait_for_function(
+            """() => new Promise((resolve) => {
+              const v = document.getElementById("iiif-osd").viewer;
+              const check = () => v.world.getItemAt(0).getFullyLoaded()
+                ? requestAnimationFrame(() => requestAnimationFrame(() => resolve(true)))
+                : setTimeout(check, 50);
+              check();
+            })""",
+            timeout=30_000,
+        )
+        corner = tab.evaluate(
+            """() => { const v = document.getElementById("iiif-osd").viewer;
+              const p = v.world.getItemAt(0).imageToViewerElementCoordinates(
+                new OpenSeadragon.Point(0, 0));
+              return [p.x, p.y]; }"""
+        )
+        ox, oy = (round(c) for c in corner)
+        assert_allclose(corner, [ox, oy], atol=1e-3)
+        data_url = tab.evaluate(
+            "() => document.getElementById('iiif-osd').viewer.drawer.canvas.toDataURL()"
+        )
+        canvas = imagecodecs.png_decode(base64.b64decode(data_url.split(",", 1)[1]))
+        height, width = canvas.shape[:2]
+        x0, y0 = max(0, -ox), max(0, -oy)
+        x1 = min(stored_object["width"], width - ox)
+        y1 = min(stored_object["height"], height - oy)
+        region = api.get(f"{base}/{x0},{y0},{x1 - x0},{y1 - y0}/max/0/default.png")
+        assert region.status_code == 200, region.text
+        expected = imagecodecs.png_decode(region.content).astype(int)
+        drawn = canvas[y0 + oy : y1 + oy, x0 + ox : x1 + ox, :3].astype(int)
+        if expected.ndim == 2:
+            expected = expected[..., None]
+        assert drawn.shape[:2] == expected.shape[:2]
+        assert np.abs(drawn - expected).max() <= PNG_STEP
         log.check()

@@ -22,7 +22,7 @@ import {
   exactTilesWhenPixelAligned,
   OSD,
 } from "./deepzoom.js";
-import { tileUrl } from "./objects.js";
+import { iiifBase, tileUrl } from "./objects.js";
 import { linePlot } from "./plot.js";
 
 const STEP_DEG = 0.5;
@@ -166,6 +166,14 @@ function render(page, object, rig, estimator) {
   const plotBox = h("div", { id: "brdf-plot" }, h("p", { class: "empty" }, "Click the image (or inspect a pixel) to plot the BRDF there; a second click compares two points."));
   const pointInfo = h("div", { id: "point-info" });
 
+  const iiifLink = h("a", { id: "iiif-link" }, "this view as a IIIF image");
+  const updateIiif = () => {
+    const view = state.layer === "relit" ? { light: model.spec(state.theta) } : { layer: state.layer, angle_deg: state.angle };
+    const base = iiifBase(object, view);
+    iiifLink.href = `iiif.html?url=${encodeURIComponent(`${base}/info.json`)}`;
+    iiifLink.title = base;
+  };
+  updateIiif();
   const controls = h(
     "div",
     { class: "controls" },
@@ -191,7 +199,13 @@ function render(page, object, rig, estimator) {
     ),
     h("div", {}, save, " ", actual),
     status,
-
+    h(
+      "p",
+      { class: "sub" },
+      "IIIF Image API: ",
+      iiifLink,
+      " (the base URI opens in Mirador, Universal Viewer and other IIIF viewers).",
+    ),
   );
   page.replaceChildren(
     object.warnings?.length ? h("div", { class: "error", role: "note" }, object.warnings.join(" ")) : "",
@@ -266,6 +280,7 @@ function render(page, object, rig, estimator) {
       return;
     }
     document.body.dataset.repainting = "true";
+    updateIiif();
     const wanted = query();
     const theta = state.theta;
     const key = JSON.stringify(wanted);

@@ -19,3 +19,19 @@ export function objectThumbnailUrl(object) {
   return tileUrl(object, thumbnailLevel(object), 0, 0);
 }
 
+/** base64url of a string's UTF-8 bytes, without padding. */
+function base64url(text) {
+  const bytes = new TextEncoder().encode(text);
+  let binary = "";
+  for (const byte of bytes) binary += String.fromCharCode(byte);
+  return btoa(binary).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, "");
+}
+
+/**
+ * The IIIF Image API base URI of the object under a view ({light, layer, angle_deg});
+ * the object's own `iiif` member is the default view (the rig's first illumination).
+ */
+export function iiifBase(object, view = null) {
+  if (!view) return object.iiif;
+  return object.iiif.replace(/\/[^/]*$/, `/${base64url(JSON.stringify(view))}`);
+}
