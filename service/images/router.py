@@ -72,6 +72,8 @@ __all__ = ["router"]
 
 _FILE_FIELDS = ("images", "dark", "white")
 _MAX_TEXT_FIELDS = 16
+#: Text fields that may be repeated, one JSON value per part (`_form_fields`).
+_REPEATABLE_JSON_FIELDS = frozenset({"targets"})
 _SETTING_OF_LIMIT = {
     "max_frame_pixels": "image_max_frame_pixels",
     "max_stack_bytes": "image_max_stack_bytes",
@@ -92,12 +94,17 @@ _ERRORS = problem_responses(
 router = APIRouter(tags=["images"])
 
 
-def _stack_openapi(options: type[BaseModel], description: str) -> dict[str, Any]:
+def _stack_openapi(
+    options: type[BaseModel],
+    description: str,
+    json_fields: dict[str, dict[str, Any]] | None = None,
+) -> dict[str, Any]:
     """The request of an image endpoint: the multipart form, or the stack as the body.
 
-    The options of a stack body are query parameters with the form fields' names.
+    The options of a stack body are query parameters with the form fields' names;
+    ``json_fields`` are form fields holding JSON (`multipart_openapi`).
     """
-    extra = multipart_openapi(options, description)
+    extra = multipart_openapi(options, description, json_fields)
     content = extra["requestBody"]["content"]
     content |= binary_content(
         TIFF_MEDIA_TYPE, description="The stack as one multi-page TIFF (a page per illumination)."
@@ -269,8 +276,13 @@ def _query_fields(request: Request) -> dict[str, str]:
 
 
 def _form_fields(form: FormData) -> dict[str, str]:
-    """The text fields of the form (file parts only under the file fields' names)."""
+    """The text fields of the form (file parts only under the file fields' names).
+
+    ``targets`` may be repeated, one illumination per part (as a client generated from the
+    OpenAPI document sends a list): the parts become one JSON list, in order.
+    """
     fields: dict[str, str] = {}
+    repeated: dict[str, list[str]] = {}
     for key, value in form.multi_items():
         if key in _FILE_FIELDS:
             if not isinstance(value, UploadFile):
@@ -282,9 +294,16 @@ def _form_fields(form: FormData) -> dict[str, str]:
                 f"parts {', '.join(_FILE_FIELDS)} (images: the m photographs, e.g. "
                 "-F images=@stack.tif) and text fields for the options"
             )
+        if key in _REPEATABLE_JSON_FIELDS:
+            repeated.setdefault(key, []).append(value)
+            continue
         if key in fields:
             raise Unprocessable(f"the field {key!r} is given more than once")
         fields[key] = value
+    for key, parts in repeated.items():
+        # one part: as given (a list or one object); several: one object each, as a list
+        # (joined as text: the JSON is parsed, with its depth bound, by the options' parser)
+        fields[key] = parts[0] if len(parts) == 1 else "[" + ",".join(parts) + "]"
     return fields
 
 
@@ -423,6 +442,14 @@ async def estimate_images(
     openapi_extra=_stack_openapi(
         RelightOptions,
         "The photographs (as for estimate/images) and the target illuminations.",
+        json_fields={
+            "targets": {
+                "type": "array",
+                "items": {"$ref": "#/components/schemas/Illumination"},
+                "minItems": 1,
+                "maxItems": service.MAX_TARGETS,
+            }
+        },
     ),
 )
 async def relight(

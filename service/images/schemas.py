@@ -10,6 +10,7 @@ Offers:
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -75,7 +76,9 @@ class RelightOptions(BaseModel):
         min_length=2,
         max_length=_MAX_FIELD_CHARS,
         description=(
-            "JSON list (at most 256) of target illuminations in the rig's forms: "
+            "JSON list (at most 256) of target illuminations in the rig's forms (or one "
+            "illumination per repeated targets part, as generated clients send a list; the "
+            "form holds at most 16 text fields): "
             '{"source_array": {...}}, {"point_sources": [...]}, {"distant": {"theta_deg": '
             '..., "irradiance": ...}} or {"measured": [...n values...]}.'
         ),
@@ -105,7 +108,11 @@ def _file_parts(description: str) -> dict[str, Any]:
     }
 
 
-def multipart_openapi(options: type[BaseModel], description: str) -> dict[str, Any]:
+def multipart_openapi(
+    options: type[BaseModel],
+    description: str,
+    json_fields: Mapping[str, dict[str, Any]] | None = None,
+) -> dict[str, Any]:
     """The ``openapi_extra`` of an endpoint reading the multipart form itself.
 
     Parameters
@@ -114,6 +121,10 @@ def multipart_openapi(options: type[BaseModel], description: str) -> dict[str, A
         The text fields.
     description : str
         The request body's description.
+    json_fields : mapping, optional
+        Text fields that hold JSON, with the schema of their value: documented as that
+        schema with the part's ``contentType`` ``application/json`` (a generated client
+        then fills them with its models; the service reads the part's text as JSON).
 
     Returns
     -------
@@ -133,18 +144,23 @@ def multipart_openapi(options: type[BaseModel], description: str) -> dict[str, A
         ),
         **schema.get("properties", {}),
     }
+    encoding: dict[str, Any] = {}
+    for name, value_schema in (json_fields or {}).items():
+        properties[name] = {**value_schema, "description": properties[name]["description"]}
+        encoding[name] = {"contentType": "application/json"}
+    media: dict[str, Any] = {
+        "schema": {
+            "type": "object",
+            "required": ["images", *schema.get("required", [])],
+            "properties": properties,
+        }
+    }
+    if encoding:
+        media["encoding"] = encoding
     return {
         "requestBody": {
             "required": True,
             "description": description,
-            "content": {
-                "multipart/form-data": {
-                    "schema": {
-                        "type": "object",
-                        "required": ["images", *schema.get("required", [])],
-                        "properties": properties,
-                    }
-                }
-            },
+            "content": {"multipart/form-data": media},
         }
     }

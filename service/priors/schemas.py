@@ -5,9 +5,9 @@ Offers `PriorComponentOut`, `PriorOut` and `PriorList`.
 
 from __future__ import annotations
 
-from typing import Any
-
 from pydantic import BaseModel, Field
+
+from service.schemas import Samples
 
 __all__ = ["PriorComponentOut", "PriorList", "PriorOut"]
 
@@ -16,9 +16,7 @@ class PriorComponentOut(BaseModel):
     """One component of a named prior."""
 
     label: str = Field(description="The component's name (a wiener_mixture weight's label).")
-    samples: dict[str, Any] = Field(
-        description="Its sample set, in the form a training request takes."
-    )
+    samples: Samples = Field(description="Its sample set, in the form a training request takes.")
 
 
 class PriorOut(BaseModel):

@@ -309,3 +309,30 @@ class TestQuickstart:
         H = _load(first.content)
         H_json = _module("api.rigs.get_system_matrix").sync(rig.id, client=reader).h
         assert_array_equal(H, np.asarray(H_json))
+
+
+class TestRelight:
+    def test_targets_are_the_illumination_models(
+        self, api: ModuleType, reader: Any, quickstart: dict
+    ) -> None:
+        """relight's targets are filled with the generated illumination models."""
+        models = _module("models")
+        types = _module("types")
+        estimator = quickstart["estimator"]
+        stack = np.random.default_rng(3).uniform(0.1, 1.0, (7, 4, 5)).astype(np.float32)
+        targets = [
+            models.DistantIllumination(distant=models.DistantSpec(theta_deg=30.0)),
+            models.SourceArrayIllumination(
+                source_array=models.SourceArraySpec(centre_deg=20.0, distance_cm=10.0)
+            ),
+        ]
+        body = models.RelightImagesFilesBody(
+            images=[types.File(payload=io.BytesIO(_npy(stack)), file_name="stack.npy")],
+            targets=targets,
+            format_=models.RelightImagesFilesBodyFormat.NPY,
+        )
+        answer = _module("api.images.relight_images").sync(estimator.id, client=reader, body=body)
+        assert not isinstance(answer, models.Problem), answer
+        relit = _load(answer)
+        assert relit.shape == (2, 4, 5)
+        assert np.all(np.isfinite(relit))
