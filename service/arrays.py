@@ -235,6 +235,15 @@ def written_as_float32(values: np.ndarray) -> bool:
     """
     if values.size == 0 or np.array_equal(values, np.trunc(values)):
         return False
+    flat = values.reshape(-1)
+    # a few values first: float64 input almost always fails at once, at no cost
+    return _shortest_float32(flat[:_FLOAT32_PROBE]) and _shortest_float32(flat)
+
+
+_FLOAT32_PROBE = 64
+
+
+def _shortest_float32(values: np.ndarray) -> bool:
     with np.errstate(over="ignore"):
         narrowed = values.astype(np.float32)
     if not np.all(np.isfinite(narrowed)):
