@@ -1009,6 +1009,17 @@ class MixturePosterior:
     error_std : (..., n) ndarray or None
         The posterior standard deviation of rho at each angle:
         sqrt(sum_k w_k (diag E_k + (rho_hat_k - rho_hat)^2)).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> H = np.array([[1.0, 0.5], [0.2, 1.0]])
+    >>> dark, bright = np.full((20, 2), 0.1), np.full((20, 2), 0.9)
+    >>> dark[::2] += 0.02; bright[::2] += 0.05
+    >>> mixture = train("wiener_mixture", H, [dark, bright], {"sigma": 0.01})
+    >>> post = mixture.posterior(bright[0] @ H.T)
+    >>> post.weights.round(3).tolist(), post.brdf.shape, post.error_std.shape
+    ([0.0, 1.0], (2,), (2,))
     """
 
     brdf: NDArray[Any]
@@ -1056,6 +1067,29 @@ class MixtureEstimator:
         One label per component (e.g. the prior component's name).
 
     The arrays are stored as read-only float64 copies.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from models.grid import AngleGrid
+    >>> from models.lights import SourceArray
+    >>> from models.sample_sets import sample_set
+    >>> from models.system import system_matrix
+    >>> grid = AngleGrid.from_range(0, 80, 10)
+    >>> H = system_matrix([SourceArray(c, 10.0) for c in (12, 27, 41, 56, 69)], grid)
+    >>> sets = [sample_set(s).brdfs(grid, 45.0) for s in (
+    ...     {"model": "lambert", "ranges": {"rho_d": [0.05, 0.95]}, "count": 64},
+    ...     {"model": "ward", "ranges": {"rho_d": [0, 0.3], "rho_s": [0.3, 0.9],
+    ...      "alpha": [0.1, 0.3]}, "count": 64})]
+    >>> mixture = train("wiener_mixture", H, sets, {"relative": 0.01}, grid,
+    ...                 labels=["matte", "glossy"])
+    >>> mixture.K, mixture.n, mixture.m
+    (2, 9, 5)
+    >>> w = mixture.posterior(sets[1][:3] @ H.T, error_std=False).weights
+    >>> bool((w[:, 1] > 0.99).all())  # glossy pixels take the glossy component
+    True
+    >>> MixtureEstimator.from_stored(*mixture.to_stored()) == mixture
+    True
     """
 
     pi: NDArray[np.float64]

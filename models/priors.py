@@ -45,6 +45,13 @@ class Prior:
         One line: the materials it is meant for.
     specs : tuple of (str, mapping)
         The components' labels and sample-set specs.
+
+    Examples
+    --------
+    >>> p = Prior("glossy-ward", "Glossy Ward surfaces.", (("ward", {"model": "ward",
+    ...           "parameters": {"rho_d": [0.1], "rho_s": [0.5, 0.9], "alpha": [0.1]}}),))
+    >>> p.count, p.to_spec()["components"][0]["label"]
+    (2, 'ward')
     """
 
     name: str
@@ -193,6 +200,12 @@ def get_prior(name: str) -> Prior:
     ------
     UnknownNameError
         No prior has that name.
+
+    Examples
+    --------
+    >>> prior = get_prior("common-materials")
+    >>> len(prior.components), prior.components[0][0]
+    (7, 'ward-patent')
     """
     prior = PRIORS.get(name) if isinstance(name, str) else None
     if prior is None:

@@ -89,7 +89,15 @@ def _view_rad(view_deg: float) -> float:
 
 
 class SampleSet:
-    """Base class of sample sets: a recipe for (N, n) training BRDFs."""
+    """Base class of sample sets: a recipe for (N, n) training BRDFs.
+
+    Examples
+    --------
+    >>> from models.grid import AngleGrid
+    >>> s = sample_set({"model": "lambert", "ranges": {"rho_d": [0.2, 0.8]}, "count": 4})
+    >>> isinstance(s, SampleSet), s.count, s.brdfs(AngleGrid.from_range(0, 80, 10), 45.0).shape
+    (True, 4, (4, 9))
+    """
 
     __slots__ = ()
 
@@ -148,6 +156,11 @@ class BrdfSet(SampleSet):
     ----------
     values : (N, n) array_like
         One BRDF per row, finite.
+
+    Examples
+    --------
+    >>> BrdfSet([[0.5, 0.5, 0.5], [0.1, 0.2, 0.3]]).count
+    2
     """
 
     values: Array
@@ -188,6 +201,11 @@ class GridSet(SampleSet):
     family : str or ReflectanceFamily
     parameters : mapping of str to sequence of float
         One non-empty list (or one number) per parameter.
+
+    Examples
+    --------
+    >>> GridSet("ward", {"rho_d": [0.1, 0.5], "rho_s": [0.2], "alpha": [0.1, 0.2, 0.3]}).count
+    6
     """
 
     family: ReflectanceFamily
@@ -331,6 +349,16 @@ class RandomSet(SampleSet):
     seed : int
         Seed of the scrambling (Sobol) or permutation (LHS): the same seed, the same set.
     sampler : {"sobol", "lhs"}
+
+    Examples
+    --------
+    >>> s = RandomSet("ggx", {"rho_d": [0, 0.5], "rho_s": [0.1, 0.9], "alpha": [0.05, 0.5],
+    ...                       "f0": 0.04}, 8, seed=1)
+    >>> p = s.parameters()
+    >>> bool(p["alpha"].min() >= 0.05 and p["alpha"].max() <= 0.5), float(p["f0"][0])
+    (True, 0.04)
+    >>> bool((s.parameters()["alpha"] == p["alpha"]).all())  # the same seed, the same draws
+    True
     """
 
     family: ReflectanceFamily
@@ -374,6 +402,12 @@ class Lobe:
     """One lobe of a layered set: a family and its parameter ranges.
 
     A specular family's (one with ``rho_s``) ``rho_d`` is 0 unless `ranges` gives it.
+
+    Examples
+    --------
+    >>> lobe = Lobe("ward", {"rho_s": [0.1, 0.4], "alpha": 0.2})
+    >>> lobe.specular, lobe.ranges["rho_d"]
+    (True, (0.0, 0.0))
     """
 
     family: ReflectanceFamily
@@ -413,6 +447,15 @@ class LayeredSet(SampleSet):
         specular families.
     count, seed, sampler
         As `RandomSet`; all lobes' free parameters are one joint draw.
+
+    Examples
+    --------
+    >>> import math
+    >>> coat = LayeredSet([{"model": "lambert", "ranges": {"rho_d": 0.3}},
+    ...                    {"model": "ward", "ranges": {"rho_s": 0.2, "alpha": 0.1}}], 1)
+    >>> rho = coat.evaluate([math.radians(45.0)], math.radians(45.0))  # at the mirror angle
+    >>> round(float(rho[0, 0]), 3)  # 0.3 + 0.2 / (4 * 0.1^2 * cos 45)
+    7.371
     """
 
     lobes: tuple[Lobe, ...]
@@ -474,7 +517,14 @@ class LayeredSet(SampleSet):
 
 @dataclass(frozen=True, eq=False)
 class PriorSet(SampleSet):
-    """A named prior of `models.priors`, its components pooled into one set."""
+    """A named prior of `models.priors`, its components pooled into one set.
+
+    Examples
+    --------
+    >>> s = PriorSet("matte")
+    >>> [label for label, _ in s.components], s.count
+    (['lambert', 'rough-diffuse'], 1280)
+    """
 
     name: str
 
@@ -540,6 +590,15 @@ def sample_set(spec: Mapping[str, Any] | SampleSet) -> SampleSet:
     InvalidInputError, UnknownNameError, ParameterRangeError
         For a spec of no known form, unknown families, parameters, priors or samplers, and
         ranges outside a parameter's valid range.
+
+    Examples
+    --------
+    >>> type(sample_set({"prior": "metals"})).__name__
+    'PriorSet'
+    >>> spec = {"model": "ward", "ranges": {"rho_d": [0.1, 0.7], "rho_s": [0.1, 0.9],
+    ...         "alpha": [0.1, 0.35]}, "count": 256, "seed": 101}
+    >>> sample_set(spec).to_spec()["sampler"]
+    'sobol'
     """
     if isinstance(spec, SampleSet):
         return spec

@@ -16,13 +16,7 @@ EXEMPT_MODULES = {"errors"}
 """Exception classes: their use is shown where they are raised."""
 
 PENDING = {
-    "estimators": {"MixtureEstimator", "MixturePosterior"},
     "fitting": {"FitResult"},
-    "priors": {"Prior", "get_prior"},
-    "sample_sets": {
-        "BrdfSet", "GridSet", "LayeredSet", "Lobe", "PriorSet", "RandomSet", "SampleSet",
-        "sample_set",
-    },
     "simulation": {"ConditionResult", "SimulationResult", "gap_sweep", "run_simulation"},
     "simulation_report": {"format_table", "main", "to_json", "write_plots"},
 }  # fmt: skip
