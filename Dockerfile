@@ -4,6 +4,10 @@
 #   docker build -t brdf-service .
 #   docker run -p 8000:8000 -v brdf-data:/data --env-file brdf.env brdf-service
 #
+# The viewer is at http://<host>:8000/viewer/ (its npm libraries are installed in the
+# image from package-lock.json) and Swagger UI at /docs; neither loads anything from
+# outside the image.
+#
 # Settings come from BRDF_* variables (BRDF_PORT, BRDF_WORKERS, BRDF_API_KEYS, ...);
 # the store lives in the /data volume. No key is baked in: pass BRDF_API_KEYS at run time
 # (an env file such as brdf.env keeps it out of shell history); without keys the server
@@ -32,9 +36,16 @@ RUN python -m venv /opt/venv \
     && /opt/venv/bin/pip install --upgrade pip \
     && /opt/venv/bin/pip install .
 
-# -- runtime: the venv only, run as an unprivileged user ---------------------------------
+# -- viewer: its npm libraries from package-lock.json, served under /viewer/vendor/ -------
+FROM node:20-slim AS viewer
+WORKDIR /src
+COPY package.json package-lock.json ./
+RUN npm ci --ignore-scripts --no-audit --no-fund
+
+# -- runtime: the venv and the viewer's libraries, run as an unprivileged user -------------
 FROM python:3.11-slim
 ENV PATH=/opt/venv/bin:$PATH \
+    BRDF_VIEWER_VENDOR_DIR=/opt/viewer/node_modules \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     BRDF_HOST=0.0.0.0 \
@@ -47,6 +58,7 @@ RUN groupadd --system --gid 10001 brdf \
     && mkdir /data \
     && chown brdf:brdf /data
 COPY --from=build /opt/venv /opt/venv
+COPY --from=viewer /src/node_modules /opt/viewer/node_modules
 # The ownership above is set before VOLUME: a new named volume starts with it.
 VOLUME ["/data"]
 WORKDIR /data

@@ -237,7 +237,15 @@ class TestObjectPage:
     ) -> None:
         tab, log = page
         _open_object(tab, server, stored_object, log)
+        unlabelled = tab.evaluate(
+            """() => [...document.querySelectorAll("#page input, #page select")]
+              .filter((c) => c.labels.length === 0 && !c.getAttribute("aria-label"))
+              .map((c) => c.id || c.outerHTML)"""
+        )
+        assert unlabelled == []
         hemi = tab.locator("svg.hemisphere")
+        assert hemi.get_attribute("role") == "slider"
+        assert hemi.get_attribute("aria-label")
         handle = tab.locator("svg.hemisphere .light-handle").bounding_box()
         box = hemi.bounding_box()
         before = _repaints(tab)
