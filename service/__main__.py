@@ -4,9 +4,10 @@ Starts uvicorn on the application factory `service.app.get_app`. Every option de
 the `service.settings.Settings` value, which itself comes from the ``BRDF_*`` environment
 (``BRDF_HOST``, ``BRDF_PORT``, ``BRDF_DATA_DIR``, ``BRDF_WORKERS``, ...); an option given
 on the command line wins over the environment. Without ``--data-dir`` (and without
-``BRDF_DATA_DIR``) the data lives in ``./data``. Invalid settings, from an option or from
-the environment, end the command with status 2 and one line per problem naming the option
-and the variable.
+``BRDF_DATA_DIR``) the data lives in ``./data``; ``--database-url`` (``BRDF_DATABASE_URL``)
+puts it in a PostgreSQL database instead, shared by every replica that names it. Invalid
+settings, from an option or from the environment, end the command with status 2 and one
+line per problem naming the option and the variable.
 
 With several workers, each worker's BLAS thread pool gets an equal share of the usable
 cores (``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS`` and ``MKL_NUM_THREADS`` set to
@@ -30,7 +31,7 @@ from collections.abc import MutableMapping, Sequence
 from pathlib import Path
 
 import uvicorn
-from pydantic import ValidationError
+from pydantic import SecretStr, ValidationError
 
 from service.settings import Settings
 
@@ -40,7 +41,13 @@ __all__ = ["BLAS_THREAD_VARIABLES", "build_parser", "main", "share_cores"]
 APP_FACTORY = "service.app:get_app"
 
 #: Command line options and the settings field (and ``BRDF_*`` variable) each one sets.
-_OPTION_FIELDS = {"host": "host", "port": "port", "data_dir": "data_dir", "workers": "workers"}
+_OPTION_FIELDS = {
+    "host": "host",
+    "port": "port",
+    "data_dir": "data_dir",
+    "database_url": "database_url",
+    "workers": "workers",
+}
 
 #: Bound on the wait for in-flight requests after SIGTERM, seconds.
 _GRACEFUL_SHUTDOWN_S = 20
@@ -72,6 +79,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--data-dir",
         type=Path,
         help="directory holding the SQLite store (BRDF_DATA_DIR; default ./data)",
+    )
+    parser.add_argument(
+        "--database-url",
+        help=(
+            "PostgreSQL database shared by several replicas, postgresql://user:password@"
+            "host:port/db (BRDF_DATABASE_URL; wins over --data-dir). Prefer the variable "
+            "for a URL with a password: a command line is visible to every local user"
+        ),
     )
     parser.add_argument(
         "--workers",
@@ -147,8 +162,12 @@ def _export(settings: Settings) -> None:
     """
     for field in _OPTION_FIELDS.values():
         value = getattr(settings, field)
+        if value is None:
+            continue
         if field == "data_dir":
             value = Path(value).resolve()
+        if isinstance(value, SecretStr):
+            value = value.get_secret_value()
         os.environ[f"BRDF_{field.upper()}"] = str(value)
 
 
@@ -172,7 +191,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValidationError as error:
         parser.error(f"invalid settings:\n{_describe(error)}")
     try:
-        Path(settings.data_dir).mkdir(parents=True, exist_ok=True)
+        if settings.database_url is None:
+            Path(settings.data_dir).mkdir(parents=True, exist_ok=True)
     except OSError as error:
         parser.error(f"cannot create the data directory {settings.data_dir}: {error.strerror}")
     _export(settings)

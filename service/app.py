@@ -3,10 +3,12 @@
 Offers:
 
 - `create_app(settings=None)`: build an application. Its lifespan opens the store
-  (`service.storage.open_store` on ``settings.store_url`` or ``settings.data_dir``) and
-  closes it on shutdown; it creates the estimator cache and the metrics, installs the
-  problem+json error handlers, the request middleware (request id, JSON access log,
-  metrics, body limit) and the routers under ``/v1``, plus ``GET /metrics``.
+  (`service.storage.open_store` on ``settings.database_url``, ``settings.store_url`` or
+  ``settings.data_dir``), subscribes the rig and estimator caches to deletes made by other processes
+  (`Store.watch_deletions`) and closes the store on shutdown; it creates the estimator
+  cache and the metrics, installs the problem+json error handlers, the request middleware
+  (request id, JSON access log, metrics, body limit) and the routers under ``/v1``, plus
+  ``GET /metrics``.
 - `get_app()`: ``create_app(Settings())`` from the ``BRDF_*`` environment; the import
   string ``service.app:get_app`` is what ``python -m service`` hands to uvicorn
   (``factory=True``), so there is no module-level application object.
@@ -16,8 +18,9 @@ Offers:
 
 from __future__ import annotations
 
+import functools
 import logging
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Sequence
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -122,6 +125,18 @@ def _body_limit_overrides(settings: Settings) -> list[tuple[str, int, str]]:
     return [(images, settings.image_max_body_bytes, "image_max_body_bytes")]
 
 
+def _forget_deleted(caches: Sequence[ValueCache[Any]], ids: Sequence[str] | None) -> None:
+    """Drop the rigs and estimators another process deleted (everything if deletes were missed).
+
+    Ids are content hashes, unique across kinds, so each cache simply forgets every id.
+    """
+    for cache in caches:
+        if ids is None:
+            cache.clear()
+        else:
+            cache.invalidate_many(ids)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the application.
 
@@ -142,8 +157,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        location = settings.store_url or settings.data_dir
-        store = open_store(location)
+        location = settings.store_location()
+        store = open_store(location, **settings.store_options())
         app.state.store = store
         try:
             chunks = ChunkStore(settings.chunk_location)
@@ -152,8 +167,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             store.close()
             raise
         app.state.chunks = chunks
+        store.watch_deletions(functools.partial(_forget_deleted, (app.state.cache, app.state.rigs)))
         warn_if_open(settings)
-        logger.info("store open at %s, object chunks at %s", location, chunks.root)
+        logger.info("store open: %r, object chunks at %s", store, chunks.root)
         if orphans:
             logger.warning("removed %d chunk group(s) of unfinished uploads", len(orphans))
         try:

@@ -6,9 +6,10 @@ Offers:
   API keys, and the request limits that protect it from oversized input.
 
 Each field is also an environment variable with the prefix ``BRDF_`` (``BRDF_DATA_DIR``,
-``BRDF_PORT``, ``BRDF_API_KEYS``, ``BRDF_MAX_BODY_BYTES``, ...). ``BRDF_API_KEYS`` takes a
-comma-separated list (``key1,key2``) or a JSON list. There is no default key: without keys
-every write is open, and the service logs a warning at start.
+``BRDF_PORT``, ``BRDF_API_KEYS``, ``BRDF_MAX_BODY_BYTES``, ...). ``BRDF_DATABASE_URL``
+selects the shared PostgreSQL store (several replicas on one database) instead of SQLite.
+``BRDF_API_KEYS`` takes a comma-separated list (``key1,key2``) or a JSON list. There is no
+default key: without keys every write is open, and the service logs a warning at start.
 """
 
 from __future__ import annotations
@@ -56,6 +57,40 @@ class Settings(BaseSettings):
             "How normalised stacks of objects are stored: float32, or float16 (half the "
             "bytes, ~3 significant digits; objects whose values do not fit stay float32)."
         ),
+    )
+    database_url: SecretStr | None = Field(
+        default=None,
+        description=(
+            "PostgreSQL database shared by every replica (postgresql://user:password@host:"
+            "port/db); wins over data_dir and store_url. Secret: never logged in full."
+        ),
+    )
+    database_pool_min_size: int = Field(
+        default=1, ge=0, le=1000, description="Connections each process keeps open to PostgreSQL."
+    )
+    database_pool_max_size: int = Field(
+        default=10,
+        ge=1,
+        le=1000,
+        description=(
+            "Most connections each process opens to PostgreSQL (replicas x workers x this "
+            "must stay under the server's max_connections)."
+        ),
+    )
+    database_pool_timeout_s: float = Field(
+        default=5.0,
+        gt=0,
+        le=600,
+        description="Wait for a free database connection before answering 503, seconds.",
+    )
+    database_connect_timeout_s: float = Field(
+        default=3.0, gt=0, le=600, description="Bound on one connection attempt, seconds."
+    )
+    database_startup_timeout_s: float = Field(
+        default=30.0,
+        gt=0,
+        le=3600,
+        description="How long a starting process waits for PostgreSQL to answer, seconds.",
     )
     host: str = Field(default="127.0.0.1", description="Interface the server binds to.")
     port: int = Field(default=8000, ge=1, le=65535, description="TCP port of the server.")
@@ -196,6 +231,24 @@ class Settings(BaseSettings):
             if not key.get_secret_value().strip():
                 raise ValueError("API keys must not be empty")
         return keys
+
+    def store_location(self) -> str:
+        """The store to open: ``database_url``, else ``store_url``, else ``data_dir``."""
+        if self.database_url is not None:
+            return self.database_url.get_secret_value()
+        return self.store_url or str(self.data_dir)
+
+    def store_options(self) -> dict[str, object]:
+        """Options of `service.storage.open_store` for the chosen store (pool sizing)."""
+        if self.database_url is None:
+            return {}
+        return {
+            "pool_min_size": self.database_pool_min_size,
+            "pool_max_size": self.database_pool_max_size,
+            "pool_timeout_s": self.database_pool_timeout_s,
+            "connect_timeout_s": self.database_connect_timeout_s,
+            "startup_timeout_s": self.database_startup_timeout_s,
+        }
 
     @property
     def chunk_location(self) -> str:

@@ -4,14 +4,15 @@
 - `Store`, `StoredRig`, `StoredEstimator` and the errors: see `service.storage.base`.
 - `EstimatorCache`: bounded in-memory LRU of loaded estimators (`service.storage.cache`).
 - `SQLiteStore`: the embedded backend (`service.storage.sqlite`).
+- `PostgresStore`: the shared backend (`service.storage.postgres`).
 
 ``open_store`` accepts:
 
 - a directory (created if missing): the database is ``DIR/brdf.sqlite3``;
 - a path to a file ending in ``.sqlite3``, ``.sqlite`` or ``.db``;
 - ``sqlite:///absolute/path`` or ``sqlite://relative/path`` (directory or file as above);
-- ``postgresql://...`` / ``postgres://...``: the seam for a shared PostgreSQL backend,
-  not implemented yet (raises `StorageError` saying so).
+- ``postgresql://...`` / ``postgres://...``: the shared PostgreSQL store
+  (`service.storage.postgres.PostgresStore`), for several replicas on one database.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ __all__ = [
     "HasObjectsError",
     "IntegrityError",
     "NotFoundError",
+    "PostgresStore",
     "SQLiteStore",
     "SchemaVersionError",
     "StorageError",
@@ -70,6 +72,10 @@ def __getattr__(name: str) -> Any:
         from service.storage.sqlite import SQLiteStore
 
         return SQLiteStore
+    if name == "PostgresStore":
+        from service.storage.postgres import PostgresStore
+
+        return PostgresStore
     if name == "EstimatorCache":
         from service.storage.cache import EstimatorCache
 
@@ -110,7 +116,9 @@ def open_store(url_or_dir: str | os.PathLike[str], **options: Any) -> Store:
         See the module docstring for the accepted forms.
     **options
         Passed to the backend (for SQLite: ``busy_timeout_s``, ``pool_size``,
-        ``synchronous``; see `SQLiteStore`).
+        ``synchronous``, see `SQLiteStore`; for PostgreSQL: ``pool_min_size``,
+        ``pool_max_size``, ``pool_timeout_s``, ``connect_timeout_s``,
+        ``startup_timeout_s``, see `PostgresStore`).
 
     Returns
     -------
@@ -120,18 +128,18 @@ def open_store(url_or_dir: str | os.PathLike[str], **options: Any) -> Store:
     Raises
     ------
     StorageError
-        For an unsupported URL scheme or a PostgreSQL URL (not implemented yet).
+        For an unsupported URL scheme.
+    StorageUnavailableError
+        If the database cannot be opened or reached.
     SchemaVersionError
         If the database was written by a newer schema.
     """
     text = os.fspath(url_or_dir)
     scheme, sep, _ = text.partition("://")
-    if sep and scheme.lower() in _POSTGRES_SCHEMES:
-        raise StorageError(
-            "PostgreSQL storage is not implemented yet; use a data directory or a "
-            "sqlite:// URL (the SQLite store serves one machine; PostgreSQL is the planned "
-            "backend for several machines behind the same Store interface)"
-        )
+    if sep and scheme.lower().split("+")[0] in _POSTGRES_SCHEMES:
+        from service.storage.postgres import PostgresStore
+
+        return PostgresStore(text, **options)
     if sep and scheme.lower() != "sqlite":
         raise StorageError(
             f"unsupported storage URL scheme {scheme!r} in {text!r}; expected a data "

@@ -32,7 +32,7 @@ Also `utc_now()`: the current time in the ISO 8601 UTC form the stores use for
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any, Protocol, runtime_checkable
@@ -434,6 +434,17 @@ class Store(Protocol):
 
     def ping(self) -> None:
         """Check the store can serve requests; `StorageUnavailableError` if not."""
+        ...
+
+    def watch_deletions(self, callback: Callable[[Sequence[str] | None], None]) -> None:
+        """Have ``callback(ids)`` called when other processes delete rigs or estimators.
+
+        The seam of cross-process cache invalidation: each process caches rigs and
+        estimators, and a delete in one must reach the others' caches within a second.
+        ``ids`` are the deleted rig and estimator ids (content hashes: unique across
+        kinds); ``None`` means deletes may have been missed (forget everything cached).
+        Called at most once per store; the callback may run on another thread.
+        """
         ...
 
     def close(self) -> None:

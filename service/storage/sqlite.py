@@ -23,19 +23,17 @@ How it keeps its promises:
 
 from __future__ import annotations
 
-import json
 import os
 import sqlite3
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from brdf_client.wire import json_default
 from service.storage.base import (
     HasEstimatorsError,
     HasObjectsError,
@@ -50,6 +48,7 @@ from service.storage.base import (
     normalize_timestamp,
 )
 from service.storage.codec import EncodedArray, decode_array, encode_array
+from service.storage.rows import check_id, check_page, dump_json, load_json
 
 __all__ = ["MIGRATIONS", "SCHEMA_VERSION", "SQLiteStore"]
 
@@ -219,38 +218,6 @@ def _frozen_copy(array: Any) -> np.ndarray:
     value = np.array(array, copy=True)
     value.setflags(write=False)
     return value
-
-
-def _dump_json(value: Any, what: str, kind: str, owner_id: str) -> str:
-    if not isinstance(value, Mapping):
-        raise StorageError(f"{what} of {kind} {owner_id!r} must be a mapping, got {type(value)}")
-    try:
-        return json.dumps(dict(value), separators=(",", ":"), default=json_default)
-    except (TypeError, ValueError) as exc:
-        raise StorageError(
-            f"{what} of {kind} {owner_id!r} cannot be stored as JSON: {exc}"
-        ) from exc
-
-
-def _load_json(text: str, what: str, kind: str, owner_id: str) -> dict[str, Any]:
-    try:
-        return json.loads(text)
-    except ValueError as exc:
-        raise IntegrityError(
-            kind, owner_id, what, f"malformed JSON ({exc})", what="JSON field"
-        ) from exc
-
-
-def _check_id(value: Any, what: str) -> str:
-    if not isinstance(value, str) or not value:
-        raise StorageError(f"{what} must be a non-empty string, got {value!r}")
-    return value
-
-
-def _check_page(limit: int, offset: int) -> None:
-    for name, value in (("limit", limit), ("offset", offset)):
-        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
-            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
 
 
 class SQLiteStore:
@@ -449,7 +416,7 @@ class SQLiteStore:
         return StoredRig(
             id=rig_id,
             label=label,
-            definition=_load_json(definition, "definition", "rig", rig_id),
+            definition=load_json(definition, "definition", "rig", rig_id),
             created_at=created_at,
             H=arrays["H"],
         )
@@ -461,8 +428,8 @@ class SQLiteStore:
         return StoredEstimator(
             id=estimator_id,
             rig_id=rig_id,
-            request=_load_json(request, "request", "estimator", estimator_id),
-            metadata=_load_json(metadata, "metadata", "estimator", estimator_id),
+            request=load_json(request, "request", "estimator", estimator_id),
+            metadata=load_json(metadata, "metadata", "estimator", estimator_id),
             created_at=created_at,
             arrays=self._read_arrays(conn, "estimator", estimator_id),
         )
@@ -506,13 +473,13 @@ class SQLiteStore:
         created : bool
             True only for the call that inserted it.
         """
-        rig_id = _check_id(rig.id, "rig id")
+        rig_id = check_id(rig.id, "rig id")
         if rig.label is not None and not isinstance(rig.label, str):
             raise StorageError(f"label of rig {rig_id!r} must be a string or None")
         values = (
             rig_id,
             rig.label,
-            _dump_json(rig.definition, "definition", "rig", rig_id),
+            dump_json(rig.definition, "definition", "rig", rig_id),
             normalize_timestamp(rig.created_at),
         )
         encoded = [encode_array("H", rig.H)]
@@ -530,7 +497,7 @@ class SQLiteStore:
         stored = StoredRig(
             id=rig_id,
             label=rig.label,
-            definition=_load_json(values[2], "definition", "rig", rig_id),
+            definition=load_json(values[2], "definition", "rig", rig_id),
             created_at=values[3],
             H=_frozen_copy(rig.H),
         )
@@ -564,7 +531,7 @@ class SQLiteStore:
         total : int
             Number of stored rigs.
         """
-        _check_page(limit, offset)
+        check_page(limit, offset)
         with self._session(write=False) as conn:
             total = conn.execute("SELECT count(*) FROM rigs").fetchone()[0]
             rows = conn.execute(
@@ -619,13 +586,13 @@ class SQLiteStore:
         NotFoundError
             If ``est.rig_id`` is not a stored rig.
         """
-        estimator_id = _check_id(est.id, "estimator id")
-        rig_id = _check_id(est.rig_id, "rig id")
+        estimator_id = check_id(est.id, "estimator id")
+        rig_id = check_id(est.rig_id, "rig id")
         values = (
             estimator_id,
             rig_id,
-            _dump_json(est.request, "request", "estimator", estimator_id),
-            _dump_json(est.metadata, "metadata", "estimator", estimator_id),
+            dump_json(est.request, "request", "estimator", estimator_id),
+            dump_json(est.metadata, "metadata", "estimator", estimator_id),
             normalize_timestamp(est.created_at),
         )
         encoded = [encode_array(name, array) for name, array in est.arrays.items()]
@@ -644,8 +611,8 @@ class SQLiteStore:
         stored = StoredEstimator(
             id=estimator_id,
             rig_id=rig_id,
-            request=_load_json(values[2], "request", "estimator", estimator_id),
-            metadata=_load_json(values[3], "metadata", "estimator", estimator_id),
+            request=load_json(values[2], "request", "estimator", estimator_id),
+            metadata=load_json(values[3], "metadata", "estimator", estimator_id),
             created_at=values[4],
             arrays={name: _frozen_copy(array) for name, array in est.arrays.items()},
         )
@@ -674,7 +641,7 @@ class SQLiteStore:
         NotFoundError
             If no rig has this id.
         """
-        _check_page(limit, offset)
+        check_page(limit, offset)
         with self._session(write=False) as conn:
             self._require_rig(conn, rig_id)
             total = conn.execute(
@@ -840,6 +807,15 @@ class SQLiteStore:
                 f"the database {self._path} now has schema version {found}, this program "
                 f"uses {SCHEMA_VERSION}; restart with a matching version"
             )
+
+    def watch_deletions(self, callback: Callable[[Sequence[str] | None], None]) -> None:
+        """Deletes by other processes on this file are not reported yet (issue 8, item 4).
+
+        Parameters
+        ----------
+        callback : callable
+            ``callback(ids)``; never called by this store for now.
+        """
 
     def close(self) -> None:
         """Close every idle connection; connections in use close when released."""

@@ -103,14 +103,46 @@ def data_dir(tmp_path: Path) -> Path:
     return tmp_path / "data"
 
 
+#: The stores the API tests run on: a module runs on both with ``pytestmark = both_stores``
+#: (each of its tests that uses a client, once per store).
+STORE_KINDS = ("sqlite", "postgresql")
+both_stores = pytest.mark.both_stores
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    if "store_kind" in metafunc.fixturenames and metafunc.definition.get_closest_marker(
+        "both_stores"
+    ):
+        metafunc.parametrize("store_kind", STORE_KINDS, indirect=True)
+
+
 @pytest.fixture
-def make_client(data_dir: Path) -> ClientFactory:
-    """``with make_client(**settings) as client``: an app on ``data_dir`` (lifespan run)."""
+def store_kind(request: pytest.FixtureRequest) -> str:
+    """``"sqlite"`` unless the test is parametrised with `both_stores`."""
+    return getattr(request, "param", "sqlite")
+
+
+@pytest.fixture
+def store_settings(store_kind: str, data_dir: Path, request: pytest.FixtureRequest) -> dict:
+    """The settings that put the application on the store of ``store_kind``."""
+    if store_kind == "postgresql":
+        return {"data_dir": data_dir, "database_url": request.getfixturevalue("postgres_url")}
+    return {"data_dir": data_dir}
+
+
+@pytest.fixture
+def make_client(store_settings: dict[str, Any]) -> ClientFactory:
+    """``with make_client(**settings) as client``: an app on the test's store (lifespan run).
+
+    The store is SQLite in ``data_dir``, or a fresh PostgreSQL database for tests
+    parametrised with `both_stores`; every client of one test shares it.
+    """
 
     @contextmanager
     def factory(**overrides: Any) -> Iterator[TestClient]:
         raise_errors = overrides.pop("raise_server_exceptions", True)
-        overrides.setdefault("data_dir", data_dir)
+        for name, value in store_settings.items():
+            overrides.setdefault(name, value)
         app = create_app(Settings(**overrides))
         with TestClient(app, raise_server_exceptions=raise_errors) as client:
             yield client

@@ -20,7 +20,10 @@ from fastapi import Request
 from fastapi.testclient import TestClient
 
 from service.deps import get_store
-from tests.service.conftest import WIENER_REQUEST, ClientFactory, small_rig
+from tests.service.conftest import WIENER_REQUEST, ClientFactory, both_stores, small_rig
+
+#: Every test here runs on SQLite and on PostgreSQL.
+pytestmark = both_stores
 
 ROUNDS = 4
 #: Seconds the racing requests wait for each other before the test fails.

@@ -10,7 +10,10 @@ from fastapi.testclient import TestClient
 
 from service.deps import get_store
 from service.storage.base import IntegrityError, StorageUnavailableError
-from tests.service.conftest import SMALL_RIG, assert_problem
+from tests.service.conftest import SMALL_RIG, assert_problem, both_stores
+
+#: Every test here runs on SQLite and on PostgreSQL.
+pytestmark = both_stores
 
 
 class _FailingStore:

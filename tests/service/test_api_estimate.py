@@ -20,9 +20,13 @@ from tests.service.conftest import (
     WIENER_REQUEST,
     ClientFactory,
     assert_problem,
+    both_stores,
     load_npy,
     npy_bytes,
 )
+
+#: Every test here runs on SQLite and on PostgreSQL.
+pytestmark = both_stores
 
 #: The service's W against eq. 22 solved here with numpy.linalg.solve instead of the
 #: service's Cholesky factorisation (H R H^t + R_nn has condition ~1e4 for this rig).

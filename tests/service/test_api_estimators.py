@@ -18,10 +18,14 @@ from tests.service.conftest import (
     WIENER_REQUEST,
     ClientFactory,
     assert_problem,
+    both_stores,
     load_npy,
     npy_bytes,
     small_rig,
 )
+
+#: Every test here runs on SQLite and on PostgreSQL.
+pytestmark = both_stores
 
 #: The API trains with `models` on the same numbers: only rounding may differ.
 SAME_COMPUTATION_RTOL = 1e-10

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from fastapi.testclient import TestClient
 
-from tests.service.conftest import assert_problem
+from tests.service.conftest import assert_problem, both_stores
+
+#: Every test here runs on SQLite and on PostgreSQL.
+pytestmark = both_stores
 
 
 class TestHealth:

@@ -11,9 +11,13 @@ from tests.service.conftest import (
     WARD_GRID,
     WIENER_REQUEST,
     ClientFactory,
+    both_stores,
     load_npy,
     npy_bytes,
 )
+
+#: Every test here runs on SQLite and on PostgreSQL.
+pytestmark = both_stores
 
 
 class TestRestart:

@@ -19,9 +19,13 @@ from tests.service.conftest import (
     WIENER_REQUEST,
     ClientFactory,
     assert_problem,
+    both_stores,
     load_npy,
     small_rig,
 )
+
+#: Every test here runs on SQLite and on PostgreSQL.
+pytestmark = both_stores
 
 #: H from the API and from `models` are the same computation on the same numbers.
 SAME_COMPUTATION_RTOL = 1e-12

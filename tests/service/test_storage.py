@@ -1,15 +1,24 @@
-"""Tests of the SQLite store (`service.storage`) on real databases in ``tmp_path``."""
+"""Tests of the stores (`service.storage`) on real databases.
+
+Every test that takes the ``backend`` or ``store`` fixture runs twice: on SQLite in
+``tmp_path`` and on a fresh database of the throwaway PostgreSQL server
+(``tests/conftest.py``). The rest are about SQLite only (its file, WAL, locks, URLs).
+"""
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import socket
 import sqlite3
 import threading
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import psycopg
 import pytest
 
 from service.storage import (
@@ -28,7 +37,9 @@ from service.storage import (
     resolve_sqlite_path,
 )
 from service.storage.codec import decode_array, encode_array, sha256_hex
+from service.storage.postgres import PostgresStore
 from service.storage.sqlite import SCHEMA_VERSION
+from tests.service.conftest import STORE_KINDS
 
 THREADS = 12
 PROCESS_JOIN_TIMEOUT_S = 60
@@ -90,9 +101,116 @@ def data_dir(tmp_path: Path) -> Path:
     return tmp_path / "data" / "nested"
 
 
+class _FailingInserts:
+    """Inserts the first array, then fails: the transaction must leave nothing behind."""
+
+    def _insert_arrays(self, conn, kind, owner_id, encoded):  # type: ignore[no-untyped-def]
+        super()._insert_arrays(conn, kind, owner_id, encoded[:1])  # type: ignore[misc]
+        raise RuntimeError("injected failure between inserts")
+
+
+class _CrashingInserts:
+    """Inserts the first array, then the process dies without any cleanup."""
+
+    def _insert_arrays(self, conn, kind, owner_id, encoded):  # type: ignore[no-untyped-def]
+        super()._insert_arrays(conn, kind, owner_id, encoded[:1])  # type: ignore[misc]
+        os._exit(3)
+
+
+class _FailingSQLite(_FailingInserts, SQLiteStore):
+    pass
+
+
+class _FailingPostgres(_FailingInserts, PostgresStore):
+    pass
+
+
+class _CrashingSQLite(_CrashingInserts, SQLiteStore):
+    pass
+
+
+class _CrashingPostgres(_CrashingInserts, PostgresStore):
+    pass
+
+
+_STORE_CLASSES = {
+    ("sqlite", "failing"): _FailingSQLite,
+    ("postgresql", "failing"): _FailingPostgres,
+    ("sqlite", "crashing"): _CrashingSQLite,
+    ("postgresql", "crashing"): _CrashingPostgres,
+}
+
+
+@dataclass(frozen=True)
+class Backend:
+    """One store's database, opened through the store or directly (to inspect or damage it).
+
+    SQL is written with ``?`` placeholders and the tables of both schemas (they match).
+    """
+
+    kind: str
+    location: str
+
+    def open(self, **options: object) -> Store:
+        return open_store(self.location, **options)
+
+    def open_as(self, behaviour: str) -> Store:
+        """A store of this kind whose array inserts misbehave (``failing``/``crashing``)."""
+        cls = _STORE_CLASSES[(self.kind, behaviour)]
+        target = resolve_sqlite_path(self.location) if self.kind == "sqlite" else self.location
+        return cls(target)
+
+    def _connect(self):  # type: ignore[no-untyped-def]
+        if self.kind == "sqlite":
+            return sqlite3.connect(resolve_sqlite_path(self.location), isolation_level=None)
+        return psycopg.connect(self.location, autocommit=True)
+
+    def execute(self, sql: str, *params: object) -> int:
+        """Run one statement; return its row count."""
+        if self.kind == "postgresql":
+            sql = sql.replace("?", "%s")
+        conn = self._connect()
+        try:
+            return conn.execute(sql, params).rowcount
+        finally:
+            conn.close()
+
+    def fetch_one(self, sql: str, *params: object) -> tuple:
+        if self.kind == "postgresql":
+            sql = sql.replace("?", "%s")
+        conn = self._connect()
+        try:
+            return tuple(conn.execute(sql, params).fetchone())
+        finally:
+            conn.close()
+
+    def count_rows(self, table: str) -> int:
+        return int(self.fetch_one(f"SELECT count(*) FROM {table}")[0])
+
+    def set_schema_version(self, version: int) -> None:
+        if self.kind == "sqlite":
+            self.execute(f"PRAGMA user_version = {version}")
+        else:
+            self.execute("UPDATE brdf_schema SET version = ?", version)
+
+
+@pytest.fixture(params=STORE_KINDS)
+def backend(request: pytest.FixtureRequest, data_dir: Path) -> Backend:
+    if request.param == "postgresql":
+        return Backend("postgresql", request.getfixturevalue("postgres_url"))
+    return Backend("sqlite", str(data_dir))
+
+
 @pytest.fixture
-def store(data_dir: Path):
-    opened = open_store(data_dir)
+def store(backend: Backend) -> Iterator[Store]:
+    opened = backend.open()
+    yield opened
+    opened.close()
+
+
+@pytest.fixture
+def sqlite_store(data_dir: Path) -> Iterator[SQLiteStore]:
+    opened = SQLiteStore(data_dir / DATABASE_FILENAME)
     yield opened
     opened.close()
 
@@ -109,8 +227,8 @@ class TestOpenStore:
         finally:
             conn.close()
 
-    def test_foreign_keys_are_on_in_store_connections(self, store: SQLiteStore) -> None:
-        with store._session(write=False) as conn:
+    def test_foreign_keys_are_on_in_store_connections(self, sqlite_store: Store) -> None:
+        with sqlite_store._session(write=False) as conn:
             assert conn.execute("PRAGMA foreign_keys").fetchone()[0] == 1
 
     @pytest.mark.parametrize(
@@ -130,9 +248,27 @@ class TestOpenStore:
             opened.put_rig(make_rig())
         assert (tmp_path / "d" / DATABASE_FILENAME).is_file()
 
-    def test_postgresql_is_a_clear_not_implemented_error(self) -> None:
-        with pytest.raises(StorageError, match="PostgreSQL storage is not implemented"):
-            open_store("postgresql://user@db/brdf")
+    def test_postgresql_url_opens_the_postgres_store(self, postgres_url: str) -> None:
+        with open_store(postgres_url, pool_max_size=2) as opened:
+            assert isinstance(opened, PostgresStore)
+            assert isinstance(opened, Store)
+            opened.put_rig(make_rig())
+        with open_store(postgres_url.replace("postgresql://", "postgres://")) as again:
+            assert again.get_rig("rig-a").label == "dome A"
+
+    def test_unreachable_postgresql_is_unavailable_naming_it_without_password(self) -> None:
+        with socket.socket() as probe:  # a port that nothing listens on
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1]
+        url = f"postgresql://brdf:s3cret@127.0.0.1:{port}/brdf"
+        with pytest.raises(StorageUnavailableError, match="did not answer") as error:
+            open_store(url, startup_timeout_s=0.5)
+        assert "s3cret" not in str(error.value)
+        assert f"127.0.0.1:{port}/brdf" in str(error.value)
+
+    def test_bad_postgres_pool_options_are_refused(self) -> None:
+        with pytest.raises(ValueError, match="pool_max_size"):
+            PostgresStore("postgresql://u@127.0.0.1/db", pool_min_size=4, pool_max_size=2)
 
     def test_unknown_scheme_is_refused(self) -> None:
         with pytest.raises(StorageError, match="unsupported storage URL scheme 'redis'"):
@@ -160,7 +296,7 @@ class TestOpenStore:
 
 class TestRoundtrip:
     @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-    def test_rig_matrix_is_bit_exact(self, store: SQLiteStore, dtype: type) -> None:
+    def test_rig_matrix_is_bit_exact(self, store: Store, dtype: type) -> None:
         H = make_H(dtype=dtype)
         H[0, :4] = [np.nan, -0.0, np.inf, np.finfo(dtype).smallest_subnormal]
         stored, created = store.put_rig(make_rig(H=H))
@@ -171,13 +307,13 @@ class TestRoundtrip:
         assert fetched.definition == make_rig().definition
         assert fetched.label == "dome A"
 
-    def test_fortran_order_and_big_endian_keep_values_and_dtype(self, store: SQLiteStore) -> None:
+    def test_fortran_order_and_big_endian_keep_values_and_dtype(self, store: Store) -> None:
         H = np.asfortranarray(make_H()).astype(">f8")
         fetched = store.put_rig(make_rig(H=H))[0]
         assert fetched.H.dtype == np.dtype(">f8")
         np.testing.assert_array_equal(fetched.H, H)
 
-    def test_estimator_arrays_and_json_are_exact(self, store: SQLiteStore) -> None:
+    def test_estimator_arrays_and_json_are_exact(self, store: Store) -> None:
         store.put_rig(make_rig())
         est = make_estimator()
         stored, created = store.put_estimator(est)
@@ -191,12 +327,12 @@ class TestRoundtrip:
         assert fetched.metadata == est.metadata
         assert fetched.rig_id == "rig-a"
 
-    def test_loaded_arrays_are_read_only(self, store: SQLiteStore) -> None:
+    def test_loaded_arrays_are_read_only(self, store: Store) -> None:
         rig = store.put_rig(make_rig())[0]
         with pytest.raises(ValueError, match="read-only"):
             rig.H[0, 0] = 1.0
 
-    def test_numpy_scalars_in_metadata_become_json_numbers(self, store: SQLiteStore) -> None:
+    def test_numpy_scalars_in_metadata_become_json_numbers(self, store: Store) -> None:
         store.put_rig(make_rig())
         est = make_estimator()
         metadata = {"summary": {"count": np.int64(3), "cond": np.float32(2.5)}, "kind": "x"}
@@ -206,29 +342,29 @@ class TestRoundtrip:
         assert stored.metadata == {"summary": {"count": 3, "cond": 2.5}, "kind": "x"}
 
     def test_unserialisable_metadata_is_refused_and_nothing_stored(
-        self, store: SQLiteStore, data_dir: Path
+        self, store: Store, backend: Backend
     ) -> None:
         store.put_rig(make_rig())
         est = make_estimator()
         bad = StoredEstimator(est.id, est.rig_id, est.request, {"x": object()}, "", est.arrays)
         with pytest.raises(StorageError, match="metadata of estimator 'est-a' cannot be stored"):
             store.put_estimator(bad)
-        assert count_rows(data_dir, "estimators") == 0
+        assert backend.count_rows("estimators") == 0
 
-    def test_object_arrays_are_refused(self, store: SQLiteStore, data_dir: Path) -> None:
+    def test_object_arrays_are_refused(self, store: Store, backend: Backend) -> None:
         with pytest.raises(StorageError, match="array 'H' has dtype object"):
             store.put_rig(make_rig(H=np.array([[1, None]], dtype=object)))
-        assert count_rows(data_dir, "rigs") == 0
+        assert backend.count_rows("rigs") == 0
 
-    def test_created_at_is_normalised_to_utc(self, store: SQLiteStore) -> None:
+    def test_created_at_is_normalised_to_utc(self, store: Store) -> None:
         stored = store.put_rig(make_rig(created_at="2026-01-02T12:00:00+09:00"))[0]
         assert stored.created_at == "2026-01-02T03:00:00.000000Z"
 
-    def test_naive_created_at_is_refused(self, store: SQLiteStore) -> None:
+    def test_naive_created_at_is_refused(self, store: Store) -> None:
         with pytest.raises(ValueError, match="no time zone"):
             store.put_rig(make_rig(created_at="2026-01-02T12:00:00"))
 
-    def test_unknown_ids_raise_not_found(self, store: SQLiteStore) -> None:
+    def test_unknown_ids_raise_not_found(self, store: Store) -> None:
         with pytest.raises(NotFoundError, match="no rig with id 'nope'") as rig_error:
             store.get_rig("nope")
         assert (rig_error.value.kind, rig_error.value.id) == ("rig", "nope")
@@ -236,17 +372,15 @@ class TestRoundtrip:
             store.get_estimator("nope")
         assert est_error.value.kind == "estimator"
 
-    def test_estimator_of_an_unknown_rig_is_not_found(
-        self, store: SQLiteStore, data_dir: Path
-    ) -> None:
+    def test_estimator_of_an_unknown_rig_is_not_found(self, store: Store, backend: Backend) -> None:
         with pytest.raises(NotFoundError) as error:
             store.put_estimator(make_estimator(rig_id="missing"))
         assert (error.value.kind, error.value.id) == ("rig", "missing")
-        assert count_rows(data_dir, "estimators") == 0
+        assert backend.count_rows("estimators") == 0
 
 
 class TestIdempotentPut:
-    def test_second_put_returns_the_first_row(self, store: SQLiteStore) -> None:
+    def test_second_put_returns_the_first_row(self, store: Store) -> None:
         first, created_first = store.put_rig(make_rig(label="first"))
         second, created_second = store.put_rig(
             make_rig(label="second", H=make_H(seed=5), created_at="2030-01-01T00:00:00Z")
@@ -256,7 +390,7 @@ class TestIdempotentPut:
         assert second.label == "first"
         assert_bit_exact(second.H, make_H())
 
-    def test_second_estimator_put_returns_the_first_row(self, store: SQLiteStore) -> None:
+    def test_second_estimator_put_returns_the_first_row(self, store: Store) -> None:
         store.put_rig(make_rig())
         first, created_first = store.put_estimator(make_estimator())
         second, created_second = store.put_estimator(
@@ -265,7 +399,7 @@ class TestIdempotentPut:
         assert (created_first, created_second) == (True, False)
         assert second == first
 
-    def test_concurrent_rig_puts_from_threads(self, store: SQLiteStore, data_dir: Path) -> None:
+    def test_concurrent_rig_puts_from_threads(self, store: Store, backend: Backend) -> None:
         barrier = threading.Barrier(THREADS)
 
         def put(index: int) -> tuple[StoredRig, bool]:
@@ -277,12 +411,10 @@ class TestIdempotentPut:
         assert [created for _, created in results].count(True) == 1
         winner = next(rig for rig, created in results if created)
         assert all(rig == winner for rig, _ in results)
-        assert count_rows(data_dir, "rigs") == 1
-        assert count_rows(data_dir, "rig_arrays") == 1
+        assert backend.count_rows("rigs") == 1
+        assert backend.count_rows("rig_arrays") == 1
 
-    def test_concurrent_estimator_puts_from_threads(
-        self, store: SQLiteStore, data_dir: Path
-    ) -> None:
+    def test_concurrent_estimator_puts_from_threads(self, store: Store, backend: Backend) -> None:
         store.put_rig(make_rig())
         barrier = threading.Barrier(THREADS)
 
@@ -294,15 +426,15 @@ class TestIdempotentPut:
             results = list(pool.map(put, range(THREADS)))
         assert [created for _, created in results].count(True) == 1
         assert all(est == results[0][0] for est, _ in results)
-        assert count_rows(data_dir, "estimators") == 1
-        assert count_rows(data_dir, "estimator_arrays") == 3
+        assert backend.count_rows("estimators") == 1
+        assert backend.count_rows("estimator_arrays") == 3
 
-    def test_concurrent_puts_from_two_processes(self, data_dir: Path) -> None:
+    def test_concurrent_puts_from_two_processes(self, backend: Backend) -> None:
         context = multiprocessing.get_context("spawn")
         barrier = context.Barrier(2)
         results = context.Queue()
         processes = [
-            context.Process(target=_put_rig_in_process, args=(str(data_dir), barrier, results))
+            context.Process(target=_put_rig_in_process, args=(backend.location, barrier, results))
             for _ in range(2)
         ]
         for process in processes:
@@ -313,28 +445,28 @@ class TestIdempotentPut:
         assert all(process.exitcode == 0 for process in processes), outcomes
         assert sorted(created for created, _ in outcomes) == [False, True]
         assert outcomes[0][1] == outcomes[1][1]  # the same stored label for both
-        assert count_rows(data_dir, "rigs") == 1
+        assert backend.count_rows("rigs") == 1
 
 
-def _put_rig_in_process(directory: str, barrier: object, results: object) -> None:
-    with open_store(directory) as opened:
+def _put_rig_in_process(location: str, barrier: object, results: object) -> None:
+    with open_store(location) as opened:
         barrier.wait(timeout=30)  # type: ignore[attr-defined]
         stored, created = opened.put_rig(make_rig(label=f"process {os.getpid()}"))
         results.put((created, stored.label))  # type: ignore[attr-defined]
 
 
 class TestRestart:
-    def test_reopened_store_serves_everything(self, data_dir: Path) -> None:
-        with open_store(data_dir) as first:
+    def test_reopened_store_serves_everything(self, backend: Backend) -> None:
+        with backend.open() as first:
             rig = first.put_rig(make_rig())[0]
             est = first.put_estimator(make_estimator())[0]
-        with open_store(data_dir) as second:
+        with backend.open() as second:
             assert second.get_rig(rig.id) == rig
             assert second.get_estimator(est.id) == est
             assert second.list_rigs(10, 0) == ([rig], 1)
 
-    def test_closed_store_is_unavailable(self, data_dir: Path) -> None:
-        opened = open_store(data_dir)
+    def test_closed_store_is_unavailable(self, backend: Backend) -> None:
+        opened = backend.open()
         opened.ping()
         opened.close()
         with pytest.raises(StorageUnavailableError, match="closed"):
@@ -344,23 +476,15 @@ class TestRestart:
 
 
 class TestIntegrity:
-    def _poke(self, data_dir: Path, sql: str, *params: object) -> None:
-        conn = raw(data_dir)
-        try:
-            assert conn.execute(sql, params).rowcount == 1
-        finally:
-            conn.close()
+    def _poke(self, backend: Backend, sql: str, *params: object) -> None:
+        assert backend.execute(sql, *params) == 1
 
-    def test_flipped_bit_in_estimator_matrix(self, store: SQLiteStore, data_dir: Path) -> None:
+    def test_flipped_bit_in_estimator_matrix(self, store: Store, backend: Backend) -> None:
         store.put_rig(make_rig())
         store.put_estimator(make_estimator())
-        conn = raw(data_dir)
-        blob = bytearray(
-            conn.execute("SELECT npy FROM estimator_arrays WHERE name = 'W'").fetchone()[0]
-        )
-        conn.close()
+        blob = bytearray(backend.fetch_one("SELECT npy FROM estimator_arrays WHERE name = 'W'")[0])
         blob[-1] ^= 0x01  # one bit of the last value: still a valid .npy, wrong numbers
-        self._poke(data_dir, "UPDATE estimator_arrays SET npy = ? WHERE name = 'W'", bytes(blob))
+        self._poke(backend, "UPDATE estimator_arrays SET npy = ? WHERE name = 'W'", bytes(blob))
         with pytest.raises(IntegrityError, match="array 'W' of estimator 'est-a'") as error:
             store.get_estimator("est-a")
         assert (error.value.kind, error.value.id, error.value.array_name) == (
@@ -371,24 +495,24 @@ class TestIntegrity:
         with pytest.raises(IntegrityError):
             store.list_estimators("rig-a", 10, 0)
 
-    def test_corrupted_rig_matrix_and_digest(self, store: SQLiteStore, data_dir: Path) -> None:
+    def test_corrupted_rig_matrix_and_digest(self, store: Store, backend: Backend) -> None:
         store.put_rig(make_rig())
-        self._poke(data_dir, "UPDATE rig_arrays SET sha256 = ?", "0" * 64)
+        self._poke(backend, "UPDATE rig_arrays SET sha256 = ?", "0" * 64)
         with pytest.raises(IntegrityError, match="array 'H' of rig 'rig-a' is corrupted"):
             store.get_rig("rig-a")
         with pytest.raises(IntegrityError):
             store.list_rigs(10, 0)
 
-    def test_missing_rig_matrix(self, store: SQLiteStore, data_dir: Path) -> None:
+    def test_missing_rig_matrix(self, store: Store, backend: Backend) -> None:
         store.put_rig(make_rig())
-        self._poke(data_dir, "DELETE FROM rig_arrays")
+        self._poke(backend, "DELETE FROM rig_arrays")
         with pytest.raises(IntegrityError, match="missing"):
             store.get_rig("rig-a")
 
-    def test_malformed_json_metadata(self, store: SQLiteStore, data_dir: Path) -> None:
+    def test_malformed_json_metadata(self, store: Store, backend: Backend) -> None:
         store.put_rig(make_rig())
         store.put_estimator(make_estimator())
-        self._poke(data_dir, "UPDATE estimators SET metadata = ?", '{"kind": "lin')
+        self._poke(backend, "UPDATE estimators SET metadata = ?", '{"kind": "lin')
         with pytest.raises(IntegrityError, match="JSON field 'metadata' of estimator 'est-a'"):
             store.get_estimator("est-a")
 
@@ -399,57 +523,39 @@ class TestIntegrity:
             decode_array(truncated, sha256_hex(truncated), "estimator", "e", "W")
 
 
-class _FailingStore(SQLiteStore):
-    """Inserts the first array, then fails: the transaction must leave nothing behind."""
-
-    def _insert_arrays(self, conn, kind, owner_id, encoded):  # type: ignore[no-untyped-def]
-        super()._insert_arrays(conn, kind, owner_id, encoded[:1])
-        raise RuntimeError("injected failure between inserts")
-
-
-class _CrashingStore(SQLiteStore):
-    """Inserts the first array, then the process dies without any cleanup."""
-
-    def _insert_arrays(self, conn, kind, owner_id, encoded):  # type: ignore[no-untyped-def]
-        super()._insert_arrays(conn, kind, owner_id, encoded[:1])
-        os._exit(3)
-
-
-def _crash_during_put(directory: str) -> None:
-    path = Path(directory) / DATABASE_FILENAME
-    _CrashingStore(path).put_estimator(make_estimator())
+def _crash_during_put(kind: str, location: str) -> None:
+    Backend(kind, location).open_as("crashing").put_estimator(make_estimator())
 
 
 class TestAtomicWrites:
-    def test_failure_between_inserts_leaves_no_row(self, data_dir: Path) -> None:
-        path = data_dir / DATABASE_FILENAME
-        with _FailingStore(path) as failing:
+    def test_failure_between_inserts_leaves_no_row(self, backend: Backend) -> None:
+        with backend.open_as("failing") as failing:
             with pytest.raises(RuntimeError, match="injected"):
                 failing.put_rig(make_rig())
-            assert count_rows(data_dir, "rigs") == 0
-            assert count_rows(data_dir, "rig_arrays") == 0
+            assert backend.count_rows("rigs") == 0
+            assert backend.count_rows("rig_arrays") == 0
             with pytest.raises(NotFoundError):
                 failing.get_rig("rig-a")
-        with SQLiteStore(path) as healthy:
+        with backend.open() as healthy:
             assert healthy.put_rig(make_rig())[1]
-            with _FailingStore(path) as failing, pytest.raises(RuntimeError):
+            with backend.open_as("failing") as failing, pytest.raises(RuntimeError):
                 failing.put_estimator(make_estimator())
-            assert count_rows(data_dir, "estimators") == 0
-            assert count_rows(data_dir, "estimator_arrays") == 0
+            assert backend.count_rows("estimators") == 0
+            assert backend.count_rows("estimator_arrays") == 0
             assert healthy.put_estimator(make_estimator())[1]
 
-    def test_process_crash_mid_write_leaves_no_row(self, data_dir: Path) -> None:
-        with open_store(data_dir) as opened:
+    def test_process_crash_mid_write_leaves_no_row(self, backend: Backend) -> None:
+        with backend.open() as opened:
             opened.put_rig(make_rig())
         context = multiprocessing.get_context("spawn")
-        process = context.Process(target=_crash_during_put, args=(str(data_dir),))
+        process = context.Process(target=_crash_during_put, args=(backend.kind, backend.location))
         process.start()
         process.join(PROCESS_JOIN_TIMEOUT_S)
         assert process.exitcode == 3
-        with open_store(data_dir, busy_timeout_s=2.0) as reopened:
+        with backend.open() as reopened:
             with pytest.raises(NotFoundError):
                 reopened.get_estimator("est-a")
-            assert count_rows(data_dir, "estimator_arrays") == 0
+            assert backend.count_rows("estimator_arrays") == 0
             assert reopened.put_estimator(make_estimator())[1]
 
     def test_write_lock_held_elsewhere_is_unavailable(self, data_dir: Path) -> None:
@@ -469,7 +575,7 @@ class TestAtomicWrites:
 
 class TestDelete:
     def test_rig_with_estimators_is_refused_unless_cascade(
-        self, store: SQLiteStore, data_dir: Path
+        self, store: Store, backend: Backend
     ) -> None:
         store.put_rig(make_rig())
         store.put_estimator(make_estimator("e1"))
@@ -481,11 +587,11 @@ class TestDelete:
         assert store.list_estimators("rig-a", 10, 0)[1] == 2
         store.delete_rig("rig-a", cascade=True)
         for table in ("rigs", "rig_arrays", "estimators", "estimator_arrays"):
-            assert count_rows(data_dir, table) == 0
+            assert backend.count_rows(table) == 0
         with pytest.raises(NotFoundError):
             store.get_estimator("e1")
 
-    def test_rig_without_estimators(self, store: SQLiteStore) -> None:
+    def test_rig_without_estimators(self, store: Store) -> None:
         store.put_rig(make_rig())
         store.delete_rig("rig-a", cascade=False)
         with pytest.raises(NotFoundError):
@@ -493,17 +599,17 @@ class TestDelete:
         with pytest.raises(NotFoundError):
             store.delete_rig("rig-a", cascade=True)
 
-    def test_estimator(self, store: SQLiteStore, data_dir: Path) -> None:
+    def test_estimator(self, store: Store, backend: Backend) -> None:
         store.put_rig(make_rig())
         store.put_estimator(make_estimator())
         store.delete_estimator("est-a")
-        assert count_rows(data_dir, "estimator_arrays") == 0
+        assert backend.count_rows("estimator_arrays") == 0
         with pytest.raises(NotFoundError) as error:
             store.delete_estimator("est-a")
         assert error.value.kind == "estimator"
         store.delete_rig("rig-a", cascade=False)
 
-    def test_deleted_estimator_can_be_stored_again(self, store: SQLiteStore) -> None:
+    def test_deleted_estimator_can_be_stored_again(self, store: Store) -> None:
         store.put_rig(make_rig())
         store.put_estimator(make_estimator())
         store.delete_estimator("est-a")
@@ -511,7 +617,7 @@ class TestDelete:
 
 
 class TestPagination:
-    def test_rigs_in_created_then_id_order(self, store: SQLiteStore) -> None:
+    def test_rigs_in_created_then_id_order(self, store: Store) -> None:
         stamps = {
             "r3": "2026-01-01T00:00:02Z",
             "r1": "2026-01-01T00:00:03Z",
@@ -532,7 +638,7 @@ class TestPagination:
         assert {total for _, total in pages} == {5}
         assert store.list_rigs(0, 0) == ([], 5)
 
-    def test_estimators_of_one_rig(self, store: SQLiteStore) -> None:
+    def test_estimators_of_one_rig(self, store: Store) -> None:
         store.put_rig(make_rig("rig-a"))
         store.put_rig(make_rig("rig-b"))
         for index in range(4):
@@ -546,43 +652,35 @@ class TestPagination:
         assert all(set(est.arrays) == {"W", "b", "error_covariance"} for est in page)
         assert store.list_estimators("rig-b", 10, 0)[1] == 1
 
-    def test_estimators_of_unknown_rig(self, store: SQLiteStore) -> None:
+    def test_estimators_of_unknown_rig(self, store: Store) -> None:
         with pytest.raises(NotFoundError):
             store.list_estimators("nope", 10, 0)
 
     @pytest.mark.parametrize(("limit", "offset"), [(-1, 0), (10, -1), (1.5, 0), (True, 0)])
-    def test_bad_page_is_refused(self, store: SQLiteStore, limit: object, offset: object) -> None:
+    def test_bad_page_is_refused(self, store: Store, limit: object, offset: object) -> None:
         with pytest.raises(ValueError, match="non-negative integer"):
             store.list_rigs(limit, offset)  # type: ignore[arg-type]
 
 
 class TestSchemaVersion:
-    def _set_version(self, data_dir: Path, version: int) -> None:
-        conn = raw(data_dir)
-        try:
-            conn.execute(f"PRAGMA user_version = {version}")
-        finally:
-            conn.close()
-
-    def test_newer_schema_is_refused(self, data_dir: Path) -> None:
-        open_store(data_dir).close()
-        self._set_version(data_dir, SCHEMA_VERSION + 1)
+    def test_newer_schema_is_refused(self, backend: Backend) -> None:
+        backend.open().close()
+        backend.set_schema_version(SCHEMA_VERSION + 1)
         with pytest.raises(SchemaVersionError, match="supports up to version") as error:
-            open_store(data_dir)
+            backend.open()
         assert (error.value.found, error.value.supported) == (SCHEMA_VERSION + 1, SCHEMA_VERSION)
 
     def test_schema_changed_under_a_running_store_fails_readiness(
-        self, store: SQLiteStore, data_dir: Path
+        self, store: Store, backend: Backend
     ) -> None:
         store.ping()
-        self._set_version(data_dir, SCHEMA_VERSION + 1)
+        backend.set_schema_version(SCHEMA_VERSION + 1)
         with pytest.raises(StorageUnavailableError, match="schema version"):
             store.ping()
 
-    def test_foreign_database_without_version_is_refused(self, data_dir: Path) -> None:
-        data_dir.mkdir(parents=True)
-        conn = raw(data_dir)
-        conn.execute("CREATE TABLE rigs (something TEXT)")
-        conn.close()
-        with pytest.raises(StorageError, match="already exists"):
-            open_store(data_dir)
+    def test_foreign_database_without_version_is_refused(self, backend: Backend) -> None:
+        if backend.kind == "sqlite":
+            Path(backend.location).mkdir(parents=True)
+        backend.execute("CREATE TABLE rigs (something TEXT)")
+        with pytest.raises(StorageError, match=r"already exists|no schema version"):
+            backend.open()
