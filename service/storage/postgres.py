@@ -60,7 +60,7 @@ from service.storage.base import (
     normalize_timestamp,
 )
 from service.storage.codec import EncodedArray, decode_array, encode_array
-from service.storage.rows import check_id, check_page, dump_json, load_json
+from service.storage.rows import check_id, check_page, dump_json, frozen_copy, load_json
 
 __all__ = ["DELETIONS_CHANNEL", "MIGRATIONS", "SCHEMA_VERSION", "PostgresStore", "redact"]
 
@@ -437,10 +437,18 @@ class PostgresStore:
                 ).fetchone()
                 is not None
             )
-            if created:
-                self._insert_arrays(conn, "rig", rig_id, encoded)
-            stored = self._read_rig(conn, rig_id)
-        return stored, created
+            if not created:
+                return self._read_rig(conn, rig_id), False
+            self._insert_arrays(conn, "rig", rig_id, encoded)
+        # Just written: the row is what was given (no decoding of what was just encoded).
+        stored = StoredRig(
+            id=rig_id,
+            label=rig.label,
+            definition=load_json(values[2], "definition", "rig", rig_id),
+            created_at=values[3],
+            H=frozen_copy(rig.H),
+        )
+        return stored, True
 
     def get_rig(self, rig_id: str) -> StoredRig:
         """Return the stored rig (``H`` verified); `NotFoundError`, `IntegrityError`."""
@@ -515,10 +523,18 @@ class PostgresStore:
                 ).fetchone()
                 is not None
             )
-            if created:
-                self._insert_arrays(conn, "estimator", estimator_id, encoded)
-            stored = self._read_estimator(conn, estimator_id)
-        return stored, created
+            if not created:
+                return self._read_estimator(conn, estimator_id), False
+            self._insert_arrays(conn, "estimator", estimator_id, encoded)
+        stored = StoredEstimator(
+            id=estimator_id,
+            rig_id=rig_id,
+            request=load_json(values[2], "request", "estimator", estimator_id),
+            metadata=load_json(values[3], "metadata", "estimator", estimator_id),
+            created_at=values[4],
+            arrays={name: frozen_copy(array) for name, array in est.arrays.items()},
+        )
+        return stored, True
 
     def get_estimator(self, estimator_id: str) -> StoredEstimator:
         """Return the stored estimator (every array verified); `NotFoundError`, `IntegrityError`."""

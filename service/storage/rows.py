@@ -4,6 +4,8 @@
   and arrays become numbers and lists); `StorageError` if it cannot be stored.
 - `load_json(text, what, kind, owner_id)`: the stored JSON back; `IntegrityError` naming the
   column if it is malformed.
+- `frozen_copy(array)`: the read-only copy of an array just stored that a put returns
+  (what a read would decode, without decoding it).
 - `check_id(value, what)`, `check_page(limit, offset)`: the arguments every store refuses
   the same way.
 """
@@ -19,7 +21,14 @@ import numpy as np
 from brdf_client.wire import json_default
 from service.storage.base import IntegrityError, StorageError
 
-__all__ = ["check_id", "check_page", "dump_json", "load_json"]
+__all__ = ["check_id", "check_page", "dump_json", "frozen_copy", "load_json"]
+
+
+def frozen_copy(array: Any) -> np.ndarray:
+    """A read-only copy of an array being stored (what a later read decodes, bit-exact)."""
+    value = np.array(array, copy=True)
+    value.setflags(write=False)
+    return value
 
 
 def dump_json(value: Any, what: str, kind: str, owner_id: str) -> str:

@@ -48,7 +48,7 @@ from service.storage.base import (
     normalize_timestamp,
 )
 from service.storage.codec import EncodedArray, decode_array, encode_array
-from service.storage.rows import check_id, check_page, dump_json, load_json
+from service.storage.rows import check_id, check_page, dump_json, frozen_copy, load_json
 
 __all__ = ["MIGRATIONS", "SCHEMA_VERSION", "SQLiteStore"]
 
@@ -211,13 +211,6 @@ class _ConnectionPool:
 def _is_busy(exc: sqlite3.OperationalError) -> bool:
     text = str(exc)
     return "locked" in text or "busy" in text
-
-
-def _frozen_copy(array: Any) -> np.ndarray:
-    """A read-only copy of an array being stored (what a later read decodes, bit-exact)."""
-    value = np.array(array, copy=True)
-    value.setflags(write=False)
-    return value
 
 
 class SQLiteStore:
@@ -499,7 +492,7 @@ class SQLiteStore:
             label=rig.label,
             definition=load_json(values[2], "definition", "rig", rig_id),
             created_at=values[3],
-            H=_frozen_copy(rig.H),
+            H=frozen_copy(rig.H),
         )
         return stored, True
 
@@ -614,7 +607,7 @@ class SQLiteStore:
             request=load_json(values[2], "request", "estimator", estimator_id),
             metadata=load_json(values[3], "metadata", "estimator", estimator_id),
             created_at=values[4],
-            arrays={name: _frozen_copy(array) for name, array in est.arrays.items()},
+            arrays={name: frozen_copy(array) for name, array in est.arrays.items()},
         )
         return stored, True
 

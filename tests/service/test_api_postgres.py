@@ -1,7 +1,7 @@
 """The service on PostgreSQL: what only a shared database adds (in-process applications).
 
 - Two applications on one database (two replicas in one process): a delete in one reaches
-  the other's estimator cache through LISTEN/NOTIFY within a second.
+  the other's estimator and rig caches through LISTEN/NOTIFY within a second.
 - The database goes away: estimation from a cached estimator keeps working, requests that
   need the database get 503 with ``Retry-After``, readiness says so; when it comes back the
   service recovers by itself with everything stored before.
@@ -81,11 +81,17 @@ class TestTwoReplicasInOneProcess:
             estimator_id = _train(first)
             assert _estimate(second, estimator_id).status_code == 200
             rig_id = first.get(f"/v1/estimators/{estimator_id}").json()["rig_id"]
+            assert second.get(f"/v1/rigs/{rig_id}").status_code == 200
+            assert rig_id in second.app.state.rigs
             assert first.delete(f"/v1/rigs/{rig_id}?cascade=true").status_code == 204
             deadline = time.monotonic() + INVALIDATION_BOUND_S
-            while estimator_id in second.app.state.cache and time.monotonic() < deadline:
+            while (
+                estimator_id in second.app.state.cache or rig_id in second.app.state.rigs
+            ) and time.monotonic() < deadline:
                 time.sleep(0.01)
             assert_problem(_estimate(second, estimator_id), 404, estimator_id)
+            assert rig_id not in second.app.state.rigs
+            assert_problem(second.get(f"/v1/rigs/{rig_id}"), 404, rig_id)
 
 
 @pytest.fixture
