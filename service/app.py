@@ -4,11 +4,11 @@ Offers:
 
 - `create_app(settings=None)`: build an application. Its lifespan opens the store
   (`service.storage.open_store` on ``settings.database_url``, ``settings.store_url`` or
-  ``settings.data_dir``), subscribes the rig and estimator caches to deletes made by other processes
-  (`Store.watch_deletions`) and closes the store on shutdown; it creates the estimator
-  cache and the metrics, installs the problem+json error handlers, the request middleware
-  (request id, JSON access log, metrics, body limit) and the routers under ``/v1``, plus
-  ``GET /metrics``.
+  ``settings.data_dir``), subscribes the rig, estimator and object caches to deletes
+  made by other processes (`Store.watch_deletions`) and closes the store on shutdown; it
+  creates the caches and the metrics, installs the problem+json error handlers, the
+  request middleware (request id, JSON access log, metrics, body limit) and the routers
+  under ``/v1``, plus ``GET /metrics``.
 - `get_app()`: ``create_app(Settings())`` from the ``BRDF_*`` environment; the import
   string ``service.app:get_app`` is what ``python -m service`` hands to uvicorn
   (``factory=True``), so there is no module-level application object.
@@ -126,7 +126,7 @@ def _body_limit_overrides(settings: Settings) -> list[tuple[str, int, str]]:
 
 
 def _forget_deleted(caches: Sequence[ValueCache[Any]], ids: Sequence[str] | None) -> None:
-    """Drop the rigs and estimators another process deleted (everything if deletes were missed).
+    """Drop what another process deleted (rigs, estimators, objects; all if deletes were missed).
 
     Ids are content hashes, unique across kinds, so each cache simply forgets every id.
     """
@@ -167,7 +167,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             store.close()
             raise
         app.state.chunks = chunks
-        store.watch_deletions(functools.partial(_forget_deleted, (app.state.cache, app.state.rigs)))
+        store.watch_deletions(
+            functools.partial(_forget_deleted, (app.state.cache, app.state.rigs, app.state.objects))
+        )
         warn_if_open(settings)
         logger.info("store open: %r, object chunks at %s", store, chunks.root)
         if orphans:

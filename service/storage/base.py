@@ -437,12 +437,12 @@ class Store(Protocol):
         ...
 
     def watch_deletions(self, callback: Callable[[Sequence[str] | None], None]) -> None:
-        """Have ``callback(ids)`` called when other processes delete rigs or estimators.
+        """Have ``callback(ids)`` called when other processes delete rigs, estimators, objects.
 
-        The seam of cross-process cache invalidation: each process caches rigs and
-        estimators, and a delete in one must reach the others' caches within a second.
-        ``ids`` are the deleted rig and estimator ids (content hashes: unique across
-        kinds); ``None`` means deletes may have been missed (forget everything cached).
+        The seam of cross-process cache invalidation: each process caches rigs, estimators
+        and objects, and a delete in one must reach the others' caches within a second.
+        ``ids`` are the deleted ids (content hashes: unique across kinds); ``None`` means
+        deletes may have been missed (forget everything cached).
         Called at most once per store; the callback may run on another thread.
         """
         ...

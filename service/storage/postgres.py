@@ -22,8 +22,9 @@ It keeps the promises of `service.storage.sqlite.SQLiteStore`:
 
 Across replicas:
 
-- A delete sends the ids of the deleted rigs and estimators on `DELETIONS_CHANNEL` (``pg_notify``
-  in the deleting transaction, so it is delivered exactly when the delete commits).
+- A delete sends the ids of the deleted rigs, estimators and objects on
+  `DELETIONS_CHANNEL` (``pg_notify`` in the deleting transaction, so it is delivered
+  exactly when the delete commits).
   `watch_deletions(callback)` starts a listener thread on its own connection that calls
   ``callback(ids)``; after the listener lost its connection it calls ``callback(None)``
   (forget everything: deletes may have been missed) once it is back.
@@ -50,12 +51,14 @@ from psycopg_pool import ConnectionPool, PoolTimeout
 
 from service.storage.base import (
     HasEstimatorsError,
+    HasObjectsError,
     IntegrityError,
     NotFoundError,
     SchemaVersionError,
     StorageError,
     StorageUnavailableError,
     StoredEstimator,
+    StoredObject,
     StoredRig,
     normalize_timestamp,
 )
@@ -107,6 +110,25 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         )
         """,
     ),
+    # version 1 -> 2: stored objects (captures): rows only, their chunks live outside the
+    # database (a shared directory or an fsspec URL) and the row holds every chunk's SHA-256.
+    (
+        """
+        CREATE TABLE objects (
+            id text PRIMARY KEY,
+            estimator_id text NOT NULL REFERENCES estimators (id) ON DELETE RESTRICT,
+            rig_id text NOT NULL,
+            label text,
+            location text NOT NULL,
+            metadata text NOT NULL,
+            checksums text NOT NULL,
+            created_at text NOT NULL
+        )
+        """,
+        "CREATE INDEX objects_by_created ON objects (created_at, id)",
+        "CREATE INDEX objects_by_estimator ON objects (estimator_id)",
+        "CREATE INDEX objects_by_rig ON objects (rig_id)",
+    ),
 )
 """``MIGRATIONS[k]`` holds the statements that migrate schema version ``k`` to ``k + 1``."""
 
@@ -114,12 +136,12 @@ SCHEMA_VERSION = len(MIGRATIONS)
 """The schema version this program writes."""
 
 DELETIONS_CHANNEL = "brdf_deleted"
-"""LISTEN/NOTIFY channel: each notification's payload is one deleted rig or estimator id."""
+"""LISTEN/NOTIFY channel: each notification's payload is one deleted rig, estimator or object id."""
 
 # Any 64-bit key: replicas starting at once serialise their migrations on it.
 _MIGRATION_LOCK = 0x0B4DF5C4E3A
 
-_OUR_TABLES = ("rigs", "rig_arrays", "estimators", "estimator_arrays")
+_OUR_TABLES = ("rigs", "rig_arrays", "estimators", "estimator_arrays", "objects")
 # Owner kind -> (array table, owner column); table names never come from input.
 _ARRAY_TABLES = {"rig": ("rig_arrays", "rig_id"), "estimator": ("estimator_arrays", "estimator_id")}
 
@@ -485,6 +507,11 @@ class PostgresStore:
             ).fetchone()[0]  # type: ignore[index]
             if count and not cascade:
                 raise HasEstimatorsError(rig_id, int(count))
+            objects = conn.execute(
+                "SELECT count(*) FROM objects WHERE rig_id = %s", (rig_id,)
+            ).fetchone()[0]  # type: ignore[index]
+            if objects:
+                raise HasObjectsError("rig", rig_id, int(objects))
             conn.execute(
                 "SELECT pg_notify(%s, id) FROM estimators WHERE rig_id = %s",
                 (DELETIONS_CHANNEL, rig_id),
@@ -563,11 +590,120 @@ class PostgresStore:
         """Delete an estimator and its arrays, telling every replica; `NotFoundError` if absent."""
         with self._session() as conn:
             row = conn.execute(
-                "DELETE FROM estimators WHERE id = %s RETURNING id", (estimator_id,)
+                "SELECT id FROM estimators WHERE id = %s FOR UPDATE", (estimator_id,)
             ).fetchone()
             if row is None:
                 raise NotFoundError("estimator", estimator_id)
+            objects = conn.execute(
+                "SELECT count(*) FROM objects WHERE estimator_id = %s", (estimator_id,)
+            ).fetchone()[0]  # type: ignore[index]
+            if objects:
+                raise HasObjectsError("estimator", estimator_id, int(objects))
+            conn.execute("DELETE FROM estimators WHERE id = %s", (estimator_id,))
             conn.execute("SELECT pg_notify(%s, %s)", (DELETIONS_CHANNEL, estimator_id))
+
+    # -- objects (rows only: their chunks live outside the database) ----------------------
+
+    _OBJECT_COLUMNS = "id, estimator_id, rig_id, label, location, metadata, created_at"
+
+    @staticmethod
+    def _object_from_row(row: Sequence[Any], checksums: str | None) -> StoredObject:
+        object_id, estimator_id, rig_id, label, location, metadata, created_at = row
+        return StoredObject(
+            id=object_id,
+            estimator_id=estimator_id,
+            rig_id=rig_id,
+            label=label,
+            location=location,
+            metadata=load_json(metadata, "metadata", "object", object_id),
+            checksums=(load_json(checksums, "checksums", "object", object_id) if checksums else {}),
+            created_at=created_at,
+        )
+
+    def _read_object(self, conn: psycopg.Connection[Any], object_id: str) -> StoredObject:
+        row = conn.execute(
+            f"SELECT {self._OBJECT_COLUMNS}, checksums FROM objects WHERE id = %s", (object_id,)
+        ).fetchone()
+        if row is None:
+            raise NotFoundError("object", object_id)
+        return self._object_from_row(row[:-1], row[-1])
+
+    def put_object(self, obj: StoredObject) -> tuple[StoredObject, bool]:
+        """Store an object's row unless its id is stored (its chunks are already written).
+
+        Returns
+        -------
+        stored : StoredObject
+            The row as stored (the first upload's label, location and time if it existed).
+        created : bool
+            True only for the call that inserted it.
+
+        Raises
+        ------
+        NotFoundError
+            If ``obj.estimator_id`` is not a stored estimator.
+        """
+        object_id = check_id(obj.id, "object id")
+        estimator_id = check_id(obj.estimator_id, "estimator id")
+        if obj.label is not None and not isinstance(obj.label, str):
+            raise StorageError(f"label of object {object_id!r} must be a string or None")
+        values = (
+            object_id,
+            estimator_id,
+            check_id(obj.rig_id, "rig id"),
+            obj.label,
+            check_id(obj.location, "object location"),
+            dump_json(obj.metadata, "metadata", "object", object_id),
+            dump_json(obj.checksums, "checksums", "object", object_id),
+            normalize_timestamp(obj.created_at),
+        )
+        with self._session() as conn:
+            found = conn.execute(
+                "SELECT 1 FROM estimators WHERE id = %s FOR KEY SHARE", (estimator_id,)
+            ).fetchone()
+            if found is None:
+                raise NotFoundError("estimator", estimator_id)
+            created = (
+                conn.execute(
+                    "INSERT INTO objects (id, estimator_id, rig_id, label, location, metadata, "
+                    "checksums, created_at) VALUES (%s, %s, %s, %s, %s, %s, %s, %s) "
+                    "ON CONFLICT (id) DO NOTHING RETURNING id",
+                    values,
+                ).fetchone()
+                is not None
+            )
+            stored = self._read_object(conn, object_id)
+        return stored, created
+
+    def get_object(self, object_id: str) -> StoredObject:
+        """Return the object's row with its checksums; `NotFoundError` if absent."""
+        with self._session() as conn:
+            return self._read_object(conn, object_id)
+
+    def list_objects(self, limit: int, offset: int) -> tuple[list[StoredObject], int]:
+        """Return one page of objects in (created_at, id) order (checksums left empty)."""
+        check_page(limit, offset)
+        with self._session() as conn:
+            conn.execute("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ, READ ONLY")
+            total = conn.execute("SELECT count(*) FROM objects").fetchone()[0]  # type: ignore[index]
+            rows = conn.execute(
+                f"SELECT {self._OBJECT_COLUMNS} FROM objects "
+                "ORDER BY created_at, id LIMIT %s OFFSET %s",
+                (int(limit), int(offset)),
+            ).fetchall()
+            return [self._object_from_row(row, None) for row in rows], int(total)
+
+    def delete_object(self, object_id: str) -> StoredObject:
+        """Delete an object's row, tell every replica, return it (the caller removes chunks)."""
+        with self._session() as conn:
+            row = conn.execute(
+                f"DELETE FROM objects WHERE id = %s RETURNING {self._OBJECT_COLUMNS}, checksums",
+                (object_id,),
+            ).fetchone()
+            if row is None:
+                raise NotFoundError("object", object_id)
+            conn.execute("SELECT pg_notify(%s, %s)", (DELETIONS_CHANNEL, object_id))
+        return self._object_from_row(row[:-1], row[-1])
 
     def ping(self) -> None:
         """Check that the database answers with this program's schema (readiness).

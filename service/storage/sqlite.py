@@ -678,14 +678,14 @@ class SQLiteStore:
             text = conn.execute(
                 "SELECT checksums FROM objects WHERE id = ?", (object_id,)
             ).fetchone()[0]
-            checksums = _load_json(text, "checksums", "object", object_id)
+            checksums = load_json(text, "checksums", "object", object_id)
         return StoredObject(
             id=object_id,
             estimator_id=estimator_id,
             rig_id=rig_id,
             label=label,
             location=location,
-            metadata=_load_json(metadata, "metadata", "object", object_id),
+            metadata=load_json(metadata, "metadata", "object", object_id),
             checksums=checksums,
             created_at=created_at,
         )
@@ -718,18 +718,18 @@ class SQLiteStore:
         NotFoundError
             If ``obj.estimator_id`` is not a stored estimator.
         """
-        object_id = _check_id(obj.id, "object id")
-        estimator_id = _check_id(obj.estimator_id, "estimator id")
+        object_id = check_id(obj.id, "object id")
+        estimator_id = check_id(obj.estimator_id, "estimator id")
         if obj.label is not None and not isinstance(obj.label, str):
             raise StorageError(f"label of object {object_id!r} must be a string or None")
         values = (
             object_id,
             estimator_id,
-            _check_id(obj.rig_id, "rig id"),
+            check_id(obj.rig_id, "rig id"),
             obj.label,
-            _check_id(obj.location, "object location"),
-            _dump_json(obj.metadata, "metadata", "object", object_id),
-            _dump_json(obj.checksums, "checksums", "object", object_id),
+            check_id(obj.location, "object location"),
+            dump_json(obj.metadata, "metadata", "object", object_id),
+            dump_json(obj.checksums, "checksums", "object", object_id),
             normalize_timestamp(obj.created_at),
         )
         with self._session(write=True) as conn:
@@ -762,7 +762,7 @@ class SQLiteStore:
     def list_objects(self, limit: int, offset: int) -> tuple[list[StoredObject], int]:
         """Return objects ``offset .. offset + limit - 1`` in (created_at, id) order (their
         checksums left empty), and the total."""
-        _check_page(limit, offset)
+        check_page(limit, offset)
         with self._session(write=False) as conn:
             total = conn.execute("SELECT count(*) FROM objects").fetchone()[0]
             rows = conn.execute(

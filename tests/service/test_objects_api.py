@@ -40,6 +40,10 @@ from tests.service._images_synthetic import (
     rig_definition,
     tiff_bytes,
 )
+from tests.service.conftest import both_stores
+
+#: Every test here that uses a store runs on SQLite and on PostgreSQL.
+pytestmark = both_stores
 
 RIG_ID = "c" * 64
 ESTIMATOR_ID = "d" * 64
@@ -79,8 +83,8 @@ def estimator(scene):
     return train_estimator(scene)
 
 
-def _open(data_dir, scene, estimator, **settings):
-    app = create_app(Settings(data_dir=data_dir, **settings))
+def _open(store_settings, scene, estimator, **settings):
+    app = create_app(Settings(**store_settings, **settings))
     client = TestClient(app, raise_server_exceptions=False)
     client.__enter__()
     store = app.state.store
@@ -98,8 +102,8 @@ def data_dir(tmp_path):
 
 
 @pytest.fixture
-def client(data_dir, scene, estimator):
-    client = _open(data_dir, scene, estimator)
+def client(store_settings, scene, estimator):
+    client = _open(store_settings, scene, estimator)
     yield client
     client.__exit__(None, None, None)
 
@@ -213,7 +217,7 @@ class TestCreateObject:
         assert [item["id"] for item in page.json()["items"]] == [object_id]
 
     def test_float16_setting_halves_the_chunks(self, tmp_path, scene, estimator):
-        client = _open(tmp_path / "f16", scene, estimator, object_dtype="float16")
+        client = _open({"data_dir": tmp_path / "f16"}, scene, estimator, object_dtype="float16")
         try:
             body = _upload(client, scene).json()
             assert body["dtype"] == "float16"
@@ -284,7 +288,9 @@ class TestCreateObject:
         assert client.get("/v1/objects").json()["total"] == 0
         assert os.listdir(data_dir / "objects") == []
 
-    def test_orphaned_chunks_are_swept_at_start(self, data_dir, scene, estimator, client):
+    def test_orphaned_chunks_are_swept_at_start(
+        self, data_dir, store_settings, scene, estimator, client
+    ):
         orphan = data_dir / "objects" / ("f" * 64 + "-0123456789abcdef")
         orphan.mkdir(parents=True)
         (orphan / "zarr.json").write_text("{}")
@@ -294,7 +300,7 @@ class TestCreateObject:
         fresh.mkdir()
         (fresh / "zarr.json").write_text("{}")  # an upload still running: kept
         client.__exit__(None, None, None)
-        restarted = _open(data_dir, scene, estimator)
+        restarted = _open(store_settings, scene, estimator)
         try:
             assert not orphan.exists()
             assert fresh.exists()
@@ -452,7 +458,9 @@ class TestPixels:
 
 
 def test_chunks_at_an_fsspec_url(tmp_path, scene, estimator):
-    client = _open(tmp_path / "mem", scene, estimator, objects_location="memory://brdf-objects")
+    client = _open(
+        {"data_dir": tmp_path / "mem"}, scene, estimator, objects_location="memory://brdf-objects"
+    )
     try:
         body = _upload(client, scene).json()
         tile = _tile(client, body["id"], 9, 1, 1)
