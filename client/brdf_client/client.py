@@ -518,6 +518,10 @@ class BRDFClient:
         """``GET /v1/estimators/{estimator_id}/matrix``: the estimator's W, shape (n, m)."""
         return self._npy("GET", f"/v1/estimators/{estimator_id}/matrix")
 
+    def estimator_matrix_json(self, estimator_id: str) -> dict:
+        """``GET /v1/estimators/{estimator_id}/matrix`` as JSON: ``W``, ``b``, ``angles_deg``."""
+        return self._json("GET", f"/v1/estimators/{estimator_id}/matrix")
+
     def estimate(self, estimator_id: str, pixels: ArrayLike) -> NDArray[np.floating]:
         """``POST /v1/estimators/{estimator_id}/estimate`` over ``.npy``.
 

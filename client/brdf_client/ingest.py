@@ -22,11 +22,19 @@ at a time; the client retries connection failures and 503s ``--retries`` times w
 backoff. A progress bar shows the objects, and a summary at the end lists those done,
 skipped and failed (with the reason). The exit status is 1 when any object failed.
 
+``--dask tcp://scheduler:8786`` (or ``--dask local:N``) runs the same per-object work on a
+Dask cluster instead of through the service (``service.dask_ingest``, in the server's
+distribution with its ``dask`` extra): the estimator is fetched once from ``--url`` and
+broadcast, the workers read the frames from the shared folder and write the outputs the
+same way; resume, summary and exit status are the same.
+
 Offers:
 
 - `ObjectFolder`, `find_objects(root)`: the objects and their image, dark and white files
   (illumination indices checked to be unambiguous: 1..m or 0..m-1, each once).
 - `IngestSummary`, `ingest(...)`: run it (the command's work, usable from Python).
+- `plan(...)`: the objects a run has to do and those it skips or fails at once (shared
+  by both ways of running); `progress_bar`, `write_atomically`: shared by both too.
 - `main(argv)`: the command line.
 """
 
@@ -54,6 +62,9 @@ __all__ = [
     "ingest",
     "main",
     "output_name",
+    "plan",
+    "progress_bar",
+    "write_atomically",
 ]
 
 IMAGE_SUFFIXES = frozenset(IMAGE_MEDIA_TYPES)
@@ -140,7 +151,7 @@ class _Counter:
             print(file=sys.stderr)
 
 
-def _progress_bar(total: int, enabled: bool) -> Any:
+def progress_bar(total: int, enabled: bool) -> Any:
     """tqdm's bar over the objects when tqdm is installed (extra ``progress``), else a count."""
     try:
         from tqdm import tqdm
@@ -239,7 +250,7 @@ def find_objects(root: Path) -> list[ObjectFolder]:
     ]
 
 
-def _write_atomically(destination: Path, content: bytes) -> None:
+def write_atomically(destination: Path, content: bytes) -> None:
     """Write ``content`` under ``destination`` so that the name only ever holds all of it."""
     destination.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(
@@ -274,7 +285,7 @@ def _process(
         format=output_format,
         angles_deg=angles_deg,
     )
-    _write_atomically(destination, result.content)
+    write_atomically(destination, result.content)
 
 
 def ingest(
@@ -319,25 +330,10 @@ def ingest(
     -------
     IngestSummary
     """
-    if output_format not in ESTIMATE_FORMATS:
-        raise ValueError(
-            f"unknown format {output_format!r}; expected one of {sorted(ESTIMATE_FORMATS)}"
-        )
     if parallel < 1:
         raise ValueError(f"parallel must be at least 1, got {parallel}")
-    summary = IngestSummary()
-    name = output_name(estimator_id, output_format)
-    pending: list[tuple[ObjectFolder, Path]] = []
-    for folder in find_objects(root):
-        destination = (output_dir / folder.name if output_dir else folder.path) / name
-        if folder.problem is not None:
-            summary.failed[folder.name] = folder.problem
-        elif destination.exists() and not force:
-            summary.skipped.append(folder.name)
-            summary.outputs[folder.name] = destination
-        else:
-            pending.append((folder, destination))
-    bar = _progress_bar(len(pending), progress)
+    summary, pending = plan(root, estimator_id, output_dir, output_format, force)
+    bar = progress_bar(len(pending), progress)
     with ThreadPoolExecutor(max_workers=parallel) as pool:
         futures = {
             pool.submit(
@@ -368,6 +364,45 @@ def ingest(
     summary.done.sort()
     summary.skipped.sort()
     return summary
+
+
+def plan(
+    root: Path,
+    estimator_id: str,
+    output_dir: Path | None,
+    output_format: str,
+    force: bool,
+) -> tuple[IngestSummary, list[tuple[ObjectFolder, Path]]]:
+    """What a run has to do: the objects to estimate, each with its output file.
+
+    Objects whose output exists are skipped (unless ``force``) and folders that cannot be
+    read are failed, both recorded in the returned summary; every way of running an
+    ingest (over HTTP here, on Dask in ``service.dask_ingest``) starts from this.
+
+    Returns
+    -------
+    summary : IngestSummary
+        With the skipped and failed objects.
+    pending : list of (ObjectFolder, Path)
+        The objects to estimate and their output files.
+    """
+    if output_format not in ESTIMATE_FORMATS:
+        raise ValueError(
+            f"unknown format {output_format!r}; expected one of {sorted(ESTIMATE_FORMATS)}"
+        )
+    summary = IngestSummary()
+    name = output_name(estimator_id, output_format)
+    pending: list[tuple[ObjectFolder, Path]] = []
+    for folder in find_objects(root):
+        destination = (output_dir / folder.name if output_dir else folder.path) / name
+        if folder.problem is not None:
+            summary.failed[folder.name] = folder.problem
+        elif destination.exists() and not force:
+            summary.skipped.append(folder.name)
+            summary.outputs[folder.name] = destination
+        else:
+            pending.append((folder, destination))
+    return summary, pending
 
 
 def _angles(text: str) -> list[float]:
@@ -407,6 +442,17 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per attempt")
     parser.add_argument("--force", action="store_true", help="redo objects already done")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--dask",
+        metavar="SCHEDULER",
+        help=(
+            "run the estimation on a Dask cluster instead of through the service: "
+            "tcp://host:8786 or local:N (N local worker processes). The estimator is "
+            "fetched once from --url; the workers read ROOT and write the outputs, so ROOT "
+            "(and --output) must be the same path on every worker. Needs the server's "
+            "distribution with its dask extra (pip install 'brdf-estimation[dask]')"
+        ),
+    )
     return parser
 
 
@@ -419,6 +465,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     with BRDFClient(
         args.url, api_key=args.api_key, timeout=args.timeout, retries=args.retries
     ) as client:
+        if args.dask is not None:
+            return _main_dask(args, client)
         summary = ingest(
             args.root,
             client,
@@ -431,6 +479,37 @@ def main(argv: Sequence[str] | None = None) -> int:
             force=args.force,
             progress=not args.quiet,
         )
+    print(summary.format())
+    return 1 if summary.failed else 0
+
+
+def _main_dask(args: argparse.Namespace, client: BRDFClient) -> int:
+    """``--dask``: the same run on a Dask cluster (``service.dask_ingest``)."""
+    try:
+        from service.dask_ingest import DaskIngestError, ingest_on_dask
+    except ImportError as exc:
+        print(
+            f"brdf-ingest: --dask needs the server's distribution with its dask extra "
+            f"(pip install 'brdf-estimation[dask]'): {exc}",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        summary = ingest_on_dask(
+            args.root,
+            client,
+            args.estimator,
+            args.dask,
+            output_dir=args.output,
+            output_format=args.format,
+            angles_deg=args.angles,
+            white_reflectance=args.white_reflectance,
+            force=args.force,
+            progress=not args.quiet,
+        )
+    except DaskIngestError as exc:
+        print(f"brdf-ingest: {exc}", file=sys.stderr)
+        return 2
     print(summary.format())
     return 1 if summary.failed else 0
 

@@ -17,7 +17,7 @@ import uvicorn
 from numpy.testing import assert_allclose
 
 from brdf_client.client import BRDFClient
-from brdf_client.ingest import _write_atomically, find_objects, ingest, main, output_name
+from brdf_client.ingest import find_objects, ingest, main, output_name, write_atomically
 from service.app import create_app
 from service.bench import free_port
 from service.settings import Settings
@@ -163,7 +163,7 @@ class TestIngest:
     def test_atomic_write_leaves_nothing_when_writing_fails(self, tmp_path):
         destination = tmp_path / "brdf-x.npy"
         with pytest.raises(TypeError):
-            _write_atomically(destination, None)  # type: ignore[arg-type]
+            write_atomically(destination, None)  # type: ignore[arg-type]
         assert list(tmp_path.iterdir()) == []
 
     def test_command_line_prints_the_summary_and_fails_on_failures(self, root, server, capsys):

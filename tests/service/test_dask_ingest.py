@@ -1,0 +1,181 @@
+"""``brdf-ingest --dask`` on a real ``distributed.LocalCluster`` of 2 worker processes.
+
+The service (the in-process uvicorn server of ``test_ingest``) holds the rig and the
+estimator; the Dask run fetches it once and estimates on the workers. Checked: the
+outputs are byte for byte those of the HTTP path, failures are reported per object as
+the HTTP path reports them, a rerun skips what is done, and the object of a worker
+killed (SIGKILL) while it works on it is done by another worker.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from brdf_client.client import BRDFClient
+from brdf_client.ingest import ingest, main, output_name
+from service.dask_ingest import DaskIngestError, ingest_on_dask
+from tests.service import test_ingest
+
+# the HTTP path's fixtures: its served estimator and its archive folder
+scene, server, root = test_ingest.scene, test_ingest.server, test_ingest.root
+
+distributed = pytest.importorskip("distributed")
+
+WORKERS = 2
+#: Bound on the wait for a task to reach a worker, and for a run to end.
+WAIT_S = 60.0
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[tuple[str, object]]:
+    """(scheduler address, client) of a local cluster of 2 worker processes."""
+    local = distributed.LocalCluster(
+        n_workers=WORKERS,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        host="127.0.0.1",
+    )
+    client = distributed.Client(local)
+    try:
+        yield local.scheduler_address, client
+    finally:
+        client.close()
+        local.close()
+
+
+def _outputs(folder: Path) -> dict[str, bytes]:
+    return {path.parent.name: path.read_bytes() for path in sorted(folder.glob("*/*"))}
+
+
+class TestDaskIngest:
+    def test_outputs_equal_the_http_paths_and_a_rerun_skips_them(
+        self, root: Path, server: tuple[str, str], cluster: tuple[str, object], tmp_path: Path
+    ) -> None:
+        url, estimator_id = server
+        address, _ = cluster
+        with BRDFClient(url, retries=1, timeout=60.0) as client:
+            over_http = ingest(
+                root, client, estimator_id, output_dir=tmp_path / "http", progress=False
+            )
+            on_dask = ingest_on_dask(
+                root, client, estimator_id, address, output_dir=tmp_path / "dask", progress=False
+            )
+        assert on_dask.done == over_http.done == ["bowl", "vase"]
+        assert set(on_dask.failed) == set(over_http.failed) == {"short", "muddled"}
+        assert on_dask.failed["muddled"] == over_http.failed["muddled"]
+        assert on_dask.failed["short"].startswith("422 ")
+        assert "m = 7" in on_dask.failed["short"]
+        http_files, dask_files = _outputs(tmp_path / "http"), _outputs(tmp_path / "dask")
+        assert set(dask_files) == {"bowl", "vase"}
+        assert dask_files == http_files  # byte for byte
+
+        with BRDFClient(url, retries=1, timeout=60.0) as client:
+            again = ingest_on_dask(
+                root, client, estimator_id, address, output_dir=tmp_path / "dask", progress=False
+            )
+        assert again.done == []
+        assert again.skipped == ["bowl", "vase"]
+        assert set(again.failed) == {"short", "muddled"}
+
+    def test_the_command_line_with_a_scheduler_address(
+        self, root: Path, server: tuple[str, str], cluster: tuple[str, object], capsys
+    ) -> None:
+        url, estimator_id = server
+        address, _ = cluster
+        status = main(
+            [str(root), "--estimator", estimator_id, "--url", url, "--dask", address, "--quiet"]
+        )
+        assert status == 1  # two objects cannot be estimated
+        out = capsys.readouterr().out
+        assert "objects done: 2, skipped (already done): 0, failed: 2" in out
+        assert "FAILED short: 422" in out
+        assert (root / "vase" / output_name(estimator_id, "npy")).is_file()
+
+    def test_a_bad_scheduler_is_a_usage_error(
+        self, root: Path, server: tuple[str, str], capsys
+    ) -> None:
+        url, estimator_id = server
+        status = main([str(root), "--estimator", estimator_id, "--url", url, "--dask", "redis:1"])
+        assert status == 2
+        assert "expected a scheduler address such as tcp://host:8786" in capsys.readouterr().err
+        with BRDFClient(url) as client, pytest.raises(DaskIngestError, match="404"):
+            ingest_on_dask(root, client, "e" * 64, "local:1", progress=False)
+
+
+def _pid_of_worker_running(client: object, name: str) -> int:
+    """Wait until the task of object ``name`` is on a worker; return that worker's pid."""
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        processing = client.processing()  # type: ignore[attr-defined]
+        for worker, keys in processing.items():
+            if any(f"brdf-ingest-{name}-" in str(key) for key in keys):
+                pids = client.run(os.getpid, workers=[worker])  # type: ignore[attr-defined]
+                return int(pids[worker])
+        time.sleep(0.05)
+    raise TimeoutError(f"the task of {name!r} never reached a worker")
+
+
+def _hold_object(folder_name: str, release: str) -> None:
+    """Run on every worker: its task for ``folder_name`` waits until ``release`` exists."""
+    import service.dask_ingest as module
+
+    original = module.estimate_images
+
+    def held(context, uploads, **options):  # type: ignore[no-untyped-def]
+        if f"/{folder_name}/" in str(getattr(uploads.images[0].file, "name", "")):
+            while not os.path.exists(release):
+                time.sleep(0.01)
+        return original(context, uploads, **options)
+
+    module.estimate_images = held
+
+
+@pytest.mark.slow
+class TestKilledWorker:
+    def test_its_object_is_done_by_another_worker(
+        self,
+        root: Path,
+        server: tuple[str, str],
+        cluster: tuple[str, object],
+        tmp_path: Path,
+    ) -> None:
+        url, estimator_id = server
+        address, dask_client = cluster
+        # "held": a copy of vase whose task waits on its worker until the test releases it,
+        # so that the worker can be killed while it holds the object
+        held = root / "held"
+        held.mkdir()
+        for path in sorted((root / "vase").iterdir()):
+            (held / path.name).write_bytes(path.read_bytes())
+        release = tmp_path / "release"
+        dask_client.run(_hold_object, "held", str(release))  # type: ignore[attr-defined]
+        result: dict[str, object] = {}
+
+        def run() -> None:
+            with BRDFClient(url, retries=1, timeout=60.0) as client:
+                result["summary"] = ingest_on_dask(
+                    root, client, estimator_id, address, output_dir=tmp_path, progress=False
+                )
+
+        runner = threading.Thread(target=run, daemon=True)
+        runner.start()
+        victim = _pid_of_worker_running(dask_client, "held")
+        time.sleep(0.3)  # it is now waiting inside the task
+        os.kill(victim, signal.SIGKILL)
+        release.touch()  # the rescheduled task may go on, on whichever worker gets it
+        runner.join(WAIT_S)
+        assert not runner.is_alive(), "the run did not end after the worker was killed"
+        summary = result["summary"]
+        assert summary.done == ["bowl", "held", "vase"], summary.format()  # type: ignore[attr-defined]
+        name = output_name(estimator_id, "npy")
+        assert (tmp_path / "held" / name).read_bytes() == (tmp_path / "vase" / name).read_bytes()
+        alive = dask_client.run(os.getpid)  # type: ignore[attr-defined]
+        assert victim not in alive.values()
