@@ -26,7 +26,8 @@ Across replicas:
   `DELETIONS_CHANNEL` (``pg_notify`` in the deleting transaction, so it is delivered
   exactly when the delete commits).
   `watch_deletions(callback)` starts a listener thread on its own connection that calls
-  ``callback(ids)``; after the listener lost its connection it calls ``callback(None)``
+  ``callback(ids)`` (and `deletions()`, a counter it moves, costs no query); after the
+  listener lost its connection it calls ``callback(None)``
   (forget everything: deletes may have been missed) once it is back.
 - When the database cannot be reached, calls raise `StorageUnavailableError` (HTTP 503).
   After a failure the store answers at once with that error for ``retry_after_s`` rather
@@ -238,6 +239,9 @@ class PostgresStore:
         self._down_until = 0.0
         self._closed = threading.Event()
         self._listener: threading.Thread | None = None
+        self._listener_lock = threading.Lock()
+        self._callbacks: list[Callable[[Sequence[str] | None], None]] = []
+        self._deletion_count = 0
         self._pool = ConnectionPool(
             self._url,
             min_size=pool_min_size,
@@ -728,30 +732,51 @@ class PostgresStore:
     # -- across replicas ------------------------------------------------------------------
 
     def watch_deletions(self, callback: Callable[[Sequence[str] | None], None]) -> None:
-        """Call ``callback`` with the ids of rigs and estimators deleted on this database.
+        """Call ``callback`` with the ids of rigs, estimators and objects deleted here.
 
-        Starts one listener thread (its own connection, LISTEN on `DELETIONS_CHANNEL`).
-        ``callback(None)`` means deletes may have been missed (the listener was
-        disconnected): forget everything cached. The callback runs on the listener
-        thread and must be quick and thread-safe.
+        Starts (once) the listener thread: its own connection, LISTEN on
+        `DELETIONS_CHANNEL`. ``callback(None)`` means deletes may have been missed (the
+        listener was disconnected): forget everything cached. Callbacks run on the
+        listener thread and must be quick and thread-safe.
 
         Parameters
         ----------
         callback : callable
-            ``callback(ids)`` with a sequence of estimator ids, or ``None``.
+            ``callback(ids)`` with a sequence of deleted ids, or ``None``.
         """
-        if self._listener is not None:
-            raise StorageError("watch_deletions was already called on this store")
-        ready = threading.Event()
-        self._listener = threading.Thread(
-            target=self._listen, args=(callback, ready), name="brdf-store-listener", daemon=True
-        )
-        self._listener.start()
-        ready.wait(5.0)  # normally connected in milliseconds; never block start for long
+        self._callbacks.append(callback)
+        self._start_listener()
 
-    def _listen(
-        self, callback: Callable[[Sequence[str] | None], None], ready: threading.Event
-    ) -> None:
+    def deletions(self) -> int:
+        """Return a counter that moves whenever a delete on this database is heard.
+
+        The counter form of `watch_deletions` (a cache may compare it before each lookup):
+        it lives in this process, kept by the listener, so reading it costs no query and
+        works while the database is away.
+        """
+        self._start_listener()
+        return self._deletion_count
+
+    def _start_listener(self) -> None:
+        with self._listener_lock:
+            if self._listener is not None:
+                return
+            ready = threading.Event()
+            self._listener = threading.Thread(
+                target=self._listen, args=(ready,), name="brdf-store-listener", daemon=True
+            )
+            self._listener.start()
+        ready.wait(5.0)  # normally connected in milliseconds; never block for long
+
+    def _heard(self, ids: Sequence[str] | None) -> None:
+        self._deletion_count += 1
+        for callback in list(self._callbacks):
+            try:
+                callback(ids)
+            except Exception:  # a failing callback must not end the listener
+                logger.exception("deletion callback failed")
+
+    def _listen(self, ready: threading.Event) -> None:
         missed = False
         delay_s = 0.05
         while not self._closed.is_set():
@@ -759,7 +784,7 @@ class PostgresStore:
                 with psycopg.connect(self._url, autocommit=True, **self._connect_kwargs) as conn:
                     conn.execute(f"LISTEN {DELETIONS_CHANNEL}")
                     if missed:
-                        callback(None)
+                        self._heard(None)
                         logger.info("deletion listener on %s reconnected", self._where)
                     missed = False
                     delay_s = 0.05
@@ -767,7 +792,7 @@ class PostgresStore:
                     while not self._closed.is_set():
                         # wakes up every half second to notice close()
                         for notification in conn.notifies(timeout=0.5):
-                            callback([notification.payload])
+                            self._heard([notification.payload])
             except psycopg.Error as exc:
                 if self._closed.is_set():
                     return
@@ -779,8 +804,6 @@ class PostgresStore:
                 # within a second of the database coming back
                 self._closed.wait(delay_s)
                 delay_s = min(2 * delay_s, 0.5)
-            except Exception:  # a failing callback must not end the listener
-                logger.exception("deletion callback failed")
 
     def close(self) -> None:
         """Close the pool and stop the listener; later calls raise `StorageUnavailableError`."""

@@ -23,6 +23,7 @@ from service.__main__ import _describe, _settings_from, build_parser
 from service.app import create_app
 from service.pgcluster import PostgresCluster, PostgresUnavailable
 from service.settings import Settings
+from service.storage.base import StoredRig
 from service.storage.postgres import PostgresStore, redact
 from tests.service.conftest import (
     NPY_BOTH,
@@ -92,6 +93,20 @@ class TestTwoReplicasInOneProcess:
             assert_problem(_estimate(second, estimator_id), 404, estimator_id)
             assert rig_id not in second.app.state.rigs
             assert_problem(second.get(f"/v1/rigs/{rig_id}"), 404, rig_id)
+
+
+class TestDeletionCounter:
+    def test_it_moves_when_another_store_deletes(self, postgres_url: str) -> None:
+        with PostgresStore(postgres_url) as first, PostgresStore(postgres_url) as second:
+            before = second.deletions()
+            rig = StoredRig("rig-x", None, {"view_deg": 45.0}, "", np.eye(2))
+            first.put_rig(rig)
+            assert second.deletions() == before  # a put is no delete
+            first.delete_rig("rig-x", cascade=False)
+            deadline = time.monotonic() + INVALIDATION_BOUND_S
+            while second.deletions() == before:
+                assert time.monotonic() < deadline, "the delete was not heard"
+                time.sleep(0.01)
 
 
 @pytest.fixture
