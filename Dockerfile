@@ -23,27 +23,38 @@
 # time (docker stop --time 30, or stop_grace_period: 30s in compose; the default 10 s
 # cuts long image requests short).
 
+# The base of both stages. Real builds use the official image; scripts/test-image builds
+# on a stand-in made from Debian packages where no registry of base images is reachable.
+ARG BASE_IMAGE=python:3.11-slim
+# The image of the viewer's npm stage (any image with node and npm).
+ARG NODE_IMAGE=node:20-slim
+
 # -- build: install the project and its pinned dependency ranges into a venv ------------
-FROM python:3.11-slim AS build
+FROM ${BASE_IMAGE} AS build
 ENV PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
-COPY pyproject.toml README.md ./
+COPY pyproject.toml ./
+# The dependencies in a layer of their own, keyed on pyproject.toml only: a change of the
+# sources reinstalls the project (seconds), not its dependencies (minutes).
+RUN python -m venv /opt/venv \
+    && /opt/venv/bin/pip install --upgrade pip \
+    && python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
+    && /opt/venv/bin/pip install -r /tmp/requirements.txt
+COPY README.md ./
 COPY models ./models
 COPY service ./service
 COPY client ./client
-RUN python -m venv /opt/venv \
-    && /opt/venv/bin/pip install --upgrade pip \
-    && /opt/venv/bin/pip install .
+RUN /opt/venv/bin/pip install --no-deps .
 
 # -- viewer: its npm libraries from package-lock.json, served under /viewer/vendor/ -------
-FROM node:20-slim AS viewer
+FROM ${NODE_IMAGE} AS viewer
 WORKDIR /src
 COPY package.json package-lock.json ./
 RUN npm ci --ignore-scripts --no-audit --no-fund
 
 # -- runtime: the venv and the viewer's libraries, run as an unprivileged user -------------
-FROM python:3.11-slim
+FROM ${BASE_IMAGE}
 ENV PATH=/opt/venv/bin:$PATH \
     BRDF_VIEWER_VENDOR_DIR=/opt/viewer/node_modules \
     PYTHONUNBUFFERED=1 \
@@ -55,8 +66,8 @@ ENV PATH=/opt/venv/bin:$PATH \
 RUN groupadd --system --gid 10001 brdf \
     && useradd --system --uid 10001 --gid brdf --no-create-home \
        --home-dir /nonexistent --shell /usr/sbin/nologin brdf \
-    && mkdir /data \
-    && chown brdf:brdf /data
+    && mkdir -p /data/objects \
+    && chown -R brdf:brdf /data
 COPY --from=build /opt/venv /opt/venv
 COPY --from=viewer /src/node_modules /opt/viewer/node_modules
 # The ownership above is set before VOLUME: a new named volume starts with it.
