@@ -49,7 +49,10 @@ def estimator(scene):
 @pytest.fixture(scope="module")
 def served(tmp_path_factory, scene, estimator):
     client = _open(
-        tmp_path_factory.mktemp("iiif"), scene, estimator, object_max_region_pixels=MAX_AREA
+        {"data_dir": tmp_path_factory.mktemp("iiif")},
+        scene,
+        estimator,
+        object_max_region_pixels=MAX_AREA,
     )
     object_id = _upload(client, scene).json()["id"]
     yield client, object_id
