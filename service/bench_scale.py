@@ -18,9 +18,11 @@ run. Every ratio is against a baseline measured in the same process.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import multiprocessing
 import os
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -44,16 +46,39 @@ _SMALL_GRID = {"rho_d": [0.1, 0.4, 0.7], "rho_s": [0.05, 0.2, 0.5], "alpha": [0.
 def _lean_client(
     url: str, path: str, body: bytes, seconds: float, barrier: Any, results: Any
 ) -> None:
-    """One client process: warm up, wait for the others, post back to back."""
-    poster = _LeanPoster(url, path, body, NPY)
-    poster()
-    barrier.wait(timeout=120.0)
-    calls, started = 0, time.perf_counter()
-    while time.perf_counter() - started < seconds:
-        poster()
-        calls += 1
-    results.put((calls, time.perf_counter() - started))
-    poster.close()
+    """One client process: warm up, wait for the others, post back to back.
+
+    Puts ``(calls, seconds)`` on ``results``, or ``(0, error text)`` when it failed, so
+    that the parent never waits for a client that died.
+    """
+    try:
+        poster = _warm_poster(url, path, body)
+        barrier.wait(timeout=120.0)
+        calls, started = 0, time.perf_counter()
+        while time.perf_counter() - started < seconds:
+            poster()
+            calls += 1
+        results.put((calls, time.perf_counter() - started))
+        poster.close()
+    except Exception as exc:
+        results.put((0, f"{type(exc).__name__}: {exc}"))
+        with contextlib.suppress(threading.BrokenBarrierError, RuntimeError):
+            barrier.abort()
+
+
+def _warm_poster(url: str, path: str, body: bytes, attempts: int = 5) -> _LeanPoster:
+    """A poster whose first request was answered (a fresh connection was seen refused)."""
+    for attempt in range(attempts):
+        poster = _LeanPoster(url, path, body, NPY)
+        try:
+            poster()
+            return poster
+        except OSError:
+            poster.close()
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.5)
+    raise AssertionError("unreachable")
 
 
 def _estimate_rate(urls: Sequence[str], path: str, body: bytes, seconds: float) -> float:
@@ -70,6 +95,9 @@ def _estimate_rate(urls: Sequence[str], path: str, body: bytes, seconds: float) 
     outcomes = [results.get(timeout=seconds + 300.0) for _ in processes]
     for process in processes:
         process.join(30.0)
+    failures = [str(elapsed) for calls, elapsed in outcomes if isinstance(elapsed, str)]
+    if failures:
+        raise RuntimeError(f"a client failed: {failures[0]}")
     return sum(calls for calls, _ in outcomes) / max(elapsed for _, elapsed in outcomes)
 
 

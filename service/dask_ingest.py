@@ -34,6 +34,7 @@ from __future__ import annotations
 import contextlib
 import http
 import io
+import logging
 import re
 import uuid
 from collections.abc import Iterator, Sequence
@@ -50,6 +51,17 @@ from service.images.service import ImageContext, Uploads, estimate_images
 __all__ = ["DaskIngestError", "connect", "fetch_context", "ingest_on_dask"]
 
 _LOCAL = re.compile(r"^local(?::(\d+))?$")
+#: Submissions of one object before its loss (with its worker) is reported as a failure.
+_ATTEMPTS = 3
+logger = logging.getLogger("service.dask_ingest")
+
+
+def _lost_errors() -> tuple[type[BaseException], ...]:
+    from concurrent.futures import CancelledError
+
+    from distributed.scheduler import KilledWorker
+
+    return (CancelledError, KilledWorker)
 
 
 class DaskIngestError(RuntimeError):
@@ -248,28 +260,49 @@ def ingest_on_dask(
     context = fetch_context(client, estimator_id)
     from distributed import as_completed
 
+    _LOST = _lost_errors()
+
     with _closing(connect(scheduler)) as dask:
-        shared = dask.scatter(context, broadcast=True, hash=False)
+        shared = [dask.scatter(context, broadcast=True, hash=False)]
         run = uuid.uuid4().hex[:12]
-        futures = {
-            dask.submit(
+        attempts: dict[str, int] = {}
+
+        def submit(folder: ObjectFolder, destination: Path) -> Any:
+            attempts[folder.name] = attempts.get(folder.name, 0) + 1
+            return dask.submit(
                 _estimate_object,
-                shared,
+                shared[0],
                 folder,
                 destination,
                 output_format,
                 angles_deg,
                 white_reflectance,
-                key=f"brdf-ingest-{folder.name}-{run}",
+                key=f"brdf-ingest-{folder.name}-{run}-{attempts[folder.name]}",
                 pure=False,
-            ): (folder, destination)
-            for folder, destination in pending
+            )
+
+        futures = {
+            submit(folder, destination): (folder, destination) for folder, destination in pending
         }
         bar = progress_bar(len(futures), progress)
-        for future in as_completed(futures):
-            folder, destination = futures[future]
+        completed = as_completed(list(futures))
+        for future in completed:
+            folder, destination = futures.pop(future)
             try:
                 problem = future.result()
+            except _LOST as exc:
+                # its worker died and the scheduler gave the task (or the broadcast
+                # estimator it needs) up: submit it again, with the estimator again
+                if attempts[folder.name] < _ATTEMPTS:
+                    logger.warning(
+                        "object %s lost with its worker (%s); retrying", folder.name, exc
+                    )
+                    shared[0] = dask.scatter(context, broadcast=True, hash=False)
+                    retry = submit(folder, destination)
+                    futures[retry] = (folder, destination)
+                    completed.add(retry)
+                    continue
+                problem = f"{type(exc).__name__}: {exc}"
             except Exception as exc:  # the task itself failed (e.g. its workers kept dying)
                 problem = f"{type(exc).__name__}: {exc}"
             if problem:

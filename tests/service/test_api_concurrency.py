@@ -43,12 +43,19 @@ class _MeetingStore:
         self._method: str | None = None
         self._barrier: threading.Barrier | None = None
         self._remaining = 0
+        self._after = False
         self.calls: Counter[str] = Counter()
 
-    def expect(self, method: str, barrier: threading.Barrier) -> None:
-        """Make the next ``barrier.parties`` calls of ``method`` wait for each other."""
+    def expect(self, method: str, barrier: threading.Barrier, after: bool = False) -> None:
+        """Make the next ``barrier.parties`` calls of ``method`` wait for each other.
+
+        ``after``: they meet once each call returned (or raised), so that every one of
+        them has its answer before any goes on (e.g. all lookups miss before any put,
+        whatever the speed of the store); else they meet before calling.
+        """
         with self._lock:
             self._method, self._barrier, self._remaining = method, barrier, barrier.parties
+            self._after = after
 
     def __getattr__(self, name: str) -> Any:
         attribute = getattr(self._store, name)
@@ -62,9 +69,15 @@ class _MeetingStore:
                 if name == self._method and self._remaining > 0:
                     self._remaining -= 1
                     barrier = self._barrier
-            if barrier is not None:
+            if barrier is None:
+                return attribute(*args, **kwargs)
+            if not self._after:
                 barrier.wait()  # BrokenBarrierError if the others never come
-            return attribute(*args, **kwargs)
+                return attribute(*args, **kwargs)
+            try:
+                return attribute(*args, **kwargs)
+            finally:
+                barrier.wait()
 
         return call
 
@@ -145,7 +158,7 @@ class TestConcurrentRegistration:
         for round_ in range(ROUNDS):
             rig = small_rig(view_deg=40.0 + round_)
             # both look the rig up at once, both miss, both put: the store picks one
-            store.expect("get_rig", threading.Barrier(2, timeout=MEETING_TIMEOUT_S))
+            store.expect("get_rig", threading.Barrier(2, timeout=MEETING_TIMEOUT_S), after=True)
             responses = _race([partial(client.post, "/v1/rigs", json=rig)] * 2)
             _assert_one_created(responses)
         assert store.calls["put_rig"] == 2 * ROUNDS
