@@ -10,8 +10,10 @@
 #
 # Settings come from BRDF_* variables (BRDF_PORT, BRDF_WORKERS, BRDF_API_KEYS, ...);
 # the store lives in the /data volume. No key is baked in: pass BRDF_API_KEYS at run time
-# (an env file such as brdf.env keeps it out of shell history); without keys the server
-# warns that writes are open.
+# (an env file such as brdf.env keeps it out of shell history). The image binds 0.0.0.0,
+# so without keys the server refuses to start (writes would be open to anyone who can
+# reach it); BRDF_ALLOW_OPEN_WRITES=1 says that is intended (e.g. behind a gateway that
+# authenticates).
 #
 # Workers and BLAS threads: with BRDF_WORKERS=N > 1 the server gives each worker's BLAS
 # pool cores // N threads (OPENBLAS_NUM_THREADS, OMP_NUM_THREADS, MKL_NUM_THREADS), counted

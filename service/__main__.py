@@ -8,6 +8,11 @@ on the command line wins over the environment. Without ``--data-dir`` (and witho
 the environment, end the command with status 2 and one line per problem naming the option
 and the variable.
 
+Secure by default: on an address other than loopback (``--host 0.0.0.0``, as in the
+Docker image) without API keys, every write would be open to anyone who reaches it; the
+command refuses to start then (status 2, one line) unless ``BRDF_ALLOW_OPEN_WRITES=1``
+says that is intended.
+
 With several workers, each worker's BLAS thread pool gets an equal share of the usable
 cores (``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS`` and ``MKL_NUM_THREADS`` set to
 cores // workers, at least 1) unless one of those variables is already set: otherwise
@@ -32,6 +37,7 @@ from pathlib import Path
 import uvicorn
 from pydantic import ValidationError
 
+from service.auth import OpenWritesError, check_open_writes
 from service.settings import Settings
 
 __all__ = ["BLAS_THREAD_VARIABLES", "build_parser", "main", "share_cores"]
@@ -171,6 +177,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = _settings_from(args)
     except ValidationError as error:
         parser.error(f"invalid settings:\n{_describe(error)}")
+    try:
+        check_open_writes(settings)
+    except OpenWritesError as error:
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
     try:
         Path(settings.data_dir).mkdir(parents=True, exist_ok=True)
     except OSError as error:

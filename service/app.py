@@ -27,7 +27,7 @@ from pydantic import BaseModel, Field
 
 from service import __doc__ as service_doc
 from service.arrays import OrjsonResponse
-from service.auth import require_write, warn_if_open
+from service.auth import AuthMiddleware, check_open_writes, require_write, warn_if_open
 from service.deps import StoreDep, get_store
 from service.docs import docs_router
 from service.errors import install_error_handlers, problem_responses
@@ -142,6 +142,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        check_open_writes(settings)  # also when uvicorn is started on the factory directly
         location = settings.store_url or settings.data_dir
         store = open_store(location)
         app.state.store = store
@@ -152,6 +153,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             store.close()
             raise
         app.state.chunks = chunks
+        # A delete answered by any worker empties every worker's caches before they serve.
+        for cached in (app.state.cache, app.state.rigs, app.state.objects):
+            cached.follow(store.deletions)
         warn_if_open(settings)
         logger.info("store open at %s, object chunks at %s", location, chunks.root)
         if orphans:
@@ -161,9 +165,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             app.state.store = None
             app.state.chunks = None
-            app.state.cache.clear()
-            app.state.rigs.clear()
-            app.state.objects.clear()
+            for cached in (app.state.cache, app.state.rigs, app.state.objects):
+                cached.follow(None)
+                cached.clear()
             store.close()
             logger.info("store closed")
 
@@ -202,7 +206,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         BodyLimitMiddleware,
         max_bytes=settings.max_body_bytes,
         overrides=_body_limit_overrides(settings),
+        json_max_bytes=settings.max_json_body_bytes,
+        idle_timeout_s=settings.body_idle_timeout_s,
+        total_timeout_s=settings.body_timeout_s,
     )
+    # Keys are checked from the route before any body is read (a 401 costs no parsing).
+    app.add_middleware(AuthMiddleware, application=app, settings=settings)
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
 
     app.include_router(health_router, prefix=API_PREFIX)

@@ -14,6 +14,8 @@ Offers:
   bounded by ``Settings.max_page_size``).
 - `RigId`, `EstimatorId`, `ObjectId`: the ``rig_id``, ``estimator_id`` and ``object_id``
   path parameters.
+- `HeavySlot`: a dependency that bounds the computing requests of a worker
+  (``Settings.max_concurrent_heavy``).
 - `WriteAuth`, `ReadAuth`: dependencies (for ``dependencies=[...]``) that enforce the API
   key on state-changing requests and, when ``auth_reads`` is set, on reads.
 - `ConditionalGet`: dependency (for ``dependencies=[...]``) that declares the
@@ -27,14 +29,17 @@ cost the estimation endpoint about a fifth of its throughput (``python -m servic
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Annotated, Any
 
+import anyio
 from fastapi import Depends, Header, Path, Query, Request
 
 from service.auth import require_read, require_write
-from service.errors import ServiceUnavailable, Unprocessable
+from service.errors import ServiceUnavailable
 from service.observability import Metrics
+from service.schemas import MAX_PAGE_SIZE
 from service.settings import Settings
 from service.storage.base import Store
 from service.storage.cache import ValueCache
@@ -45,6 +50,7 @@ __all__ = [
     "ChunksDep",
     "ConditionalGet",
     "EstimatorId",
+    "HeavySlot",
     "MetricsDep",
     "ObjectId",
     "ObjectsDep",
@@ -117,7 +123,15 @@ ChunksDep = Annotated[ChunkStore, Depends(get_chunks)]
 ObjectsDep = Annotated[ValueCache[Any], Depends(get_objects)]
 
 _PageLimit = Annotated[
-    int, Query(ge=1, le=2**31, description="Most items to return (<= max_page_size, 50 default).")
+    int,
+    Query(
+        ge=1,
+        le=MAX_PAGE_SIZE,
+        description=(
+            "Most items to return (50 by default); a server configured with a smaller "
+            "max_page_size returns at most that many (the page's limit says how many)."
+        ),
+    ),
 ]
 _PageOffset = Annotated[int, Query(ge=0, le=2**62, description="Items to skip, oldest first.")]
 
@@ -139,14 +153,8 @@ class Page:
 
 
 async def get_page(settings: SettingsDep, limit: _PageLimit = 50, offset: _PageOffset = 0) -> Page:
-    """Return the requested page; 422 for a ``limit`` over ``max_page_size``."""
-    if limit > settings.max_page_size:
-        raise Unprocessable(
-            f"limit {limit} exceeds the largest page of {settings.max_page_size} "
-            "(setting max_page_size)",
-            limit=settings.max_page_size,
-        )
-    return Page(limit, offset)
+    """Return the requested page, its ``limit`` clamped to ``max_page_size``."""
+    return Page(min(limit, settings.max_page_size), offset)
 
 
 PageDep = Annotated[Page, Depends(get_page)]
@@ -171,6 +179,24 @@ ObjectId = Annotated[
     Path(description="The object's id (from POST /v1/objects).", min_length=1, max_length=128),
 ]
 
+
+async def heavy_slot(request: Request) -> AsyncIterator[None]:
+    """Hold one of ``max_concurrent_heavy`` slots of this worker while the request computes.
+
+    Computing requests beyond the limit wait their turn (as image requests do for theirs),
+    so a burst of trainings or large estimations cannot take every core and the memory of
+    all at once.
+    """
+    state = request.app.state
+    slots = getattr(state, "heavy_slots", None)
+    if slots is None:
+        slots = state.heavy_slots = anyio.CapacityLimiter(state.settings.max_concurrent_heavy)
+    async with slots:
+        yield
+
+
+#: Use as ``dependencies=[HeavySlot]`` on endpoints that compute (train, simulate, ...).
+HeavySlot = Depends(heavy_slot)
 #: Use as ``dependencies=[WriteAuth]`` on endpoints that change state.
 WriteAuth = Depends(require_write)
 #: Use as ``dependencies=[ReadAuth]`` on reads and estimation.

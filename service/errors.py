@@ -18,7 +18,9 @@ Offers:
   `InternalError` (500).
 - `Problem`, `ValidationIssue`: the body of every error answer as a schema (the
   ``Problem`` component that every error response of the OpenAPI document references).
-- `problem_response(...)`: the response of a problem (also used by middleware).
+- `render_problem(error, scope)`: the one rendering of a `ProblemError`, used by the
+  handlers here and by the middleware (`service.limits`, `service.observability`).
+- `problem_response(...)`: the response of a problem from its members.
 - `problem_responses({status: description}, *statuses)`: the OpenAPI ``responses`` of an
   endpoint's problems (each ``application/problem+json`` with ``$ref Problem``, and the
   headers of the status: ``WWW-Authenticate`` on 401, ``Retry-After`` on 503).
@@ -30,6 +32,7 @@ Mapping of errors that are not `ProblemError`:
   and message, ``errors`` holds them as a list.
 - `models.errors.BRDFModelError` -> 422 with its message (``IllConditionedError`` adds
   ``condition_number``).
+- `MemoryError` (an allocation that failed inside the limits) -> 503 with ``Retry-After``.
 - `service.storage.NotFoundError` -> 404, `HasEstimatorsError` and `HasObjectsError` -> 409,
   `StorageUnavailableError` -> 503, `IntegrityError` and any other `StorageError` -> 500
   (the server's fault: logged with traceback).
@@ -47,9 +50,11 @@ from typing import Any, ClassVar
 import orjson
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.routing import iter_route_contexts
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
+from starlette.routing import compile_path
 
 from models.errors import BRDFModelError, IllConditionedError
 from service.openapi_parts import (
@@ -79,6 +84,7 @@ __all__ = [
     "PayloadTooLarge",
     "Problem",
     "ProblemError",
+    "RequestTimeout",
     "RigNotFound",
     "ServiceUnavailable",
     "Unauthorized",
@@ -89,6 +95,7 @@ __all__ = [
     "install_error_handlers",
     "problem_response",
     "problem_responses",
+    "render_problem",
 ]
 
 logger = logging.getLogger("service.errors")
@@ -296,6 +303,17 @@ class NotAcceptable(ProblemError):  # noqa: N818 - HTTP status names
     title = "Not acceptable"
 
 
+class RequestTimeout(ProblemError):  # noqa: N818 - HTTP status names
+    """The request body did not arrive in time (408); the connection is closed after it."""
+
+    status = 408
+    slug = "request-timeout"
+    title = "Request timeout"
+
+    def __init__(self, detail: str, **extensions: Any) -> None:
+        super().__init__(detail, headers={"Connection": "close"}, **extensions)
+
+
 class Conflict(ProblemError):  # noqa: N818 - HTTP status names
     """The request conflicts with the stored state (e.g. a rig that has estimators)."""
 
@@ -460,17 +478,35 @@ def _request_id(request: Request) -> str | None:
     return getattr(request.state, "request_id", None)
 
 
-def _render(request: Request, error: ProblemError) -> Response:
+def render_problem(error: ProblemError, scope: Mapping[str, Any]) -> Response:
+    """The one rendering of a `ProblemError` (handlers and middleware alike).
+
+    Parameters
+    ----------
+    error : ProblemError
+        The problem.
+    scope : mapping
+        The ASGI scope of the request (its path is the ``instance``, its state holds the
+        request id).
+
+    Returns
+    -------
+    starlette.responses.Response
+    """
     return problem_response(
         status=error.status,
         title=error.title,
         detail=error.detail,
         type_=error.type,
-        instance=request.url.path,
-        request_id=_request_id(request),
+        instance=scope.get("path"),
+        request_id=(scope.get("state") or {}).get("request_id"),
         headers=error.headers,
         extensions=error.extensions,
     )
+
+
+def _render(request: Request, error: ProblemError) -> Response:
+    return render_problem(error, request.scope)
 
 
 def _location(loc: Sequence[Any]) -> str:
@@ -532,7 +568,10 @@ async def _handle_problem(request: Request, exc: Exception) -> Response:
 def _malformed_json(error: RequestValidationError) -> BadRequest | None:
     """FastAPI reports an undecodable JSON body as a validation error; it is a 400."""
     for item in error.errors():
-        if item.get("type") == "json_invalid":
+        loc = tuple(item.get("loc", ()))
+        # ("body", position) is the whole body; a form field holding JSON is a field error
+        whole_body = len(loc) == 2 and loc[0] == "body" and isinstance(loc[1], int)
+        if item.get("type") == "json_invalid" and whole_body:
             reason = (item.get("ctx") or {}).get("error", item.get("msg", ""))
             position = item.get("loc", ("body", "?"))[-1]
             return BadRequest(
@@ -582,13 +621,36 @@ _HTTP_TITLES = {400: "Bad request", 404: "Not found", 405: "Method not allowed"}
 _HTTP_SLUGS = {400: "bad-request", 404: "not-found"}
 
 
+def _allowed_methods(request: Request) -> list[str]:
+    """Every method some route of the application serves at this path (for ``Allow``).
+
+    Starlette's 405 names only the methods of the first route whose path matched, but a
+    path is often served by several routes (``GET`` and ``POST /v1/rigs``).
+    """
+    state = request.app.state
+    table = getattr(state, "route_methods", None)
+    if table is None:
+        table = state.route_methods = [
+            (compile_path(context.path_format)[0], frozenset(context.methods or ()))
+            for context in iter_route_contexts(request.app.routes)
+        ]
+    path = request.url.path
+    return sorted({m for pattern, methods in table if pattern.match(path) for m in methods})
+
+
 async def _handle_http_exception(request: Request, exc: Exception) -> Response:
     assert isinstance(exc, StarletteHTTPException)
     status = exc.status_code
+    headers = getattr(exc, "headers", None)
     if status == 404:
         detail = f"no endpoint at {request.url.path}; the API lives under /v1 (see /docs)"
     elif status == 405:
-        detail = f"method {request.method} is not allowed on {request.url.path}"
+        allowed = _allowed_methods(request)
+        headers = {**(getattr(exc, "headers", None) or {}), "Allow": ", ".join(allowed)}
+        detail = (
+            f"method {request.method} is not allowed on {request.url.path}; "
+            f"allowed: {', '.join(allowed)}"
+        )
     elif status == 400:
         # FastAPI's own body parser (e.g. JSON nested too deeply for the decoder)
         detail = (
@@ -604,8 +666,20 @@ async def _handle_http_exception(request: Request, exc: Exception) -> Response:
         type_=PROBLEM_BASE + _HTTP_SLUGS.get(status, f"http-{status}"),
         instance=request.url.path,
         request_id=_request_id(request),
-        headers=getattr(exc, "headers", None),
+        headers=headers,
     )
+
+
+async def _handle_memory_error(request: Request, exc: Exception) -> Response:
+    # The request was within the limits but the machine had no memory for it right now
+    # (other requests hold it): the server's condition, not the client's input.
+    logger.error("out of memory in %s %s", request.method, request.url.path)
+    problem = ServiceUnavailable(
+        "the server has no memory for this request right now; retry later, or split it "
+        "into smaller requests",
+        retry_after_s=5,
+    )
+    return _render(request, problem)
 
 
 def install_error_handlers(app: FastAPI) -> None:
@@ -622,3 +696,4 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(BRDFModelError, _handle_model_error)
     app.add_exception_handler(StorageError, _handle_storage_error)
     app.add_exception_handler(StarletteHTTPException, _handle_http_exception)
+    app.add_exception_handler(MemoryError, _handle_memory_error)

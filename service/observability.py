@@ -9,7 +9,9 @@ Offers:
   HTTP request it takes the client's ``X-Request-ID`` (if it is a sane token) or makes
   one, returns it in the ``X-Request-ID`` header and as ``request.state.request_id``,
   times the request, counts it, writes one JSON access-log line, and turns an unexpected
-  exception into a logged 500 problem (with traceback) instead of a bare error page.
+  exception into a logged 500 problem (with traceback) instead of a bare error page. A
+  client that disconnects before its answer is counted and logged as status 499 (one
+  access-log line with ``"disconnected": true``, no traceback).
 - `JsonFormatter`, `configure_logging()`: JSON log lines for the ``service`` loggers,
   rendered by structlog (the access log, errors, and every other ``service.*`` record).
 - `metrics_router`: ``GET /metrics`` in the Prometheus text format.
@@ -40,13 +42,15 @@ from prometheus_client import (
 )
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
+from starlette.requests import ClientDisconnect
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from structlog.typing import EventDict
 
-from service.errors import InternalError, problem_response
+from service.errors import InternalError, render_problem
 
 __all__ = [
+    "CLIENT_CLOSED_REQUEST",
     "REQUEST_ID_HEADER",
     "JsonFormatter",
     "Metrics",
@@ -56,6 +60,12 @@ __all__ = [
 ]
 
 REQUEST_ID_HEADER = "X-Request-ID"
+#: The status a request is counted and logged with when its client disconnected before
+#: the answer (nginx's 499 "client closed request"; never sent: nobody is listening).
+CLIENT_CLOSED_REQUEST = 499
+#: Exceptions that mean the client went away: Starlette's while reading the body, the
+#: server's or the socket's while writing the answer.
+_DISCONNECTS: tuple[type[BaseException], ...] = (ClientDisconnect, ConnectionError)
 _REQUEST_ID_PATTERN = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
 
 access_logger = logging.getLogger("service.access")
@@ -272,10 +282,24 @@ class RequestContextMiddleware:
                 response_bytes += len(message.get("body", b""))
             await send(message)
 
+        disconnected = False
+
+        async def receive_watching() -> Message:
+            nonlocal disconnected
+            message = await receive()
+            if message["type"] == "http.disconnect" and not started:
+                disconnected = True  # before any answer: whatever follows reaches nobody
+            return message
+
         self.metrics.in_progress.inc()
         try:
-            await self.app(scope, receive, send_with_id)
+            await self.app(scope, receive_watching, send_with_id)
         except Exception as exc:
+            if disconnected or isinstance(exc, _DISCONNECTS):
+                # The client left (mid-body or before the answer): nobody to answer, and
+                # not the server's fault. Counted and logged once, as nginx does, as 499.
+                status = CLIENT_CLOSED_REQUEST
+                return
             error_logger.error(
                 "unhandled exception in %s %s",
                 scope.get("method"),
@@ -289,16 +313,10 @@ class RequestContextMiddleware:
                 "the server failed to handle this request; it has been logged with request "
                 f"id {request_id}"
             )
-            response = problem_response(
-                status=problem.status,
-                title=problem.title,
-                detail=problem.detail,
-                type_=problem.type,
-                instance=scope.get("path"),
-                request_id=request_id,
-            )
-            await response(scope, receive, send_with_id)
+            await render_problem(problem, scope)(scope, receive, send_with_id)
         finally:
+            if disconnected:
+                status = CLIENT_CLOSED_REQUEST
             self.metrics.in_progress.dec()
             elapsed = time.perf_counter() - start
             method = scope.get("method", "")
@@ -321,6 +339,7 @@ class RequestContextMiddleware:
                         "duration_ms": round(elapsed * 1000.0, 3),
                         "response_bytes": response_bytes,
                         "client": f"{client[0]}:{client[1]}" if client else None,
+                        "disconnected": disconnected or status == CLIENT_CLOSED_REQUEST,
                     }
                 },
             )

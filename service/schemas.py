@@ -94,6 +94,19 @@ MAX_RELATIVE_NOISE = 10.0
 
 Reflectance = Annotated[float, Field(ge=-MAX_REFLECTANCE, le=MAX_REFLECTANCE)]
 
+# Ceilings of the sizes the service can be configured for. The schemas state them, so that
+# the OpenAPI document tells a client the truth; each `Settings` limit defaults to its
+# ceiling and may only be lowered (then a request over it is a 413 naming the setting).
+
+#: Most incidence angles n of a grid (and measured values of one illumination).
+MAX_ANGLES = 2048
+#: Most illuminations m of a rig.
+MAX_ILLUMINATIONS = 1024
+#: Most point sources of one illumination.
+MAX_SOURCES = 10_000
+#: Largest page of a list.
+MAX_PAGE_SIZE = 500
+
 #: Upper bound of a family name's length (names are like "cook_torrance").
 _NAME_MAX = 64
 FAMILY_NAMES: tuple[str, ...] = tuple(FAMILIES)
@@ -113,14 +126,22 @@ def _rectangular(rows: list[list[float]]) -> list[list[float]]:
     return rows
 
 
-Matrix = Annotated[list[list[float]], AfterValidator(_rectangular)]
+Matrix = Annotated[list[Annotated[list[float], Field(min_length=1)]], AfterValidator(_rectangular)]
 """A rectangular list of lists of finite numbers."""
 
-BrdfMatrix = Annotated[list[list[Reflectance]], AfterValidator(_rectangular)]
+BrdfMatrix = Annotated[
+    list[Annotated[list[Reflectance], Field(min_length=1, max_length=MAX_ANGLES)]],
+    AfterValidator(_rectangular),
+]
 """A rectangular list of BRDFs, each value within +-MAX_REFLECTANCE."""
 
 CovarianceMatrix = Annotated[
-    list[list[Annotated[float, Field(ge=-(MAX_NOISE**2), le=MAX_NOISE**2)]]],
+    list[
+        Annotated[
+            list[Annotated[float, Field(ge=-(MAX_NOISE**2), le=MAX_NOISE**2)]],
+            Field(min_length=1, max_length=MAX_ILLUMINATIONS),
+        ]
+    ],
     AfterValidator(_rectangular),
 ]
 """A rectangular matrix of covariance entries within +-MAX_NOISE**2."""
@@ -366,6 +387,7 @@ class NoiseSpec(ApiModel):
     covariance: CovarianceMatrix | None = Field(
         default=None,
         min_length=1,
+        max_length=MAX_ILLUMINATIONS,
         description=(
             "Full m x m noise covariance R_nn (symmetric positive semi-definite), one row "
             "per illumination."
@@ -614,5 +636,9 @@ class Page(BaseModel):
     """Members of every list response."""
 
     total: int = Field(ge=0, description="Number of items in the whole collection.")
-    limit: int = Field(ge=1, description="Most items of this page (the limit asked for).")
+    limit: int = Field(
+        ge=1,
+        le=MAX_PAGE_SIZE,
+        description="Most items of this page (the limit asked for, at most max_page_size).",
+    )
     offset: int = Field(ge=0, description="Position of this page's first item.")

@@ -20,6 +20,8 @@ from typing import Annotated, Literal
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from service.schemas import MAX_ANGLES, MAX_ILLUMINATIONS, MAX_PAGE_SIZE, MAX_SOURCES
+
 __all__ = ["Settings"]
 
 _MIB = 1024 * 1024
@@ -78,7 +80,21 @@ class Settings(BaseSettings):
     )
     auth_reads: bool = Field(
         default=False,
-        description="When API keys are set, also require a key for reads and estimation.",
+        description=(
+            "When API keys are set, also require a key for reads and estimation, and for "
+            "the API documents (/docs, /openapi.json)."
+        ),
+    )
+    auth_metrics: bool = Field(
+        default=False,
+        description="When API keys are set, also require a key for GET /metrics.",
+    )
+    allow_open_writes: bool = Field(
+        default=False,
+        description=(
+            "Start on a non-loopback address without API keys (every write open to anyone "
+            "who can reach it); refused unless set."
+        ),
     )
 
     # -- limits -------------------------------------------------------------------------
@@ -87,25 +103,67 @@ class Settings(BaseSettings):
         ge=1024,
         description="Largest request body accepted, in bytes (checked before reading).",
     )
+    max_json_body_bytes: int = Field(
+        default=16 * _MIB,
+        ge=1024,
+        description=(
+            "Largest JSON request body, in bytes (decoded JSON numbers take ~30x their text "
+            "in memory; send large arrays as .npy)."
+        ),
+    )
+    body_idle_timeout_s: float = Field(
+        default=15.0,
+        gt=0.0,
+        description="Longest pause while a request body arrives, seconds (then 408).",
+    )
+    body_timeout_s: float = Field(
+        default=300.0,
+        gt=0.0,
+        description="Longest time to receive a whole request body, seconds (then 408).",
+    )
+    max_concurrent_heavy: int = Field(
+        default=2,
+        ge=1,
+        description=(
+            "Computing requests (register, train, simulate, estimate) run at once per "
+            "worker; others wait their turn."
+        ),
+    )
     max_pixels_per_request: int = Field(
         default=1_000_000,
         ge=1,
         description="Most pixel vectors in one estimation or simulation request.",
     )
-    max_angles: int = Field(
-        default=2048,
+    max_result_values: int = Field(
+        default=100_000_000,
         ge=1,
+        description=(
+            "Most numbers one simulation or estimation computes (simulate: P x (n + m), "
+            "estimate: P x n); checked before anything is allocated."
+        ),
+    )
+    max_angles: int = Field(
+        default=MAX_ANGLES,
+        ge=1,
+        le=MAX_ANGLES,  # the schemas state the ceiling (service.schemas)
         description="Most incidence angles n in a rig's grid.",
     )
     max_illuminations: int = Field(
-        default=1024,
+        default=MAX_ILLUMINATIONS,
         ge=1,
+        le=MAX_ILLUMINATIONS,  # the schemas state the ceiling (service.schemas)
         description="Most illuminations m of a rig.",
     )
     max_sources: int = Field(
-        default=10_000,
+        default=MAX_SOURCES,
         ge=1,
+        le=MAX_SOURCES,  # the schemas state the ceiling (service.schemas)
         description="Most point sources in one illumination.",
+    )
+    max_rig_sources: int = Field(
+        default=100_000,
+        ge=1,
+        description="Most point sources of all illuminations of one rig together.",
     )
     max_samples: int = Field(
         default=200_000,
@@ -118,8 +176,9 @@ class Settings(BaseSettings):
         description="Most numbers N * n in a training sample set.",
     )
     max_page_size: int = Field(
-        default=500,
+        default=MAX_PAGE_SIZE,
         ge=1,
+        le=MAX_PAGE_SIZE,  # the schemas state the ceiling (service.schemas)
         description="Largest page of a list endpoint (query parameter limit).",
     )
     # image stacks (service/images): checked from the file headers before decoding
@@ -138,10 +197,31 @@ class Settings(BaseSettings):
         ge=1,
         description="Most decoded bytes of one uploaded stack (images, dark or white).",
     )
+    image_max_request_bytes: int = Field(
+        default=1536 * _MIB,
+        ge=_MIB,
+        description=(
+            "Memory budget of one image request, bytes: its decoded stacks (images, dark, "
+            "white) plus its float32 output, checked from the headers before decoding."
+        ),
+    )
     image_max_output_values: int = Field(
         default=512_000_000,
         ge=1,
         description="Most output values pixels x channels x angles (or targets) per request.",
+    )
+    image_max_pages: int = Field(
+        default=2048,
+        ge=1,
+        description="Most pages (previews included) one uploaded TIFF may chain.",
+    )
+    image_request_timeout_s: float = Field(
+        default=300.0,
+        gt=0.0,
+        description=(
+            "Time budget of one image request's work (decoding, estimating), seconds; past "
+            "it the work is abandoned with a 413 problem."
+        ),
     )
     image_max_concurrent: int = Field(
         default=2,

@@ -590,7 +590,10 @@ class BRDFClient:
             )
         with image_parts(images=images, dark=dark, white=white) as files:
             response = self._request("POST", path, files=files, data=fields)
-        return result_from_response(response)
+        angles = fields.get("angles_deg")
+        return result_from_response(
+            response, [float(a) for a in angles.split(",")] if angles else None
+        )
 
     def estimate_images(
         self,

@@ -210,7 +210,8 @@ class ImageResult:
     filename : str
         The server's suggested file name.
     angles_deg : list of float
-        The grid angles of BRDF outputs (empty for relit images).
+        The angles the request asked for (empty: all of the estimator's grid, or relit
+        images).
     """
 
     content: bytes = field(repr=False)
@@ -238,14 +239,19 @@ class ImageResult:
         return self.content
 
 
-def result_from_response(response: httpx.Response) -> ImageResult:
-    """Wrap an httpx response of an image endpoint as an `ImageResult`."""
+def result_from_response(
+    response: httpx.Response, angles_deg: Sequence[float] | None = None
+) -> ImageResult:
+    """Wrap an httpx response of an image endpoint as an `ImageResult`.
+
+    ``angles_deg`` are the angles the request asked for (the server sends no array in a
+    header; npz and TIFF answers carry them in their metadata too).
+    """
     disposition = response.headers.get("content-disposition", "")
     filename = disposition.split("filename=")[-1].strip('"') if "filename=" in disposition else ""
-    angles = response.headers.get("x-angles-deg", "")
     return ImageResult(
         content=response.content,
         media_type=media_type(response.headers.get("content-type")),
         filename=filename,
-        angles_deg=[float(a) for a in angles.split(",") if a],
+        angles_deg=[float(a) for a in angles_deg or ()],
     )

@@ -59,6 +59,7 @@ from service.deps import (
     CacheDep,
     ConditionalGet,
     EstimatorId,
+    HeavySlot,
     MetricsDep,
     PageDep,
     ReadAuth,
@@ -68,7 +69,7 @@ from service.deps import (
     StoreDep,
     WriteAuth,
 )
-from service.errors import BadRequest, Unprocessable, UnsupportedMediaType, problem_responses
+from service.errors import Unprocessable, UnsupportedMediaType, problem_responses
 from service.estimators import service
 from service.estimators.schemas import (
     ESTIMATE_NPY_DESCRIPTION,
@@ -91,6 +92,9 @@ rig_estimators_router = APIRouter(tags=["estimators"])
 estimator_router = APIRouter(tags=["estimators"])
 
 Body = Annotated[bytes, Depends(read_body)]
+#: After ``Body`` in a signature: the slot is taken once the body is in, so a slow client
+#: never holds one of the worker's computing slots (``max_concurrent_heavy``).
+Slot = Annotated[None, HeavySlot]
 
 _PROBLEMS = {
     400: "Malformed JSON or .npy body.",
@@ -166,6 +170,32 @@ def _npy_noise(relative: float | None, sigma: float | None) -> NoiseModel:
     return NoiseSpec(relative=relative, sigma=sigma).to_noise()
 
 
+def _agree(
+    train: TrainRequest, method: str | None, relative: float | None, sigma: float | None
+) -> TrainRequest:
+    """A JSON body with the query parameters too: they must say what the body says.
+
+    A query noise fills a body that has none; a query that contradicts the body is a 422.
+    """
+    if method is not None and method != train.method:
+        raise Unprocessable(
+            f"the query says method={method} but the body says {train.method!r}; give the "
+            "method once (a JSON body carries it itself)"
+        )
+    query_noise = _npy_noise(relative, sigma).to_spec()
+    if query_noise is None:
+        return train
+    body_noise = train.noise.to_noise().to_spec() if train.noise is not None else None
+    if body_noise is None:
+        return train.model_copy(update={"noise": NoiseSpec(**query_noise)})
+    if body_noise != query_noise:
+        raise Unprocessable(
+            f"the query's noise {query_noise} differs from the body's {body_noise}; give the "
+            "noise once (a JSON body carries it itself)"
+        )
+    return train
+
+
 @rig_estimators_router.post(
     "/rigs/{rig_id}/estimators",
     operation_id="trainEstimator",
@@ -180,6 +210,7 @@ def train_estimator(
     rig_id: RigId,
     request: Request,
     body: Body,
+    _slot: Slot,
     store: StoreDep,
     cache: CacheDep,
     rigs: RigsDep,
@@ -204,12 +235,8 @@ def train_estimator(
             _npy_noise(noise_relative, noise_sigma),
         )
     elif is_json_media_type(media):
-        if method is not None or noise_relative is not None or noise_sigma is not None:
-            raise BadRequest(
-                "the query parameters method, noise_relative and noise_sigma apply to .npy "
-                "bodies; a JSON body carries them itself"
-            )
-        job = service.job_from_json(parse_json(body, TrainRequest))
+        train = _agree(parse_json(body, TrainRequest), method, noise_relative, noise_sigma)
+        job = service.job_from_json(train)
     else:
         raise UnsupportedMediaType(
             f"the request has Content-Type {media!r}; this endpoint reads application/json "
@@ -238,6 +265,7 @@ def train_estimator_npy(
     rig_id: RigId,
     request: Request,
     body: Body,
+    _slot: Slot,
     store: StoreDep,
     cache: CacheDep,
     rigs: RigsDep,
@@ -439,6 +467,7 @@ def estimate(
     estimator_id: EstimatorId,
     request: Request,
     body: Body,
+    _slot: Slot,
     store: StoreDep,
     cache: CacheDep,
     settings: SettingsDep,
@@ -514,6 +543,7 @@ def estimate_npy(
     estimator_id: EstimatorId,
     request: Request,
     body: Body,
+    _slot: Slot,
     store: StoreDep,
     cache: CacheDep,
     settings: SettingsDep,

@@ -660,6 +660,14 @@ def estimate(
     limit = settings.max_pixels_per_request
     if count > limit:
         raise too_large("pixel vectors", count, limit, "max_pixels_per_request")
+    n = len(estimator.angles_deg)
+    if count * n > settings.max_result_values:
+        raise too_large(
+            f"BRDF values to estimate ({count} pixel vectors x n = {n} angles)",
+            count * n,
+            settings.max_result_values,
+            "max_result_values",
+        )
     if isinstance(estimator, _MODEL_FIT):
         result = estimator.estimate(pixels, saturation=saturation)
         fields: dict[str, Any] = {}

@@ -41,6 +41,7 @@ import numpy as np
 import tifffile
 
 from service.arrays import read_npy_header
+from service.budget import TimeBudgetExceeded, check_time
 
 __all__ = [
     "ACCEPTED_FORMATS",
@@ -141,11 +142,17 @@ class ImageLimits:
         Largest decoded size in bytes of all frames of one stack together.
     max_frames : int
         Largest number of frames in one stack.
+    max_pages : int
+        Largest number of pages (IFDs, previews included) one TIFF may chain.
+    max_request_bytes : int
+        Memory budget of one request: decoded stacks plus output (checked by the service).
     """
 
     max_frame_pixels: int = 100_000_000
     max_stack_bytes: int = 4 << 30
     max_frames: int = 1024
+    max_pages: int = 2048
+    max_request_bytes: int = 1536 << 20
 
 
 @dataclass(frozen=True)
@@ -263,13 +270,15 @@ def sniff_format(head: bytes) -> str:
     raise UnsupportedImageError(f"unsupported file format; accepted are {ACCEPTED_FORMATS}")
 
 
-def read_header(source: FrameSource) -> FileHeader:
+def read_header(source: FrameSource, limits: ImageLimits | None = None) -> FileHeader:
     """Read one file's header (never its pixels).
 
     Parameters
     ----------
     source : FrameSource
         The file.
+    limits : ImageLimits, optional
+        ``max_pages`` bounds a TIFF's page chain (defaults of `ImageLimits`).
 
     Returns
     -------
@@ -285,7 +294,9 @@ def read_header(source: FrameSource) -> FileHeader:
         fmt = sniff_format(head)
     except UnsupportedImageError as exc:
         raise UnsupportedImageError(f"{source.label}: {exc}") from None
-    reader = {"tiff": _tiff_header, "png": _png_header, "npy": _npy_header}[fmt]
+    if fmt == "tiff":
+        return _tiff_header(source, (limits or ImageLimits()).max_pages)
+    reader = {"png": _png_header, "npy": _npy_header}[fmt]
     return reader(source)
 
 
@@ -326,7 +337,7 @@ def probe_stack(
     headers: list[FileHeader] = []
     frames = 0
     for source in sources:
-        header = read_header(source)
+        header = read_header(source, limits)
         pixels = header.height * header.width
         if pixels > limits.max_frame_pixels:
             raise ImageTooLargeError(
@@ -389,14 +400,17 @@ def decode_stack(sources: Sequence[FrameSource], header: StackHeader) -> np.ndar
     stack = np.empty(header.shape, dtype=header.dtype)
     start = 0
     for source, file_header in zip(sources, header.files, strict=True):
+        check_time()  # a request past its budget stops here (service.budget)
         out = stack[start : start + file_header.frames]
         decoder = {"tiff": _decode_tiff, "png": _decode_png, "npy": _decode_npy}
         try:
             decoder[file_header.format](source, file_header, out)
-        except ImageError:
+        except (ImageError, MemoryError, TimeBudgetExceeded):
             raise
-        except (ValueError, RuntimeError, OSError, IndexError, KeyError, EOFError) as exc:
-            # tifffile and imagecodecs raise these (or subclasses) for damaged data.
+        except Exception as exc:
+            # A damaged file makes tifffile and imagecodecs raise almost anything (ValueError,
+            # struct.error, TypeError, AttributeError, ... found by tests/service/
+            # test_fuzz_decoders.py); whatever it is, the file is the cause.
             raise CorruptImageError(
                 f"{source.label}: the {file_header.format.upper()} data cannot be decoded "
                 f"({exc}); expected a complete, undamaged file"
@@ -433,16 +447,90 @@ def _file_size(file: IO[bytes]) -> int:
 # --- TIFF ------------------------------------------------------------------------------
 
 
-def _tiff_pages(tif: tifffile.TiffFile) -> list[tifffile.TiffPage]:
+def _tiff_pages(tif: tifffile.TiffFile, count: int) -> list[tifffile.TiffPage]:
+    """The frames among the first ``count`` pages (`_tiff_page_offsets` counted them).
+
+    Pages are taken by index, never by iterating ``tif.pages``: tifffile's iterator does
+    not stop at a page chain that loops back on itself.
+    """
     # Reduced-resolution pages are previews (thumbnails) of another page, not frames.
     pages = []
-    for page in tif.pages:
+    for index in range(count):
+        check_time()
+        page = tif.pages[index]
         if not isinstance(page, tifffile.TiffPage):
             page = page.aspage()
         if page.is_reduced:
             continue
         pages.append(page)
     return pages
+
+
+def _tiff_page_offsets(file: IO[bytes], size: int, label: str, max_pages: int) -> list[int]:
+    """Walk a TIFF's chain of pages (IFDs) from its header, without decoding any.
+
+    Returns the offset of every page, in order. The chain is the file's own linked list:
+    a link back to a page already seen (a cycle), beyond the end of the file (truncated),
+    or past ``max_pages`` pages is refused here, before tifffile follows it.
+
+    Raises
+    ------
+    CorruptImageError
+        A cycle, a link out of the file, or a page cut off by the end of the file.
+    ImageTooLargeError
+        More than ``max_pages`` pages (``limit_name`` ``"max_pages"``).
+    """
+    file.seek(0)
+    head = file.read(16)
+    order = "<" if head[:2] == b"II" else ">"
+    (version,) = struct.unpack(order + "H", head[2:4])
+    if version == 43:  # BigTIFF: 8-byte offsets and counts, 20-byte entries
+        count_format, entry_size, offset_format, first_at = "Q", 20, "Q", 8
+    else:
+        count_format, entry_size, offset_format, first_at = "H", 12, "I", 4
+    count_size = struct.calcsize(count_format)
+    offset_size = struct.calcsize(offset_format)
+    link = head[first_at : first_at + offset_size]
+    if len(link) < offset_size:
+        raise CorruptImageError(f"{label}: the TIFF header is cut off after {len(head)} bytes")
+    (offset,) = struct.unpack(order + offset_format, link)
+    offsets: list[int] = []
+    seen: set[int] = set()
+    while offset:
+        if offset in seen:
+            raise CorruptImageError(
+                f"{label}: the TIFF page chain loops: page {len(offsets)} links back to the "
+                f"page at byte {offset}; expected a chain that ends (next-page offset 0)"
+            )
+        if offset + count_size > size:
+            page = len(offsets)
+            where = f"page {page} links to" if page else "the header points at"
+            raise CorruptImageError(
+                f"{label}: the TIFF file is truncated: {where} a next page at byte {offset} "
+                f"of a {size}-byte file"
+            )
+        if len(offsets) >= max_pages:
+            raise ImageTooLargeError(
+                f"{label}: the TIFF file chains more than {max_pages} pages, over the limit "
+                f"of {max_pages} pages per file",
+                max_pages,
+                "max_pages",
+            )
+        seen.add(offset)
+        offsets.append(offset)
+        file.seek(offset)
+        (entries,) = struct.unpack(order + count_format, file.read(count_size))
+        file.seek(offset + count_size + entries * entry_size)
+        link = file.read(offset_size)
+        if len(link) < offset_size:
+            raise CorruptImageError(
+                f"{label}: the TIFF file is truncated inside page {len(offsets)} (its "
+                f"{entries} entries run past the end of the {size}-byte file)"
+            )
+        (offset,) = struct.unpack(order + offset_format, link)
+    if not offsets:
+        raise CorruptImageError(f"{label}: the TIFF file has no image pages")
+    return offsets
 
 
 def _tiff_page_layout(label: str, page: tifffile.TiffPage) -> tuple[int, int, int, bool]:
@@ -457,7 +545,8 @@ def _tiff_page_layout(label: str, page: tifffile.TiffPage) -> tuple[int, int, in
     if samples not in (1, 3) or (samples == 3 and page.photometric != tifffile.PHOTOMETRIC.RGB):
         raise UnsupportedImageError(
             f"{label}: TIFF pages with {samples} samples per pixel "
-            f"(photometric {page.photometric.name}) are not supported; accepted are grey "
+            f"(photometric {getattr(page.photometric, 'name', page.photometric)}) are not "
+            "supported; accepted are grey "
             f"(1 sample) and RGB (3 samples) images: {ACCEPTED_FORMATS}"
         )
     if page.imagedepth != 1:
@@ -473,34 +562,13 @@ def _tiff_page_layout(label: str, page: tifffile.TiffPage) -> tuple[int, int, in
     return page.imagelength, page.imagewidth, samples, samples == 3
 
 
-def _check_page_chain(tif: tifffile.TiffFile, size: int, label: str) -> None:
-    """Refuse a TIFF whose last page links to a next page beyond the end of the file.
-
-    tifffile stops quietly at such a link, so a truncated multi-page TIFF would otherwise
-    look like a complete one with fewer pages.
-    """
-    tiff, handle = tif.tiff, tif.filehandle
-    last = tif.pages[-1]
-    handle.seek(last.offset)
-    (tags,) = struct.unpack(tiff.tagnoformat, handle.read(tiff.tagnosize))
-    handle.seek(last.offset + tiff.tagnosize + tags * tiff.tagsize)
-    link = handle.read(tiff.offsetsize)
-    (next_offset,) = (
-        struct.unpack(tiff.offsetformat, link) if len(link) == tiff.offsetsize else (size,)
-    )
-    if next_offset >= size:
-        raise CorruptImageError(
-            f"{label}: the TIFF file is truncated: page {len(tif.pages)} links to a next page "
-            f"at byte {next_offset} of a {size}-byte file"
-        )
-
-
-def _tiff_header(source: FrameSource) -> FileHeader:
+def _tiff_header(source: FrameSource, max_pages: int) -> FileHeader:
     size = _file_size(source.file)
-    source.file.seek(0)
     try:
+        count = len(_tiff_page_offsets(source.file, size, source.label, max_pages))
+        source.file.seek(0)
         with tifffile.TiffFile(source.file, name="upload.tif") as tif:
-            pages = _tiff_pages(tif)
+            pages = _tiff_pages(tif, count)
             if not pages:
                 raise CorruptImageError(f"{source.label}: the TIFF file has no image pages")
             layouts = []
@@ -525,12 +593,11 @@ def _tiff_header(source: FrameSource) -> FileHeader:
                         f"at byte {max(ends, default=0)} of a {size}-byte file)"
                     )
                 layouts.append(layout)
-            _check_page_chain(tif, size, source.label)
             height, width, channels, rgb = layouts[0]
             dtype = np.dtype(pages[0].dtype)
-    except ImageError:
+    except (ImageError, MemoryError, TimeBudgetExceeded):
         raise
-    except (tifffile.TiffFileError, ValueError, OSError, IndexError, KeyError, struct.error) as exc:
+    except Exception as exc:  # a damaged header makes tifffile raise almost anything
         raise CorruptImageError(
             f"{source.label}: the TIFF header cannot be read ({exc}); expected a complete TIFF"
         ) from None
@@ -538,9 +605,11 @@ def _tiff_header(source: FrameSource) -> FileHeader:
 
 
 def _decode_tiff(source: FrameSource, header: FileHeader, out: np.ndarray) -> None:
+    size = _file_size(source.file)
+    count = len(_tiff_page_offsets(source.file, size, source.label, 1 << 30))  # checked
     source.file.seek(0)
     with tifffile.TiffFile(source.file, name="upload.tif") as tif:
-        for index, page in enumerate(_tiff_pages(tif)):
+        for index, page in enumerate(_tiff_pages(tif, count)):
             if page.planarconfig == tifffile.PLANARCONFIG.SEPARATE and header.channels > 1:
                 # Planes come as (C, H, W): one frame of temporary memory, then interleave.
                 out[index] = np.moveaxis(page.asarray(), 0, -1)

@@ -32,6 +32,7 @@ import numpy as np
 from models import errors as model_errors
 from models.estimators import LinearOperator
 from models.system import flat_field
+from service.budget import check_time
 from service.images.decode import ImageError
 
 __all__ = [
@@ -199,6 +200,7 @@ def map_tiles(
     buffer = np.empty(rows * row_size * k, dtype=np.float32)
     gain = None if out_gain is None else np.asarray(out_gain, dtype=np.float32)
     for r0 in range(0, height, rows):
+        check_time()  # a request past its budget stops here (service.budget)
         r1 = min(height, r0 + rows)
         v = _normalised_tile(stack, normalisation, r0, r1).reshape(m, -1)
         p0, p1 = r0 * row_size, r1 * row_size

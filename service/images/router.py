@@ -46,6 +46,7 @@ from brdf_client.wire import (
     ZIP_MEDIA_TYPE,
 )
 from service.arrays import request_media_type
+from service.budget import time_budget
 from service.deps import CacheDep, EstimatorId, ReadAuth, RigsDep, SettingsDep, StoreDep
 from service.errors import (
     BadRequest,
@@ -79,6 +80,8 @@ _SETTING_OF_LIMIT = {
     "max_stack_bytes": "image_max_stack_bytes",
     "max_output_values": "image_max_output_values",
     "max_frames": "max_illuminations",
+    "max_pages": "image_max_pages",
+    "max_request_bytes": "image_max_request_bytes",
 }
 _ERRORS = problem_responses(
     {
@@ -157,6 +160,8 @@ def _limits(settings: Settings) -> ImageLimits:
         max_frame_pixels=settings.image_max_frame_pixels,
         max_stack_bytes=settings.image_max_stack_bytes,
         max_frames=settings.max_illuminations,
+        max_pages=settings.image_max_pages,
+        max_request_bytes=settings.image_max_request_bytes,
     )
 
 
@@ -340,9 +345,20 @@ def _uploads(form: FormData) -> service.Uploads:
     return service.Uploads(images=images, dark=sources("dark"), white=sources("white"))
 
 
-async def _run(work: Callable[..., service.EncodedResult], *args: Any, **kwargs: Any) -> Response:
+def _within_budget(
+    seconds: float, work: Callable[..., service.EncodedResult], *args: Any, **kwargs: Any
+) -> service.EncodedResult:
+    with time_budget(seconds, "image_request_timeout_s"):
+        return work(*args, **kwargs)
+
+
+async def _run(
+    settings: Settings, work: Callable[..., service.EncodedResult], *args: Any, **kwargs: Any
+) -> Response:
     try:
-        result = await run_in_threadpool(work, *args, **kwargs)
+        result = await run_in_threadpool(
+            _within_budget, settings.image_request_timeout_s, work, *args, **kwargs
+        )
     except ImageError as exc:
         raise _problem(exc) from None
     headers = {"Content-Disposition": f'attachment; filename="{result.filename}"', **result.headers}
@@ -359,7 +375,10 @@ async def _run(work: Callable[..., service.EncodedResult], *args: Any, **kwargs:
     response_class=Response,
     responses={
         200: {
-            "description": "The BRDF maps or coefficients (X-Angles-Deg lists the angles).",
+            "description": (
+                "The BRDF maps or coefficients (the angles are in the npz's angles_deg and "
+                "the TIFF pages' descriptions; an .npy holds the angles asked for, in order)."
+            ),
             "content": binary_content(
                 NPY_MEDIA_TYPE,
                 TIFF_MEDIA_TYPE,
@@ -369,7 +388,7 @@ async def _run(work: Callable[..., service.EncodedResult], *args: Any, **kwargs:
                     "npz, coefficients, parameters: an .npz archive (see the format field)."
                 ),
             ),
-            "headers": header_refs("Content-Disposition", "X-Angles-Deg", "X-Parameters"),
+            "headers": header_refs("Content-Disposition", "X-Parameters"),
         },
         **_ERRORS,
     },
@@ -403,7 +422,7 @@ async def estimate_images(
             context,
             uploads,
             output_format=options.format,
-            angles_deg=service.parse_angles(options.angles_deg),
+            angles_deg=options.angles_deg,
             white_reflectance=options.white_reflectance,
             limits=_limits(settings),
             max_output_values=settings.image_max_output_values,
@@ -471,10 +490,7 @@ async def relight(
         options: RelightOptions,
         location: str,
     ) -> service.EncodedResult:
-        try:
-            targets = service.parse_targets(options.targets, settings)
-        except ValidationError as exc:
-            raise _invalid(exc, (location, "targets")) from None
+        targets = service.check_targets(options.targets, settings)
         return service.relight_images(
             context,
             uploads,
@@ -511,4 +527,4 @@ async def _image_request(
     context = await run_in_threadpool(service.load_context, store, cache, rigs, estimator_id)
     async with _frames(request, settings) as frames:
         options = _options(model, frames.fields, frames.location)
-        return await _run(work, context, frames.uploads, options, frames.location)
+        return await _run(settings, work, context, frames.uploads, options, frames.location)

@@ -1,9 +1,16 @@
 """Request options of the image endpoints (the text fields of their multipart bodies).
 
+The fields are text, as multipart carries them; those that hold JSON (``targets``, and
+``angles_deg`` in its JSON form) are parsed by pydantic's own JSON parser, whose nesting
+bound makes a hostile document a 422 like any other invalid field, never a crash.
+
 Offers:
 
-- `EstimateImagesOptions`: ``format``, ``angles_deg``, ``white_reflectance``.
-- `RelightOptions`: ``targets``, ``format``, ``scale``, ``white_reflectance``.
+- `EstimateImagesOptions`: ``format``, ``angles_deg`` (a strictly increasing list),
+  ``white_reflectance``.
+- `RelightOptions`: ``targets`` (validated illuminations), ``format``, ``scale``,
+  ``white_reflectance``.
+- `MAX_TARGETS`: most targets of one relight request.
 - `multipart_openapi(options, description)`: the OpenAPI request body of an endpoint that
   takes the file parts ``images``, ``dark`` and ``white`` plus the options' fields.
 """
@@ -11,13 +18,66 @@ Offers:
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+import pydantic_core
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema
 
 from brdf_client.wire import ESTIMATE_FORMATS, RELIGHT_FORMATS
+from service.rigs.schemas import Illumination
+from service.schemas import MAX_ANGLES
 
-__all__ = ["EstimateImagesOptions", "RelightOptions", "multipart_openapi"]
+__all__ = ["MAX_TARGETS", "EstimateImagesOptions", "RelightOptions", "multipart_openapi"]
+
+#: Most target illuminations of one relight request.
+MAX_TARGETS = 256
+#: Longest text of the angles_deg field (MAX_ANGLES numbers of up to 31 characters).
+_MAX_ANGLES_CHARS = 32 * MAX_ANGLES
+
+
+def _json_text(value: Any) -> Any:
+    """A text field that holds JSON -> the decoded value (bounded nesting: a ValueError)."""
+    return pydantic_core.from_json(value) if isinstance(value, str | bytes) else value
+
+
+def _angle_text(value: Any) -> Any:
+    """``angles_deg`` as text: a JSON list ``[0, 30, 45]`` or numbers ``0,30,45``."""
+    if not isinstance(value, str):
+        return value
+    text = value.strip()
+    if not text:
+        return None
+    if text.startswith("["):
+        return _json_text(text)
+    return [part.strip() for part in text.split(",")]
+
+
+def _strictly_increasing(angles: list[float] | None) -> list[float] | None:
+    for index in range(1, len(angles or ())):
+        if angles[index] <= angles[index - 1]:  # type: ignore[index]
+            raise ValueError(
+                f"angles_deg must be strictly increasing grid angles; angle {index + 1} "
+                f"({angles[index]:g}) does not exceed angle {index} ({angles[index - 1]:g})"  # type: ignore[index]
+            )
+    return angles
+
+
+def _one_or_many(value: Any) -> Any:
+    value = _json_text(value)
+    return [value] if isinstance(value, dict) else value
+
+
+AngleSubset = Annotated[
+    Annotated[list[float], Field(min_length=1, max_length=MAX_ANGLES)] | None,
+    BeforeValidator(_angle_text),
+    AfterValidator(_strictly_increasing),
+    WithJsonSchema({"type": "string", "maxLength": _MAX_ANGLES_CHARS}),
+]
+Targets = Annotated[
+    Annotated[list[Illumination], Field(min_length=1, max_length=MAX_TARGETS)],
+    BeforeValidator(_one_or_many),
+    WithJsonSchema({"type": "string", "minLength": 2, "contentMediaType": "application/json"}),
+]
 
 _WHITE_REFLECTANCE = Field(
     default=1.0,
@@ -28,7 +88,6 @@ _WHITE_REFLECTANCE = Field(
         "diffuser); the flat-field multiplies by it."
     ),
 )
-_MAX_FIELD_CHARS = 1_000_000
 #: The output formats as types (the lists are `brdf_client.wire`'s).
 EstimateFormat = Literal[tuple(ESTIMATE_FORMATS)]  # type: ignore[valid-type]
 RelightFormat = Literal[tuple(RELIGHT_FORMATS)]  # type: ignore[valid-type]
@@ -37,7 +96,7 @@ RelightFormat = Literal[tuple(RELIGHT_FORMATS)]  # type: ignore[valid-type]
 class EstimateImagesOptions(BaseModel):
     """Options of ``POST /v1/estimators/{estimator_id}/estimate/images``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     format: EstimateFormat = Field(
         default="npy",
@@ -56,12 +115,12 @@ class EstimateImagesOptions(BaseModel):
             "components' labels."
         ),
     )
-    angles_deg: str | None = Field(
+    angles_deg: AngleSubset = Field(
         default=None,
-        max_length=_MAX_FIELD_CHARS,
         description=(
-            "Subset of the estimator's grid angles, degrees: a JSON list ([0, 30, 45]) or "
-            "comma-separated numbers (0,30,45). All angles when omitted."
+            "Subset of the estimator's grid angles, degrees, strictly increasing: a JSON "
+            f"list ([0, 30, 45]) or comma-separated numbers (0,30,45), at most {MAX_ANGLES}. "
+            "All angles when omitted."
         ),
     )
     white_reflectance: float = _WHITE_REFLECTANCE
@@ -70,15 +129,13 @@ class EstimateImagesOptions(BaseModel):
 class RelightOptions(BaseModel):
     """Options of ``POST /v1/estimators/{estimator_id}/relight``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    targets: str = Field(
-        min_length=2,
-        max_length=_MAX_FIELD_CHARS,
+    targets: Targets = Field(
         description=(
-            "JSON list (at most 256) of target illuminations in the rig's forms (or one "
-            "illumination per repeated targets part, as generated clients send a list; the "
-            "form holds at most 16 text fields): "
+            f"JSON list (at most {MAX_TARGETS}) of target illuminations in the rig's forms (or "
+            "one illumination per repeated targets part, as generated clients send a list; "
+            "the form holds at most 16 text fields): "
             '{"source_array": {...}}, {"point_sources": [...]}, {"distant": {"theta_deg": '
             '..., "irradiance": ...}} or {"measured": [...n values...]}.'
         ),

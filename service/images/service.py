@@ -17,8 +17,7 @@ Offers:
 - `normalised_stack(...)`: the checked, decoded, dark-subtracted and flat-fielded stack
   of one upload in the rig's pixel units, ``(H, W, C, m)`` float32 (what stored objects
   keep).
-- `parse_angles(text)`, `parse_targets(text, settings)`: the form fields' text forms
-  (targets validated as the rig's illuminations are, with the same limits).
+- `check_targets(targets, settings)`: validated targets against the rig limits.
 - `ImageRequestError` (422) and `ImageOutputTooLargeError` (413).
 
 Per-channel sensitivity: a rig definition may carry ``channel_sensitivity``, the relative
@@ -35,7 +34,7 @@ BRDF maps, parameter maps (``format=parameters``) and relighting work with them;
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import math
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -43,7 +42,6 @@ from dataclasses import dataclass, field
 from typing import IO, Any
 
 import numpy as np
-from pydantic import TypeAdapter
 
 from brdf_client.wire import (
     ESTIMATE_FORMATS,
@@ -79,7 +77,6 @@ from service.images.pipeline import (
     linear_map,
     map_tiles,
 )
-from service.rigs.schemas import Illumination
 from service.rigs.service import check_illumination_limits, load_rig
 from service.settings import Settings
 from service.storage.base import Store
@@ -92,17 +89,14 @@ __all__ = [
     "ImageOutputTooLargeError",
     "ImageRequestError",
     "Uploads",
+    "check_targets",
     "estimate_images",
     "load_context",
     "normalised_stack",
-    "parse_angles",
-    "parse_targets",
     "relight_images",
 ]
 
 ANGLE_TOLERANCE_DEG = 1e-6
-MAX_TARGETS = 256
-_TARGETS: TypeAdapter[list[Any]] = TypeAdapter(list[Illumination])
 _FILE_CHUNK = 1 << 22
 
 
@@ -260,7 +254,7 @@ class EncodedResult:
     chunks : iterator of bytes
         The body (consumed once; temporary files are removed when it ends).
     headers : dict
-        Extra response headers (e.g. ``X-Angles-Deg``).
+        Extra response headers (e.g. ``X-Targets``).
     length : int or None
         The body's length in bytes, when known before streaming.
     """
@@ -279,69 +273,28 @@ class _Prepared:
     header: StackHeader
 
 
-def parse_angles(text: str | None) -> list[float] | None:
-    """Parse the ``angles_deg`` field: a JSON list or comma-separated numbers.
+def check_targets(targets: Sequence[Any], settings: Settings) -> list[dict[str, Any]]:
+    """Check validated targets (`service.rigs.schemas.Illumination`) against the limits.
 
-    Raises
-    ------
-    ImageRequestError
-        Not a list of numbers.
-    """
-    if text is None or not text.strip():
-        return None
-    body = text.strip()
-    try:
-        values = json.loads(body) if body.startswith("[") else [float(x) for x in body.split(",")]
-    except ValueError:
-        values = None
-    if (
-        not isinstance(values, list)
-        or not values
-        or not all(isinstance(v, int | float) and math.isfinite(v) for v in values)
-    ):
-        raise ImageRequestError(
-            f"angles_deg {text!r} is not a list of numbers; expected e.g. [0, 30, 45] or 0,30,45"
-        )
-    return [float(v) for v in values]
-
-
-def parse_targets(text: str | None, settings: Settings) -> list[dict[str, Any]]:
-    """Parse the ``targets`` field: a JSON list of illuminations in the rig's forms.
-
-    Each target is validated as a rig's illumination is (`service.rigs.schemas`), with the
-    same ``max_sources`` and ``max_angles`` limits.
+    Parameters
+    ----------
+    targets : sequence
+        The illuminations of ``RelightOptions.targets`` (validated by pydantic).
+    settings : Settings
+        ``max_sources`` and ``max_angles``, as for a rig's illuminations.
 
     Returns
     -------
     list of dict
-        The validated targets in their canonical JSON form.
+        The targets in their canonical JSON form.
 
     Raises
     ------
-    ImageRequestError
-        Not a non-empty JSON list, or more than `MAX_TARGETS` targets.
-    pydantic.ValidationError
-        A target that is not a valid illumination (the router renders it as 422).
     PayloadTooLarge
         A target over ``max_sources`` or ``max_angles``.
     """
-    try:
-        targets = json.loads(text) if text else None
-    except ValueError as exc:
-        raise ImageRequestError(f"targets is not valid JSON ({exc})") from None
-    if isinstance(targets, Mapping):
-        targets = [targets]
-    if not isinstance(targets, list) or not targets:
-        raise ImageRequestError(
-            "targets must be a JSON list of illuminations in the rig's forms, e.g. "
-            '[{"source_array": {"centre_deg": 20, "distance_cm": 10}}, '
-            '{"distant": {"theta_deg": 30}}]'
-        )
-    if len(targets) > MAX_TARGETS:
-        raise ImageRequestError(f"{len(targets)} targets exceed the limit of {MAX_TARGETS}")
-    validated = _TARGETS.validate_python(targets)
-    check_illumination_limits(validated, settings, "target")
-    return [target.model_dump(mode="json", exclude_none=True) for target in validated]
+    check_illumination_limits(targets, settings, "target")
+    return [target.model_dump(mode="json", exclude_none=True) for target in targets]
 
 
 def _select(context: ImageContext, angles_deg: Sequence[float] | None) -> np.ndarray:
@@ -379,7 +332,7 @@ def _prepare(
 ) -> _Prepared:
     """Check every header, then decode the stacks and build their normalisation."""
     m = context.m
-    frame_limits = ImageLimits(limits.max_frame_pixels, limits.max_stack_bytes, max(m, 1))
+    frame_limits = dataclasses.replace(limits, max_frames=max(m, 1))
     header = _probe_frames(uploads.images, frame_limits, "images", m)
     if header.frames != m:
         raise ImageShapeError(
@@ -403,6 +356,16 @@ def _prepare(
             f"values per request; {suggestion}",
             max_output_values,
             "max_output_values",
+        )
+    # Memory: the decoded stacks stay while the float32 output is written (tiles are small).
+    needed = sum(h.nbytes for h in (header, dark_header, white_header) if h) + 4 * values
+    if needed > limits.max_request_bytes:
+        raise ImageTooLargeError(
+            f"the request needs about {needed} bytes of memory ({header.nbytes} for the "
+            f"decoded images, {4 * values} for the output), over the budget of "
+            f"{limits.max_request_bytes} bytes per request; {suggestion}",
+            limits.max_request_bytes,
+            "max_request_bytes",
         )
     gain = context.channel_gain(header.channels)
     stack = decode_stack(uploads.images, header)
@@ -606,7 +569,9 @@ def estimate_images(
         )
     if posterior:
         return _mixture_result(context, output_format, maps)
-    headers = {"X-Angles-Deg": ",".join(f"{a:.10g}" for a in angles)}
+    # The angles are in the npz and TIFF metadata (never a header: one array of them can
+    # be longer than a client reads in a header line); an .npy holds those asked for.
+    headers: dict[str, str] = {}
     stem = f"brdf-{context.estimator_id[:12]}"
     if output_format == "npy":
         return _npy_result(f"{stem}.npy", maps, headers)

@@ -34,6 +34,7 @@ from service.arrays import (
 from service.deps import (
     CacheDep,
     ConditionalGet,
+    HeavySlot,
     PageDep,
     ReadAuth,
     RigId,
@@ -92,7 +93,7 @@ _NOT_MODIFIED = {
         },
         **problem_responses(_PROBLEMS, 400, 401, 413, 415, 422),
     },
-    dependencies=[WriteAuth, _JSON],
+    dependencies=[WriteAuth, _JSON, HeavySlot],
 )
 def register_rig(
     body: RigDefinition, store: StoreDep, rigs: RigsDep, settings: SettingsDep
@@ -242,7 +243,7 @@ def _system_matrix(
         },
         **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
     },
-    dependencies=[ReadAuth, _JSON],
+    dependencies=[ReadAuth, _JSON, HeavySlot],
 )
 def simulate(
     rig_id: RigId,

@@ -12,8 +12,10 @@ Offers:
   of the rig needs), `RigPage`, `SystemMatrixOut`.
 - `SimulateRequest`, `SimulateOut`: ``POST /v1/rigs/{rig_id}/simulate``.
 
-Sizes (illuminations m, angles n, sources, pixels) are bounded by settings and refused
-with 413 by the service; the schema bounds values.
+Sizes (illuminations m, angles n, sources) are bounded in the schema by the ceilings of
+`service.schemas` (the defaults of their settings); a setting lowered below its ceiling, a
+grid range with too many angles, and the work of a request (pixels, values) are refused
+with a 413 naming the setting.
 """
 
 from __future__ import annotations
@@ -25,8 +27,11 @@ from pydantic import BaseModel, Field, WithJsonSchema, model_validator
 from service.openapi_parts import REF_TEMPLATE
 from service.schemas import (
     ID_DESCRIPTION,
+    MAX_ANGLES,
+    MAX_ILLUMINATIONS,
     MAX_INTENSITY,
     MAX_LENGTH_CM,
+    MAX_SOURCES,
     MIN_SENSITIVITY,
     ApiModel,
     BrdfMatrix,
@@ -108,7 +113,12 @@ class SourceArraySpec(ApiModel):
     distance_cm: float = Field(
         gt=0.0, description="Distance of the centre from the point, cm, in (0, 1e6].", **_LENGTH
     )
-    count: int = Field(default=5, ge=1, le=100_000, description="Number of sources, >= 1.")
+    count: int = Field(
+        default=5,
+        ge=1,
+        le=MAX_SOURCES,
+        description=f"Number of sources, 1 to {MAX_SOURCES} (at most max_sources).",
+    )
     spacing_cm: float = Field(
         default=0.17,
         ge=0.0,
@@ -140,6 +150,7 @@ class MeasuredIllumination(ApiModel):
     kind: Literal["measured"] = kind_field("measured")
     measured: list[_LightValue] = Field(
         min_length=1,
+        max_length=MAX_ANGLES,
         description="l(theta_1) .. l(theta_n): one value in [0, 1e12] per grid angle.",
     )
 
@@ -149,7 +160,9 @@ class PointSourcesIllumination(ApiModel):
 
     kind: Literal["point_sources"] = kind_field("point_sources")
     point_sources: list[PointSourceSpec] = Field(
-        min_length=1, description="The sources lit together (at most max_sources)."
+        min_length=1,
+        max_length=MAX_SOURCES,
+        description="The sources lit together (at most max_sources).",
     )
 
 
@@ -195,7 +208,12 @@ class RigDefinition(ApiModel):
     view_deg: float = Field(
         description="Camera angle in degrees (the camera looks from -view_deg).", **_ANGLE
     )
-    angles_deg: AngleRange | list[float] = Field(
+    angles_deg: (
+        AngleRange
+        | Annotated[
+            list[Annotated[float, Field(**_ANGLE)]], Field(min_length=1, max_length=MAX_ANGLES)
+        ]
+    ) = Field(
         description=(
             "Incidence-angle grid: {start, stop, step} or an increasing list, degrees in "
             "(-90, 90), at most max_angles angles."
@@ -218,6 +236,7 @@ class RigDefinition(ApiModel):
     )
     illuminations: list[Illumination] = Field(
         min_length=1,
+        max_length=MAX_ILLUMINATIONS,
         description="The m illuminations, in pixel-vector order (at most max_illuminations).",
     )
 

@@ -177,12 +177,20 @@ def canonical_definition(request: RigDefinition) -> dict[str, Any]:
     return request.model_dump(mode="json", exclude={"label"}, exclude_none=True)
 
 
+#: A grid size beyond every limit (and exactly representable as a float).
+_UNCOUNTABLE = 2**53
+
+
 def _grid_size(angles: AngleRange | list[float]) -> int:
     """Number of angles a grid spec makes, computed without building it."""
     if isinstance(angles, list):
         return len(angles)
     if not angles.step > 0 or angles.stop < angles.start:
         return 0  # models refuses it with a clear message
+    span = (angles.stop - angles.start) / angles.step
+    # A subnormal step overflows the span to inf: more angles than any limit, not a crash.
+    if not math.isfinite(span) or span >= _UNCOUNTABLE:
+        return _UNCOUNTABLE
     return grid_size(angles.start, angles.stop, angles.step)
 
 
@@ -194,6 +202,19 @@ def _check_rig_limits(request: RigDefinition, settings: Settings) -> None:
     if n > settings.max_angles:
         raise too_large("grid angles", n, settings.max_angles, "max_angles")
     check_illumination_limits(request.illuminations, settings)
+    # H costs one ray per source and angle bracket: bound the whole rig's sources (CPU).
+    total = sum(_source_count(illumination) for illumination in request.illuminations)
+    if total > settings.max_rig_sources:
+        raise too_large(
+            "point sources in all illuminations", total, settings.max_rig_sources,
+            "max_rig_sources",
+        )  # fmt: skip
+
+
+def _source_count(illumination: Any) -> int:
+    sources = getattr(illumination, "point_sources", None)
+    array = getattr(illumination, "source_array", None)
+    return len(sources) if sources is not None else (array.count if array else 0)
 
 
 def check_illumination_limits(
@@ -216,9 +237,7 @@ def check_illumination_limits(
         More sources than ``max_sources`` or measured values than ``max_angles``.
     """
     for index, illumination in enumerate(illuminations):
-        sources = getattr(illumination, "point_sources", None)
-        array = getattr(illumination, "source_array", None)
-        count = len(sources) if sources is not None else (array.count if array else 0)
+        count = _source_count(illumination)
         if count > settings.max_sources:
             raise too_large(
                 f"point sources in {what} {index}", count, settings.max_sources, "max_sources"
@@ -450,6 +469,18 @@ def count_combinations(parameters: Mapping[str, Any]) -> int:
     return count
 
 
+def _check_result_values(count: int, width: int, settings: Settings) -> None:
+    """Refuse a simulation of ``count`` vectors of ``width`` numbers over the limit (413)."""
+    values = count * width
+    if values > settings.max_result_values:
+        raise too_large(
+            f"numbers to simulate ({count} vectors x {width} values: BRDF and pixels)",
+            values,
+            settings.max_result_values,
+            "max_result_values",
+        )
+
+
 def simulate(rig: Rig, request: SimulateRequest, settings: Settings) -> SimulateOut:
     """Simulate pixel values on a rig.
 
@@ -478,10 +509,12 @@ def simulate(rig: Rig, request: SimulateRequest, settings: Settings) -> Simulate
         "noise": noise.to_spec(),
         "seed": request.seed,
     }
+    width = rig.n + rig.m  # each simulated vector holds its BRDF (n) and its pixels (m)
     if request.brdfs is not None:
         count = len(request.brdfs)
         if count > limit:
             raise too_large("BRDFs to simulate", count, limit, "max_pixels_per_request")
+        _check_result_values(count, width, settings)
         rho = np.asarray(request.brdfs, dtype=np.float64)
         pixels = simulate_on_grid(rig.H, rho, noise, request.seed)
         return SimulateOut.model_construct(pixels=pixels, brdf=None, parameters=None, **common)
@@ -489,6 +522,7 @@ def simulate(rig: Rig, request: SimulateRequest, settings: Settings) -> Simulate
     count = count_combinations(request.parameters)
     if count > limit:
         raise too_large("parameter combinations", count, limit, "max_pixels_per_request")
+    _check_result_values(count, width, settings)
     combos = parameter_combinations(request.model, request.parameters, max_count=limit)
     rho = sample_brdfs(request.model, rig.grid, rig.view_deg, request.parameters, max_count=limit)
     if request.exact:

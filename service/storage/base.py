@@ -432,6 +432,17 @@ class Store(Protocol):
         """Delete the row and return it (the caller removes its chunks); `NotFoundError`."""
         ...
 
+    def deletions(self) -> int:
+        """Return a counter that grows with every committed deletion, by any process.
+
+        The in-memory caches of stored values (one per worker process) read it before
+        they serve a cached value; when it has changed since they last looked, they drop
+        what they hold, so a delete answered by one worker holds in all of them. It must
+        be cheap (one small read); a store shared by several machines keeps it in the
+        shared database (a row bumped in the deleting transaction).
+        """
+        ...
+
     def ping(self) -> None:
         """Check the store can serve requests; `StorageUnavailableError` if not."""
         ...

@@ -34,9 +34,10 @@ Behaviour:
 - ``invalidate`` during a load makes that load's value not enter the cache.
 - Values are shared between threads: they must be immutable (estimators are frozen and
   the store returns read-only arrays).
-- The cache is per process: with several workers, a delete in one worker does not
-  invalidate another worker's copy (content-addressed estimators never change, so a
-  stale entry still computes the right numbers for the deleted estimator).
+- The cache is per process. So that a delete answered by one worker holds in every
+  other, a cache can follow a deletion counter of the store (`follow`,
+  ``Store.deletions``): every lookup reads the counter first (one small read) and, when it
+  has moved, forgets everything it holds before answering.
 """
 
 from __future__ import annotations
@@ -170,9 +171,38 @@ class ValueCache(Generic[V]):
         self._lock = threading.Lock()
         self._hits = self._misses = self._loads = 0
         self._evictions = self._invalidations = self._oversized = 0
+        self._deletions: Callable[[], int] | None = None
+        self._seen_deletions: int | None = None
+
+    def follow(self, deletions: Callable[[], int] | None) -> None:
+        """Check ``deletions()`` (a counter of the store's deletions) before every lookup.
+
+        Parameters
+        ----------
+        deletions : callable or None
+            ``Store.deletions`` of the store the values come from; None stops following.
+            When its value differs from the one seen at the last lookup, the cache is
+            cleared first: whatever was deleted (by any process) is not served again.
+        """
+        with self._lock:
+            self._deletions = deletions
+            self._seen_deletions = None
+
+    def _check_deletions(self) -> None:
+        deletions = self._deletions
+        if deletions is None:
+            return
+        current = deletions()
+        if current == self._seen_deletions:
+            return
+        with self._lock:
+            if current != self._seen_deletions:
+                self._clear_locked()
+                self._seen_deletions = current
 
     def get(self, estimator_id: str) -> V | None:
         """Return the cached value (marking it recently used), or None; never loads."""
+        self._check_deletions()
         with self._lock:
             entry = self._entries.get(estimator_id)
             if entry is None:
@@ -197,6 +227,7 @@ class ValueCache(Generic[V]):
         value
             The cached or freshly loaded value.
         """
+        self._check_deletions()
         with self._lock:
             entry = self._entries.get(estimator_id)
             if entry is not None:
@@ -263,11 +294,14 @@ class ValueCache(Generic[V]):
     def clear(self) -> None:
         """Forget everything (loads in progress do not enter the cache)."""
         with self._lock:
-            for loading in self._loading.values():
-                loading.discard = True
-            self._invalidations += len(self._entries)
-            self._entries.clear()
-            self._bytes = 0
+            self._clear_locked()
+
+    def _clear_locked(self) -> None:
+        for loading in self._loading.values():
+            loading.discard = True
+        self._invalidations += len(self._entries)
+        self._entries.clear()
+        self._bytes = 0
 
     def __contains__(self, estimator_id: object) -> bool:
         with self._lock:

@@ -112,6 +112,25 @@ MIGRATIONS: tuple[tuple[str, ...], ...] = (
         "CREATE INDEX objects_by_created ON objects (created_at, id)",
         "CREATE INDEX objects_by_estimator ON objects (estimator_id)",
     ),
+    # version 2 -> 3: a counter of deletions, bumped by triggers in the deleting
+    # transaction itself, so that every process (uvicorn worker) sees a delete before it
+    # serves a cached copy (Store.deletions).
+    (
+        """
+        CREATE TABLE deletions (
+            id INTEGER PRIMARY KEY CHECK (id = 1),
+            count INTEGER NOT NULL
+        )
+        """,
+        "INSERT INTO deletions (id, count) VALUES (1, 0)",
+        *(
+            f"""
+            CREATE TRIGGER {table}_deleted AFTER DELETE ON {table}
+            BEGIN UPDATE deletions SET count = count + 1 WHERE id = 1; END
+            """
+            for table in ("rigs", "estimators", "objects")
+        ),
+    ),
 )
 """``MIGRATIONS[k]`` holds the statements that migrate schema version ``k`` to ``k + 1``."""
 
@@ -824,6 +843,19 @@ class SQLiteStore:
             stored = self._read_object(conn, object_id)
             conn.execute("DELETE FROM objects WHERE id = ?", (object_id,))
         return stored
+
+    def deletions(self) -> int:
+        """Return the number of deletions ever committed to this database, by any process.
+
+        One indexed read of one row: cheap enough for every request, which is how the
+        caches of every worker learn that a stored value they hold was deleted.
+        """
+        with self._pool.connection() as conn:
+            try:
+                row = conn.execute("SELECT count FROM deletions WHERE id = 1").fetchone()
+            except sqlite3.Error as exc:
+                raise self._translate(exc) from exc
+        return int(row[0])
 
     def ping(self) -> None:
         """Check that the database answers and still has this program's schema.

@@ -369,13 +369,18 @@ class TestTrainEstimator:
         )
         assert_problem(response, 422, next(iter(noise)))
 
-    def test_query_parameters_with_a_json_body_are_400(
+    def test_query_parameters_contradicting_a_json_body_are_422(
         self, client: TestClient, rig_id: str
     ) -> None:
+        # issue 8 item 9: the schema allows them, so agreeing ones are accepted
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators", params={"method": "wiener"}, json=WIENER_REQUEST
         )
-        assert_problem(response, 400, "query parameters")
+        assert response.status_code == 201, response.text
+        response = client.post(
+            f"/v1/rigs/{rig_id}/estimators", params={"method": "inverse"}, json=WIENER_REQUEST
+        )
+        assert_problem(response, 422, "method=inverse")
 
     def test_nan_literal_is_422(self, client: TestClient, rig_id: str) -> None:
         response = client.post(
@@ -458,12 +463,16 @@ class TestListEstimators:
     def test_unknown_rig_is_404(self, client: TestClient) -> None:
         assert_problem(client.get("/v1/rigs/nope/estimators"), 404)
 
-    def test_limit_over_the_page_size_is_422(self, make_client: ClientFactory) -> None:
+    def test_limit_over_the_page_size_is_clamped(self, make_client: ClientFactory) -> None:
+        # issue 8 item 9: the schema's bound is the ceiling; a smaller setting clamps
         with make_client(max_page_size=10) as client:
             rig_id = client.post("/v1/rigs", json=small_rig()).json()["id"]
             response = client.get(f"/v1/rigs/{rig_id}/estimators", params={"limit": 11})
-            body = assert_problem(response, 422, "max_page_size")
-            assert body["limit"] == 10
+            assert response.status_code == 200
+            assert response.json()["limit"] == 10
+            assert_problem(
+                client.get(f"/v1/rigs/{rig_id}/estimators", params={"limit": 501}), 422, "limit"
+            )
 
 
 class TestGetEstimator:

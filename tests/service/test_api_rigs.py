@@ -266,9 +266,11 @@ class TestListRigs:
         assert [item["id"] for item in first["items"] + second["items"]] == ids
         assert first["items"][0]["definition"]["view_deg"] == 40.0
 
-    def test_limit_over_the_page_size_is_422(self, make_client: ClientFactory) -> None:
+    def test_limit_over_the_page_size_is_clamped(self, make_client: ClientFactory) -> None:
+        # issue 8 item 9: the schema's bound is the ceiling; a smaller setting clamps
         with make_client(max_page_size=10) as client:
-            assert_problem(client.get("/v1/rigs", params={"limit": 11}), 422, "max_page_size")
+            assert client.get("/v1/rigs", params={"limit": 11}).json()["limit"] == 10
+            assert_problem(client.get("/v1/rigs", params={"limit": 501}), 422, "limit")
 
     @pytest.mark.parametrize("offset", [-1, 2**63, 10**30])
     def test_offset_out_of_range_is_422(self, client: TestClient, offset: int) -> None:

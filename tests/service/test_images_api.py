@@ -154,8 +154,7 @@ class TestEstimateImages:
         assert_allclose(
             maps, estimator.estimate(_flat_fielded(scene)), rtol=FLOAT32_RTOL, atol=FLOAT32_ATOL
         )
-        angles = [float(a) for a in response.headers["x-angles-deg"].split(",")]
-        assert_allclose(angles, GRID.degrees)
+        assert "x-angles-deg" not in response.headers  # issue 8 item 6: no array in a header
         assert _rmse(maps, scene.brdf) < PREDICTED_RMSE_FACTOR * estimator.predicted_rmse
 
     def test_flat_field_beats_no_flat_field(self, client, scene):
@@ -198,15 +197,15 @@ class TestEstimateImages:
 
     def test_angle_subset_as_tiff_pages_with_angles_in_metadata(self, client, scene):
         full = np.load(io.BytesIO(_estimate(client, _parts(scene)).content))
-        response = _estimate(client, _parts(scene), format="tiff", angles_deg="[0, 40, -20]")
+        response = _estimate(client, _parts(scene), format="tiff", angles_deg="[-20, 0, 40]")
         assert response.status_code == 200, response.text
         assert response.headers["content-type"] == "image/tiff"
         with tifffile.TiffFile(io.BytesIO(response.content)) as tif:
             pages = [page.asarray() for page in tif.pages]
             descriptions = [json.loads(page.description) for page in tif.pages]
-        assert [d["angle_deg"] for d in descriptions] == [0.0, 40.0, -20.0]
-        assert descriptions[0]["angles_deg"] == [0.0, 40.0, -20.0]
-        for page, angle in zip(pages, (0.0, 40.0, -20.0), strict=True):
+        assert [d["angle_deg"] for d in descriptions] == [-20.0, 0.0, 40.0]
+        assert descriptions[0]["angles_deg"] == [-20.0, 0.0, 40.0]
+        for page, angle in zip(pages, (-20.0, 0.0, 40.0), strict=True):
             assert page.dtype == np.float32
             assert_allclose(page, full[:, :, GRID.degrees.tolist().index(angle)])
 
