@@ -18,8 +18,9 @@ Offers:
   shape, one dtype and the limits.
 - `decode_stack(sources, header)`: the pixels, ``(frames, H, W, C)`` in the files' dtype.
 - `ImageError` and its subclasses `UnsupportedImageError` (415), `CorruptImageError`
-  (400), `ImageShapeError` (422) and `ImageTooLargeError` (413); the service renders
-  them as problem+json with these statuses.
+  (400), `ImageShapeError` (422) and `ImageTooLargeError` (413, naming the setting of
+  its limit, `SETTING_OF_LIMIT`): problems of `service.errors`, so the one problem
+  handler renders them wherever they are raised.
 
 Accepted: TIFF (8/16-bit unsigned integer or 32-bit float, grey or RGB, one or many
 pages, any compression tifffile decodes; read with tifffile), PNG (8/16-bit grey or RGB;
@@ -40,8 +41,16 @@ import imagecodecs
 import numpy as np
 import tifffile
 
+from brdf_client.wire import NPY_MEDIA_TYPE, PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
 from service.arrays import read_npy_header
 from service.budget import TimeBudgetExceeded, check_time
+from service.errors import (
+    BadRequest,
+    PayloadTooLarge,
+    ProblemError,
+    Unprocessable,
+    UnsupportedMediaType,
+)
 
 __all__ = [
     "ACCEPTED_FORMATS",
@@ -78,54 +87,60 @@ _MAX_NPY_CHANNELS = 16
 _READ_CHUNK = 1 << 24
 
 
-class ImageError(Exception):
+class ImageError(ProblemError):
     """An uploaded image that cannot be used; the message says what and what is expected.
 
-    Attributes
-    ----------
-    status : int
-        The HTTP status the service answers with.
+    Every image error is a problem of the service (`service.errors`): raised anywhere in
+    the image path, the one problem handler renders it with the status of its kind
+    (``status``: 400 damaged, 413 too large, 415 format, 422 shapes and values).
     """
 
-    status = 400
+
+class UnsupportedImageError(ImageError, UnsupportedMediaType):
+    """A file that is not one of the accepted formats or sample types (415)."""
+
+    def __init__(self, message: str) -> None:
+        # the detail describes the formats (ACCEPTED_FORMATS); `accepted` lists media types
+        super().__init__(message, accepted=[TIFF_MEDIA_TYPE, PNG_MEDIA_TYPE, NPY_MEDIA_TYPE])
 
 
-class UnsupportedImageError(ImageError):
-    """A file that is not one of the accepted formats or sample types."""
-
-    status = 415
+class CorruptImageError(ImageError, BadRequest):
+    """A file of an accepted format that cannot be decoded (truncated, damaged) (400)."""
 
 
-class CorruptImageError(ImageError):
-    """A file of an accepted format that cannot be decoded (truncated, damaged)."""
-
-    status = 400
+class ImageShapeError(ImageError, Unprocessable):
+    """Images that do not share one frame shape and dtype, or a wrong frame count (422)."""
 
 
-class ImageShapeError(ImageError):
-    """Images that do not share one frame shape and dtype, or a wrong frame count."""
+#: The settings (``BRDF_`` + upper case) behind the limits of `ImageLimits` and the service.
+SETTING_OF_LIMIT = {
+    "max_frame_pixels": "image_max_frame_pixels",
+    "max_stack_bytes": "image_max_stack_bytes",
+    "max_output_values": "image_max_output_values",
+    "max_frames": "max_illuminations",
+    "max_pages": "image_max_pages",
+    "max_request_bytes": "image_max_request_bytes",
+}
 
-    status = 422
 
-
-class ImageTooLargeError(ImageError):
-    """Images whose size (from their headers) exceeds a configured limit.
+class ImageTooLargeError(ImageError, PayloadTooLarge):
+    """Images whose size (from their headers) exceeds a configured limit (413).
 
     Attributes
     ----------
     limit : int or None
         The limit exceeded.
     limit_name : str or None
-        Which limit: ``"max_frame_pixels"``, ``"max_stack_bytes"``, ``"max_frames"`` or
-        ``"max_output_values"``.
+        Which limit (a key of `SETTING_OF_LIMIT`, e.g. ``"max_frame_pixels"``); the
+        problem names its setting.
     """
-
-    status = 413
 
     def __init__(
         self, message: str, limit: int | None = None, limit_name: str | None = None
     ) -> None:
-        super().__init__(message)
+        super().__init__(
+            message, limit=int(limit or 0), setting=SETTING_OF_LIMIT.get(limit_name or "")
+        )
         self.limit = limit
         self.limit_name = limit_name
 

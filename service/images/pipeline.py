@@ -33,6 +33,7 @@ from models import errors as model_errors
 from models.estimators import LinearOperator
 from models.system import flat_field
 from service.budget import check_time
+from service.errors import Unprocessable
 from service.images.decode import ImageError
 
 __all__ = [
@@ -51,16 +52,12 @@ DEFAULT_TILE_PIXELS = 1 << 18
 TileFunction = Callable[[np.ndarray, np.ndarray], None]
 
 
-class FlatFieldError(ImageError):
+class FlatFieldError(ImageError, Unprocessable):
     """White frames not brighter than the dark level somewhere: no flat-field possible."""
 
-    status = 422
 
-
-class NonFiniteImageError(ImageError):
+class NonFiniteImageError(ImageError, Unprocessable):
     """Floating-point images with NaN or inf samples, or results that overflow float32."""
-
-    status = 422
 
 
 @dataclass(frozen=True)

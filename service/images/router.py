@@ -50,8 +50,6 @@ from service.budget import time_budget
 from service.deps import CacheDep, EstimatorId, ReadAuth, RigsDep, SettingsDep, StoreDep
 from service.errors import (
     BadRequest,
-    PayloadTooLarge,
-    ProblemError,
     Unprocessable,
     UnsupportedMediaType,
     problem_responses,
@@ -59,11 +57,14 @@ from service.errors import (
 from service.images import service
 from service.images.decode import (
     FrameSource,
-    ImageError,
     ImageLimits,
-    ImageTooLargeError,
 )
-from service.images.schemas import EstimateImagesOptions, RelightOptions, multipart_openapi
+from service.images.schemas import (
+    MAX_TARGETS,
+    EstimateImagesOptions,
+    RelightOptions,
+    multipart_openapi,
+)
 from service.openapi_parts import binary_content, header_refs
 from service.settings import Settings
 from service.storage.base import Store
@@ -75,14 +76,6 @@ _FILE_FIELDS = ("images", "dark", "white")
 _MAX_TEXT_FIELDS = 16
 #: Text fields that may be repeated, one JSON value per part (`_form_fields`).
 _REPEATABLE_JSON_FIELDS = frozenset({"targets"})
-_SETTING_OF_LIMIT = {
-    "max_frame_pixels": "image_max_frame_pixels",
-    "max_stack_bytes": "image_max_stack_bytes",
-    "max_output_values": "image_max_output_values",
-    "max_frames": "max_illuminations",
-    "max_pages": "image_max_pages",
-    "max_request_bytes": "image_max_request_bytes",
-}
 _ERRORS = problem_responses(
     {
         400: "A damaged or truncated image, or a malformed multipart body.",
@@ -134,25 +127,6 @@ def _stack_openapi(
 
 
 Options = TypeVar("Options", bound=BaseModel)
-
-
-def _problem(error: ImageError) -> ProblemError:
-    """The problem of an image error (status from its class)."""
-    detail = str(error)
-    if isinstance(error, ImageTooLargeError):
-        return PayloadTooLarge(
-            detail,
-            limit=int(error.limit or 0),
-            setting=_SETTING_OF_LIMIT.get(error.limit_name or ""),
-        )
-    if error.status == 415:
-        # the detail describes the formats (ACCEPTED_FORMATS); `accepted` lists media types
-        return UnsupportedMediaType(
-            detail, accepted=[TIFF_MEDIA_TYPE, PNG_MEDIA_TYPE, NPY_MEDIA_TYPE]
-        )
-    if error.status == 400:
-        return BadRequest(detail)
-    return Unprocessable(detail)
 
 
 def _limits(settings: Settings) -> ImageLimits:
@@ -355,12 +329,9 @@ def _within_budget(
 async def _run(
     settings: Settings, work: Callable[..., service.EncodedResult], *args: Any, **kwargs: Any
 ) -> Response:
-    try:
-        result = await run_in_threadpool(
-            _within_budget, settings.image_request_timeout_s, work, *args, **kwargs
-        )
-    except ImageError as exc:
-        raise _problem(exc) from None
+    result = await run_in_threadpool(
+        _within_budget, settings.image_request_timeout_s, work, *args, **kwargs
+    )
     headers = {"Content-Disposition": f'attachment; filename="{result.filename}"', **result.headers}
     if result.length is not None:
         headers["Content-Length"] = str(result.length)
@@ -466,7 +437,7 @@ async def estimate_images(
                 "type": "array",
                 "items": {"$ref": "#/components/schemas/Illumination"},
                 "minItems": 1,
-                "maxItems": service.MAX_TARGETS,
+                "maxItems": MAX_TARGETS,
             }
         },
     ),

@@ -58,6 +58,7 @@ from models.grid import AngleGrid
 from models.lights import illumination_from_spec
 from models.relighting import relight_brdf, relighting_operator
 from models.system import system_matrix, white_response
+from service.errors import Unprocessable
 from service.estimators.service import load_estimator
 from service.images import encode
 from service.images.decode import (
@@ -100,10 +101,8 @@ ANGLE_TOLERANCE_DEG = 1e-6
 _FILE_CHUNK = 1 << 22
 
 
-class ImageRequestError(ImageError):
+class ImageRequestError(ImageError, Unprocessable):
     """An option of an image request that cannot be honoured (422)."""
-
-    status = 422
 
 
 class ImageOutputTooLargeError(ImageTooLargeError):

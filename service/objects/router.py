@@ -43,8 +43,7 @@ from service.deps import (
     WriteAuth,
 )
 from service.errors import BadRequest, Unprocessable, problem_responses
-from service.images.decode import ImageError
-from service.images.router import _frames, _limits, _options, _problem
+from service.images.router import _frames, _limits, _options
 from service.images.schemas import multipart_openapi
 from service.objects import iiif, service
 from service.objects.schemas import (
@@ -217,22 +216,19 @@ async def create_object(
     async with _frames(request, settings) as frames:
         options = _options(CreateObjectOptions, frames.fields, frames.location)
         uploads = frames.uploads
-        try:
-            stored, created = await run_in_threadpool(
-                service.create_object,
-                store,
-                chunks,
-                cache,
-                rigs,
-                settings,
-                options.estimator_id,
-                uploads,
-                label=options.label,
-                white_reflectance=options.white_reflectance,
-                limits=_limits(settings),
-            )
-        except ImageError as exc:
-            raise _problem(exc) from None
+        stored, created = await run_in_threadpool(
+            service.create_object,
+            store,
+            chunks,
+            cache,
+            rigs,
+            settings,
+            options.estimator_id,
+            uploads,
+            label=options.label,
+            white_reflectance=options.white_reflectance,
+            limits=_limits(settings),
+        )
     return OrjsonResponse(
         service.object_out(stored),
         status_code=201 if created else 200,

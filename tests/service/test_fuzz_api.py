@@ -39,9 +39,14 @@ EXAMPLES = int(os.environ.get("BRDF_FUZZ_EXAMPLES", "12"))
 SEED = 20261215
 ACCEPTED = ["2xx", "3xx", "401", "404", "409", "413", "422"]
 
+#: The application runs as in production, with a key: writes need it (the document
+#: declares the bearer scheme on them; schemathesis sends it, and checks the 401s).
+KEY = "fuzz-test-key"
+
 CONFIG = SchemathesisConfig.from_dict(
     {
         "seed": SEED,
+        "auth": {"openapi": {"bearerAuth": {"bearer": KEY}}},
         "generation": {"max-examples": EXAMPLES, "database": "none"},
         "checks": {"positive_data_acceptance": {"expected-statuses": ACCEPTED}},
     }
@@ -67,7 +72,9 @@ NPY_BODIES = st.builds(
 schemathesis.openapi.media_type("application/x-npy", NPY_BODIES)
 schema = schemathesis.openapi.from_path(SPEC, config=CONFIG)
 # One application for the whole run, on a data directory of its own.
-schema.app = create_app(Settings(data_dir=Path(tempfile.mkdtemp(prefix="brdf-fuzz-"))))
+schema.app = create_app(
+    Settings(data_dir=Path(tempfile.mkdtemp(prefix="brdf-fuzz-")), api_keys=[KEY])
+)
 
 
 @schema.parametrize()
