@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
 import math
 from collections import OrderedDict
 from collections.abc import Iterator, Mapping
@@ -37,6 +36,7 @@ from typing import Any
 
 import imagecodecs
 import numpy as np
+import pydantic_core
 import tifffile
 from pydantic import TypeAdapter, ValidationError
 
@@ -568,7 +568,7 @@ def parse_light(
         return Light({"index": index})
     if light is not None:
         try:
-            spec = json.loads(light)
+            spec = pydantic_core.from_json(light)  # bounded nesting: a ValueError, not a crash
         except ValueError as exc:
             raise BadRequest(
                 f"light is not valid JSON ({exc}); expected one illumination in the rig's "

@@ -469,3 +469,13 @@ class TestSecureByDefault:
         assert done.returncode == 2
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and "BRDF_ALLOW_OPEN_WRITES=1" in lines[0], done.stderr
+
+
+def test_deeply_nested_light_of_a_tile_is_a_400() -> None:
+    """Item 3 again: the objects' ``light`` query parameter was json.loads'ed (RecursionError)."""
+    from service.errors import BadRequest
+    from service.objects.service import parse_light
+    from service.settings import Settings
+
+    with pytest.raises(BadRequest, match="not valid JSON"):
+        parse_light("[" * 100_000 + "]" * 100_000, {}, None, Settings())
