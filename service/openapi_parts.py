@@ -120,13 +120,6 @@ HEADERS: dict[str, dict[str, Any]] = {
         "description": 'attachment; filename="...": a file name for the answer.',
         "schema": {"type": "string", "maxLength": 300},
     },
-    "X-Angles-Deg": {
-        "description": (
-            "The estimated angles in degrees, comma-separated, in the order of the answer's "
-            "last axis (or pages)."
-        ),
-        "schema": {"type": "string"},
-    },
     "X-Parameters": {
         "description": "Names of the fitted parameter maps, comma-separated (format=parameters).",
         "schema": {"type": "string", "maxLength": 1000},

@@ -686,11 +686,11 @@ def _stack_body(client, url, stack_bytes, media_type, **params):
 class TestStackBody:
     def test_estimate_answers_as_the_multipart_form(self, client, scene, encode, media_type):
         stack = encode(scene.raw)
-        options = {"format": "npy", "angles_deg": "0,40,-20"}
+        options = {"format": "npy", "angles_deg": "-20,0,40"}  # strictly increasing (issue 8)
         body = _stack_body(client, STACK_ESTIMATE, stack, media_type, **options)
         form = _stack_form(client, STACK_ESTIMATE, stack, media_type, **options)
         assert body.status_code == 200, body.text
-        assert body.headers["x-angles-deg"] == form.headers["x-angles-deg"] == "0,40,-20"
+        assert "x-angles-deg" not in body.headers and "x-angles-deg" not in form.headers
         assert body.headers["content-length"] == form.headers["content-length"]
         assert body.content == form.content
         assert np.load(io.BytesIO(body.content)).shape == (*scene.raw.shape[1:], 3)
