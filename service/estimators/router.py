@@ -92,8 +92,9 @@ rig_estimators_router = APIRouter(tags=["estimators"])
 estimator_router = APIRouter(tags=["estimators"])
 
 Body = Annotated[bytes, Depends(read_body)]
-#: After ``Body`` in a signature: the slot is taken once the body is in, so a slow client
-#: never holds one of the worker's computing slots (``max_concurrent_heavy``).
+#: Last of a signature's dependencies: the slot is taken once the body is in and the store
+#: is at hand, so a slow client never holds one of the worker's computing slots
+#: (``max_concurrent_heavy``).
 Slot = Annotated[None, HeavySlot]
 
 _PROBLEMS = {
@@ -210,11 +211,11 @@ def train_estimator(
     rig_id: RigId,
     request: Request,
     body: Body,
-    _slot: Slot,
     store: StoreDep,
     cache: CacheDep,
     rigs: RigsDep,
     settings: SettingsDep,
+    _slot: Slot,
     method: Annotated[str | None, _method_query(False)] = None,
     noise_relative: Annotated[float | None, _relative_query(False)] = None,
     noise_sigma: Annotated[float | None, _sigma_query(False)] = None,
@@ -265,11 +266,11 @@ def train_estimator_npy(
     rig_id: RigId,
     request: Request,
     body: Body,
-    _slot: Slot,
     store: StoreDep,
     cache: CacheDep,
     rigs: RigsDep,
     settings: SettingsDep,
+    _slot: Slot,
     method: Annotated[LinearMethod, _method_query(True)],
     noise_relative: Annotated[float | None, _relative_query(True)] = None,
     noise_sigma: Annotated[float | None, _sigma_query(True)] = None,
@@ -467,11 +468,11 @@ def estimate(
     estimator_id: EstimatorId,
     request: Request,
     body: Body,
-    _slot: Slot,
     store: StoreDep,
     cache: CacheDep,
     settings: SettingsDep,
     metrics: MetricsDep,
+    _slot: Slot,
     saturation: Annotated[
         float | None,
         Query(gt=0.0, description="model_fit only: flag pixels with a value at or above it."),
@@ -543,11 +544,11 @@ def estimate_npy(
     estimator_id: EstimatorId,
     request: Request,
     body: Body,
-    _slot: Slot,
     store: StoreDep,
     cache: CacheDep,
     settings: SettingsDep,
     metrics: MetricsDep,
+    _slot: Slot,
     saturation: Annotated[
         float | None,
         Query(gt=0.0, description="model_fit only: flag pixels with a value at or above it."),
