@@ -13,6 +13,7 @@ by one worker holds in the other (item 4).
 from __future__ import annotations
 
 import io
+import json
 import socket
 import struct
 import time
@@ -197,8 +198,9 @@ class TestHostileInputs:
         assert _metric(server, "500") == 0
         log = server.log_text()
         assert "Traceback" not in log
-        dropped = [line for line in log.splitlines() if '"status": 499' in line]
-        assert len(dropped) >= DROPS and all('"disconnected": true' in d for d in dropped)
+        entries = [json.loads(line) for line in log.splitlines() if line.startswith("{")]
+        dropped = [entry for entry in entries if entry.get("status") == 499]
+        assert len(dropped) >= DROPS and all(entry["disconnected"] for entry in dropped)
         server.ordinary()
 
     def test_memory_stays_bounded(self, server: Server) -> None:
