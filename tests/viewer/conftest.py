@@ -65,6 +65,18 @@ def _skip_reason() -> str | None:
     return None
 
 
+#: Lines the browser tests report at the end of the run (figures, where screenshots are).
+REPORT: list[str] = []
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    """Show the browser tests' figures and the screenshot folder after the run."""
+    if REPORT:
+        terminalreporter.section("viewer (browser tests)")
+        for line in REPORT:
+            terminalreporter.write_line(line)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Skip the browser tests, loudly, where Chromium or the npm libraries are missing."""
     reason = _skip_reason()
@@ -84,7 +96,7 @@ def screenshot_dir() -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     for old in folder.glob("*.png"):
         old.unlink()
-    print(f"\nviewer screenshots: {folder}")
+    REPORT.append(f"screenshots of each page: {folder}")
     return folder
 
 

@@ -31,6 +31,7 @@ from tests.service._images_synthetic import (
     rig_definition,
     tiff_bytes,
 )
+from tests.viewer.conftest import REPORT
 
 READY = "body[data-ready='true']"
 #: The synthetic object is rendered at 408 x 306 and enlarged 4 times: 1632 x 1224 px.
@@ -315,11 +316,12 @@ class TestObjectPage:
             " return `${c.width} x ${c.height}`; }"
         )
         megapixels = stored_object["width"] * stored_object["height"] / 1e6
+        drawer = tab.evaluate("() => document.getElementById('osd').viewer.drawer.getType()")
         for name, times in figures.items():
-            print(
-                f"\nslider-to-repaint ({megapixels:.1f} MP object, {name}, canvas {size}): "
-                f"median {statistics.median(times):.0f} ms, min {min(times):.0f} ms, "
-                f"max {max(times):.0f} ms over {len(times)} moves"
+            REPORT.append(
+                f"slider-to-repaint ({megapixels:.1f} MP object, {name}, canvas {size}, "
+                f"{drawer} drawer): median {statistics.median(times):.0f} ms, "
+                f"min {min(times):.0f} ms, max {max(times):.0f} ms over {len(times)} moves"
             )
         log.check()
 
