@@ -15,7 +15,7 @@
 #   retrying an idempotent request on the other one when a replica is down.
 #
 # Secrets: BRDF_DB_PASSWORD and BRDF_API_KEYS come from .env (never committed); compose
-# refuses to start without the password. Scale further with more api-N services (and
+# refuses to start without either. Scale further with more api-N services (and
 # their lines in deploy/nginx.conf): replicas x workers x BRDF_DATABASE_POOL_MAX_SIZE must
 # stay below the database's max_connections.
 name: brdf
@@ -28,7 +28,8 @@ x-api: &api
     BRDF_DATABASE_URL: postgresql://brdf:${BRDF_DB_PASSWORD:?set BRDF_DB_PASSWORD in .env}@db:5432/brdf
     BRDF_DATABASE_POOL_MAX_SIZE: "10"
     BRDF_OBJECTS_LOCATION: /data/objects
-    BRDF_API_KEYS: ${BRDF_API_KEYS:-}
+    # required: on 0.0.0.0 without keys the service refuses to start (writes would be open)
+    BRDF_API_KEYS: ${BRDF_API_KEYS:?set BRDF_API_KEYS in .env}
     BRDF_HOST: 0.0.0.0
     BRDF_PORT: "8000"
     BRDF_WORKERS: "2"

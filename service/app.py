@@ -4,8 +4,8 @@ Offers:
 
 - `create_app(settings=None)`: build an application. Its lifespan opens the store
   (`service.storage.open_store` on ``settings.database_url``, ``settings.store_url`` or
-  ``settings.data_dir``), subscribes the rig, estimator and object caches to deletes
-  made by other processes (`Store.watch_deletions`) and closes the store on shutdown; it
+  ``settings.data_dir``), has the rig, estimator and object caches follow deletes made
+  by other processes (`Store.deletions`) and closes the store on shutdown; it
   creates the caches and the metrics, installs the problem+json error handlers, the
   request middleware (request id, JSON access log, metrics, body limit) and the routers
   under ``/v1``, plus ``GET /metrics``.
@@ -18,9 +18,8 @@ Offers:
 
 from __future__ import annotations
 
-import functools
 import logging
-from collections.abc import AsyncIterator, Sequence
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -30,7 +29,7 @@ from pydantic import BaseModel, Field
 
 from service import __doc__ as service_doc
 from service.arrays import OrjsonResponse
-from service.auth import require_write, warn_if_open
+from service.auth import AuthMiddleware, check_open_writes, require_write, warn_if_open
 from service.deps import StoreDep, get_store
 from service.docs import docs_router
 from service.errors import install_error_handlers, problem_responses
@@ -125,18 +124,6 @@ def _body_limit_overrides(settings: Settings) -> list[tuple[str, int, str]]:
     return [(images, settings.image_max_body_bytes, "image_max_body_bytes")]
 
 
-def _forget_deleted(caches: Sequence[ValueCache[Any]], ids: Sequence[str] | None) -> None:
-    """Drop what another process deleted (rigs, estimators, objects; all if deletes were missed).
-
-    Ids are content hashes, unique across kinds, so each cache simply forgets every id.
-    """
-    for cache in caches:
-        if ids is None:
-            cache.clear()
-        else:
-            cache.invalidate_many(ids)
-
-
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the application.
 
@@ -157,6 +144,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        check_open_writes(settings)  # also when uvicorn is started on the factory directly
         location = settings.store_location()
         store = open_store(location, **settings.store_options())
         app.state.store = store
@@ -167,9 +155,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             store.close()
             raise
         app.state.chunks = chunks
-        store.watch_deletions(
-            functools.partial(_forget_deleted, (app.state.cache, app.state.rigs, app.state.objects))
-        )
+        # A delete answered by any worker (or replica) empties every worker's caches before
+        # they serve: SQLite reads its counter row, PostgreSQL a counter its LISTEN thread
+        # moves (no query; after a reconnect it moves too, so deletes missed are made good).
+        for cached in (app.state.cache, app.state.rigs, app.state.objects):
+            cached.follow(store.deletions)
         warn_if_open(settings)
         logger.info("store open: %r, object chunks at %s", store, chunks.root)
         if orphans:
@@ -179,9 +169,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             app.state.store = None
             app.state.chunks = None
-            app.state.cache.clear()
-            app.state.rigs.clear()
-            app.state.objects.clear()
+            for cached in (app.state.cache, app.state.rigs, app.state.objects):
+                cached.follow(None)
+                cached.clear()
             store.close()
             logger.info("store closed")
 
@@ -220,7 +210,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         BodyLimitMiddleware,
         max_bytes=settings.max_body_bytes,
         overrides=_body_limit_overrides(settings),
+        json_max_bytes=settings.max_json_body_bytes,
+        idle_timeout_s=settings.body_idle_timeout_s,
+        total_timeout_s=settings.body_timeout_s,
     )
+    # Keys are checked from the route before any body is read (a 401 costs no parsing).
+    app.add_middleware(AuthMiddleware, application=app, settings=settings)
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
 
     app.include_router(health_router, prefix=API_PREFIX)

@@ -32,6 +32,8 @@ import numpy as np
 from models import errors as model_errors
 from models.estimators import LinearOperator
 from models.system import flat_field
+from service.budget import check_time
+from service.errors import Unprocessable
 from service.images.decode import ImageError
 
 __all__ = [
@@ -50,16 +52,12 @@ DEFAULT_TILE_PIXELS = 1 << 18
 TileFunction = Callable[[np.ndarray, np.ndarray], None]
 
 
-class FlatFieldError(ImageError):
+class FlatFieldError(ImageError, Unprocessable):
     """White frames not brighter than the dark level somewhere: no flat-field possible."""
 
-    status = 422
 
-
-class NonFiniteImageError(ImageError):
+class NonFiniteImageError(ImageError, Unprocessable):
     """Floating-point images with NaN or inf samples, or results that overflow float32."""
-
-    status = 422
 
 
 @dataclass(frozen=True)
@@ -199,6 +197,7 @@ def map_tiles(
     buffer = np.empty(rows * row_size * k, dtype=np.float32)
     gain = None if out_gain is None else np.asarray(out_gain, dtype=np.float32)
     for r0 in range(0, height, rows):
+        check_time()  # a request past its budget stops here (service.budget)
         r1 = min(height, r0 + rows)
         v = _normalised_tile(stack, normalisation, r0, r1).reshape(m, -1)
         p0, p1 = r0 * row_size, r1 * row_size

@@ -46,11 +46,10 @@ from brdf_client.wire import (
     ZIP_MEDIA_TYPE,
 )
 from service.arrays import request_media_type
+from service.budget import time_budget
 from service.deps import CacheDep, EstimatorId, ReadAuth, RigsDep, SettingsDep, StoreDep
 from service.errors import (
     BadRequest,
-    PayloadTooLarge,
-    ProblemError,
     Unprocessable,
     UnsupportedMediaType,
     problem_responses,
@@ -58,11 +57,14 @@ from service.errors import (
 from service.images import service
 from service.images.decode import (
     FrameSource,
-    ImageError,
     ImageLimits,
-    ImageTooLargeError,
 )
-from service.images.schemas import EstimateImagesOptions, RelightOptions, multipart_openapi
+from service.images.schemas import (
+    MAX_TARGETS,
+    EstimateImagesOptions,
+    RelightOptions,
+    multipart_openapi,
+)
 from service.openapi_parts import binary_content, header_refs
 from service.settings import Settings
 from service.storage.base import Store
@@ -74,12 +76,6 @@ _FILE_FIELDS = ("images", "dark", "white")
 _MAX_TEXT_FIELDS = 16
 #: Text fields that may be repeated, one JSON value per part (`_form_fields`).
 _REPEATABLE_JSON_FIELDS = frozenset({"targets"})
-_SETTING_OF_LIMIT = {
-    "max_frame_pixels": "image_max_frame_pixels",
-    "max_stack_bytes": "image_max_stack_bytes",
-    "max_output_values": "image_max_output_values",
-    "max_frames": "max_illuminations",
-}
 _ERRORS = problem_responses(
     {
         400: "A damaged or truncated image, or a malformed multipart body.",
@@ -133,30 +129,13 @@ def _stack_openapi(
 Options = TypeVar("Options", bound=BaseModel)
 
 
-def _problem(error: ImageError) -> ProblemError:
-    """The problem of an image error (status from its class)."""
-    detail = str(error)
-    if isinstance(error, ImageTooLargeError):
-        return PayloadTooLarge(
-            detail,
-            limit=int(error.limit or 0),
-            setting=_SETTING_OF_LIMIT.get(error.limit_name or ""),
-        )
-    if error.status == 415:
-        # the detail describes the formats (ACCEPTED_FORMATS); `accepted` lists media types
-        return UnsupportedMediaType(
-            detail, accepted=[TIFF_MEDIA_TYPE, PNG_MEDIA_TYPE, NPY_MEDIA_TYPE]
-        )
-    if error.status == 400:
-        return BadRequest(detail)
-    return Unprocessable(detail)
-
-
 def _limits(settings: Settings) -> ImageLimits:
     return ImageLimits(
         max_frame_pixels=settings.image_max_frame_pixels,
         max_stack_bytes=settings.image_max_stack_bytes,
         max_frames=settings.max_illuminations,
+        max_pages=settings.image_max_pages,
+        max_request_bytes=settings.image_max_request_bytes,
     )
 
 
@@ -340,11 +319,19 @@ def _uploads(form: FormData) -> service.Uploads:
     return service.Uploads(images=images, dark=sources("dark"), white=sources("white"))
 
 
-async def _run(work: Callable[..., service.EncodedResult], *args: Any, **kwargs: Any) -> Response:
-    try:
-        result = await run_in_threadpool(work, *args, **kwargs)
-    except ImageError as exc:
-        raise _problem(exc) from None
+def _within_budget(
+    seconds: float, work: Callable[..., service.EncodedResult], *args: Any, **kwargs: Any
+) -> service.EncodedResult:
+    with time_budget(seconds, "image_request_timeout_s"):
+        return work(*args, **kwargs)
+
+
+async def _run(
+    settings: Settings, work: Callable[..., service.EncodedResult], *args: Any, **kwargs: Any
+) -> Response:
+    result = await run_in_threadpool(
+        _within_budget, settings.image_request_timeout_s, work, *args, **kwargs
+    )
     headers = {"Content-Disposition": f'attachment; filename="{result.filename}"', **result.headers}
     if result.length is not None:
         headers["Content-Length"] = str(result.length)
@@ -359,7 +346,10 @@ async def _run(work: Callable[..., service.EncodedResult], *args: Any, **kwargs:
     response_class=Response,
     responses={
         200: {
-            "description": "The BRDF maps or coefficients (X-Angles-Deg lists the angles).",
+            "description": (
+                "The BRDF maps or coefficients (the angles are in the npz's angles_deg and "
+                "the TIFF pages' descriptions; an .npy holds the angles asked for, in order)."
+            ),
             "content": binary_content(
                 NPY_MEDIA_TYPE,
                 TIFF_MEDIA_TYPE,
@@ -369,7 +359,7 @@ async def _run(work: Callable[..., service.EncodedResult], *args: Any, **kwargs:
                     "npz, coefficients, parameters: an .npz archive (see the format field)."
                 ),
             ),
-            "headers": header_refs("Content-Disposition", "X-Angles-Deg", "X-Parameters"),
+            "headers": header_refs("Content-Disposition", "X-Parameters"),
         },
         **_ERRORS,
     },
@@ -403,7 +393,7 @@ async def estimate_images(
             context,
             uploads,
             output_format=options.format,
-            angles_deg=service.parse_angles(options.angles_deg),
+            angles_deg=options.angles_deg,
             white_reflectance=options.white_reflectance,
             limits=_limits(settings),
             max_output_values=settings.image_max_output_values,
@@ -447,7 +437,7 @@ async def estimate_images(
                 "type": "array",
                 "items": {"$ref": "#/components/schemas/Illumination"},
                 "minItems": 1,
-                "maxItems": service.MAX_TARGETS,
+                "maxItems": MAX_TARGETS,
             }
         },
     ),
@@ -471,10 +461,7 @@ async def relight(
         options: RelightOptions,
         location: str,
     ) -> service.EncodedResult:
-        try:
-            targets = service.parse_targets(options.targets, settings)
-        except ValidationError as exc:
-            raise _invalid(exc, (location, "targets")) from None
+        targets = service.check_targets(options.targets, settings)
         return service.relight_images(
             context,
             uploads,
@@ -511,4 +498,4 @@ async def _image_request(
     context = await run_in_threadpool(service.load_context, store, cache, rigs, estimator_id)
     async with _frames(request, settings) as frames:
         options = _options(model, frames.fields, frames.location)
-        return await _run(work, context, frames.uploads, options, frames.location)
+        return await _run(settings, work, context, frames.uploads, options, frames.location)

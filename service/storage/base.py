@@ -32,7 +32,7 @@ Also `utc_now()`: the current time in the ISO 8601 UTC form the stores use for
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any, Protocol, runtime_checkable
@@ -432,19 +432,19 @@ class Store(Protocol):
         """Delete the row and return it (the caller removes its chunks); `NotFoundError`."""
         ...
 
-    def ping(self) -> None:
-        """Check the store can serve requests; `StorageUnavailableError` if not."""
+    def deletions(self) -> int:
+        """Return a counter that grows with every committed deletion, by any process.
+
+        The in-memory caches of stored values (one per worker process) read it before
+        they serve a cached value; when it has changed since they last looked, they drop
+        what they hold, so a delete answered by one worker holds in all of them. It must
+        be cheap (one small read); a store shared by several machines keeps it in the
+        shared database (a row bumped in the deleting transaction).
+        """
         ...
 
-    def watch_deletions(self, callback: Callable[[Sequence[str] | None], None]) -> None:
-        """Have ``callback(ids)`` called when other processes delete rigs, estimators, objects.
-
-        The seam of cross-process cache invalidation: each process caches rigs, estimators
-        and objects, and a delete in one must reach the others' caches within a second.
-        ``ids`` are the deleted ids (content hashes: unique across kinds); ``None`` means
-        deletes may have been missed (forget everything cached).
-        Called at most once per store; the callback may run on another thread.
-        """
+    def ping(self) -> None:
+        """Check the store can serve requests; `StorageUnavailableError` if not."""
         ...
 
     def close(self) -> None:

@@ -25,10 +25,11 @@ Across replicas:
 - A delete sends the ids of the deleted rigs, estimators and objects on
   `DELETIONS_CHANNEL` (``pg_notify`` in the deleting transaction, so it is delivered
   exactly when the delete commits).
-  `watch_deletions(callback)` starts a listener thread on its own connection that calls
-  ``callback(ids)`` (and `deletions()`, a counter it moves, costs no query); after the
-  listener lost its connection it calls ``callback(None)``
-  (forget everything: deletes may have been missed) once it is back.
+  A listener thread on its own connection (LISTEN, started with the first call of
+  `deletions()`) moves an in-memory counter for each delete heard, so `deletions()` (the
+  caches' seam, `Store.deletions`) costs no query and works while the database is away;
+  after the listener lost its connection it moves the counter once more when it is back
+  (forget everything cached: deletes may have been missed).
 - When the database cannot be reached, calls raise `StorageUnavailableError` (HTTP 503).
   After a failure the store answers at once with that error for ``retry_after_s`` rather
   than making every request wait for the pool's timeout, then tries again: the pool
@@ -42,7 +43,7 @@ import logging
 import re
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -240,7 +241,6 @@ class PostgresStore:
         self._closed = threading.Event()
         self._listener: threading.Thread | None = None
         self._listener_lock = threading.Lock()
-        self._callbacks: list[Callable[[Sequence[str] | None], None]] = []
         self._deletion_count = 0
         self._pool = ConnectionPool(
             self._url,
@@ -731,28 +731,13 @@ class PostgresStore:
 
     # -- across replicas ------------------------------------------------------------------
 
-    def watch_deletions(self, callback: Callable[[Sequence[str] | None], None]) -> None:
-        """Call ``callback`` with the ids of rigs, estimators and objects deleted here.
-
-        Starts (once) the listener thread: its own connection, LISTEN on
-        `DELETIONS_CHANNEL`. ``callback(None)`` means deletes may have been missed (the
-        listener was disconnected): forget everything cached. Callbacks run on the
-        listener thread and must be quick and thread-safe.
-
-        Parameters
-        ----------
-        callback : callable
-            ``callback(ids)`` with a sequence of deleted ids, or ``None``.
-        """
-        self._callbacks.append(callback)
-        self._start_listener()
-
     def deletions(self) -> int:
         """Return a counter that moves whenever a delete on this database is heard.
 
-        The counter form of `watch_deletions` (a cache may compare it before each lookup):
-        it lives in this process, kept by the listener, so reading it costs no query and
-        works while the database is away.
+        Caches compare it before each lookup (`ValueCache.follow`): it lives in this
+        process, kept by the listener thread (started by the first call), so reading it
+        costs no query and works while the database is away. It also moves when the
+        listener reconnects, since deletes may have been missed meanwhile.
         """
         self._start_listener()
         return self._deletion_count
@@ -769,12 +754,9 @@ class PostgresStore:
         ready.wait(5.0)  # normally connected in milliseconds; never block for long
 
     def _heard(self, ids: Sequence[str] | None) -> None:
+        # ids (None: deletes may have been missed) are for the log; every cache clears
         self._deletion_count += 1
-        for callback in list(self._callbacks):
-            try:
-                callback(ids)
-            except Exception:  # a failing callback must not end the listener
-                logger.exception("deletion callback failed")
+        logger.debug("deletion heard on %s: %s", self._where, ids)
 
     def _listen(self, ready: threading.Event) -> None:
         missed = False

@@ -94,6 +94,8 @@ class TestCompose:
             assert url.path == "/" + db["environment"]["POSTGRES_DB"]
             # the password is interpolated from .env and required, never a default
             assert "${BRDF_DB_PASSWORD:?" in service["environment"]["BRDF_DATABASE_URL"]
+            # so are the API keys: on 0.0.0.0 the service refuses to start without them
+            assert service["environment"]["BRDF_API_KEYS"].startswith("${BRDF_API_KEYS:?")
             assert service["depends_on"]["db"]["condition"] == "service_healthy"
         assert db["environment"]["POSTGRES_PASSWORD"].startswith("${BRDF_DB_PASSWORD:?")
 
