@@ -72,9 +72,11 @@ class TestTwoReplicasInOneProcess:
             assert estimator_id in second.app.state.cache
             assert first.delete(f"/v1/estimators/{estimator_id}").status_code == 204
             deadline = time.monotonic() + INVALIDATION_BOUND_S
-            while estimator_id in second.app.state.cache and time.monotonic() < deadline:
+            # the caches follow the store's deletion counter: a lookup no longer finds it
+            cache = second.app.state.cache
+            while cache.get(estimator_id) is not None and time.monotonic() < deadline:
                 time.sleep(0.01)
-            assert estimator_id not in second.app.state.cache
+            assert cache.get(estimator_id) is None
             assert_problem(_estimate(second, estimator_id), 404, estimator_id)
 
     def test_a_cascading_rig_delete_reaches_the_other(self, postgres_url: str) -> None:
@@ -86,12 +88,13 @@ class TestTwoReplicasInOneProcess:
             assert rig_id in second.app.state.rigs
             assert first.delete(f"/v1/rigs/{rig_id}?cascade=true").status_code == 204
             deadline = time.monotonic() + INVALIDATION_BOUND_S
+            cache, rigs = second.app.state.cache, second.app.state.rigs
             while (
-                estimator_id in second.app.state.cache or rig_id in second.app.state.rigs
+                cache.get(estimator_id) is not None or rigs.get(rig_id) is not None
             ) and time.monotonic() < deadline:
                 time.sleep(0.01)
+            assert rigs.get(rig_id) is None
             assert_problem(_estimate(second, estimator_id), 404, estimator_id)
-            assert rig_id not in second.app.state.rigs
             assert_problem(second.get(f"/v1/rigs/{rig_id}"), 404, rig_id)
 
 
@@ -152,11 +155,14 @@ class TestDatabaseOutage:
             assert listed["total"] == 1
             assert client.get(f"/v1/estimators/{estimator_id}").status_code == 200
             # the deletion listener is back as well: a delete elsewhere reaches this cache
+            cache = client.app.state.cache
+            assert _estimate(client, estimator_id).status_code == 200
+            assert cache.get(estimator_id) is not None
             with _app(url) as other:
                 assert other.delete(f"/v1/estimators/{estimator_id}").status_code == 204
             deadline = time.monotonic() + RECOVERY_BOUND_S
-            while estimator_id in client.app.state.cache:
-                assert time.monotonic() < deadline
+            while cache.get(estimator_id) is not None:
+                assert time.monotonic() < deadline, "the delete did not reach this cache"
                 time.sleep(0.02)
             assert_problem(_estimate(client, estimator_id), 404)
 
