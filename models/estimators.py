@@ -990,10 +990,13 @@ _PREDICTION_SEED = 0
 _MIXTURE_BLOCK_BYTES = 1 << 21
 """Output bytes per tile of `MixtureEstimator` (2 MiB)."""
 
-_NEGLIGIBLE = {np.dtype(np.float32): 2.0**-40, np.dtype(np.float64): 2.0**-80}
-"""A posterior weight below this (about 1e-12 for float32 results, 1e-24 for float64)
-contributes less than the result's rounding: a pixel whose other weights are all below it
-is estimated by its dominant component alone."""
+_NEGLIGIBLE = {np.dtype(np.float32): 1e-7, np.dtype(np.float64): 2.0**-80}
+"""A posterior weight below this (1e-7 for float32 results, about 1e-24 for float64) is
+dropped: its component moves the result by less than the weight times the spread of the
+component estimates, which is float32's rounding (6e-8 relative) for float32 results. A
+pixel whose other weights are all below it is estimated by its dominant component alone.
+Each dropped component saves an (m + 1)-column product per pixel, the main cost of
+`MixtureEstimator._tile`."""
 
 
 @dataclass(frozen=True)
@@ -1181,6 +1184,7 @@ class MixtureEstimator:
             {
                 "G": np.ascontiguousarray(G),
                 "offsets": offsets,
+                "G_offsets": np.ascontiguousarray(np.hstack([G, -offsets[:, None]])),
                 "log_prior": np.log(self.pi) - log_det,
                 "operator": {
                     np.dtype(t): np.ascontiguousarray(operator, dtype=t)
@@ -1226,20 +1230,30 @@ class MixtureEstimator:
         """Posterior weights (K, T) of a tile of pixels (T, m), in float64.
 
         Laid out component-major, so every reduction over the K components is an
-        element-wise operation over the T pixels. `buffer` (at least K m T float64) holds
-        the whitened residuals (a fresh large array would cost page faults per tile).
+        element-wise operation over the T pixels. `buffer` (at least (K m + m + 1) T float64)
+        holds the whitened residuals and [v; 1] (a fresh large array would cost page
+        faults per tile).
         """
         cache = self._cache
         K, m = self.K, self.m
         T = v.shape[0]
         if buffer is None:
-            buffer = np.empty(K * m * T)
+            buffer = np.empty((K * m + m + 1) * T)
         Z = buffer[: K * m * T].reshape(K * m, T)
-        np.matmul(cache["G"], v.T.astype(np.float64, copy=False), out=Z)  # L_k^-1 v
-        Z -= cache["offsets"][:, None]
+        # [v; 1] (m + 1, T) against [G | -offsets]: the residuals in one GEMM, without a
+        # separate pass subtracting the offsets
+        augmented = buffer[K * m * T : (K * m + m + 1) * T].reshape(m + 1, T)
+        augmented[:m] = v.T
+        augmented[m] = 1.0
         with np.errstate(over="ignore", invalid="ignore"):
+            np.matmul(cache["G_offsets"], augmented, out=Z)  # L_k^-1 (v - H mu_k)
             Z *= Z
-            log_w = Z.reshape(K, m, T).sum(axis=1)
+            # the sum over each component's m rows as m - 1 additions of (K, T) slices: a
+            # reduction over the middle axis of (K, m, T) takes a slower strided loop
+            squares = Z.reshape(K, m, T)
+            log_w = squares[:, 0].copy()
+            for i in range(1, m):
+                log_w += squares[:, i]
             log_w *= -0.5
             log_w += cache["log_prior"][:, None]
             best = log_w.max(axis=0)
@@ -1271,7 +1285,7 @@ class MixtureEstimator:
         K, m, n = self.K, self.m, self.n
         augmented = np.ones((rows, m + 1), dtype=dtype)
         return {
-            "Z": np.empty(K * m * rows),
+            "Z": np.empty((K * m + m + 1) * rows),
             "augmented": augmented,
             "sorted": np.ones_like(augmented),
             "features": np.empty(rows * K * (m + 1), dtype=dtype),

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg
+import scipy.special
 import scipy.stats
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -23,6 +25,10 @@ MONTE_CARLO = 0.03  # "within a few per cent": a mean square over 200,000 draws
 MONTE_CARLO_HALF = 0.05  # over half of them, where a few mixed pixels weigh much
 FLOAT32 = 2e-4  # float32 against float64 results, relative to the result's scale
 ROUNDING = 1e-9
+# the float32 fast path (float32 products, weights below 1e-7 dropped) against a float64
+# evaluation of the definition, relative to the result's scale: float32 GEMMs round to
+# about 1e-6, a dropped weight moves the result by less than 1e-7 of the components' spread
+FAST_PATH_FLOAT32 = 1e-5
 
 GRID = AngleGrid.from_range(0, 80, 4)
 VIEW_DEG = 45.0
@@ -194,6 +200,63 @@ class TestPosteriorError:
         own = np.sqrt(np.diagonal(mixture.E, axis1=1, axis2=2)).max(axis=0)
         assert 0.2 < posterior.weights[mixed, 0] < 0.8
         assert posterior.error_std[mixed].max() > own.max()
+
+
+def _reference_posterior_mean(estimator: MixtureEstimator, v: np.ndarray) -> np.ndarray:
+    """rho_hat(v) = sum_k w_k (W_k v + b_k) from the definition, in float64, every
+    component kept: log w_k = log pi_k - log det L_k - |L_k^-1 (v - H mu_k)|^2 / 2 by a
+    triangular solve per component, normalised with logsumexp."""
+    v = np.asarray(v, dtype=np.float64)
+    log_w = np.stack(
+        [
+            np.log(pi) - np.log(np.diag(L)).sum()
+            - 0.5 * (scipy.linalg.solve_triangular(L, (v - H_mu).T, lower=True) ** 2).sum(0)
+            for pi, L, H_mu in zip(estimator.pi, estimator.L, estimator.H_mu, strict=True)
+        ],
+        axis=1,
+    )  # fmt: skip
+    w = np.exp(log_w - scipy.special.logsumexp(log_w, axis=1, keepdims=True))
+    rho_k = np.einsum("knm,pm->pkn", estimator.W, v) + estimator.b  # (P, K, n)
+    return np.einsum("pk,pkn->pn", w, rho_k)
+
+
+@pytest.fixture(scope="module")
+def four() -> MixtureEstimator:
+    """The two families split into four components by k-means."""
+    samples = np.concatenate([MATTE, GLOSSY])
+    estimator = train("wiener_mixture", H, samples, NOISE, GRID, components=4)
+    assert isinstance(estimator, MixtureEstimator) and estimator.K == 4
+    return estimator
+
+
+class TestFastPath:
+    """The tiled estimate (stacked whitening GEMM, active-set groups, dropped weights)
+    against a float64 evaluation of the definition, on pixels that mix up to four
+    components and take several tiles."""
+
+    @staticmethod
+    def _pixels(rng: np.random.Generator, count: int) -> np.ndarray:
+        # blends of two materials, so that many pixels lie between components
+        samples = np.concatenate([MATTE, GLOSSY])
+        a, b = samples[rng.integers(0, len(samples), (2, count))]
+        t = rng.uniform(0.0, 1.0, (count, 1))
+        return (t * a + (1 - t) * b) @ H.T + 0.01 * rng.standard_normal((count, m))
+
+    def test_float64_matches_the_definition(self, four: MixtureEstimator) -> None:
+        v = self._pixels(np.random.default_rng(5), 30_000)
+        expected = _reference_posterior_mean(four, v)
+        weights = four.posterior(v, error_std=False).weights
+        assert weights is not None
+        assert ((weights > 1e-3).sum(axis=1) >= 2).mean() > 0.05  # mixed pixels are tested
+        assert_allclose(four.estimate(v), expected, rtol=0, atol=ROUNDING * np.abs(expected).max())
+
+    def test_float32_matches_the_definition(self, four: MixtureEstimator) -> None:
+        v = self._pixels(np.random.default_rng(6), 30_000).astype(np.float32)
+        expected = _reference_posterior_mean(four, v)  # of the same float32 pixels
+        got = four.estimate(v, workers=1)
+        assert got.dtype == np.float32
+        tolerance = FAST_PATH_FLOAT32 * np.abs(expected).max()
+        assert_allclose(got, expected, rtol=0, atol=tolerance)
 
 
 class TestEstimate:
