@@ -1287,7 +1287,7 @@ class MixtureEstimator:
         return {
             "Z": np.empty((K * m + m + 1) * rows),
             "augmented": augmented,
-            "sorted": np.ones_like(augmented),
+            "sorted": np.empty((m + 1) * rows, dtype=dtype),
             "features": np.empty(rows * K * (m + 1), dtype=dtype),
             "result": np.empty((rows, n), dtype=dtype),
         }
@@ -1330,17 +1330,19 @@ class MixtureEstimator:
         code = self._cache["bits"] @ (w > _NEGLIGIBLE[v.dtype]).astype(self._cache["bits"].dtype)
         with np.errstate(over="ignore", invalid="ignore"):
             if np.all(code == code[0]):
-                self._group(int(code[0]), w.T, augmented, out, scratch)
+                self._group(int(code[0]), w, augmented.T, out, scratch)
             else:
                 order = np.argsort(code, kind="stable")
                 ordered_code = code[order]
                 edges = [0, *(np.flatnonzero(ordered_code[1:] != ordered_code[:-1]) + 1), T]
-                ordered = scratch["sorted"][:T]
-                np.take(augmented, order, axis=0, out=ordered)
-                ordered_w = np.take(w, order, axis=1).T  # (T, K)
+                # pixels in columns, so that forming each group's features multiplies
+                # rows of its pixel count, not rows of m + 1
+                ordered = scratch["sorted"][: (m + 1) * T].reshape(m + 1, T)
+                np.take(augmented.T, order, axis=1, out=ordered)
+                ordered_w = np.take(w, order, axis=1)  # (K, T)
                 result = scratch["result"][:T]
                 for lo, hi in itertools.pairwise(edges):
-                    self._group(int(ordered_code[lo]), ordered_w[lo:hi], ordered[lo:hi],
+                    self._group(int(ordered_code[lo]), ordered_w[:, lo:hi], ordered[:, lo:hi],
                                 result[lo:hi], scratch)  # fmt: skip
                 out[order] = result
         if std_out is None:
@@ -1359,17 +1361,18 @@ class MixtureEstimator:
     ) -> None:  # fmt: skip
         """out = sum over the active k of w_k [v, 1] [W_k^t; b_k^t] for one group.
 
-        `w` (count, K) are the group's weights, `augmented` (count, m + 1) its [v, 1].
+        `w` (K, count) are the group's weights, `augmented` (m + 1, count) its [v; 1] in
+        columns; the GEMMs take their transposes (BLAS reads them as they are).
         """
         components, operator = self._active_operator(code, augmented.dtype)
         if components.size == 1:  # its weight is 1 to the result's precision
-            np.matmul(augmented, operator, out=out)
+            np.matmul(augmented.T, operator, out=out)
             return
-        count, width = augmented.shape
+        width, count = augmented.shape
         features = scratch["features"][: count * components.size * width]
-        features = features.reshape(count, components.size, width)
-        np.multiply(w[:, components, None], augmented[:, None, :], out=features)
-        np.matmul(features.reshape(count, -1), operator, out=out)
+        features = features.reshape(components.size, width, count)
+        np.multiply(w[components, None, :], augmented[None, :, :], out=features)
+        np.matmul(features.reshape(-1, count).T, operator, out=out)
 
     def _run(
         self, v: NDArray[Any], out: NDArray[Any], weights: NDArray[Any] | None,
