@@ -28,7 +28,10 @@ MEETING_TIMEOUT_S = 20.0
 
 
 class _MeetingStore:
-    """The application's store, whose next ``parties`` calls of one method meet first.
+    """The application's store, whose next ``parties`` calls of one method meet.
+
+    They meet before the call (``put_*``: all reach the store before any writes) or
+    after it (``get_*``: all have looked before any goes on).
 
     Every call is counted by method name, so a test can tell which path ran (e.g. both
     racing registrations reached ``put_rig``: the store's conflict handling decided).
@@ -39,13 +42,15 @@ class _MeetingStore:
         self._lock = threading.Lock()
         self._method: str | None = None
         self._barrier: threading.Barrier | None = None
+        self._after = False
         self._remaining = 0
         self.calls: Counter[str] = Counter()
 
-    def expect(self, method: str, barrier: threading.Barrier) -> None:
+    def expect(self, method: str, barrier: threading.Barrier, *, after: bool = False) -> None:
         """Make the next ``barrier.parties`` calls of ``method`` wait for each other."""
         with self._lock:
             self._method, self._barrier, self._remaining = method, barrier, barrier.parties
+            self._after = after
 
     def __getattr__(self, name: str) -> Any:
         attribute = getattr(self._store, name)
@@ -59,9 +64,16 @@ class _MeetingStore:
                 if name == self._method and self._remaining > 0:
                     self._remaining -= 1
                     barrier = self._barrier
-            if barrier is not None:
+                after = self._after
+            if barrier is None:
+                return attribute(*args, **kwargs)
+            if not after:
                 barrier.wait()  # BrokenBarrierError if the others never come
-            return attribute(*args, **kwargs)
+                return attribute(*args, **kwargs)
+            try:
+                return attribute(*args, **kwargs)
+            finally:
+                barrier.wait()
 
         return call
 
@@ -141,8 +153,9 @@ class TestConcurrentRegistration:
         store = _meeting_store(client)
         for round_ in range(ROUNDS):
             rig = small_rig(view_deg=40.0 + round_)
-            # both look the rig up at once, both miss, both put: the store picks one
-            store.expect("get_rig", threading.Barrier(2, timeout=MEETING_TIMEOUT_S))
+            # both look the rig up, both miss, then both put: the store picks one
+            barrier = threading.Barrier(2, timeout=MEETING_TIMEOUT_S)
+            store.expect("get_rig", barrier, after=True)
             responses = _race([partial(client.post, "/v1/rigs", json=rig)] * 2)
             _assert_one_created(responses)
         assert store.calls["put_rig"] == 2 * ROUNDS
