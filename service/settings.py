@@ -20,6 +20,7 @@ from typing import Annotated, Literal
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from service.images.pipeline import DEFAULT_TILE_PIXELS
 from service.schemas import MAX_ANGLES, MAX_ILLUMINATIONS, MAX_PAGE_SIZE, MAX_SOURCES
 
 __all__ = ["Settings"]
@@ -229,7 +230,7 @@ class Settings(BaseSettings):
         description="Image requests processed at once per worker (others wait their turn).",
     )
     image_tile_pixels: int = Field(
-        default=262_144,
+        default=DEFAULT_TILE_PIXELS,
         ge=1024,
         description="Pixels processed per tile (bounds temporary memory per request).",
     )
