@@ -23,7 +23,8 @@ Offers two routers (mounted under ``/v1``):
 - ``POST /estimators/{estimator_id}/estimate`` (estimate): pixels as JSON
   ``{"pixels": [[...]]}`` or ``.npy`` (P, m); BRDFs back as JSON or ``.npy`` (P, n) by
   ``Accept``. model_fit estimators add ``parameters``, ``residual`` and ``converged`` (JSON).
-  ``POST /estimators/{estimator_id}/estimate.npy`` (estimateNpy): ``.npy`` both ways.
+  ``POST /estimators/{estimator_id}/estimate.npy`` (estimateNpy): ``.npy`` both ways;
+  ``POST /estimators/{estimator_id}/estimate.npz`` (estimateNpz): every array as ``.npz``.
 
 The ``.npy`` paths are the binary forms of the negotiated operations, as separate
 operations so that a client generated from the OpenAPI document types both forms.
@@ -505,18 +506,61 @@ def estimate(
     and ``converged``) as one ``.npz``.
     """
     accept = negotiate(request, (JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, NPZ_MEDIA_TYPE))
-    media = request_media_type(request)
-    if media == NPY_MEDIA_TYPE:
-        pixels = _npy_pixels(body)
-    elif is_json_media_type(media):
-        pixels = _json_pixels(body)
-    else:
-        raise UnsupportedMediaType(
-            f"the request has Content-Type {media!r}; this endpoint reads application/json "
-            f'({{"pixels": [[...]]}}) or {NPY_MEDIA_TYPE} (P, m)'
-        )
+    pixels = _pixels(request, body)
     return _estimate(
         estimator_id, pixels, accept, store, cache, settings, metrics, saturation, include
+    )
+
+
+@estimator_router.post(
+    "/estimators/{estimator_id}/estimate.npz",
+    operation_id="estimateNpz",
+    summary="Estimate BRDFs, every array of the answer as one .npz",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "Every array of the estimate as one .npz (numpy.load reads it).",
+            "content": binary_content(NPZ_MEDIA_TYPE, description=_ESTIMATE_NPZ),
+        },
+        **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
+    },
+    dependencies=[ReadAuth],
+    openapi_extra=body_openapi(EstimateRequest, ESTIMATE_NPY_DESCRIPTION),
+)
+def estimate_npz(
+    estimator_id: EstimatorId,
+    request: Request,
+    body: Body,
+    store: StoreDep,
+    cache: CacheDep,
+    settings: SettingsDep,
+    metrics: MetricsDep,
+    saturation: Annotated[
+        float | None,
+        Query(gt=0.0, description="model_fit only: flag pixels with a value at or above it."),
+    ] = None,
+) -> Response:
+    """The answer of estimate with ``Accept: application/x-npz``, whatever ``Accept`` says.
+
+    Pixels as JSON or ``.npy``; the ``.npz`` holds ``brdf`` and ``angles_deg``, for
+    wiener_mixture also ``weights`` and ``error_std``, for model_fit its parameters,
+    ``residual`` and ``converged``.
+    """
+    accept = negotiate(request, (NPZ_MEDIA_TYPE,))
+    pixels = _pixels(request, body)
+    return _estimate(estimator_id, pixels, accept, store, cache, settings, metrics, saturation)
+
+
+def _pixels(request: Request, body: bytes) -> np.ndarray:
+    """The pixel vectors of a JSON or ``.npy`` body (415 for any other)."""
+    media = request_media_type(request)
+    if media == NPY_MEDIA_TYPE:
+        return _npy_pixels(body)
+    if is_json_media_type(media):
+        return _json_pixels(body)
+    raise UnsupportedMediaType(
+        f"the request has Content-Type {media!r}; this endpoint reads application/json "
+        f'({{"pixels": [[...]]}}) or {NPY_MEDIA_TYPE} (P, m)'
     )
 
 

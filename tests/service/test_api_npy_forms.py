@@ -7,6 +7,8 @@ sibling keeps both forms (the fixed contract of DESIGN section 4).
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 from fastapi.testclient import TestClient
 from numpy.testing import assert_array_equal
@@ -140,3 +142,22 @@ class TestEstimateNpy:
             headers=NPY,
         )
         assert_problem(response, 422, "m = 5")
+
+
+class TestEstimateNpz:
+    def test_same_arrays_as_negotiated(self, client: TestClient, wiener_id: str) -> None:
+        pixels = {"pixels": np.linspace(0.1, 1.0, 3 * 5).reshape(3, 5).tolist()}
+        path = f"/v1/estimators/{wiener_id}/estimate"
+        negotiated = client.post(path, json=pixels, headers={"accept": "application/x-npz"})
+        direct = client.post(path + ".npz", json=pixels)
+        assert direct.status_code == 200, direct.text
+        assert direct.headers["content-type"] == "application/x-npz"
+        expected = np.load(io.BytesIO(negotiated.content))
+        answer = np.load(io.BytesIO(direct.content))
+        assert sorted(answer.files) == sorted(expected.files)
+        for name in expected.files:
+            assert_array_equal(answer[name], expected[name])
+        from_npy = client.post(
+            path + ".npz", content=npy_bytes(np.asarray(pixels["pixels"])), headers=NPY
+        )
+        assert_array_equal(np.load(io.BytesIO(from_npy.content))["brdf"], expected["brdf"])
