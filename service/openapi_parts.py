@@ -124,6 +124,13 @@ HEADERS: dict[str, dict[str, Any]] = {
         "description": "Names of the fitted parameter maps, comma-separated (format=parameters).",
         "schema": {"type": "string", "maxLength": 1000},
     },
+    "X-Components": {
+        "description": (
+            "wiener_mixture image answers: the labels of the mixture's components, "
+            "comma-separated, in the order of the class indices and weights."
+        ),
+        "schema": {"type": "string", "maxLength": 10000},
+    },
     "X-Targets": {
         "description": "Number of target illuminations in the answer.",
         "schema": {"type": "integer", "minimum": 1},

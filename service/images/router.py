@@ -359,7 +359,7 @@ async def _run(
                     "npz, coefficients, parameters: an .npz archive (see the format field)."
                 ),
             ),
-            "headers": header_refs("Content-Disposition", "X-Parameters"),
+            "headers": header_refs("Content-Disposition", "X-Parameters", "X-Components"),
         },
         **_ERRORS,
     },
