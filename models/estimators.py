@@ -990,10 +990,13 @@ _PREDICTION_SEED = 0
 _MIXTURE_BLOCK_BYTES = 1 << 21
 """Output bytes per tile of `MixtureEstimator` (2 MiB)."""
 
-_NEGLIGIBLE = {np.dtype(np.float32): 2.0**-40, np.dtype(np.float64): 2.0**-80}
-"""A posterior weight below this (about 1e-12 for float32 results, 1e-24 for float64)
-contributes less than the result's rounding: a pixel whose other weights are all below it
-is estimated by its dominant component alone."""
+_NEGLIGIBLE = {np.dtype(np.float32): 1e-7, np.dtype(np.float64): 2.0**-80}
+"""A posterior weight below this (1e-7 for float32 results, about 1e-24 for float64) is
+dropped: its component moves the result by less than the weight times the spread of the
+component estimates, which is float32's rounding (6e-8 relative) for float32 results. A
+pixel whose other weights are all below it is estimated by its dominant component alone.
+Each dropped component saves an (m + 1)-column product per pixel, the main cost of
+`MixtureEstimator._tile`."""
 
 
 @dataclass(frozen=True)
@@ -1181,6 +1184,7 @@ class MixtureEstimator:
             {
                 "G": np.ascontiguousarray(G),
                 "offsets": offsets,
+                "G_offsets": np.ascontiguousarray(np.hstack([G, -offsets[:, None]])),
                 "log_prior": np.log(self.pi) - log_det,
                 "operator": {
                     np.dtype(t): np.ascontiguousarray(operator, dtype=t)
@@ -1226,20 +1230,30 @@ class MixtureEstimator:
         """Posterior weights (K, T) of a tile of pixels (T, m), in float64.
 
         Laid out component-major, so every reduction over the K components is an
-        element-wise operation over the T pixels. `buffer` (at least K m T float64) holds
-        the whitened residuals (a fresh large array would cost page faults per tile).
+        element-wise operation over the T pixels. `buffer` (at least (K m + m + 1) T float64)
+        holds the whitened residuals and [v; 1] (a fresh large array would cost page
+        faults per tile).
         """
         cache = self._cache
         K, m = self.K, self.m
         T = v.shape[0]
         if buffer is None:
-            buffer = np.empty(K * m * T)
+            buffer = np.empty((K * m + m + 1) * T)
         Z = buffer[: K * m * T].reshape(K * m, T)
-        np.matmul(cache["G"], v.T.astype(np.float64, copy=False), out=Z)  # L_k^-1 v
-        Z -= cache["offsets"][:, None]
+        # [v; 1] (m + 1, T) against [G | -offsets]: the residuals in one GEMM, without a
+        # separate pass subtracting the offsets
+        augmented = buffer[K * m * T : (K * m + m + 1) * T].reshape(m + 1, T)
+        augmented[:m] = v.T
+        augmented[m] = 1.0
         with np.errstate(over="ignore", invalid="ignore"):
+            np.matmul(cache["G_offsets"], augmented, out=Z)  # L_k^-1 (v - H mu_k)
             Z *= Z
-            log_w = Z.reshape(K, m, T).sum(axis=1)
+            # the sum over each component's m rows as m - 1 additions of (K, T) slices: a
+            # reduction over the middle axis of (K, m, T) takes a slower strided loop
+            squares = Z.reshape(K, m, T)
+            log_w = squares[:, 0].copy()
+            for i in range(1, m):
+                log_w += squares[:, i]
             log_w *= -0.5
             log_w += cache["log_prior"][:, None]
             best = log_w.max(axis=0)
@@ -1271,9 +1285,9 @@ class MixtureEstimator:
         K, m, n = self.K, self.m, self.n
         augmented = np.ones((rows, m + 1), dtype=dtype)
         return {
-            "Z": np.empty(K * m * rows),
+            "Z": np.empty((K * m + m + 1) * rows),
             "augmented": augmented,
-            "sorted": np.ones_like(augmented),
+            "sorted": np.empty((m + 1) * rows, dtype=dtype),
             "features": np.empty(rows * K * (m + 1), dtype=dtype),
             "result": np.empty((rows, n), dtype=dtype),
         }
@@ -1316,17 +1330,19 @@ class MixtureEstimator:
         code = self._cache["bits"] @ (w > _NEGLIGIBLE[v.dtype]).astype(self._cache["bits"].dtype)
         with np.errstate(over="ignore", invalid="ignore"):
             if np.all(code == code[0]):
-                self._group(int(code[0]), w.T, augmented, out, scratch)
+                self._group(int(code[0]), w, augmented.T, out, scratch)
             else:
                 order = np.argsort(code, kind="stable")
                 ordered_code = code[order]
                 edges = [0, *(np.flatnonzero(ordered_code[1:] != ordered_code[:-1]) + 1), T]
-                ordered = scratch["sorted"][:T]
-                np.take(augmented, order, axis=0, out=ordered)
-                ordered_w = np.take(w, order, axis=1).T  # (T, K)
+                # pixels in columns, so that forming each group's features multiplies
+                # rows of its pixel count, not rows of m + 1
+                ordered = scratch["sorted"][: (m + 1) * T].reshape(m + 1, T)
+                np.take(augmented.T, order, axis=1, out=ordered)
+                ordered_w = np.take(w, order, axis=1)  # (K, T)
                 result = scratch["result"][:T]
                 for lo, hi in itertools.pairwise(edges):
-                    self._group(int(ordered_code[lo]), ordered_w[lo:hi], ordered[lo:hi],
+                    self._group(int(ordered_code[lo]), ordered_w[:, lo:hi], ordered[:, lo:hi],
                                 result[lo:hi], scratch)  # fmt: skip
                 out[order] = result
         if std_out is None:
@@ -1345,17 +1361,18 @@ class MixtureEstimator:
     ) -> None:  # fmt: skip
         """out = sum over the active k of w_k [v, 1] [W_k^t; b_k^t] for one group.
 
-        `w` (count, K) are the group's weights, `augmented` (count, m + 1) its [v, 1].
+        `w` (K, count) are the group's weights, `augmented` (m + 1, count) its [v; 1] in
+        columns; the GEMMs take their transposes (BLAS reads them as they are).
         """
         components, operator = self._active_operator(code, augmented.dtype)
         if components.size == 1:  # its weight is 1 to the result's precision
-            np.matmul(augmented, operator, out=out)
+            np.matmul(augmented.T, operator, out=out)
             return
-        count, width = augmented.shape
+        width, count = augmented.shape
         features = scratch["features"][: count * components.size * width]
-        features = features.reshape(count, components.size, width)
-        np.multiply(w[:, components, None], augmented[:, None, :], out=features)
-        np.matmul(features.reshape(count, -1), operator, out=out)
+        features = features.reshape(components.size, width, count)
+        np.multiply(w[components, None, :], augmented[None, :, :], out=features)
+        np.matmul(features.reshape(-1, count).T, operator, out=out)
 
     def _run(
         self, v: NDArray[Any], out: NDArray[Any], weights: NDArray[Any] | None,
