@@ -36,6 +36,7 @@ from service.storage import (
     open_store,
     resolve_sqlite_path,
 )
+from service.storage import postgres as postgres_store
 from service.storage.codec import decode_array, encode_array, sha256_hex
 from service.storage.postgres import PostgresStore
 from service.storage.sqlite import SCHEMA_VERSION
@@ -153,6 +154,11 @@ class Backend:
 
     def open(self, **options: object) -> Store:
         return open_store(self.location, **options)
+
+    @property
+    def schema_version(self) -> int:
+        """The schema version this program writes for this kind (each store has its own)."""
+        return SCHEMA_VERSION if self.kind == "sqlite" else postgres_store.SCHEMA_VERSION
 
     def open_as(self, behaviour: str) -> Store:
         """A store of this kind whose array inserts misbehave (``failing``/``crashing``)."""
@@ -665,16 +671,17 @@ class TestPagination:
 class TestSchemaVersion:
     def test_newer_schema_is_refused(self, backend: Backend) -> None:
         backend.open().close()
-        backend.set_schema_version(SCHEMA_VERSION + 1)
+        version = backend.schema_version
+        backend.set_schema_version(version + 1)
         with pytest.raises(SchemaVersionError, match="supports up to version") as error:
             backend.open()
-        assert (error.value.found, error.value.supported) == (SCHEMA_VERSION + 1, SCHEMA_VERSION)
+        assert (error.value.found, error.value.supported) == (version + 1, version)
 
     def test_schema_changed_under_a_running_store_fails_readiness(
         self, store: Store, backend: Backend
     ) -> None:
         store.ping()
-        backend.set_schema_version(SCHEMA_VERSION + 1)
+        backend.set_schema_version(backend.schema_version + 1)
         with pytest.raises(StorageUnavailableError, match="schema version"):
             store.ping()
 
