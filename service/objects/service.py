@@ -53,6 +53,7 @@ from service.images.service import (
     Uploads,
     load_context,
     normalised_stack,
+    physical_range_warning,
 )
 from service.objects.schemas import TILE_SIZE, ObjectOut, PixelOut
 from service.rigs.schemas import Illumination
@@ -92,9 +93,6 @@ LIGHT_SHORTHANDS = {
     "distant": ("theta_deg", "irradiance"),
 }
 _FLOAT16_MAX = float(np.finfo(np.float16).max)
-#: A stack without white frames whose median BRDF is beyond this (luminance factors of
-#: real surfaces are about 0..1, specular peaks a few tens) is almost surely raw counts.
-_PHYSICAL_BRDF_LIMIT = 20.0
 _SAMPLE_PIXELS = 20_000
 _OPERATOR_CACHE = 64
 
@@ -309,18 +307,9 @@ def _plausibility(context: ImageContext, normalised: NormalisedStack) -> list[st
         return []
     v = normalised.v.reshape(-1, context.m)
     step = max(1, v.shape[0] // _SAMPLE_PIXELS)
-    sample = v[::step].astype(np.float64)
-    rho = sample @ context.W.T + context.b
-    median = float(np.median(np.abs(rho)))
-    if median <= _PHYSICAL_BRDF_LIMIT:
-        return []
-    return [
-        f"the median BRDF of this stack is {median:.3g}, far outside the physical range of "
-        f"luminance factors (about 0 to 1, specular peaks up to a few tens); without white "
-        "frames the pixel values are taken as the rig's units, so raw camera counts give "
-        "BRDFs scaled by the camera's gain. Upload white frames of a diffuse target (and a "
-        "dark frame), or register the rig with the camera's sensitivity"
-    ]
+    rho = v[::step].astype(np.float64) @ context.W.T + context.b
+    warning = physical_range_warning(rho)
+    return [warning] if warning else []
 
 
 def _exposure_reference(context: ImageContext, normalised: NormalisedStack) -> float:
@@ -700,7 +689,8 @@ def render_region(
     if layer == "relit":
         a, c, white = loaded.operator(light)
         if loaded.context.linear:
-            out = v @ a
+            # one (P, m) @ (m,) product: a 4-D matmul broadcast was measured 4x slower
+            out = (v.reshape(-1, v.shape[-1]) @ a).reshape(v.shape[:-1])
             out += c
         else:
             out = _fit_relit(loaded, v, a)
@@ -725,7 +715,8 @@ def render_region(
                 f"from {angles[0]:g} to {angles[-1]:g} deg)"
             )
         k = int(hits[0])
-        out = v @ loaded.context.W[k].astype(np.float32)
+        row = loaded.context.W[k].astype(np.float32)
+        out = (v.reshape(-1, v.shape[-1]) @ row).reshape(v.shape[:-1])
         out += np.float32(loaded.context.b[k])
         return out, 1.0
     raise Unprocessable(

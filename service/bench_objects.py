@@ -1,0 +1,181 @@
+"""Relit-tile benchmark: ``python -m service.bench_objects``.
+
+Stores one object (7 frames of a smooth synthetic 16-bit grey scene, ``--size`` pixels
+square, with a dark frame) for the patent's rig (`service.bench.patent_rig`) and a Wiener
+estimator trained through the API, then prints the median time to serve one 256 x 256
+relit 8-bit PNG tile of the full-resolution level:
+
+- in process: what the endpoint does without HTTP (the cached object, the light's
+  operator, the chunk read with its SHA-256 check, one dot product per pixel, the
+  exposure and the PNG encode), on an application created in this process;
+- over HTTP: ``GET .../tiles/{level}/{col}/{row}.png`` on the real server
+  (`service.bench.ServerProcess`, one worker) over one keep-alive connection;
+- beside a plain PNG encode of the same tile (the floor: no relighting at all);
+
+each for the rig's first light (its operator cached after the first tile) and for a new
+light per tile (the operator computed too). The tiles cycle over the level, so every
+request reads another chunk. Figures are printed, never asserted (goal: under 10 ms in
+process for a linear estimator, m = 7).
+"""
+
+from __future__ import annotations
+
+import argparse
+import http.client
+import io
+import json
+import statistics
+import tempfile
+import time
+import urllib.parse
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import httpx
+import imagecodecs
+import numpy as np
+import tifffile
+from fastapi.testclient import TestClient
+
+from service.app import create_app
+from service.bench import ServerProcess, patent_rig, ward_training_grid
+from service.objects import service as objects
+from service.settings import Settings
+
+__all__ = ["main"]
+
+_WIENER = {
+    "method": "wiener",
+    "samples": {"model": "ward", "parameters": ward_training_grid()},
+    "noise": {"relative": 0.02},
+}
+
+
+def _stack(size: int, seed: int) -> tuple[bytes, bytes]:
+    """A smooth 7-frame 16-bit scene and its dark frame, as TIFF bytes."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:size, 0:size] / size
+    frames = []
+    for i in range(7):
+        shade = 0.5 + 0.4 * np.sin(6 * x + i) * np.cos(4 * y - i)
+        frames.append(800 + 30_000 * shade + rng.normal(0, 50, shade.shape))
+    stack = np.clip(np.rint(frames), 0, 65535).astype(np.uint16)
+    images, dark = io.BytesIO(), io.BytesIO()
+    tifffile.imwrite(images, stack)
+    tifffile.imwrite(dark, np.full((size, size), 800, np.uint16))
+    return images.getvalue(), dark.getvalue()
+
+
+def _median_ms(run: Callable[[int], Any], count: int) -> float:
+    run(0)  # warm: the object opened, the first operator built
+    times = []
+    for i in range(1, count + 1):
+        start = time.perf_counter()
+        run(i)
+        times.append(time.perf_counter() - start)
+    return 1000.0 * statistics.median(times)
+
+
+def _setup(client: Any, images: bytes, dark: bytes) -> str:
+    rig = client.post("/v1/rigs", json=patent_rig()).json()["id"]
+    estimator = client.post(f"/v1/rigs/{rig}/estimators", json=_WIENER).json()["id"]
+    files = [
+        ("images", ("stack.tif", images, "image/tiff")),
+        ("dark", ("d.tif", dark, "image/tiff")),
+    ]
+    response = client.post("/v1/objects", files=files, data={"estimator_id": estimator})
+    if response.status_code not in (200, 201):
+        raise SystemExit(f"upload failed: {response.status_code} {response.text}")
+    return response.json()["id"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark and print its figures (0: goals are reported, not enforced)."""
+    parser = argparse.ArgumentParser(prog="python -m service.bench_objects", description=__doc__)
+    parser.add_argument("--size", type=int, default=2048, help="object edge in pixels")
+    parser.add_argument("--tiles", type=int, default=200, help="tiles timed per figure")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    images, dark = _stack(args.size, args.seed)
+    tiles_per_side = -(-args.size // 256)
+
+    def tile_of(i: int) -> tuple[int, int]:
+        return i % tiles_per_side, (i // tiles_per_side) % tiles_per_side
+
+    def new_light(i: int) -> dict[str, Any]:
+        return {"source_array": {"centre_deg": 10 + (i % 600) / 10, "distance_cm": 10}}
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="brdf-bench-objects-") as data_dir:
+        app = create_app(Settings(data_dir=data_dir))
+        with TestClient(app) as local:
+            object_id = _setup(local, images, dark)
+            state = app.state
+            loaded = objects.load_object(
+                state.store, state.chunks, state.objects, state.cache, state.rigs, object_id
+            )
+            level = loaded.max_level
+
+            def in_process(light_of: Callable[[int], Any]) -> Callable[[int], bytes]:
+                def run(i: int) -> bytes:
+                    light = light_of(i)
+                    box = objects.tile_region(loaded, level, *tile_of(i))
+                    values, reference = objects.render_region(loaded, level, box, light)
+                    return objects.encode_image(values, "png8", None, reference)[0]
+
+                return run
+
+            first = in_process(lambda i: loaded.default_light)
+            fresh = in_process(lambda i: objects.Light(new_light(i)))
+            values, reference = objects.render_region(
+                loaded, level, objects.tile_region(loaded, level, 0, 0), loaded.default_light
+            )
+            pixels = np.clip(np.rint(values[..., 0] * (255 / reference)), 0, 255).astype(np.uint8)
+            encode = _median_ms(lambda i: imagecodecs.png_encode(pixels, level=1), args.tiles)
+            rows.append(("plain PNG encode of the same 256 x 256 tile", encode))
+            rows.append(("in process, rig's first light", _median_ms(first, args.tiles)))
+            rows.append(("in process, a new light per tile", _median_ms(fresh, args.tiles)))
+        with (
+            tempfile.TemporaryDirectory(prefix="brdf-bench-objects-") as served_dir,
+            ServerProcess(served_dir, workers=1) as server,
+        ):
+            host, port = server.host, server.port
+            with httpx.Client(base_url=server.url, timeout=120.0) as remote:
+                object_id = _setup(remote, images, dark)
+            connection = http.client.HTTPConnection(host, port, timeout=60)
+
+            def over_http(query: Callable[[int], str]) -> Callable[[int], bytes]:
+                def run(i: int) -> bytes:
+                    col, row = tile_of(i)
+                    path = f"/v1/objects/{object_id}/tiles/{level}/{col}/{row}.png{query(i)}"
+                    connection.request("GET", path)
+                    response = connection.getresponse()
+                    body = response.read()
+                    if response.status != 200:
+                        raise SystemExit(f"tile failed: {response.status} {body[:200]!r}")
+                    return body
+
+                return run
+
+            def light_query(i: int) -> str:
+                return "?light=" + urllib.parse.quote(json.dumps(new_light(i)))
+
+            rows.append(
+                ("HTTP, rig's first light", _median_ms(over_http(lambda i: ""), args.tiles))
+            )
+            rows.append(
+                ("HTTP, a new light per tile", _median_ms(over_http(light_query), args.tiles))
+            )
+            connection.close()
+    print(
+        f"relit 256 x 256 8-bit PNG tiles, linear (wiener) estimator, m = 7, "
+        f"object {args.size} x {args.size} grey, median of {args.tiles}"
+    )
+    print("| case | ms per tile | x plain PNG encode |\n|---|---|---|")
+    for name, ms in rows:
+        print(f"| {name} | {ms:.2f} | {ms / rows[0][1]:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
