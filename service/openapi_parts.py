@@ -131,6 +131,13 @@ HEADERS: dict[str, dict[str, Any]] = {
         ),
         "schema": {"type": "string", "maxLength": 10000},
     },
+    "X-BRDF-Warning": {
+        "description": (
+            "Present when the estimated BRDFs lie far outside a physical range (a stack "
+            "without white frames whose values are raw camera counts); says what to do."
+        ),
+        "schema": {"type": "string", "maxLength": 1000},
+    },
     "X-Targets": {
         "description": "Number of target illuminations in the answer.",
         "schema": {"type": "integer", "minimum": 1},

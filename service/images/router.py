@@ -359,7 +359,9 @@ async def _run(
                     "npz, coefficients, parameters: an .npz archive (see the format field)."
                 ),
             ),
-            "headers": header_refs("Content-Disposition", "X-Parameters", "X-Components"),
+            "headers": header_refs(
+                "Content-Disposition", "X-Parameters", "X-Components", "X-BRDF-Warning"
+            ),
         },
         **_ERRORS,
     },

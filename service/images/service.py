@@ -85,15 +85,18 @@ from service.storage.cache import ValueCache
 
 __all__ = [
     "ANGLE_TOLERANCE_DEG",
+    "PHYSICAL_BRDF_LIMIT",
     "EncodedResult",
     "ImageContext",
     "ImageOutputTooLargeError",
     "ImageRequestError",
+    "NormalisedStack",
     "Uploads",
     "check_targets",
     "estimate_images",
     "load_context",
     "normalised_stack",
+    "physical_range_warning",
     "relight_images",
 ]
 
@@ -517,6 +520,7 @@ def estimate_images(
         white_reflectance=white_reflectance,
     )
     channel_axis = prepared.header.channel_axis
+    white_frames = prepared.normalisation.white is not None
     angles = context.angles_deg[selection]
     if coefficients:
         maps = linear_map(
@@ -571,6 +575,10 @@ def estimate_images(
     # The angles are in the npz and TIFF metadata (never a header: one array of them can
     # be longer than a client reads in a header line); an .npy holds those asked for.
     headers: dict[str, str] = {}
+    if not white_frames and not coefficients:
+        warning = physical_range_warning(maps)
+        if warning:
+            headers["X-BRDF-Warning"] = warning
     stem = f"brdf-{context.estimator_id[:12]}"
     if output_format == "npy":
         return _npy_result(f"{stem}.npy", maps, headers)
@@ -856,6 +864,42 @@ def _mixture_result(context: ImageContext, output_format: str, maps: np.ndarray)
     content = encode.encode_png8(classes[..., 0] if classes.ndim == 3 and classes.shape[-1] == 1
                                  else classes)  # fmt: skip
     return EncodedResult(PNG_MEDIA_TYPE, f"{stem}.png", iter([content]), headers, len(content))
+
+
+#: A median |BRDF| beyond this is almost surely raw counts read as rig units: luminance
+#: factors of real surfaces are about 0..1, specular peaks a few tens.
+PHYSICAL_BRDF_LIMIT = 20.0
+_WARNING_SAMPLE = 20_000
+
+
+def physical_range_warning(rho: np.ndarray) -> str | None:
+    """A warning when estimated BRDFs lie far outside a physical range, else None.
+
+    Parameters
+    ----------
+    rho : (..., k) ndarray
+        Estimated BRDF values (luminance factors); at most about 20,000 values along the
+        leading axes are looked at.
+
+    Returns
+    -------
+    str or None
+        What is wrong and what to do (one line, ASCII: it may travel as a header).
+    """
+    flat = np.asarray(rho).reshape(-1)
+    step = max(1, flat.size // _WARNING_SAMPLE)
+    sample = np.abs(flat[::step].astype(np.float64))
+    sample = sample[np.isfinite(sample)]
+    median = float(np.median(sample)) if sample.size else 0.0
+    if median <= PHYSICAL_BRDF_LIMIT:
+        return None
+    return (
+        f"the median BRDF of this stack is {median:.3g}, far outside the physical range of "
+        "luminance factors (about 0 to 1, specular peaks up to a few tens): without white "
+        "frames the pixel values are taken as the rig's units, so raw camera counts give "
+        "BRDFs scaled by the camera's gain. Upload white frames of a diffuse target (and a "
+        "dark frame), or register the rig with the camera's sensitivity"
+    )
 
 
 def _fit_brdf(context: ImageContext, selection: np.ndarray) -> TileFunction:

@@ -173,6 +173,37 @@ def _problem(response, status, *fragments):
 FIRST = {"source_array": {"centre_deg": -55.0, "distance_cm": 10.0}}
 
 
+def _uncalibrated_estimator(client):
+    """A newcomer's rig (sensitivity 1: raw 16-bit counts read as rig units), stored."""
+    H = system_matrix(ILLUMINATIONS, GRID, 1.0)
+    unit_rig, unit_estimator = "1" * 64, "2" * 64
+    store = client.app.state.store
+    store.put_rig(StoredRig(unit_rig, "s = 1", rig_definition(1.0), "", H))
+    samples = sample_brdfs(WARD, GRID, VIEW_DEG, TRAINING)
+    trained = train("wiener", H, samples=samples, noise=RelativeNoise(0.02), angles_deg=GRID)
+    arrays, metadata = trained.to_stored()
+    store.put_estimator(
+        StoredEstimator(unit_estimator, unit_rig, {"method": "wiener"}, metadata, "", arrays)
+    )
+    return unit_estimator
+
+
+def test_estimate_images_warns_of_raw_counts_without_white_frames(client, scene):
+    uncalibrated = _uncalibrated_estimator(client)
+    path = f"/v1/estimators/{uncalibrated}/estimate/images"
+    raw = client.post(path, files=_files(scene, white=False), data={"angles_deg": "44"})
+    assert raw.status_code == 200, raw.text
+    assert "white frames" in raw.headers["x-brdf-warning"]
+    flat = client.post(path, files=_files(scene), data={"angles_deg": "44"})
+    assert "x-brdf-warning" not in flat.headers
+    calibrated = client.post(
+        f"/v1/estimators/{ESTIMATOR_ID}/estimate/images",
+        files=_files(scene, white=False),
+        data={"angles_deg": "44"},
+    )
+    assert "x-brdf-warning" not in calibrated.headers
+
+
 class TestCreateObject:
     def test_201_then_200_for_the_same_upload_with_its_metadata(self, client, scene):
         first = _upload(client, scene, label="vase")
@@ -244,17 +275,7 @@ class TestCreateObject:
     def test_raw_counts_without_white_frames_carry_a_warning_and_auto_is_not_black(
         self, client, scene
     ):
-        # a newcomer's rig: sensitivity 1, so raw 16-bit counts are read as rig units
-        H = system_matrix(ILLUMINATIONS, GRID, 1.0)
-        unit_rig, unit_estimator = "1" * 64, "2" * 64
-        store = client.app.state.store
-        store.put_rig(StoredRig(unit_rig, "s = 1", rig_definition(1.0), "", H))
-        samples = sample_brdfs(WARD, GRID, VIEW_DEG, TRAINING)
-        trained = train("wiener", H, samples=samples, noise=RelativeNoise(0.02), angles_deg=GRID)
-        arrays, metadata = trained.to_stored()
-        store.put_estimator(
-            StoredEstimator(unit_estimator, unit_rig, {"method": "wiener"}, metadata, "", arrays)
-        )
+        unit_estimator = _uncalibrated_estimator(client)
         response = client.post(
             "/v1/objects",
             files=_files(scene, white=False),
