@@ -595,6 +595,56 @@ class BRDFClient:
             response, [float(a) for a in angles.split(",")] if angles else None
         )
 
+    def create_object(
+        self,
+        estimator_id: str,
+        images: ImageInput | Sequence[ImageInput],
+        *,
+        dark: ImageInput | Sequence[ImageInput] | None = None,
+        white: ImageInput | Sequence[ImageInput] | None = None,
+        label: str | None = None,
+        white_reflectance: float | None = None,
+    ) -> Stored:
+        """``POST /v1/objects``: store an image stack as an object to look at.
+
+        Parameters
+        ----------
+        estimator_id : str
+            The estimator that looks at it.
+        images, dark, white, white_reflectance
+            As in `estimate_images` (sent as a multipart form).
+        label : str, optional
+            Free label (the first upload's is kept).
+
+        Returns
+        -------
+        Stored
+            ``created`` is False when the same upload was stored before (its id is a
+            content hash); ``body`` is the object's metadata.
+        """
+        fields = {
+            key: value
+            for key, value in {
+                "estimator_id": estimator_id,
+                "label": label,
+                "white_reflectance": white_reflectance,
+            }.items()
+            if value is not None
+        }
+        with image_parts(images=images, dark=dark, white=white) as files:
+            response = self._request(
+                "POST", "/v1/objects", files=files, data=fields, expect=(200, 201)
+            )
+        return _stored_from(response)
+
+    def get_object(self, object_id: str) -> dict:
+        """``GET /v1/objects/{object_id}``: the object's metadata."""
+        return self._json("GET", f"/v1/objects/{object_id}")
+
+    def delete_object(self, object_id: str) -> None:
+        """``DELETE /v1/objects/{object_id}``: the object and its chunks."""
+        self._request("DELETE", f"/v1/objects/{object_id}", expect=(200, 204))
+
     def estimate_images(
         self,
         estimator_id: str,

@@ -15,10 +15,13 @@ Every object is uploaded through `brdf_client.client.BRDFClient` to ``POST
 ``--output``) as ``brdf-<estimator>.<ext>`` (``coefficients-<estimator>.npz`` for
 ``--format coefficients``, ``parameters-<estimator>.npz`` for ``--format parameters``
 with a model-fit estimator; ``<estimator>`` is the first 12 characters of its id).
-Outputs are written to a temporary file in the same folder and moved into place with
-`os.replace`, so a file under the final name is always complete; a rerun therefore skips
-every object whose output exists (``--force`` redoes them). Uploads run ``--parallel``
-at a time; the client retries connection failures and 503s ``--retries`` times with
+With ``--store`` every object is stored on the service instead (``POST /v1/objects``,
+labelled with its folder's name) and its metadata, with the object's id, written as
+``object-<estimator>.json``. Outputs are written to a temporary file in the same folder
+and moved into place with `os.replace`, so a file under the final name is always
+complete; a rerun therefore skips every object whose output exists (``--force`` redoes
+them). Uploads run ``--parallel`` at a time; the client retries connection failures and
+503s ``--retries`` times with
 backoff. A progress bar shows the objects, and a summary at the end lists those done,
 skipped and failed (with the reason). The exit status is 1 when any object failed.
 
@@ -33,6 +36,7 @@ Offers:
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import sys
@@ -256,6 +260,24 @@ def _write_atomically(destination: Path, content: bytes) -> None:
         raise
 
 
+def _store(
+    client: BRDFClient,
+    estimator_id: str,
+    folder: ObjectFolder,
+    destination: Path,
+    white_reflectance: float | None,
+) -> None:
+    stored = client.create_object(
+        estimator_id,
+        list(folder.images),
+        dark=list(folder.dark) or None,
+        white=list(folder.white) or None,
+        label=folder.name,
+        white_reflectance=white_reflectance,
+    )
+    _write_atomically(destination, json.dumps(stored.body, indent=1).encode() + b"\n")
+
+
 def _process(
     client: BRDFClient,
     estimator_id: str,
@@ -289,6 +311,7 @@ def ingest(
     parallel: int = 2,
     force: bool = False,
     progress: bool = True,
+    store: bool = False,
 ) -> IngestSummary:
     """Estimate every object under ``root`` that is not done yet.
 
@@ -314,6 +337,10 @@ def ingest(
         Redo objects whose output exists.
     progress : bool
         Show a progress bar.
+    store : bool
+        Store each object on the service (``POST /v1/objects``, labelled with its folder's
+        name) instead of estimating it: its metadata (with the object's id) is written as
+        ``object-<estimator>.json``; ``output_format`` and ``angles_deg`` do not apply.
 
     Returns
     -------
@@ -326,7 +353,7 @@ def ingest(
     if parallel < 1:
         raise ValueError(f"parallel must be at least 1, got {parallel}")
     summary = IngestSummary()
-    name = output_name(estimator_id, output_format)
+    name = f"object-{estimator_id[:12]}.json" if store else output_name(estimator_id, output_format)
     pending: list[tuple[ObjectFolder, Path]] = []
     for folder in find_objects(root):
         destination = (output_dir / folder.name if output_dir else folder.path) / name
@@ -340,15 +367,19 @@ def ingest(
     bar = _progress_bar(len(pending), progress)
     with ThreadPoolExecutor(max_workers=parallel) as pool:
         futures = {
-            pool.submit(
-                _process,
-                client,
-                estimator_id,
-                folder,
-                destination,
-                output_format,
-                angles_deg,
-                white_reflectance,
+            (
+                pool.submit(_store, client, estimator_id, folder, destination, white_reflectance)
+                if store
+                else pool.submit(
+                    _process,
+                    client,
+                    estimator_id,
+                    folder,
+                    destination,
+                    output_format,
+                    angles_deg,
+                    white_reflectance,
+                )
             ): (folder, destination)
             for folder, destination in pending
         }
@@ -406,6 +437,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--retries", type=int, default=3, help="retries per upload (default 3)")
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per attempt")
     parser.add_argument("--force", action="store_true", help="redo objects already done")
+    parser.add_argument(
+        "--store",
+        action="store_true",
+        help="store each object on the service (POST /v1/objects) instead of estimating it; "
+        "writes object-<estimator>.json with its id",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 
@@ -429,6 +466,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             white_reflectance=args.white_reflectance,
             parallel=args.parallel,
             force=args.force,
+            store=args.store,
             progress=not args.quiet,
         )
     print(summary.format())

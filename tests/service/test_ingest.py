@@ -7,6 +7,7 @@ flow); the archive's files are real TIFF and PNG files of the synthetic object.
 from __future__ import annotations
 
 import io
+import json
 import threading
 import time
 
@@ -197,3 +198,27 @@ class TestIngest:
             summary = ingest(root, client, UNKNOWN_ESTIMATOR_ID, progress=False)
         assert summary.done == []
         assert "ServiceUnreachableError" in summary.failed["vase"]
+
+
+class TestIngestStore:
+    def test_store_uploads_each_folder_as_an_object_once(self, root, server, capsys):
+        url, estimator_id = server
+        code = main([str(root), "--url", url, "--estimator", estimator_id, "--store", "--quiet"])
+        assert code == 1  # short and muddled fail, as for estimates
+        record = root / "vase" / f"object-{estimator_id[:12]}.json"
+        stored = json.loads(record.read_text())
+        assert (stored["label"], stored["m"], stored["white"]) == ("vase", 7, True)
+        with BRDFClient(url, retries=0) as client:
+            assert client.get_object(stored["id"])["estimator_id"] == estimator_id
+            again = client.create_object(
+                estimator_id,
+                sorted((root / "vase").glob("vase_*.tif")),
+                dark=root / "vase" / "dark.tif",
+                white=sorted((root / "vase").glob("white_*.tif")),
+            )
+            assert (again.id, again.created) == (stored["id"], False)
+            bowl = json.loads((root / "bowl" / record.name).read_text())
+            assert bowl["white"] is False and bowl["id"] != stored["id"]
+        rerun = main([str(root), "--url", url, "--estimator", estimator_id, "--store", "--quiet"])
+        assert rerun == 1
+        assert "skipped (already done): 2" in capsys.readouterr().out
