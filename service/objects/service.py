@@ -312,6 +312,21 @@ def _plausibility(context: ImageContext, normalised: NormalisedStack) -> list[st
     return [warning] if warning else []
 
 
+def _kind(context: ImageContext) -> str:
+    if context.mixture is not None:
+        return "mixture"
+    return "linear" if context.linear else "model_fit"
+
+
+def _layers(context: ImageContext) -> list[str]:
+    """The tile layers an object offers, by its estimator's kind."""
+    if context.mixture is not None:
+        return ["relit", "brdf", "class", "uncertainty"]
+    if context.model_fit is not None:
+        return ["relit", "brdf", *context.model_fit.parameter_names, "residual", "converged"]
+    return ["relit", "brdf"]
+
+
 def _exposure_reference(context: ImageContext, normalised: NormalisedStack) -> float:
     """The object's response relative to a perfect diffuser's (1 with white frames)."""
     if normalised.white:
@@ -395,7 +410,8 @@ def create_object(
         "tile_size": TILE_SIZE,
         "max_level": levels - 1,
         "method": estimator.estimator.method,
-        "kind": "linear" if context.linear else "model_fit",
+        "kind": _kind(context),
+        "layers": _layers(context),
         "exposure_reference": _exposure_reference(context, normalised),
         "warnings": _plausibility(context, normalised),
         "bytes": 0,
@@ -477,7 +493,9 @@ def sweep_orphans(store: Store, chunks: ChunkStore, older_than_s: float = 3600.0
 def object_out(stored: StoredObject, base_url: str = "/v1") -> ObjectOut:
     """The response of an object."""
     meta = stored.metadata
-    layers = ["relit", "brdf"] if meta.get("kind") == "linear" else ["relit"]
+    layers = meta.get("layers") or (
+        ["relit", "brdf"] if meta.get("kind") == "linear" else ["relit"]
+    )
     return ObjectOut(
         **{
             "id": stored.id,
@@ -699,37 +717,72 @@ def render_region(
             out *= gain.astype(np.float32)
             white *= float(np.max(gain))
         return out, white * float(meta["exposure_reference"])
+    context = loaded.context
+    flat = v.reshape(-1, v.shape[-1])
+    shape = v.shape[:-1]
+    layers = _layers(context)
+    if layer not in layers:
+        raise Unprocessable(
+            f"layer {layer!r} is not offered by this object; expected one of {layers}"
+        )
     if layer == "brdf":
-        if not loaded.context.linear:
-            raise Unprocessable("layer=brdf needs a linear estimator; this object's is a model fit")
-        angles = loaded.context.angles_deg
-        if angle_deg is None:
-            raise Unprocessable(
-                f"layer=brdf needs angle_deg, one of the grid's angles ({angles[0]:g} to "
-                f"{angles[-1]:g} deg)"
-            )
-        hits = np.flatnonzero(np.abs(angles - angle_deg) <= 1e-6)
-        if hits.size == 0:
-            raise Unprocessable(
-                f"angle_deg {angle_deg} is not on the estimator's grid ({angles.size} angles "
-                f"from {angles[0]:g} to {angles[-1]:g} deg)"
-            )
-        k = int(hits[0])
-        row = loaded.context.W[k].astype(np.float32)
-        out = (v.reshape(-1, v.shape[-1]) @ row).reshape(v.shape[:-1])
-        out += np.float32(loaded.context.b[k])
+        k = _grid_index(context, angle_deg)
+        if context.linear:
+            row = context.W[k].astype(np.float32)
+            out = (flat @ row).reshape(shape)
+            out += np.float32(context.b[k])
+        else:
+            out = _estimate_brdf(context, flat)[:, k].reshape(shape)
         return out, 1.0
-    raise Unprocessable(
-        f"layer {layer!r} is not offered by this object; expected one of "
-        f"{['relit', 'brdf'] if loaded.context.linear else ['relit']}"
-    )
+    if context.mixture is not None:
+        if layer == "class":
+            weights = context.mixture.posterior(flat, error_std=False, workers=1).weights
+            return np.argmax(weights, axis=1).astype(np.float32).reshape(shape), float(
+                max(context.mixture.K - 1, 1)
+            )
+        std = context.mixture.posterior(flat, weights=False, workers=1).error_std
+        return std.mean(axis=1).astype(np.float32).reshape(shape), 1.0
+    result = context.model_fit.estimate(flat)
+    if layer == "residual":
+        reference = (
+            0.1 * float(np.max(white_response(context.H))) * float(meta["exposure_reference"])
+        )
+        return np.asarray(result.residual, dtype=np.float32).reshape(shape), reference
+    if layer == "converged":
+        return np.asarray(result.converged, dtype=np.float32).reshape(shape), 1.0
+    values = np.nan_to_num(np.asarray(result.parameters[layer], dtype=np.float32))
+    return values.reshape(shape), float(context.model_fit.bounds[layer][1]) or 1.0
+
+
+def _grid_index(context: ImageContext, angle_deg: float | None) -> int:
+    angles = context.angles_deg
+    if angle_deg is None:
+        raise Unprocessable(
+            f"layer=brdf needs angle_deg, one of the grid's angles ({angles[0]:g} to "
+            f"{angles[-1]:g} deg)"
+        )
+    hits = np.flatnonzero(np.abs(angles - angle_deg) <= 1e-6)
+    if hits.size == 0:
+        raise Unprocessable(
+            f"angle_deg {angle_deg} is not on the estimator's grid ({angles.size} angles "
+            f"from {angles[0]:g} to {angles[-1]:g} deg)"
+        )
+    return int(hits[0])
+
+
+def _estimate_brdf(context: ImageContext, flat: np.ndarray) -> np.ndarray:
+    """BRDFs (P, n) float32 of pixel vectors (P, m) by a non-linear estimator."""
+    if context.mixture is not None:
+        rho = context.mixture.estimate(flat, workers=1)
+    else:
+        rho = context.model_fit.estimate(flat).brdf
+    return np.nan_to_num(np.asarray(rho, dtype=np.float32))
 
 
 def _fit_relit(loaded: LoadedObject, v: np.ndarray, h_new: np.ndarray) -> np.ndarray:
-    """Relit values of a model-fit object: fit each pixel, then ``h_new rho_fit``."""
-    result = loaded.context.model_fit.estimate(v)
-    brdf = np.nan_to_num(np.asarray(result.brdf, dtype=np.float32))
-    return brdf @ h_new
+    """Relit values of a non-linear estimator's object: estimate, then ``h_new rho``."""
+    flat = v.reshape(-1, v.shape[-1])
+    return (_estimate_brdf(loaded.context, flat) @ h_new).reshape(v.shape[:-1])
 
 
 def encode_image(
@@ -799,6 +852,14 @@ def pixel(loaded: LoadedObject, x: int, y: int) -> PixelOut:
     }
     if context.linear:
         rho = v @ context.W.T + context.b  # (C, n)
+    elif context.mixture is not None:
+        posterior = context.mixture.posterior(v, workers=1)
+        rho = np.asarray(posterior.brdf, dtype=np.float64)
+        body["error_std"] = np.asarray(posterior.error_std).mean(axis=0).tolist()
+        body["extra"] = {
+            "weights": np.asarray(posterior.weights).tolist(),
+            "labels": list(context.mixture.labels),
+        }
     else:
         result = context.model_fit.estimate(v)
         rho = np.asarray(result.brdf, dtype=np.float64)
