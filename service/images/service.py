@@ -893,12 +893,11 @@ def physical_range_warning(rho: np.ndarray) -> str | None:
     median = float(np.median(sample)) if sample.size else 0.0
     if median <= PHYSICAL_BRDF_LIMIT:
         return None
+    # short: it travels as a header too, and headers stay under 200 characters
     return (
-        f"the median BRDF of this stack is {median:.3g}, far outside the physical range of "
-        "luminance factors (about 0 to 1, specular peaks up to a few tens): without white "
-        "frames the pixel values are taken as the rig's units, so raw camera counts give "
-        "BRDFs scaled by the camera's gain. Upload white frames of a diffuse target (and a "
-        "dark frame), or register the rig with the camera's sensitivity"
+        f"median BRDF {median:.3g} is far outside the physical range (0 to about 1): raw "
+        "counts without white frames? Upload white and dark frames, or register the rig's "
+        "camera sensitivity"
     )
 
 
