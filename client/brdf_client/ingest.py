@@ -15,10 +15,13 @@ Every object is uploaded through `brdf_client.client.BRDFClient` to ``POST
 ``--output``) as ``brdf-<estimator>.<ext>`` (``coefficients-<estimator>.npz`` for
 ``--format coefficients``, ``parameters-<estimator>.npz`` for ``--format parameters``
 with a model-fit estimator; ``<estimator>`` is the first 12 characters of its id).
-Outputs are written to a temporary file in the same folder and moved into place with
-`os.replace`, so a file under the final name is always complete; a rerun therefore skips
-every object whose output exists (``--force`` redoes them). Uploads run ``--parallel``
-at a time; the client retries connection failures and 503s ``--retries`` times with
+With ``--store`` every object is stored on the service instead (``POST /v1/objects``,
+labelled with its folder's name) and its metadata, with the object's id, written as
+``object-<estimator>.json``. Outputs are written to a temporary file in the same folder
+and moved into place with `os.replace`, so a file under the final name is always
+complete; a rerun therefore skips every object whose output exists (``--force`` redoes
+them). Uploads run ``--parallel`` at a time; the client retries connection failures and
+503s ``--retries`` times with
 backoff. A progress bar shows the objects, and a summary at the end lists those done,
 skipped and failed (with the reason). The exit status is 1 when any object failed.
 
@@ -41,6 +44,7 @@ Offers:
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import sys
@@ -267,6 +271,24 @@ def write_atomically(destination: Path, content: bytes) -> None:
         raise
 
 
+def _store(
+    client: BRDFClient,
+    estimator_id: str,
+    folder: ObjectFolder,
+    destination: Path,
+    white_reflectance: float | None,
+) -> None:
+    stored = client.create_object(
+        estimator_id,
+        list(folder.images),
+        dark=list(folder.dark) or None,
+        white=list(folder.white) or None,
+        label=folder.name,
+        white_reflectance=white_reflectance,
+    )
+    write_atomically(destination, json.dumps(stored.body, indent=1).encode() + b"\n")
+
+
 def _process(
     client: BRDFClient,
     estimator_id: str,
@@ -300,6 +322,7 @@ def ingest(
     parallel: int = 2,
     force: bool = False,
     progress: bool = True,
+    store: bool = False,
 ) -> IngestSummary:
     """Estimate every object under ``root`` that is not done yet.
 
@@ -325,6 +348,10 @@ def ingest(
         Redo objects whose output exists.
     progress : bool
         Show a progress bar.
+    store : bool
+        Store each object on the service (``POST /v1/objects``, labelled with its folder's
+        name) instead of estimating it: its metadata (with the object's id) is written as
+        ``object-<estimator>.json``; ``output_format`` and ``angles_deg`` do not apply.
 
     Returns
     -------
@@ -332,19 +359,23 @@ def ingest(
     """
     if parallel < 1:
         raise ValueError(f"parallel must be at least 1, got {parallel}")
-    summary, pending = plan(root, estimator_id, output_dir, output_format, force)
+    summary, pending = plan(root, estimator_id, output_dir, output_format, force, store=store)
     bar = progress_bar(len(pending), progress)
     with ThreadPoolExecutor(max_workers=parallel) as pool:
         futures = {
-            pool.submit(
-                _process,
-                client,
-                estimator_id,
-                folder,
-                destination,
-                output_format,
-                angles_deg,
-                white_reflectance,
+            (
+                pool.submit(_store, client, estimator_id, folder, destination, white_reflectance)
+                if store
+                else pool.submit(
+                    _process,
+                    client,
+                    estimator_id,
+                    folder,
+                    destination,
+                    output_format,
+                    angles_deg,
+                    white_reflectance,
+                )
             ): (folder, destination)
             for folder, destination in pending
         }
@@ -372,8 +403,12 @@ def plan(
     output_dir: Path | None,
     output_format: str,
     force: bool,
+    store: bool = False,
 ) -> tuple[IngestSummary, list[tuple[ObjectFolder, Path]]]:
     """What a run has to do: the objects to estimate, each with its output file.
+
+    With ``store`` the output file is the object's metadata (``object-<id>.json``, the
+    objects are stored on the service instead of estimated).
 
     Objects whose output exists are skipped (unless ``force``) and folders that cannot be
     read are failed, both recorded in the returned summary; every way of running an
@@ -391,7 +426,7 @@ def plan(
             f"unknown format {output_format!r}; expected one of {sorted(ESTIMATE_FORMATS)}"
         )
     summary = IngestSummary()
-    name = output_name(estimator_id, output_format)
+    name = f"object-{estimator_id[:12]}.json" if store else output_name(estimator_id, output_format)
     pending: list[tuple[ObjectFolder, Path]] = []
     for folder in find_objects(root):
         destination = (output_dir / folder.name if output_dir else folder.path) / name
@@ -441,6 +476,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--retries", type=int, default=3, help="retries per upload (default 3)")
     parser.add_argument("--timeout", type=float, default=300.0, help="seconds per attempt")
     parser.add_argument("--force", action="store_true", help="redo objects already done")
+    parser.add_argument(
+        "--store",
+        action="store_true",
+        help="store each object on the service (POST /v1/objects) instead of estimating it; "
+        "writes object-<estimator>.json with its id",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
         "--dask",
@@ -458,7 +499,10 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``brdf-ingest``; returns the exit status (1 when an object failed)."""
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.store and args.dask is not None:
+        parser.error("--store and --dask do not go together (--dask estimates on the cluster)")
     if not args.root.is_dir():
         print(f"brdf-ingest: {args.root} is not a folder", file=sys.stderr)
         return 2
@@ -477,6 +521,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             white_reflectance=args.white_reflectance,
             parallel=args.parallel,
             force=args.force,
+            store=args.store,
             progress=not args.quiet,
         )
     print(summary.format())

@@ -53,6 +53,7 @@ from service.images.service import (
     Uploads,
     load_context,
     normalised_stack,
+    physical_range_warning,
 )
 from service.objects.schemas import TILE_SIZE, ObjectOut, PixelOut
 from service.rigs.schemas import Illumination
@@ -92,9 +93,6 @@ LIGHT_SHORTHANDS = {
     "distant": ("theta_deg", "irradiance"),
 }
 _FLOAT16_MAX = float(np.finfo(np.float16).max)
-#: A stack without white frames whose median BRDF is beyond this (luminance factors of
-#: real surfaces are about 0..1, specular peaks a few tens) is almost surely raw counts.
-_PHYSICAL_BRDF_LIMIT = 20.0
 _SAMPLE_PIXELS = 20_000
 _OPERATOR_CACHE = 64
 
@@ -309,18 +307,24 @@ def _plausibility(context: ImageContext, normalised: NormalisedStack) -> list[st
         return []
     v = normalised.v.reshape(-1, context.m)
     step = max(1, v.shape[0] // _SAMPLE_PIXELS)
-    sample = v[::step].astype(np.float64)
-    rho = sample @ context.W.T + context.b
-    median = float(np.median(np.abs(rho)))
-    if median <= _PHYSICAL_BRDF_LIMIT:
-        return []
-    return [
-        f"the median BRDF of this stack is {median:.3g}, far outside the physical range of "
-        f"luminance factors (about 0 to 1, specular peaks up to a few tens); without white "
-        "frames the pixel values are taken as the rig's units, so raw camera counts give "
-        "BRDFs scaled by the camera's gain. Upload white frames of a diffuse target (and a "
-        "dark frame), or register the rig with the camera's sensitivity"
-    ]
+    rho = v[::step].astype(np.float64) @ context.W.T + context.b
+    warning = physical_range_warning(rho)
+    return [warning] if warning else []
+
+
+def _kind(context: ImageContext) -> str:
+    if context.mixture is not None:
+        return "mixture"
+    return "linear" if context.linear else "model_fit"
+
+
+def _layers(context: ImageContext) -> list[str]:
+    """The tile layers an object offers, by its estimator's kind."""
+    if context.mixture is not None:
+        return ["relit", "brdf", "class", "uncertainty"]
+    if context.model_fit is not None:
+        return ["relit", "brdf", *context.model_fit.parameter_names, "residual", "converged"]
+    return ["relit", "brdf"]
 
 
 def _exposure_reference(context: ImageContext, normalised: NormalisedStack) -> float:
@@ -406,7 +410,8 @@ def create_object(
         "tile_size": TILE_SIZE,
         "max_level": levels - 1,
         "method": estimator.estimator.method,
-        "kind": "linear" if context.linear else "model_fit",
+        "kind": _kind(context),
+        "layers": _layers(context),
         "exposure_reference": _exposure_reference(context, normalised),
         "warnings": _plausibility(context, normalised),
         "bytes": 0,
@@ -488,7 +493,9 @@ def sweep_orphans(store: Store, chunks: ChunkStore, older_than_s: float = 3600.0
 def object_out(stored: StoredObject, base_url: str = "/v1") -> ObjectOut:
     """The response of an object."""
     meta = stored.metadata
-    layers = ["relit", "brdf"] if meta.get("kind") == "linear" else ["relit"]
+    layers = meta.get("layers") or (
+        ["relit", "brdf"] if meta.get("kind") == "linear" else ["relit"]
+    )
     return ObjectOut(
         **{
             "id": stored.id,
@@ -700,7 +707,8 @@ def render_region(
     if layer == "relit":
         a, c, white = loaded.operator(light)
         if loaded.context.linear:
-            out = v @ a
+            # one (P, m) @ (m,) product: a 4-D matmul broadcast was measured 4x slower
+            out = (v.reshape(-1, v.shape[-1]) @ a).reshape(v.shape[:-1])
             out += c
         else:
             out = _fit_relit(loaded, v, a)
@@ -709,36 +717,72 @@ def render_region(
             out *= gain.astype(np.float32)
             white *= float(np.max(gain))
         return out, white * float(meta["exposure_reference"])
+    context = loaded.context
+    flat = v.reshape(-1, v.shape[-1])
+    shape = v.shape[:-1]
+    layers = _layers(context)
+    if layer not in layers:
+        raise Unprocessable(
+            f"layer {layer!r} is not offered by this object; expected one of {layers}"
+        )
     if layer == "brdf":
-        if not loaded.context.linear:
-            raise Unprocessable("layer=brdf needs a linear estimator; this object's is a model fit")
-        angles = loaded.context.angles_deg
-        if angle_deg is None:
-            raise Unprocessable(
-                f"layer=brdf needs angle_deg, one of the grid's angles ({angles[0]:g} to "
-                f"{angles[-1]:g} deg)"
-            )
-        hits = np.flatnonzero(np.abs(angles - angle_deg) <= 1e-6)
-        if hits.size == 0:
-            raise Unprocessable(
-                f"angle_deg {angle_deg} is not on the estimator's grid ({angles.size} angles "
-                f"from {angles[0]:g} to {angles[-1]:g} deg)"
-            )
-        k = int(hits[0])
-        out = v @ loaded.context.W[k].astype(np.float32)
-        out += np.float32(loaded.context.b[k])
+        k = _grid_index(context, angle_deg)
+        if context.linear:
+            row = context.W[k].astype(np.float32)
+            out = (flat @ row).reshape(shape)
+            out += np.float32(context.b[k])
+        else:
+            out = _estimate_brdf(context, flat)[:, k].reshape(shape)
         return out, 1.0
-    raise Unprocessable(
-        f"layer {layer!r} is not offered by this object; expected one of "
-        f"{['relit', 'brdf'] if loaded.context.linear else ['relit']}"
-    )
+    if context.mixture is not None:
+        if layer == "class":
+            weights = context.mixture.posterior(flat, error_std=False, workers=1).weights
+            return np.argmax(weights, axis=1).astype(np.float32).reshape(shape), float(
+                max(context.mixture.K - 1, 1)
+            )
+        std = context.mixture.posterior(flat, weights=False, workers=1).error_std
+        return std.mean(axis=1).astype(np.float32).reshape(shape), 1.0
+    result = context.model_fit.estimate(flat)
+    if layer == "residual":
+        reference = (
+            0.1 * float(np.max(white_response(context.H))) * float(meta["exposure_reference"])
+        )
+        return np.asarray(result.residual, dtype=np.float32).reshape(shape), reference
+    if layer == "converged":
+        return np.asarray(result.converged, dtype=np.float32).reshape(shape), 1.0
+    values = np.nan_to_num(np.asarray(result.parameters[layer], dtype=np.float32))
+    return values.reshape(shape), float(context.model_fit.bounds[layer][1]) or 1.0
+
+
+def _grid_index(context: ImageContext, angle_deg: float | None) -> int:
+    angles = context.angles_deg
+    if angle_deg is None:
+        raise Unprocessable(
+            f"layer=brdf needs angle_deg, one of the grid's angles ({angles[0]:g} to "
+            f"{angles[-1]:g} deg)"
+        )
+    hits = np.flatnonzero(np.abs(angles - angle_deg) <= 1e-6)
+    if hits.size == 0:
+        raise Unprocessable(
+            f"angle_deg {angle_deg} is not on the estimator's grid ({angles.size} angles "
+            f"from {angles[0]:g} to {angles[-1]:g} deg)"
+        )
+    return int(hits[0])
+
+
+def _estimate_brdf(context: ImageContext, flat: np.ndarray) -> np.ndarray:
+    """BRDFs (P, n) float32 of pixel vectors (P, m) by a non-linear estimator."""
+    if context.mixture is not None:
+        rho = context.mixture.estimate(flat, workers=1)
+    else:
+        rho = context.model_fit.estimate(flat).brdf
+    return np.nan_to_num(np.asarray(rho, dtype=np.float32))
 
 
 def _fit_relit(loaded: LoadedObject, v: np.ndarray, h_new: np.ndarray) -> np.ndarray:
-    """Relit values of a model-fit object: fit each pixel, then ``h_new rho_fit``."""
-    result = loaded.context.model_fit.estimate(v)
-    brdf = np.nan_to_num(np.asarray(result.brdf, dtype=np.float32))
-    return brdf @ h_new
+    """Relit values of a non-linear estimator's object: estimate, then ``h_new rho``."""
+    flat = v.reshape(-1, v.shape[-1])
+    return (_estimate_brdf(loaded.context, flat) @ h_new).reshape(v.shape[:-1])
 
 
 def encode_image(
@@ -808,6 +852,14 @@ def pixel(loaded: LoadedObject, x: int, y: int) -> PixelOut:
     }
     if context.linear:
         rho = v @ context.W.T + context.b  # (C, n)
+    elif context.mixture is not None:
+        posterior = context.mixture.posterior(v, workers=1)
+        rho = np.asarray(posterior.brdf, dtype=np.float64)
+        body["error_std"] = np.asarray(posterior.error_std).mean(axis=0).tolist()
+        body["extra"] = {
+            "weights": np.asarray(posterior.weights).tolist(),
+            "labels": list(context.mixture.labels),
+        }
     else:
         result = context.model_fit.estimate(v)
         rho = np.asarray(result.brdf, dtype=np.float64)
