@@ -24,7 +24,7 @@ Offers:
 
 These dependencies only read application state, so they are ``async def``: FastAPI runs a
 plain ``def`` dependency in the thread pool, and a hop there per dependency per request
-cost the estimation endpoint about a fifth of its throughput (``python -m service.bench``).
+cost the estimation endpoint about a fifth of its throughput (``python -m benchmarks.bench_http``).
 """
 
 from __future__ import annotations

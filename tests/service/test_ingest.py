@@ -20,7 +20,7 @@ from numpy.testing import assert_allclose
 from brdf_client.client import BRDFClient
 from brdf_client.ingest import find_objects, ingest, main, output_name, write_atomically
 from service.app import create_app
-from service.bench import free_port
+from service.process import free_port
 from service.settings import Settings
 from tests.service._images_synthetic import (
     NOISE_RELATIVE,

@@ -1,7 +1,7 @@
-"""Relit-tile benchmark: ``python -m service.bench_objects``.
+"""Relit-tile benchmark: ``python -m benchmarks.bench_objects``.
 
 Stores one object (7 frames of a smooth synthetic 16-bit grey scene, ``--size`` pixels
-square, with a dark frame) for the patent's rig (`service.bench.patent_rig`) and a Wiener
+square, with a dark frame) for the patent's rig (`service.process.patent_rig`) and a Wiener
 estimator trained through the API, then prints the median time to serve one 256 x 256
 relit 8-bit PNG tile of the full-resolution level:
 
@@ -9,7 +9,7 @@ relit 8-bit PNG tile of the full-resolution level:
   operator, the chunk read with its SHA-256 check, one dot product per pixel, the
   exposure and the PNG encode), on an application created in this process;
 - over HTTP: ``GET .../tiles/{level}/{col}/{row}.png`` on the real server
-  (`service.bench.ServerProcess`, one worker) over one keep-alive connection;
+  (`service.process.ServerProcess`, one worker) over one keep-alive connection;
 - beside a plain PNG encode of the same tile (the floor: no relighting at all);
 
 each for the rig's first light (its operator cached after the first tile) and for a new
@@ -38,8 +38,8 @@ import tifffile
 from fastapi.testclient import TestClient
 
 from service.app import create_app
-from service.bench import ServerProcess, patent_rig, ward_training_grid
 from service.objects import service as objects
+from service.process import ServerProcess, patent_rig, ward_training_grid
 from service.settings import Settings
 
 __all__ = ["main"]
@@ -91,7 +91,7 @@ def _setup(client: Any, images: bytes, dark: bytes) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print its figures (0: goals are reported, not enforced)."""
-    parser = argparse.ArgumentParser(prog="python -m service.bench_objects", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_objects", description=__doc__)
     parser.add_argument("--size", type=int, default=2048, help="object edge in pixels")
     parser.add_argument("--tiles", type=int, default=200, help="tiles timed per figure")
     parser.add_argument("--seed", type=int, default=0)

@@ -1,8 +1,8 @@
-"""End-to-end image benchmark: ``python -m service.bench_images``.
+"""End-to-end image benchmark: ``python -m benchmarks.bench_images``.
 
 Writes a stack of 7 16-bit grey TIFF photographs of 24 megapixels (6000 x 4000) with a
-dark frame, starts the real server (`service.bench.ServerProcess`, one worker) on a
-fresh data directory, registers the patent's rig (`service.bench.patent_rig`) and trains
+dark frame, starts the real server (`service.process.ServerProcess`, one worker) on a
+fresh data directory, registers the patent's rig (`service.process.patent_rig`) and trains
 a Wiener estimator for it through the API, and times, through HTTP with
 `brdf_client.client.BRDFClient`:
 
@@ -41,7 +41,7 @@ import numpy as np
 import tifffile
 
 from brdf_client.client import BRDFClient, ClientError
-from service.bench import ServerProcess, patent_rig, ward_training_grid
+from service.process import ServerProcess, patent_rig, ward_training_grid
 
 __all__ = ["main", "write_stack"]
 
@@ -148,7 +148,7 @@ def _in_process(
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print its figures (see the module docstring)."""
     parser = argparse.ArgumentParser(
-        prog="python -m service.bench_images",
+        prog="python -m benchmarks.bench_images",
         description="Image-stack estimation through HTTP and in process: Mpx/s, peak memory.",
     )
     parser.add_argument("--height", type=int, default=4000, help="image height in pixels")

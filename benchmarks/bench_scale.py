@@ -1,9 +1,9 @@
-"""Scale-out benchmark: ``python -m service.bench_scale`` (figures printed, never asserted).
+"""Scale-out benchmark: ``python -m benchmarks.bench_scale`` (figures printed, never asserted).
 
 Prints, on this machine:
 
 1. estimation requests/s over ``.npy`` (10,000 float32 pixels per request, the lean
-   `http.client` poster of `service.bench`) with 1 replica on SQLite, 1 replica on
+   `http.client` poster of `benchmarks.bench_http`) with 1 replica on SQLite, 1 replica on
    PostgreSQL and 3 replicas on one PostgreSQL database (one client process per replica,
    all at once; the replicas' cached estimators answer, so this shows the HTTP tier);
 2. registrations/s and trainings/s on each store (distinct rigs and requests, one client,
@@ -30,12 +30,13 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.bench_http import _LeanPoster, _pixels
 from brdf_client.client import BRDFClient
 from brdf_client.ingest import ingest
 from models.grid import AngleGrid
 from models.reflectance import sample_brdfs
-from service.bench import ServerProcess, _LeanPoster, _pixels, patent_rig, ward_training_grid
 from service.pgcluster import PostgresCluster
+from service.process import ServerProcess, patent_rig, ward_training_grid
 
 __all__ = ["main"]
 
@@ -236,7 +237,7 @@ def _ingest_figures(url: str, count: int, size: int, workers: int, seed: int) ->
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print its figures (see the module docstring)."""
     parser = argparse.ArgumentParser(
-        prog="python -m service.bench_scale",
+        prog="python -m benchmarks.bench_scale",
         description="Estimation, registration, training and ingest rates on SQLite and "
         "PostgreSQL, with 1 and 3 replicas and with Dask.",
     )
