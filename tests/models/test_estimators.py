@@ -29,6 +29,7 @@ from models.lights import SourceArray
 from models.noise import AbsoluteNoise, CovarianceNoise, NoNoise, RelativeNoise
 from models.reflectance import sample_brdfs
 from models.system import system_matrix
+from tests.rounding import assert_same_product
 
 ROUNDING = 1e-9  # float64 round-off through a solve of a moderately conditioned system
 FLOAT32 = 1e-5  # float32 round-off relative to the scale of the result
@@ -217,7 +218,9 @@ class TestEstimate:
         affine = train("wiener_affine", H_RIG, SAMPLES, {"sigma": 0.01})
         for estimator in (wiener, affine):
             one = estimator.estimate(v, workers=1)
-            assert_allclose(estimator.estimate(v, workers=2), one, rtol=0.0)
+            # threads split the rows into other blocks, which BLAS may round another way
+            W, b = estimator.W.astype(np.float32), estimator.b.astype(np.float32)
+            assert_same_product(estimator.estimate(v, workers=2), one, v, W, b)
             assert_allclose(one[-1], estimator.W @ v[-1] + estimator.b, rtol=1e-4, atol=1e-5)
 
     def test_out(self, wiener: Estimator) -> None:

@@ -10,6 +10,7 @@ from numpy.testing import assert_allclose
 
 from models.errors import OverflowRangeError
 from models.estimators import Estimator, LinearOperator
+from tests.rounding import assert_same_product
 
 RTOL = {np.float32: 1e-5, np.float64: 1e-12}
 """Products against a float64 reference, per dtype (rounding of the GEMM)."""
@@ -43,12 +44,16 @@ class TestApply:
         assert_allclose(columns.T, expected, rtol=RTOL[dtype], atol=RTOL[dtype])
 
     def test_threads_give_the_same_product(self) -> None:
+        # the second thread's blocks start at another row, so BLAS may round them another
+        # way (1 ulp on Haswell kernels): the same product within float32 rounding
         W, b = _map(3, k=90, m=7)
         op = LinearOperator(W, b, np.float32)
         v = np.random.default_rng(4).uniform(size=(70_000, 7)).astype(np.float32)
         one = op.apply(v, np.empty((70_000, 90), np.float32), workers=1)
         two = op.apply(v, np.empty((70_000, 90), np.float32), workers=2)
-        np.testing.assert_array_equal(one, two)
+        W32, b32 = W.astype(np.float32), b.astype(np.float32)
+        assert_same_product(two, one, v, W32, b32)
+        assert_allclose(one, v.astype(np.float64) @ W.T + b, rtol=RTOL[np.float32], atol=1e-5)
 
     def test_the_estimator_applies_through_it(self) -> None:
         W, b = _map(5)
