@@ -10,9 +10,9 @@ patent's three estimators, and an affine variant, are:
   <rho v^t><v v^t>^-1 computed from the samples (eq. 15);
 - ``wiener_affine``: the linear MMSE estimator with a mean: mu = <rho>, C the samples'
   covariance, W = C H^t (H C H^t + R_nn)^-1 and b = mu - W H mu.
-- ``wiener_mixture``: the MMSE estimator under a Gaussian-mixture prior (DESIGN section 2,
-  issue 10): K components (pi_k, mu_k, C_k), one per sample set or from a k-means split,
-  each with its affine W_k, b_k and S_k = H C_k H^t + R_nn; rho_hat(v) =
+- ``wiener_mixture``: the MMSE estimator under a Gaussian-mixture prior (issue 10;
+  docs/method.md, 'The mixture prior'): K components (pi_k, mu_k, C_k), one per sample set
+  or from a k-means split, each with its affine W_k, b_k and S_k = H C_k H^t + R_nn; rho_hat(v) =
   sum_k w_k(v) (W_k v + b_k) with w_k proportional to pi_k N(v; H mu_k, S_k), computed in
   log space; with the posterior weights and the posterior error std per pixel. It is the
   one non-linear estimator here (`MixtureEstimator`).
@@ -861,7 +861,7 @@ def train(
     noise : NoiseModel or mapping or None
         The noise model or its JSON form (None: no noise). Relative noise needs samples;
         for ``wiener_mixture`` its R_nn = diag(r^2 diag(H R H^t)) takes R = <rho rho^t>
-        over all the samples pooled (DESIGN section 2), one R_nn for every component.
+        over all samples pooled (docs/method.md, 'The mixture prior'), one R_nn for all components.
     angles_deg : (n,) array_like or AngleGrid, optional
         The grid's angles in degrees (default: the indices 0 .. n-1).
     components : int, optional

@@ -38,7 +38,7 @@ Offers
 References
 ----------
 .. [1] Patent text, sections 0026-0042 (simulation conditions 1 and 2, Table 6), in
-   ``shared/reference``.
+   docs/method.md, 'The patent'.
 .. [2] G. J. Ward, "Measuring and modeling anisotropic reflection", SIGGRAPH '92.
 """
 

@@ -1,8 +1,8 @@
 """Incidence-angle grids.
 
 The BRDF rho and every light distribution l_i are vectors over a grid of n incidence
-angles theta_1 < ... < theta_n (DESIGN section 2: signed angles from the surface normal
-+z, positive towards +x, all inside the open interval (-90, 90) degrees).
+angles theta_1 < ... < theta_n (docs/method.md, 'Incidence plane and signs': signed angles
+from the surface normal +z, positive towards +x, all inside (-90, 90) degrees).
 
 Offers
 ------

@@ -1,9 +1,9 @@
 """Near-field light distributions: illuminations as rays and as l_i on an angle grid.
 
 An illumination lights the measured point (the origin, normal +z) from a spread of
-incidence angles. Following DESIGN section 2, a point source at (x, z), z > 0, with
-intensity I along its axis a and anisotropy mu >= 0 emits I cos(psi)^mu at the angle psi
-from its axis; its ray arrives at theta = atan2(x, z) with irradiance
+incidence angles. As docs/method.md, 'Point sources and anisotropy' says, a point source
+at (x, z), z > 0, with intensity I along its axis a and anisotropy mu >= 0 emits
+I cos(psi)^mu at the angle psi from its axis; its ray arrives at theta = atan2(x, z) with irradiance
 
     E = I cos(psi)^mu cos(theta) / r^2,    r^2 = x^2 + z^2.
 
@@ -32,7 +32,7 @@ Functions:
 - `ray_matrix`: all rays of m illuminations, theta (K,) and A (m, K), for the ray-exact
   forward model v = s A rho(theta).
 - `nominal_angle_deg`: the single angle an illumination is usually idealised to.
-- `illumination_from_spec` / `illumination_to_spec`: the rig JSON form (DESIGN section 4).
+- `illumination_from_spec` / `illumination_to_spec`: the rig JSON form (docs/http.md, 'Rigs').
 
 Reference: the patent's sections 0026-0042 (5 point sources 0.17 cm apart on a light
 plane 10 cm from the point).
@@ -692,7 +692,7 @@ def nominal_angle_deg(illumination: Illumination, grid: AngleGrid | None = None)
     return float(np.degrees(np.dot(ray_set.theta, ray_set.E) / total))
 
 
-# --- the rig JSON form (DESIGN section 4) ---------------------------------------------
+# --- the rig JSON form (docs/http.md, 'Rigs') -----------------------------------------
 
 _POINT_SOURCE_KEYS = {"x_cm", "z_cm", "intensity", "anisotropy", "axis"}
 _SOURCE_ARRAY_KEYS = {f.name for f in dataclasses.fields(SourceArray)}

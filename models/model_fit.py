@@ -1,6 +1,6 @@
 """Model-constrained estimation: fitting-grade accuracy at Wiener speed.
 
-The patent's Table 6 (DESIGN section 1) trades accuracy for speed: fitting the Ward
+Table 6 (docs/method.md, 'Simulation and Table 6') trades accuracy for speed: fitting the Ward
 model with the light distribution modelled (condition 2) is accurate but slow, Wiener
 estimation is fast but a linear estimator cannot follow the curved family of real
 BRDFs. This module fits every pixel's reflectance-model parameters to its pixel vector
@@ -57,7 +57,7 @@ Offers
   BIC-like criterion kept, the chosen family returned per pixel.
 - `model_fit_from_stored`: rebuild either kind of model_fit estimator.
 
-Conventions: DESIGN section 2 (angles from the normal, camera at -view, luminance
+Conventions: docs/method.md, 'Conventions' (angles from the normal, camera at -view, luminance
 factors). References: G. J. Ward, "Measuring and modeling anisotropic reflection",
 SIGGRAPH 1992; R. L. Cook and K. E. Torrance, "A reflectance model for computer
 graphics", ACM TOG 1982; G. H. Golub and V. Pereyra, "Separable nonlinear least squares:
@@ -326,7 +326,7 @@ class ModelFitEstimator:
     angles_deg : (n,) array_like
         The grid on which `estimate` returns BRDFs, in degrees.
     view_deg : float
-        Camera angle in degrees (DESIGN section 2).
+        Camera angle in degrees (docs/method.md, 'Incidence plane and signs').
     sensitivity : float
         Camera total sensitivity s.
     ray_theta : (K,) array_like
@@ -1321,7 +1321,7 @@ def train_model_fit(
     sensitivity : float, optional
         Camera total sensitivity s (> 0).
     parameters : mapping of str to sequence of float, optional
-        Parameter values like DESIGN's ward grid (``{"rho_d": [...], ...}``): the range
+        Parameter values like docs/http.md, 'Sample sets' (``{"rho_d": [...], ...}``): the range
         (min..max) of each list bounds the fit, and the shape parameters' values join the
         seeding table. A parameter left out is fitted over the family's valid range
         (`models.reflectance`), except that a lobe width (Ward's alpha, Cook-Torrance's

@@ -1,7 +1,7 @@
 """Camera noise models: the noise covariance R_nn = <n n^t> and noise sampling.
 
 The observation model is v = H rho + n with the noise n uncorrelated with the signal
-(the patent's eq. 22). Following DESIGN section 2:
+(the patent's eq. 22). Following docs/method.md, 'Noise models':
 
 - relative r:   each pixel value v_i gets noise of standard deviation r |v_i|, so
                 R_nn = diag(r^2 <(H rho)_i^2>) = diag(r^2 diag(H R H^t)), R = <rho rho^t>;

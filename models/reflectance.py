@@ -2,10 +2,10 @@
 
 Every family returns the luminance factor ``rho = pi * f_r`` (reflectance relative to a
 perfect diffuser, so a perfect diffuser has ``rho = 1``) of an isotropic surface, in the
-incidence plane x-z of DESIGN section 2: the normal is +z, a direction is a signed angle
-from +z (positive towards +x), the camera looks from the angle ``-view`` and ``theta`` is
-the signed angle of the direction towards the light. The mirror direction is therefore
-``theta = +view``, and ``theta < 0`` lies on the camera's side.
+incidence plane x-z (docs/method.md, 'Incidence plane and signs'): the normal is +z, a
+direction is a signed angle from +z (positive towards +x), the camera looks from the angle
+``-view`` and ``theta`` is the signed angle of the direction towards the light. The mirror
+direction is therefore ``theta = +view``, and ``theta < 0`` lies on the camera's side.
 
 In this plane the half vector of the light and camera directions lies at the angle
 ``delta = (theta - view) / 2`` from the normal, and the light and the camera both make
@@ -495,7 +495,7 @@ def _ward_geometry(theta: Array, view: Array | float) -> Geometry:
 
 
 def _ward_lobe(geometry: Geometry, q: Sequence[Array]) -> Array:
-    """Isotropic Ward's lobe in the incidence plane (Ward 1992, eq. 5a; DESIGN section 2).
+    """Isotropic Ward's lobe, in plane (Ward 1992, eq. 5a; docs/method.md, 'The Ward model').
 
     ``g = exp(-tan^2 delta / alpha^2) / (4 alpha^2 sqrt(cos theta cos view))`` with
     ``delta = (theta - view) / 2`` the half vector's angle from the normal and
@@ -768,7 +768,7 @@ WARD = ReflectanceFamily(
     kernel=_two_term_kernel(_WARD_LOBE),
     lobe=_WARD_LOBE,
 )
-"""Isotropic Ward (the patent's model), exactly as DESIGN section 2."""
+"""Isotropic Ward (the patent's model), exactly as docs/method.md, 'The Ward model'."""
 
 COOK_TORRANCE = ReflectanceFamily(
     name="cook_torrance",

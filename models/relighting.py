@@ -1,7 +1,8 @@
 """Relighting: the camera's pixel value of an estimated BRDF under a new illumination.
 
-A pixel under an illumination with system-matrix row h_new = s l_new^t (DESIGN section 1)
-has the value v_new = h_new rho. With an estimated BRDF rho_hat that is
+A pixel under an illumination with system-matrix row h_new = s l_new^t
+(docs/method.md, 'Relighting') has the value v_new = h_new rho. With an estimated BRDF
+rho_hat that is
 
     v_new = s l_new^t rho_hat,
 

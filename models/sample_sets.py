@@ -4,7 +4,7 @@ An estimator's prior is a set of sample BRDFs. Besides the explicit BRDFs and th
 all-combinations grid of `models.reflectance.sample_brdfs`, a set can be drawn at random
 over parameter ranges, be a layered material (the sum of a diffuse term and one or two
 specular lobes), or be a named prior of `models.priors`. Every form has a JSON spec
-(DESIGN section 4), parsed by `sample_set`:
+(docs/http.md, 'Sample sets'), parsed by `sample_set`:
 
 - ``{"brdfs": [[...n values...], ...]}``: explicit BRDFs on the grid (`BrdfSet`);
 - ``{"model": NAME, "parameters": {p: [values]}}``: all combinations (`GridSet`);

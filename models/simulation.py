@@ -37,7 +37,7 @@ NAME=V1,V2,...``) are `models.simulation_report`'s, so this module writes nothin
 
 References
 ----------
-.. [1] Patent text, sections 0026-0042 and Table 6, in ``shared/reference``.
+.. [1] Patent text, sections 0026-0042 and Table 6 (docs/method.md, 'The patent').
 """
 
 from __future__ import annotations

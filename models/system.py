@@ -1,6 +1,6 @@
 """The system matrix H, the forward model and calibration of the camera sensitivity s.
 
-With the incidence angle discretised on a grid (DESIGN section 1), the pixel value under
+With the incidence angle on a grid (docs/method.md, 'The measurement model'), the pixel value under
 illumination i is v_i = s rho^t l_i, so v = H rho + n with H = s [l_1 .. l_m]^t (m x n).
 A perfect diffuser (rho = 1) therefore gives v_i = s sum_k l_ik, and a white-reference
 measurement calibrates s.
@@ -307,11 +307,11 @@ def white_response(H: ArrayLike, rho_white: float | ArrayLike = 1.0) -> NDArray[
     """Return the pixel values of a diffuse white reference under every illumination.
 
     A reference of luminance factor rho_white gives v_i = (H rho_white)_i; for a constant
-    rho_white that is rho_white * sum_k H_ik = rho_white * s * sum_k l_ik (DESIGN section
-    2). Flat-field normalisation of photographs divides each frame by the white frame
-    photographed under the same illumination (the lights' spatial fall-off and the lens
-    vignetting cancel) and multiplies by this response, which puts the result in the
-    rig's pixel units.
+    rho_white that is rho_white * sum_k H_ik = rho_white * s * sum_k l_ik (docs/method.md,
+    'White reference and flat-fielding'). Flat-field normalisation of photographs divides
+    each frame by the white frame photographed under the same illumination (the lights'
+    spatial fall-off and the lens vignetting cancel) and multiplies by this response, which
+    puts the result in the rig's pixel units.
 
     Parameters
     ----------

@@ -373,7 +373,7 @@ class BRDFClient:
         Parameters
         ----------
         definition : mapping
-            The rig as DESIGN section 4 writes it (``view_deg``, ``angles_deg``,
+            The rig as docs/http.md, 'Rigs' writes it (``view_deg``, ``angles_deg``,
             ``sensitivity``, ``illuminations``, optional ``label``).
 
         Returns
@@ -437,7 +437,7 @@ class BRDFClient:
         rig_id : str
             The rig the estimator is for.
         request : mapping
-            ``{"method": ..., "samples": ..., "noise": ...}`` as DESIGN section 4 writes
+            ``{"method": ..., "samples": ..., "noise": ...}`` as docs/http.md, 'Estimators' writes
             it; ``samples["brdfs"]`` may be an (N, n) ndarray.
 
         Returns

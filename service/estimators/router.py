@@ -1,4 +1,4 @@
-"""Endpoints of estimators: train, list, read, delete, matrix, estimate (DESIGN section 4).
+"""Endpoints of estimators: train, list, read, delete, matrix, estimate (docs/http.md).
 
 Offers two routers (mounted under ``/v1``):
 

@@ -1,4 +1,4 @@
-"""Schemas of the estimator endpoints (DESIGN section 4, issue 5 for ``model_fit``).
+"""Schemas of the estimator endpoints (docs/http.md, 'Estimators'; issue 5 for ``model_fit``).
 
 Offers:
 

@@ -1,4 +1,4 @@
-"""Endpoints of objects: stored captures you can look at (DESIGN section 4).
+"""Endpoints of objects: stored captures you can look at (docs/http.md, 'Objects').
 
 Offers ``router`` (mounted under ``/v1``):
 

@@ -1,4 +1,4 @@
-"""Schemas of the object endpoints (stored captures, DESIGN section 4).
+"""Schemas of the object endpoints (stored captures, docs/http.md, 'Objects').
 
 Offers:
 

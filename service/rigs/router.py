@@ -1,4 +1,4 @@
-"""Endpoints of rigs: register, list, read, delete, system matrix, simulate (DESIGN section 4).
+"""Endpoints of rigs: register, list, read, delete, system matrix, simulate (docs/http.md, 'Rigs').
 
 Offers ``router`` (mounted under ``/v1``):
 

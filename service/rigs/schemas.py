@@ -1,4 +1,4 @@
-"""Schemas of the rig endpoints (DESIGN section 4).
+"""Schemas of the rig endpoints (docs/http.md, 'Rigs').
 
 Offers:
 

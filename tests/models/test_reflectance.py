@@ -156,7 +156,7 @@ class TestWard:
 
     @pytest.mark.parametrize("theta_deg", [-70.0, -10.0, 0.0, 20.0, 44.0, 60.0, 85.0])
     def test_matches_half_vector_geometry(self, theta_deg: float) -> None:
-        """DESIGN's delta is the half vector's angle of the light at theta, camera at -view."""
+        """delta (docs/method.md, 'The Ward model') is the half vector's angle, camera at -view."""
         theta = math.radians(theta_deg)
         n_l, n_v, n_h, _ = _vectors(theta, VIEW)
         rho_d, rho_s, alpha = 0.1, 0.4, 0.3

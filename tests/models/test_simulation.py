@@ -71,7 +71,7 @@ class TestRun:
             assert c.seconds > 0.0
 
     def test_truth_pixels_and_rmse_against_the_closed_form(self, small_run) -> None:
-        """The truth is DESIGN's Ward formula on the grid for every combination of the
+        """The truth is docs/method.md, 'The Ward model' on the grid for every combination of the
         test table (first parameter slowest), the pixels carry the configured 2 %
         relative noise, and condition 3's RMSE is that of a Wiener estimator trained
         here against that truth: each figure computed without the module's own code."""

@@ -2,7 +2,7 @@
 
 Each answers what its negotiated sibling answers with ``application/x-npy`` (the same bytes
 and ETag), refuses other bodies with 415 and an ``Accept`` without .npy with 406, while the
-sibling keeps both forms (the fixed contract of DESIGN section 4).
+sibling keeps both forms (the fixed contract of docs/http.md, 'Compatibility').
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 // The rig page: its geometry drawn to scale and each illumination's l_i(theta) on the grid.
 //
-// l_i comes from the system matrix, H = s [l_1 .. l_m]^t (DESIGN section 1): row i of H
+// l_i comes from the system matrix, H = s [l_1 .. l_m]^t (docs/method.md,
+// 'The measurement model'): row i of H
 // divided by the camera sensitivity s.
 
 import { getAll, getJSON, pageParam } from "./api.js";

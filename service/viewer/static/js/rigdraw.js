@@ -1,4 +1,5 @@
-// The drawing of a rig in its incidence plane, to scale (DESIGN section 2): the measured
+// The drawing of a rig in its incidence plane, to scale (docs/method.md,
+// 'Conventions'): the measured
 // point at the origin, the surface and its normal (+z), the camera's direction
 // (-view_deg), the mirror direction, and every source of every illumination at its
 // position in cm (from GET /v1/rigs/{id}, "geometry"). A distant light has no position:
