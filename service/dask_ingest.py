@@ -27,15 +27,20 @@ Offers:
 - `fetch_context(client, estimator_id)`: the estimator and rig as an `ImageContext`.
 - `connect(scheduler)`: a ``distributed.Client`` for ``tcp://...`` or ``local:N``.
 - `DaskIngestError`: the run cannot start (bad scheduler, model-fit estimator, ...).
+- `main(args, client)`: ``brdf-ingest --dask`` (registered as the ``dask`` runner of the
+  entry-point group ``brdf_client.ingest_runners`` in ``pyproject.toml``, so the client's
+  distribution never imports this module by name).
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import http
 import io
 import logging
 import re
+import sys
 import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -315,3 +320,40 @@ def ingest_on_dask(
     summary.done.sort()
     summary.skipped.sort()
     return summary
+
+
+def main(args: argparse.Namespace, client: BRDFClient) -> int:
+    """``brdf-ingest --dask``: run the parsed command line on Dask; returns the exit status.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``brdf-ingest``'s parsed arguments (``root``, ``estimator``, ``dask``, ``output``,
+        ``format``, ``angles``, ``white_reflectance``, ``force``, ``quiet``).
+    client : BRDFClient
+        The service's client the command opened.
+
+    Returns
+    -------
+    int
+        0 when every object was done or skipped, 1 when one failed, 2 when the run could
+        not start (printed on stderr).
+    """
+    try:
+        summary = ingest_on_dask(
+            args.root,
+            client,
+            args.estimator,
+            args.dask,
+            output_dir=args.output,
+            output_format=args.format,
+            angles_deg=args.angles,
+            white_reflectance=args.white_reflectance,
+            force=args.force,
+            progress=not args.quiet,
+        )
+    except DaskIngestError as exc:
+        print(f"brdf-ingest: {exc}", file=sys.stderr)
+        return 2
+    print(summary.format())
+    return 1 if summary.failed else 0

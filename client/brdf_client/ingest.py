@@ -26,10 +26,11 @@ backoff. A progress bar shows the objects, and a summary at the end lists those 
 skipped and failed (with the reason). The exit status is 1 when any object failed.
 
 ``--dask tcp://scheduler:8786`` (or ``--dask local:N``) runs the same per-object work on a
-Dask cluster instead of through the service (``service.dask_ingest``, in the server's
-distribution with its ``dask`` extra): the estimator is fetched once from ``--url`` and
-broadcast, the workers read the frames from the shared folder and write the outputs the
-same way; resume, summary and exit status are the same.
+Dask cluster instead of through the service (the runner the server's distribution
+registers under the entry-point group `RUNNERS_GROUP`, with its ``dask`` extra): the
+estimator is fetched once from ``--url`` and broadcast, the workers read the frames from
+the shared folder and write the outputs the same way; resume, summary and exit status are
+the same.
 
 Offers:
 
@@ -412,7 +413,7 @@ def plan(
 
     Objects whose output exists are skipped (unless ``force``) and folders that cannot be
     read are failed, both recorded in the returned summary; every way of running an
-    ingest (over HTTP here, on Dask in ``service.dask_ingest``) starts from this.
+    ingest (over HTTP here, on Dask in the server's distribution) starts from this.
 
     Returns
     -------
@@ -528,35 +529,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 1 if summary.failed else 0
 
 
+#: Entry-point group of the other ways to run an ingest; the server's distribution
+#: (``brdf-estimation``) registers ``dask`` there (``service.dask_ingest.main``), so this
+#: distribution never names a module of the server.
+RUNNERS_GROUP = "brdf_client.ingest_runners"
+
+
 def _main_dask(args: argparse.Namespace, client: BRDFClient) -> int:
-    """``--dask``: the same run on a Dask cluster (``service.dask_ingest``)."""
+    """``--dask``: the same run on a Dask cluster, by the runner the server registers."""
+    from importlib.metadata import entry_points
+
+    needs = "--dask needs the server's distribution with its dask extra"
+    runners = entry_points(group=RUNNERS_GROUP, name="dask")
+    if not runners:
+        print(f"brdf-ingest: {needs} (pip install 'brdf-estimation[dask]')", file=sys.stderr)
+        return 2
     try:
-        from service.dask_ingest import DaskIngestError, ingest_on_dask
+        run = next(iter(runners)).load()
     except ImportError as exc:
-        print(
-            f"brdf-ingest: --dask needs the server's distribution with its dask extra "
-            f"(pip install 'brdf-estimation[dask]'): {exc}",
-            file=sys.stderr,
-        )
+        print(f"brdf-ingest: {needs} (pip install 'brdf-estimation[dask]'): {exc}", file=sys.stderr)
         return 2
-    try:
-        summary = ingest_on_dask(
-            args.root,
-            client,
-            args.estimator,
-            args.dask,
-            output_dir=args.output,
-            output_format=args.format,
-            angles_deg=args.angles,
-            white_reflectance=args.white_reflectance,
-            force=args.force,
-            progress=not args.quiet,
-        )
-    except DaskIngestError as exc:
-        print(f"brdf-ingest: {exc}", file=sys.stderr)
-        return 2
-    print(summary.format())
-    return 1 if summary.failed else 0
+    return int(run(args, client))
 
 
 if __name__ == "__main__":
