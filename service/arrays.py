@@ -30,8 +30,8 @@ Offers:
 - `negotiate(request, offers)`: pick the response media type from ``Accept`` (q-values,
   wildcards); 406 when none is acceptable. JSON wins ties and is the default.
 - `npy_response(array)`: an ``application/x-npy`` response (`brdf_client.wire.encode_npy`).
-- `immutable_response(request, identity, media, build)`: ``ETag`` / ``If-None-Match``
-  (304) for the representations of content-addressed (immutable) objects.
+- `immutable_response(request, identity, media, build)`: the ``ETag`` of an array
+  representation of a content-addressed object, answered by `service.conditional`.
 - `body_openapi(model, npy)`: document a body that the endpoint parses itself (JSON, and
   optionally .npy); `register_openapi_schema` and `extra_openapi_schemas` are those of
   `service.openapi_parts`, re-exported.
@@ -52,6 +52,7 @@ from pydantic import BaseModel, ValidationError
 from starlette.responses import JSONResponse, Response
 
 from brdf_client.wire import JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, encode_npy, json_default, media_type
+from service.conditional import conditional_response
 from service.errors import BadRequest, NotAcceptable, Unprocessable, UnsupportedMediaType
 from service.openapi_parts import (
     binary_content,
@@ -476,7 +477,8 @@ def immutable_response(
     """Answer a GET of an immutable, content-addressed array representation.
 
     Sets a strong ``ETag`` (the object's id and the representation) and ``Vary: Accept``;
-    answers ``304 Not Modified`` without building the body when ``If-None-Match`` names it.
+    answers ``304 Not Modified`` without building the body when ``If-None-Match`` names it
+    (`service.conditional.conditional_response`).
 
     Parameters
     ----------
@@ -494,15 +496,7 @@ def immutable_response(
     Response
     """
     variant = "npy" if media == NPY_MEDIA_TYPE else "json"
-    etag = f'"{identity}.{variant}"'
-    headers = {"ETag": etag, "Vary": "Accept"}
-    given = request.headers.get("if-none-match", "")
-    candidates = {tag.strip().removeprefix("W/") for tag in given.split(",")}
-    if etag in candidates or "*" in candidates:
-        return Response(status_code=304, headers=headers)
-    response = build()
-    response.headers.update(headers)
-    return response
+    return conditional_response(request, f'"{identity}.{variant}"', {"Vary": "Accept"}, build)
 
 
 # -- OpenAPI for bodies parsed by the endpoints -------------------------------------------

@@ -19,8 +19,8 @@ Offers:
 - `WriteAuth`, `ReadAuth`: dependencies (for ``dependencies=[...]``) that enforce the API
   key on state-changing requests and, when ``auth_reads`` is set, on reads.
 - `ConditionalGet`: dependency (for ``dependencies=[...]``) that declares the
-  ``If-None-Match`` header of a GET that can answer 304 (`service.arrays.immutable_response`
-  reads it).
+  ``If-None-Match`` header of a GET that can answer 304 (`service.conditional` answers
+  it).
 
 These dependencies only read application state, so they are ``async def``: FastAPI runs a
 plain ``def`` dependency in the thread pool, and a hop there per dependency per request
@@ -216,7 +216,7 @@ async def _if_none_match(
         ),
     ] = None,
 ) -> None:
-    """Declare ``If-None-Match`` (`service.arrays.immutable_response` answers it)."""
+    """Declare ``If-None-Match`` (`service.conditional.conditional_response` answers it)."""
 
 
 #: Use as ``dependencies=[ConditionalGet]`` on GETs that answer 304 for a matching ETag.

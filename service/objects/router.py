@@ -21,6 +21,7 @@ Offers ``router`` (mounted under ``/v1``):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Path, Query, Request
@@ -29,6 +30,7 @@ from starlette.responses import RedirectResponse, Response
 
 from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
 from service.arrays import OrjsonResponse
+from service.conditional import conditional_response, rendering_etag
 from service.deps import (
     CacheDep,
     ChunksDep,
@@ -162,20 +164,20 @@ def exposure(scale: str) -> float | None:
     return value
 
 
-def _not_modified(request: Request, tag: str) -> bool:
-    given = request.headers.get("if-none-match", "")
-    candidates = {item.strip().removeprefix("W/") for item in given.split(",")}
-    return tag in candidates or "*" in candidates
-
-
 def _rendering(
-    request: Request, tag: str, build: Any, extra: dict[str, str] | None = None
+    request: Request,
+    tag: str,
+    build: Callable[[], tuple[bytes, str]],
+    extra: dict[str, str] | None = None,
 ) -> Response:
-    headers = {"ETag": tag, "Cache-Control": IMMUTABLE, **(extra or {})}
-    if _not_modified(request, tag):
-        return Response(status_code=304, headers=headers)
-    content, media_type = build()
-    return Response(content, media_type=media_type, headers=headers)
+    """The conditional answer of a rendering ``build()`` gives as (content, media type)."""
+
+    def response() -> Response:
+        content, media_type = build()
+        return Response(content, media_type=media_type)
+
+    headers = {"Cache-Control": IMMUTABLE, **(extra or {})}
+    return conditional_response(request, tag, headers, response)
 
 
 @router.post(
@@ -365,7 +367,7 @@ def get_tile(
     factor = exposure(scale)
     box = service.tile_region(loaded, level, col, row)
     output = "tiff" if format in ("tif", "tiff") else f"png{bits}"
-    tag = service.etag(
+    tag = rendering_etag(
         {
             "object": object_id,
             "tile": [level, col, row],
@@ -538,7 +540,7 @@ def iiif_image(
         raise iiif.IIIFError(f"quality {quality!r} is not one of {list(iiif.QUALITIES)}")
     if format not in iiif.FORMATS:
         raise iiif.IIIFError(f"format {format!r} is not one of {list(iiif.FORMATS)}")
-    tag = service.etag(
+    tag = rendering_etag(
         {
             "object": object_id,
             "light": light.key,

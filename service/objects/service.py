@@ -70,7 +70,6 @@ __all__ = [
     "create_object",
     "delete_object",
     "encode_image",
-    "etag",
     "get_object",
     "level_shape",
     "list_objects",
@@ -870,8 +869,3 @@ def pixel(loaded: LoadedObject, x: int, y: int) -> PixelOut:
     if rho.shape[0] > 1:
         body["brdf_channels"] = np.nan_to_num(rho).tolist()
     return PixelOut(**body)
-
-
-def etag(parts: Mapping[str, Any]) -> str:
-    """A strong ETag of a rendering: SHA-256 of its canonical description."""
-    return '"' + hashlib.sha256(canonical_json(dict(parts))).hexdigest()[:32] + '"'

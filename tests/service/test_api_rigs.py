@@ -353,6 +353,16 @@ class TestSystemMatrix:
         stale = client.get(url, headers={"if-none-match": as_npy.headers["etag"]})
         assert stale.status_code == 200
 
+    @pytest.mark.parametrize("form", ['"x", W/{tag}', '{tag} , "y"', "*"])
+    def test_if_none_match_lists_weak_tags_and_star(
+        self, client: TestClient, rig_id: str, form: str
+    ) -> None:
+        url = f"/v1/rigs/{rig_id}/system-matrix"
+        tag = client.get(url).headers["etag"]
+        again = client.get(url, headers={"if-none-match": form.format(tag=tag)})
+        assert again.status_code == 304 and again.content == b""
+        assert (again.headers["etag"], again.headers["vary"]) == (tag, "Accept")
+
     def test_unacceptable_accept_is_406(self, client: TestClient, rig_id: str) -> None:
         response = client.get(f"/v1/rigs/{rig_id}/system-matrix", headers={"accept": "text/html"})
         assert_problem(response, 406, "text/html", "application/x-npy")

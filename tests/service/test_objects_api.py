@@ -419,6 +419,21 @@ class TestTiles:
         assert again.status_code == 304 and again.content == b""
         assert again.headers["etag"] == tag
 
+    @pytest.mark.parametrize("form", ['"x", W/{tag}', '{tag} , "y"', "*"])
+    def test_if_none_match_lists_weak_tags_and_star(self, client, object_id, form):
+        tag = _tile(client, object_id, 9, 0, 0).headers["etag"]
+        again = client.get(
+            f"/v1/objects/{object_id}/tiles/9/0/0.png",
+            headers={"If-None-Match": form.format(tag=tag)},
+        )
+        assert again.status_code == 304 and again.content == b""
+        assert again.headers["etag"] == tag
+        assert again.headers["cache-control"] == "public, max-age=31536000, immutable"
+        other = client.get(
+            f"/v1/objects/{object_id}/tiles/9/0/0.png", headers={"If-None-Match": '"x"'}
+        )
+        assert other.status_code == 200 and other.headers["etag"] == tag
+
     def test_brdf_layer_at_a_grid_angle(self, client, scene, estimator, object_id):
         response = _tile(client, object_id, 9, 0, 0, "tif", layer="brdf", angle_deg=44)
         tile = tifffile.imread(io.BytesIO(response.content))
