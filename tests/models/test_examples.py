@@ -34,18 +34,21 @@ def _public(module: object) -> list[str]:
 
 def test_public_names_have_examples() -> None:
     missing = {}
-    for info in pkgutil.iter_modules(models.__path__):
-        if info.name.startswith("_") or info.name in EXEMPT_MODULES:
+    for info in pkgutil.walk_packages(models.__path__, prefix="models."):
+        module_name = info.name.removeprefix("models.")
+        if any(part.startswith("_") for part in module_name.split(".")):
             continue
-        module = importlib.import_module(f"models.{info.name}")
+        if module_name in EXEMPT_MODULES:
+            continue
+        module = importlib.import_module(info.name)
         names = [
             name
             for name in _public(module)
             if "Examples" not in (inspect.getdoc(getattr(module, name)) or "")
-            and name not in PENDING.get(info.name, set())
+            and name not in PENDING.get(module_name, set())
         ]
         if names:
-            missing[info.name] = names
+            missing[module_name] = names
     assert not missing, f"public names without an Examples section: {missing}"
 
 

@@ -25,15 +25,14 @@ from models.fitting import WEIGHTINGS, fit_reflectance
 from models.grid import AngleGrid
 from models.lights import DistantSource, MeasuredDistribution, PointSource, SourceArray
 from models.model_fit import (
-    _KERNELS,
     MODEL_FIT_FAMILIES,
     ModelFitEstimator,
     ModelFitResult,
     ModelSelectionEstimator,
-    _internal_from_natural,
     model_fit_from_stored,
     train_model_fit,
 )
+from models.model_fit.kernels import _KERNELS, _internal_from_natural
 from models.noise import AbsoluteNoise, RelativeNoise
 from models.reflectance import COOK_TORRANCE, GGX, WARD, get_family, parameter_combinations
 from models.system import simulate_exact

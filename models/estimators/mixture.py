@@ -1,0 +1,753 @@
+"""The mixture-prior estimator ``wiener_mixture``: `MixtureEstimator`, `MixturePosterior`.
+
+K Gaussian components (pi_k, mu_k, C_k), one per sample set or from a k-means split
+(`models.estimators.kmeans`), each with its affine W_k, b_k and S_k = H C_k H^t + R_nn;
+rho_hat(v) = sum_k w_k(v) (W_k v + b_k) with w_k proportional to pi_k N(v; H mu_k, S_k),
+computed in log space; with the posterior weights and the posterior error std per pixel.
+It is the one non-linear estimator of the package. Relative noise takes R_nn from the
+pooled samples (DESIGN section 2).
+
+Reference: the MMSE estimator of a Gaussian-mixture prior under a linear Gaussian model
+(e.g. C. M. Bishop, Pattern Recognition and Machine Learning, 2006, sections 2.3.3 and
+9.2), with the posterior covariance of a mixture (the law of total variance).
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+from models._validation import finite_array, pixel_vectors
+from models.errors import IllConditionedError, InvalidInputError, ShapeError, UnknownNameError
+from models.estimators.kmeans import _split
+from models.estimators.linear import _read_only
+from models.estimators.operator import _PARALLEL_MIN_ROWS, _default_workers
+from models.estimators.prior import _prior, _samples
+from models.estimators.solve import (
+    MAX_CONDITION_SYSTEM,
+    _json_float,
+    _numerical_rank,
+    _singular_values,
+    _solve_spd,
+    _summary,
+    _symmetric,
+)
+from models.grid import AngleGrid
+from models.noise import NoiseModel, noise_from_spec
+
+__all__ = ["MAX_COMPONENTS", "MixtureEstimator", "MixturePosterior"]
+
+
+MAX_COMPONENTS = 32
+"""Most components of a `MixtureEstimator` (each costs m + 1 columns of its GEMM)."""
+
+
+_PREDICTION_SEED = 0
+"""Seed of the noise drawn for the predicted error of a mixture estimator."""
+
+_MIXTURE_BLOCK_BYTES = 1 << 21
+"""Output bytes per tile of `MixtureEstimator` (2 MiB)."""
+
+_NEGLIGIBLE = {np.dtype(np.float32): 1e-7, np.dtype(np.float64): 2.0**-80}
+"""A posterior weight below this (1e-7 for float32 results, about 1e-24 for float64) is
+dropped: its component moves the result by less than the weight times the spread of the
+component estimates, which is float32's rounding (6e-8 relative) for float32 results. A
+pixel whose other weights are all below it is estimated by its dominant component alone.
+Each dropped component saves an (m + 1)-column product per pixel, the main cost of
+`MixtureEstimator._tile`."""
+
+
+@dataclass(frozen=True)
+class MixturePosterior:
+    """What `MixtureEstimator.posterior` returns for P pixels.
+
+    Attributes
+    ----------
+    brdf : (..., n) ndarray
+        The posterior mean sum_k w_k (W_k v + b_k).
+    weights : (..., K) ndarray or None
+        The posterior weights w_k(v) of the components (rows sum to 1).
+    error_std : (..., n) ndarray or None
+        The posterior standard deviation of rho at each angle:
+        sqrt(sum_k w_k (diag E_k + (rho_hat_k - rho_hat)^2)).
+
+    Examples
+    --------
+    >>> from models.estimators import train
+    >>> import numpy as np
+    >>> H = np.array([[1.0, 0.5], [0.2, 1.0]])
+    >>> dark, bright = np.full((20, 2), 0.1), np.full((20, 2), 0.9)
+    >>> dark[::2] += 0.02; bright[::2] += 0.05
+    >>> mixture = train("wiener_mixture", H, [dark, bright], {"sigma": 0.01})
+    >>> post = mixture.posterior(bright[0] @ H.T)
+    >>> post.weights.round(3).tolist(), post.brdf.shape, post.error_std.shape
+    ([0.0, 1.0], (2,), (2,))
+    """
+
+    brdf: NDArray[Any]
+    weights: NDArray[Any] | None = None
+    error_std: NDArray[Any] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class MixtureEstimator:
+    """The MMSE estimator under a Gaussian-mixture prior (method ``wiener_mixture``).
+
+    The prior is K Gaussians (pi_k, mu_k, C_k), one per component sample set. Per
+    component, with S_k = H C_k H^t + R_nn = L_k L_k^t (Cholesky):
+    W_k = C_k H^t S_k^-1, b_k = mu_k - W_k H mu_k and E_k = C_k - W_k H C_k. For a pixel v
+
+        log w_k(v) = log pi_k - log det L_k - |L_k^-1 (v - H mu_k)|^2 / 2 + const,
+
+    normalised in log space (so the weights are finite and sum to 1 for any finite v),
+    and rho_hat(v) = sum_k w_k(v) (W_k v + b_k). With K = 1 it is ``wiener_affine``.
+
+    Parameters
+    ----------
+    pi : (K,) array_like
+        Prior weights (positive, summing to 1).
+    mu : (K, n) array_like
+        Component means.
+    W : (K, n, m) array_like
+        Component estimation matrices.
+    b : (K, n) array_like
+        Component offsets.
+    L : (K, m, m) array_like
+        Lower Cholesky factors of S_k.
+    E : (K, n, n) array_like
+        Component error covariances.
+    H_mu : (K, m) array_like
+        H mu_k, the components' mean pixel vectors.
+    angles_deg : (n,) array_like or AngleGrid
+    noise : NoiseModel or mapping or None
+    summary : dict
+        JSON-able training summary (as `Estimator`, plus ``components``,
+        ``component_counts``, ``component_labels`` and ``weights``).
+    error_covariance : (n, n) array_like
+        The predicted error covariance of rho_hat over the prior (see `train`).
+    labels : sequence of str
+        One label per component (e.g. the prior component's name).
+
+    The arrays are stored as read-only float64 copies.
+
+    Examples
+    --------
+    >>> from models.estimators import train
+    >>> import numpy as np
+    >>> from models.grid import AngleGrid
+    >>> from models.lights import SourceArray
+    >>> from models.sample_sets import sample_set
+    >>> from models.system import system_matrix
+    >>> grid = AngleGrid.from_range(0, 80, 10)
+    >>> H = system_matrix([SourceArray(c, 10.0) for c in (12, 27, 41, 56, 69)], grid)
+    >>> sets = [sample_set(s).brdfs(grid, 45.0) for s in (
+    ...     {"model": "lambert", "ranges": {"rho_d": [0.05, 0.95]}, "count": 64},
+    ...     {"model": "ward", "ranges": {"rho_d": [0, 0.3], "rho_s": [0.3, 0.9],
+    ...      "alpha": [0.1, 0.3]}, "count": 64})]
+    >>> mixture = train("wiener_mixture", H, sets, {"relative": 0.01}, grid,
+    ...                 labels=["matte", "glossy"])
+    >>> mixture.K, mixture.n, mixture.m
+    (2, 9, 5)
+    >>> w = mixture.posterior(sets[1][:3] @ H.T, error_std=False).weights
+    >>> bool((w[:, 1] > 0.99).all())  # glossy pixels take the glossy component
+    True
+    >>> MixtureEstimator.from_stored(*mixture.to_stored()) == mixture
+    True
+    """
+
+    pi: NDArray[np.float64]
+    mu: NDArray[np.float64]
+    W: NDArray[np.float64]
+    b: NDArray[np.float64]
+    L: NDArray[np.float64]
+    E: NDArray[np.float64]
+    H_mu: NDArray[np.float64]
+    angles_deg: NDArray[np.float64]
+    noise: NoiseModel
+    summary: dict[str, Any]
+    error_covariance: NDArray[np.float64]
+    labels: tuple[str, ...]
+    method: str = "wiener_mixture"
+    _cache: dict[str, Any] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        W = finite_array(self.W, "mixture matrices W")
+        if W.ndim != 3 or 0 in W.shape or W.shape[0] > MAX_COMPONENTS:
+            raise ShapeError(
+                f"mixture matrices W must have shape (K, n, m) with 1 <= K <= {MAX_COMPONENTS}, "
+                f"got {W.shape}"
+            )
+        K, n, m = W.shape
+        expected = {
+            "pi": (K,),
+            "mu": (K, n),
+            "b": (K, n),
+            "L": (K, m, m),
+            "E": (K, n, n),
+            "H_mu": (K, m),
+            "error_covariance": (n, n),
+        }
+        for name, shape in expected.items():
+            value = finite_array(getattr(self, name), f"mixture {name}")
+            if value.shape != shape:
+                raise ShapeError(f"mixture {name} must have shape {shape}, got {value.shape}")
+            set_(self, name, _read_only(value))
+        set_(self, "W", _read_only(W))
+        if np.any(self.pi <= 0) or not math.isclose(float(self.pi.sum()), 1.0, rel_tol=1e-9):
+            raise InvalidInputError(
+                f"mixture weights pi must be positive and sum to 1, got {self.pi.tolist()}"
+            )
+        diagonal = np.diagonal(self.L, axis1=1, axis2=2)
+        if np.any(diagonal <= 0) or np.any(np.triu(self.L, 1)):
+            raise InvalidInputError(
+                "mixture factors L must be lower triangular with a positive diagonal"
+            )
+        angles = (
+            self.angles_deg.degrees if isinstance(self.angles_deg, AngleGrid) else self.angles_deg
+        )
+        angles = finite_array(angles, "estimator angles_deg")
+        if angles.shape != (n,):
+            raise ShapeError(f"estimator angles_deg must have shape ({n},), got {angles.shape}")
+        set_(self, "angles_deg", _read_only(angles))
+        labels = tuple(str(label) for label in self.labels)
+        if len(labels) != K:
+            raise ShapeError(f"a mixture of {K} components needs {K} labels, got {len(labels)}")
+        set_(self, "labels", labels)
+        if self.method != "wiener_mixture":
+            raise UnknownNameError(
+                f"a mixture estimator's method is wiener_mixture, not {self.method!r}"
+            )
+        if not isinstance(self.summary, Mapping):
+            raise InvalidInputError(f"estimator summary must be a mapping, got {self.summary!r}")
+        set_(self, "noise", noise_from_spec(self.noise))
+        set_(self, "summary", copy.deepcopy(dict(self.summary)))
+        # whitening: z_k = L_k^-1 v - L_k^-1 H mu_k for all k with one GEMM of v against
+        # [L_1^-1; ...; L_K^-1]^t (m, K m); a triangular solve against I forms L_k^-1 (as
+        # scikit-learn's precision Cholesky factors), and S_k's conditioning was checked
+        # in training
+        G = np.concatenate(
+            [
+                scipy.linalg.solve_triangular(Lk, np.eye(m), lower=True, check_finite=False)
+                for Lk in self.L
+            ]
+        )
+        offsets = np.einsum("kij,kj->ki", G.reshape(K, m, m), self.H_mu).ravel()
+        log_det = np.log(diagonal).sum(axis=1)
+        # [W_k^t; b_k^t] stacked over k: (K (m + 1), n), applied to [w_k v, w_k]_k
+        operator = np.concatenate(
+            [np.vstack([Wk.T, bk]) for Wk, bk in zip(self.W, self.b, strict=True)]
+        )
+        set_(
+            self,
+            "_cache",
+            {
+                "G": np.ascontiguousarray(G),
+                "offsets": offsets,
+                "G_offsets": np.ascontiguousarray(np.hstack([G, -offsets[:, None]])),
+                "log_prior": np.log(self.pi) - log_det,
+                "operator": {
+                    np.dtype(t): np.ascontiguousarray(operator, dtype=t)
+                    for t in (np.float32, np.float64)
+                },
+                "E_diag": np.ascontiguousarray(np.diagonal(self.E, axis1=1, axis2=2)),
+                "active": {},
+                "bits": (1 << np.arange(K)).astype(np.uint16 if K <= 16 else np.int64),
+            },
+        )
+
+    @property
+    def K(self) -> int:  # noqa: N802 (the symbol K of the mixture)
+        """int: the number of components."""
+        return int(self.W.shape[0])
+
+    @property
+    def n(self) -> int:
+        """int: the number of angles of the estimated BRDF."""
+        return int(self.W.shape[1])
+
+    @property
+    def m(self) -> int:
+        """int: the number of illuminations."""
+        return int(self.W.shape[2])
+
+    @property
+    def error_std(self) -> NDArray[np.float64]:
+        """(n,) ndarray: the predicted standard deviation of the error over the prior."""
+        return np.sqrt(np.clip(np.diag(self.error_covariance), 0.0, None))
+
+    @property
+    def predicted_rmse(self) -> float:
+        """float: the predicted RMSE over the prior, sqrt(trace(E) / n)."""
+        return math.sqrt(max(float(np.trace(self.error_covariance)), 0.0) / self.n)
+
+    def _pixels(self, v: ArrayLike) -> NDArray[Any]:
+        return pixel_vectors(v if isinstance(v, np.ndarray) else np.asarray(v), self.m)
+
+    def _weights(
+        self, v: NDArray[Any], buffer: NDArray[np.float64] | None = None
+    ) -> NDArray[np.float64]:
+        """Posterior weights (K, T) of a tile of pixels (T, m), in float64.
+
+        Laid out component-major, so every reduction over the K components is an
+        element-wise operation over the T pixels. `buffer` (at least (K m + m + 1) T float64)
+        holds the whitened residuals and [v; 1] (a fresh large array would cost page
+        faults per tile).
+        """
+        cache = self._cache
+        K, m = self.K, self.m
+        T = v.shape[0]
+        if buffer is None:
+            buffer = np.empty((K * m + m + 1) * T)
+        Z = buffer[: K * m * T].reshape(K * m, T)
+        # [v; 1] (m + 1, T) against [G | -offsets]: the residuals in one GEMM, without a
+        # separate pass subtracting the offsets
+        augmented = buffer[K * m * T : (K * m + m + 1) * T].reshape(m + 1, T)
+        augmented[:m] = v.T
+        augmented[m] = 1.0
+        with np.errstate(over="ignore", invalid="ignore"):
+            np.matmul(cache["G_offsets"], augmented, out=Z)  # L_k^-1 (v - H mu_k)
+            Z *= Z
+            # the sum over each component's m rows as m - 1 additions of (K, T) slices: a
+            # reduction over the middle axis of (K, m, T) takes a slower strided loop
+            squares = Z.reshape(K, m, T)
+            log_w = squares[:, 0].copy()
+            for i in range(1, m):
+                log_w += squares[:, i]
+            log_w *= -0.5
+            log_w += cache["log_prior"][:, None]
+            best = log_w.max(axis=0)
+        if not np.all(np.isfinite(best)):
+            # the squared distances overflow: such a pixel is far from every component, and
+            # the nearest one (in whitened distance, scaled before squaring) takes its weight
+            far = np.flatnonzero(~np.isfinite(best))
+            Z_far = cache["G"] @ v[far].T.astype(np.float64) - cache["offsets"][:, None]
+            Z_far /= np.abs(Z_far).max(axis=0)
+            nearest = (Z_far * Z_far).reshape(K, m, -1).sum(axis=1).argmin(axis=0)
+            log_w[:, far] = -np.inf
+            log_w[nearest, far] = 0.0
+            best[far] = 0.0
+        log_w -= best
+        if v.dtype == np.float32:
+            # float32 weights for float32 results: exp runs on twice the SIMD lanes, and a
+            # weight below float32's range (log weight < -103) cannot matter
+            w32 = np.exp(log_w.astype(np.float32))
+            w32 /= w32.sum(axis=0)
+            return w32
+        # below -700 exp is a denormal (slow) or zero, and such a weight cannot matter
+        np.maximum(log_w, -700.0, out=log_w)
+        w = np.exp(log_w, out=log_w)
+        w /= w.sum(axis=0)
+        return w
+
+    def _scratch(self, rows: int, dtype: np.dtype[Any]) -> dict[str, NDArray[Any]]:
+        """Per-thread work arrays of `_tile` for tiles of up to `rows` pixels."""
+        K, m, n = self.K, self.m, self.n
+        augmented = np.ones((rows, m + 1), dtype=dtype)
+        return {
+            "Z": np.empty((K * m + m + 1) * rows),
+            "augmented": augmented,
+            "sorted": np.empty((m + 1) * rows, dtype=dtype),
+            "features": np.empty(rows * K * (m + 1), dtype=dtype),
+            "result": np.empty((rows, n), dtype=dtype),
+        }
+
+    def _active_operator(
+        self, code: int, dtype: np.dtype[Any]
+    ) -> tuple[NDArray[Any], NDArray[Any]]:
+        """The components of an active-set bit mask and their stacked [W_k^t; b_k^t] rows."""
+        key = (code, dtype)
+        found = self._cache["active"].get(key)
+        if found is None:
+            m = self.m
+            components = np.flatnonzero([(code >> k) & 1 for k in range(self.K)])
+            rows = np.concatenate([np.arange(k * (m + 1), (k + 1) * (m + 1)) for k in components])
+            found = (components, np.ascontiguousarray(self._cache["operator"][dtype][rows]))
+            self._cache["active"][key] = found  # a benign race: both threads store the same
+        return found
+
+    def _tile(
+        self, v: NDArray[Any], out: NDArray[Any], weights_out: NDArray[Any] | None,
+        std_out: NDArray[Any] | None, scratch: dict[str, NDArray[Any]],
+    ) -> None:  # fmt: skip
+        """Estimate one tile: weights, then GEMMs over the stacked [W_k^t; b_k^t].
+
+        A component whose weight is below `_NEGLIGIBLE` of the result's dtype contributes
+        less than the result's rounding and is skipped. The pixels are grouped by their
+        set of active components (sorted, so each group's rows are contiguous) and each
+        group takes one GEMM of [w_k v, w_k] over its active k against their
+        [W_k^t; b_k^t] rows: m + 1 columns for a pixel wholly of one component (as
+        wiener_affine), at most K (m + 1).
+        """
+        T, m = v.shape
+        K = self.K
+        w = self._weights(v, scratch["Z"])  # (K, T)
+        if weights_out is not None:
+            weights_out[...] = w.T
+        augmented = scratch["augmented"][:T]
+        augmented[:, :m] = v
+        # the active set of each pixel as a bit mask (16 bits or fewer sort by radix)
+        code = self._cache["bits"] @ (w > _NEGLIGIBLE[v.dtype]).astype(self._cache["bits"].dtype)
+        with np.errstate(over="ignore", invalid="ignore"):
+            if np.all(code == code[0]):
+                self._group(int(code[0]), w, augmented.T, out, scratch)
+            else:
+                order = np.argsort(code, kind="stable")
+                ordered_code = code[order]
+                edges = [0, *(np.flatnonzero(ordered_code[1:] != ordered_code[:-1]) + 1), T]
+                # pixels in columns, so that forming each group's features multiplies
+                # rows of its pixel count, not rows of m + 1
+                ordered = scratch["sorted"][: (m + 1) * T].reshape(m + 1, T)
+                np.take(augmented.T, order, axis=1, out=ordered)
+                ordered_w = np.take(w, order, axis=1)  # (K, T)
+                result = scratch["result"][:T]
+                for lo, hi in itertools.pairwise(edges):
+                    self._group(int(ordered_code[lo]), ordered_w[:, lo:hi], ordered[:, lo:hi],
+                                result[lo:hi], scratch)  # fmt: skip
+                out[order] = result
+        if std_out is None:
+            return
+        operator = self._cache["operator"][np.dtype(np.float64)].reshape(K, m + 1, self.n)
+        with np.errstate(over="ignore", invalid="ignore"):
+            Y = np.einsum("tj,kjn->tkn", augmented.astype(np.float64), operator)  # components
+            mean = np.einsum("kt,tkn->tn", w, Y)
+            spread = np.einsum("kt,tkn->tn", w, (Y - mean[:, None, :]) ** 2)
+            variance = w.T @ self._cache["E_diag"] + spread
+        np.sqrt(np.clip(variance, 0.0, None), out=std_out)
+
+    def _group(
+        self, code: int, w: NDArray[Any], augmented: NDArray[Any], out: NDArray[Any],
+        scratch: dict[str, NDArray[Any]],
+    ) -> None:  # fmt: skip
+        """out = sum over the active k of w_k [v, 1] [W_k^t; b_k^t] for one group.
+
+        `w` (K, count) are the group's weights, `augmented` (m + 1, count) its [v; 1] in
+        columns; the GEMMs take their transposes (BLAS reads them as they are).
+        """
+        components, operator = self._active_operator(code, augmented.dtype)
+        if components.size == 1:  # its weight is 1 to the result's precision
+            np.matmul(augmented.T, operator, out=out)
+            return
+        width, count = augmented.shape
+        features = scratch["features"][: count * components.size * width]
+        features = features.reshape(components.size, width, count)
+        np.multiply(w[components, None, :], augmented[None, :, :], out=features)
+        np.matmul(features.reshape(-1, count).T, operator, out=out)
+
+    def _run(
+        self, v: NDArray[Any], out: NDArray[Any], weights: NDArray[Any] | None,
+        std: NDArray[Any] | None, workers: int | None,
+    ) -> None:  # fmt: skip
+        P = v.shape[0]
+        # larger tiles than `Estimator.estimate`'s: each group of active components costs
+        # Python overhead per tile
+        rows = max(64, _MIXTURE_BLOCK_BYTES // (self.n * out.itemsize))
+        if std is not None:
+            rows = max(16, rows // self.K)
+
+        def run(lo: int, hi: int) -> None:
+            scratch = self._scratch(min(rows, max(hi - lo, 1)), v.dtype)
+            for start in range(lo, hi, rows):
+                stop = min(start + rows, hi)
+                self._tile(
+                    v[start:stop],
+                    out[start:stop],
+                    None if weights is None else weights[start:stop],
+                    None if std is None else std[start:stop],
+                    scratch,
+                )
+
+        workers = _default_workers() if workers is None else max(1, int(workers))
+        if workers <= 1 or P < _PARALLEL_MIN_ROWS:
+            run(0, P)
+            return
+        edges = np.linspace(0, P, workers + 1).astype(np.int64)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(run, int(lo), int(hi)) for lo, hi in itertools.pairwise(edges)]
+            for future in futures:
+                future.result()
+
+    def posterior(
+        self,
+        v: ArrayLike,
+        *,
+        weights: bool = True,
+        error_std: bool = True,
+        workers: int | None = None,
+    ) -> MixturePosterior:
+        """The posterior mean, and optionally weights and error std, of pixel vectors.
+
+        Parameters
+        ----------
+        v : (..., m) array_like
+            Pixel values; float32 stays float32, other real types give float64.
+        weights, error_std : bool
+            Whether to compute the posterior weights (..., K) and the posterior standard
+            deviation (..., n).
+        workers : int, optional
+            Threads for large batches (default: the CPUs available).
+
+        Returns
+        -------
+        MixturePosterior
+
+        Raises
+        ------
+        ShapeError, NonFiniteError, InvalidInputError
+            As `Estimator.estimate`.
+        """
+        v = self._pixels(v)
+        lead = v.shape[:-1]
+        flat = np.ascontiguousarray(v.reshape(-1, self.m))
+        out = np.empty((flat.shape[0], self.n), dtype=v.dtype)
+        w = np.empty((flat.shape[0], self.K), dtype=v.dtype) if weights else None
+        std = np.empty((flat.shape[0], self.n), dtype=v.dtype) if error_std else None
+        self._run(flat, out, w, std, workers)
+        return MixturePosterior(
+            out.reshape(*lead, self.n),
+            None if w is None else w.reshape(*lead, self.K),
+            None if std is None else std.reshape(*lead, self.n),
+        )
+
+    def estimate(
+        self, v: ArrayLike, *, out: NDArray[Any] | None = None, workers: int | None = None
+    ) -> NDArray[Any]:
+        """The posterior mean rho_hat = sum_k w_k(v) (W_k v + b_k).
+
+        Parameters, returns and errors as `Estimator.estimate`.
+        """
+        v = self._pixels(v)
+        shape = (*v.shape[:-1], self.n)
+        if out is None:
+            out = np.empty(shape, dtype=v.dtype)
+        elif not (
+            isinstance(out, np.ndarray)
+            and out.shape == shape
+            and out.dtype == v.dtype
+            and out.flags.c_contiguous
+            and out.flags.writeable
+        ):
+            raise ShapeError(
+                f"out must be a writeable C-contiguous {v.dtype} array of shape {shape}, got "
+                + (f"{out.dtype} {out.shape}" if isinstance(out, np.ndarray) else repr(out))
+            )
+        if np.may_share_memory(out, v):
+            raise InvalidInputError("out must not share memory with the pixel values v")
+        flat = np.ascontiguousarray(v.reshape(-1, self.m))
+        self._run(flat, out.reshape(-1, self.n), None, None, workers)
+        return out
+
+    _ARRAYS = ("pi", "mu", "W", "b", "L", "E", "H_mu", "error_covariance")
+
+    def to_stored(self) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
+        """Return the estimator's arrays and JSON-able metadata.
+
+        Returns
+        -------
+        arrays : dict of str to ndarray
+            ``pi`` (K,), ``mu`` (K, n), ``W`` (K, n, m), ``b`` (K, n), ``L`` (K, m, m),
+            ``E`` (K, n, n), ``H_mu`` (K, m) and ``error_covariance`` (n, n).
+        metadata : dict
+            ``kind`` ("mixture"), ``method``, ``angles_deg``, ``noise``, ``labels`` and
+            ``summary``.
+        """
+        arrays = {name: getattr(self, name) for name in self._ARRAYS}
+        metadata = {
+            "kind": "mixture",
+            "method": self.method,
+            "angles_deg": [float(x) for x in self.angles_deg],
+            "noise": self.noise.to_spec(),
+            "labels": list(self.labels),
+            "summary": copy.deepcopy(self.summary),
+        }
+        return arrays, metadata
+
+    @classmethod
+    def from_stored(
+        cls, arrays: Mapping[str, ArrayLike], metadata: Mapping[str, Any]
+    ) -> MixtureEstimator:
+        """Rebuild an estimator from the output of `to_stored`.
+
+        Raises
+        ------
+        InvalidInputError
+            If the metadata is not of a mixture estimator or a part is missing.
+        """
+        kind = metadata.get("kind") if isinstance(metadata, Mapping) else None
+        if kind != "mixture":
+            raise InvalidInputError(f"stored estimator is of kind {kind!r}, expected 'mixture'")
+        missing = [k for k in cls._ARRAYS if k not in arrays]
+        missing += [k for k in ("angles_deg", "labels", "summary") if k not in metadata]
+        if missing:
+            raise InvalidInputError(f"stored mixture estimator lacks {missing}")
+        return cls(
+            **{name: arrays[name] for name in cls._ARRAYS},
+            angles_deg=metadata["angles_deg"],
+            noise=noise_from_spec(metadata.get("noise")),
+            summary=metadata["summary"],
+            labels=tuple(metadata["labels"]),
+        )
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, MixtureEstimator):
+            return NotImplemented
+        return (
+            self.noise == other.noise
+            and self.summary == other.summary
+            and self.labels == other.labels
+            and all(
+                np.array_equal(getattr(self, name), getattr(other, name))
+                for name in (*self._ARRAYS, "angles_deg")
+            )
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return (
+            f"MixtureEstimator(K={self.K}, n={self.n}, m={self.m}, "
+            f"noise={self.noise.to_spec()!r}, predicted_rmse={self.predicted_rmse:.4g})"
+        )
+
+
+def _component_samples(
+    samples: ArrayLike | Sequence[ArrayLike] | None, n: int, components: int | None
+) -> list[NDArray[np.float64]]:
+    """The K component sets of wiener_mixture: the sets given, or one set split."""
+    if samples is None:
+        raise InvalidInputError(
+            "wiener_mixture learns from training samples: give a list of (N_k, n) sets (one "
+            "per component), or one (N, n) set and a number of components"
+        )
+    if isinstance(samples, np.ndarray) or (
+        isinstance(samples, Sequence) and samples and not isinstance(samples[0], np.ndarray)
+        and np.ndim(samples[0]) == 1
+    ):  # fmt: skip
+        pooled = _samples(samples, n)
+        assert pooled is not None
+        K = 1 if components is None else int(components)
+        if not 1 <= K <= MAX_COMPONENTS:
+            raise InvalidInputError(f"components must lie in [1, {MAX_COMPONENTS}], got {K}")
+        return _split(pooled, K)
+    if components is not None:
+        raise InvalidInputError(
+            "components splits one sample set; a list of sets is already one component each"
+        )
+    if not isinstance(samples, Sequence) or not 1 <= len(samples) <= MAX_COMPONENTS:
+        raise InvalidInputError(
+            f"wiener_mixture takes 1 to {MAX_COMPONENTS} component sample sets, got "
+            f"{len(samples) if isinstance(samples, Sequence) else type(samples).__name__}"
+        )
+    sets = []
+    for k, values in enumerate(samples):
+        S = _samples(values, n)
+        assert S is not None
+        if S.shape[0] < 2:
+            raise InvalidInputError(
+                f"component {k} has {S.shape[0]} sample; a component needs at least 2 to have "
+                "a covariance"
+            )
+        sets.append(S)
+    return sets
+
+
+def _mixture_weights(weights: ArrayLike | None, counts: list[int]) -> NDArray[np.float64]:
+    if weights is None:
+        pi = np.asarray(counts, dtype=np.float64)
+    else:
+        pi = finite_array(weights, "mixture weights")
+        if pi.shape != (len(counts),) or np.any(pi <= 0):
+            raise InvalidInputError(
+                f"mixture weights must be {len(counts)} positive numbers (one per component), "
+                f"got {np.asarray(weights).tolist()}"
+            )
+    return pi / pi.sum()
+
+
+def _train_wiener_mixture(
+    H: NDArray[np.float64],
+    components: list[NDArray[np.float64]],
+    noise: NoiseModel,
+    angles_deg: NDArray[np.float64],
+    weights: ArrayLike | None,
+    labels: list[str],
+) -> MixtureEstimator:
+    """One affine MMSE estimator per component, and the mixture's predicted error."""
+    pooled = np.concatenate(components)
+    pooled_prior = _prior(pooled, centred=True)
+    assert pooled_prior is not None
+    R_nn = noise.covariance(H, pooled_prior.R)  # relative noise: from the pooled samples
+    n = H.shape[1]
+    counts = [int(c.shape[0]) for c in components]
+    pi = _mixture_weights(weights, counts)
+    parts: dict[str, list[NDArray[np.float64]]] = {k: [] for k in ("mu", "W", "b", "L", "E", "Hmu")}
+    conditions = []
+    for k, samples in enumerate(components):
+        prior = pooled_prior if len(components) == 1 else _prior(samples, centred=True)
+        assert prior is not None
+        HC = H @ prior.C
+        S = HC @ H.T + R_nn
+        X, condition = _solve_spd(
+            S, HC, f"H C H^t + R_nn of component {k} ({labels[k]})",
+            "does not vary over the component's samples",
+        )  # fmt: skip
+        conditions.append(condition)
+        W = X.T
+        S = (S + S.T) / 2.0
+        scale = 1.0 / np.sqrt(np.diag(S))
+        try:  # S = D L_s L_s^t D with D = diag(1 / scale): L = D L_s
+            L_scaled = np.linalg.cholesky(S * np.outer(scale, scale))
+        except np.linalg.LinAlgError:
+            raise IllConditionedError(
+                f"H C H^t + R_nn of component {k} ({labels[k]}) is not positive definite "
+                "(Cholesky failed)",
+                condition,
+            ) from None
+        parts["L"].append(L_scaled / scale[:, None])
+        parts["mu"].append(prior.mu)
+        parts["W"].append(W)
+        parts["b"].append(prior.mu - W @ (H @ prior.mu))
+        parts["E"].append(_symmetric(prior.C - W @ HC))
+        parts["Hmu"].append(H @ prior.mu)
+    stacked = {k: np.stack(v) for k, v in parts.items()}
+    provisional = MixtureEstimator(
+        pi, stacked["mu"], stacked["W"], stacked["b"], stacked["L"], stacked["E"],
+        stacked["Hmu"], angles_deg, noise, {}, np.zeros((n, n)), tuple(labels),
+    )  # fmt: skip
+    # the predicted error over the prior: every training sample seen through H with the
+    # noise model's noise (seeded), estimated, each component weighted by pi_k
+    rng = np.random.default_rng(_PREDICTION_SEED)
+    E = np.zeros((n, n))
+    for k, samples in enumerate(components):
+        v = noise.sample(samples @ H.T, rng)
+        error = provisional.estimate(v, workers=1) - samples
+        E += pi[k] * (error.T @ error) / samples.shape[0]
+    E = _symmetric(E)
+    svals = _singular_values(H)
+    summary = _summary(
+        H, svals, pooled_prior, max(conditions), MAX_CONDITION_SYSTEM,
+        _numerical_rank(svals, H.shape), E,
+    )  # fmt: skip
+    known = float(np.einsum("k,kii->", pi, stacked["E"]))
+    summary.update(
+        prior="mixture",
+        components=len(components),
+        component_labels=list(labels),
+        component_counts=counts,
+        weights=[float(x) for x in pi],
+        component_conditions=[_json_float(c) for c in conditions],
+        predicted_rmse_component_known=math.sqrt(max(known, 0.0) / n),
+    )
+    return MixtureEstimator(
+        pi, stacked["mu"], stacked["W"], stacked["b"], stacked["L"], stacked["E"],
+        stacked["Hmu"], angles_deg, noise, summary, E, tuple(labels),
+    )  # fmt: skip

@@ -1,0 +1,190 @@
+"""The one way a linear estimator y = W v + b is applied: `LinearOperator`.
+
+Prepared once for a dtype, it applies W to pixel vectors in rows (`Estimator.estimate`)
+and to image tiles in columns (the service's image pipeline), in cache-sized blocks on
+a thread pool, with one overflow rule (`LinearOperator.check_overflow`).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from models.errors import OverflowRangeError
+
+__all__ = ["LinearOperator"]
+
+
+_BLOCK_BYTES = 1 << 18
+"""Output bytes per block in `Estimator.estimate` (256 KiB): small enough for the L2 cache
+and for one BLAS call on it to stay single-threaded, large enough to amortise the call."""
+
+_PARALLEL_MIN_ROWS = 1 << 15
+"""Below this many pixels `Estimator.estimate` runs on the calling thread only."""
+
+
+def _default_workers() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class LinearOperator:
+    """y = W v + b for many vectors v at once, prepared for one dtype.
+
+    The one way a linear estimator is applied: to pixel vectors in rows (``v`` (P, m) ->
+    ``y`` (P, k), `Estimator.estimate`) and to image tiles in columns (``v`` (m, Q) ->
+    ``y`` (k, Q), the service's tiled float32 image path), with one overflow rule.
+
+    Overflow rule: finite pixel values whose product leaves the dtype's range overflow.
+    The bound ``max|v| * max_i sum_j |W_ij| + max|b| <= max(dtype) / 2`` proves, from the
+    m inputs alone, that no result of a batch can; only a batch that fails the bound has
+    its results looked at (``headroom`` multiplies the bound and the results, for a gain
+    applied afterwards). An overflowing batch gives inf (``overflow="inf"``) or an
+    `OverflowRangeError` (``overflow="raise"``).
+
+    Parameters
+    ----------
+    W : (k, m) array_like
+        The map.
+    b : (k,) array_like, optional
+        The offset (zero when omitted).
+    dtype : {numpy.float32, numpy.float64}
+        The dtype of the vectors and results.
+    headroom : float, optional
+        Factor (>= 1) by which the results are scaled afterwards (a channel gain).
+
+    Examples
+    --------
+    >>> op = LinearOperator(np.array([[1.0, 2.0], [0.0, 1.0]]), np.array([0.5, 0.0]), np.float64)
+    >>> op.apply(np.array([[1.0, 1.0]]), np.empty((1, 2))).tolist()
+    [[3.5, 1.0]]
+    >>> op.apply(np.array([[1.0], [1.0]]), np.empty((2, 1)), layout="columns").ravel().tolist()
+    [3.5, 1.0]
+    >>> op.apply(np.full((1, 2), 1e308), np.empty((1, 2)), overflow="raise")
+    Traceback (most recent call last):
+    ...
+    models.errors.OverflowRangeError: the pixel values reach magnitude 1e+308, ...
+    """
+
+    def __init__(
+        self, W: ArrayLike, b: ArrayLike | None, dtype: Any, *, headroom: float = 1.0
+    ) -> None:
+        self.dtype = np.dtype(dtype)
+        W64 = np.asarray(W, dtype=np.float64)
+        k = W64.shape[0]
+        b64 = np.zeros(k) if b is None else np.asarray(b, dtype=np.float64)
+        self.k, self.m = int(k), int(W64.shape[1])
+        self.affine = bool(np.any(b64))
+        # rows: v (P, m) @ W^t (m, k) is one GEMM; with an offset, [W^t; b^t] (m + 1, k)
+        # applied to [v, 1] adds b inside the same GEMM
+        rows = np.vstack([W64.T, b64]) if self.affine else W64.T
+        self._rows = np.ascontiguousarray(rows, dtype=self.dtype)
+        # columns: W (k, m) @ v (m, Q): OpenBLAS runs this shape well on several threads,
+        # while (Q, m) @ (m, k) straight into fresh output pages was measured several
+        # times slower
+        self._columns = np.ascontiguousarray(W64, dtype=self.dtype)
+        self._offset = np.asarray(b64, dtype=self.dtype)[:, None]
+        self.row_norm = float(np.max(np.abs(W64).sum(axis=1), initial=0.0))
+        self.headroom = float(headroom)
+        self._bound_offset = float(np.max(np.abs(b64), initial=0.0))
+        self._safe = float(np.finfo(self.dtype).max) / 2
+
+    def apply(
+        self,
+        v: NDArray[Any],
+        out: NDArray[Any],
+        *,
+        layout: Literal["rows", "columns"] = "rows",
+        workers: int = 1,
+        overflow: Literal["inf", "raise"] = "inf",
+    ) -> NDArray[Any]:
+        """out = W v + b for every vector.
+
+        Parameters
+        ----------
+        v : (P, m) or (m, Q) ndarray
+            Finite vectors of the operator's dtype, in rows or in columns.
+        out : (P, k) or (k, Q) ndarray
+            C-contiguous output of the operator's dtype (written and returned).
+        layout : {"rows", "columns"}
+            Where the vectors are.
+        workers : int
+            Threads for large batches in rows (the product releases the GIL).
+        overflow : {"inf", "raise"}
+            See the class's overflow rule.
+
+        Returns
+        -------
+        out : ndarray
+
+        Raises
+        ------
+        OverflowRangeError
+            With ``overflow="raise"``, for a batch whose results leave the range.
+        """
+        if layout == "columns":
+            # finite values beyond the float range give inf, for the rule to judge
+            with np.errstate(over="ignore", invalid="ignore"):
+                np.matmul(self._columns, v, out=out)
+                if self.affine:
+                    out += self._offset
+        else:
+            self._apply_rows(v, out, workers)
+        if overflow == "raise":
+            self.check_overflow(v, out)
+        return out
+
+    def check_overflow(self, v: NDArray[Any], out: NDArray[Any]) -> None:
+        """Raise `OverflowRangeError` if the results ``out`` of ``v`` overflow (the rule)."""
+        peak = float(max(v.max(), -v.min())) if v.size else 0.0
+        if (peak * self.row_norm + self._bound_offset) * self.headroom <= self._safe:
+            return
+        with np.errstate(over="ignore", invalid="ignore"):
+            largest = float(np.max(np.abs(out), initial=0.0)) * self.headroom
+        if math.isfinite(largest) and largest <= float(np.finfo(self.dtype).max):
+            return
+        raise OverflowRangeError(
+            f"the pixel values reach magnitude {peak:.3g}, which this estimator (largest "
+            f"absolute row sum {self.row_norm:.3g}) takes beyond the {self.dtype.name} range "
+            "(the estimate would overflow); expected pixel values on the scale of the rig's",
+            peak,
+        )
+
+    def _apply_rows(self, v: NDArray[Any], out: NDArray[Any], workers: int) -> None:
+        """out = v @ W^t (+ b), in cache-sized row blocks, split over `workers` threads."""
+        P, n = out.shape
+        m = v.shape[1]
+        operator = self._rows
+        affine = self.affine
+        rows = max(64, _BLOCK_BYTES // (n * out.itemsize))
+
+        def run(lo: int, hi: int) -> None:
+            if affine:
+                augmented = np.ones((rows, m + 1), dtype=v.dtype)
+            for start in range(lo, hi, rows):
+                stop = min(start + rows, hi)
+                if affine:
+                    block_v = augmented[: stop - start]
+                    block_v[:, :m] = v[start:stop]
+                else:
+                    block_v = v[start:stop]
+                # finite values beyond the float range give inf, for the rule to judge
+                with np.errstate(over="ignore", invalid="ignore"):
+                    np.matmul(block_v, operator, out=out[start:stop])
+
+        if workers <= 1 or P < _PARALLEL_MIN_ROWS:
+            run(0, P)
+            return
+        edges = np.linspace(0, P, workers + 1).astype(np.int64)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(run, int(lo), int(hi)) for lo, hi in itertools.pairwise(edges)]
+            for future in futures:
+                future.result()
