@@ -397,20 +397,11 @@ def fit_reflectance(
     """
     fam = get_family(family)
     grid = angle_grid(grid)
-    weigh = WEIGHTINGS.get(weighting)
-    if weigh is None:
-        raise UnknownNameError(
-            f"unknown weighting {weighting!r}; expected one of {', '.join(WEIGHTINGS)}"
-        )
+    weigh = _weighting(weighting)
     starts = positive_int(starts, "starts")
     coarse_points = positive_int(coarse_points, "coarse_points")
     s = positive(sensitivity, "sensitivity s")
-    view_value = number(view_deg, "view_deg")
-    if not abs(view_value) < 90.0:
-        raise InvalidInputError(
-            f"view_deg must be a finite angle inside (-90, 90) degrees, got {view_deg!r}"
-        )
-    view = math.radians(view_value)
+    view = _view_radians(view_deg)
 
     model = _ray_model(illuminations, grid, s, light_distribution)
     m = model.A.shape[0]
@@ -425,25 +416,87 @@ def fit_reflectance(
     # kernel directly (its parameters stay inside the validated bounds).
     fam.evaluate(model.theta, view, **dict(zip(names, lower, strict=True)))
 
+    predict = _predictor(fam, model, view)
+    table = _start_table(lower, upper, coarse_points)
+    n_starts = min(starts, table.shape[0])
+    first_points = _best_starts(predict(table), flat, weights, n_starts)
+
+    fitted, cost, success, nfev = _fit_each(
+        predict, flat, weights, table, first_points, lower, upper
+    )
+    P = flat.shape[0]
+    parameters = {name: fitted[:, j].reshape(batch) for j, name in enumerate(names)}
+    brdf = fam.kernel(grid.radians, view, **{n: fitted[:, j, None] for j, n in enumerate(names)})
+    brdf = np.broadcast_to(brdf, (P, grid.n)).reshape(*batch, grid.n).copy()
+    return FitResult(
+        family=fam.name,
+        light_distribution=light_distribution,
+        parameters=parameters,
+        brdf=brdf,
+        predicted=predict(fitted).reshape(*batch, m),
+        cost=cost.reshape(batch),
+        success=success.reshape(batch),
+        nfev=nfev.reshape(batch),
+        angles_deg=np.array(grid.degrees),
+    )
+
+
+def _start_table(lower: Array, upper: Array, coarse_points: int) -> Array:
+    count = len(lower)
+    if coarse_points**count > _MAX_COARSE_ROWS:
+        raise InvalidInputError(
+            f"coarse_points={coarse_points} makes a start table of "
+            f"{coarse_points**count} rows for {count} parameters; at most "
+            f"{_MAX_COARSE_ROWS} are allowed"
+        )
+    return _coarse_table(lower, upper, coarse_points)
+
+
+def _weighting(weighting: str) -> Callable[[Array], Array]:
+    weigh = WEIGHTINGS.get(weighting)
+    if weigh is None:
+        raise UnknownNameError(
+            f"unknown weighting {weighting!r}; expected one of {', '.join(WEIGHTINGS)}"
+        )
+    return weigh
+
+
+def _view_radians(view_deg: float) -> float:
+    view_value = number(view_deg, "view_deg")
+    if not abs(view_value) < 90.0:
+        raise InvalidInputError(
+            f"view_deg must be a finite angle inside (-90, 90) degrees, got {view_deg!r}"
+        )
+    return math.radians(view_value)
+
+
+def _predictor(fam: ReflectanceFamily, model: _RayModel, view: float) -> Callable[[Array], Array]:
+    """Pixel values (..., m) for parameter sets x (..., p) of the family on the rays."""
+    names = fam.parameter_names
+
     def predict(x: Array) -> Array:
-        """Pixel values (..., m) for parameter sets x (..., p)."""
         params = {name: x[..., j, None] for j, name in enumerate(names)}
         rho = fam.kernel(model.theta, view, **params)
         # a kernel constant in theta (Lambert) returns the parameters' shape
         return np.broadcast_to(rho, (*x.shape[:-1], model.theta.size)) @ model.A.T
 
-    if coarse_points ** len(names) > _MAX_COARSE_ROWS:
-        raise InvalidInputError(
-            f"coarse_points={coarse_points} makes a start table of "
-            f"{coarse_points ** len(names)} rows for {len(names)} parameters; at most "
-            f"{_MAX_COARSE_ROWS} are allowed"
-        )
-    table = _coarse_table(lower, upper, coarse_points)
-    n_starts = min(starts, table.shape[0])
-    first_points = _best_starts(predict(table), flat, weights, n_starts)
+    return predict
 
+
+def _fit_each(
+    predict: Callable[[Array], Array],
+    flat: Array,
+    weights: Array,
+    table: Array,
+    first_points: Array,
+    lower: Array,
+    upper: Array,
+) -> tuple[Array, Array, Array, Array]:
+    """Each pixel fitted from its best starts by SciPy's trust-region reflective solver,
+    the best of its fits kept: the parameters, cost, success flag and evaluation count
+    per pixel."""
     P = flat.shape[0]
-    fitted = np.empty((P, len(names)))
+    fitted = np.empty((P, table.shape[1]))
     cost = np.empty(P)
     success = np.zeros(P, dtype=bool)
     nfev = np.zeros(P, dtype=np.int64)
@@ -462,18 +515,4 @@ def fit_reflectance(
         fitted[p] = best.x
         cost[p] = best.cost
         success[p] = best.success
-
-    parameters = {name: fitted[:, j].reshape(batch) for j, name in enumerate(names)}
-    brdf = fam.kernel(grid.radians, view, **{n: fitted[:, j, None] for j, n in enumerate(names)})
-    brdf = np.broadcast_to(brdf, (P, grid.n)).reshape(*batch, grid.n).copy()
-    return FitResult(
-        family=fam.name,
-        light_distribution=light_distribution,
-        parameters=parameters,
-        brdf=brdf,
-        predicted=predict(fitted).reshape(*batch, m),
-        cost=cost.reshape(batch),
-        success=success.reshape(batch),
-        nfev=nfev.reshape(batch),
-        angles_deg=np.array(grid.degrees),
-    )
+    return fitted, cost, success, nfev

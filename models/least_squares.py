@@ -115,16 +115,14 @@ def damped_newton(
     >>> np.round(x, 6).tolist(), bool(converged.all())
     ([[1.0, 0.0], [2.0, 0.5]], True)
     """
-    P = x.shape[1]
     x = np.array(x, dtype=np.float64, copy=True)
     low, high = np.asarray(low)[:, None], np.asarray(high)[:, None]
     fixed = np.asarray(fixed, dtype=bool)[:, None]
     r, J, cost, S = residuals(x, v, w)
-    converged = np.zeros(P, dtype=bool)
     wv = w * v
     v2 = np.einsum("pm,pm->p", wv, wv)
     exact = cost <= _EXACT_FIT * v2
-    converged |= exact
+    converged = exact.copy()
     active = np.flatnonzero(~exact)
     state = _State(
         x[:, active],
@@ -150,28 +148,7 @@ def damped_newton(
     for _ in range(max_iterations):
         if active.size == 0:
             break
-        g = np.einsum("qpm,pm->qp", state.J, state.r)  # descent direction J^t r
-        JTJ = _gram(state.J)
-        frozen = fixed | ((state.x <= low) & (g < 0)) | ((state.x >= high) & (g > 0))
-        g[frozen] = 0.0
-        diag = np.diagonal(JTJ, axis1=0, axis2=1).T.copy()  # (Q, P)
-        diag = np.maximum(diag, _DIAG_FLOOR * diag.max(axis=0) + 1e-300)
-        hessian = JTJ + state.S
-        step = _step(hessian, JTJ, diag, state.lam, frozen, g)
-        # a parameter on a bound that the step would push outwards is frozen too, and
-        # the step solved again (projected Newton: clipping it instead would spoil the
-        # other parameters' steps, which assumed it moves)
-        outward = ((state.x <= low) & (step < 0)) | ((state.x >= high) & (step > 0))
-        if np.any(outward):
-            frozen |= outward
-            g[frozen] = 0.0
-            step = _step(hessian, JTJ, diag, state.lam, frozen, g)
-        # stationary, or a lightly damped step that cannot gain anything measurable:
-        # finished without another evaluation
-        predicted = np.einsum("qp,qp->p", g, step)
-        settled = ~np.any(g != 0.0, axis=0) | (
-            (state.lam <= _LAMBDA_SETTLED) & (predicted <= _FTOL * state.f)
-        )
+        step, settled = _projected_step(state, fixed, low, high)
         if np.any(settled):
             step = step[:, ~settled]
             retire(settled, True)
@@ -180,20 +157,58 @@ def damped_newton(
         x_new, full = _step_to_bounds(state.x, step, low, high)
         r_new, J_new, f_new, S_new = residuals(x_new, state.v, state.w)
         accept = f_new < state.f
-        # a tiny step is convergence only when no bound cut it short
-        moved = np.max(np.abs(x_new - state.x) / (1.0 + np.abs(state.x)), axis=0)
-        done = (
-            (np.abs(state.f - f_new) <= _FTOL * state.f)
-            | (f_new <= _EXACT_FIT * state.v2)
-            | (full & (moved <= _XTOL))
-            | (state.lam >= _LAMBDA_MAX)
-        )
+        done = _finished(state, x_new, f_new, full)
         state.update(accept, x_new, r_new, J_new, f_new, S_new)
         if np.any(done):
             retire(done, True)
     x[:, active] = state.x
     cost[active] = state.f
     return x, cost, converged
+
+
+def _projected_step(
+    state: _State, fixed: NDArray[np.bool_], low: FloatArray, high: FloatArray
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """The damped Newton step of every active pixel, and which pixels are settled.
+
+    A parameter on a bound whose descent direction points outwards is frozen; so is one
+    that the step would push outwards, and the step is solved again (projected Newton:
+    clipping it instead would spoil the other parameters' steps, which assumed it moves).
+    A pixel is settled when it is stationary, or when a lightly damped step cannot gain
+    anything measurable: finished without another evaluation.
+    """
+    g = np.einsum("qpm,pm->qp", state.J, state.r)  # descent direction J^t r
+    JTJ = _gram(state.J)
+    frozen = fixed | ((state.x <= low) & (g < 0)) | ((state.x >= high) & (g > 0))
+    g[frozen] = 0.0
+    diag = np.diagonal(JTJ, axis1=0, axis2=1).T.copy()  # (Q, P)
+    diag = np.maximum(diag, _DIAG_FLOOR * diag.max(axis=0) + 1e-300)
+    hessian = JTJ + state.S
+    step = _step(hessian, JTJ, diag, state.lam, frozen, g)
+    outward = ((state.x <= low) & (step < 0)) | ((state.x >= high) & (step > 0))
+    if np.any(outward):
+        frozen |= outward
+        g[frozen] = 0.0
+        step = _step(hessian, JTJ, diag, state.lam, frozen, g)
+    predicted = np.einsum("qp,qp->p", g, step)
+    settled = ~np.any(g != 0.0, axis=0) | (
+        (state.lam <= _LAMBDA_SETTLED) & (predicted <= _FTOL * state.f)
+    )
+    return step, settled
+
+
+def _finished(
+    state: _State, x_new: FloatArray, f_new: FloatArray, full: NDArray[np.bool_]
+) -> NDArray[np.bool_]:
+    """Pixels done after a step: the cost stalls or is exact, the step is tiny (and no
+    bound cut it short), or the damping has run away."""
+    moved = np.max(np.abs(x_new - state.x) / (1.0 + np.abs(state.x)), axis=0)
+    return (
+        (np.abs(state.f - f_new) <= _FTOL * state.f)
+        | (f_new <= _EXACT_FIT * state.v2)
+        | (full & (moved <= _XTOL))
+        | (state.lam >= _LAMBDA_MAX)
+    )
 
 
 def _step(

@@ -140,14 +140,48 @@ def train_model_fit(
         )
     resolved, kernel = _kernel_for(family)
     angle_grid = grid if isinstance(grid, AngleGrid) else AngleGrid.from_spec(grid)
+    noise_model = _noise_model(noise)
+    values = _parameter_values(resolved, kernel, parameters)
+    estimator = _model_fit_estimator(
+        resolved, kernel, values, illuminations, angle_grid, view_deg, sensitivity,
+        noise_model, weighting, residual_tolerance, max_iterations,
+    )  # fmt: skip
+    summary = estimator.summary
+    if not predict:
+        return estimator
+    predicted, checked = _measure_rmse(estimator, resolved, values, noise_model)
+    return dataclasses.replace(
+        estimator,
+        predicted_rmse=predicted,
+        summary={**summary, "predicted_rmse_samples": checked},
+    )
+
+
+def _noise_model(noise: NoiseModel | Mapping[str, Any] | None) -> NoiseModel | None:
+    """The noise model of a noise spec mapping, a model or None."""
     if isinstance(noise, Mapping):
-        noise = noise_from_spec(noise)
-    elif noise is not None and not isinstance(noise, NoiseModel):
+        return noise_from_spec(noise)
+    if noise is not None and not isinstance(noise, NoiseModel):
         raise InvalidInputError(
             f"noise must be a NoiseModel, a noise spec mapping or None, got {type(noise).__name__}"
         )
-    noise_model = noise
-    values = _parameter_values(resolved, kernel, parameters)
+    return noise
+
+
+def _model_fit_estimator(
+    resolved: ReflectanceFamily,
+    kernel: _Kernel,
+    values: Mapping[str, FloatArray],
+    illuminations: Sequence[Any],
+    angle_grid: AngleGrid,
+    view_deg: float,
+    sensitivity: float,
+    noise_model: NoiseModel | None,
+    weighting: str | None,
+    residual_tolerance: float | None,
+    max_iterations: int | None,
+) -> ModelFitEstimator:
+    """The estimator of a family on the rig's exact rays, before its error is measured."""
     bounds = {name: (float(np.min(vals)), float(np.max(vals))) for name, vals in values.items()}
     theta, A = ray_matrix(illuminations, angle_grid)
     m = A.shape[0]
@@ -170,7 +204,7 @@ def train_model_fit(
         "derivatives of the ray-exact model",
         "weighting": weighting,
     }
-    estimator = ModelFitEstimator(
+    return ModelFitEstimator(
         family=resolved.name,
         angles_deg=angle_grid.degrees,
         view_deg=view_deg,
@@ -185,14 +219,6 @@ def train_model_fit(
         absolute_tolerance=absolute,
         max_iterations=kernel.max_iterations if max_iterations is None else max_iterations,
         summary=summary,
-    )
-    if not predict:
-        return estimator
-    predicted, checked = _measure_rmse(estimator, resolved, values, noise_model)
-    return dataclasses.replace(
-        estimator,
-        predicted_rmse=predicted,
-        summary={**summary, "predicted_rmse_samples": checked},
     )
 
 
