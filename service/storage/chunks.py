@@ -46,6 +46,8 @@ from service.storage.base import IntegrityError, StorageError
 __all__ = ["ChunkStore", "new_location"]
 
 _LOCATION_CHARS = frozenset("0123456789abcdefghijklmnopqrstuvwxyz-")
+_DELETE_ATTEMPTS = 10
+"""Removals of one group raced by another process's before `ChunkStore.delete` gives up."""
 
 
 def new_location(object_id: str) -> str:
@@ -210,11 +212,24 @@ class ChunkStore:
         except (FileNotFoundError, KeyError, ValueError) as exc:
             raise IntegrityError("object", owner, "zarr.json", f"cannot be opened ({exc})") from exc
 
-    def delete(self, location: str) -> None:
-        """Remove a group and every chunk in it (nothing if it does not exist)."""
+    def delete(self, location: str) -> bool:
+        """Remove a group and every chunk in it (nothing if it does not exist).
+
+        Another process may remove the same group at the same time (every worker of a
+        service sweeps the same orphans at start-up): what it removed first is not an
+        error, and the group is gone when this returns. Returns whether this call
+        finished removing it (False when it was not there or another process finished).
+        """
         path = f"{self._path}/{_check_location(location)}"
-        if self._fs.exists(path):
-            self._fs.rm(path, recursive=True)
+        for _ in range(_DELETE_ATTEMPTS):
+            if not self._fs.exists(path):
+                return False
+            try:
+                self._fs.rm(path, recursive=True)
+            except FileNotFoundError:
+                continue  # a file listed for removal was removed by someone else
+            return True
+        raise StorageError(f"object group {location} could not be removed: it keeps changing")
 
     def locations(self) -> list[str]:
         """The groups under the root."""
@@ -251,7 +266,6 @@ class ChunkStore:
                 modified = 0.0  # no group document: never completed
             if hasattr(modified, "timestamp"):
                 modified = modified.timestamp()
-            if now - modified >= older_than_s:
-                self.delete(location)
-                removed.append(location)
+            if now - modified >= older_than_s and self.delete(location):
+                removed.append(location)  # unless another worker's sweep was first
         return removed

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import multiprocessing
 import os
 import time
 from pathlib import Path
@@ -94,6 +95,19 @@ def _open(store_settings, scene, estimator, **settings):
         StoredEstimator(ESTIMATOR_ID, RIG_ID, {"method": "wiener"}, metadata, "", arrays)
     )
     return client
+
+
+def _start_up(settings: dict, barrier, outcomes) -> None:
+    """One worker's start-up and shut-down (the application's lifespan), in a process."""
+    app = create_app(Settings(**settings))
+    barrier.wait()
+    try:
+        with TestClient(app):
+            pass
+    except BaseException as exc:  # the outcome is the test's to judge
+        outcomes.put(repr(exc))
+    else:
+        outcomes.put("started")
 
 
 @pytest.fixture
@@ -327,6 +341,34 @@ class TestCreateObject:
             assert fresh.exists()
         finally:
             restarted.__exit__(None, None, None)
+
+    def test_two_workers_starting_together_both_sweep_the_same_orphans(
+        self, data_dir, store_settings, client
+    ):
+        # as uvicorn --workers 2 starts over the orphans of a crash: each worker's
+        # lifespan sweeps the same groups, and the slower one finds files gone
+        client.__exit__(None, None, None)
+        stale = time.time() - 7200
+        for number in range(30):
+            group = data_dir / "objects" / f"{number:064x}-0123456789abcdef"
+            (group / "c").mkdir(parents=True)
+            for name in ("zarr.json", *(f"c/{chunk}" for chunk in range(10))):
+                (group / name).write_text("{}")
+            os.utime(group / "zarr.json", (stale, stale))
+        context = multiprocessing.get_context("fork")  # the workers' start-ups, not imports
+        barrier, outcomes = context.Barrier(2), context.Queue()
+        workers = [
+            context.Process(target=_start_up, args=(store_settings, barrier, outcomes))
+            for _ in range(2)
+        ]
+        for worker in workers:
+            worker.start()
+        try:
+            assert [outcomes.get(timeout=120) for _ in workers] == ["started"] * 2
+        finally:
+            for worker in workers:
+                worker.join(timeout=30)
+        assert os.listdir(data_dir / "objects") == []
 
 
 class TestDeleteObject:
