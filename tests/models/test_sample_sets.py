@@ -4,6 +4,7 @@ models.priors (the named priors)."""
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -205,3 +206,77 @@ class TestPriors:
     def test_unknown(self) -> None:
         with pytest.raises(UnknownNameError, match="expected one of ward-patent"):
             get_prior("velvet")
+
+
+def _lobes(samples: object) -> list[tuple[str, dict, dict]]:
+    """(family, ranges, drawn parameters) of each lobe of a random or layered set."""
+    if isinstance(samples, RandomSet):
+        return [(samples.family.name, dict(samples.ranges), samples.parameters())]
+    assert isinstance(samples, LayeredSet)
+    drawn = samples.parameters()
+    return [
+        (lobe.family.name, dict(lobe.ranges), d)
+        for lobe, d in zip(samples.lobes, drawn, strict=True)
+    ]
+
+
+#: What each named prior's description promises, component by component: each lobe's
+#: family and the ranges the description names (a number means a parameter held there).
+PROMISED = {
+    "dielectrics": {  # "diffuse plus a Fresnel-weak microfacet lobe (GGX or Cook-Torrance)"
+        "dielectric-ggx": [("ggx", {"f0": (0.02, 0.1)})],
+        "dielectric-cook-torrance": [("cook_torrance", {"f0": (0.02, 0.1)})],
+    },
+    "metals": {"metal": [("ggx", {"rho_d": 0.0, "f0": (0.5, 1.0)})]},  # "no diffuse term"
+    "matte": {
+        "lambert": [("lambert", {})],
+        "rough-diffuse": [("oren_nayar", {}), ("ward", {})],  # "with a weak sheen"
+    },
+    "layered": {"two-lobe": [("lambert", {}), ("ward", {}), ("ward", {})]},
+}
+#: A draw's distance from a range's end, relative to its width: 1024 scrambled Sobol
+#: points (256 for Lambert) leave gaps of about 1/count at the ends.
+REACH = 0.01
+
+
+class TestPriorsKeepTheirDescriptions:
+    """Each named prior's ranges are the ones its description promises, and its draws
+    fill them (a range shrunk, or draws scaled short of it, fails here)."""
+
+    def test_numbers_in_the_descriptions_are_the_promised_ranges(self) -> None:
+        for name, components in PROMISED.items():
+            for match in re.finditer(r"\b(f0) ([\d.]+)-([\d.]+)", get_prior(name).description):
+                promised = (float(match[2]), float(match[3]))
+                for lobes in components.values():
+                    assert any(ranges.get(match[1]) == promised for _, ranges in lobes), name
+
+    @pytest.mark.parametrize("name", sorted(PROMISED))
+    def test_ranges_and_draws_are_the_promised_ones(self, name: str) -> None:
+        prior = get_prior(name)
+        assert [label for label, _ in prior.components] == list(PROMISED[name])
+        for label, samples in prior.components:
+            lobes = _lobes(samples)
+            assert [family for family, _, _ in lobes] == [f for f, _ in PROMISED[name][label]]
+            for (_, ranges, drawn), (_, promised) in zip(lobes, PROMISED[name][label], strict=True):
+                for parameter, expected in promised.items():
+                    low, high = (expected, expected) if isinstance(expected, float) else expected
+                    assert ranges[parameter] == (low, high), (label, parameter)
+                for parameter, (low, high) in ranges.items():
+                    values = drawn[parameter]
+                    assert values.shape == (samples.count,)
+                    assert values.min() >= low and values.max() <= high, (label, parameter)
+                    gap = REACH * (high - low)
+                    assert values.min() - low <= gap and high - values.max() <= gap, (
+                        f"{label}'s {parameter} draws span [{values.min():.4g}, "
+                        f"{values.max():.4g}], short of its range [{low}, {high}]"
+                    )
+
+    def test_sheen_is_weak_and_layers_broad_and_sharp(self) -> None:
+        _, sheen = dict(get_prior("matte").components)["rough-diffuse"].lobes
+        assert sheen.ranges["rho_s"][1] <= 0.1  # "a weak sheen"
+        ((_, layered),) = get_prior("layered").components
+        _, broad, sharp = layered.lobes
+        assert broad.ranges["alpha"][0] > sharp.ranges["alpha"][1]  # "a broad and a sharp"
+        assert layered.lobes[0].ranges["rho_d"][1] > 0  # "diffuse base"
+        for label, samples in get_prior("dielectrics").components:
+            assert _lobes(samples)[0][1]["rho_d"][1] > 0, label  # "diffuse plus ..."
