@@ -7,12 +7,14 @@
   between the pages resolve.
 - Every ``curl`` example of ``docs/http.md`` calls a path and method that the committed
   ``openapi/openapi.json`` declares, and shows the output it printed.
+- Every dotted name of the code the pages cite (``models.estimators.train``) exists.
 - The settings table of ``docs/operating.md`` lists every ``BRDF_*`` setting with the
   default of `service.settings.Settings`, and nothing else.
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import re
 import shlex
@@ -146,6 +148,47 @@ class TestReferences:
             if "://" not in target and not (path.parent / target).exists()
         ]
         assert not missing, missing
+
+
+#: A dotted name of the project's code in backticks, e.g. `models.estimators.train`.
+_CODE_NAME = re.compile(
+    r"`((?:models|service|brdf_client|benchmarks)(?:\.[A-Za-z_][A-Za-z0-9_]*)+)(?:\(\))?`"
+)
+
+
+def unresolved_names(markdown: str) -> list[str]:
+    """The dotted code names of a page that are not a module or an attribute of one."""
+    missing = []
+    for name in sorted(set(_CODE_NAME.findall(markdown))):
+        parts = name.split(".")
+        for split in range(len(parts), 0, -1):
+            try:
+                value: object = importlib.import_module(".".join(parts[:split]))
+            except ImportError:
+                continue
+            try:
+                for attribute in parts[split:]:
+                    value = getattr(value, attribute)
+            except AttributeError:
+                missing.append(name)
+            break
+        else:
+            missing.append(name)
+    return missing
+
+
+class TestCodeNames:
+    def test_every_code_name_in_the_pages_exists(self) -> None:
+        missing = {
+            path.name: names
+            for path in sorted(DOCS.glob("*.md"))
+            if (names := unresolved_names(_text(path)))
+        }
+        assert not missing, f"the docs name code that does not exist: {missing}"
+
+    def test_a_renamed_function_is_caught(self) -> None:
+        page = "`models.estimators.train` and `models.estimators.trian`, `models.nothing.x`"
+        assert unresolved_names(page) == ["models.estimators.trian", "models.nothing.x"]
 
 
 # -- the curl examples of docs/http.md ------------------------------------------------------
