@@ -186,6 +186,18 @@ class TestCodeNames:
         }
         assert not missing, f"the docs name code that does not exist: {missing}"
 
+    def test_every_file_path_in_the_pages_exists(self) -> None:
+        pattern = (
+            r"`((?:models|service|client|tests|benchmarks|scripts|deploy|openapi|\.ci)/[\w./-]*)`"
+        )
+        missing = [
+            f"{path.name}: {name}"
+            for path in sorted(DOCS.glob("*.md"))
+            for name in sorted(set(re.findall(pattern, _text(path))))
+            if not (ROOT / name).exists()
+        ]
+        assert not missing, f"the docs name files that do not exist: {missing}"
+
     def test_a_renamed_function_is_caught(self) -> None:
         page = "`models.estimators.train` and `models.estimators.trian`, `models.nothing.x`"
         assert unresolved_names(page) == ["models.estimators.trian", "models.nothing.x"]
