@@ -5,6 +5,8 @@
 - `EstimatorCache`: bounded in-memory LRU of loaded estimators (`service.storage.cache`).
 - `SQLiteStore`: the embedded backend (`service.storage.sqlite`).
 - `PostgresStore`: the shared backend (`service.storage.postgres`).
+- Both are `service.storage.sql.SQLStore`: one SQL layer (SQLAlchemy Core statements
+  compiled per dialect); each backend module holds only its dialect's differences.
 
 ``open_store`` accepts:
 

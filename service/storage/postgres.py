@@ -3,19 +3,22 @@
 - `PostgresStore(url, ...)`: the `Store` on a PostgreSQL database (psycopg 3 with a
   `psycopg_pool.ConnectionPool`).
 - `SCHEMA_VERSION`, `MIGRATIONS`: the schema and how each version is reached.
-- `DELETIONS_CHANNEL`: the LISTEN/NOTIFY channel that carries deleted estimator ids.
+- `DELETIONS_CHANNEL`: the LISTEN/NOTIFY channel that carries deleted ids.
 - `redact(url)`: the URL with its password hidden, for logs and errors.
 
-It keeps the promises of `service.storage.sqlite.SQLiteStore`:
+Its SQL is `service.storage.sql.SQLStore`'s (shared with SQLite, compiled for PostgreSQL);
+this module is what is PostgreSQL's own. It keeps the promises of the SQLite store:
 
 - Each operation is one transaction on a pooled connection; a failure or a killed client
   rolls it back whole (PostgreSQL never shows half of a transaction).
-- ``put_*`` run ``INSERT ... ON CONFLICT (id) DO NOTHING RETURNING id`` and read the row
-  back in the same transaction: of concurrent puts of one id, from any process on any
-  host, the unique index makes exactly one insert win, the others wait for it to commit
-  and return its row (READ COMMITTED: every statement sees what was committed before it).
+- ``put_*`` run ``INSERT ... ON CONFLICT (id) DO NOTHING`` and read the row back in the
+  same transaction: of concurrent puts of one id, from any process on any host, the
+  unique index makes exactly one insert win, the others wait for it to commit and return
+  its row (READ COMMITTED: every statement sees what was committed before it). The rows
+  a put depends on are held ``FOR KEY SHARE`` and those a delete removes ``FOR UPDATE``.
 - Arrays are ``.npy`` bytes (``bytea``) with their SHA-256, verified on every load.
 - JSON columns are ``text``, stored exactly as the SQLite store stores them.
+- A page of a list is read in one ``REPEATABLE READ`` snapshot (total and rows agree).
 - The schema version is the one row of ``brdf_schema``; `MIGRATIONS` run in one
   transaction at open, under an advisory lock so that replicas starting together migrate
   once. A newer schema is refused with `SchemaVersionError`.
@@ -43,94 +46,28 @@ import logging
 import re
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from typing import Any
 
-import numpy as np
 import psycopg
 from psycopg_pool import ConnectionPool, PoolTimeout
+from sqlalchemy.dialects import postgresql
+from sqlalchemy.dialects.postgresql import psycopg as psycopg_dialect
 
-from service.storage.base import (
-    HasEstimatorsError,
-    HasObjectsError,
-    IntegrityError,
-    NotFoundError,
-    SchemaVersionError,
-    StorageError,
-    StorageUnavailableError,
-    StoredEstimator,
-    StoredObject,
-    StoredRig,
-    normalize_timestamp,
-)
-from service.storage.codec import EncodedArray, decode_array, encode_array
-from service.storage.rows import check_id, check_page, dump_json, frozen_copy, load_json
+from service.storage.base import StorageError, StorageUnavailableError
+from service.storage.sql import TABLES, SQLStore, Statements, schema_history
 
 __all__ = ["DELETIONS_CHANNEL", "MIGRATIONS", "SCHEMA_VERSION", "PostgresStore", "redact"]
 
 logger = logging.getLogger("service.storage.postgres")
 
+_HISTORY = schema_history("bytea")
 MIGRATIONS: tuple[tuple[str, ...], ...] = (
-    # version 0 -> 1: the initial schema (the SQLite store's tables, in PostgreSQL types).
-    (
-        """
-        CREATE TABLE rigs (
-            id text PRIMARY KEY,
-            label text,
-            definition text NOT NULL,
-            created_at text NOT NULL
-        )
-        """,
-        "CREATE INDEX rigs_by_created ON rigs (created_at, id)",
-        """
-        CREATE TABLE rig_arrays (
-            rig_id text NOT NULL REFERENCES rigs (id) ON DELETE CASCADE,
-            name text NOT NULL,
-            npy bytea NOT NULL,
-            sha256 text NOT NULL CHECK (length(sha256) = 64),
-            PRIMARY KEY (rig_id, name)
-        )
-        """,
-        """
-        CREATE TABLE estimators (
-            id text PRIMARY KEY,
-            rig_id text NOT NULL REFERENCES rigs (id) ON DELETE RESTRICT,
-            request text NOT NULL,
-            metadata text NOT NULL,
-            created_at text NOT NULL
-        )
-        """,
-        "CREATE INDEX estimators_by_rig ON estimators (rig_id, created_at, id)",
-        """
-        CREATE TABLE estimator_arrays (
-            estimator_id text NOT NULL REFERENCES estimators (id) ON DELETE CASCADE,
-            name text NOT NULL,
-            npy bytea NOT NULL,
-            sha256 text NOT NULL CHECK (length(sha256) = 64),
-            PRIMARY KEY (estimator_id, name)
-        )
-        """,
-    ),
-    # version 1 -> 2: stored objects (captures): rows only, their chunks live outside the
-    # database (a shared directory or an fsspec URL) and the row holds every chunk's SHA-256.
-    (
-        """
-        CREATE TABLE objects (
-            id text PRIMARY KEY,
-            estimator_id text NOT NULL REFERENCES estimators (id) ON DELETE RESTRICT,
-            rig_id text NOT NULL,
-            label text,
-            location text NOT NULL,
-            metadata text NOT NULL,
-            checksums text NOT NULL,
-            created_at text NOT NULL
-        )
-        """,
-        "CREATE INDEX objects_by_created ON objects (created_at, id)",
-        "CREATE INDEX objects_by_estimator ON objects (estimator_id)",
-        "CREATE INDEX objects_by_rig ON objects (rig_id)",
-    ),
+    # version 0 -> 1: rigs, estimators and their arrays
+    _HISTORY[0],
+    # version 1 -> 2: stored objects, also indexed by rig (delete_rig counts them)
+    (*_HISTORY[1], "CREATE INDEX objects_by_rig ON objects (rig_id)"),
 )
 """``MIGRATIONS[k]`` holds the statements that migrate schema version ``k`` to ``k + 1``."""
 
@@ -143,9 +80,7 @@ DELETIONS_CHANNEL = "brdf_deleted"
 # Any 64-bit key: replicas starting at once serialise their migrations on it.
 _MIGRATION_LOCK = 0x0B4DF5C4E3A
 
-_OUR_TABLES = ("rigs", "rig_arrays", "estimators", "estimator_arrays", "objects")
-# Owner kind -> (array table, owner column); table names never come from input.
-_ARRAY_TABLES = {"rig": ("rig_arrays", "rig_id"), "estimator": ("estimator_arrays", "estimator_id")}
+_OUR_TABLES = tuple(table.name for table in TABLES)
 
 _PASSWORD = re.compile(r"(://[^:/@]*:)[^@]*@")
 
@@ -172,7 +107,7 @@ def _normalise_url(url: str) -> str:
     return re.sub(r"^postgresql\+psycopg://", "postgresql://", url)
 
 
-class PostgresStore:
+class PostgresStore(SQLStore):
     """The `Store` on a PostgreSQL database shared by any number of processes.
 
     Parameters
@@ -202,6 +137,10 @@ class PostgresStore:
     StorageError
         If the database holds tables of this program without a schema version.
     """
+
+    statements = Statements(psycopg_dialect.dialect(), postgresql.insert)
+    SCHEMA_VERSION = SCHEMA_VERSION
+    MIGRATIONS = MIGRATIONS
 
     def __init__(
         self,
@@ -233,6 +172,7 @@ class PostgresStore:
         self._url = _normalise_url(url)
         self._where = redact(self._url)
         self._retry_after_s = float(retry_after_s)
+        self._startup_timeout_s = float(startup_timeout_s)
         self._connect_kwargs: dict[str, Any] = {
             "connect_timeout": max(1, round(connect_timeout_s)),
             "application_name": "brdf-service",
@@ -257,7 +197,7 @@ class PostgresStore:
         )
         try:
             self._pool.open(wait=pool_min_size > 0, timeout=startup_timeout_s)
-            self._migrate(startup_timeout_s)
+            self._migrate()
         except PoolTimeout as exc:
             self._pool.close()
             raise StorageUnavailableError(
@@ -278,12 +218,6 @@ class PostgresStore:
     def __repr__(self) -> str:
         return f"PostgresStore({self._where!r})"
 
-    def __enter__(self) -> PostgresStore:
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.close()
-
     def _unavailable(self, exc: BaseException) -> StorageUnavailableError:
         self._down_until = time.monotonic() + self._retry_after_s
         logger.warning("database %s unavailable: %s", self._where, exc)
@@ -297,9 +231,17 @@ class PostgresStore:
             return self._unavailable(exc)
         return StorageError(f"database error on {self._where}: {exc}")
 
+    # -- connections, transactions, schema ------------------------------------------------
+
     @contextmanager
-    def _session(self) -> Iterator[psycopg.Connection[Any]]:
-        """One transaction on a pooled connection; rolled back on any exception."""
+    def _session(
+        self, write: bool = True, snapshot: bool = False
+    ) -> Iterator[psycopg.Connection[Any]]:
+        """One transaction on a pooled connection; rolled back on any exception.
+
+        Every transaction may write (READ COMMITTED, row locks where it matters);
+        ``snapshot`` makes it ``REPEATABLE READ, READ ONLY``.
+        """
         if self._closed.is_set():
             raise StorageUnavailableError(f"the store at {self._where} is closed")
         if time.monotonic() < self._down_until:
@@ -308,6 +250,8 @@ class PostgresStore:
             )
         try:
             with self._pool.connection() as conn, conn.transaction():
+                if snapshot:
+                    conn.execute("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ, READ ONLY")
                 yield conn
         except PoolTimeout as exc:
             if self._closed.is_set():
@@ -316,25 +260,25 @@ class PostgresStore:
         except psycopg.Error as exc:
             raise self._translate(exc) from exc
 
-    def _migrate(self, timeout_s: float) -> None:
-        with self._pool.connection(timeout=timeout_s) as conn, conn.transaction():
-            conn.execute("SELECT pg_advisory_xact_lock(%s)", (_MIGRATION_LOCK,))
-            found = self._schema_version(conn)
-            if found > SCHEMA_VERSION:
-                raise SchemaVersionError(self._where, found, SCHEMA_VERSION)
-            if found == SCHEMA_VERSION:
-                return
-            if found == 0:
-                conn.execute(
-                    "CREATE TABLE brdf_schema (one boolean PRIMARY KEY DEFAULT true "
-                    "CHECK (one), version integer NOT NULL)"
-                )
-                conn.execute("INSERT INTO brdf_schema (version) VALUES (0)")
-            for version in range(found, SCHEMA_VERSION):
-                for statement in MIGRATIONS[version]:
-                    conn.execute(statement)
-            conn.execute("UPDATE brdf_schema SET version = %s", (SCHEMA_VERSION,))
-            logger.info("database %s migrated to schema %d", self._where, SCHEMA_VERSION)
+    def _execute(
+        self, conn: psycopg.Connection[Any], name: str, params: Mapping[str, Any] | None = None
+    ) -> Any:
+        # arrays' bytea as raw bytes, not hex text
+        return conn.execute(self.statements[name], params or {}, binary=name.endswith("_arrays"))
+
+    def _executemany(
+        self, conn: psycopg.Connection[Any], name: str, rows: Sequence[Mapping[str, Any]]
+    ) -> None:
+        with conn.cursor() as cursor:
+            cursor.executemany(self.statements[name], rows)
+
+    @contextmanager
+    def _schema_session(self, lock: bool) -> Iterator[psycopg.Connection[Any]]:
+        # the startup timeout, not the pool's: a replica may start before its database
+        with self._pool.connection(timeout=self._startup_timeout_s) as conn, conn.transaction():
+            if lock:
+                conn.execute("SELECT pg_advisory_xact_lock(%s)", (_MIGRATION_LOCK,))
+            yield conn
 
     def _schema_version(self, conn: psycopg.Connection[Any]) -> int:
         tables = {
@@ -355,374 +299,22 @@ class PostgresStore:
             )
         return 0
 
-    # -- rows and arrays ------------------------------------------------------------------
+    def _set_schema_version(self, conn: psycopg.Connection[Any], found: int, version: int) -> None:
+        if found == 0:
+            conn.execute(
+                "CREATE TABLE brdf_schema (one boolean PRIMARY KEY DEFAULT true "
+                "CHECK (one), version integer NOT NULL)"
+            )
+            conn.execute("INSERT INTO brdf_schema (version) VALUES (%s)", (version,))
+        else:
+            conn.execute("UPDATE brdf_schema SET version = %s", (version,))
+        logger.info("database %s migrated to schema %d", self._where, version)
 
-    @staticmethod
-    def _insert_arrays(
-        conn: psycopg.Connection[Any], kind: str, owner_id: str, encoded: Sequence[EncodedArray]
-    ) -> None:
-        table, owner_column = _ARRAY_TABLES[kind]
+    def _announce(self, conn: psycopg.Connection[Any], ids: Sequence[str]) -> None:
+        # delivered to every listener when (and only if) the deleting transaction commits
         with conn.cursor() as cursor:
             cursor.executemany(
-                f"INSERT INTO {table} ({owner_column}, name, npy, sha256) VALUES (%s, %s, %s, %s)",
-                [(owner_id, item.name, item.npy, item.sha256) for item in encoded],
-            )
-
-    @staticmethod
-    def _read_arrays(
-        conn: psycopg.Connection[Any], kind: str, owner_id: str
-    ) -> dict[str, np.ndarray]:
-        table, owner_column = _ARRAY_TABLES[kind]
-        rows = conn.execute(
-            f"SELECT name, npy, sha256 FROM {table} WHERE {owner_column} = %s ORDER BY name",
-            (owner_id,),
-            binary=True,  # bytea as raw bytes, not hex text
-        ).fetchall()
-        return {
-            name: decode_array(bytes(npy), sha, kind, owner_id, name) for name, npy, sha in rows
-        }
-
-    def _rig_from_row(self, conn: psycopg.Connection[Any], row: Sequence[Any]) -> StoredRig:
-        rig_id, label, definition, created_at = row
-        arrays = self._read_arrays(conn, "rig", rig_id)
-        if "H" not in arrays:
-            raise IntegrityError("rig", rig_id, "H", "the array is missing")
-        return StoredRig(
-            id=rig_id,
-            label=label,
-            definition=load_json(definition, "definition", "rig", rig_id),
-            created_at=created_at,
-            H=arrays["H"],
-        )
-
-    def _estimator_from_row(
-        self, conn: psycopg.Connection[Any], row: Sequence[Any]
-    ) -> StoredEstimator:
-        estimator_id, rig_id, request, metadata, created_at = row
-        return StoredEstimator(
-            id=estimator_id,
-            rig_id=rig_id,
-            request=load_json(request, "request", "estimator", estimator_id),
-            metadata=load_json(metadata, "metadata", "estimator", estimator_id),
-            created_at=created_at,
-            arrays=self._read_arrays(conn, "estimator", estimator_id),
-        )
-
-    def _read_rig(self, conn: psycopg.Connection[Any], rig_id: str) -> StoredRig:
-        row = conn.execute(
-            "SELECT id, label, definition, created_at FROM rigs WHERE id = %s", (rig_id,)
-        ).fetchone()
-        if row is None:
-            raise NotFoundError("rig", rig_id)
-        return self._rig_from_row(conn, row)
-
-    def _read_estimator(self, conn: psycopg.Connection[Any], estimator_id: str) -> StoredEstimator:
-        row = conn.execute(
-            "SELECT id, rig_id, request, metadata, created_at FROM estimators WHERE id = %s",
-            (estimator_id,),
-        ).fetchone()
-        if row is None:
-            raise NotFoundError("estimator", estimator_id)
-        return self._estimator_from_row(conn, row)
-
-    @staticmethod
-    def _require_rig(conn: psycopg.Connection[Any], rig_id: str, lock: str = "") -> None:
-        # lock: "FOR KEY SHARE" keeps the rig from being deleted until the commit
-        row = conn.execute(f"SELECT 1 FROM rigs WHERE id = %s {lock}", (rig_id,)).fetchone()
-        if row is None:
-            raise NotFoundError("rig", rig_id)
-
-    # -- the Store protocol ---------------------------------------------------------------
-
-    def put_rig(self, rig: StoredRig) -> tuple[StoredRig, bool]:
-        """Store ``rig`` unless its id is stored (see `service.storage.base.Store`).
-
-        Returns
-        -------
-        stored : StoredRig
-            The row as stored (the first registration's label and time if it existed).
-        created : bool
-            True only for the call that inserted it.
-        """
-        rig_id = check_id(rig.id, "rig id")
-        if rig.label is not None and not isinstance(rig.label, str):
-            raise StorageError(f"label of rig {rig_id!r} must be a string or None")
-        values = (
-            rig_id,
-            rig.label,
-            dump_json(rig.definition, "definition", "rig", rig_id),
-            normalize_timestamp(rig.created_at),
-        )
-        encoded = [encode_array("H", rig.H)]
-        with self._session() as conn:
-            created = (
-                conn.execute(
-                    "INSERT INTO rigs (id, label, definition, created_at) VALUES (%s, %s, %s, %s) "
-                    "ON CONFLICT (id) DO NOTHING RETURNING id",
-                    values,
-                ).fetchone()
-                is not None
-            )
-            if not created:
-                return self._read_rig(conn, rig_id), False
-            self._insert_arrays(conn, "rig", rig_id, encoded)
-        # Just written: the row is what was given (no decoding of what was just encoded).
-        stored = StoredRig(
-            id=rig_id,
-            label=rig.label,
-            definition=load_json(values[2], "definition", "rig", rig_id),
-            created_at=values[3],
-            H=frozen_copy(rig.H),
-        )
-        return stored, True
-
-    def get_rig(self, rig_id: str) -> StoredRig:
-        """Return the stored rig (``H`` verified); `NotFoundError`, `IntegrityError`."""
-        with self._session() as conn:
-            return self._read_rig(conn, rig_id)
-
-    def list_rigs(self, limit: int, offset: int) -> tuple[list[StoredRig], int]:
-        """Return one page of rigs in (created_at, id) order and the total number."""
-        check_page(limit, offset)
-        with self._session() as conn:
-            conn.execute("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ, READ ONLY")
-            total = conn.execute("SELECT count(*) FROM rigs").fetchone()[0]  # type: ignore[index]
-            rows = conn.execute(
-                "SELECT id, label, definition, created_at FROM rigs "
-                "ORDER BY created_at, id LIMIT %s OFFSET %s",
-                (int(limit), int(offset)),
-            ).fetchall()
-            return [self._rig_from_row(conn, row) for row in rows], int(total)
-
-    def delete_rig(self, rig_id: str, cascade: bool) -> None:
-        """Delete a rig, and with ``cascade`` its estimators, in one transaction.
-
-        Raises
-        ------
-        NotFoundError
-            If no rig has this id.
-        HasEstimatorsError
-            If it has estimators and ``cascade`` is false (nothing is deleted).
-        """
-        with self._session() as conn:
-            self._require_rig(conn, rig_id, lock="FOR UPDATE")
-            count = conn.execute(
-                "SELECT count(*) FROM estimators WHERE rig_id = %s", (rig_id,)
-            ).fetchone()[0]  # type: ignore[index]
-            if count and not cascade:
-                raise HasEstimatorsError(rig_id, int(count))
-            objects = conn.execute(
-                "SELECT count(*) FROM objects WHERE rig_id = %s", (rig_id,)
-            ).fetchone()[0]  # type: ignore[index]
-            if objects:
-                raise HasObjectsError("rig", rig_id, int(objects))
-            conn.execute(
-                "SELECT pg_notify(%s, id) FROM estimators WHERE rig_id = %s",
-                (DELETIONS_CHANNEL, rig_id),
-            )
-            conn.execute("SELECT pg_notify(%s, %s)", (DELETIONS_CHANNEL, rig_id))
-            conn.execute("DELETE FROM estimators WHERE rig_id = %s", (rig_id,))
-            conn.execute("DELETE FROM rigs WHERE id = %s", (rig_id,))
-
-    def put_estimator(self, est: StoredEstimator) -> tuple[StoredEstimator, bool]:
-        """Store ``est`` unless its id is stored; `NotFoundError` if its rig is not stored.
-
-        Returns
-        -------
-        stored : StoredEstimator
-            The row as stored.
-        created : bool
-            True only for the call that inserted it.
-        """
-        estimator_id = check_id(est.id, "estimator id")
-        rig_id = check_id(est.rig_id, "rig id")
-        values = (
-            estimator_id,
-            rig_id,
-            dump_json(est.request, "request", "estimator", estimator_id),
-            dump_json(est.metadata, "metadata", "estimator", estimator_id),
-            normalize_timestamp(est.created_at),
-        )
-        encoded = [encode_array(name, array) for name, array in est.arrays.items()]
-        with self._session() as conn:
-            self._require_rig(conn, rig_id, lock="FOR KEY SHARE")
-            created = (
-                conn.execute(
-                    "INSERT INTO estimators (id, rig_id, request, metadata, created_at) "
-                    "VALUES (%s, %s, %s, %s, %s) ON CONFLICT (id) DO NOTHING RETURNING id",
-                    values,
-                ).fetchone()
-                is not None
-            )
-            if not created:
-                return self._read_estimator(conn, estimator_id), False
-            self._insert_arrays(conn, "estimator", estimator_id, encoded)
-        stored = StoredEstimator(
-            id=estimator_id,
-            rig_id=rig_id,
-            request=load_json(values[2], "request", "estimator", estimator_id),
-            metadata=load_json(values[3], "metadata", "estimator", estimator_id),
-            created_at=values[4],
-            arrays={name: frozen_copy(array) for name, array in est.arrays.items()},
-        )
-        return stored, True
-
-    def get_estimator(self, estimator_id: str) -> StoredEstimator:
-        """Return the stored estimator (every array verified); `NotFoundError`, `IntegrityError`."""
-        with self._session() as conn:
-            return self._read_estimator(conn, estimator_id)
-
-    def list_estimators(
-        self, rig_id: str, limit: int, offset: int
-    ) -> tuple[list[StoredEstimator], int]:
-        """Return one page of the rig's estimators and their total; `NotFoundError` if no rig."""
-        check_page(limit, offset)
-        with self._session() as conn:
-            conn.execute("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ, READ ONLY")
-            self._require_rig(conn, rig_id)
-            total = conn.execute(
-                "SELECT count(*) FROM estimators WHERE rig_id = %s", (rig_id,)
-            ).fetchone()[0]  # type: ignore[index]
-            rows = conn.execute(
-                "SELECT id, rig_id, request, metadata, created_at FROM estimators "
-                "WHERE rig_id = %s ORDER BY created_at, id LIMIT %s OFFSET %s",
-                (rig_id, int(limit), int(offset)),
-            ).fetchall()
-            return [self._estimator_from_row(conn, row) for row in rows], int(total)
-
-    def delete_estimator(self, estimator_id: str) -> None:
-        """Delete an estimator and its arrays, telling every replica; `NotFoundError` if absent."""
-        with self._session() as conn:
-            row = conn.execute(
-                "SELECT id FROM estimators WHERE id = %s FOR UPDATE", (estimator_id,)
-            ).fetchone()
-            if row is None:
-                raise NotFoundError("estimator", estimator_id)
-            objects = conn.execute(
-                "SELECT count(*) FROM objects WHERE estimator_id = %s", (estimator_id,)
-            ).fetchone()[0]  # type: ignore[index]
-            if objects:
-                raise HasObjectsError("estimator", estimator_id, int(objects))
-            conn.execute("DELETE FROM estimators WHERE id = %s", (estimator_id,))
-            conn.execute("SELECT pg_notify(%s, %s)", (DELETIONS_CHANNEL, estimator_id))
-
-    # -- objects (rows only: their chunks live outside the database) ----------------------
-
-    _OBJECT_COLUMNS = "id, estimator_id, rig_id, label, location, metadata, created_at"
-
-    @staticmethod
-    def _object_from_row(row: Sequence[Any], checksums: str | None) -> StoredObject:
-        object_id, estimator_id, rig_id, label, location, metadata, created_at = row
-        return StoredObject(
-            id=object_id,
-            estimator_id=estimator_id,
-            rig_id=rig_id,
-            label=label,
-            location=location,
-            metadata=load_json(metadata, "metadata", "object", object_id),
-            checksums=(load_json(checksums, "checksums", "object", object_id) if checksums else {}),
-            created_at=created_at,
-        )
-
-    def _read_object(self, conn: psycopg.Connection[Any], object_id: str) -> StoredObject:
-        row = conn.execute(
-            f"SELECT {self._OBJECT_COLUMNS}, checksums FROM objects WHERE id = %s", (object_id,)
-        ).fetchone()
-        if row is None:
-            raise NotFoundError("object", object_id)
-        return self._object_from_row(row[:-1], row[-1])
-
-    def put_object(self, obj: StoredObject) -> tuple[StoredObject, bool]:
-        """Store an object's row unless its id is stored (its chunks are already written).
-
-        Returns
-        -------
-        stored : StoredObject
-            The row as stored (the first upload's label, location and time if it existed).
-        created : bool
-            True only for the call that inserted it.
-
-        Raises
-        ------
-        NotFoundError
-            If ``obj.estimator_id`` is not a stored estimator.
-        """
-        object_id = check_id(obj.id, "object id")
-        estimator_id = check_id(obj.estimator_id, "estimator id")
-        if obj.label is not None and not isinstance(obj.label, str):
-            raise StorageError(f"label of object {object_id!r} must be a string or None")
-        values = (
-            object_id,
-            estimator_id,
-            check_id(obj.rig_id, "rig id"),
-            obj.label,
-            check_id(obj.location, "object location"),
-            dump_json(obj.metadata, "metadata", "object", object_id),
-            dump_json(obj.checksums, "checksums", "object", object_id),
-            normalize_timestamp(obj.created_at),
-        )
-        with self._session() as conn:
-            found = conn.execute(
-                "SELECT 1 FROM estimators WHERE id = %s FOR KEY SHARE", (estimator_id,)
-            ).fetchone()
-            if found is None:
-                raise NotFoundError("estimator", estimator_id)
-            created = (
-                conn.execute(
-                    "INSERT INTO objects (id, estimator_id, rig_id, label, location, metadata, "
-                    "checksums, created_at) VALUES (%s, %s, %s, %s, %s, %s, %s, %s) "
-                    "ON CONFLICT (id) DO NOTHING RETURNING id",
-                    values,
-                ).fetchone()
-                is not None
-            )
-            stored = self._read_object(conn, object_id)
-        return stored, created
-
-    def get_object(self, object_id: str) -> StoredObject:
-        """Return the object's row with its checksums; `NotFoundError` if absent."""
-        with self._session() as conn:
-            return self._read_object(conn, object_id)
-
-    def list_objects(self, limit: int, offset: int) -> tuple[list[StoredObject], int]:
-        """Return one page of objects in (created_at, id) order (checksums left empty)."""
-        check_page(limit, offset)
-        with self._session() as conn:
-            conn.execute("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ, READ ONLY")
-            total = conn.execute("SELECT count(*) FROM objects").fetchone()[0]  # type: ignore[index]
-            rows = conn.execute(
-                f"SELECT {self._OBJECT_COLUMNS} FROM objects "
-                "ORDER BY created_at, id LIMIT %s OFFSET %s",
-                (int(limit), int(offset)),
-            ).fetchall()
-            return [self._object_from_row(row, None) for row in rows], int(total)
-
-    def delete_object(self, object_id: str) -> StoredObject:
-        """Delete an object's row, tell every replica, return it (the caller removes chunks)."""
-        with self._session() as conn:
-            row = conn.execute(
-                f"DELETE FROM objects WHERE id = %s RETURNING {self._OBJECT_COLUMNS}, checksums",
-                (object_id,),
-            ).fetchone()
-            if row is None:
-                raise NotFoundError("object", object_id)
-            conn.execute("SELECT pg_notify(%s, %s)", (DELETIONS_CHANNEL, object_id))
-        return self._object_from_row(row[:-1], row[-1])
-
-    def ping(self) -> None:
-        """Check that the database answers with this program's schema (readiness).
-
-        Raises
-        ------
-        StorageUnavailableError
-            If the store is closed, the database does not answer, or its schema changed.
-        """
-        with self._session() as conn:
-            found = self._schema_version(conn)
-        if found != SCHEMA_VERSION:
-            raise StorageUnavailableError(
-                f"the database {self._where} now has schema version {found}, this program "
-                f"uses {SCHEMA_VERSION}; restart with a matching version"
+                "SELECT pg_notify(%s, %s)", [(DELETIONS_CHANNEL, item) for item in ids]
             )
 
     def pool_stats(self) -> dict[str, int]:

@@ -13,7 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 import service.rigs.service as rig_service
-import service.storage.sqlite as sqlite_store
+import service.storage.sql as sqlite_store
 from models.grid import AngleGrid
 from tests.service.conftest import SMALL_RIG, WIENER_REQUEST, assert_problem
 
