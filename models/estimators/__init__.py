@@ -4,6 +4,9 @@ With v = H rho + n (H the (m, n) system matrix, n noise uncorrelated with rho) t
 patent's three estimators, an affine variant and a mixture prior, one module per
 concept:
 
+- `models.estimators.kinds`: the one interface of every kind (`BrdfEstimator`, whose
+  ``estimation`` returns an `Estimation`) and the registry of stored kinds (`KINDS`,
+  `register_kind`, `estimator_from_stored`);
 - `models.estimators.operator`: `LinearOperator`, the one way a linear product
   y = W v + b happens (pixel rows and image tiles alike, with one overflow rule);
 - `models.estimators.linear`: `Estimator`, the trained linear value and its stored form;
@@ -25,6 +28,13 @@ Gaussian-mixture prior under a linear Gaussian model (e.g. C. M. Bishop, Pattern
 Recognition and Machine Learning, 2006, sections 2.3.3 and 9.2).
 """
 
+from models.estimators.kinds import (
+    KINDS,
+    BrdfEstimator,
+    Estimation,
+    estimator_from_stored,
+    register_kind,
+)
 from models.estimators.linear import Estimator
 from models.estimators.methods import METHODS
 from models.estimators.mixture import MAX_COMPONENTS, MixtureEstimator, MixturePosterior
@@ -33,13 +43,18 @@ from models.estimators.solve import MAX_CONDITION_INVERSE, MAX_CONDITION_SYSTEM
 from models.estimators.training import train
 
 __all__ = [
+    "KINDS",
     "MAX_COMPONENTS",
     "MAX_CONDITION_INVERSE",
     "MAX_CONDITION_SYSTEM",
     "METHODS",
+    "BrdfEstimator",
+    "Estimation",
     "Estimator",
     "LinearOperator",
     "MixtureEstimator",
     "MixturePosterior",
+    "estimator_from_stored",
+    "register_kind",
     "train",
 ]

@@ -11,13 +11,14 @@ import copy
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from models._validation import finite_array, pixel_vectors
 from models.errors import InvalidInputError, ShapeError, UnknownNameError
+from models.estimators.kinds import Estimation, refuse_options, register_kind
 from models.estimators.operator import LinearOperator, _default_workers
 from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
@@ -209,6 +210,61 @@ class Estimator:
         )
         return out
 
+    kind: ClassVar[str] = "linear"
+    describe: ClassVar[str] = "applies one linear map per pixel"
+    outputs: ClassVar[tuple[str, ...]] = ()
+
+    @property
+    def predicted_error_std(self) -> NDArray[np.float64]:
+        """The predicted error's per-angle standard deviation (`error_std`)."""
+        return self.error_std
+
+    def estimation(
+        self,
+        v: ArrayLike,
+        *,
+        include: frozenset[str] = frozenset(),
+        saturation: float | None = None,
+    ) -> Estimation:
+        """The estimate as the shared result type (`models.estimators.kinds`).
+
+        Parameters
+        ----------
+        v : (..., m) array_like
+            Pixel vectors.
+        include, saturation
+            Not taken by a linear estimator (an `InvalidInputError` when given).
+
+        Returns
+        -------
+        Estimation
+            The BRDFs; no extras. Finite pixels whose estimate leaves the floating-point
+            range raise `OverflowRangeError` (the operator's overflow rule).
+
+        Examples
+        --------
+        >>> W = Estimator(np.eye(2), np.zeros(2), [0, 10], 'inverse', None, {}, np.zeros((2, 2)))
+        >>> W.estimation([1.0, 2.0]).brdf.tolist()
+        [1.0, 2.0]
+        """
+        refuse_options(self.method, include, saturation)
+        return Estimation(self.estimate(v, overflow="raise"))
+
+    def linear_operator(
+        self, dtype: Any = np.float32, rows: NDArray[Any] | None = None, *, headroom: float = 1.0
+    ) -> LinearOperator:
+        """The estimator's `LinearOperator` W v + b (its grid rows `rows`, default all).
+
+        Examples
+        --------
+        >>> W = Estimator(np.eye(2), np.ones(2), [0, 10], 'inverse', None, {}, np.zeros((2, 2)))
+        >>> op = W.linear_operator(np.float64, np.array([1]))
+        >>> op.apply(np.array([[3.0, 4.0]]), np.empty((1, 1))).tolist()
+        [[5.0]]
+        """
+        W, b = (self.W, self.b) if rows is None else (self.W[rows], self.b[rows])
+        return LinearOperator(W, b, dtype, headroom=headroom)
+
     def to_stored(self) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
         """Return the estimator's arrays and JSON-able metadata.
 
@@ -289,3 +345,6 @@ class Estimator:
             f"Estimator(method={self.method!r}, n={self.n}, m={self.m}, "
             f"noise={self.noise.to_spec()!r}, predicted_rmse={self.predicted_rmse:.4g})"
         )
+
+
+register_kind("linear", Estimator.from_stored)

@@ -20,14 +20,21 @@ import math
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from models._validation import finite_array, pixel_vectors
-from models.errors import IllConditionedError, InvalidInputError, ShapeError, UnknownNameError
+from models.errors import (
+    IllConditionedError,
+    InvalidInputError,
+    OverflowRangeError,
+    ShapeError,
+    UnknownNameError,
+)
+from models.estimators.kinds import Estimation, refuse_options, register_kind
 from models.estimators.kmeans import _split
 from models.estimators.linear import _read_only
 from models.estimators.operator import _PARALLEL_MIN_ROWS, _default_workers
@@ -548,6 +555,84 @@ class MixtureEstimator:
 
     _ARRAYS = ("pi", "mu", "W", "b", "L", "E", "H_mu", "error_covariance")
 
+    kind: ClassVar[str] = "mixture"
+    describe: ClassVar[str] = "weighs K linear estimators per pixel"
+    outputs: ClassVar[tuple[str, ...]] = ("weights", "error_std")
+
+    @property
+    def predicted_error_std(self) -> NDArray[np.float64]:
+        """The predicted error's per-angle standard deviation (`error_std`)."""
+        return self.error_std
+
+    def estimation(
+        self,
+        v: ArrayLike,
+        *,
+        include: frozenset[str] = frozenset(),
+        saturation: float | None = None,
+    ) -> Estimation:
+        """The posterior mean as the shared result type (`models.estimators.kinds`).
+
+        Parameters
+        ----------
+        v : (..., m) array_like
+            Pixel vectors.
+        include : frozenset of str
+            Extra outputs (`outputs`): ``weights`` (..., K) (with ``components``, the
+            labels) and ``error_std`` (..., n), the posterior's.
+        saturation : None
+            Not taken (an `InvalidInputError` when given).
+
+        Returns
+        -------
+        Estimation
+            Finite pixels whose estimate leaves the floating-point range raise
+            `OverflowRangeError`.
+
+        Examples
+        --------
+        >>> from models.estimators import train
+        >>> H = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+        >>> sets = [np.array([[0.1, 0.2], [0.2, 0.1], [0.15, 0.1]]),
+        ...         np.array([[0.8, 0.9], [0.9, 0.7], [0.7, 0.8]])]
+        >>> mix = train('wiener_mixture', H, sets, {'sigma': 0.01})
+        >>> e = mix.estimation(H @ sets[1][0], include=frozenset({'weights'}))
+        >>> e.brdf.shape, e['components'], np.round(e['weights'], 3).tolist()
+        ((2,), ['component 0', 'component 1'], [0.0, 1.0])
+        """
+        refuse_options(self.method, include, saturation, takes_include=True)
+        posterior = self.posterior(
+            v, weights="weights" in include, error_std="error_std" in include
+        )
+        brdf = posterior.brdf
+        if not np.all(np.isfinite(brdf)):
+            peak = float(np.max(np.abs(np.asarray(v))))
+            raise OverflowRangeError(
+                f"the pixel values reach magnitude {peak:.3g}, which this estimator takes "
+                "beyond the floating-point range (the estimate would overflow); expected "
+                "pixel values on the scale of the rig's",
+                peak,
+            )
+        extras: dict[str, Any] = {}
+        if posterior.weights is not None:
+            extras.update(components=list(self.labels), weights=posterior.weights)
+        if posterior.error_std is not None:
+            extras["error_std"] = posterior.error_std
+        return Estimation(brdf, extras)
+
+    def linear_operator(self, dtype: Any = np.float32, rows: Any = None) -> None:
+        """None: the posterior mean is not one linear map.
+
+        Examples
+        --------
+        >>> from models.estimators import train
+        >>> H = np.eye(2)
+        >>> sets = [np.array([[0.1, 0.2], [0.2, 0.1]]), np.array([[0.8, 0.9], [0.9, 0.7]])]
+        >>> train('wiener_mixture', H, sets, {'sigma': 0.01}).linear_operator() is None
+        True
+        """
+        return None
+
     def to_stored(self) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
         """Return the estimator's arrays and JSON-able metadata.
 
@@ -751,3 +836,6 @@ def _train_wiener_mixture(
         pi, stacked["mu"], stacked["W"], stacked["b"], stacked["L"], stacked["E"],
         stacked["Hmu"], angles_deg, noise, summary, E, tuple(labels),
     )  # fmt: skip
+
+
+register_kind("mixture", MixtureEstimator.from_stored)

@@ -10,13 +10,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from models._validation import finite_array, matrix, non_negative, number, positive, positive_int
 from models.errors import InvalidInputError, ParameterRangeError, ShapeError
+from models.estimators.kinds import Estimation
 from models.model_fit.fitter import ModelFitResult, _Fitter
 from models.model_fit.kernels import _kernel_for
 from models.noise import NoiseModel, noise_from_spec
@@ -212,6 +213,50 @@ class ModelFitEstimator:
             If the last axis of ``v`` is not m.
         """
         return self._fitter.estimate(v, saturation)
+
+    kind: ClassVar[str] = "model_fit"
+    describe: ClassVar[str] = "fits a model per pixel"
+    outputs: ClassVar[tuple[str, ...]] = ("parameters", "residual", "converged")
+    predicted_error_std: ClassVar[None] = None
+    """A model fit predicts its RMSE only."""
+
+    def estimation(
+        self,
+        v: ArrayLike,
+        *,
+        include: frozenset[str] = frozenset(),
+        saturation: float | None = None,
+    ) -> Estimation:
+        """`estimate` as the shared result type (`models.estimators.kinds`).
+
+        Its extras are always all of `outputs`; ``include`` asks for nothing more.
+
+        Examples
+        --------
+        >>> from models.lights import SourceArray
+        >>> from models.model_fit import train_model_fit
+        >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+        >>> fit = train_model_fit('ward', rig, {'start': 0, 'stop': 89, 'step': 1}, 45.0,
+        ...                       predict=False)
+        >>> sorted(fit.estimation(np.zeros(7)).extras)
+        ['converged', 'parameters', 'residual']
+        """
+        return self.estimate(v, saturation=saturation).estimation()
+
+    def linear_operator(self, dtype: Any = np.float32, rows: Any = None) -> None:
+        """None: a model fit is not a linear map.
+
+        Examples
+        --------
+        >>> from models.lights import SourceArray
+        >>> from models.model_fit import train_model_fit
+        >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+        >>> fit = train_model_fit('ward', rig, {'start': 0, 'stop': 89, 'step': 1}, 45.0,
+        ...                       predict=False)
+        >>> fit.linear_operator() is None
+        True
+        """
+        return None
 
     def to_stored(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Split into arrays and JSON-able metadata that `from_stored` rebuilds from.

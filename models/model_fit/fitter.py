@@ -21,13 +21,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from models._validation import number, pixel_vectors
 from models.errors import InvalidInputError, ParameterRangeError, UnknownNameError
+from models.estimators.kinds import Estimation
 from models.fitting import WEIGHTINGS
 from models.least_squares import box_least_squares, damped_newton, quadratic
 from models.model_fit.kernels import FloatArray, _Kernel, _to_internal
@@ -94,6 +95,26 @@ class ModelFitResult:
     residual: np.ndarray
     converged: np.ndarray
     family: np.ndarray | None = None
+
+    def estimation(self) -> Estimation:
+        """The result as the shared result type (`models.estimators.kinds`): the BRDF
+        with ``parameters``, ``residual``, ``converged`` (and ``family`` when chosen).
+
+        Examples
+        --------
+        >>> result = ModelFitResult({'a': np.zeros(2)}, np.zeros((2, 3)), np.ones(2),
+        ...                         np.ones(2, dtype=bool))
+        >>> sorted(result.estimation().extras)
+        ['converged', 'parameters', 'residual']
+        """
+        extras: dict[str, Any] = {
+            "parameters": self.parameters,
+            "residual": self.residual,
+            "converged": self.converged,
+        }
+        if self.family is not None:
+            extras["family"] = self.family
+        return Estimation(self.brdf, extras)
 
 
 class _Fitter:

@@ -10,12 +10,13 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from models.errors import InvalidInputError
+from models.estimators.kinds import Estimation, register_kind
 from models.model_fit.estimator import ModelFitEstimator, _noise_spec
 from models.model_fit.fitter import ModelFitResult
 from models.model_fit.kernels import FloatArray
@@ -241,6 +242,50 @@ class ModelSelectionEstimator:
             family=family.reshape(batch),
         )
 
+    kind: ClassVar[str] = "model_fit"
+    describe: ClassVar[str] = "fits a model per pixel"
+    outputs: ClassVar[tuple[str, ...]] = ("parameters", "residual", "converged", "family")
+    predicted_error_std: ClassVar[None] = None
+    """A model fit predicts its RMSE only."""
+
+    def estimation(
+        self,
+        v: ArrayLike,
+        *,
+        include: frozenset[str] = frozenset(),
+        saturation: float | None = None,
+    ) -> Estimation:
+        """`estimate` as the shared result type (`models.estimators.kinds`).
+
+        Its extras are always all of `outputs`; ``include`` asks for nothing more.
+
+        Examples
+        --------
+        >>> from models.lights import SourceArray
+        >>> from models.model_fit import train_model_fit
+        >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+        >>> fit = train_model_fit('auto', rig, {'start': 0, 'stop': 89, 'step': 1}, 45.0,
+        ...                       families=['ward'], predict=False)
+        >>> sorted(fit.estimation(np.zeros(7)).extras)
+        ['converged', 'family', 'parameters', 'residual']
+        """
+        return self.estimate(v, saturation=saturation).estimation()
+
+    def linear_operator(self, dtype: Any = np.float32, rows: Any = None) -> None:
+        """None: a model fit is not a linear map.
+
+        Examples
+        --------
+        >>> from models.lights import SourceArray
+        >>> from models.model_fit import train_model_fit
+        >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+        >>> fit = train_model_fit('auto', rig, {'start': 0, 'stop': 89, 'step': 1}, 45.0,
+        ...                       families=['ward'], predict=False)
+        >>> fit.linear_operator() is None
+        True
+        """
+        return None
+
     def to_stored(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Split into arrays and JSON-able metadata that `from_stored` rebuilds from.
 
@@ -348,3 +393,6 @@ def model_fit_from_stored(
     if metadata.get("model") == AUTO:
         return ModelSelectionEstimator.from_stored(arrays, metadata)
     return ModelFitEstimator.from_stored(arrays, metadata)
+
+
+register_kind("model_fit", model_fit_from_stored)
