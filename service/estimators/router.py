@@ -39,7 +39,6 @@ from fastapi import APIRouter, Depends, Query, Request
 from starlette.responses import Response
 
 from brdf_client.wire import JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, NPZ_MEDIA_TYPE
-from models.estimators import MixtureEstimator
 from models.noise import NoiseModel
 from service.arrays import (
     OrjsonResponse,
@@ -638,8 +637,9 @@ def _estimate(
 ) -> Response:
     estimator = service.load_estimator(store, cache, estimator_id).estimator
     includes = frozenset(include.split(",")) if include else frozenset()
-    if accept == NPZ_MEDIA_TYPE and isinstance(estimator, MixtureEstimator):
-        includes = frozenset(service.INCLUDES)
+    offered = frozenset(service.INCLUDES) & frozenset(estimator.outputs)
+    if accept == NPZ_MEDIA_TYPE and offered:  # an .npz carries every extra offered
+        includes = offered
     result = service.estimate(estimator_id, estimator, pixels, settings, saturation, includes)
     metrics.count_pixels(estimator.method, 1 if pixels.ndim == 1 else int(pixels.shape[0]))
     if accept == NPY_MEDIA_TYPE:

@@ -13,7 +13,7 @@ Offers:
   in-memory cache (read and SHA-256-verified from the store once). The one way every
   endpoint (estimate, matrix, images) loads an estimator.
 - `cached_estimator(cache, stored)`: the loaded value of a stored estimator.
-- `rebuild(stored)`: `Estimator.from_stored` or `models.model_fit.model_fit_from_stored`
+- `rebuild(stored)`: `models.estimators.estimator_from_stored` (the registry of kinds)
   by kind.
 - `estimator_out`, `matrix_out`, `estimate`: the response models.
 - `get_estimator`, `list_estimators`, `delete_estimator`.
@@ -32,12 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from models.errors import OverflowRangeError
-from models.estimators import Estimator, MixtureEstimator, train
+from models.estimators import BrdfEstimator, estimator_from_stored, train
 from models.model_fit import (
-    ModelFitEstimator,
-    ModelSelectionEstimator,
-    model_fit_from_stored,
     train_model_fit,
 )
 from models.noise import NoiseModel, NoNoise
@@ -87,8 +83,7 @@ __all__ = [
     "train_estimator",
 ]
 
-AnyEstimator = Estimator | MixtureEstimator | ModelFitEstimator | ModelSelectionEstimator
-_MODEL_FIT = (ModelFitEstimator, ModelSelectionEstimator)
+AnyEstimator = BrdfEstimator
 
 INCLUDES = ("weights", "error_std")
 """What ``?include=`` adds to a wiener_mixture estimate."""
@@ -100,8 +95,8 @@ class LoadedEstimator:
 
     Attributes
     ----------
-    estimator : Estimator or ModelFitEstimator
-        The `models` value.
+    estimator : models.estimators.BrdfEstimator
+        The `models` value (any kind).
     rig_id : str
         Its rig (image requests need the rig's system matrix and sensitivities).
     """
@@ -473,13 +468,8 @@ def train_estimator(
 
 
 def rebuild(stored: StoredEstimator) -> AnyEstimator:
-    """Rebuild the `models` estimator from its stored parts (by ``metadata["kind"]``)."""
-    kind = stored.metadata.get("kind")
-    if kind == "model_fit":
-        return model_fit_from_stored(stored.arrays, stored.metadata)
-    if kind == "mixture":
-        return MixtureEstimator.from_stored(stored.arrays, stored.metadata)
-    return Estimator.from_stored(stored.arrays, stored.metadata)
+    """Rebuild the `models` estimator from its stored parts (the registry of kinds)."""
+    return estimator_from_stored(stored.arrays, stored.metadata)
 
 
 def _fetch(store: Store, estimator_id: str) -> StoredEstimator:
@@ -506,12 +496,10 @@ def load_estimator(store: Store, cache: ValueCache[Any], estimator_id: str) -> L
 
 
 def _predicted(metadata: Mapping[str, Any], estimator: AnyEstimator | None) -> PredictedError:
-    if isinstance(estimator, Estimator | MixtureEstimator):
+    if estimator is not None:
         return PredictedError.model_construct(
-            error_std=estimator.error_std, predicted_rmse=estimator.predicted_rmse
+            error_std=estimator.predicted_error_std, predicted_rmse=estimator.predicted_rmse
         )
-    if isinstance(estimator, _MODEL_FIT):
-        return PredictedError(error_std=None, predicted_rmse=estimator.predicted_rmse)
     summary = metadata.get("summary") or {}
     rmse = metadata.get("predicted_rmse", summary.get("predicted_rmse"))
     return PredictedError(error_std=None, predicted_rmse=rmse)
@@ -588,16 +576,11 @@ def matrix_out(estimator_id: str, estimator: AnyEstimator) -> EstimatorMatrixOut
 
     The arrays stay ndarrays (written by the orjson response, not validated into lists).
     """
-    if not isinstance(estimator, Estimator):
-        how = (
-            "weighs K linear estimators per pixel and"
-            if isinstance(estimator, MixtureEstimator)
-            else "fits a model per pixel and"
-        )
+    if estimator.linear_operator() is None:
         raise Conflict(
-            f"estimator {estimator_id!r} uses method {estimator.method}, which {how} has "
-            "no linear matrix W; use a linear method (inverse, pseudo_inverse, wiener, "
-            "wiener_affine) for a matrix"
+            f"estimator {estimator_id!r} uses method {estimator.method}, which "
+            f"{estimator.describe} and has no linear matrix W; use a linear method (inverse, "
+            "pseudo_inverse, wiener, wiener_affine) for a matrix"
         )
     return EstimatorMatrixOut.model_construct(
         estimator_id=estimator_id,
@@ -635,8 +618,8 @@ def estimate(
     ----------
     estimator_id : str
         For the response.
-    estimator : Estimator or ModelFitEstimator
-        The loaded estimator.
+    estimator : models.estimators.BrdfEstimator
+        The loaded estimator (any kind).
     pixels : (P, m) or (m,) ndarray
         float32 or float64 pixel vectors.
     settings : Settings
@@ -668,56 +651,16 @@ def estimate(
             settings.max_result_values,
             "max_result_values",
         )
-    if isinstance(estimator, _MODEL_FIT):
-        result = estimator.estimate(pixels, saturation=saturation)
-        fields: dict[str, Any] = {}
-        if result.family is not None:  # model selection: the chosen family per pixel
-            names = result.family.tolist()
-            fields["family"] = (
-                (names or None) if result.family.ndim == 0 else [name or None for name in names]
-            )
-        return EstimateOut.model_construct(
-            estimator_id=estimator_id,
-            angles_deg=estimator.angles_deg,
-            brdf=result.brdf,
-            parameters=result.parameters,
-            residual=result.residual,
-            converged=result.converged,
-            **fields,
-        )
-    if saturation is not None:
-        raise Unprocessable(
-            f"saturation applies to model_fit estimators; this one is {estimator.method}"
-        )
     unknown = sorted(include - set(INCLUDES))
     if unknown:
         raise Unprocessable(f"include {unknown} is not one of {', '.join(INCLUDES)}")
-    extra: dict[str, Any] = {}
-    if include and not isinstance(estimator, MixtureEstimator):
-        raise Unprocessable(
-            f"include={','.join(sorted(include))} applies to wiener_mixture estimators; this "
-            f"one is {estimator.method}"
+    result = estimator.estimation(pixels, include=include, saturation=saturation)
+    fields = dict(result.extras)
+    if "family" in fields:  # model selection: the chosen family per pixel
+        names = fields["family"].tolist()
+        fields["family"] = (
+            (names or None) if fields["family"].ndim == 0 else [name or None for name in names]
         )
-    if isinstance(estimator, MixtureEstimator):
-        posterior = estimator.posterior(
-            pixels, weights="weights" in include, error_std="error_std" in include
-        )
-        brdf = posterior.brdf
-        if not np.all(np.isfinite(brdf)):
-            peak = float(np.max(np.abs(pixels)))
-            raise OverflowRangeError(
-                f"the pixel values reach magnitude {peak:.3g}, which this estimator takes "
-                "beyond the floating-point range (the estimate would overflow); expected "
-                "pixel values on the scale of the rig's",
-                peak,
-            )
-        if posterior.weights is not None:
-            extra.update(components=list(estimator.labels), weights=posterior.weights)
-        if posterior.error_std is not None:
-            extra["error_std"] = posterior.error_std
-    else:
-        # finite pixels whose estimate leaves the float range: models' one overflow rule (422)
-        brdf = estimator.estimate(pixels, overflow="raise")
     return EstimateOut.model_construct(
-        estimator_id=estimator_id, angles_deg=estimator.angles_deg, brdf=brdf, **extra
+        estimator_id=estimator_id, angles_deg=estimator.angles_deg, brdf=result.brdf, **fields
     )
