@@ -11,7 +11,7 @@ prints requests/s, Mpx/s and the latency beside the in-process time of the same 
 one), so the HTTP overhead shows as a ratio. The goals are 200 requests/s over ``.npy``
 and 25 requests/s over JSON; figures are printed, never asserted.
 
-The server process, rig and training grid come from `service.process`.
+The server process, rig and training grid come from `harness.process`.
 """
 
 from __future__ import annotations
@@ -33,12 +33,12 @@ import orjson
 
 from brdf_client.client import BRDFClient
 from brdf_client.wire import JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, encode_npy
+from harness.process import ServerProcess, patent_rig, ward_training_grid
 from models.estimators import train
 from models.grid import AngleGrid
 from models.noise import RelativeNoise
 from models.reflectance import sample_brdfs
 from service.arrays import read_npy_header
-from service.process import ServerProcess, patent_rig, ward_training_grid
 
 __all__ = ["main"]
 

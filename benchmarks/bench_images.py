@@ -1,8 +1,8 @@
 """End-to-end image benchmark: ``python -m benchmarks.bench_images``.
 
 Writes a stack of 7 16-bit grey TIFF photographs of 24 megapixels (6000 x 4000) with a
-dark frame, starts the real server (`service.process.ServerProcess`, one worker) on a
-fresh data directory, registers the patent's rig (`service.process.patent_rig`) and trains
+dark frame, starts the real server (`harness.process.ServerProcess`, one worker) on a
+fresh data directory, registers the patent's rig (`harness.process.patent_rig`) and trains
 a Wiener estimator for it through the API, and times, through HTTP with
 `brdf_client.client.BRDFClient`:
 
@@ -41,7 +41,7 @@ import numpy as np
 import tifffile
 
 from brdf_client.client import BRDFClient, ClientError
-from service.process import ServerProcess, patent_rig, ward_training_grid
+from harness.process import ServerProcess, patent_rig, ward_training_grid
 
 __all__ = ["main", "write_stack"]
 

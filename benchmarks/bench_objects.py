@@ -1,7 +1,7 @@
 """Relit-tile benchmark: ``python -m benchmarks.bench_objects``.
 
 Stores one object (7 frames of a smooth synthetic 16-bit grey scene, ``--size`` pixels
-square, with a dark frame) for the patent's rig (`service.process.patent_rig`) and a Wiener
+square, with a dark frame) for the patent's rig (`harness.process.patent_rig`) and a Wiener
 estimator trained through the API, then prints the median time to serve one 256 x 256
 relit 8-bit PNG tile of the full-resolution level:
 
@@ -9,7 +9,7 @@ relit 8-bit PNG tile of the full-resolution level:
   operator, the chunk read with its SHA-256 check, one dot product per pixel, the
   exposure and the PNG encode), on an application created in this process;
 - over HTTP: ``GET .../tiles/{level}/{col}/{row}.png`` on the real server
-  (`service.process.ServerProcess`, one worker) over one keep-alive connection;
+  (`harness.process.ServerProcess`, one worker) over one keep-alive connection;
 - beside a plain PNG encode of the same tile (the floor: no relighting at all);
 
 each for the rig's first light (its operator cached after the first tile) and for a new
@@ -37,9 +37,9 @@ import numpy as np
 import tifffile
 from fastapi.testclient import TestClient
 
+from harness.process import ServerProcess, patent_rig, ward_training_grid
 from service.app import create_app
 from service.objects import service as objects
-from service.process import ServerProcess, patent_rig, ward_training_grid
 from service.settings import Settings
 
 __all__ = ["main"]

@@ -11,7 +11,7 @@ Prints, on this machine:
 3. objects/s of ``brdf-ingest`` over 50 synthetic objects: through the service (HTTP,
    ``--parallel 2``) against ``--dask local:2`` (cluster start included, and without it).
 
-PostgreSQL is a throwaway server (`service.pgcluster.PostgresCluster`) started for the
+PostgreSQL is a throwaway server (`harness.pgcluster.PostgresCluster`) started for the
 run. Every ratio is against a baseline measured in the same process.
 """
 
@@ -33,10 +33,10 @@ import numpy as np
 from benchmarks.bench_http import _LeanPoster, _pixels
 from brdf_client.client import BRDFClient
 from brdf_client.ingest import ingest
+from harness.pgcluster import PostgresCluster
+from harness.process import ServerProcess, patent_rig, ward_training_grid
 from models.grid import AngleGrid
 from models.reflectance import sample_brdfs
-from service.pgcluster import PostgresCluster
-from service.process import ServerProcess, patent_rig, ward_training_grid
 
 __all__ = ["main"]
 

@@ -78,7 +78,7 @@ _LATENCY_BUCKETS = (
 
 
 class _CacheCollector(Collector):
-    """Exports the counters of an `EstimatorCache` at scrape time."""
+    """Exports the counters of a `ValueCache` at scrape time."""
 
     def __init__(self, cache: Any) -> None:
         self._cache = cache
@@ -105,7 +105,7 @@ class Metrics:
 
     Parameters
     ----------
-    cache : EstimatorCache, optional
+    cache : ValueCache, optional
         Its counters are exported as ``brdf_estimator_cache_*``.
 
     Attributes

@@ -1,6 +1,6 @@
 """Fixtures shared by every test package: a throwaway PostgreSQL server.
 
-- ``postgres_cluster`` (session): one `service.pgcluster.PostgresCluster` for the whole
+- ``postgres_cluster`` (session): one `harness.pgcluster.PostgresCluster` for the whole
   run, started on first use and removed at the end. Where no PostgreSQL can be had at all
   (no server binaries, no unprivileged account to run them as), every test that needs it
   is skipped with a message that says so in the summary; set ``BRDF_REQUIRE_POSTGRES=1``
@@ -17,7 +17,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from service.pgcluster import PostgresCluster, PostgresUnavailable
+from harness.pgcluster import PostgresCluster, PostgresUnavailable
 
 _database_numbers = itertools.count()
 

@@ -13,9 +13,9 @@ Offers:
   its opened arrays and its estimator, through a cache (rows are immutable).
 - `create_object(...)`: idempotent upload -> (stored, created).
 - `list_objects`, `delete_object`, `object_out`.
-- `Light`, `parse_light(query, settings)`: the light of a tile request.
-- `render_region(...)`, `encode_image(...)`, `tile(...)`: relit (or layer) pixels of a
-  region of a level, exposed, then encoded as 8/16-bit PNG or float TIFF.
+- `Light`, `parse_light(...)`, `resolve_light(loaded, light)`: the light of a tile request.
+- `tile_region(...)`, `render_region(...)`, `encode_image(...)`: relit (or layer) pixels
+  of a region of a level, exposed, then encoded as 8/16-bit PNG or float TIFF.
 - `pixel(...)`: the BRDF at one pixel with its predicted error.
 - `sweep_orphans(store, chunks)`: remove chunk groups no row points at.
 

@@ -2,9 +2,11 @@
 
 - `open_store(url_or_dir)`: open the store a setting names (SQLite by default).
 - `Store`, `StoredRig`, `StoredEstimator` and the errors: see `service.storage.base`.
-- `EstimatorCache`: bounded in-memory LRU of loaded estimators (`service.storage.cache`).
-- `SQLiteStore`: the embedded backend (`service.storage.sqlite`).
-- `PostgresStore`: the shared backend (`service.storage.postgres`).
+
+The backends are imported by `open_store` when a store of theirs is opened (so importing
+the interface does not import psycopg): `service.storage.sqlite.SQLiteStore` (embedded)
+and `service.storage.postgres.PostgresStore` (shared); the in-memory caches of loaded
+values are `service.storage.cache.ValueCache`.
 
 ``open_store`` accepts:
 
@@ -39,13 +41,10 @@ from service.storage.base import (
 
 __all__ = [
     "DATABASE_FILENAME",
-    "EstimatorCache",
     "HasEstimatorsError",
     "HasObjectsError",
     "IntegrityError",
     "NotFoundError",
-    "PostgresStore",
-    "SQLiteStore",
     "SchemaVersionError",
     "StorageError",
     "StorageUnavailableError",
@@ -64,23 +63,6 @@ DATABASE_FILENAME = "brdf.sqlite3"
 
 _SQLITE_SUFFIXES = (".sqlite3", ".sqlite", ".db")
 _POSTGRES_SCHEMES = ("postgresql", "postgres")
-
-
-def __getattr__(name: str) -> Any:
-    # Lazy so that importing the interface does not import the backends.
-    if name == "SQLiteStore":
-        from service.storage.sqlite import SQLiteStore
-
-        return SQLiteStore
-    if name == "PostgresStore":
-        from service.storage.postgres import PostgresStore
-
-        return PostgresStore
-    if name == "EstimatorCache":
-        from service.storage.cache import EstimatorCache
-
-        return EstimatorCache
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def resolve_sqlite_path(location: str | os.PathLike[str]) -> Path:

@@ -1,6 +1,6 @@
 """A bounded, thread-safe LRU cache of loaded values (estimators, rigs) by id.
 
-- `ValueCache(max_entries, max_bytes)`: the cache (`EstimatorCache` is its older name).
+- `ValueCache(max_entries, max_bytes)`: the cache.
 - `CacheStats`: its counters (for metrics).
 - `array_nbytes(value)`: the default size measure (bytes of the NumPy arrays in a value).
 
@@ -52,7 +52,7 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-__all__ = ["CacheStats", "EstimatorCache", "ValueCache", "array_nbytes"]
+__all__ = ["CacheStats", "ValueCache", "array_nbytes"]
 
 V = TypeVar("V")
 
@@ -326,7 +326,3 @@ class ValueCache(Generic[V]):
                 invalidations=self._invalidations,
                 oversized=self._oversized,
             )
-
-
-#: The cache's name from when it held only estimators.
-EstimatorCache = ValueCache

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from harness.pgcluster import PostgresCluster, PostgresUnavailable
 from service.__main__ import _describe, _settings_from, build_parser
 from service.app import create_app
-from service.pgcluster import PostgresCluster, PostgresUnavailable
 from service.settings import Settings
 from service.storage.base import StoredRig
 from service.storage.postgres import PostgresStore, redact

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from service.storage import NotFoundError, StoredEstimator, StoredRig, open_store
-from service.storage.cache import EstimatorCache, array_nbytes
+from service.storage.cache import ValueCache, array_nbytes
 
 THREADS = 8
 WAIT_S = 10.0
@@ -38,7 +38,7 @@ class CountingLoader:
 
 class TestBounds:
     def test_least_recently_used_goes_first(self) -> None:
-        cache: EstimatorCache[np.ndarray] = EstimatorCache(max_entries=2, max_bytes=10**9)
+        cache: ValueCache[np.ndarray] = ValueCache(max_entries=2, max_bytes=10**9)
         loader = CountingLoader()
         cache.get_or_load("a", loader("a"))
         cache.get_or_load("b", loader("b"))
@@ -52,7 +52,7 @@ class TestBounds:
         assert (stats.entries, stats.hits, stats.misses, stats.evictions) == (2, 1, 3, 1)
 
     def test_bytes_bound_evicts_until_it_fits(self) -> None:
-        cache: EstimatorCache[np.ndarray] = EstimatorCache(max_entries=100, max_bytes=20 * KIB)
+        cache: ValueCache[np.ndarray] = ValueCache(max_entries=100, max_bytes=20 * KIB)
         loader = CountingLoader(nbytes=8 * KIB)
         for key in "abc":
             cache.get_or_load(key, loader(key))
@@ -61,7 +61,7 @@ class TestBounds:
         assert cache.stats().bytes == 16 * KIB
 
     def test_value_larger_than_the_bound_is_returned_but_not_cached(self) -> None:
-        cache: EstimatorCache[np.ndarray] = EstimatorCache(max_entries=10, max_bytes=4 * KIB)
+        cache: ValueCache[np.ndarray] = ValueCache(max_entries=10, max_bytes=4 * KIB)
         loader = CountingLoader(nbytes=8 * KIB)
         first = cache.get_or_load("big", loader("big"))
         assert first.nbytes == 8 * KIB
@@ -71,7 +71,7 @@ class TestBounds:
         assert cache.stats().oversized == 2
 
     def test_zero_entries_disables_caching(self) -> None:
-        cache: EstimatorCache[np.ndarray] = EstimatorCache(max_entries=0, max_bytes=10**9)
+        cache: ValueCache[np.ndarray] = ValueCache(max_entries=0, max_bytes=10**9)
         loader = CountingLoader()
         cache.get_or_load("a", loader("a"))
         cache.get_or_load("a", loader("a"))
@@ -80,12 +80,12 @@ class TestBounds:
     @pytest.mark.parametrize(("max_entries", "max_bytes"), [(-1, 10), (1, -1), (1.5, 10)])
     def test_bad_bounds_are_refused(self, max_entries: object, max_bytes: object) -> None:
         with pytest.raises(ValueError, match="non-negative integer"):
-            EstimatorCache(max_entries, max_bytes)  # type: ignore[arg-type]
+            ValueCache(max_entries, max_bytes)  # type: ignore[arg-type]
 
 
 class TestInvalidation:
     def test_invalidate_forces_a_reload(self) -> None:
-        cache: EstimatorCache[np.ndarray] = EstimatorCache(max_entries=4, max_bytes=10**9)
+        cache: ValueCache[np.ndarray] = ValueCache(max_entries=4, max_bytes=10**9)
         loader = CountingLoader()
         cache.get_or_load("a", loader("a"))
         assert cache.invalidate("a") is True
@@ -95,7 +95,7 @@ class TestInvalidation:
         assert loader.calls["a"] == 2
 
     def test_invalidate_many_and_clear(self) -> None:
-        cache: EstimatorCache[np.ndarray] = EstimatorCache(max_entries=4, max_bytes=10**9)
+        cache: ValueCache[np.ndarray] = ValueCache(max_entries=4, max_bytes=10**9)
         loader = CountingLoader()
         for key in "abc":
             cache.get_or_load(key, loader(key))
@@ -106,7 +106,7 @@ class TestInvalidation:
         assert cache.stats().bytes == 0
 
     def test_invalidation_during_a_load_keeps_the_value_out(self) -> None:
-        cache: EstimatorCache[str] = EstimatorCache(max_entries=4, max_bytes=10**9)
+        cache: ValueCache[str] = ValueCache(max_entries=4, max_bytes=10**9)
         started, release = threading.Event(), threading.Event()
 
         def slow_load() -> str:
@@ -123,7 +123,7 @@ class TestInvalidation:
         assert "a" not in cache
 
     def test_store_delete_then_invalidate(self, tmp_path: Path) -> None:
-        cache: EstimatorCache[StoredEstimator] = EstimatorCache(max_entries=4, max_bytes=10**9)
+        cache: ValueCache[StoredEstimator] = ValueCache(max_entries=4, max_bytes=10**9)
         with open_store(tmp_path) as store:
             store.put_rig(StoredRig("rig", None, {}, "", np.eye(3)))
             store.put_estimator(StoredEstimator("est", "rig", {}, {}, "", {"W": np.eye(3)}))
@@ -138,7 +138,7 @@ class TestInvalidation:
 
 class TestConcurrency:
     def test_concurrent_misses_load_once(self) -> None:
-        cache: EstimatorCache[object] = EstimatorCache(max_entries=4, max_bytes=10**9)
+        cache: ValueCache[object] = ValueCache(max_entries=4, max_bytes=10**9)
         barrier = threading.Barrier(THREADS)
         release = threading.Event()
         calls = []
@@ -165,7 +165,7 @@ class TestConcurrency:
         assert all(value is values[0] for value in values)
 
     def test_a_failed_load_reaches_every_waiter_and_is_not_cached(self) -> None:
-        cache: EstimatorCache[str] = EstimatorCache(max_entries=4, max_bytes=10**9)
+        cache: ValueCache[str] = ValueCache(max_entries=4, max_bytes=10**9)
         started, release = threading.Event(), threading.Event()
 
         def failing_load() -> str:
@@ -185,7 +185,7 @@ class TestConcurrency:
         assert cache.get_or_load("a", lambda: "second try") == "second try"
 
     def test_many_keys_from_many_threads_respect_the_bounds(self) -> None:
-        cache: EstimatorCache[np.ndarray] = EstimatorCache(max_entries=5, max_bytes=32 * KIB)
+        cache: ValueCache[np.ndarray] = ValueCache(max_entries=5, max_bytes=32 * KIB)
         loader = CountingLoader(nbytes=4 * KIB)
 
         def work(index: int) -> int:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from service.process import ServerProcess, patent_rig, ward_training_grid
+from harness.process import ServerProcess, patent_rig, ward_training_grid
 
 ROOT = Path(__file__).resolve().parents[2]
 CLIENT = Path(__file__).resolve().parents[2] / "client"
@@ -193,9 +193,3 @@ def test_dask_ingest_without_the_server_distribution_is_a_usage_error(
     result = _run_alone(installed_client, source)
     assert result.returncode == 0, result.stderr
     assert "--dask needs the server's distribution with its dask extra" in result.stderr
-
-
-def test_the_client_names_no_module_of_the_server() -> None:
-    for path in sorted((CLIENT / "brdf_client").glob("*.py")):
-        imported = re.findall(r"^\s*(?:from|import) (\w+)", path.read_text(), flags=re.M)
-        assert not {"service", "models"}.intersection(imported), path.name

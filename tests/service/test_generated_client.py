@@ -6,7 +6,7 @@ it prints (a dropped body, response or endpoint) fails the test. The README quic
 runs through that generated client against the application, over the generated models:
 register the patent's rig, train a Wiener estimator, simulate the test patterns, estimate
 them as JSON and as .npy, and read a 422 back as a typed `Problem` with its detail. The
-application is the real server process (`service.process.ServerProcess`) with an API key,
+application is the real server process (`harness.process.ServerProcess`) with an API key,
 reached over loopback HTTP as an integrator reaches it.
 """
 
@@ -26,8 +26,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
+from harness.process import ServerProcess, patent_rig, ward_training_grid
 from service.openapi import SPEC_PATH
-from service.process import ServerProcess, patent_rig, ward_training_grid
 
 CONFIG_PATH = SPEC_PATH.parent / "openapi-python-client.yaml"
 PACKAGE = "brdf_api_client"

@@ -27,7 +27,7 @@ import psutil
 import pytest
 import tifffile
 
-from service.process import ServerProcess
+from harness.process import ServerProcess
 from tests.service.conftest import SMALL_RIG, WIENER_REQUEST
 
 pytestmark = pytest.mark.slow

@@ -19,8 +19,8 @@ from numpy.testing import assert_allclose
 
 from brdf_client.client import BRDFClient
 from brdf_client.ingest import find_objects, ingest, main, output_name, write_atomically
+from harness.process import free_port
 from service.app import create_app
-from service.process import free_port
 from service.settings import Settings
 from tests.service._images_synthetic import (
     NOISE_RELATIVE,

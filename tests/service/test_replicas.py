@@ -1,6 +1,6 @@
 """Three real service processes on three ports sharing one PostgreSQL database.
 
-``python -m service`` runs three times (`service.process.ServerProcess`, one worker each)
+``python -m service`` runs three times (`harness.process.ServerProcess`, one worker each)
 with ``BRDF_DATABASE_URL`` naming one database of a throwaway server of this module's
 own (it is restarted by one test):
 
@@ -28,8 +28,8 @@ import numpy as np
 import psycopg
 import pytest
 
-from service.pgcluster import PostgresCluster, PostgresUnavailable
-from service.process import ServerProcess
+from harness.pgcluster import PostgresCluster, PostgresUnavailable
+from harness.process import ServerProcess
 from tests.service.conftest import NPY_BOTH, SMALL_RIG, WIENER_REQUEST, load_npy, npy_bytes
 
 pytestmark = pytest.mark.slow

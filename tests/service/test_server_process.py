@@ -1,7 +1,7 @@
 """The real server process, driven end to end by the client over loopback.
 
 ``python -m service --port <free> --data-dir <tmp>`` runs as a subprocess (via
-`service.process.ServerProcess`): the patent's experiment goes through it (register a rig of
+`harness.process.ServerProcess`): the patent's experiment goes through it (register a rig of
 source arrays, train a Wiener estimator from a Ward grid, simulate noisy pixels, estimate
 over .npy, compare with the truth and with the same computation in-process), the process
 stops cleanly on SIGTERM, and a restart on the same data directory (with two workers)
@@ -21,6 +21,7 @@ import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
 from brdf_client.client import BRDFClient
+from harness.process import ServerProcess, patent_rig, ward_training_grid
 from models.estimators import train
 from models.grid import AngleGrid
 from models.noise import RelativeNoise
@@ -28,7 +29,6 @@ from models.reflectance import sample_brdfs
 from models.simulation import SimulationConfig
 from models.system import system_matrix
 from service.__main__ import BLAS_THREAD_VARIABLES, _settings_from, build_parser, main, share_cores
-from service.process import ServerProcess, patent_rig, ward_training_grid
 
 #: Grid spacing of the test rig (0..88 degrees: n = 45).
 STEP_DEG = 2.0

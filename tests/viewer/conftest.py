@@ -24,7 +24,7 @@ from typing import Any
 import httpx
 import pytest
 
-from service.process import ServerProcess
+from harness.process import ServerProcess
 from service.viewer import default_vendor_dir, vendor_missing
 
 CHROMIUM = Path("/usr/bin/chromium")

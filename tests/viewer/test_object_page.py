@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from service.process import ServerProcess
+from harness.process import ServerProcess
 from tests.service._images_synthetic import (
     NOISE_RELATIVE,
     TRAINING,

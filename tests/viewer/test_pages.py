@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from service.process import ServerProcess
+from harness.process import ServerProcess
 
 #: Three source arrays, two point sources lit together and a distant light: 18 sources.
 VIEWER_RIG: dict[str, Any] = {
