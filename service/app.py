@@ -9,7 +9,8 @@ Offers:
   creates the caches and the metrics, installs the problem+json error handlers, the
   request middleware (request id, JSON access log, metrics, body limit) and the routers
   under ``/v1``, plus ``GET /metrics``.
-- `get_app()`: ``create_app(Settings())`` from the ``BRDF_*`` environment; the import
+- `get_app()`: ``create_app(Settings())`` from the ``BRDF_*`` environment, in a process
+  whose allocator keeps large blocks (`service.allocator`); the import
   string ``service.app:get_app`` is what ``python -m service`` hands to uvicorn
   (``factory=True``), so there is no module-level application object.
 - `health_router`: ``GET /v1/health`` (liveness) and ``GET /v1/ready`` (readiness: the
@@ -28,6 +29,7 @@ from fastapi.openapi.utils import get_openapi
 from pydantic import BaseModel, Field
 
 from service import __doc__ as service_doc
+from service.allocator import keep_large_allocations
 from service.arrays import OrjsonResponse
 from service.auth import AuthMiddleware, check_open_writes, require_write, warn_if_open
 from service.deps import StoreDep, get_store
@@ -234,5 +236,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
 
 def get_app() -> FastAPI:
-    """Application factory for uvicorn (``service.app:get_app``, ``factory=True``)."""
+    """Application factory for uvicorn (``service.app:get_app``, ``factory=True``).
+
+    Runs in each server worker, so it also tunes that process's allocator
+    (`service.allocator.keep_large_allocations`: no page faults per large answer).
+    """
+    keep_large_allocations()
     return create_app(Settings())
