@@ -29,7 +29,8 @@ Offers:
   bytes present. Malformed input is a 400, a wrong dtype a 422.
 - `negotiate(request, offers)`: pick the response media type from ``Accept`` (q-values,
   wildcards); 406 when none is acceptable. JSON wins ties and is the default.
-- `npy_response(array)`: an ``application/x-npy`` response (`brdf_client.wire.encode_npy`).
+- `npy_response(array)`: an ``application/x-npy`` response (`NpyResponse`): the header,
+  then the array's own bytes (`brdf_client.wire.npy_parts`), never a copy of them.
 - `immutable_response(request, identity, media, build)`: ``ETag`` / ``If-None-Match``
   (304) for the representations of content-addressed (immutable) objects.
 - `body_openapi(model, npy)`: document a body that the endpoint parses itself (JSON, and
@@ -50,8 +51,9 @@ from fastapi import Request
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
 from starlette.responses import JSONResponse, Response
+from starlette.types import Receive, Scope, Send
 
-from brdf_client.wire import JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, encode_npy, json_default, media_type
+from brdf_client.wire import JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, json_default, media_type, npy_parts
 from service.errors import BadRequest, NotAcceptable, Unprocessable, UnsupportedMediaType
 from service.openapi_parts import (
     binary_content,
@@ -62,6 +64,7 @@ from service.openapi_parts import (
 
 __all__ = [
     "NPY_CONTENT",
+    "NpyResponse",
     "OrjsonResponse",
     "body_openapi",
     "extra_openapi_schemas",
@@ -458,16 +461,38 @@ def negotiate(request: Request, offers: Sequence[str] = (JSON_MEDIA_TYPE, NPY_ME
     return best
 
 
+class NpyResponse(Response):
+    """An ``.npy`` answer sent as two pieces: its header, then the array's bytes as they are.
+
+    Joining them into one body copied the whole answer (3.6 MB for 10,000 pixels on 90
+    angles: as long as the estimate itself); the array (a fresh result, or a cached value,
+    which is never written) is sent from its own memory. ``Content-Length`` is the sum.
+    """
+
+    media_type = NPY_MEDIA_TYPE
+
+    def __init__(
+        self, array: np.ndarray, status_code: int = 200, headers: Mapping[str, str] | None = None
+    ) -> None:
+        header, self.data = npy_parts(array)
+        super().__init__(content=header, status_code=status_code, headers=dict(headers or {}))
+        self.headers["content-length"] = str(len(header) + self.data.nbytes)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        await send(
+            {"type": "http.response.start", "status": self.status_code, "headers": self.raw_headers}
+        )
+        await send({"type": "http.response.body", "body": self.body, "more_body": True})
+        await send({"type": "http.response.body", "body": self.data, "more_body": False})
+        if self.background is not None:
+            await self.background()
+
+
 def npy_response(
     array: np.ndarray, headers: Mapping[str, str] | None = None, status_code: int = 200
 ) -> Response:
-    """Return ``array`` as an ``application/x-npy`` response."""
-    return Response(
-        content=encode_npy(array),
-        status_code=status_code,
-        media_type=NPY_MEDIA_TYPE,
-        headers=dict(headers or {}),
-    )
+    """Return ``array`` as an ``application/x-npy`` response (`NpyResponse`)."""
+    return NpyResponse(array, status_code=status_code, headers=headers)
 
 
 def immutable_response(

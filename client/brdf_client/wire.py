@@ -14,7 +14,8 @@ Offers:
   with the file suffix of its answer.
 - `json_default(value)`: the one fallback for NumPy values in JSON (orjson and json).
 - `dumps_json(value)`, `loads_json(content)`: JSON with orjson when installed.
-- `encode_npy(array)`, `decode_npy(content)`: the ``.npy`` format (never pickled).
+- `encode_npy(array)`, `decode_npy(content)`: the ``.npy`` format (never pickled);
+  `npy_parts(array)`: its header and the array's bytes apart (no copy of the data).
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ __all__ = [
     "json_default",
     "loads_json",
     "media_type",
+    "npy_parts",
 ]
 
 JSON_MEDIA_TYPE = "application/json"
@@ -135,6 +137,30 @@ def loads_json(content: bytes | str) -> Any:
     return json.loads(content)
 
 
+def npy_parts(array: ArrayLike) -> tuple[bytes, memoryview]:
+    """The ``.npy`` header of an array and its data bytes, without copying the data.
+
+    Parameters
+    ----------
+    array : array_like
+        Numeric array; object arrays are refused (`ValueError`).
+
+    Returns
+    -------
+    header : bytes
+        The ``.npy`` header (format 1.0, as ``numpy.save`` writes it).
+    data : memoryview
+        The array's bytes in C order (a view of ``array`` when it is C-contiguous), to
+        follow the header as they are, e.g. as the second piece of a response body.
+    """
+    values = np.ascontiguousarray(array)
+    if values.dtype.hasobject:
+        raise ValueError("object arrays cannot be written as .npy without pickles")
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(values))
+    return header.getvalue(), memoryview(values.reshape(-1).view(np.uint8))
+
+
 def encode_npy(array: ArrayLike) -> bytes:
     """Serialise an array as ``.npy`` bytes (never pickled).
 
@@ -146,15 +172,10 @@ def encode_npy(array: ArrayLike) -> bytes:
     Returns
     -------
     bytes
-        The ``.npy`` file contents (format 1.0, as ``numpy.save`` writes them).
+        The ``.npy`` file contents (format 1.0, as ``numpy.save`` writes them): the
+        `npy_parts` joined, one copy of the data and none into an intermediate buffer.
     """
-    values = np.ascontiguousarray(array)
-    if values.dtype.hasobject:
-        raise ValueError("object arrays cannot be written as .npy without pickles")
-    header = io.BytesIO()
-    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(values))
-    # one copy of the data (into the result), none into an intermediate buffer
-    return b"".join((header.getvalue(), memoryview(values.reshape(-1).view(np.uint8))))
+    return b"".join(npy_parts(array))
 
 
 def decode_npy(content: bytes) -> NDArray[Any]:
