@@ -1,0 +1,151 @@
+"""The rig JSON form of an illumination (docs/http.md, 'Rigs'): `illumination_from_spec` and
+`illumination_to_spec`, exact inverses of each other.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from models.errors import InvalidInputError, UnknownNameError
+from models.lights.rays import _check_illumination
+from models.lights.sources import (
+    DistantSource,
+    Illumination,
+    MeasuredDistribution,
+    PointSource,
+    PointSources,
+    SourceArray,
+)
+
+__all__ = ["illumination_from_spec", "illumination_to_spec"]
+
+
+# --- the rig JSON form (docs/http.md, 'Rigs') -----------------------------------------
+
+_POINT_SOURCE_KEYS = {"x_cm", "z_cm", "intensity", "anisotropy", "axis"}
+_SOURCE_ARRAY_KEYS = {f.name for f in dataclasses.fields(SourceArray)}
+_DISTANT_KEYS = {f.name for f in dataclasses.fields(DistantSource)}
+_SPEC_KINDS = ("measured", "point_sources", "source_array", "distant")
+
+
+def _build(cls: type, spec: object, keys: set[str], required: set[str], what: str) -> Any:
+    if not isinstance(spec, Mapping):
+        raise InvalidInputError(f"{what} must be an object, got {spec!r}")
+    extra = sorted(str(k) for k in set(spec) - keys)
+    missing = sorted(required - set(spec))
+    if extra or missing:
+        raise InvalidInputError(
+            f"{what}: "
+            + "; ".join(
+                ([f"missing {missing}"] if missing else [])
+                + ([f"unexpected {extra}"] if extra else [])
+            )
+            + f"; expected keys {sorted(keys)}"
+        )
+    kwargs = dict(spec)
+    if kwargs.get("axis") is not None:
+        axis = kwargs["axis"]
+        if not isinstance(axis, Sequence) or isinstance(axis, str | bytes):
+            raise InvalidInputError(f"{what}: axis must be a pair [ax, az], got {axis!r}")
+        kwargs["axis"] = tuple(axis)
+    return cls(**kwargs)
+
+
+def illumination_from_spec(spec: Mapping[str, Any]) -> Illumination:
+    """Build an illumination from its rig JSON form.
+
+    Parameters
+    ----------
+    spec : mapping
+        Exactly one of ``{"measured": [l_1, ..., l_n]}``,
+        ``{"point_sources": [{"x_cm", "z_cm", "intensity"?, "anisotropy"?, "axis"?}, ...]}``,
+        ``{"source_array": {"centre_deg", "distance_cm", "count"?, "spacing_cm"?,
+        "intensity"?, "anisotropy"?}}`` or ``{"distant": {"theta_deg", "irradiance"?}}``.
+
+    Returns
+    -------
+    Illumination
+
+    Raises
+    ------
+    UnknownNameError
+        If the kind is not one of the four.
+    InvalidInputError
+        If the form or a value is invalid.
+
+    Examples
+    --------
+    >>> from models.lights import DistantSource
+    >>> illumination_from_spec({'distant': {'theta_deg': 30}})
+    DistantSource(theta_deg=30.0, irradiance=1.0)
+    >>> illumination_from_spec({'source_array': {'centre_deg': 15, 'distance_cm': 10}}).count
+    5
+    """
+    if not isinstance(spec, Mapping) or len(spec) != 1:
+        raise InvalidInputError(
+            f"an illumination must be an object with exactly one of the keys {list(_SPEC_KINDS)}"
+        )
+    ((kind, body),) = spec.items()
+    if kind == "measured":
+        if not isinstance(body, Sequence) or isinstance(body, str | bytes):
+            raise InvalidInputError("measured must be a list of numbers, one per grid angle")
+        return MeasuredDistribution(tuple(body))
+    if kind == "point_sources":
+        if not isinstance(body, Sequence) or isinstance(body, str | bytes):
+            raise InvalidInputError("point_sources must be a list of point-source objects")
+        return PointSources(
+            tuple(
+                _build(PointSource, item, _POINT_SOURCE_KEYS, {"x_cm", "z_cm"}, f"point source {i}")
+                for i, item in enumerate(body)
+            )
+        )
+    if kind == "source_array":
+        return _build(
+            SourceArray, body, _SOURCE_ARRAY_KEYS, {"centre_deg", "distance_cm"}, "source_array"
+        )
+    if kind == "distant":
+        return _build(DistantSource, body, _DISTANT_KEYS, {"theta_deg"}, "distant")
+    raise UnknownNameError(
+        f"unknown illumination kind {kind!r}; expected one of {list(_SPEC_KINDS)}"
+    )
+
+
+def illumination_to_spec(illumination: Illumination) -> dict[str, Any]:
+    """Return the rig JSON form of an illumination (inverse of `illumination_from_spec`).
+
+    Parameters
+    ----------
+    illumination : Illumination
+        The illumination.
+
+    Returns
+    -------
+    dict
+        One key (``measured``, ``point_sources``, ``source_array`` or ``distant``) with
+        its JSON-able body. A single `PointSource` is written as ``point_sources`` with
+        one entry.
+
+    Examples
+    --------
+    >>> from models.lights import DistantSource
+    >>> illumination_to_spec(DistantSource(30.0))
+    {'distant': {'theta_deg': 30.0, 'irradiance': 1.0}}
+    """
+    _check_illumination(illumination)
+    if isinstance(illumination, MeasuredDistribution):
+        return {"measured": list(illumination.values)}
+    if isinstance(illumination, PointSource | PointSources):
+        sources = (illumination,) if isinstance(illumination, PointSource) else illumination.sources
+        entries = []
+        for source in sources:
+            entry: dict[str, Any] = dataclasses.asdict(source)
+            if source.axis is None:
+                del entry["axis"]
+            else:
+                entry["axis"] = list(source.axis)
+            entries.append(entry)
+        return {"point_sources": entries}
+    kind = "source_array" if isinstance(illumination, SourceArray) else "distant"
+    return {kind: dataclasses.asdict(illumination)}
