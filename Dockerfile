@@ -53,7 +53,8 @@ RUN /opt/venv/bin/pip install --no-deps .
 FROM ${NODE_IMAGE} AS viewer
 WORKDIR /src
 COPY package.json package-lock.json ./
-RUN npm ci --ignore-scripts --no-audit --no-fund
+# --omit=dev: the devDependencies (@redocly/cli, the spec's linter) are for the tests only.
+RUN npm ci --omit=dev --ignore-scripts --no-audit --no-fund
 
 # -- runtime: the venv and the viewer's libraries, run as an unprivileged user -------------
 FROM ${BASE_IMAGE}
@@ -75,12 +76,15 @@ COPY --from=viewer /src/node_modules /opt/viewer/node_modules
 # The ownership above is set before VOLUME: a new named volume starts with it.
 VOLUME ["/data"]
 WORKDIR /data
-USER brdf:brdf
+# Numeric: Kubernetes' runAsNonRoot can verify a uid, not a user name (it refuses to start
+# a pod whose image names its user); 10001 is the brdf user and group made above.
+USER 10001:10001
 EXPOSE 8000
 # Ready means the store is open; urllib raises (exit status 1) on a refused
 # connection, a timeout or any non-2xx answer, so no curl is needed. /v1/ready needs no
 # key; it is asked on 127.0.0.1, so keep BRDF_HOST at 0.0.0.0 (or 127.0.0.1).
+# Exec form (no shell in between: hadolint DL3025 style, and signals reach python).
 HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \
-    CMD python -c "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:%s/v1/ready' % os.environ.get('BRDF_PORT', '8000'), timeout=4)"
+    CMD ["python", "-c", "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:%s/v1/ready' % os.environ.get('BRDF_PORT', '8000'), timeout=4)"]
 # Exec form: the server is PID 1 and gets SIGTERM from `docker stop` (graceful shutdown).
 CMD ["brdf-service"]

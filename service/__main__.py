@@ -39,6 +39,7 @@ import uvicorn
 from pydantic import SecretStr, ValidationError
 
 from service.auth import OpenWritesError, check_open_writes
+from service.http_protocol import HTTP_PROTOCOL
 from service.settings import Settings
 
 __all__ = ["BLAS_THREAD_VARIABLES", "build_parser", "main", "share_cores"]
@@ -218,6 +219,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the application logs one JSON line per request (service.observability)
         access_log=False,
         timeout_graceful_shutdown=_GRACEFUL_SHUTDOWN_S,
+        # over-long URLs and headers, and requests the parser refuses, answer problems
+        http=HTTP_PROTOCOL,
     )
     return 0
 

@@ -31,7 +31,13 @@ from pydantic import BaseModel, Field
 from service import __doc__ as service_doc
 from service.allocator import keep_large_allocations
 from service.arrays import OrjsonResponse
-from service.auth import AuthMiddleware, check_open_writes, require_write, warn_if_open
+from service.auth import (
+    AuthMiddleware,
+    check_open_writes,
+    require_read,
+    require_write,
+    warn_if_open,
+)
 from service.deps import StoreDep, get_store
 from service.docs import docs_router
 from service.errors import install_error_handlers, problem_responses
@@ -116,6 +122,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
             app.routes,
             write_auth=require_write,
             store=get_store,
+            read_auth=require_read,
         )
     return app.openapi_schema
 

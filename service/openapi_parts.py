@@ -7,7 +7,8 @@ declarations in one place, and `complete_openapi` adds them to the generated doc
 Offers:
 
 - `SECURITY_SCHEME`, `SECURITY_SCHEMES`, `SERVERS`: the bearer scheme (API keys of
-  ``BRDF_API_KEYS``) and the default local server.
+  ``BRDF_API_KEYS``) and the relative server (wherever the document was loaded from).
+- `LICENSE`: the ``info.license`` of the document.
 - `HEADERS`, `header_refs(*names)`: the response headers the service sends, as
   ``components.headers`` and references to them for a response's ``headers``.
 - `binary_schema(media_type, description)`, `binary_content(*media_types, description=)`:
@@ -38,6 +39,7 @@ from pydantic import BaseModel
 __all__ = [
     "COMPONENT_MARK",
     "HEADERS",
+    "LICENSE",
     "PROBLEM_MEDIA_TYPE",
     "REF_TEMPLATE",
     "SECURITY_SCHEME",
@@ -74,9 +76,17 @@ SECURITY_SCHEMES: dict[str, Any] = {
 }
 
 #: The server a fresh clone starts (``scripts/serve``, ``python -m service``).
+#: Relative: /docs ("Try it out") and generated clients talk to the server the document
+#: was loaded from, whatever its host, port or proxy prefix (OpenAPI 3.1 section 4.8.5).
 SERVERS: list[dict[str, Any]] = [
-    {"url": "http://127.0.0.1:8000", "description": "The default local server."},
+    {"url": "/", "description": "The server this document was loaded from."},
 ]
+
+#: The project publishes no open licence (package.json: UNLICENSED); say so in ``info``.
+LICENSE: dict[str, Any] = {
+    "name": "Proprietary: all rights reserved",
+    "identifier": "LicenseRef-Proprietary",
+}
 
 _TOKEN = {"type": "string", "maxLength": 200}
 
@@ -296,6 +306,11 @@ _UNAVAILABLE = (
     "after Retry-After seconds."
 )
 _DEFAULT = "Any other error status (e.g. 500, a fault of the server), as a problem."
+#: What every request may get before any route sees it (`service.http_protocol`).
+_BEFORE_ROUTING = {
+    414: "The request target (path and query) is over 8 KiB (uri-too-long).",
+    431: "The request's header fields are over 16 KiB in all (request-header-fields-too-large).",
+}
 
 
 def _dependency_calls(dependant: Dependant) -> Iterator[Callable[..., Any]]:
@@ -316,12 +331,61 @@ def _route_dependencies(routes: Iterable[Any]) -> Iterator[tuple[str, set[Callab
             yield operation_id, set(_dependency_calls(dependant))
 
 
+_BOUNDS = ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum", "multipleOf")
+
+
+def _integer_bounds(node: Any) -> None:
+    """Write the bounds of integer schemas as integers (in place).
+
+    FastAPI's document model holds bounds as floats (``0.0``, ``9.223372036854776e+18``);
+    a generator or fuzzer then reads an integer's range from a float. Integral bounds of
+    ``type: integer`` schemas are turned back into integers.
+    """
+    if isinstance(node, list):
+        for item in node:
+            _integer_bounds(item)
+        return
+    if not isinstance(node, dict):
+        return
+    if node.get("type") == "integer":
+        for key in _BOUNDS:
+            value = node.get(key)
+            if isinstance(value, float) and value.is_integer():
+                node[key] = int(value)
+    for value in node.values():
+        _integer_bounds(value)
+
+
+def _require_discriminators(schemas: dict[str, Any]) -> None:
+    """Make each discriminator's property required in the schemas it maps to.
+
+    A discriminator can only tell members apart by a property every value carries (OpenAPI
+    3.1 section 4.8.25); generators that follow it (openapi-generator's typed clients)
+    always send it. The service itself stays tolerant: a request that omits ``kind`` is
+    still told apart by its one member (`service.schemas.kinded_union`).
+    """
+    prefix = "#/components/schemas/"
+    for definition in list(schemas.values()):
+        discriminator = definition.get("discriminator")
+        if not isinstance(discriminator, dict):
+            continue
+        name = discriminator["propertyName"]
+        for ref in discriminator.get("mapping", {}).values():
+            member = schemas.get(ref.removeprefix(prefix))
+            if member is None or name not in member.get("properties", {}):
+                continue
+            required = member.setdefault("required", [])
+            if name not in required:
+                required.insert(0, name)
+
+
 def complete_openapi(
     schema: dict[str, Any],
     routes: Iterable[Any],
     *,
     write_auth: Callable[..., Any],
     store: Callable[..., Any],
+    read_auth: Callable[..., Any] | None = None,
 ) -> dict[str, Any]:
     """Add what FastAPI does not derive to a generated document (in place).
 
@@ -329,10 +393,13 @@ def complete_openapi(
       (`COMPONENT_MARK`) and `HEADERS` as components, `SECURITY_SCHEMES`, and `SERVERS`;
     - ``security: [{bearerAuth: []}]`` on every operation whose route depends on
       ``write_auth`` (a key is needed whenever keys are configured, the default); reads
-      and estimation need one only with ``BRDF_AUTH_READS``, which the scheme describes,
-      so they declare none (a generated client then calls them without a key);
-    - a 503 problem (with ``Retry-After``) on every operation that uses the store, and a
-      ``default`` problem (any other error status, e.g. a 500) on every operation;
+      and estimation (``read_auth``) need one only with ``BRDF_AUTH_READS``, so they
+      declare the bearer as optional (``[{bearerAuth: []}, {}]``: a generated client
+      calls them with or without a key); the others ``security: []`` (never a key);
+    - a 503 problem (with ``Retry-After``) on every operation that uses the store, the
+      414 and 431 problems of over-long URLs and headers (answered before routing,
+      `service.http_protocol`) and a ``default`` problem (any other error status, e.g. a
+      500) on every operation;
     - the ``X-Request-ID`` header on every response of every operation.
 
     Parameters
@@ -345,6 +412,8 @@ def complete_openapi(
         The dependency that enforces the key on writes.
     store : callable
         The dependency that gives the store (503 while it cannot serve).
+    read_auth : callable, optional
+        The dependency that asks for a key on reads under ``BRDF_AUTH_READS``.
 
     Returns
     -------
@@ -356,9 +425,12 @@ def complete_openapi(
     for name, definition in extra_openapi_schemas().items():
         schemas.setdefault(name, definition)
     _hoist_components(schema, schemas)
+    _require_discriminators(schemas)
+    _integer_bounds(schema)
     components["headers"] = {**components.get("headers", {}), **HEADERS}
     components["securitySchemes"] = {**components.get("securitySchemes", {}), **SECURITY_SCHEMES}
     schema["servers"] = SERVERS
+    schema.setdefault("info", {})["license"] = LICENSE
     paths = schema.get("paths", {})
     operations = {
         operation["operationId"]: operation
@@ -372,9 +444,16 @@ def complete_openapi(
             continue
         if write_auth in calls:
             operation["security"] = [{SECURITY_SCHEME: []}]
+        elif read_auth is not None and read_auth in calls:
+            # a key only under BRDF_AUTH_READS: the bearer, or none (`{}`)
+            operation["security"] = [{SECURITY_SCHEME: []}, {}]
+        else:
+            operation["security"] = []  # never a key (liveness, readiness)
         responses = operation.setdefault("responses", {})
         if store in calls:
             responses.setdefault("503", problem_response_object(503, _UNAVAILABLE))
+        for status, description in _BEFORE_ROUTING.items():
+            responses.setdefault(str(status), problem_response_object(status, description))
         responses.setdefault("default", problem_response_object("default", _DEFAULT))
     for item in paths.values():
         for operation in item.values():

@@ -158,8 +158,9 @@ def kind_field(kind: str) -> Any:
         default=kind,
         exclude=True,
         description=(
-            f"Optional: {kind!r}, the variant of this object (the member {kind!r} alone says "
-            "the same). A generated client's discriminator."
+            f"{kind!r}: the variant of this object, the discriminator of generated clients "
+            "(required by this document so that the variants are told apart; the service "
+            f"also accepts an object without it, whose member {kind!r} says the same)."
         ),
     )
 

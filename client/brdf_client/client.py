@@ -241,6 +241,11 @@ class BRDFClient:
             transport=transport,
         )
 
+    @property
+    def base_url(self) -> str:
+        """The service's root URL."""
+        return str(self._http.base_url).rstrip("/")
+
     # -- lifecycle ---------------------------------------------------------------------
 
     def close(self) -> None:

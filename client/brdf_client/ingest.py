@@ -23,7 +23,15 @@ complete; a rerun therefore skips every object whose output exists (``--force`` 
 them). Uploads run ``--parallel`` at a time; the client retries connection failures and
 503s ``--retries`` times with
 backoff. A progress bar shows the objects, and a summary at the end lists those done,
-skipped and failed (with the reason). The exit status is 1 when any object failed.
+skipped and failed (with the reason) and the server's warnings about each (e.g. BRDFs far
+above the physical range of a folder without white frames), which are also printed as
+they arrive. The exit status is 1 when any object failed.
+
+The estimator is looked up once before any upload: a prefix of its id (the 12 characters
+of the output file names) is resolved to the one stored estimator it starts, and an id
+that names none (or a prefix that names several) stops the run at once (exit status 2).
+The service's URL is ``--url``, else ``$BRDF_URL``, else ``$BRDF`` (the README's
+quickstart variable), else http://127.0.0.1:8000.
 
 ``--dask tcp://scheduler:8786`` (or ``--dask local:N``) runs the same per-object work on a
 Dask cluster instead of through the service (the runner the server's distribution
@@ -37,6 +45,9 @@ Offers:
 - `ObjectFolder`, `find_objects(root)`: the objects and their image, dark and white files
   (illumination indices checked to be unambiguous: 1..m or 0..m-1, each once).
 - `IngestSummary`, `ingest(...)`: run it (the command's work, usable from Python).
+- `resolve_estimator(client, id_or_prefix)`, `EstimatorLookupError`: the full id of the
+  estimator a run uses, or a clear refusal.
+- `default_url()`: the service URL from the environment.
 - `plan(...)`: the objects a run has to do and those it skips or fails at once (shared
   by both ways of running); `progress_bar`, `write_atomically`: shared by both too.
 - `main(argv)`: the command line.
@@ -51,8 +62,9 @@ import re
 import sys
 import tempfile
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import CancelledError, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -61,14 +73,17 @@ from brdf_client.wire import ESTIMATE_FORMATS, IMAGE_MEDIA_TYPES
 
 __all__ = [
     "IMAGE_SUFFIXES",
+    "EstimatorLookupError",
     "IngestSummary",
     "ObjectFolder",
+    "default_url",
     "find_objects",
     "ingest",
     "main",
     "output_name",
     "plan",
     "progress_bar",
+    "resolve_estimator",
     "write_atomically",
 ]
 
@@ -77,8 +92,84 @@ _OUTPUT_PREFIXES = ("brdf-", "coefficients-", "parameters-")
 _INDEX = re.compile(r"(\d+)(?!.*\d)")  # the last run of digits in a file stem
 
 
+#: Where the service is when neither --url nor the environment says.
+DEFAULT_URL = "http://127.0.0.1:8000"
+#: The environment variables of the service's URL, in order: this command's own, then the
+#: README quickstart's shell variable.
+URL_VARIABLES = ("BRDF_URL", "BRDF")
+#: The length of a full estimator id (SHA-256 hex).
+_FULL_ID = 64
+
+
 class LayoutError(ValueError):
     """An object folder whose files do not name their illuminations unambiguously."""
+
+
+class EstimatorLookupError(LookupError):
+    """The estimator of a run does not exist, or a prefix of its id is ambiguous."""
+
+
+def default_url() -> str:
+    """The service URL: ``$BRDF_URL``, else ``$BRDF``, else `DEFAULT_URL`."""
+    for name in URL_VARIABLES:
+        if os.environ.get(name):
+            return os.environ[name]
+    return DEFAULT_URL
+
+
+def resolve_estimator(client: BRDFClient, estimator_id: str) -> str:
+    """The full id of the estimator a run uses.
+
+    Parameters
+    ----------
+    client : BRDFClient
+    estimator_id : str
+        A full id, or a prefix of one (the 12 characters in output file names).
+
+    Returns
+    -------
+    str
+        The full id.
+
+    Raises
+    ------
+    EstimatorLookupError
+        No stored estimator has that id (or starts with that prefix), or several do.
+    """
+    try:
+        return str(client.get_estimator(estimator_id)["id"])
+    except ClientError as exc:
+        if exc.status != 404:
+            raise
+    if len(estimator_id) >= _FULL_ID or not re.fullmatch(r"[0-9a-f]+", estimator_id):
+        raise EstimatorLookupError(f"estimator {estimator_id} does not exist on {client.base_url}")
+    matches = sorted(
+        estimator["id"]
+        for rig in _pages(client.list_rigs)
+        for estimator in _pages(partial(client.list_estimators, rig["id"]))
+        if estimator["id"].startswith(estimator_id)
+    )
+    if not matches:
+        raise EstimatorLookupError(
+            f"no estimator id starts with {estimator_id} on {client.base_url}"
+        )
+    if len(matches) > 1:
+        raise EstimatorLookupError(
+            f"{len(matches)} estimator ids start with {estimator_id}: "
+            f"{', '.join(matches)}; give more characters"
+        )
+    return matches[0]
+
+
+def _pages(list_page: Any) -> Any:
+    """Every item of a paged list (``list_page(limit=, offset=)`` gives one page)."""
+    offset = 0
+    while True:
+        page = list_page(limit=None, offset=offset)
+        yield from page["items"]
+        offset += len(page["items"])
+        if not page["items"] or offset >= page["total"]:
+            return
 
 
 @dataclass(frozen=True)
@@ -123,20 +214,28 @@ class IngestSummary:
         Objects that failed, with the reason.
     outputs : dict of str to Path
         The output file of every done or skipped object.
+    warnings : dict of str to list of str
+        The server's warnings about the objects done in this run, by object.
     """
 
     done: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
     failed: dict[str, str] = field(default_factory=dict)
     outputs: dict[str, Path] = field(default_factory=dict)
+    warnings: dict[str, list[str]] = field(default_factory=dict)
 
     def format(self) -> str:
         """A human-readable summary."""
         lines = [
             f"objects done: {len(self.done)}, skipped (already done): {len(self.skipped)}, "
-            f"failed: {len(self.failed)}"
+            f"failed: {len(self.failed)}, with warnings: {len(self.warnings)}"
         ]
         lines += [f"  FAILED {name}: {reason}" for name, reason in sorted(self.failed.items())]
+        lines += [
+            f"  WARNING {name}: {warning}"
+            for name, warnings in sorted(self.warnings.items())
+            for warning in warnings
+        ]
         return "\n".join(lines)
 
 
@@ -278,7 +377,7 @@ def _store(
     folder: ObjectFolder,
     destination: Path,
     white_reflectance: float | None,
-) -> None:
+) -> list[str]:
     stored = client.create_object(
         estimator_id,
         list(folder.images),
@@ -288,6 +387,7 @@ def _store(
         white_reflectance=white_reflectance,
     )
     write_atomically(destination, json.dumps(stored.body, indent=1).encode() + b"\n")
+    return [str(warning) for warning in stored.body.get("warnings") or ()]
 
 
 def _process(
@@ -298,7 +398,7 @@ def _process(
     output_format: str,
     angles_deg: Sequence[float] | None,
     white_reflectance: float | None,
-) -> None:
+) -> list[str]:
     result = client.estimate_images(
         estimator_id,
         list(folder.images),
@@ -309,6 +409,7 @@ def _process(
         angles_deg=angles_deg,
     )
     write_atomically(destination, result.content)
+    return result.warnings
 
 
 def ingest(
@@ -380,22 +481,44 @@ def ingest(
             ): (folder, destination)
             for folder, destination in pending
         }
+        gone: str | None = None  # the estimator vanished mid-run: do no more folders
         for future in as_completed(futures):
             folder, destination = futures[future]
             try:
-                future.result()
+                warnings = future.result()
             except ClientError as exc:
                 summary.failed[folder.name] = f"{exc.status} {exc.title}: {exc.detail}"
+                if exc.status == 404 and gone is None and _estimator_gone(client, estimator_id):
+                    gone = f"not attempted: estimator {estimator_id} no longer exists"
+                    for other in futures:
+                        other.cancel()
+            except CancelledError:
+                summary.failed[folder.name] = gone or "cancelled"
             except (ServiceUnreachableError, OSError) as exc:
                 summary.failed[folder.name] = f"{type(exc).__name__}: {exc}"
             else:
                 summary.done.append(folder.name)
                 summary.outputs[folder.name] = destination
+                if warnings:
+                    summary.warnings[folder.name] = warnings
+                    for warning in warnings:
+                        print(f"brdf-ingest: WARNING {folder.name}: {warning}", file=sys.stderr)
             bar.update(1)
     bar.close()
     summary.done.sort()
     summary.skipped.sort()
     return summary
+
+
+def _estimator_gone(client: BRDFClient, estimator_id: str) -> bool:
+    """Whether a 404 meant the estimator itself (not, say, a vanished rig)."""
+    try:
+        client.get_estimator(estimator_id)
+    except ClientError as exc:
+        return exc.status == 404
+    except ServiceUnreachableError:
+        return False
+    return False
 
 
 def plan(
@@ -456,11 +579,16 @@ def _parser() -> argparse.ArgumentParser:
         description="Estimate BRDF maps for every object folder under ROOT through the service.",
     )
     parser.add_argument("root", type=Path, help="folder with one subfolder per object")
-    parser.add_argument("--estimator", required=True, help="estimator id to use")
+    parser.add_argument(
+        "--estimator",
+        required=True,
+        help="estimator id to use, or a prefix of it (e.g. the 12 characters in output names)",
+    )
     parser.add_argument(
         "--url",
-        default=os.environ.get("BRDF_URL", "http://127.0.0.1:8000"),
-        help="service root URL (default: $BRDF_URL or http://127.0.0.1:8000)",
+        default=default_url(),
+        help=f"service root URL (default: $BRDF_URL, else $BRDF as the README's quickstart "
+        f"sets it, else {DEFAULT_URL})",
     )
     parser.add_argument(
         "--api-key",
@@ -510,6 +638,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     with BRDFClient(
         args.url, api_key=args.api_key, timeout=args.timeout, retries=args.retries
     ) as client:
+        try:
+            args.estimator = resolve_estimator(client, args.estimator)
+        except (EstimatorLookupError, ClientError, ServiceUnreachableError) as exc:
+            print(f"brdf-ingest: {exc}; no folder was uploaded", file=sys.stderr)
+            return 2
         if args.dask is not None:
             return _main_dask(args, client)
         summary = ingest(

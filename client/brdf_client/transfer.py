@@ -15,8 +15,9 @@ Offers:
   its bytes, or an array) as the whole request body instead of a multipart form: the
   server writes it to disk as it arrives (no multipart parsing); files are streamed in
   1 MiB reads, from the start again on every attempt.
-- `ImageResult`: an answer (content, media type, file name, angles) with `decode()`;
-  `result_from_response(response)` builds one.
+- `ImageResult`: an answer (content, media type, file name, angles, the server's
+  warnings) with `decode()`; `result_from_response(response)` builds one.
+- `WARNING_HEADER`: the header of the server's warnings (``X-BRDF-Warning``).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from brdf_client.wire import (
     IMAGE_MEDIA_TYPES,
     NPY_MEDIA_TYPE,
     NPZ_MEDIA_TYPE,
+    PNG_MEDIA_TYPE,
     TIFF_MEDIA_TYPE,
     ZIP_MEDIA_TYPE,
     decode_npy,
@@ -47,6 +49,7 @@ if TYPE_CHECKING:
     import httpx
 
 __all__ = [
+    "WARNING_HEADER",
     "ImageInput",
     "ImageResult",
     "Part",
@@ -57,6 +60,10 @@ __all__ = [
 ]
 
 ImageInput: TypeAlias = "str | os.PathLike[str] | bytes | np.ndarray"
+
+#: The server's warning about an answer (e.g. BRDFs out of the physical range because no
+#: white frames calibrated the stack): one header line per warning.
+WARNING_HEADER = "X-BRDF-Warning"
 
 
 #: One multipart file part as httpx takes it: (field name, (file name, content, media type)).
@@ -212,21 +219,28 @@ class ImageResult:
     angles_deg : list of float
         The angles the request asked for (empty: all of the estimator's grid, or relit
         images).
+    warnings : list of str
+        The server's warnings about the answer (`WARNING_HEADER`), e.g. BRDFs far above
+        the physical range of a stack without white frames; empty when there are none.
     """
 
     content: bytes = field(repr=False)
     media_type: str
     filename: str
     angles_deg: list[float] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     def decode(self) -> Any:
-        """Decode the content.
+        """Decode the content to arrays.
 
         Returns
         -------
-        ndarray or dict of str to ndarray or dict of str to bytes or bytes
-            ``.npy``: the array; ``.npz``: its arrays by name; zip: its members' bytes by
-            name; TIFF and PNG: the bytes (decode with tifffile or imagecodecs).
+        ndarray or dict of str to ndarray
+            ``.npy``: the array; ``.npz``: its arrays by name; PNG: the image ((H, W) or
+            (H, W, 3), uint16 or uint8); TIFF: its pages ((pages, H, W[, C]), or (H, W[, C])
+            for one page); zip (PNG per target): each member's image by name. PNG and TIFF
+            need imagecodecs and tifffile (``pip install 'brdf-client[images]'``; the
+            server's distribution has both).
         """
         if self.media_type == NPY_MEDIA_TYPE:
             return decode_npy(self.content)
@@ -235,8 +249,28 @@ class ImageResult:
                 return {name: archive[name] for name in archive.files}
         if self.media_type == ZIP_MEDIA_TYPE:
             with zipfile.ZipFile(io.BytesIO(self.content)) as archive:
-                return {name: archive.read(name) for name in archive.namelist()}
-        return self.content
+                return {
+                    name: _decode_image(archive.read(name), name) for name in archive.namelist()
+                }
+        return _decode_image(self.content, self.filename, self.media_type)
+
+
+def _decode_image(content: bytes, name: str, media: str | None = None) -> np.ndarray:
+    """A PNG or TIFF file's pixels (imagecodecs, tifffile: the client's ``images`` extra)."""
+    media = media or (TIFF_MEDIA_TYPE if name.lower().endswith((".tif", ".tiff")) else "")
+    media = media or (PNG_MEDIA_TYPE if name.lower().endswith(".png") else "")
+    module = {PNG_MEDIA_TYPE: "imagecodecs", TIFF_MEDIA_TYPE: "tifffile"}.get(media)
+    if module is None:
+        raise ValueError(f"cannot decode {name or 'the answer'} of media type {media!r}")
+    try:
+        codec = __import__(module)
+    except ImportError:
+        raise ImportError(
+            f"decoding {media} needs {module}: pip install 'brdf-client[images]'"
+        ) from None
+    if media == PNG_MEDIA_TYPE:
+        return np.asarray(codec.png_decode(content))
+    return np.asarray(codec.imread(io.BytesIO(content)))
 
 
 def result_from_response(
@@ -254,4 +288,5 @@ def result_from_response(
         media_type=media_type(response.headers.get("content-type")),
         filename=filename,
         angles_deg=[float(a) for a in angles_deg or ()],
+        warnings=list(response.headers.get_list(WARNING_HEADER)),
     )

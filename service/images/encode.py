@@ -13,6 +13,8 @@ Offers:
 - `write_zip(file, members)`: a zip archive of already-encoded files (stored, since PNG
   is compressed already).
 - `TIFF_SOFTWARE`: the Software tag written into TIFF files.
+- `HIGHLIGHT_PERCENTILE`, `highlight_reference(values)`: auto exposure, the one rule of
+  relight and of the objects' tiles: this percentile of the lit values maps to full scale.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 import tifffile
 
 __all__ = [
+    "HIGHLIGHT_PERCENTILE",
     "TIFF_SOFTWARE",
     "encode_png8",
     "encode_png16",
@@ -151,6 +154,44 @@ def write_tiff_pages(
                 metadata=None,
                 software=TIFF_SOFTWARE,
             )
+
+
+#: Auto exposure maps this percentile of an image's lit values to full scale: highlights
+#: stay in range (at most 0.5 % of the lit pixels clip), where a perfect diffuser's value
+#: clipped most of a glossy object's pixels near the mirror angle (issue 16).
+HIGHLIGHT_PERCENTILE = 99.5
+#: Values a percentile is taken over at most (a strided sample beyond).
+_PERCENTILE_VALUES = 1_000_000
+
+
+def highlight_reference(values: np.ndarray) -> float | None:
+    """The value auto exposure maps to full scale: `HIGHLIGHT_PERCENTILE` of the lit values.
+
+    Parameters
+    ----------
+    values : ndarray
+        Relit values, any shape; NaN (pixels a fit could not fit) and values <= 0 (unlit)
+        are left out.
+
+    Returns
+    -------
+    float or None
+        The percentile, or None when no value is lit (the caller falls back on a perfect
+        diffuser's value).
+
+    Examples
+    --------
+    >>> highlight_reference(np.arange(1001.0))
+    995.0
+    >>> highlight_reference(np.zeros(4)) is None
+    True
+    """
+    flat = np.ravel(values)
+    flat = flat[:: max(1, flat.size // _PERCENTILE_VALUES)]
+    lit = flat[np.isfinite(flat) & (flat > 0)]
+    if lit.size == 0:
+        return None
+    return float(np.percentile(lit, HIGHLIGHT_PERCENTILE))
 
 
 def encode_png16(image: np.ndarray, scale: float = 1.0) -> bytes:

@@ -148,11 +148,13 @@ class RelightOptions(BaseModel):
             "(T, H, W, [C]) float32."
         ),
     )
-    scale: float = Field(
-        default=1.0,
-        gt=0.0,
-        le=1e12,
-        description="Factor applied before quantising to 16-bit PNG (values clip at 65535).",
+    scale: Annotated[float, Field(gt=0.0, le=1e12)] | Literal["auto"] = Field(
+        default="auto",
+        description=(
+            "PNG exposure: `auto` (the default, as the objects' tiles) maps each target's "
+            "99.5th percentile of the relit values to 65535, so highlights stay in range; a "
+            "number multiplies the values before quantising (values clip at 65535)."
+        ),
     )
     white_reflectance: float = _WHITE_REFLECTANCE
 
@@ -190,11 +192,14 @@ def multipart_openapi(
     """
     schema = options.model_json_schema()
     properties: dict[str, Any] = {
-        "images": _file_parts(
-            "The m images in illumination order (repeated part), or one multi-page TIFF, or "
-            "one .npy of shape (m, H, W) or (m, H, W, C). TIFF: 8/16-bit unsigned or 32-bit "
-            "float, grey or RGB; PNG: 8/16-bit grey or RGB."
-        ),
+        "images": {
+            **_file_parts(
+                "The m images in illumination order (repeated part), or one multi-page TIFF, "
+                "or one .npy of shape (m, H, W) or (m, H, W, C). TIFF: 8/16-bit unsigned or "
+                "32-bit float, grey or RGB; PNG: 8/16-bit grey or RGB."
+            ),
+            "minItems": 1,
+        },
         "dark": _file_parts("Optional dark frame: one for all illuminations, or m."),
         "white": _file_parts(
             "Optional white-target frames, m, for per-pixel flat-field normalisation."

@@ -616,7 +616,7 @@ def relight_images(
     targets: Sequence[Mapping[str, Any]],
     *,
     output_format: str = "png",
-    scale: float = 1.0,
+    scale: float | str = "auto",
     white_reflectance: float = 1.0,
     limits: ImageLimits | None = None,
     max_output_values: int = 512_000_000,
@@ -636,8 +636,10 @@ def relight_images(
         ``png``: 16-bit PNG of ``scale`` times the value (a zip of one PNG per target
         when there are several); ``tiff``: one float32 page per target; ``npy``:
         ``(T, H, W, [C])`` float32.
-    scale : float
-        Factor applied before quantising to 16-bit PNG.
+    scale : float or "auto"
+        PNG exposure: a factor applied before quantising to 16 bits, or ``auto``: each
+        target's `encode.highlight_reference` maps to 65535 (a perfect diffuser's relit
+        value when nothing is lit).
     white_reflectance, limits, max_output_values, tile_pixels
         As in `estimate_images`.
 
@@ -654,8 +656,10 @@ def relight_images(
         raise ImageRequestError(
             f"format {output_format!r} is not offered; expected one of {list(RELIGHT_FORMATS)}"
         )
-    if not (math.isfinite(scale) and scale > 0):
-        raise ImageRequestError(f"scale {scale} is not a positive number")
+    if scale != "auto" and not (
+        isinstance(scale, int | float) and math.isfinite(scale) and scale > 0
+    ):
+        raise ImageRequestError(f"scale {scale!r} is neither 'auto' nor a positive number")
     illuminations = []
     for index, spec in enumerate(targets):
         try:
@@ -726,10 +730,23 @@ def relight_images(
             list(images),
             descriptions,
         )
+
+    def factor(t: int) -> float:
+        if scale != "auto":
+            return float(scale)
+        reference = encode.highlight_reference(images[t])
+        if reference is None:  # nothing lit: a perfect diffuser under the target
+            reference = float(white_response(h_new)[t]) * (
+                1.0 if gain is None else float(np.max(gain))
+            )
+        return 65535.0 / reference if reference > 0 else 1.0
+
     if T == 1:
-        png = encode.encode_png16(images[0], scale)
+        png = encode.encode_png16(images[0], factor(0))
         return EncodedResult(PNG_MEDIA_TYPE, f"{stem}.png", iter([png]), headers, len(png))
-    members = ((f"target_{t + 1:02d}.png", encode.encode_png16(images[t], scale)) for t in range(T))
+    members = (
+        (f"target_{t + 1:02d}.png", encode.encode_png16(images[t], factor(t))) for t in range(T)
+    )
     return _file_result(ZIP_MEDIA_TYPE, f"{stem}.zip", headers, encode.write_zip, members)
 
 

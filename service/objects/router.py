@@ -45,6 +45,7 @@ from service.deps import (
     WriteAuth,
 )
 from service.errors import BadRequest, Unprocessable, problem_responses
+from service.images.encode import HIGHLIGHT_PERCENTILE
 from service.images.router import _frames, _limits, _options
 from service.images.schemas import multipart_openapi
 from service.objects import iiif, service
@@ -337,11 +338,15 @@ def get_tile(
             max_length=32,
             description=(
                 "Exposure: a factor on the values before quantising, or auto (default): the "
-                "object's white response maps to full scale (never a black image)."
+                "object's 99.5th percentile of relit values under the light (the whole "
+                "object's, so every tile agrees) maps to full scale: highlights stay in "
+                "range, never a black image."
             ),
         ),
     ] = "auto",
-    bits: Annotated[int, Query(ge=8, le=16, description="PNG bit depth: 8 or 16.")] = 8,
+    bits: Annotated[
+        int, Query(description="PNG bit depth: 8 or 16.", json_schema_extra={"enum": [8, 16]})
+    ] = 8,
     gain: Annotated[
         float,
         Query(
@@ -377,6 +382,7 @@ def get_tile(
             "scale": factor,
             "gain": gain,
             "output": output,
+            "auto": HIGHLIGHT_PERCENTILE,  # the rule of scale=auto (it changed: issue 16)
         }
     )
 

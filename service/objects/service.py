@@ -47,6 +47,7 @@ from models.system import system_matrix, white_response
 from service.errors import BadRequest, NotFound, ObjectNotFound, Unprocessable
 from service.estimators.service import load_estimator
 from service.identity import canonical_json
+from service.images.encode import highlight_reference
 from service.images.service import (
     ImageContext,
     NormalisedStack,
@@ -94,6 +95,13 @@ LIGHT_SHORTHANDS = {
 _FLOAT16_MAX = float(np.finfo(np.float16).max)
 _SAMPLE_PIXELS = 20_000
 _OPERATOR_CACHE = 64
+#: Auto exposure of a light is measured on the pyramid level of at most 2**8 = 256 pixels
+#: a side (one chunk, read once per object; a damaged chunk elsewhere spoils no other
+#: tile), on at most `_SAMPLE_PIXELS` of its pixels, or `_FIT_SAMPLE_PIXELS` for
+#: estimators that fit or weigh each pixel. Its pixels are 2 x 2 means of the level above:
+#: highlights smaller than a pixel of it weigh less (they may clip a little more).
+_EXPOSURE_LEVEL = 8
+_FIT_SAMPLE_PIXELS = 4096
 
 
 def _level_name(level: int) -> str:
@@ -207,6 +215,8 @@ class LoadedObject:
     _operators: OrderedDict[str, tuple[np.ndarray, np.ndarray, float]] = field(
         default_factory=OrderedDict, repr=False
     )
+    _references: OrderedDict[str, float] = field(default_factory=OrderedDict, repr=False)
+    _sample: np.ndarray | None = field(default=None, repr=False)
     _lock: Lock = field(default_factory=Lock, repr=False)
 
     @property
@@ -255,6 +265,43 @@ class LoadedObject:
             while len(self._operators) > _OPERATOR_CACHE:
                 self._operators.popitem(last=False)
         return value
+
+    def auto_reference(self, light: Light) -> float:
+        """The relit value that ``scale=auto`` maps to full scale under a light.
+
+        The object's `service.images.encode.highlight_reference` under the light (its
+        99.5th percentile of relit values, measured on a sample of the whole object, so
+        every tile of one light has the same exposure and highlights stay in range); a
+        perfect diffuser's value (times the exposure reference of a stack without white
+        frames) when nothing is lit.
+        """
+        key = light.key
+        with self._lock:
+            hit = self._references.get(key)
+            if hit is not None:
+                self._references.move_to_end(key)
+                return hit
+        sample = self._exposure_sample()
+        if not self.context.linear:
+            sample = sample[:: max(1, sample.shape[0] // _FIT_SAMPLE_PIXELS)]
+        values, white = _relit(self, sample, light)
+        reference = highlight_reference(values)
+        if reference is None or not reference > 0:
+            reference = white * float(self.stored.metadata["exposure_reference"])
+        with self._lock:
+            self._references[key] = reference
+            while len(self._references) > _OPERATOR_CACHE:
+                self._references.popitem(last=False)
+        return reference
+
+    def _exposure_sample(self) -> np.ndarray:
+        """Pixel vectors (S, C, m) float32 of the whole object, read once."""
+        if self._sample is None:
+            level = min(self.max_level, _EXPOSURE_LEVEL)
+            v = np.asarray(self.levels[level][...], dtype=np.float32)  # (h, w, C, m)
+            flat = v.reshape(-1, *v.shape[2:])
+            self._sample = np.ascontiguousarray(flat[:: max(1, flat.shape[0] // _SAMPLE_PIXELS)])
+        return self._sample
 
 
 def load_object(
@@ -704,18 +751,7 @@ def render_region(
     v = np.asarray(loaded.levels[level][y0:y1, x0:x1], dtype=np.float32)  # (h, w, C, m)
     meta = loaded.stored.metadata
     if layer == "relit":
-        a, c, white = loaded.operator(light)
-        if loaded.context.linear:
-            # one (P, m) @ (m,) product: a 4-D matmul broadcast was measured 4x slower
-            out = (v.reshape(-1, v.shape[-1]) @ a).reshape(v.shape[:-1])
-            out += c
-        else:
-            out = _fit_relit(loaded, v, a)
-        gain = loaded.context.channel_gain(meta["channels"])
-        if gain is not None:
-            out *= gain.astype(np.float32)
-            white *= float(np.max(gain))
-        return out, white * float(meta["exposure_reference"])
+        return _relit(loaded, v, light)[0], loaded.auto_reference(light)
     context = loaded.context
     flat = v.reshape(-1, v.shape[-1])
     shape = v.shape[:-1]
@@ -751,6 +787,25 @@ def render_region(
         return np.asarray(result.converged, dtype=np.float32).reshape(shape), 1.0
     values = np.nan_to_num(np.asarray(result.parameters[layer], dtype=np.float32))
     return values.reshape(shape), float(context.model_fit.bounds[layer][1]) or 1.0
+
+
+def _relit(loaded: LoadedObject, v: np.ndarray, light: Light) -> tuple[np.ndarray, float]:
+    """Relit values (..., C) of pixel vectors (..., C, m), and a perfect diffuser's value.
+
+    Both are times the rig's channel sensitivities (the diffuser's by the largest).
+    """
+    a, c, white = loaded.operator(light)
+    if loaded.context.linear:
+        # one (P, m) @ (m,) product: a 4-D matmul broadcast was measured 4x slower
+        out = (v.reshape(-1, v.shape[-1]) @ a).reshape(v.shape[:-1])
+        out += c
+    else:
+        out = _fit_relit(loaded, v, a)
+    gain = loaded.context.channel_gain(loaded.stored.metadata["channels"])
+    if gain is not None:
+        out *= gain.astype(np.float32)
+        white *= float(np.max(gain))
+    return out, white
 
 
 def _grid_index(context: ImageContext, angle_deg: float | None) -> int:

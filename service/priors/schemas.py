@@ -5,18 +5,34 @@ Offers `PriorComponentOut`, `PriorOut` and `PriorList`.
 
 from __future__ import annotations
 
-from pydantic import BaseModel, Field
+from typing import Annotated, Any
 
+from pydantic import BaseModel, Field, TypeAdapter, WithJsonSchema, field_validator
+
+from service.openapi_parts import REF_TEMPLATE
 from service.schemas import Samples
 
 __all__ = ["PriorComponentOut", "PriorList", "PriorOut"]
+
+_SAMPLES: TypeAdapter[Any] = TypeAdapter(Samples)
 
 
 class PriorComponentOut(BaseModel):
     """One component of a named prior."""
 
     label: str = Field(description="The component's name (a wiener_mixture weight's label).")
-    samples: Samples = Field(description="Its sample set, in the form a training request takes.")
+    # The answer names its variant (``kind``, which requests may omit) so that it is the
+    # SampleSet of the document, whose discriminator needs it.
+    samples: Annotated[
+        dict[str, Any],
+        WithJsonSchema({"allOf": [{"$ref": REF_TEMPLATE.format(model="SampleSet")}]}),
+    ] = Field(description="Its sample set, in the form a training request takes (with kind).")
+
+    @field_validator("samples", mode="before")
+    @classmethod
+    def _with_kind(cls, value: Any) -> Any:
+        kind = _SAMPLES.validate_python(value).kind
+        return {"kind": kind, **value}
 
 
 class PriorOut(BaseModel):

@@ -225,7 +225,7 @@ class RigDefinition(ApiModel):
         le=MAX_INTENSITY,
         description="Camera total sensitivity s, in [1e-12, 1e12].",
     )
-    channel_sensitivity: list[Annotated[float, Field(le=MAX_INTENSITY)]] | None = Field(
+    channel_sensitivity: list[Annotated[float, Field(gt=0.0, le=MAX_INTENSITY)]] | None = Field(
         default=None,
         min_length=1,
         max_length=16,
@@ -239,12 +239,6 @@ class RigDefinition(ApiModel):
         max_length=MAX_ILLUMINATIONS,
         description="The m illuminations, in pixel-vector order (at most max_illuminations).",
     )
-
-    @model_validator(mode="after")
-    def _channels_positive(self) -> RigDefinition:
-        if self.channel_sensitivity is not None and any(s <= 0.0 for s in self.channel_sensitivity):
-            raise ValueError("channel_sensitivity values must all be > 0")
-        return self
 
 
 class SourcePosition(BaseModel):
@@ -352,7 +346,9 @@ class SimulateRequest(ApiModel):
     seed: int | None = Field(
         default=None,
         ge=0,
-        le=2**63 - 1,
+        # lt 2**63, not le 2**63 - 1: the document's bounds pass through floats, and 2**63
+        # is one exactly (2**63 - 1 would round up to it and allow 2**63 .. 2**63 + 1023)
+        lt=2**63,
         description="Seed of the noise generator (same seed, same noise); absent: random.",
     )
 

@@ -83,7 +83,10 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     }
     with (
         (root / "server.log").open("w+b") as log,
-        ServerProcess(root / "data", env=env, log=log, log_level="warning") as process,
+        # start-up imports SciPy and the app: ~6 s of CPU, over 30 s on a loaded machine
+        ServerProcess(
+            root / "data", env=env, log=log, log_level="warning", ready_timeout_s=120.0
+        ) as process,
     ):
         yield Server(process, log)
 
@@ -216,6 +219,60 @@ def _metric(server: Server, status: str) -> float:
         if line.startswith("brdf_http_requests_total{") and f'status="{status}"' in line:
             total += float(line.rsplit(" ", 1)[1])
     return total
+
+
+def _answer(sock: socket.socket) -> tuple[bytes, dict[str, str], bytes]:
+    """(status line, headers, body) of an answer that closes its connection."""
+    data = b""
+    while chunk := sock.recv(65536):
+        data += chunk
+    head, _, body = data.partition(b"\r\n\r\n")
+    status, *lines = head.decode("latin-1").split("\r\n")
+    headers = {name.lower(): value.strip() for name, _, value in (x.partition(":") for x in lines)}
+    return status.encode(), headers, body
+
+
+class TestRequestsTheParserRefuses:
+    """Over-long URLs and headers, and malformed requests: problems, never text/plain."""
+
+    @pytest.mark.parametrize(
+        ("head", "status", "slug"),
+        [
+            (
+                b"GET /v1/health?q=" + b"a" * 100_000 + b" HTTP/1.1\r\nHost: x\r\n\r\n",
+                414,
+                "uri-too-long",
+            ),
+            (b"GET /v1/rigs/" + b"b" * 9000 + b" HTTP/1.1\r\nHost: x\r\n\r\n", 414, "uri-too-long"),
+            (
+                b"GET /v1/health HTTP/1.1\r\nHost: x\r\nX-Big: " + b"c" * 100_000 + b"\r\n\r\n",
+                431,
+                "request-header-fields-too-large",
+            ),
+            (
+                b"GET /v1/health HTTP/1.1\r\nHost: x\r\n"
+                + b"".join(b"X-%d: %s\r\n" % (i, b"d" * 100) for i in range(200))
+                + b"\r\n",
+                431,
+                "request-header-fields-too-large",
+            ),
+            (b"GET /v1/health HTTP/1.1\r\nHost x\r\n\r\n", 400, "malformed-request"),
+        ],
+        ids=["url-100k", "path-9k", "header-100k", "headers-20k", "malformed"],
+    )
+    def test_answered_as_problem(self, server: Server, head: bytes, status: int, slug: str) -> None:
+        status_line, headers, body = _answer(server.raw(head))
+        assert status_line.split()[1] == str(status).encode(), status_line
+        assert headers["content-type"] == "application/problem+json"
+        problem = json.loads(body)
+        assert problem["status"] == status
+        assert problem["type"].endswith("/" + slug)
+        assert problem["detail"]
+        server.ordinary()
+
+    def test_a_long_but_allowed_url_is_served(self, server: Server) -> None:
+        response = server.http.get("/v1/health", params={"q": "a" * 7000})
+        assert response.status_code == 200
 
 
 class TestDeleteAcrossWorkers:

@@ -222,3 +222,93 @@ class TestIngestStore:
         rerun = main([str(root), "--url", url, "--estimator", estimator_id, "--store", "--quiet"])
         assert rerun == 1
         assert "skipped (already done): 2" in capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def uncalibrated(server, scene):
+    """(url, estimator id) of the scene's rig registered with a camera sensitivity 1e5 too
+    small: uploads without white frames give BRDFs about 1e5 too large (a warning)."""
+    url, _ = server
+    with BRDFClient(url, retries=0) as client:
+        rig = client.register_rig(rig_definition(scene.sensitivity * 1e-5))
+        request = {
+            "method": "wiener",
+            "samples": {"model": "ward", "parameters": TRAINING},
+            "noise": {"relative": NOISE_RELATIVE},
+        }
+        return url, client.train_estimator(rig.id, request).id
+
+
+class TestWarningsAndEstimatorLookup:
+    """Issue 16, items 6.2 and 6.6: the server's warnings reach the user; ids and URLs."""
+
+    def test_a_folder_without_white_frames_warns_in_result_console_and_summary(
+        self, root, uncalibrated, scene, capsys
+    ):
+        url, estimator_id = uncalibrated
+        with BRDFClient(url, retries=0) as client:
+            result = client.estimate_images(estimator_id, list(scene.raw))
+            calibrated = client.estimate_images(
+                estimator_id, list(scene.raw), dark=scene.dark, white=list(scene.white)
+            )
+        assert result.warnings and "white" in " ".join(result.warnings).lower()
+        assert calibrated.warnings == []
+        status = main([str(root), "--estimator", estimator_id, "--url", url, "--quiet"])
+        captured = capsys.readouterr()
+        assert status == 1  # short and muddled
+        assert "WARNING bowl:" in captured.err  # as it arrives
+        assert "WARNING bowl:" in captured.out  # and in the summary
+        assert "WARNING vase" not in captured.out + captured.err  # white frames: none
+        assert "with warnings: 1" in captured.out
+
+    def test_the_summary_keeps_the_warnings(self, root, uncalibrated):
+        url, estimator_id = uncalibrated
+        with BRDFClient(url, retries=0) as client:
+            summary = ingest(root, client, estimator_id, progress=False)
+        assert set(summary.warnings) == {"bowl"}
+        assert summary.warnings["bowl"][0]
+
+    def test_stored_objects_keep_their_warnings_too(self, root, uncalibrated, capsys):
+        url, estimator_id = uncalibrated
+        main([str(root), "--estimator", estimator_id, "--url", url, "--quiet", "--store"])
+        assert "WARNING bowl:" in capsys.readouterr().out
+
+    def test_the_readme_variable_brdf_gives_the_url(self, root, server, monkeypatch, capsys):
+        url, estimator_id = server
+        monkeypatch.delenv("BRDF_URL", raising=False)
+        monkeypatch.setenv("BRDF", url)  # as the README's quickstart sets it
+        assert main([str(root), "--estimator", estimator_id, "--quiet"]) == 1
+        assert "objects done: 2" in capsys.readouterr().out
+        monkeypatch.setenv("BRDF_URL", f"http://127.0.0.1:{free_port()}")  # BRDF_URL wins
+        assert main([str(root), "--estimator", estimator_id, "--quiet", "--retries", "0"]) == 2
+
+    def test_a_12_character_prefix_is_resolved(self, root, server, capsys):
+        url, estimator_id = server
+        prefix = estimator_id[:12]  # the form in output file names
+        status = main([str(root), "--estimator", prefix, "--url", url, "--quiet"])
+        assert status == 1  # short and muddled, as with the full id
+        assert "objects done: 2" in capsys.readouterr().out
+        assert (root / "vase" / output_name(estimator_id, "npy")).exists()
+
+    def test_an_unknown_estimator_stops_before_any_folder(self, root, server, capsys):
+        url, _ = server
+        for unknown in ("0123456789ab", UNKNOWN_ESTIMATOR_ID):
+            status = main([str(root), "--estimator", unknown, "--url", url, "--quiet"])
+            captured = capsys.readouterr()
+            assert status == 2
+            assert unknown in captured.err and "no folder was uploaded" in captured.err
+            assert "FAILED" not in captured.out  # not one 404 per folder
+            assert not list(root.glob("*/brdf-*"))
+
+    def test_relight_decodes_to_arrays_as_the_readme_says(self, server, scene):
+        url, estimator_id = server
+        targets = [{"distant": {"theta_deg": 30}}, {"distant": {"theta_deg": 50}}]
+        with BRDFClient(url, retries=0) as client:
+            one = client.relight(estimator_id, list(scene.raw), targets[:1]).decode()
+            two = client.relight(estimator_id, list(scene.raw), targets).decode()
+            tiff = client.relight(estimator_id, list(scene.raw), targets, format="tiff")
+        assert isinstance(one, np.ndarray) and one.dtype == np.uint16
+        assert one.shape == scene.raw.shape[1:3]
+        assert sorted(two) == ["target_01.png", "target_02.png"]
+        assert all(isinstance(image, np.ndarray) for image in two.values())
+        assert tiff.decode().shape == (2, *scene.raw.shape[1:3])

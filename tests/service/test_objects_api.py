@@ -28,6 +28,7 @@ from models.noise import RelativeNoise
 from models.reflectance import WARD, sample_brdfs
 from models.system import system_matrix
 from service.app import create_app
+from service.images.encode import HIGHLIGHT_PERCENTILE
 from service.settings import Settings
 from service.storage.base import StoredEstimator, StoredRig
 from tests.service._images_synthetic import (
@@ -53,6 +54,9 @@ FLOAT32_RTOL = 1e-5
 #: An 8/16-bit PNG sample may differ from the rounded in-process value by one step
 #: (float32 against float64 rounding at the half).
 QUANTUM = 1
+#: Auto exposure's reference is a float32 percentile in the server, float64 here: one
+#: count of rounding on top of the quantum.
+AUTO_COUNTS = 2
 HEIGHT, WIDTH = 260, 300  # 2 x 2 tiles at full resolution, max_level 9
 PROBLEM = "application/problem+json"
 
@@ -168,6 +172,18 @@ def _halve(v):
     if w % 2:
         v = np.concatenate([v, v[:, -1:]], axis=1)
     return 0.25 * (v[0::2, 0::2] + v[1::2, 0::2] + v[0::2, 1::2] + v[1::2, 1::2])
+
+
+def _auto_reference(scene, estimator, spec):
+    """What ``scale=auto`` maps to full scale under a light, computed as documented: the
+    99.5th percentile of the relit values of the level of at most 256 px a side (2 x 2
+    means of full resolution), on a strided sample of at most 20,000 pixels."""
+    v = _flat_fielded(scene)
+    while max(v.shape[:2]) > 256:
+        v = _halve(v)
+    flat = v.reshape(-1, v.shape[-1])
+    relit = _relit(scene, estimator, flat[:: max(1, flat.shape[0] // 20_000)], spec)
+    return np.percentile(relit[relit > 0], HIGHLIGHT_PERCENTILE)
 
 
 def _png(content):
@@ -413,19 +429,21 @@ class TestTiles:
         reference = np.clip(np.rint(expected * scale * 256), 0, 65535)
         assert np.abs(sixteen.astype(float) - reference).max() <= QUANTUM
 
-    def test_auto_exposure_maps_a_perfect_diffuser_to_full_scale(
+    def test_auto_exposure_maps_the_objects_highlights_to_full_scale(
         self, client, scene, estimator, object_id
     ):
-        tile = _png(_tile(client, object_id, 9, 0, 0).content)
-        white = _h_new(scene, FIRST).sum()
-        expected = np.clip(
-            np.rint(
-                _relit(scene, estimator, _flat_fielded(scene)[:256, :256], FIRST) / white * 255
-            ),
-            0,
-            255,
-        )
-        assert np.abs(tile.astype(float) - expected).max() <= QUANTUM
+        # auto: the 99.5th percentile of the whole object's relit values under the light
+        # maps to 255 (issue 16: a perfect diffuser's value clipped a glossy object's
+        # highlights), measured on a sample of the object, the same for every tile
+        tile = _png(_tile(client, object_id, 9, 0, 0).content).astype(float)
+        relit = _relit(scene, estimator, _flat_fielded(scene), FIRST)  # (H, W)
+        highlight = _auto_reference(scene, estimator, FIRST)
+        expected = np.clip(np.rint(relit[:256, :256] / highlight * 255), 0, 255)
+        assert np.abs(tile - expected).max() <= AUTO_COUNTS
+        # and the whole object's highlights are in range (its sample is representative)
+        whole = np.percentile(relit[relit > 0], HIGHLIGHT_PERCENTILE)
+        assert highlight == pytest.approx(whole, rel=0.02)
+        assert np.mean(tile >= 255) <= 1 - HIGHLIGHT_PERCENTILE / 100 + 0.01
         assert tile.max() > 20  # never a black default
 
     def test_lower_levels_are_relit_means(self, client, scene, estimator, object_id):

@@ -57,10 +57,11 @@ class TestTileGain:
         auto = imagecodecs.png_decode(_tile(client, stored).content).astype(int)
         brighter = imagecodecs.png_decode(_tile(client, stored, gain=2).content).astype(int)
         darker = imagecodecs.png_decode(_tile(client, stored, gain=0.5).content).astype(int)
-        assert auto.max() > 20 and (2 * auto < 255).mean() > 0.5  # mostly room to double
+        # auto maps the highlights (99.5th percentile) to 255: few pixels clip
+        assert auto.max() > 20 and (auto < 255).mean() > 0.98
         # each is rint(value * factor): doubling a rounded value is off by at most 1
         assert np.abs(brighter - np.minimum(2 * auto, 255)).max() <= 1
-        assert np.abs(2 * darker - auto).max() <= 1
+        assert np.abs(np.minimum(2 * darker, 255) - auto).max() <= 1
 
     def test_multiplies_a_given_scale_and_a_tiff(self, client: TestClient, stored: dict) -> None:
         given = imagecodecs.png_decode(_tile(client, stored, scale="0.01").content).astype(int)

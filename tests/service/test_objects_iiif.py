@@ -21,8 +21,8 @@ from tests.service.test_objects_api import (
     FIRST,
     HEIGHT,
     WIDTH,
+    _auto_reference,
     _flat_fielded,
-    _h_new,
     _halve,
     _open,
     _relit,
@@ -33,7 +33,8 @@ from tests.service.test_objects_api import (
 
 MAX_AREA = 100_000
 #: 8-bit samples may differ by one step from the in-process rounding.
-QUANTUM = 1
+#: One count of 8-bit rounding, and one of auto exposure's float32 reference.
+QUANTUM = 2
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +64,7 @@ def served(tmp_path_factory, scene, estimator):
 def relit8(scene, estimator):
     """The full-resolution relit image under the rig's first light, as auto exposes it."""
     values = _relit(scene, estimator, _flat_fielded(scene), FIRST)
-    return np.clip(np.rint(values / _h_new(scene, FIRST).sum() * 255), 0, 255)
+    return np.clip(np.rint(values / _auto_reference(scene, estimator, FIRST) * 255), 0, 255)
 
 
 def _get(served, path, **kwargs):

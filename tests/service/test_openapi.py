@@ -11,6 +11,7 @@ import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+from urllib.parse import urljoin
 
 import pytest
 
@@ -232,22 +233,41 @@ class TestTypedSpec:
     def test_writes_declare_the_bearer_scheme(self, spec: dict[str, Any]) -> None:
         scheme = spec["components"]["securitySchemes"]["bearerAuth"]
         assert (scheme["type"], scheme["scheme"]) == ("http", "bearer")
-        secured = {op["operationId"] for _, _, op in _operations(spec) if op.get("security")}
+        required = [{"bearerAuth": []}]
+        optional = [{"bearerAuth": []}, {}]  # a key only under BRDF_AUTH_READS
+        by_security: dict[str, set[str]] = {}
+        for _, _, op in _operations(spec):
+            # every operation says (Redocly's security-defined, issue 16 item 7)
+            assert "security" in op, op["operationId"]
+            kind = {str(required): "key", str(optional): "optional", "[]": "none"}
+            by_security.setdefault(kind[str(op["security"])], set()).add(op["operationId"])
+            if op["security"]:
+                assert "401" in op["responses"], op["operationId"]
         assert {
             "registerRig",
             "deleteRig",
             "trainEstimator",
             "trainEstimatorNpy",
             "deleteEstimator",
-        } <= secured
-        assert not {"health", "ready", "getRig", "estimate", "estimateNpy"} & secured
-        for _, _, op in _operations(spec):
-            if op.get("security"):
-                assert op["security"] == [{"bearerAuth": []}]
-                assert "401" in op["responses"], op["operationId"]
+            "createObject",
+        } <= by_security["key"]
+        assert {"getRig", "estimate", "estimateNpy", "getObjectTile"} <= by_security["optional"]
+        assert {"health", "ready"} <= by_security["none"]
 
-    def test_servers_name_the_default_local_url(self, spec: dict[str, Any]) -> None:
-        assert spec["servers"][0]["url"] == "http://127.0.0.1:8000"
+    @pytest.mark.parametrize(
+        "loaded_from",
+        ["http://127.0.0.1:8150/openapi.json", "https://archive.example/openapi.json"],
+    )
+    def test_the_server_is_where_the_document_was_loaded_from(
+        self, spec: dict[str, Any], loaded_from: str
+    ) -> None:
+        # /docs' "Try it out" resolves the server against the document's own URL
+        # (issue 16, item 6.3): a fixed http://127.0.0.1:8000 missed every other port.
+        url = spec["servers"][0]["url"]
+        assert urljoin(loaded_from, url) + "v1/health" == urljoin(loaded_from, "/v1/health")
+
+    def test_info_names_a_licence(self, spec: dict[str, Any]) -> None:
+        assert spec["info"]["license"]["name"]
 
     def test_headers_are_declared(self, spec: dict[str, Any]) -> None:
         headers = spec["components"]["headers"]
