@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -139,8 +140,10 @@ def installed_client(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """``pip install ./client`` into a folder of its own (its dependencies are not needed:
     the interpreter that runs it sees this environment's third-party packages)."""
     target = tmp_path_factory.mktemp("client-alone")
+    # from a copy: setuptools builds in the source folder (build/, *.egg-info)
+    source = shutil.copytree(CLIENT, tmp_path_factory.mktemp("client-source") / "client")
     result = subprocess.run(
-        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "-t", str(target), str(CLIENT)],
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "-t", str(target), str(source)],
         capture_output=True,
         text=True,
         timeout=300,
