@@ -32,6 +32,7 @@ from service import __doc__ as service_doc
 from service.allocator import keep_large_allocations
 from service.arrays import OrjsonResponse
 from service.auth import AuthMiddleware, check_open_writes, require_write, warn_if_open
+from service.catalogue import LoadedEstimatorCache, OpenedObjectCache, RigValueCache
 from service.deps import StoreDep, get_store
 from service.docs import docs_router
 from service.errors import install_error_handlers, problem_responses
@@ -187,11 +188,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         docs_url=None,
         redoc_url=None,
     )
-    cache: ValueCache[Any] = ValueCache(
+    cache: LoadedEstimatorCache = ValueCache(
         max_entries=settings.estimator_cache_size, max_bytes=settings.estimator_cache_bytes
     )
     # Rig values share the estimators' bounds (a rig's H is no larger than its W).
-    rigs: ValueCache[Any] = ValueCache(
+    rigs: RigValueCache = ValueCache(
         max_entries=settings.estimator_cache_size, max_bytes=settings.estimator_cache_bytes
     )
     metrics = Metrics(cache)
@@ -201,9 +202,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.cache = cache
     app.state.rigs = rigs
     # opened objects hold no arrays (their chunks are read per request): bound by count
-    app.state.objects = ValueCache(
+    objects: OpenedObjectCache = ValueCache(
         max_entries=settings.object_cache_size, max_bytes=1 << 62, sizeof=lambda _: 0
     )
+    app.state.objects = objects
     app.state.metrics = metrics
 
     install_error_handlers(app)

@@ -31,6 +31,10 @@ Offers:
   wildcards); 406 when none is acceptable. JSON wins ties and is the default.
 - `npy_response(array)`: an ``application/x-npy`` response (`NpyResponse`): the header,
   then the array's own bytes (`brdf_client.wire.npy_parts`), never a copy of them.
+- `npy_chunks(array)`, `npy_length(array)`: the ``.npy`` encoding of an array as byte
+  chunks (the array's own memory is streamed, never copied whole), and its length.
+- `npz_chunks(arrays)`: an uncompressed ``.npz`` archive of named arrays, streamed as byte
+  chunks (the estimate answers and the image downloads).
 - `immutable_response(request, identity, media, build)`: the ``ETag`` of an array
   representation of a content-addressed object, answered by `service.conditional`.
 - `body_openapi(model, npy)`: document a body that the endpoint parses itself (JSON, and
@@ -42,7 +46,8 @@ from __future__ import annotations
 
 import io
 import json
-from collections.abc import Callable, Mapping, Sequence
+import zipfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import IO, Any, TypeVar
 
 import numpy as np
@@ -73,7 +78,10 @@ __all__ = [
     "is_json_media_type",
     "load_json",
     "negotiate",
+    "npy_chunks",
+    "npy_length",
     "npy_response",
+    "npz_chunks",
     "numeric_matrix",
     "parse_json",
     "parse_npy",
@@ -522,6 +530,92 @@ def immutable_response(
     """
     variant = "npy" if media == NPY_MEDIA_TYPE else "json"
     return conditional_response(request, f'"{identity}.{variant}"', {"Vary": "Accept"}, build)
+
+
+# -- streamed .npy and .npz ------------------------------------------------------------
+
+#: Bytes of array data per chunk of a streamed encoding.
+_CHUNK_BYTES = 1 << 22
+
+
+def npy_chunks(array: np.ndarray, chunk_bytes: int = _CHUNK_BYTES) -> Iterator[bytes]:
+    """Yield the ``.npy`` (format 1.0 or 2.0) encoding of an array in chunks.
+
+    Parameters
+    ----------
+    array : ndarray
+        C-contiguous array of a plain dtype.
+    chunk_bytes : int
+        Size of the data chunks.
+
+    Yields
+    ------
+    bytes
+        The header, then the data.
+    """
+    array = np.asarray(array, order="C")
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(array))
+    yield header.getvalue()
+    data = memoryview(array.reshape(-1).view(np.uint8))
+    for start in range(0, len(data), chunk_bytes):
+        yield bytes(data[start : start + chunk_bytes])
+
+
+def npy_length(array: np.ndarray) -> int:
+    """The length in bytes of `npy_chunks` of ``array`` (header plus data)."""
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(array))
+    return len(header.getvalue()) + array.nbytes
+
+
+class _Sink:
+    """A write-only byte sink (not seekable: zipfile then writes data descriptors)."""
+
+    def __init__(self) -> None:
+        self._parts: list[bytes] = []
+
+    def write(self, data: bytes) -> int:
+        self._parts.append(bytes(data))
+        return len(data)
+
+    def flush(self) -> None:
+        """Nothing to flush: the parts wait for `drain`."""
+
+    def drain(self) -> Iterator[bytes]:
+        parts, self._parts = self._parts, []
+        yield from parts
+
+
+def npz_chunks(
+    arrays: Mapping[str, np.ndarray], chunk_bytes: int = _CHUNK_BYTES
+) -> Iterator[bytes]:
+    """Yield an uncompressed ``.npz`` archive of named arrays, streamed.
+
+    Each member ``NAME.npy`` is written piece by piece into a zip stream (ZIP64, data
+    descriptors), so neither a temporary file nor a second copy of the arrays is needed.
+    `numpy.load` reads the result like any ``.npz``.
+
+    Parameters
+    ----------
+    arrays : mapping of str to ndarray
+        The members.
+    chunk_bytes : int
+        Size of the data pieces.
+
+    Yields
+    ------
+    bytes
+    """
+    sink = _Sink()
+    with zipfile.ZipFile(sink, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:  # type: ignore[arg-type]
+        for name, array in arrays.items():
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                for chunk in npy_chunks(np.asarray(array), chunk_bytes):
+                    member.write(chunk)
+                    yield from sink.drain()
+            yield from sink.drain()
+    yield from sink.drain()
 
 
 # -- OpenAPI for bodies parsed by the endpoints -------------------------------------------

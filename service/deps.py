@@ -4,12 +4,14 @@ Offers:
 
 - `get_settings`, `SettingsDep`: the application's `Settings`.
 - `get_store`, `StoreDep`: the open `service.storage.Store` (opened by the lifespan).
-- `get_cache`, `CacheDep`: the in-memory `ValueCache` of loaded estimators.
-- `get_rigs`, `RigsDep`: the in-memory `ValueCache` of rig values
-  (`service.rigs.service.Rig`).
+- `get_catalogue`, `CatalogueDep`: the settings, store, chunks and caches as one typed
+  `service.catalogue.Catalogue`, built from the dependencies below (so an override of
+  one of them holds for it too).
+- `get_cache`, `CacheDep`: the in-memory cache of loaded estimators (`LoadedEstimatorCache`).
+- `get_rigs`, `RigsDep`: the in-memory cache of rig values (`RigValueCache`).
 - `get_metrics`, `MetricsDep`: the `service.observability.Metrics` of the application.
 - `get_chunks`, `ChunksDep`: the `service.storage.chunks.ChunkStore` of stored objects.
-- `get_objects`, `ObjectsDep`: the cache of opened objects (`service.objects.service`).
+- `get_objects`, `ObjectsDep`: the cache of opened objects (`OpenedObjectCache`).
 - `Page`, `PageDep`: the ``limit`` and ``offset`` query parameters of a list (``limit``
   bounded by ``Settings.max_page_size``).
 - `RigId`, `EstimatorId`, `ObjectId`: the ``rig_id``, ``estimator_id`` and ``object_id``
@@ -31,22 +33,23 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated
 
 import anyio
 from fastapi import Depends, Header, Path, Query, Request
 
 from service.auth import require_read, require_write
+from service.catalogue import Catalogue, LoadedEstimatorCache, OpenedObjectCache, RigValueCache
 from service.errors import ServiceUnavailable
 from service.observability import Metrics
 from service.schemas import MAX_PAGE_SIZE
 from service.settings import Settings
 from service.storage.base import Store
-from service.storage.cache import ValueCache
 from service.storage.chunks import ChunkStore
 
 __all__ = [
     "CacheDep",
+    "CatalogueDep",
     "ChunksDep",
     "ConditionalGet",
     "EstimatorId",
@@ -63,6 +66,7 @@ __all__ = [
     "StoreDep",
     "WriteAuth",
     "get_cache",
+    "get_catalogue",
     "get_chunks",
     "get_metrics",
     "get_objects",
@@ -86,12 +90,12 @@ async def get_store(request: Request) -> Store:
     return store
 
 
-async def get_cache(request: Request) -> ValueCache[Any]:
+async def get_cache(request: Request) -> LoadedEstimatorCache:
     """Return the application's estimator cache."""
     return request.app.state.cache
 
 
-async def get_rigs(request: Request) -> ValueCache[Any]:
+async def get_rigs(request: Request) -> RigValueCache:
     """Return the application's cache of rig values."""
     return request.app.state.rigs
 
@@ -109,18 +113,33 @@ async def get_chunks(request: Request) -> ChunkStore:
     return chunks
 
 
-async def get_objects(request: Request) -> ValueCache[Any]:
+async def get_objects(request: Request) -> OpenedObjectCache:
     """Return the application's cache of opened objects."""
     return request.app.state.objects
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[Store, Depends(get_store)]
-CacheDep = Annotated[ValueCache[Any], Depends(get_cache)]
-RigsDep = Annotated[ValueCache[Any], Depends(get_rigs)]
+CacheDep = Annotated[LoadedEstimatorCache, Depends(get_cache)]
+RigsDep = Annotated[RigValueCache, Depends(get_rigs)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
 ChunksDep = Annotated[ChunkStore, Depends(get_chunks)]
-ObjectsDep = Annotated[ValueCache[Any], Depends(get_objects)]
+ObjectsDep = Annotated[OpenedObjectCache, Depends(get_objects)]
+
+
+async def get_catalogue(
+    settings: SettingsDep,
+    store: StoreDep,
+    chunks: ChunksDep,
+    estimators: CacheDep,
+    rigs: RigsDep,
+    objects: ObjectsDep,
+) -> Catalogue:
+    """Return the application's stores and caches as one typed value."""
+    return Catalogue(settings, store, chunks, estimators, rigs, objects)
+
+
+CatalogueDep = Annotated[Catalogue, Depends(get_catalogue)]
 
 _PageLimit = Annotated[
     int,

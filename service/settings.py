@@ -21,12 +21,19 @@ from typing import Annotated, Literal
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from service.images.pipeline import DEFAULT_TILE_PIXELS
 from service.schemas import MAX_ANGLES, MAX_ILLUMINATIONS, MAX_PAGE_SIZE, MAX_SOURCES
 
-__all__ = ["Settings"]
+__all__ = ["DEFAULT_TILE_PIXELS", "Settings"]
 
 _MIB = 1024 * 1024
+
+#: Pixels per tile of the image pipeline (`service.images.pipeline`). 16,384 keeps a
+#: tile's m float32 vectors (448 KB for m = 7) within a core's cache and its product below
+#: OpenBLAS's threading threshold: measured 1.4-2x less CPU per pixel than 262,144 with one
+#: BLAS thread, and 3x+ faster in wall time on the shared 2-core machine, where 32,768 and
+#: more fall off a cliff (multi-threaded BLAS per tile). Fits (model_fit tiles) are not
+#: measured here; their per-tile work dominates.
+DEFAULT_TILE_PIXELS = 1 << 14
 
 
 class Settings(BaseSettings):

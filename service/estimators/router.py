@@ -48,6 +48,7 @@ from service.arrays import (
     load_json,
     negotiate,
     npy_response,
+    npz_chunks,
     numeric_matrix,
     parse_json,
     parse_npy,
@@ -82,7 +83,6 @@ from service.estimators.schemas import (
     LinearMethod,
     TrainRequest,
 )
-from service.images.encode import npz_chunks
 from service.openapi_parts import binary_content, header_refs
 from service.schemas import MAX_NOISE, MAX_RELATIVE_NOISE, NoiseSpec
 

@@ -2,12 +2,8 @@
 
 Offers:
 
-- `npy_chunks(array)`: the ``.npy`` encoding of an array as an iterator of byte chunks
-  (the array's own memory is streamed, never copied whole).
 - `write_tiff_pages(file, pages, descriptions)`: a multi-page float32 TIFF, one page
   per leading index, each page's ImageDescription a JSON object.
-- `npy_length(array)`: the byte length of that encoding.
-- `npz_chunks(arrays)`: an uncompressed ``.npz`` archive, streamed as byte chunks.
 - `encode_png16(image, scale)`: a 16-bit grey or RGB PNG of ``scale * image``, clipped to
   0..65535 and rounded.
 - `write_zip(file, members)`: a zip archive of already-encoded files (stored, since PNG
@@ -17,10 +13,9 @@ Offers:
 
 from __future__ import annotations
 
-import io
 import json
 import zipfile
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import IO, Any
 
 import imagecodecs
@@ -31,97 +26,13 @@ __all__ = [
     "TIFF_SOFTWARE",
     "encode_png8",
     "encode_png16",
-    "npy_chunks",
-    "npy_length",
-    "npz_chunks",
     "write_tiff_pages",
     "write_zip",
 ]
 
 TIFF_SOFTWARE = "brdf-estimation"
-_CHUNK_BYTES = 1 << 22
 _PNG_LEVEL = 3  # zlib level: 16-bit photographs barely compress more at 9, at many times the cost
 _UINT16_MAX = 65535
-
-
-def npy_chunks(array: np.ndarray, chunk_bytes: int = _CHUNK_BYTES) -> Iterator[bytes]:
-    """Yield the ``.npy`` (format 1.0 or 2.0) encoding of an array in chunks.
-
-    Parameters
-    ----------
-    array : ndarray
-        C-contiguous array of a plain dtype.
-    chunk_bytes : int
-        Size of the data chunks.
-
-    Yields
-    ------
-    bytes
-        The header, then the data.
-    """
-    array = np.asarray(array, order="C")
-    header = io.BytesIO()
-    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(array))
-    yield header.getvalue()
-    data = memoryview(array.reshape(-1).view(np.uint8))
-    for start in range(0, len(data), chunk_bytes):
-        yield bytes(data[start : start + chunk_bytes])
-
-
-def npy_length(array: np.ndarray) -> int:
-    """The length in bytes of `npy_chunks` of ``array`` (header plus data)."""
-    header = io.BytesIO()
-    np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(array))
-    return len(header.getvalue()) + array.nbytes
-
-
-class _Sink:
-    """A write-only byte sink (not seekable: zipfile then writes data descriptors)."""
-
-    def __init__(self) -> None:
-        self._parts: list[bytes] = []
-
-    def write(self, data: bytes) -> int:
-        self._parts.append(bytes(data))
-        return len(data)
-
-    def flush(self) -> None:
-        """Nothing to flush: the parts wait for `drain`."""
-
-    def drain(self) -> Iterator[bytes]:
-        parts, self._parts = self._parts, []
-        yield from parts
-
-
-def npz_chunks(
-    arrays: Mapping[str, np.ndarray], chunk_bytes: int = _CHUNK_BYTES
-) -> Iterator[bytes]:
-    """Yield an uncompressed ``.npz`` archive of named arrays, streamed.
-
-    Each member ``NAME.npy`` is written piece by piece into a zip stream (ZIP64, data
-    descriptors), so neither a temporary file nor a second copy of the arrays is needed.
-    `numpy.load` reads the result like any ``.npz``.
-
-    Parameters
-    ----------
-    arrays : mapping of str to ndarray
-        The members.
-    chunk_bytes : int
-        Size of the data pieces.
-
-    Yields
-    ------
-    bytes
-    """
-    sink = _Sink()
-    with zipfile.ZipFile(sink, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:  # type: ignore[arg-type]
-        for name, array in arrays.items():
-            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
-                for chunk in npy_chunks(np.asarray(array), chunk_bytes):
-                    member.write(chunk)
-                    yield from sink.drain()
-            yield from sink.drain()
-    yield from sink.drain()
 
 
 def write_tiff_pages(

@@ -35,9 +35,9 @@ from models.system import flat_field
 from service.budget import check_time
 from service.errors import Unprocessable
 from service.images.decode import ImageError
+from service.settings import DEFAULT_TILE_PIXELS
 
 __all__ = [
-    "DEFAULT_TILE_PIXELS",
     "FlatFieldError",
     "NonFiniteImageError",
     "Normalisation",
@@ -46,12 +46,6 @@ __all__ = [
     "map_tiles",
 ]
 
-#: Pixels per tile. 16,384 keeps a tile's m float32 vectors (448 KB for m = 7) within a
-#: core's cache and its product below OpenBLAS's threading threshold: measured 1.4-2x less
-#: CPU per pixel than 262,144 with one BLAS thread, and 3x+ faster in wall time on the
-#: shared 2-core machine, where 32,768 and more fall off a cliff (multi-threaded BLAS per
-#: tile). Fits (model_fit tiles) are not measured here; their per-tile work dominates.
-DEFAULT_TILE_PIXELS = 1 << 14
 
 #: ``function(v, out)``: the outputs (k, Q) of Q normalised pixel vectors v (m, Q).
 TileFunction = Callable[[np.ndarray, np.ndarray], None]

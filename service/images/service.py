@@ -58,6 +58,7 @@ from models.grid import AngleGrid
 from models.lights import illumination_from_spec
 from models.relighting import relight_brdf, relighting_operator
 from models.system import system_matrix, white_response
+from service.arrays import npy_chunks, npy_length, npz_chunks
 from service.errors import Unprocessable
 from service.estimators.service import load_estimator
 from service.images import encode
@@ -72,14 +73,13 @@ from service.images.decode import (
     probe_stack,
 )
 from service.images.pipeline import (
-    DEFAULT_TILE_PIXELS,
     Normalisation,
     TileFunction,
     linear_map,
     map_tiles,
 )
 from service.rigs.service import check_illumination_limits, load_rig
-from service.settings import Settings
+from service.settings import DEFAULT_TILE_PIXELS, Settings
 from service.storage.base import Store
 from service.storage.cache import ValueCache
 
@@ -567,7 +567,7 @@ def estimate_images(
         return EncodedResult(
             NPZ_MEDIA_TYPE,
             f"parameters-{context.estimator_id[:12]}.npz",
-            encode.npz_chunks(arrays),
+            npz_chunks(arrays),
             {"X-Parameters": ",".join(names)},
         )
     if posterior:
@@ -584,7 +584,7 @@ def estimate_images(
         return _npy_result(f"{stem}.npy", maps, headers)
     if output_format == "npz":
         arrays = {"brdf": maps, "angles_deg": angles}
-        return EncodedResult(NPZ_MEDIA_TYPE, f"{stem}.npz", encode.npz_chunks(arrays), headers)
+        return EncodedResult(NPZ_MEDIA_TYPE, f"{stem}.npz", npz_chunks(arrays), headers)
     if coefficients:
         arrays = {
             "v": maps,
@@ -596,7 +596,7 @@ def estimate_images(
         return EncodedResult(
             NPZ_MEDIA_TYPE,
             f"coefficients-{context.estimator_id[:12]}.npz",
-            encode.npz_chunks(arrays),
+            npz_chunks(arrays),
             headers,
         )
     pages = (maps[..., t] for t in range(angles.size))
@@ -942,8 +942,8 @@ def _fit_relit(context: ImageContext, h_new: np.ndarray) -> TileFunction:
 
 def _npy_result(filename: str, array: np.ndarray, headers: dict[str, str]) -> EncodedResult:
     array = np.asarray(array, order="C")
-    length = encode.npy_length(array)
-    return EncodedResult(NPY_MEDIA_TYPE, filename, encode.npy_chunks(array), headers, length)
+    length = npy_length(array)
+    return EncodedResult(NPY_MEDIA_TYPE, filename, npy_chunks(array), headers, length)
 
 
 def _file_result(

@@ -22,17 +22,19 @@ Offers ``router`` (mounted under ``/v1``):
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Path, Query, Request
 from starlette.concurrency import run_in_threadpool
 from starlette.responses import RedirectResponse, Response
 
 from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
+from service import intake
 from service.arrays import OrjsonResponse
 from service.conditional import conditional_response, rendering_etag
 from service.deps import (
     CacheDep,
+    CatalogueDep,
     ChunksDep,
     ConditionalGet,
     ObjectId,
@@ -45,7 +47,6 @@ from service.deps import (
     WriteAuth,
 )
 from service.errors import BadRequest, Unprocessable, problem_responses
-from service.images.router import _frames, _limits, _options
 from service.images.schemas import multipart_openapi
 from service.objects import iiif, service
 from service.objects.schemas import (
@@ -56,6 +57,7 @@ from service.objects.schemas import (
     PixelOut,
 )
 from service.openapi_parts import binary_content, header_refs, json_content
+from service.settings import Settings
 
 __all__ = ["IMMUTABLE", "LightQuery", "exposure", "light_of", "router"]
 
@@ -145,7 +147,7 @@ class LightQuery:
         self.shorthand = {k: str(v) for k, v in shorthand.items() if v is not None}
 
 
-def light_of(query: LightQuery, loaded: service.LoadedObject, settings: Any) -> service.Light:
+def light_of(query: LightQuery, loaded: service.LoadedObject, settings: Settings) -> service.Light:
     """The light a query names, resolved against the object's rig."""
     light = service.parse_light(query.light, query.shorthand, query.illumination, settings)
     return service.resolve_light(loaded, light)
@@ -201,35 +203,22 @@ def _rendering(
         "The object's photographs (as for estimate/images), the estimator and a label.",
     ),
 )
-async def create_object(
-    request: Request,
-    store: StoreDep,
-    cache: CacheDep,
-    rigs: RigsDep,
-    chunks: ChunksDep,
-    settings: SettingsDep,
-) -> Response:
+async def create_object(request: Request, catalogue: CatalogueDep) -> Response:
     """Normalise a stack (dark, flat-field) and store it as an object to look at.
 
     The stored stack is the one ``estimate/images`` estimates from, in the rig's pixel
     units, kept as float32 (or float16 with ``BRDF_OBJECT_DTYPE=float16``) in a pyramid
     of 256 x 256 chunks. The id is a content hash: the same upload again answers 200.
     """
-    async with _frames(request, settings) as frames:
-        options = _options(CreateObjectOptions, frames.fields, frames.location)
-        uploads = frames.uploads
+    async with intake.frames(request, catalogue.settings) as frames:
+        options = intake.parse_options(CreateObjectOptions, frames.fields, frames.location)
         stored, created = await run_in_threadpool(
             service.create_object,
-            store,
-            chunks,
-            cache,
-            rigs,
-            settings,
+            catalogue,
             options.estimator_id,
-            uploads,
+            frames.uploads,
             label=options.label,
             white_reflectance=options.white_reflectance,
-            limits=_limits(settings),
         )
     return OrjsonResponse(
         service.object_out(stored),
@@ -432,7 +421,7 @@ _VIEW = Annotated[
 ]
 
 
-def _iiif_light(view: iiif.View, loaded: service.LoadedObject, settings: Any) -> service.Light:
+def _iiif_light(view: iiif.View, loaded: service.LoadedObject, settings: Settings) -> service.Light:
     light = service.parse_light(view.light, {}, view.illumination, settings)
     return service.resolve_light(loaded, light)
 

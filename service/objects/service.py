@@ -32,7 +32,7 @@ from collections import OrderedDict
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from threading import Lock
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import imagecodecs
 import numpy as np
@@ -55,6 +55,7 @@ from service.images.service import (
     normalised_stack,
     physical_range_warning,
 )
+from service.intake import image_limits
 from service.objects.schemas import TILE_SIZE, ObjectOut, PixelOut
 from service.rigs.schemas import Illumination
 from service.rigs.service import check_illumination_limits, load_rig
@@ -62,6 +63,9 @@ from service.settings import Settings
 from service.storage.base import NotFoundError, Store, StoredObject, utc_now
 from service.storage.cache import ValueCache
 from service.storage.chunks import ChunkStore, new_location
+
+if TYPE_CHECKING:
+    from service.catalogue import Catalogue
 
 __all__ = [
     "LIGHT_SHORTHANDS",
@@ -339,23 +343,31 @@ def _exposure_reference(context: ImageContext, normalised: NormalisedStack) -> f
 
 
 def create_object(
-    store: Store,
-    chunks: ChunkStore,
-    cache: ValueCache[Any],
-    rigs: ValueCache[Any],
-    settings: Settings,
+    catalogue: Catalogue,
     estimator_id: str,
     uploads: Uploads,
     *,
     label: str | None,
     white_reflectance: float,
-    limits: Any,
 ) -> tuple[StoredObject, bool]:
     """Normalise an upload and store it as an object, unless the same one is stored.
 
     The chunks are written under a location unique to this upload before the row is
     stored; the row makes the object visible. If the same object is stored meanwhile
     (another upload of the same content), this upload's chunks are removed.
+
+    Parameters
+    ----------
+    catalogue : Catalogue
+        The store, chunks, caches and settings (whose image limits bound the upload).
+    estimator_id : str
+        The estimator that looks at the object.
+    uploads : Uploads
+        The frames (`service.intake.frames`).
+    label : str or None
+        The object's label.
+    white_reflectance : float
+        The white target's luminance factor.
 
     Returns
     -------
@@ -368,8 +380,14 @@ def create_object(
     Unprocessable
         If the estimator is not stored.
     """
+    store, chunks, cache, settings = (
+        catalogue.store,
+        catalogue.chunks,
+        catalogue.estimators,
+        catalogue.settings,
+    )
     try:
-        context = load_context(store, cache, rigs, estimator_id)
+        context = load_context(store, cache, catalogue.rigs, estimator_id)
     except NotFound as exc:
         raise Unprocessable(
             f"estimator_id {estimator_id!r} names no stored estimator ({exc.detail})",
@@ -380,7 +398,7 @@ def create_object(
         context,
         uploads,
         white_reflectance=white_reflectance,
-        limits=limits,
+        limits=image_limits(settings),
         max_output_values=settings.image_max_output_values,
         tile_pixels=settings.image_tile_pixels,
     )
