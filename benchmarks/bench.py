@@ -41,10 +41,12 @@ import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from benchmarks.baseline import BASELINE_PATH, Baseline, load_baseline, record_baseline
 from models.estimators import train
 from models.grid import AngleGrid
 from models.lights import SourceArray
@@ -329,14 +331,32 @@ def _machine() -> dict[str, Any]:
     }
 
 
-def format_figures(figures: Sequence[Figure]) -> str:
-    """Return the figures as an aligned text table."""
+def format_figures(
+    figures: Sequence[Figure], baselines: Mapping[str, Baseline] | None = None
+) -> str:
+    """Return the figures as an aligned text table.
+
+    With ``baselines`` (benchmark name -> `benchmarks.baseline.Baseline`), a "vs baseline"
+    column shows each figure over the recorded one ("-" where none was recorded).
+    """
     width = max((len(f.name) for f in figures), default=10)
-    lines = [f"{'benchmark':<10} {'figure':<{width}} {'value':>10} {'unit':<6} goal"]
+    header = f"{'benchmark':<10} {'figure':<{width}} {'value':>10} {'unit':<6}"
+    if baselines is not None:
+        header += f" {'vs baseline':<22}"
+    lines = [header + " goal"]
     for f in figures:
         goal = "" if not f.goal else f"{f.goal} ({'met' if f.met else 'NOT met'})"
-        lines.append(f"{f.benchmark:<10} {f.name:<{width}} {f.value:>10.4g} {f.unit:<6} {goal}")
+        line = f"{f.benchmark:<10} {f.name:<{width}} {f.value:>10.4g} {f.unit:<6}"
+        if baselines is not None:
+            base = baselines.get(f.benchmark)
+            line += f" {'-' if base is None else base.column(f.name, f.value, f.unit):<22}"
+        lines.append(f"{line} {goal}")
     return "\n".join(lines)
+
+
+def _baseline_settings(config: BenchConfig) -> dict[str, Any]:
+    """What the figures depend on (not how often they were measured)."""
+    return {k: v for k, v in dataclasses.asdict(config).items() if k != "repeat"}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -358,6 +378,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--seed", type=int, default=BenchConfig.seed)
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    parser.add_argument(
+        "--baseline",
+        type=Path,
+        default=BASELINE_PATH,
+        help="recorded figures of the last release, printed beside these (vs baseline)",
+    )
+    parser.add_argument(
+        "--record-baseline",
+        action="store_true",
+        help="write this run's figures into --baseline as the figures to compare against",
+    )
     args = parser.parse_args(argv)
     if args.list:
         print("\n".join([*BENCHMARKS, *(f"{name} (plugin)" for name in plugin_names())]))
@@ -384,9 +415,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         )
     else:
+        # a baseline measured with other settings would compare other figures
+        settings = _baseline_settings(config)
+        baselines = {}
+        for name in {f.benchmark for f in figures}:
+            base = load_baseline(f"bench.{name}", args.baseline)
+            if base is not None and base.matches(settings):
+                baselines[name] = base
         print("machine: " + ", ".join(f"{k}={v}" for k, v in machine.items()))
         print(f"best of {config.repeat} runs each")
-        print(format_figures(figures))
+        print(format_figures(figures, baselines))
+        for name, base in sorted(baselines.items()):
+            print(f"(vs baseline, {name}: above 1 better; recorded at {base.where})")
+    if args.record_baseline:
+        for name in sorted({f.benchmark for f in figures}):
+            values = {f.name: f.value for f in figures if f.benchmark == name}
+            record_baseline(f"bench.{name}", values, _baseline_settings(config), args.baseline)
+        print(f"recorded these figures as the baseline in {args.baseline}")
     return 0
 
 

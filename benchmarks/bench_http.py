@@ -25,12 +25,14 @@ import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
 import numpy as np
 import orjson
 
+from benchmarks.baseline import BASELINE_PATH, Baseline, load_baseline, record_baseline
 from brdf_client.client import BRDFClient
 from brdf_client.wire import JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, encode_npy
 from harness.process import ServerProcess, patent_rig, ward_training_grid
@@ -41,6 +43,10 @@ from models.reflectance import sample_brdfs
 from service.arrays import read_npy_header
 
 __all__ = ["main"]
+
+#: The name of this benchmark's figures in the baseline file, and of the in-process one.
+_BENCHMARK = "bench_http"
+_IN_PROCESS = "in-process estimate"
 
 _NPY_HEADER_BYTES = 65_536  # more than any .npy header the service writes
 
@@ -187,14 +193,24 @@ def _pixels(H: np.ndarray, samples: np.ndarray, count: int, seed: int) -> np.nda
 
 
 def _report(
-    label: str, timing: _Timing, pixels: int, in_process: _Timing, goal_per_s: float
+    label: str,
+    timing: _Timing,
+    pixels: int,
+    in_process: _Timing,
+    goal_per_s: float,
+    baseline: Baseline | None,
 ) -> str:
     verdict = "meets" if timing.per_second >= goal_per_s else "MISSES"
     return (
         f"{label:<24} {timing.per_second:9.1f} req/s {timing.per_second * pixels / 1e6:8.2f} Mpx/s"
         f" {timing.per_call_s * 1e3:9.2f} ms/req {timing.per_call_s / in_process.per_call_s:9.1f}x"
+        f" {_versus(baseline, label, timing.per_second, 'req/s'):>22}"
         f"   ({verdict} the goal of {goal_per_s:g} req/s; {timing.calls} requests)"
     )
+
+
+def _versus(baseline: Baseline | None, name: str, value: float, unit: str) -> str:
+    return "-" if baseline is None else baseline.column(name, value, unit)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -229,6 +245,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="pixel dtype (float32, as 16-bit camera values arrive, by default)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the pixel values")
+    parser.add_argument(
+        "--baseline",
+        type=Path,
+        default=BASELINE_PATH,
+        help="recorded figures of the last release, printed beside these (vs baseline)",
+    )
+    parser.add_argument(
+        "--record-baseline",
+        action="store_true",
+        help="write this run's figures into --baseline as the figures to compare against",
+    )
     parser.add_argument(
         "--clients",
         type=int,
@@ -290,24 +317,37 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
 
     m, n = H.shape
+    settings = {"pixels": args.pixels, "dtype": args.dtype, "step_deg": args.step_deg}
+    baseline = load_baseline(_BENCHMARK, args.baseline)
+    if baseline is not None and not baseline.matches(settings):
+        baseline = None  # measured with other settings: nothing to compare
     print(
         f"BRDF estimation, one worker on loopback: {args.pixels} pixels per request, "
         f"m = {m} illuminations, n = {n} angles, {args.dtype}; best of {repeats} runs of "
         f">= {args.seconds:g} s each"
     )
-    print(f"{'':<24} {'':>15} {'':>14} {'latency':>16} {'/in-process':>10}")
+    print(f"{'':<24} {'':>15} {'':>14} {'latency':>16} {'/in-process':>10} {'vs baseline':>22}")
+    rate = in_process.per_second * args.pixels / 1e6
     print(
         f"{'in-process estimate':<24} {in_process.per_second:9.1f} call/s "
-        f"{in_process.per_second * args.pixels / 1e6:8.2f} Mpx/s "
+        f"{rate:8.2f} Mpx/s "
         f"{in_process.per_call_s * 1e3:9.2f} ms/call {1.0:9.1f}x"
+        f" {_versus(baseline, _IN_PROCESS, rate, 'Mpx/s'):>22}"
     )
-    print(_report("HTTP .npy", npy, args.pixels, in_process, 200.0))
-    print(_report("HTTP .npy, lean client", npy_lean, args.pixels, in_process, 200.0))
+    rows = [("HTTP .npy", npy, 200.0), ("HTTP .npy, lean client", npy_lean, 200.0)]
     if concurrent is not None:
-        label = f"HTTP .npy, {args.clients} clients"
-        print(_report(label, concurrent, args.pixels, in_process, 200.0))
-    print(_report("HTTP JSON, lean client", json_received, args.pixels, in_process, 25.0))
-    print(_report("HTTP JSON, decoded", as_json, args.pixels, in_process, 25.0))
+        rows.append((f"HTTP .npy, {args.clients} clients", concurrent, 200.0))
+    rows += [("HTTP JSON, lean client", json_received, 25.0), ("HTTP JSON, decoded", as_json, 25.0)]
+    for label, timing, goal in rows:
+        print(_report(label, timing, args.pixels, in_process, goal, baseline))
+    print(
+        "(vs baseline: this figure over the last release's, above 1 better, "
+        + (f"recorded at {baseline.where})" if baseline is not None else "none recorded)")
+    )
+    if args.record_baseline:
+        figures = {_IN_PROCESS: rate, **{label: t.per_second for label, t, _ in rows}}
+        record_baseline(_BENCHMARK, figures, settings, args.baseline)
+        print(f"recorded these figures as the baseline in {args.baseline}")
     print(
         "(.npy: BRDFClient.estimate, encode + request + decode, one client; lean client: "
         "http.client\n reading the answer into a reused buffer, what one worker sustains "
