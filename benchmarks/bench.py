@@ -426,7 +426,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"best of {config.repeat} runs each")
         print(format_figures(figures, baselines))
         for name, base in sorted(baselines.items()):
-            print(f"(vs baseline, {name}: above 1 better; recorded at {base.where})")
+            print(
+                f"(vs baseline, {name}: above 1 better; recorded at {base.where}; "
+                f"this run at load {os.getloadavg()[0]:.1f})"
+            )
     if args.record_baseline:
         for name in sorted({f.benchmark for f in figures}):
             values = {f.name: f.value for f in figures if f.benchmark == name}

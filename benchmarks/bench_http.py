@@ -20,6 +20,7 @@ import argparse
 import http.client
 import io
 import multiprocessing
+import os
 import sys
 import tempfile
 import time
@@ -47,6 +48,8 @@ __all__ = ["main"]
 #: The name of this benchmark's figures in the baseline file, and of the in-process one.
 _BENCHMARK = "bench_http"
 _IN_PROCESS = "in-process estimate"
+#: The server's start may take a minute on a machine shared with other work.
+_READY_TIMEOUT_S = 180.0
 
 _NPY_HEADER_BYTES = 65_536  # more than any .npy header the service writes
 
@@ -275,7 +278,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     with (
         tempfile.TemporaryDirectory(prefix="brdf-bench-") as data_dir,
-        ServerProcess(data_dir, workers=1) as server,
+        ServerProcess(data_dir, workers=1, ready_timeout_s=_READY_TIMEOUT_S) as server,
         BRDFClient(server.url, retries=0, timeout=60.0) as client,
     ):
         rig_id = client.register_rig(rig).id
@@ -342,7 +345,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(_report(label, timing, args.pixels, in_process, goal, baseline))
     print(
         "(vs baseline: this figure over the last release's, above 1 better, "
-        + (f"recorded at {baseline.where})" if baseline is not None else "none recorded)")
+        + (f"recorded at {baseline.where}" if baseline is not None else "none recorded")
+        + f"; this run at load {os.getloadavg()[0]:.1f})"
     )
     if args.record_baseline:
         figures = {_IN_PROCESS: rate, **{label: t.per_second for label, t, _ in rows}}
