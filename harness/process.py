@@ -118,7 +118,8 @@ class ServerProcess:
     log : file, optional
         Where the server's output goes (default: discarded).
     ready_timeout_s : float
-        Bound on the wait for ``/v1/ready``.
+        Bound on the wait for ``/v1/ready`` (generous: a loaded 2-core machine takes over 30 s
+        to start a worker; the bound only ends a server that never comes up).
     stop_timeout_s : float
         Bound on the wait for the exit after SIGTERM (then SIGKILL).
     log_level : str
@@ -136,7 +137,7 @@ class ServerProcess:
         workers: int = 1,
         env: Mapping[str, str] | None = None,
         log: IO[bytes] | None = None,
-        ready_timeout_s: float = 30.0,
+        ready_timeout_s: float = 180.0,
         stop_timeout_s: float = 15.0,
         log_level: str = "warning",
     ) -> None:

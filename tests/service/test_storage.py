@@ -27,7 +27,6 @@ from service.storage import (
     IntegrityError,
     NotFoundError,
     SchemaVersionError,
-    SQLiteStore,
     StorageError,
     StorageUnavailableError,
     Store,
@@ -39,7 +38,7 @@ from service.storage import (
 from service.storage import postgres as postgres_store
 from service.storage.codec import decode_array, encode_array, sha256_hex
 from service.storage.postgres import PostgresStore
-from service.storage.sqlite import SCHEMA_VERSION
+from service.storage.sqlite import SCHEMA_VERSION, SQLiteStore
 from tests.service.conftest import STORE_KINDS
 
 THREADS = 12

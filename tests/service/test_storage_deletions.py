@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.storage import DATABASE_FILENAME, SQLiteStore, StorageUnavailableError, StoredRig
+from service.storage import DATABASE_FILENAME, StorageUnavailableError, StoredRig
+from service.storage.sqlite import SQLiteStore
 
 
 def rig(rig_id: str) -> StoredRig:
