@@ -1,22 +1,36 @@
 """`train`: the one entry point that trains every estimator method of this package.
 
 It dispatches over `models.estimators.methods.METHODS` (the linear methods) and
-``wiener_mixture`` (`models.estimators.mixture`).
+``wiener_mixture``, trained here: one affine MMSE estimator per component (the sets
+given, or one set split by `models.estimators.kmeans`) and the mixture's predicted error
+measured on the training samples (`models.estimators.mixture.MixtureEstimator`).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from numpy.typing import ArrayLike
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from models._validation import matrix
-from models.errors import InvalidInputError, UnknownNameError
+from models._validation import finite_array, matrix
+from models.errors import IllConditionedError, InvalidInputError, UnknownNameError
+from models.estimators.kmeans import _split
 from models.estimators.linear import Estimator
 from models.estimators.methods import METHODS
-from models.estimators.mixture import MixtureEstimator, _component_samples, _train_wiener_mixture
-from models.estimators.prior import _angles, _samples
+from models.estimators.mixture import MAX_COMPONENTS, MixtureEstimator
+from models.estimators.prior import _angles, _prior, _samples
+from models.estimators.solve import (
+    MAX_CONDITION_SYSTEM,
+    _json_float,
+    _numerical_rank,
+    _singular_values,
+    _solve_spd,
+    _summary,
+    _symmetric,
+)
 from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
 
@@ -123,3 +137,143 @@ def train(
     H = matrix(H, "system matrix H")
     n = H.shape[1]
     return trainer(H, _samples(samples, n), noise_from_spec(noise), _angles(angles_deg, n))
+
+
+# --- training a wiener_mixture ------------------------------------------------------
+
+_PREDICTION_SEED = 0
+"""Seed of the noise drawn for the predicted error of a mixture estimator."""
+
+
+def _component_samples(
+    samples: ArrayLike | Sequence[ArrayLike] | None, n: int, components: int | None
+) -> list[NDArray[np.float64]]:
+    """The K component sets of wiener_mixture: the sets given, or one set split."""
+    if samples is None:
+        raise InvalidInputError(
+            "wiener_mixture learns from training samples: give a list of (N_k, n) sets (one "
+            "per component), or one (N, n) set and a number of components"
+        )
+    if isinstance(samples, np.ndarray) or (
+        isinstance(samples, Sequence) and samples and not isinstance(samples[0], np.ndarray)
+        and np.ndim(samples[0]) == 1
+    ):  # fmt: skip
+        pooled = _samples(samples, n)
+        assert pooled is not None
+        K = 1 if components is None else int(components)
+        if not 1 <= K <= MAX_COMPONENTS:
+            raise InvalidInputError(f"components must lie in [1, {MAX_COMPONENTS}], got {K}")
+        return _split(pooled, K)
+    if components is not None:
+        raise InvalidInputError(
+            "components splits one sample set; a list of sets is already one component each"
+        )
+    if not isinstance(samples, Sequence) or not 1 <= len(samples) <= MAX_COMPONENTS:
+        raise InvalidInputError(
+            f"wiener_mixture takes 1 to {MAX_COMPONENTS} component sample sets, got "
+            f"{len(samples) if isinstance(samples, Sequence) else type(samples).__name__}"
+        )
+    sets = []
+    for k, values in enumerate(samples):
+        S = _samples(values, n)
+        assert S is not None
+        if S.shape[0] < 2:
+            raise InvalidInputError(
+                f"component {k} has {S.shape[0]} sample; a component needs at least 2 to have "
+                "a covariance"
+            )
+        sets.append(S)
+    return sets
+
+
+def _mixture_weights(weights: ArrayLike | None, counts: list[int]) -> NDArray[np.float64]:
+    if weights is None:
+        pi = np.asarray(counts, dtype=np.float64)
+    else:
+        pi = finite_array(weights, "mixture weights")
+        if pi.shape != (len(counts),) or np.any(pi <= 0):
+            raise InvalidInputError(
+                f"mixture weights must be {len(counts)} positive numbers (one per component), "
+                f"got {np.asarray(weights).tolist()}"
+            )
+    return pi / pi.sum()
+
+
+def _train_wiener_mixture(
+    H: NDArray[np.float64],
+    components: list[NDArray[np.float64]],
+    noise: NoiseModel,
+    angles_deg: NDArray[np.float64],
+    weights: ArrayLike | None,
+    labels: list[str],
+) -> MixtureEstimator:
+    """One affine MMSE estimator per component, and the mixture's predicted error."""
+    pooled = np.concatenate(components)
+    pooled_prior = _prior(pooled, centred=True)
+    assert pooled_prior is not None
+    R_nn = noise.covariance(H, pooled_prior.R)  # relative noise: from the pooled samples
+    n = H.shape[1]
+    counts = [int(c.shape[0]) for c in components]
+    pi = _mixture_weights(weights, counts)
+    parts: dict[str, list[NDArray[np.float64]]] = {k: [] for k in ("mu", "W", "b", "L", "E", "Hmu")}
+    conditions = []
+    for k, samples in enumerate(components):
+        prior = pooled_prior if len(components) == 1 else _prior(samples, centred=True)
+        assert prior is not None
+        HC = H @ prior.C
+        S = HC @ H.T + R_nn
+        X, condition = _solve_spd(
+            S, HC, f"H C H^t + R_nn of component {k} ({labels[k]})",
+            "does not vary over the component's samples",
+        )  # fmt: skip
+        conditions.append(condition)
+        W = X.T
+        S = (S + S.T) / 2.0
+        scale = 1.0 / np.sqrt(np.diag(S))
+        try:  # S = D L_s L_s^t D with D = diag(1 / scale): L = D L_s
+            L_scaled = np.linalg.cholesky(S * np.outer(scale, scale))
+        except np.linalg.LinAlgError:
+            raise IllConditionedError(
+                f"H C H^t + R_nn of component {k} ({labels[k]}) is not positive definite "
+                "(Cholesky failed)",
+                condition,
+            ) from None
+        parts["L"].append(L_scaled / scale[:, None])
+        parts["mu"].append(prior.mu)
+        parts["W"].append(W)
+        parts["b"].append(prior.mu - W @ (H @ prior.mu))
+        parts["E"].append(_symmetric(prior.C - W @ HC))
+        parts["Hmu"].append(H @ prior.mu)
+    stacked = {k: np.stack(v) for k, v in parts.items()}
+    provisional = MixtureEstimator(
+        pi, stacked["mu"], stacked["W"], stacked["b"], stacked["L"], stacked["E"],
+        stacked["Hmu"], angles_deg, noise, {}, np.zeros((n, n)), tuple(labels),
+    )  # fmt: skip
+    # the predicted error over the prior: every training sample seen through H with the
+    # noise model's noise (seeded), estimated, each component weighted by pi_k
+    rng = np.random.default_rng(_PREDICTION_SEED)
+    E = np.zeros((n, n))
+    for k, samples in enumerate(components):
+        v = noise.sample(samples @ H.T, rng)
+        error = provisional.estimate(v, workers=1) - samples
+        E += pi[k] * (error.T @ error) / samples.shape[0]
+    E = _symmetric(E)
+    svals = _singular_values(H)
+    summary = _summary(
+        H, svals, pooled_prior, max(conditions), MAX_CONDITION_SYSTEM,
+        _numerical_rank(svals, H.shape), E,
+    )  # fmt: skip
+    known = float(np.einsum("k,kii->", pi, stacked["E"]))
+    summary.update(
+        prior="mixture",
+        components=len(components),
+        component_labels=list(labels),
+        component_counts=counts,
+        weights=[float(x) for x in pi],
+        component_conditions=[_json_float(c) for c in conditions],
+        predicted_rmse_component_known=math.sqrt(max(known, 0.0) / n),
+    )
+    return MixtureEstimator(
+        pi, stacked["mu"], stacked["W"], stacked["b"], stacked["L"], stacked["E"],
+        stacked["Hmu"], angles_deg, noise, summary, E, tuple(labels),
+    )  # fmt: skip
