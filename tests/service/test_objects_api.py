@@ -136,7 +136,10 @@ def _files(scene, *, dark=True, white=True):
 
 
 def _upload(client, scene, **kwargs):
-    data = {"estimator_id": ESTIMATOR_ID, "label": kwargs.pop("label", "vase")}
+    data = {
+        "estimator_id": kwargs.pop("estimator_id", ESTIMATOR_ID),
+        "label": kwargs.pop("label", "vase"),
+    }
     return client.post("/v1/objects", files=_files(scene, **kwargs), data=data)
 
 
@@ -266,6 +269,28 @@ class TestCreateObject:
         assert again.json()["label"] == "vase"
         other = _upload(client, scene, dark=False)  # another normalisation, another object
         assert other.status_code == 201 and other.json()["id"] != body["id"]
+
+    def test_the_same_stack_under_two_estimators_is_two_objects(self, client, scene, estimator):
+        # an object is its stack relit through one estimator: another estimator of the
+        # same rig (here another noise level) must not answer with the first one's object
+        other_id = "e" * 64
+        trained = train(
+            "wiener", scene.H, samples=sample_brdfs(WARD, GRID, VIEW_DEG, TRAINING),
+            noise=RelativeNoise(4 * NOISE_RELATIVE), angles_deg=GRID.degrees,
+        )  # fmt: skip
+        arrays, metadata = trained.to_stored()
+        client.app.state.store.put_estimator(
+            StoredEstimator(other_id, RIG_ID, {"method": "wiener"}, metadata, "", arrays)
+        )
+        first = _upload(client, scene)
+        second = _upload(client, scene, estimator_id=other_id)
+        assert (first.status_code, second.status_code) == (201, 201), second.text
+        assert first.json()["id"] != second.json()["id"]
+        assert (first.json()["estimator_id"], second.json()["estimator_id"]) == (
+            ESTIMATOR_ID,
+            other_id,
+        )
+        assert client.get("/v1/objects").json()["total"] == 2
 
     def test_get_and_list(self, client, scene, object_id):
         got = client.get(f"/v1/objects/{object_id}")
@@ -466,6 +491,26 @@ class TestTiles:
         assert default.content == by_index.content == by_json.content == by_query.content
         other = _tile(client, object_id, 9, 0, 0, illumination=3)
         assert other.headers["etag"] not in tags and other.content != default.content
+
+    def test_etags_differ_across_layers_and_angles(self, client, object_id):
+        renderings = {
+            "relit at 44": {"angle_deg": 44},
+            "relit under another light": {"illumination": 3},
+            "brdf at 44": {"layer": "brdf", "angle_deg": 44},
+            "brdf at 40": {"layer": "brdf", "angle_deg": 40},
+        }
+        responses = {name: _tile(client, object_id, 9, 0, 0, **q) for name, q in renderings.items()}
+        assert all(r.status_code == 200 for r in responses.values())
+        tags = {name: r.headers["etag"] for name, r in responses.items()}
+        assert len(set(tags.values())) == len(tags), tags
+        assert len({r.content for r in responses.values()}) == len(tags)  # tags name bytes
+        # a client holding one rendering is never told (304) it holds another
+        url = f"/v1/objects/{object_id}/tiles/9/0/0.png"
+        for name, query in renderings.items():
+            for other, tag in tags.items():
+                if other != name:
+                    again = client.get(url, params=query, headers={"If-None-Match": tag})
+                    assert again.status_code == 200, (name, other)
 
     def test_etag_immutable_caching_and_304(self, client, object_id):
         first = _tile(client, object_id, 9, 0, 0, theta_deg=10)

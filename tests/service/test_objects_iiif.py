@@ -217,6 +217,27 @@ class TestSizes:
         _bad(served, f"full/{size}/0/default.png", fragment)
 
 
+class TestNonSquareRegionsAndBoxes:
+    """Width and height are never swapped or scaled by each other: the image is 300 x 260,
+    so every case here tells them apart (the other tests' regions and boxes are square)."""
+
+    def test_percent_region_of_a_non_square_image(self, served, relit8):
+        image = _image(served, "pct:0,0,50,25/max/0/default.png")
+        height, width = round(0.25 * HEIGHT), WIDTH // 2  # 65 rows, 150 columns
+        assert image.shape == (height, width)
+        assert np.abs(image - relit8[:height, :width]).max() <= QUANTUM
+
+    @pytest.mark.parametrize(
+        ("size", "shape"),
+        [
+            ("!100,200", (round(100 * HEIGHT / WIDTH), 100)),  # the width limits: (87, 100)
+            ("!200,100", (100, round(100 * WIDTH / HEIGHT))),  # the height limits: (100, 115)
+        ],
+    )
+    def test_best_fit_box_that_is_not_square(self, served, size, shape):
+        assert _image(served, f"full/{size}/0/default.png").shape == shape
+
+
 class TestRotationQualityFormat:
     def test_rotation_and_mirroring(self, served, relit8):
         crop = relit8[0:40, 0:30]
