@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from service.process import patent_rig, ward_training_grid
+from harness.process import patent_rig, ward_training_grid
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 #: Auto exposure maps the 99.5th percentile to full scale: 0.5 % clip, plus rounding.
