@@ -135,6 +135,33 @@ class TestInvalidation:
             with pytest.raises(NotFoundError):
                 cache.get_or_load("est", lambda: store.get_estimator("est"))
 
+    def test_a_deletion_counter_bump_reloads_what_it_followed(self, tmp_path: Path) -> None:
+        # another worker's delete reaches this cache only through the store's counter:
+        # every lookup, get_or_load included, reads it before answering from memory
+        cache: ValueCache[StoredEstimator] = ValueCache(max_entries=4, max_bytes=10**9)
+        loads: list[str] = []
+
+        def load(estimator_id: str) -> StoredEstimator:
+            loads.append(estimator_id)
+            return store.get_estimator(estimator_id)
+
+        with open_store(tmp_path) as store, open_store(tmp_path) as other_worker:
+            store.put_rig(StoredRig("rig", None, {}, "", np.eye(3)))
+            for estimator_id in ("est", "gone"):
+                store.put_estimator(
+                    StoredEstimator(estimator_id, "rig", {}, {}, "", {"W": np.eye(3)})
+                )
+            cache.follow(store.deletions)
+            first = cache.get_or_load("est", lambda: load("est"))
+            assert cache.get_or_load("est", lambda: load("est")) is first
+            assert loads == ["est"]
+            other_worker.delete_estimator("gone")  # the counter moves; "est" is unchanged
+            again = cache.get_or_load("est", lambda: load("est"))
+            assert loads == ["est", "est"] and again is not first
+            other_worker.delete_estimator("est")
+            with pytest.raises(NotFoundError):
+                cache.get_or_load("est", lambda: load("est"))
+
 
 class TestConcurrency:
     def test_concurrent_misses_load_once(self) -> None:
