@@ -79,7 +79,7 @@ def _server(url: str, data_dir: Path) -> ServerProcess:
         "BRDF_DATABASE_CONNECT_TIMEOUT_S": "1",
         "OPENBLAS_NUM_THREADS": "1",
     }
-    return ServerProcess(data_dir, env=env, ready_timeout_s=60.0)
+    return ServerProcess(data_dir, env=env)
 
 
 @pytest.fixture(scope="module")
