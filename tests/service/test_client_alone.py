@@ -171,28 +171,26 @@ def test_the_readme_client_example_runs_with_the_client_alone(
 ) -> None:
     example = _readme_client_example()
     assert "service" not in re.findall(r"^(?:from|import) (\w+)", example, flags=re.M)
+    archive = tmp_path / "archive"
+    archive.mkdir()
+    # and --dask, whose runner is the server's, is a usage error that says so
+    dask = textwrap.dedent(
+        f"""
+        from brdf_client import ingest
+        status = ingest.main([{str(archive)!r}, "--estimator", est.id, "--url", URL,
+                              "--dask", "local:1", "--quiet"])
+        print("dask", status)
+        """
+    )
     with ServerProcess(tmp_path / "data", ready_timeout_s=120.0) as server:
         source = example.replace("http://127.0.0.1:8000", server.url)
         source += "\nprint(json.dumps({'rig': patent_rig, 'grid': ward_grid}))\n"
+        source += dask.replace("URL", repr(server.url))
         result = _run_alone(installed_client, "import json\n" + source)
     assert result.returncode == 0, result.stderr
-    error_line, definitions = result.stdout.strip().splitlines()
+    error_line, definitions, dask_status = result.stdout.strip().splitlines()
     assert error_line.startswith("422 pixel values must have m = 7 values")
     # the README's literal rig and grid are the quickstart's (the tests' and benchmarks')
     assert json.loads(definitions) == {"rig": patent_rig(), "grid": ward_training_grid()}
-
-
-def test_dask_ingest_without_the_server_distribution_is_a_usage_error(
-    installed_client: Path, tmp_path: Path
-) -> None:
-    source = textwrap.dedent(
-        f"""
-        from brdf_client import ingest
-        status = ingest.main([{str(tmp_path)!r}, "--estimator", "e" * 64, "--url",
-                              "http://127.0.0.1:9", "--dask", "local:1", "--quiet"])
-        assert status == 2, status
-        """
-    )
-    result = _run_alone(installed_client, source)
-    assert result.returncode == 0, result.stderr
+    assert dask_status == "dask 2"
     assert "--dask needs the server's distribution with its dask extra" in result.stderr
