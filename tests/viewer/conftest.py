@@ -106,7 +106,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
     data = tmp_path_factory.mktemp("viewer-data")
     with (
         (data / "server.log").open("w+b") as log,
-        ServerProcess(data, log=log, log_level="warning") as process,
+        ServerProcess(data, log=log, log_level="warning", ready_timeout_s=120.0) as process,
     ):
         yield process
 

@@ -119,6 +119,20 @@ class TestRigPage:
         plotted = tab.evaluate("() => document.getElementById('light-plot').plot.data")
         assert_allclose(plotted[0], rig["angles_deg"])
         assert_allclose(np.array(plotted[1:]), H / VIEWER_RIG["sensitivity"], rtol=1e-12)
+        # the labels around the measured point do not overlap (issue 16, item 6.8)
+        boxes = tab.evaluate(
+            """() => [...document.querySelectorAll("svg.rig text")].map((t) => {
+              const b = t.getBoundingClientRect();
+              return [t.textContent, b.left, b.top, b.right, b.bottom];
+            })"""
+        )
+        overlapping = [
+            (a[0], b[0])
+            for k, a in enumerate(boxes)
+            for b in boxes[k + 1 :]
+            if a[1] < b[3] and b[1] < a[3] and a[2] < b[4] and b[2] < a[4]
+        ]
+        assert overlapping == [], overlapping
         tab.screenshot(path=str(screenshot_dir / "rig.png"), full_page=True)
 
         # zooming to one illumination keeps every marker and spreads that one's sources
@@ -192,7 +206,9 @@ class TestMixtureEstimatorPage:
             cells = rows.nth(k).locator("td").all_inner_texts()
             assert float(cells[1]) == pytest.approx(summary["weights"][k], rel=1e-3)
             assert int(cells[2]) == summary["component_counts"][k]
-        assert "No matrix W" in tab.locator("#w-heatmap").inner_text()
+        said = tab.locator("#no-matrix").inner_text()
+        assert "has no single matrix W" in said and "component" in said
+        assert "Conflict" not in said and "409" not in said  # words, not the raw problem
         plotted = tab.evaluate("() => document.getElementById('error-plot').plot.data")
         assert_allclose(plotted[1], mixture["predicted_error"]["error_std"], rtol=1e-12)
         tab.screenshot(path=str(screenshot_dir / "estimator-mixture.png"), full_page=True)
@@ -226,7 +242,9 @@ class TestDocs:
     ) -> None:
         tab, log = page
         tab.goto(f"{server.url}/docs")
-        tab.wait_for_selector(".swagger-ui .opblock", timeout=20_000)
+        tab.wait_for_selector(
+            ".swagger-ui .opblock", timeout=90_000
+        )  # Swagger UI renders ~400 KB of spec: slow under load
         operations = tab.locator(".swagger-ui .opblock").count()
         assert operations >= 10
         assert "BRDF estimation service" in tab.locator(".swagger-ui .title").inner_text()

@@ -170,7 +170,7 @@ function render(page, estimator, rig, matrix) {
   }
 
   if (matrix.error) {
-    matrixBox.append(h("p", { class: "empty" }, `No matrix W: ${matrix.error.message}`));
+    matrixBox.append(h("p", { class: "empty", id: "no-matrix" }, noMatrixMessage(estimator, matrix.error)));
   } else {
     heatmap(matrixBox, {
       rows: matrix.W,
@@ -186,6 +186,19 @@ function render(page, estimator, rig, matrix) {
       linePlot(bBox, { x: matrix.angles_deg, series: [{ label: "b", values: matrix.b, colour: colour(2) }], yLabel: "b", height: 180 });
     }
   }
+}
+
+/** Why there is no W to draw, in words (never the raw problem). */
+function noMatrixMessage(estimator, error) {
+  if (error.status === 409) {
+    // the service has no single W for estimators that are not one linear map
+    return estimator.method === "wiener_mixture"
+      ? "A mixture estimator has no single matrix W: each pixel's estimate is the posterior-weighted sum of " +
+          "one W\u2096 v + b\u2096 per component (the components and their weights are listed below)."
+      : `A ${estimator.method} estimator has no matrix W: it fits each pixel's BRDF on its own.`;
+  }
+  const status = error.status ? `HTTP ${error.status}` : "no answer";
+  return `The matrix W could not be loaded (${status}); reload the page to try again.`;
 }
 
 main();

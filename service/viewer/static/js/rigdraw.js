@@ -115,7 +115,11 @@ export function drawRig(container, rig) {
           d: `M${px(ax0)},${py(az0)} A${arcR * scale},${arcR * zScale} 0 ${large} 1 ${px(ax1)},${py(az1)}`,
           fill: "none", stroke: "#6a737d", "stroke-width": 3, opacity: 0.5, class: "grid-arc",
         }),
-        svg("text", { x: px(ax1) + 4, y: py(az1) + 12 }, `grid ${fmt(angles[0])}..${fmt(angles[angles.length - 1])}\u00b0`),
+        svg(
+          "text",
+          { x: px(ax1) + 4, y: py(az1) + 12, class: "grid-label" },
+          `grid ${fmt(angles[0])}..${fmt(angles[angles.length - 1])}\u00b0`,
+        ),
       );
     }
     // the sources: rays to the point, then markers on top
@@ -175,7 +179,9 @@ export function drawRig(container, rig) {
     // the point
     root.append(
       svg("circle", { cx: px(0), cy: py(0), r: 4, fill: "#000", class: "point" }),
-      svg("text", { x: px(0) + 6, y: py(0) + 14 }, "measured point"),
+      // below the surface and to the left (the camera's side): the grid's label ends the
+      // arc on the right of the point, at the surface for a grid that reaches 90 degrees
+      svg("text", { x: px(0) - 8, y: py(0) + 16, "text-anchor": "end", class: "point-label" }, "measured point"),
     );
     // scale bar
     const barCm = niceLength((view.x1 - view.x0) / 6);
