@@ -7,7 +7,8 @@ Offers:
   ``settings.data_dir``), has the rig, estimator and object caches follow deletes made
   by other processes (`Store.deletions`) and closes the store on shutdown; it
   creates the caches and the metrics, installs the problem+json error handlers, the
-  request middleware (request id, JSON access log, metrics, body limit) and the routers
+  request middleware (request id, JSON access log, metrics, CORS and HEAD of the image
+  services, API keys, body limit) and the routers
   under ``/v1``, plus ``GET /metrics``.
 - `get_app()`: ``create_app(Settings())`` from the ``BRDF_*`` environment, in a process
   whose allocator keeps large blocks (`service.allocator`); the import
@@ -39,6 +40,7 @@ from service.auth import (
     warn_if_open,
 )
 from service.catalogue import LoadedEstimatorCache, OpenedObjectCache, RigValueCache
+from service.cors import CrossOriginReads
 from service.deps import StoreDep, get_store
 from service.docs import docs_router
 from service.errors import install_error_handlers, problem_responses
@@ -134,6 +136,10 @@ def _body_limit_overrides(settings: Settings) -> list[tuple[str, int, str]]:
     return [(images, settings.image_max_body_bytes, "image_max_body_bytes")]
 
 
+#: The image services archive viewers read from other origins (tiles and IIIF).
+_CROSS_ORIGIN_READS = (rf"^{API_PREFIX}/objects/[^/]+/(tiles|iiif)(/|$)",)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the application.
 
@@ -227,6 +233,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     # Keys are checked from the route before any body is read (a 401 costs no parsing).
     app.add_middleware(AuthMiddleware, application=app, settings=settings)
+    # Outside Auth: preflights never carry a key, and a HEAD is checked as its GET.
+    app.add_middleware(CrossOriginReads, patterns=_CROSS_ORIGIN_READS)
     app.add_middleware(RequestContextMiddleware, metrics=metrics)
 
     app.include_router(health_router, prefix=API_PREFIX)

@@ -24,6 +24,9 @@ Offers:
 - `read_npy_header(stream)`: the one reader of untrusted ``.npy`` headers (versions 1.0
   to 3.0, bounded size, shape checked; any failure a `ValueError`), also used for
   uploaded image stacks.
+- `npy_extent_error(shape, dtype, present)`: the one rule of an ``.npy`` document's data:
+  exactly the bytes its header declares (none missing, no trailing bytes), also used for
+  uploaded image stacks.
 - `parse_npy(body, what)`: read one ``.npy`` document without pickles and without trusting
   its header: float32 or float64 (any byte order), the declared shape must match the
   bytes present. Malformed input is a 400, a wrong dtype a 422.
@@ -46,6 +49,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import IO, Any, TypeVar
@@ -79,6 +83,7 @@ __all__ = [
     "load_json",
     "negotiate",
     "npy_chunks",
+    "npy_extent_error",
     "npy_length",
     "npy_response",
     "npz_chunks",
@@ -341,6 +346,39 @@ def read_npy_header(stream: IO[bytes]) -> tuple[tuple[int, ...], bool, np.dtype[
     return tuple(shape), bool(fortran_order), dtype
 
 
+def npy_extent_error(shape: tuple[int, ...], dtype: np.dtype[Any], present: int) -> str | None:
+    """What is wrong with ``present`` data bytes after an ``.npy`` header, or None.
+
+    The one rule of ``.npy`` documents from outside (bodies and uploaded stacks): the data
+    fill exactly what the header declares, nothing missing and nothing after it.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        The declared shape.
+    dtype : numpy.dtype
+        The declared dtype.
+    present : int
+        Bytes after the header.
+
+    Returns
+    -------
+    str or None
+        E.g. ``"declare shape (2, 3) of float64 (48 data bytes) but 5,048 follow the
+        header: 5,000 bytes after the array's end"``.
+    """
+    needed = math.prod(shape) * dtype.itemsize
+    if present == needed:
+        return None
+    declared = f"declare shape {tuple(shape)} of {dtype} ({needed} data bytes)"
+    if present < needed:
+        return f"{declared} but only {present} data bytes follow the header (truncated)"
+    return (
+        f"{declared} but {present} bytes follow the header: {present - needed} bytes of "
+        "trailing data after the array's end"
+    )
+
+
 def parse_npy(body: bytes, what: str) -> np.ndarray:
     """Read one ``.npy`` document from ``body`` safely (no pickles, header checked).
 
@@ -382,13 +420,9 @@ def parse_npy(body: bytes, what: str) -> np.ndarray:
     for extent in shape:
         count *= int(extent)
     offset = stream.tell()
-    present = len(body) - offset
-    needed = count * dtype.itemsize
-    if present != needed:
-        raise BadRequest(
-            f"the .npy {what} declare shape {tuple(shape)} of {dtype} ({needed} data bytes) "
-            f"but the body holds {present} data bytes; {expected}"
-        )
+    wrong = npy_extent_error(shape, dtype, len(body) - offset)
+    if wrong:
+        raise BadRequest(f"the .npy {what} {wrong}; {expected}")
     array = np.frombuffer(body, dtype=dtype, count=count, offset=offset)
     array = array.reshape(shape, order="F" if fortran_order else "C")
     if not dtype.isnative:

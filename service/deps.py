@@ -16,8 +16,13 @@ Offers:
   bounded by ``Settings.max_page_size``).
 - `RigId`, `EstimatorId`, `ObjectId`: the ``rig_id``, ``estimator_id`` and ``object_id``
   path parameters.
-- `HeavySlot`: a dependency that bounds the computing requests of a worker
-  (``Settings.max_concurrent_heavy``).
+- `HeavySlot`, `ImageWork`: the slots of the two families of costly operations, declared
+  once per family (`service.families`): computing (``Settings.max_concurrent_heavy``:
+  register, train, simulate, estimate) and image work (``Settings.image_max_concurrent``
+  with the time budget ``image_request_timeout_s``: tiles, pixels, IIIF images; the
+  image uploads take the same slot through `image_slot`). A request that finds no slot
+  within the family's queue time answers 503 with ``Retry-After``.
+  The slots themselves are `service.slots`'.
 - `WriteAuth`, `ReadAuth`: dependencies (for ``dependencies=[...]``) that enforce the API
   key on state-changing requests and, when ``auth_reads`` is set, on reads.
 - `ConditionalGet`: dependency (for ``dependencies=[...]``) that declares the
@@ -35,15 +40,17 @@ from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Annotated
 
-import anyio
 from fastapi import Depends, Header, Path, Query, Request
 
+from service.arrays import read_body
 from service.auth import require_read, require_write
+from service.budget import time_budget
 from service.catalogue import Catalogue, LoadedEstimatorCache, OpenedObjectCache, RigValueCache
 from service.errors import ServiceUnavailable
 from service.observability import Metrics
 from service.schemas import MAX_PAGE_SIZE
 from service.settings import Settings
+from service.slots import heavy_slot_held, image_slot
 from service.storage.base import Store
 from service.storage.chunks import ChunkStore
 
@@ -54,6 +61,7 @@ __all__ = [
     "ConditionalGet",
     "EstimatorId",
     "HeavySlot",
+    "ImageWork",
     "MetricsDep",
     "ObjectId",
     "ObjectsDep",
@@ -199,23 +207,38 @@ ObjectId = Annotated[
 ]
 
 
-async def heavy_slot(request: Request) -> AsyncIterator[None]:
+async def heavy_slot(
+    request: Request,
+    _body: Annotated[bytes, Depends(read_body)],
+    _store: StoreDep,
+) -> AsyncIterator[None]:
     """Hold one of ``max_concurrent_heavy`` slots of this worker while the request computes.
 
-    Computing requests beyond the limit wait their turn (as image requests do for theirs),
-    so a burst of trainings or large estimations cannot take every core and the memory of
-    all at once.
+    Computing requests beyond the limit wait their turn, at most ``heavy_queue_timeout_s``
+    (then 503), so a burst of trainings or large estimations cannot take every core and
+    the memory of all at once. The slot is taken once the body is in and the store is at
+    hand (both are dependencies of this one), so a slow client never holds one.
     """
-    state = request.app.state
-    slots = getattr(state, "heavy_slots", None)
-    if slots is None:
-        slots = state.heavy_slots = anyio.CapacityLimiter(state.settings.max_concurrent_heavy)
-    async with slots:
+    async with heavy_slot_held(request):
         yield
+
+
+async def image_work(request: Request) -> AsyncIterator[None]:
+    """Dependency of renderings: an image slot and the image time budget for the request.
+
+    The work checks the budget at its steps (`service.budget.check_time`): past
+    ``image_request_timeout_s`` it stops with a 413 problem.
+    """
+    settings = request.app.state.settings
+    async with image_slot(request):
+        with time_budget(settings.image_request_timeout_s, "image_request_timeout_s"):
+            yield
 
 
 #: Use as ``dependencies=[HeavySlot]`` on endpoints that compute (train, simulate, ...).
 HeavySlot = Depends(heavy_slot)
+#: Use as ``dependencies=[ImageWork]`` on renderings of stored objects (tiles, IIIF, ...).
+ImageWork = Depends(image_work)
 #: Use as ``dependencies=[WriteAuth]`` on endpoints that change state.
 WriteAuth = Depends(require_write)
 #: Use as ``dependencies=[ReadAuth]`` on reads and estimation.

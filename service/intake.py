@@ -22,7 +22,6 @@ from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from typing import IO, TypeVar
 
-import anyio
 from fastapi import Request
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
@@ -36,6 +35,7 @@ from service.errors import BadRequest, Unprocessable, UnsupportedMediaType
 from service.images.decode import FrameSource, ImageLimits
 from service.images.service import Uploads
 from service.settings import Settings
+from service.slots import image_slot
 
 __all__ = [
     "ACCEPTED_BODIES",
@@ -66,15 +66,6 @@ def image_limits(settings: Settings) -> ImageLimits:
     )
 
 
-def _slots(request: Request, settings: Settings) -> anyio.Semaphore:
-    """The application's semaphore of concurrent image requests (made on first use)."""
-    state = request.app.state
-    slots = getattr(state, "_slots", None)
-    if slots is None:
-        slots = state._slots = anyio.Semaphore(settings.image_max_concurrent)
-    return slots
-
-
 #: Media types of a request body that is the image stack itself (options in the query).
 _BODY_MEDIA_TYPES = (TIFF_MEDIA_TYPE, NPY_MEDIA_TYPE)
 ACCEPTED_BODIES = [MULTIPART_MEDIA_TYPE, *_BODY_MEDIA_TYPES]
@@ -100,8 +91,10 @@ async def frames(request: Request, settings: Settings) -> AsyncIterator[Frames]:
     (``(m, H, W[, C])``): the body is the image stack, written to a temporary file as it
     arrives (never held in memory whole), and the options are the query parameters.
 
-    Holds one of ``image_max_concurrent`` slots from before the upload is read until the
-    answer is encoded, so the memory of concurrent stacks stays bounded.
+    Holds one of ``image_max_concurrent`` slots (`service.slots.image_slot`, the slot of
+    every image work: tiles, pixels and IIIF images take it too) from before the upload
+    is read until the answer is encoded, so the memory of concurrent stacks stays bounded;
+    none free within ``image_queue_timeout_s`` is a 503 with ``Retry-After``.
     """
     media_type = request_media_type(request)
     if media_type not in ACCEPTED_BODIES:
@@ -112,7 +105,7 @@ async def frames(request: Request, settings: Settings) -> AsyncIterator[Frames]:
             f"{NPY_MEDIA_TYPE} ((m, H, W) or (m, H, W, C)) with the options in the query",
             accepted=ACCEPTED_BODIES,
         )
-    async with _slots(request, settings):
+    async with image_slot(request):
         if media_type == MULTIPART_MEDIA_TYPE:
             async with _form(request, settings) as form:
                 yield Frames(_form_fields(form), "body", _uploads(form))

@@ -169,7 +169,15 @@ class Settings(BaseSettings):
         ge=1,
         description=(
             "Computing requests (register, train, simulate, estimate) run at once per "
-            "worker; others wait their turn."
+            "worker; others wait their turn (at most heavy_queue_timeout_s)."
+        ),
+    )
+    heavy_queue_timeout_s: float = Field(
+        default=60.0,
+        gt=0.0,
+        le=3600,
+        description=(
+            "Longest wait of a computing request for its slot, seconds; then 503 with Retry-After."
         ),
     )
     max_pixels_per_request: int = Field(
@@ -182,7 +190,16 @@ class Settings(BaseSettings):
         ge=1,
         description=(
             "Most numbers one simulation or estimation computes (simulate: P x (n + m), "
-            "estimate: P x n); checked before anything is allocated."
+            "estimate: every array of the answer, P x n and more); checked before anything "
+            "is allocated."
+        ),
+    )
+    max_json_result_values: int = Field(
+        default=10_000_000,
+        ge=1,
+        description=(
+            "Most numbers of one estimation answered as JSON (encoding holds the worker "
+            "for about 0.1 s of CPU per million); larger answers go as .npy or .npz."
         ),
     )
     max_angles: int = Field(
@@ -262,14 +279,26 @@ class Settings(BaseSettings):
         default=300.0,
         gt=0.0,
         description=(
-            "Time budget of one image request's work (decoding, estimating), seconds; past "
-            "it the work is abandoned with a 413 problem."
+            "Time budget of one image request's work (decoding, estimating; rendering a tile, "
+            "pixel or IIIF image), seconds; past it the work is abandoned with a 413 problem."
         ),
     )
     image_max_concurrent: int = Field(
         default=2,
         ge=1,
-        description="Image requests processed at once per worker (others wait their turn).",
+        description=(
+            "Image requests (uploads of stacks; tiles, pixels and IIIF images of objects) "
+            "processed at once per worker; others wait their turn (at most "
+            "image_queue_timeout_s)."
+        ),
+    )
+    image_queue_timeout_s: float = Field(
+        default=60.0,
+        gt=0.0,
+        le=3600,
+        description=(
+            "Longest wait of an image request for its slot, seconds; then 503 with Retry-After."
+        ),
     )
     image_tile_pixels: int = Field(
         default=DEFAULT_TILE_PIXELS,
@@ -298,6 +327,12 @@ class Settings(BaseSettings):
         default=16_777_216,
         ge=65_536,
         description="Most pixels of one IIIF image answer (its size, width x height).",
+    )
+    object_max_region_side: int = Field(
+        default=16_384,
+        ge=256,
+        le=65_535,  # JPEG's largest side
+        description="Most pixels of each side of one IIIF image answer (maxWidth, maxHeight).",
     )
 
     @field_validator("api_keys", mode="before")

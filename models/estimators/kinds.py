@@ -9,6 +9,9 @@ interface and colour-science's registries of methods):
   and ``error_std``, a model fit's ``parameters``, ``residual``, ``converged`` ...);
 - `BrdfEstimator.linear_operator` is its `LinearOperator` (W, b) when it is linear, the
   one way a linear product happens (None for the others);
+- `BrdfEstimator.answer_values` counts the numbers per pixel vector of an `estimation`
+  with given ``include`` (the BRDF and every extra array), so a caller can bound an
+  answer before computing it;
 - ``to_stored`` / ``from_stored`` are its stored form (arrays and JSON metadata, with a
   ``kind``), and `estimator_from_stored` rebuilds any stored estimator through `KINDS`.
 
@@ -113,6 +116,8 @@ class BrdfEstimator(Protocol):
         include: frozenset[str] = frozenset(),
         saturation: float | None = None,
     ) -> Estimation: ...
+
+    def answer_values(self, include: frozenset[str] = frozenset()) -> int: ...
 
     def linear_operator(self, dtype: Any = np.float32) -> Any: ...
 

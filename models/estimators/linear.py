@@ -219,6 +219,17 @@ class Estimator:
         """The predicted error's per-angle standard deviation (`error_std`)."""
         return self.error_std
 
+    def answer_values(self, include: frozenset[str] = frozenset()) -> int:
+        """Numbers per pixel vector of `estimation`'s answer: the BRDF's n.
+
+        Examples
+        --------
+        >>> W = Estimator(np.eye(2), np.zeros(2), [0, 10], 'inverse', None, {}, np.zeros((2, 2)))
+        >>> W.answer_values()
+        2
+        """
+        return self.n
+
     def estimation(
         self,
         v: ArrayLike,

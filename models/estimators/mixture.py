@@ -564,6 +564,25 @@ class MixtureEstimator:
         """The predicted error's per-angle standard deviation (`error_std`)."""
         return self.error_std
 
+    def answer_values(self, include: frozenset[str] = frozenset()) -> int:
+        """Numbers per pixel vector of `estimation`'s answer with ``include``.
+
+        The BRDF's n, K weights and n posterior error stds when asked for.
+
+        Examples
+        --------
+        >>> from models.estimators import train
+        >>> H = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+        >>> sets = [np.array([[0.1, 0.2], [0.2, 0.1], [0.15, 0.1]]),
+        ...         np.array([[0.8, 0.9], [0.9, 0.7], [0.7, 0.8]])]
+        >>> mix = train('wiener_mixture', H, sets, {'sigma': 0.01})
+        >>> mix.answer_values(), mix.answer_values(frozenset({'weights', 'error_std'}))
+        (2, 6)
+        """
+        weights = self.K if "weights" in include else 0
+        error_std = self.n if "error_std" in include else 0
+        return self.n + weights + error_std
+
     def estimation(
         self,
         v: ArrayLike,

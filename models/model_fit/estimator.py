@@ -220,6 +220,23 @@ class ModelFitEstimator:
     predicted_error_std: ClassVar[None] = None
     """A model fit predicts its RMSE only."""
 
+    def answer_values(self, include: frozenset[str] = frozenset()) -> int:
+        """Numbers per pixel vector of `estimation`'s answer (``include`` adds nothing).
+
+        The BRDF's n, one per parameter, the residual, the converged flag.
+
+        Examples
+        --------
+        >>> from models.lights import SourceArray
+        >>> from models.model_fit import train_model_fit
+        >>> rig = [SourceArray(centre_deg=c, distance_cm=10.0) for c in range(15, 80, 10)]
+        >>> fit = train_model_fit('ward', rig, {'start': 0, 'stop': 89, 'step': 1}, 45.0,
+        ...                       predict=False)
+        >>> fit.answer_values()  # 90 angles, 3 parameters, residual, converged
+        95
+        """
+        return len(self.angles_deg) + len(self.parameter_names) + 2
+
     def estimation(
         self,
         v: ArrayLike,

@@ -60,7 +60,6 @@ from service.deps import (
     CacheDep,
     ConditionalGet,
     EstimatorId,
-    HeavySlot,
     MetricsDep,
     PageDep,
     ReadAuth,
@@ -83,6 +82,7 @@ from service.estimators.schemas import (
     LinearMethod,
     TrainRequest,
 )
+from service.families import ESTIMATE, TRAIN
 from service.openapi_parts import binary_content, header_refs
 from service.schemas import MAX_NOISE, MAX_RELATIVE_NOISE, NoiseSpec
 
@@ -92,10 +92,6 @@ rig_estimators_router = APIRouter(tags=["estimators"])
 estimator_router = APIRouter(tags=["estimators"])
 
 Body = Annotated[bytes, Depends(read_body)]
-#: Last of a signature's dependencies: the slot is taken once the body is in and the store
-#: is at hand, so a slow client never holds one of the worker's computing slots
-#: (``max_concurrent_heavy``).
-Slot = Annotated[None, HeavySlot]
 
 _PROBLEMS = {
     400: "Malformed JSON or .npy body.",
@@ -204,7 +200,7 @@ def _agree(
     status_code=201,
     response_model=EstimatorOut,
     responses={**_STORED, **problem_responses(_PROBLEMS, 400, 401, 404, 413, 415, 422)},
-    dependencies=[WriteAuth],
+    dependencies=TRAIN,
     openapi_extra=body_openapi(TrainRequest),
 )
 def train_estimator(
@@ -215,7 +211,6 @@ def train_estimator(
     cache: CacheDep,
     rigs: RigsDep,
     settings: SettingsDep,
-    _slot: Slot,
     method: Annotated[str | None, _method_query(False)] = None,
     noise_relative: Annotated[float | None, _relative_query(False)] = None,
     noise_sigma: Annotated[float | None, _sigma_query(False)] = None,
@@ -254,7 +249,7 @@ def train_estimator(
     status_code=201,
     response_model=EstimatorOut,
     responses={**_STORED, **problem_responses(_PROBLEMS, 400, 401, 404, 413, 415, 422)},
-    dependencies=[WriteAuth],
+    dependencies=TRAIN,
     openapi_extra={
         "requestBody": {
             "required": True,
@@ -270,7 +265,6 @@ def train_estimator_npy(
     cache: CacheDep,
     rigs: RigsDep,
     settings: SettingsDep,
-    _slot: Slot,
     method: Annotated[LinearMethod, _method_query(True)],
     noise_relative: Annotated[float | None, _relative_query(True)] = None,
     noise_sigma: Annotated[float | None, _sigma_query(True)] = None,
@@ -461,7 +455,7 @@ def _json_pixels(body: bytes) -> np.ndarray:
         },
         **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
     },
-    dependencies=[ReadAuth],
+    dependencies=ESTIMATE,
     openapi_extra=body_openapi(EstimateRequest, ESTIMATE_NPY_DESCRIPTION),
 )
 def estimate(
@@ -472,7 +466,6 @@ def estimate(
     cache: CacheDep,
     settings: SettingsDep,
     metrics: MetricsDep,
-    _slot: Slot,
     saturation: Annotated[
         float | None,
         Query(gt=0.0, description="model_fit only: flag pixels with a value at or above it."),
@@ -523,7 +516,7 @@ def estimate(
         },
         **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
     },
-    dependencies=[ReadAuth],
+    dependencies=ESTIMATE,
     openapi_extra=body_openapi(EstimateRequest, ESTIMATE_NPY_DESCRIPTION),
 )
 def estimate_npz(
@@ -575,7 +568,7 @@ def _pixels(request: Request, body: bytes) -> np.ndarray:
         },
         **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
     },
-    dependencies=[ReadAuth],
+    dependencies=ESTIMATE,
     openapi_extra={
         "requestBody": {
             "required": True,
@@ -591,7 +584,6 @@ def estimate_npy(
     cache: CacheDep,
     settings: SettingsDep,
     metrics: MetricsDep,
-    _slot: Slot,
     saturation: Annotated[
         float | None,
         Query(gt=0.0, description="model_fit only: flag pixels with a value at or above it."),
@@ -640,7 +632,15 @@ def _estimate(
     offered = frozenset(service.INCLUDES) & frozenset(estimator.outputs)
     if accept == NPZ_MEDIA_TYPE and offered:  # an .npz carries every extra offered
         includes = offered
-    result = service.estimate(estimator_id, estimator, pixels, settings, saturation, includes)
+    result = service.estimate(
+        estimator_id,
+        estimator,
+        pixels,
+        settings,
+        saturation,
+        includes,
+        json_answer=accept not in (NPY_MEDIA_TYPE, NPZ_MEDIA_TYPE),
+    )
     metrics.count_pixels(estimator.method, 1 if pixels.ndim == 1 else int(pixels.shape[0]))
     if accept == NPY_MEDIA_TYPE:
         return npy_response(result.brdf)

@@ -604,6 +604,16 @@ def estimate_arrays(result: EstimateOut) -> dict[str, np.ndarray]:
     return arrays
 
 
+def _answer_values(estimator: AnyEstimator, count: int, include: frozenset[str]) -> tuple[int, str]:
+    """The numbers in the answer of ``count`` pixel vectors (every array), and what they are."""
+    n = len(estimator.angles_deg)
+    width = estimator.answer_values(include)
+    if width == n:
+        return count * n, f"n = {n} angles"
+    extras = ", ".join(sorted(include) or estimator.outputs)
+    return count * width, f"{width} values: the BRDF's {n} and its {extras}"
+
+
 def estimate(
     estimator_id: str,
     estimator: AnyEstimator,
@@ -611,8 +621,13 @@ def estimate(
     settings: Settings,
     saturation: float | None = None,
     include: frozenset[str] = frozenset(),
+    *,
+    json_answer: bool = False,
 ) -> EstimateOut:
     """Estimate BRDFs from pixel vectors (``brdf`` an ndarray, written by orjson).
+
+    Every array of the answer is counted against ``max_result_values`` (and, for a JSON
+    answer, ``max_json_result_values``) before anything is computed.
 
     Parameters
     ----------
@@ -629,11 +644,14 @@ def estimate(
     include : frozenset of str
         wiener_mixture only: ``weights`` (P, K) and/or ``error_std`` (P, n) to return
         beside the BRDFs (`INCLUDES`).
+    json_answer : bool
+        Whether the answer is JSON (its own, smaller limit).
 
     Raises
     ------
     PayloadTooLarge
-        For more than ``max_pixels_per_request`` pixel vectors.
+        For more than ``max_pixels_per_request`` pixel vectors, or an answer of more
+        values than ``max_result_values`` (``max_json_result_values`` for JSON).
     models.errors.ShapeError, models.errors.NonFiniteError
         For vectors of the wrong length (naming m) or with NaN/inf (422), and
         (`models.errors.OverflowRangeError`) for finite ones whose estimate leaves the
@@ -643,13 +661,22 @@ def estimate(
     limit = settings.max_pixels_per_request
     if count > limit:
         raise too_large("pixel vectors", count, limit, "max_pixels_per_request")
-    n = len(estimator.angles_deg)
-    if count * n > settings.max_result_values:
+    values, what = _answer_values(estimator, count, include)
+    if values > settings.max_result_values:
         raise too_large(
-            f"BRDF values to estimate ({count} pixel vectors x n = {n} angles)",
-            count * n,
+            f"values to estimate ({count} pixel vectors x {what})",
+            values,
             settings.max_result_values,
             "max_result_values",
+        )
+    # encoding JSON holds the worker's interpreter (about 0.1 s of CPU per million numbers)
+    if json_answer and values > settings.max_json_result_values:
+        raise too_large(
+            f"values in a JSON answer ({count} pixel vectors x {what}; ask for .npy or "
+            ".npz with Accept, or POST to estimate.npz)",
+            values,
+            settings.max_json_result_values,
+            "max_json_result_values",
         )
     unknown = sorted(include - set(INCLUDES))
     if unknown:

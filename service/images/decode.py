@@ -42,7 +42,7 @@ import numpy as np
 import tifffile
 
 from brdf_client.wire import NPY_MEDIA_TYPE, PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
-from service.arrays import read_npy_header
+from service.arrays import npy_extent_error, read_npy_header
 from service.budget import TimeBudgetExceeded, check_time
 from service.errors import (
     BadRequest,
@@ -708,13 +708,9 @@ def _npy_header(source: FrameSource) -> FileHeader:
             f"{source.label}: a .npy array of shape {shape} is not an image stack; expected "
             f"non-empty axes and at most {_MAX_NPY_CHANNELS} channels"
         )
-    expected_end = file.tell() + math.prod(shape) * dtype.itemsize
-    size = _file_size(file)
-    if size < expected_end:
-        raise CorruptImageError(
-            f"{source.label}: the .npy file is truncated: its header announces {shape} "
-            f"{dtype} ({expected_end} bytes with the header) but the file has {size} bytes"
-        )
+    wrong = npy_extent_error(shape, dtype, _file_size(file) - file.tell())
+    if wrong:
+        raise CorruptImageError(f"{source.label}: the .npy arrays {wrong}")
     return FileHeader(source.label, "npy", frames, height, width, channels, dtype, channel_axis)
 
 

@@ -18,6 +18,7 @@ Offers:
   stack, in tiles, in either output layout.
 - `map_tiles(stack, normalisation, function, k, ...)`: any per-pixel function (e.g. a
   model fit) the same way; `TileFunction` is its signature.
+- `checked_product(A, c)`: the tile function of `linear_map` with its overflow rule.
 - `FlatFieldError`, `NonFiniteImageError`: images that cannot be normalised (422).
 """
 
@@ -42,6 +43,7 @@ __all__ = [
     "NonFiniteImageError",
     "Normalisation",
     "TileFunction",
+    "checked_product",
     "linear_map",
     "map_tiles",
 ]
@@ -127,8 +129,45 @@ def linear_map(
         float32.
     """
     gain_peak = 1.0 if out_gain is None else float(np.max(np.abs(out_gain)))
+    product, k = checked_product(A, c, headroom=max(gain_peak, 1.0))
+    return map_tiles(
+        stack,
+        normalisation,
+        product,
+        k,
+        layout=layout,
+        out_gain=out_gain,
+        tile_pixels=tile_pixels,
+    )
+
+
+def checked_product(
+    A: np.ndarray, c: np.ndarray, *, headroom: float = 1.0
+) -> tuple[TileFunction, int]:
+    """The tile function ``out = A^t v + c`` of `linear_map`, with its overflow rule.
+
+    Finite pixel values whose results leave the float32 range are a `NonFiniteImageError`
+    (422); the rule is `models.estimators.LinearOperator`'s. Object uploads apply the
+    estimator's map with it too, so a stack estimation refuses is never stored.
+
+    Parameters
+    ----------
+    A : (m, k) ndarray
+        The linear map.
+    c : (k,) ndarray
+        The offset.
+    headroom : float
+        Factor (>= 1) applied to the results afterwards (a channel gain).
+
+    Returns
+    -------
+    function : TileFunction
+        Writes the (k, Q) results of (m, Q) pixel vectors.
+    k : int
+        Outputs per pixel vector.
+    """
     A_t = np.asarray(A, dtype=np.float64).T  # (k, m)
-    operator = LinearOperator(A_t, c, np.float32, headroom=max(gain_peak, 1.0))
+    operator = LinearOperator(A_t, c, np.float32, headroom=headroom)
 
     def product(v: np.ndarray, out: np.ndarray) -> None:
         try:
@@ -140,15 +179,7 @@ def linear_map(
                 "range; expected pixel values (and target intensities) on the scale of the rig's"
             ) from None
 
-    return map_tiles(
-        stack,
-        normalisation,
-        product,
-        operator.k,
-        layout=layout,
-        out_gain=out_gain,
-        tile_pixels=tile_pixels,
-    )
+    return product, operator.k
 
 
 def map_tiles(

@@ -62,6 +62,7 @@ _ERRORS = problem_responses(
         413: "A body, image, stack or output over a configured limit.",
         415: "Not multipart/form-data, or an image format that is not accepted.",
         422: "Wrong image count or shapes, bad options, or invalid targets.",
+        503: "Every image slot of the worker stayed busy (Retry-After says when to retry).",
     }
 )
 

@@ -75,6 +75,7 @@ from service.images.decode import (
 from service.images.pipeline import (
     Normalisation,
     TileFunction,
+    checked_product,
     linear_map,
     map_tiles,
 )
@@ -787,6 +788,10 @@ def normalised_stack(
 ) -> NormalisedStack:
     """Check, decode and normalise an upload exactly as `estimate_images` does.
 
+    A linear estimator's map is applied to every tile under the overflow rule of
+    `estimate_images` (`service.images.pipeline.checked_product`): a stack that estimation
+    refuses (422) is refused here too.
+
     Parameters
     ----------
     context : ImageContext
@@ -801,7 +806,17 @@ def normalised_stack(
     NormalisedStack
     """
 
+    # the stack is estimated later as estimate/images estimates it: refuse here what the
+    # estimator's map would refuse there (results beyond the float32 range, 422)
+    check, k = checked_product(context.W.T, context.b) if context.linear else (None, 0)
+    scratch = np.empty(0, dtype=np.float32)
+
     def copy(v: np.ndarray, out: np.ndarray) -> None:
+        nonlocal scratch
+        if check is not None:
+            if scratch.size < k * v.shape[1]:
+                scratch = np.empty(k * v.shape[1], dtype=np.float32)
+            check(v, scratch[: k * v.shape[1]].reshape(k, v.shape[1]))
         out[...] = v
 
     prepared = _prepare(

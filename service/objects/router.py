@@ -22,7 +22,7 @@ Offers ``router`` (mounted under ``/v1``):
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Path, Query, Request
 from starlette.concurrency import run_in_threadpool
@@ -31,12 +31,12 @@ from starlette.responses import RedirectResponse, Response
 from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
 from service import intake
 from service.arrays import OrjsonResponse
+from service.budget import time_budget
 from service.conditional import conditional_response, rendering_etag
 from service.deps import (
     CacheDep,
     CatalogueDep,
     ChunksDep,
-    ConditionalGet,
     ObjectId,
     ObjectsDep,
     PageDep,
@@ -47,6 +47,7 @@ from service.deps import (
     WriteAuth,
 )
 from service.errors import BadRequest, Unprocessable, problem_responses
+from service.families import PIXEL, RENDER
 from service.images.encode import HIGHLIGHT_PERCENTILE
 from service.images.schemas import multipart_openapi
 from service.objects import iiif, service
@@ -69,9 +70,10 @@ _PROBLEMS = {
     401: "Missing or wrong API key.",
     404: "No such object, level, tile or pixel.",
     409: "Conflict.",
-    413: "An upload over a configured limit (the problem names it).",
+    413: "An upload over a limit, or work past its time budget (the problem names it).",
     415: "Not multipart/form-data, or an image format that is not accepted.",
     422: "Invalid content: unknown estimator, image shapes, light, layer or options.",
+    503: "Every image slot of the worker stayed busy (Retry-After says when to retry).",
 }
 #: Cache-Control of renderings: an object id and a query always give the same bytes.
 IMMUTABLE = "public, max-age=31536000, immutable"
@@ -167,6 +169,12 @@ def exposure(scale: str) -> float | None:
     return value
 
 
+def _within_budget(settings: Settings, work: Any, *args: Any, **kwargs: Any) -> Any:
+    """``work(*args, **kwargs)`` under the image time budget (from after the upload)."""
+    with time_budget(settings.image_request_timeout_s, "image_request_timeout_s"):
+        return work(*args, **kwargs)
+
+
 def _rendering(
     request: Request,
     tag: str,
@@ -196,7 +204,7 @@ def _rendering(
             "model": ObjectOut,
             "headers": header_refs("Location"),
         },
-        **problem_responses(_PROBLEMS, 400, 401, 413, 415, 422),
+        **problem_responses(_PROBLEMS, 400, 401, 413, 415, 422, 503),
     },
     dependencies=[WriteAuth],
     openapi_extra=multipart_openapi(
@@ -214,6 +222,8 @@ async def create_object(request: Request, catalogue: CatalogueDep) -> Response:
     async with intake.frames(request, catalogue.settings) as frames:
         options = intake.parse_options(CreateObjectOptions, frames.fields, frames.location)
         stored, created = await run_in_threadpool(
+            _within_budget,
+            catalogue.settings,
             service.create_object,
             catalogue,
             options.estimator_id,
@@ -294,9 +304,9 @@ def delete_object(
             "description": "Not modified (If-None-Match names the ETag).",
             "headers": _TILE_HEADERS,
         },
-        **problem_responses(_PROBLEMS, 400, 401, 404, 422),
+        **problem_responses(_PROBLEMS, 400, 401, 404, 413, 422, 503),
     },
-    dependencies=[ReadAuth, ConditionalGet],
+    dependencies=RENDER,
 )
 def get_tile(
     object_id: ObjectId,
@@ -391,8 +401,8 @@ def get_tile(
     operation_id="getObjectPixel",
     summary="The BRDF at one pixel",
     response_model=PixelOut,
-    responses=problem_responses(_PROBLEMS, 401, 404, 422),
-    dependencies=[ReadAuth],
+    responses=problem_responses(_PROBLEMS, 401, 404, 413, 422, 503),
+    dependencies=PIXEL,
 )
 def get_pixel(
     object_id: ObjectId,
@@ -411,8 +421,6 @@ def get_pixel(
 
 # -- IIIF Image API 3.0 ---------------------------------------------------------------------
 
-#: IIIF clients run on other origins (archive viewers): the image API is readable by all.
-_CORS = {"Access-Control-Allow-Origin": "*"}
 _IIIF_MEDIA = 'application/ld+json;profile="http://iiif.io/api/image/3/context.json"'
 _VIEW = Annotated[
     str,
@@ -425,6 +433,11 @@ _VIEW = Annotated[
         ),
     ),
 ]
+
+
+def _size_limits(settings: Settings) -> iiif.SizeLimits:
+    side = settings.object_max_region_side
+    return iiif.SizeLimits(settings.object_max_region_pixels, side, side)
 
 
 def _iiif_light(view: iiif.View, loaded: service.LoadedObject, settings: Settings) -> service.Light:
@@ -440,13 +453,14 @@ def _iiif_light(view: iiif.View, loaded: service.LoadedObject, settings: Setting
     response_class=Response,
     responses={
         303: {"description": "See info.json."},
-        **problem_responses(_PROBLEMS, 401, 422),
+        **problem_responses(_PROBLEMS, 400, 401, 404, 422),
     },
     dependencies=[ReadAuth],
 )
 def iiif_base(object_id: ObjectId, view: _VIEW, request: Request) -> Response:
     """Redirect to the image information document, as the Image API asks of a base URI."""
-    return RedirectResponse(f"{request.url.path}/info.json", status_code=303, headers=_CORS)
+    iiif.parse_view(view)  # a segment that is no view is a 404 here too
+    return RedirectResponse(f"{request.url.path}/info.json", status_code=303)
 
 
 @router.get(
@@ -481,10 +495,10 @@ def iiif_info(
     loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
     _iiif_light(iiif.parse_view(view), loaded, settings)  # a bad view fails here, not later
     base = str(request.url.replace(query=None)).removesuffix("/info.json")
-    document = iiif.info(loaded, base, settings.object_max_region_pixels)
+    document = iiif.info(loaded, base, _size_limits(settings))
     accept = request.headers.get("accept", "")
     media = _IIIF_MEDIA if "application/ld+json" in accept else "application/json"
-    return OrjsonResponse(document, media_type=media, headers=_CORS)
+    return OrjsonResponse(document, media_type=media)
 
 
 @router.get(
@@ -504,9 +518,9 @@ def iiif_info(
             "description": "Not modified (If-None-Match names the ETag).",
             "headers": _TILE_HEADERS,
         },
-        **problem_responses(_PROBLEMS, 400, 401, 404, 422),
+        **problem_responses(_PROBLEMS, 400, 401, 404, 413, 422, 503),
     },
-    dependencies=[ReadAuth, ConditionalGet],
+    dependencies=RENDER,
 )
 def iiif_image(
     object_id: ObjectId,
@@ -529,7 +543,7 @@ def iiif_image(
     parsed = iiif.parse_view(view)
     light = _iiif_light(parsed, loaded, settings)
     box = iiif.parse_region(region, loaded.width, loaded.height)
-    shape = iiif.parse_size(size, box[2], box[3], settings.object_max_region_pixels)
+    shape = iiif.parse_size(size, box[2], box[3], _size_limits(settings))
     turn = iiif.parse_rotation(rotation)
     if quality not in iiif.QUALITIES:
         raise iiif.IIIFError(f"quality {quality!r} is not one of {list(iiif.QUALITIES)}")
@@ -547,4 +561,4 @@ def iiif_image(
     def build() -> tuple[bytes, str]:
         return iiif.render(loaded, light, parsed, box, shape, turn, quality, format)
 
-    return _rendering(request, tag, build, _CORS)
+    return _rendering(request, tag, build)

@@ -197,6 +197,8 @@ class IIIFInfo(BaseModel):
     width: int = Field(ge=1, description="Full-resolution width.")
     height: int = Field(ge=1, description="Full-resolution height.")
     maxArea: int = Field(ge=1, description="Most pixels of one image answer.")  # noqa: N815
+    maxWidth: int = Field(ge=1, description="Most pixels of an answer's width.")  # noqa: N815
+    maxHeight: int = Field(ge=1, description="Most pixels of an answer's height.")  # noqa: N815
     sizes: list[IIIFSize] = Field(description="Sizes offered whole (pyramid levels).")
     tiles: list[IIIFTiles] = Field(description="Tile sizes and scale factors.")
     extraQualities: list[str] = Field(description="Qualities beyond default.")  # noqa: N815

@@ -44,6 +44,7 @@ from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
 from models.lights import illumination_from_spec
 from models.relighting import relighting_operator
 from models.system import system_matrix, white_response
+from service.budget import check_time
 from service.errors import BadRequest, NotFound, ObjectNotFound, Unprocessable
 from service.estimators.service import load_estimator
 from service.identity import canonical_json
@@ -106,6 +107,8 @@ _OPERATOR_CACHE = 64
 #: highlights smaller than a pixel of it weigh less (they may clip a little more).
 _EXPOSURE_LEVEL = 8
 _FIT_SAMPLE_PIXELS = 4096
+#: Pixels rendered at once (a 256 x 256 tile is one band).
+_BAND_PIXELS = 1 << 16
 
 
 def _level_name(level: int) -> str:
@@ -269,6 +272,12 @@ class LoadedObject:
             while len(self._operators) > _OPERATOR_CACHE:
                 self._operators.popitem(last=False)
         return value
+
+    def diffuser_value(self, light: Light) -> float:
+        """A perfect diffuser's relit value under a light (times the largest channel gain)."""
+        white = self.operator(light)[2]
+        gain = self.context.channel_gain(self.stored.metadata["channels"])
+        return white if gain is None else white * float(np.max(gain))
 
     def auto_reference(self, light: Light) -> float:
         """The relit value that ``scale=auto`` maps to full scale under a light.
@@ -764,9 +773,38 @@ def render_region(
     values : (h, w, C) float32 ndarray
     reference : float
         The value that ``scale=auto`` maps to full scale.
+
+    Raises
+    ------
+    service.budget.TimeBudgetExceeded
+        When the request's time budget runs out (checked before each band of rows).
     """
     x0, y0, x1, y1 = box
-    v = np.asarray(loaded.levels[level][y0:y1, x0:x1], dtype=np.float32)  # (h, w, C, m)
+    # bands of rows: the temporaries stay one band's, and the time budget is checked
+    rows = max(1, _BAND_PIXELS // max(1, x1 - x0))
+    values: np.ndarray | None = None
+    reference = 1.0
+    for top in range(y0, y1, rows):
+        check_time()
+        bottom = min(y1, top + rows)
+        v = np.asarray(loaded.levels[level][top:bottom, x0:x1], dtype=np.float32)
+        band, reference = _render_values(loaded, v, light, layer, angle_deg)
+        if values is None:
+            values = np.empty((y1 - y0, x1 - x0, *band.shape[2:]), dtype=np.float32)
+        values[top - y0 : bottom - y0] = band
+    if values is None:
+        raise NotFound(f"the region {box} of level {level} is empty")
+    return values, reference
+
+
+def _render_values(
+    loaded: LoadedObject,
+    v: np.ndarray,
+    light: Light,
+    layer: str,
+    angle_deg: float | None,
+) -> tuple[np.ndarray, float]:
+    """`render_region` of the pixel vectors ``v`` (h, w, C, m) float32 of one band."""
     meta = loaded.stored.metadata
     if layer == "relit":
         return _relit(loaded, v, light)[0], loaded.auto_reference(light)
@@ -812,7 +850,7 @@ def _relit(loaded: LoadedObject, v: np.ndarray, light: Light) -> tuple[np.ndarra
 
     Both are times the rig's channel sensitivities (the diffuser's by the largest).
     """
-    a, c, white = loaded.operator(light)
+    a, c, _ = loaded.operator(light)
     if loaded.context.linear:
         # one (P, m) @ (m,) product: a 4-D matmul broadcast was measured 4x slower
         out = (v.reshape(-1, v.shape[-1]) @ a).reshape(v.shape[:-1])
@@ -822,8 +860,7 @@ def _relit(loaded: LoadedObject, v: np.ndarray, light: Light) -> tuple[np.ndarra
     gain = loaded.context.channel_gain(loaded.stored.metadata["channels"])
     if gain is not None:
         out *= gain.astype(np.float32)
-        white *= float(np.max(gain))
-    return out, white
+    return out, loaded.diffuser_value(light)
 
 
 def _grid_index(context: ImageContext, angle_deg: float | None) -> int:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import APIRouter, Query, Request
 from starlette.responses import Response
 
 from brdf_client.wire import NPY_MEDIA_TYPE
@@ -29,12 +29,10 @@ from service.arrays import (
     immutable_response,
     negotiate,
     npy_response,
-    require_json,
 )
 from service.deps import (
     CacheDep,
     ConditionalGet,
-    HeavySlot,
     PageDep,
     ReadAuth,
     RigId,
@@ -44,6 +42,7 @@ from service.deps import (
     WriteAuth,
 )
 from service.errors import problem_responses
+from service.families import REGISTER, SIMULATE
 from service.openapi_parts import binary_content, header_refs
 from service.rigs import service
 from service.rigs.schemas import (
@@ -69,7 +68,6 @@ _PROBLEMS = {
     415: "The body is not JSON.",
     422: "Invalid content (see detail).",
 }
-_JSON = Depends(require_json)
 _H_NPY = "H, shape (m, n), float64, as an .npy file (numpy.load reads it)."
 _PIXELS_NPY = "The simulated pixel values, shape (P, m), float64, as an .npy file."
 _IMMUTABLE = header_refs("ETag", "Vary")
@@ -93,7 +91,7 @@ _NOT_MODIFIED = {
         },
         **problem_responses(_PROBLEMS, 400, 401, 413, 415, 422),
     },
-    dependencies=[WriteAuth, _JSON, HeavySlot],
+    dependencies=REGISTER,
 )
 def register_rig(
     body: RigDefinition, store: StoreDep, rigs: RigsDep, settings: SettingsDep
@@ -243,7 +241,7 @@ def _system_matrix(
         },
         **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
     },
-    dependencies=[ReadAuth, _JSON, HeavySlot],
+    dependencies=SIMULATE,
 )
 def simulate(
     rig_id: RigId,
@@ -275,7 +273,7 @@ def simulate(
         },
         **problem_responses(_PROBLEMS, 400, 401, 404, 406, 413, 415, 422),
     },
-    dependencies=[ReadAuth, _JSON],
+    dependencies=SIMULATE,
 )
 def simulate_npy(
     rig_id: RigId,

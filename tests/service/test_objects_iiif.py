@@ -21,8 +21,8 @@ from tests.service.test_objects_api import (
     FIRST,
     HEIGHT,
     WIDTH,
-    _auto_reference,
     _flat_fielded,
+    _h_new,
     _halve,
     _open,
     _relit,
@@ -62,9 +62,11 @@ def served(tmp_path_factory, scene, estimator):
 
 @pytest.fixture(scope="module")
 def relit8(scene, estimator):
-    """The full-resolution relit image under the rig's first light, as auto exposes it."""
+    """The full-resolution relit image under the rig's first light, as the default view
+    shows it: at the capture's own exposure, the white target (a perfect diffuser under
+    the light; the object has white frames) at full scale."""
     values = _relit(scene, estimator, _flat_fielded(scene), FIRST)
-    return np.clip(np.rint(values / _auto_reference(scene, estimator, FIRST) * 255), 0, 255)
+    return np.clip(np.rint(values / _h_new(scene, FIRST).sum() * 255), 0, 255)
 
 
 def _get(served, path, **kwargs):
@@ -125,9 +127,11 @@ class TestInfo:
     def test_unknown_object_and_bad_view(self, served):
         client, object_id = served
         assert client.get(f"/v1/objects/{'0' * 64}/iiif/default/info.json").status_code == 404
+        # a segment that is no view names no image service: 404, as for an unknown identifier
         response = client.get(f"/v1/objects/{object_id}/iiif/%21%21/info.json")
-        assert response.status_code == 400
-        assert "view" in response.json()["detail"]
+        assert response.status_code == 404
+        assert response.headers["content-type"].startswith("application/problem+json")
+        assert "image service" in response.json()["detail"]
 
 
 class TestRegions:

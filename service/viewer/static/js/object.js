@@ -168,7 +168,10 @@ function render(page, object, rig, estimator) {
 
   const iiifLink = h("a", { id: "iiif-link" }, "this view as a IIIF image");
   const updateIiif = () => {
-    const view = state.layer === "relit" ? { light: model.spec(state.theta) } : { layer: state.layer, angle_deg: state.angle };
+    // auto exposure, as the tiles here: an image service's own default is the capture's
+    const view = state.layer === "relit"
+      ? { light: model.spec(state.theta), scale: "auto" }
+      : { layer: state.layer, angle_deg: state.angle, scale: "auto" };
     const base = iiifBase(object, view);
     iiifLink.href = `iiif.html?url=${encodeURIComponent(`${base}/info.json`)}`;
     iiifLink.title = base;

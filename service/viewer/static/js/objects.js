@@ -28,8 +28,9 @@ function base64url(text) {
 }
 
 /**
- * The IIIF Image API base URI of the object under a view ({light, layer, angle_deg});
- * the object's own `iiif` member is the default view (the rig's first illumination).
+ * The IIIF Image API base URI of the object under a view ({light, layer, angle_deg,
+ * scale}); the object's own `iiif` member is the default view (the rig's first
+ * illumination at the capture's own exposure; scale "auto" is the viewer's choice).
  */
 export function iiifBase(object, view = null) {
   if (!view) return object.iiif;

@@ -1,0 +1,110 @@
+"""The IIIF community's own validator against a real server of ours (issue 16, item 3).
+
+``iiif-validator`` (PyPI; ``iiif-validate.py --version=3.0 --level=2``) checks an image
+service with its 1000 x 1000 test image of 10 x 10 coloured squares. The test image is
+made here from the validator's own table of the squares' colours
+(`iiif_validator.validator.ValidationInfo.colorInfo`), stored through the public API as
+an object of one illumination with an inverse estimator (every pixel relit under its own
+light is what was captured), and its ``default`` view, served by ``python -m service`` on
+loopback, is run through every level 0-2 test of the validator's 3.0 suite, through its
+Python API (the command's own loop).
+
+One check is left out: ``size_noup`` asks for ``!2000,3000`` on the 1000 x 1000 image and
+expects 400 (an upscale without ``^``), while the 3.0 text says ``!w,h`` scales the region
+for the best fit within w x h without upscaling it unless ``^`` is given, i.e. the full
+size, which the service answers. Its four other sizes are checked with the validator's
+own ``checkSize``.
+"""
+
+from __future__ import annotations
+
+import random
+
+import httpx
+import iiif_validator.validator
+import numpy as np
+import pytest
+from iiif_validator.tests.size_noup import Test_No_Size_Up
+from iiif_validator.validator import ImageAPI, TestSuite, ValidationInfo
+
+from service.process import ServerProcess
+from tests.service._one_light import store_image
+
+LEVEL = 2
+VERSION = "3.0"
+#: size_noup's !2000,3000 contradicts the 3.0 text (see the module docstring).
+SKIPPED = {"size_noup"}
+TESTS = sorted(
+    name
+    for name, test in TestSuite(ValidationInfo()).list_tests(VERSION).items()
+    if test["level"] <= LEVEL
+)
+SQUARE = 100  # pixels of each of the 10 x 10 squares
+#: The validator gives each request 5 s; on a loaded machine (the suite's neighbours) a
+#: full-size rendering may take longer, which is no failure of the service.
+FETCH_TIMEOUT_S = 120.0
+
+
+def squares_image() -> np.ndarray:
+    """The validator's test image: square (x, y) of colour ``colorInfo[x][y]``."""
+    colours = np.asarray(ValidationInfo().colorInfo, dtype=np.uint8)  # (x, y, 3)
+    grid = colours.transpose(1, 0, 2)  # rows y, columns x
+    return np.repeat(np.repeat(grid, SQUARE, axis=0), SQUARE, axis=1)
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    """A real server with the squares stored; (server, prefix) of its image service."""
+    with (
+        # a start-up of the real process on a loaded machine can take its time
+        ServerProcess(
+            tmp_path_factory.mktemp("iiif-validator") / "data", ready_timeout_s=120.0
+        ) as server,
+        httpx.Client(base_url=server.url, timeout=60.0) as client,
+    ):
+        object_id = store_image(client, squares_image())
+        yield server, f"v1/objects/{object_id}/iiif"
+
+
+@pytest.fixture(autouse=True)
+def _patient_fetches(monkeypatch):
+    """The validator's own fetches, with more time (nothing else of it changes)."""
+    urlopen = iiif_validator.validator.urlopen
+
+    def patient(request, timeout=None, **kwargs):
+        return urlopen(request, timeout=FETCH_TIMEOUT_S, **kwargs)
+
+    monkeypatch.setattr(iiif_validator.validator, "urlopen", patient)
+
+
+def _image_api(service) -> ImageAPI:
+    server, prefix = service
+    return ImageAPI(
+        "default", f"{server.host}:{server.port}", prefix, "http", "", VERSION, debug=False
+    )
+
+
+def test_the_suite_is_the_one_of_the_issue() -> None:
+    assert len(TESTS) == 33  # the 33 tests of level 0 to 2 of the 3.0 suite
+    assert set(TESTS) >= SKIPPED
+
+
+@pytest.mark.parametrize("name", TESTS)
+def test_the_validator_passes(service, name: str) -> None:
+    if name in SKIPPED:
+        pytest.skip("!2000,3000 is the full size by the 3.0 text; this release expects 400")
+    random.seed(f"iiif-{name}")  # the validator picks squares and sizes at random
+    result = _image_api(service)
+    TestSuite(ValidationInfo()).run_test(name, result)
+    error = result.exception
+    assert error is None, (
+        f"{name}: {error} (urls {result.urls}; got {error.got}, expected {error.expected})"
+    )
+
+
+@pytest.mark.parametrize("size", ["1500,1500", ",1500", "1500,", "pct:200"])
+def test_no_upscale_without_caret_but_the_best_fit(service, size: str) -> None:
+    """size_noup's other sizes, with its own check (a 400 for each)."""
+    result = _image_api(service)
+    Test_No_Size_Up(ValidationInfo()).checkSize(result, size)
+    assert result.last_status == 400
