@@ -27,7 +27,7 @@ import pytest
 from iiif_validator.tests.size_noup import Test_No_Size_Up
 from iiif_validator.validator import ImageAPI, TestSuite, ValidationInfo
 
-from service.process import ServerProcess
+from harness.process import ServerProcess
 from tests.service._one_light import store_image
 
 LEVEL = 2
