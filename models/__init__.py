@@ -4,6 +4,8 @@ One module per concept:
 
 - `models.errors`: the domain exceptions.
 - `models.grid`: incidence-angle grids.
+- `models.directions`: hemisphere incidence domains (direction sets with solid angles)
+  and the split of a ray's irradiance over them.
 - `models.reflectance`: reflectance families (Lambert, Ward, Cook-Torrance, GGX,
   Blinn-Phong, Oren-Nayar) as luminance factors, and sample-set builders.
 - `models.lights`: near-field light distributions resolved onto a grid or as exact rays.
