@@ -476,7 +476,6 @@ def direction_weights(domain: DirectionSet, w: ArrayLike) -> scipy.sparse.csr_ar
             f"{math.degrees(math.asin(max(-1.0, min(1.0, rays[bad, 2])))):.3g} degrees): "
             "its irradiance would be dropped; use a domain that covers every light"
         )
-    lam[off] = 0.0
     weights = lam / lam.sum(axis=1, keepdims=True)
     vertex = np.where(off, 0, vertex)
     matrix = scipy.sparse.csr_array(
