@@ -260,6 +260,25 @@ class TestDirectionWeights:
         crossing = weights @ domain.vectors
         assert_allclose(_unit(crossing), _unit(w), atol=1e-9)
 
+    @settings(max_examples=25, deadline=None)
+    @given(seed=st.integers(0, 2**32 - 1), count=st.integers(6, 200))
+    def test_property_explicit_domes(self, seed: int, count: int) -> None:
+        # a random dome down to 30 degrees elevation with the zenith: rays inside its
+        # hull are split along themselves with weights summing to 1; rays below its
+        # lowest direction are refused, never dropped
+        rng = np.random.default_rng(seed)
+        dome = np.vstack(([0.0, 0.0, 1.0], _random_upper(rng, count, min_z=0.5)))
+        domain = DirectionSet(dome)
+        rays = dome[rng.integers(0, len(dome), 50)] + dome[rng.integers(0, len(dome), 50)]
+        rays = rays[np.linalg.norm(rays, axis=1) > 1e-6]
+        weights = direction_weights(domain, rays)
+        assert_allclose(np.asarray(weights.sum(axis=1)), 1.0, rtol=ROUNDING)
+        assert np.all(weights.data >= 0.0)
+        assert_allclose(_unit(weights @ domain.vectors), _unit(rays), atol=1e-9)
+        low = np.array([[1.0, 0.0, 0.9 * domain.vectors[:, 2].min()]])
+        with pytest.raises(RayOffGridError):
+            direction_weights(domain, low)
+
     def test_octahedron_closed_form(self) -> None:
         # the ray (1, 1, 1) crosses the face (z, x, y) at its centroid
         weights = direction_weights(DOMAINS["octahedron"], [[1, 1, 1], [1, 0, 1], [1, -1, 0]])
