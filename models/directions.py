@@ -573,7 +573,9 @@ def _validated_vectors(vectors: ArrayLike) -> NDArray[np.float64]:
     zero = np.flatnonzero(norm == 0.0)
     if zero.size:
         raise GridError(f"direction {int(zero[0])} is the zero vector")
-    values /= norm[:, None]
+    # unit vectors (to rounding) are kept bit for bit, so building a set again from its
+    # spec gives the same vectors (and ids)
+    values /= np.where(np.abs(norm - 1.0) <= 4.0 * np.finfo(np.float64).eps, 1.0, norm)[:, None]
     below = np.flatnonzero(values[:, 2] < -_HORIZON_Z)
     if below.size:
         bad = int(below[0])

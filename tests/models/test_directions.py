@@ -154,6 +154,16 @@ class TestExplicit:
         assert DirectionSet.from_spec(spec) == domain
 
     @settings(max_examples=25, deadline=None)
+    @given(seed=st.integers(0, 2**32 - 1))
+    def test_rebuilt_from_its_spec_bit_for_bit(self, seed: int) -> None:
+        raw = _random_upper(np.random.default_rng(seed), 40, min_z=0.1)
+        raw *= np.random.default_rng(seed).uniform(0.1, 10.0, (40, 1))
+        domain = DirectionSet(raw)
+        again = DirectionSet.from_spec(domain.to_spec())
+        assert_array_equal(again.vectors, domain.vectors)
+        assert_array_equal(pickle.loads(pickle.dumps(domain)).vectors, domain.vectors)
+
+    @settings(max_examples=25, deadline=None)
     @given(seed=st.integers(0, 2**32 - 1), count=st.integers(8, 300))
     def test_random_sets_solid_angles_positive_sum_two_pi(self, seed: int, count: int) -> None:
         points = _random_upper(np.random.default_rng(seed), count, min_z=0.05)
