@@ -61,8 +61,8 @@ _SNAP = 1e-12
 """Barycentric coordinates below this are rounding, set to 0, so a ray on a domain
 direction gets the single weight 1 and a ray on an edge the two of its ends."""
 
-_CHUNK = 256
-"""Rays located by the exhaustive search per block (a (block, facets) work array)."""
+_CHUNK = 64
+"""Rays located by the exhaustive search per block (a (block, facets, 3) work array)."""
 
 
 class DirectionSet:
@@ -344,57 +344,51 @@ def hemisphere(resolution_deg: float) -> DirectionSet:
 class _Triangulation:
     """The spherical Delaunay triangles of a domain, for locating rays.
 
-    The facets of the convex hull of the domain's directions and one more point, the
-    antipode -c of their mean direction c; the origin lies strictly inside that hull
-    (the mean of the directions lies in their hull and the origin on the segment from
-    it to -c), so the facets' cones from the origin partition space and every ray lies
-    in the cone of one facet (its barycentric coordinates there are >= 0). A facet that
-    holds -c is outside the domain. A ray is looked for first among the facets around
-    its nearest domain direction (almost always one of them holds it), then among all.
+    The facets of the convex hull of the domain's directions and the origin whose plane
+    does not pass through the origin: the others are the hull's sides (planes through
+    the origin, the great circles that bound the domain) and, when the domain spans the
+    horizon, its floor z = 0. The cones from the origin of the kept facets tile the
+    domain's spherical convex hull exactly, so a ray lies in one of them (barycentric
+    coordinates >= 0) or outside the domain. A ray is looked for first among the facets
+    around its nearest domain direction (almost always one of them holds it), then
+    among all.
     """
 
-    __slots__ = ("around", "dual", "facets", "gnomonic", "outside", "tree")
+    __slots__ = ("around", "dual", "facets", "tree")
 
     def __init__(self, vectors: NDArray[np.float64]) -> None:
-        mean = vectors.mean(axis=0)
-        norm = float(np.linalg.norm(mean))
-        if norm < 1e-9:
-            raise GridError("the domain's directions have no mean direction to triangulate")
-        points = np.vstack((vectors, -mean / norm))
+        points = np.vstack((vectors, np.zeros(3)))
         try:
             hull = scipy.spatial.ConvexHull(points)
         except scipy.spatial.QhullError as exc:
             raise GridError(f"the domain's directions cannot be triangulated: {exc}") from None
-        distance = -hull.equations[:, 3]
-        if np.any(distance <= 1e-12):
-            raise GridError(
-                "the domain's directions cannot be triangulated around the origin (they lie "
-                "on one great circle)"
-            )
-        self.facets: NDArray[np.intp] = hull.simplices
-        # (normal . w) / distance is 1 / (the ray parameter where w crosses the facet)
-        self.gnomonic: NDArray[np.float64] = hull.equations[:, :3] / distance[:, None]
+        # facets of points on the unit sphere lie at cos(circumradius) from the origin
+        kept = -hull.equations[:, 3] > 1e-9
+        facets = hull.simplices[kept]
+        if not len(facets):
+            raise GridError("the domain's directions cannot be triangulated (one great circle)")
+        self.facets: NDArray[np.intp] = facets
         # barycentric coordinates by triple products, lam_a = w . (b x c) / det(a, b, c):
         # the point-location transform (as scipy.spatial.Delaunay's), one (3, 3) per facet
-        a, b, c = (points[hull.simplices[:, i]] for i in range(3))
+        a, b, c = (points[facets[:, i]] for i in range(3))
         dual = np.stack((np.cross(b, c), np.cross(c, a), np.cross(a, b)), axis=1)
         det = np.einsum("fj,fj->f", a, dual[:, 0])
         self.dual: NDArray[np.float64] = dual / det[:, None, None]
-        self.outside = len(vectors)
         self.tree = scipy.spatial.cKDTree(vectors)
-        # the facets around each domain direction, padded with -1 (not around -c: it may
-        # have as many as the lowest ring has directions)
-        owner = hull.simplices.ravel()
+        # the kept facets around each domain direction, padded with -1
+        owner = facets.ravel()
         order = np.argsort(owner, kind="stable")
-        order = order[owner[order] < len(vectors)]
-        degree = np.bincount(owner[order], minlength=len(vectors))
-        around = np.full((len(vectors), int(degree.max())), -1, dtype=np.intp)
+        degree = np.bincount(owner, minlength=len(vectors))
+        around = np.full((len(vectors), max(1, int(degree.max()))), -1, dtype=np.intp)
         slot = np.arange(order.size) - np.repeat(np.cumsum(degree) - degree, degree)
         around[owner[order], slot] = order // 3
         self.around: NDArray[np.intp] = around
 
-    def locate(self, rays: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-        """The facet of each ray (K,) and its barycentric coordinates there (K, 3)."""
+    def locate(
+        self, rays: NDArray[np.float64]
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.bool_]]:
+        """Each ray's facet (K,), its barycentric coordinates there (K, 3) and whether it
+        lies in the domain (K,)."""
         _, nearest = self.tree.query(rays)
         candidates = self.around[nearest]  # (K, D)
         lam = np.einsum("kdij,kj->kdi", self.dual[np.maximum(candidates, 0)], rays)
@@ -403,13 +397,17 @@ class _Triangulation:
         rows = np.arange(len(rays))
         facet = candidates[rows, best]
         coordinates = lam[rows, best]
-        missed = np.flatnonzero(inside[rows, best] < -_SNAP)
+        found = inside[rows, best] >= -_SNAP
+        missed = np.flatnonzero(~found)
         for begin in range(0, missed.size, _CHUNK):
             block = missed[begin : begin + _CHUNK]
-            found = np.argmax(rays[block] @ self.gnomonic.T, axis=1)
-            facet[block] = found
-            coordinates[block] = np.einsum("kij,kj->ki", self.dual[found], rays[block])
-        return facet, coordinates
+            every = np.einsum("fij,kj->kfi", self.dual, rays[block])  # (block, F, 3)
+            score = every.min(axis=2)
+            best_all = np.argmax(score, axis=1)
+            facet[block] = best_all
+            coordinates[block] = every[np.arange(block.size), best_all]
+            found[block] = score[np.arange(block.size), best_all] >= -_SNAP
+        return facet, coordinates, found
 
 
 def direction_weights(domain: DirectionSet, w: ArrayLike) -> scipy.sparse.csr_array:
@@ -463,21 +461,20 @@ def direction_weights(domain: DirectionSet, w: ArrayLike) -> scipy.sparse.csr_ar
     rays = _unit_rays(w)
     triangulation = _triangulation(domain)
     K = rays.shape[0]
-    facet, lam = triangulation.locate(rays)
-    lam[lam < _SNAP * lam.max(axis=1, keepdims=True)] = 0.0
-    vertex = triangulation.facets[facet]
-    off = vertex == triangulation.outside
-    off_rows = np.flatnonzero(np.any(off & (lam > 0.0), axis=1))
-    if off_rows.size:
-        bad = int(off_rows[0])
+    facet, lam, found = triangulation.locate(rays)
+    if not found.all():
+        off = np.flatnonzero(~found)
+        bad = int(off[0])
         raise RayOffGridError(
-            f"{off_rows.size} ray(s) pass outside the domain's directions, first ray {bad} "
+            f"{off.size} ray(s) pass outside the domain's directions, first ray {bad} "
             f"from {rays[bad].round(6).tolist()} (elevation "
             f"{math.degrees(math.asin(max(-1.0, min(1.0, rays[bad, 2])))):.3g} degrees): "
             "its irradiance would be dropped; use a domain that covers every light"
         )
+    lam = np.maximum(lam, 0.0)
+    lam[lam < _SNAP * lam.max(axis=1, keepdims=True)] = 0.0
     weights = lam / lam.sum(axis=1, keepdims=True)
-    vertex = np.where(off, 0, vertex)
+    vertex = triangulation.facets[facet]
     matrix = scipy.sparse.csr_array(
         (weights.ravel(), (np.repeat(np.arange(K), 3), vertex.ravel())), shape=(K, domain.n)
     )
