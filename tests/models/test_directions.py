@@ -330,6 +330,20 @@ class TestDirectionWeights:
         with pytest.raises(RayOffGridError, match="elevation -30"):
             direction_weights(domain, [[0.0, math.cos(0.5236), -0.5]])
 
+    def test_a_domain_to_one_side(self) -> None:
+        # directions only towards +x (a hand-held RTI session from one side): rays
+        # between them are split, rays from the other side refused
+        rng = np.random.default_rng(5)
+        side = _random_upper(rng, 400, min_z=0.2)
+        side = side[side[:, 0] > 0.3]
+        domain = DirectionSet(side)
+        inside = side[:50] + side[50:100]
+        assert_allclose(
+            np.asarray(direction_weights(domain, inside).sum(axis=1)), 1.0, rtol=ROUNDING
+        )
+        with pytest.raises(RayOffGridError, match="first ray 0"):
+            direction_weights(domain, [[-0.5, 0.0, 0.8]])
+
     def test_a_ray_on_the_boundary_edge_is_kept(self) -> None:
         # a ray on the geodesic between two neighbours of the lowest ring lies on the
         # domain's edge: it is inside (weights on those two), not dropped
