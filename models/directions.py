@@ -1,8 +1,8 @@
 """Hemisphere incidence domains: sets of light directions with their solid angles.
 
-On a hemisphere rig (DESIGN section 5) the BRDF's reflectance field f and every light
+On a hemisphere rig (issue 18) the BRDF's reflectance field f and every light
 distribution l_i are vectors over a set of n incidence directions w_1, ..., w_n above the
-object, in the frame of the section: x to the right of the image, y towards the image's
+object, in the hemisphere frame: x to the right of the image, y towards the image's
 top row, +z out of the object's mean surface. A ray of irradiance E from a direction w
 that is not one of them is split between the domain directions around it, with weights
 that sum to 1, so that none of its irradiance is dropped.
@@ -78,7 +78,7 @@ class DirectionSet:
     Attributes
     ----------
     vectors : (n, 3) ndarray
-        Unit vectors in the frame of DESIGN section 5 (float64, read-only).
+        Unit vectors in the hemisphere frame (float64, read-only).
     solid_angles : (n,) ndarray
         The solid angle of each direction's cell in steradians, > 0, summing to 2 pi
         (float64, read-only).

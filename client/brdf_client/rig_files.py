@@ -1,11 +1,11 @@
 """Readers of the light files people have, into hemisphere rig definitions.
 
-Each reader turns one format into a `RigFile`: the rig definition of DESIGN section 5
+Each reader turns one format into a `RigFile`: a hemisphere rig definition (issue 18)
 (a dict ready for ``POST /v1/rigs``: ``label``, ``directions`` (the incidence domain)
 and ``illuminations`` in the file's order) and what the file knew besides (the image
-file names, in the same order, where the format has them). All work in the frame of
-DESIGN section 5: x to the right of the image, y towards its top row, +z out of the
-object towards the camera.
+file names, in the same order, where the format has them). All work in the hemisphere
+frame: x to the right of the image, y towards its top row, +z out of the object
+towards the camera (that of RTI ``.lp`` files and of DiLiGenT).
 
 - `parse_lp`, `read_lp`: RTI ``.lp`` files (a count, then ``filename x y z`` lines):
   directional lights of intensity 1.
@@ -64,7 +64,7 @@ class RigFile:
     Attributes
     ----------
     definition : dict
-        The hemisphere rig of DESIGN section 5: ``label``, ``directions`` and
+        The hemisphere rig (issue 18): ``label``, ``directions`` and
         ``illuminations`` (one per light, in the file's order), ready for
         ``POST /v1/rigs`` (`brdf_client.client.BRDFClient.register_rig`).
     filenames : tuple of str
@@ -110,7 +110,7 @@ def parse_lp(
     label : str
         The rig's label.
     directions : mapping or sequence
-        The rig's incidence domain (DESIGN section 5's ``directions``).
+        The rig's incidence domain (the rig JSON's ``directions``).
 
     Returns
     -------
@@ -200,7 +200,7 @@ def parse_dome(
     """Read relight's ``.dome`` JSON (its ``Dome::toJson``).
 
     The keys read: ``directions`` (``[{"x", "y", "z"}, ...]``, one per light, in
-    relight's frame, that of DESIGN section 5), ``lightConfiguration`` (``directional``,
+    relight's frame, the hemisphere frame), ``lightConfiguration`` (``directional``,
     the default; ``spherical``: the lights at ``positionsSphere``; ``lights3d``: at
     ``positions3d``; positions in mm, converted to cm), ``ledAdjust``
     (``[{"r", "g", "b"}, ...]``, the factors relight multiplies each light's pixels by,
@@ -328,7 +328,7 @@ def read_diligent(
     """Read DiLiGenT's ``light_directions.txt`` (and ``light_intensities.txt``).
 
     Each file holds one line per light of three numbers (separated by spaces, tabs or
-    commas): a direction in DiLiGenT's frame (that of DESIGN section 5), normalised
+    commas): a direction in DiLiGenT's frame (the hemisphere frame), normalised
     here, and the light's RGB intensity, the rig's per-channel intensity. The light
     counts of the files must agree. ``filenames.txt`` (one image name per line), when
     given, names the images in the same order.
@@ -419,13 +419,13 @@ def read_near_ps(
     y down the image, z along the optical axis towards the scene), required; ``Dir``
     (m, 3), the LEDs' axes in the same frame (default: along the optical axis); ``mu``
     (m,) the anisotropy (default 0); ``Phi`` (m, C), the (RGB) intensities (default 1).
-    Converted into DESIGN section 5's frame, whose origin is the point of the object's
+    Converted into the hemisphere frame, whose origin is the point of the object's
     plane on the optical axis at ``object_distance_mm`` from the camera:
     position_cm = (S_x, -S_y, d - S_z) / 10 and axis = (Dir_x, -Dir_y, -Dir_z).
     near_ps writes an LED's irradiance Phi (...)^mu / |x - S|^2 with distances in mm;
     intensity = Phi / 100 gives the same irradiance with distances in cm.
 
-    near_ps's camera is a pinhole; DESIGN's default is orthographic along +z, so pair
+    near_ps's camera is a pinhole; the rig's default camera is orthographic along +z, so pair
     the rig with ``camera.pixel_size_cm`` at the object's distance and the principal
     point of near_ps's ``K`` (minus 1: MATLAB counts pixels from 1).
 

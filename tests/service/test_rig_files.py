@@ -328,7 +328,7 @@ class TestNearPs:
         assert_allclose([p["intensity"] for p in points], self.Phi / 100.0, rtol=1e-15)
 
     def test_irradiance_is_near_ps_s_in_cm(self, tmp_path: Path) -> None:
-        # near_ps's model (mm, camera frame) and DESIGN's (cm, object frame) give the
+        # near_ps's model (mm, camera frame) and the rig's (cm, object frame) give the
         # same irradiance at a point of the object's plane
         path = _light_mat(tmp_path / "light.mat", S=self.S, Dir=self.Dir, mu=self.mu, Phi=self.Phi)
         d = 450.0
