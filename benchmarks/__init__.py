@@ -8,6 +8,8 @@ Run them from the clone's root (README, "Benchmarks"):
   and its RMSE against the patent's condition 2.
 - ``python -m benchmarks.bench_accuracy``: RMSE on held-out materials of several families
   for each estimator, and mixture against plain Wiener throughput (issue 10, section 5).
+- ``python -m benchmarks.bench_mixture_cost``: where the mixture's time goes (its weights,
+  the GEMMs a fused kernel would take) against plain Wiener in one run (issue 20).
 
 They print figures (ratios against a baseline measured in the same process); tests check
 what the figures are, never the wall time.

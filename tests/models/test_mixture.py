@@ -5,6 +5,8 @@ k-means split, the stored form and input handling."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import scipy.linalg
@@ -381,3 +383,20 @@ def test_bench_accuracy_computes_its_table() -> None:
     table = format_table(result)
     assert "| Lambertian |" in table and "goals:" in table
     assert all(met for _, met in result.goals)
+
+
+def test_bench_mixture_cost_measures_its_figures() -> None:
+    """A small run: every figure measured (positive seconds) and the active count in [1, K]."""
+    from benchmarks.bench_mixture_cost import run_costs
+
+    result = run_costs(pixels=5000, repeat=1)
+    active = result.pop("active")
+    assert set(result) == {
+        "wiener",
+        "wiener_mixture",
+        "mixture weights",
+        "dense GEMM, K (m + 1) columns",
+        "affine GEMM, m + 1 columns",
+    }
+    assert all(0.0 < seconds < math.inf for seconds in result.values())
+    assert 1.0 <= active <= 7.0

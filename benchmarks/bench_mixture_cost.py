@@ -1,0 +1,122 @@
+"""Where ``wiener_mixture``'s time goes: ``python -m benchmarks.bench_mixture_cost`` (issue 20).
+
+On the pixels of `benchmarks.bench_accuracy`'s throughput figure (1M float32 pixels of the
+seven test families, shuffled, so every tile mixes components; one thread, BLAS limited
+to one thread), interleaved in one process (the machine is shared: ratios within one run
+are what counts), it prints in ms per 1M pixels and as a multiple of plain Wiener:
+
+- ``wiener``: `Estimator.estimate` of the Ward-prior Wiener (n x m operator);
+- ``wiener_mixture``: `MixtureEstimator.estimate` (K = 7), and its rate over Wiener's;
+- ``mixture weights``: the posterior weights alone (the whitening GEMM, log-weights,
+  softmax), per tile as the estimator runs them;
+- ``dense GEMM, K (m + 1) columns``: the one product a fused kernel without sort or
+  scatter would take (every component's [w_k v, w_k] against the stacked [W_k^t; b_k^t]);
+- ``affine GEMM, m + 1 columns``: one component's product (a pixel wholly of one
+  component), the floor per active component.
+
+It also prints the mean number of components per pixel whose weight is not dropped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from benchmarks.bench_accuracy import NOISE, TEST_FAMILIES, _render
+from models.estimators import MixtureEstimator, train
+from models.priors import get_prior
+from models.sample_sets import sample_set
+from models.simulation import SimulationConfig
+from models.system import system_matrix
+
+__all__ = ["main", "run_costs"]
+
+_TILE = 1 << 12
+"""Pixels per product in the GEMM rows (a tile in cache, as the estimators take)."""
+
+
+def _best(runs: dict[str, Callable[[], object]], repeat: int) -> dict[str, float]:
+    best = dict.fromkeys(runs, math.inf)
+    for _ in range(max(1, repeat)):
+        for name, run in runs.items():
+            start = time.perf_counter()
+            run()
+            best[name] = min(best[name], time.perf_counter() - start)
+    return best
+
+
+def run_costs(pixels: int = 1_000_000, repeat: int = 3) -> dict[str, float]:
+    """Seconds per run of each figure (see the module docstring), plus ``active``."""
+    config = SimulationConfig()
+    grid = config.grid()
+    H = system_matrix(config.illuminations(), grid, config.sensitivity)
+    noise = {"relative": NOISE}
+    prior = get_prior("common-materials")
+    sets = {label: s.brdfs(grid, config.view_deg) for label, s in prior.components}
+    ward = train("wiener", H, sets["ward-patent"], noise, grid)
+    mixture = train("wiener_mixture", H, list(sets.values()), noise, grid, labels=list(sets))
+    assert isinstance(mixture, MixtureEstimator)
+    rng = np.random.default_rng(1)
+    v = np.concatenate([_render(sample_set(f.samples), config, rng)[0] for f in TEST_FAMILIES])
+    v = v.astype(np.float32)[rng.integers(0, len(v), pixels)]
+    out = np.zeros((pixels, grid.n), dtype=np.float32)
+    K, m, n = mixture.K, mixture.m, mixture.n
+    dense = np.ascontiguousarray(rng.random((K * (m + 1), n)), dtype=np.float32)
+    features = np.ascontiguousarray(rng.random((_TILE, K * (m + 1))), dtype=np.float32)
+    affine = np.ascontiguousarray(dense[: m + 1])
+    tile_out = np.empty((_TILE, n), dtype=np.float32)
+    tiles = range(0, pixels, _TILE)
+    weights_tile = (1 << 21) // (n * 4)  # `MixtureEstimator`'s tile rows
+
+    def gemm(columns: np.ndarray) -> None:
+        for start in tiles:
+            rows = min(_TILE, pixels - start)
+            np.matmul(features[:rows, : columns.shape[0]], columns, out=tile_out[:rows])
+
+    def weights() -> None:
+        for start in range(0, pixels, weights_tile):
+            mixture._weights(v[start : start + weights_tile])
+
+    runs: dict[str, Callable[[], object]] = {
+        "wiener": lambda: ward.estimate(v, out=out, workers=1),
+        "wiener_mixture": lambda: mixture.estimate(v, out=out, workers=1),
+        "mixture weights": weights,
+        "dense GEMM, K (m + 1) columns": lambda: gemm(dense),
+        "affine GEMM, m + 1 columns": lambda: gemm(affine),
+    }
+    with threadpool_limits(limits=1):
+        result = _best(runs, repeat)
+        w = mixture.posterior(v[:100_000], error_std=False, workers=1).weights
+    assert w is not None
+    result["active"] = float((w > 1e-7).sum(axis=1).mean())
+    return result
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: ``python -m benchmarks.bench_mixture_cost [--pixels N] [--repeat N]``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.bench_mixture_cost", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--pixels", type=int, default=1_000_000)
+    parser.add_argument("--repeat", type=int, default=3, help="timing runs (best kept)")
+    args = parser.parse_args(argv)
+    result = run_costs(args.pixels, args.repeat)
+    active = result.pop("active")
+    per_million = 1e6 / args.pixels
+    print(f"| {args.pixels} float32 pixels, one thread | ms per 1M px | x wiener |")
+    print("|---|---|---|")
+    for name, seconds in result.items():
+        ms = seconds * per_million * 1e3
+        print(f"| {name} | {ms:.0f} | {seconds / result['wiener']:.2f} |")
+    print(f"\nmixture / wiener rate: {result['wiener'] / result['wiener_mixture']:.3f}")
+    print(f"components per pixel with weight > 1e-7: {active:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
