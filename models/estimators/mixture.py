@@ -343,14 +343,12 @@ class MixtureEstimator:
 
     def _scratch(self, rows: int, dtype: np.dtype[Any]) -> dict[str, NDArray[Any]]:
         """Per-thread work arrays of `_tile` for tiles of up to `rows` pixels."""
-        K, m, n = self.K, self.m, self.n
+        K, m = self.K, self.m
         augmented = np.ones((rows, m + 1), dtype=dtype)
         return {
             "Z": np.empty((K * m + m + 1) * rows),
             "augmented": augmented,
-            "sorted": np.empty((m + 1) * rows, dtype=dtype),
             "features": np.empty(rows * K * (m + 1), dtype=dtype),
-            "result": np.empty((rows, n), dtype=dtype),
         }
 
     def _active_operator(
@@ -371,14 +369,13 @@ class MixtureEstimator:
         self, v: NDArray[Any], out: NDArray[Any], weights_out: NDArray[Any] | None,
         std_out: NDArray[Any] | None, scratch: dict[str, NDArray[Any]],
     ) -> None:  # fmt: skip
-        """Estimate one tile: weights, then GEMMs over the stacked [W_k^t; b_k^t].
+        """Estimate one tile: weights, then one GEMM over the stacked [W_k^t; b_k^t].
 
         A component whose weight is below `_NEGLIGIBLE` of the result's dtype contributes
-        less than the result's rounding and is skipped. The pixels are grouped by their
-        set of active components (sorted, so each group's rows are contiguous) and each
-        group takes one GEMM of [w_k v, w_k] over its active k against their
-        [W_k^t; b_k^t] rows: m + 1 columns for a pixel wholly of one component (as
-        wiener_affine), at most K (m + 1).
+        less than the result's rounding and is dropped (its weight set to zero). The tile
+        takes one GEMM of [w_k v, w_k] over the components active at any of its pixels
+        against their [W_k^t; b_k^t] rows: m + 1 columns for a tile wholly of one
+        component (as wiener_affine, weight exactly 1), at most K (m + 1).
         """
         T, m = v.shape
         K = self.K
@@ -387,25 +384,20 @@ class MixtureEstimator:
             weights_out[...] = w.T
         augmented = scratch["augmented"][:T]
         augmented[:, :m] = v
-        # the active set of each pixel as a bit mask (16 bits or fewer sort by radix)
-        code = self._cache["bits"] @ (w > _NEGLIGIBLE[v.dtype]).astype(self._cache["bits"].dtype)
+        # the active set of each pixel as a bit mask
+        active = w > _NEGLIGIBLE[v.dtype]
+        code = self._cache["bits"] @ active.astype(self._cache["bits"].dtype)
         with np.errstate(over="ignore", invalid="ignore"):
             if np.all(code == code[0]):
                 self._group(int(code[0]), w, augmented.T, out, scratch)
             else:
-                order = np.argsort(code, kind="stable")
-                ordered_code = code[order]
-                edges = [0, *(np.flatnonzero(ordered_code[1:] != ordered_code[:-1]) + 1), T]
-                # pixels in columns, so that forming each group's features multiplies
-                # rows of its pixel count, not rows of m + 1
-                ordered = scratch["sorted"][: (m + 1) * T].reshape(m + 1, T)
-                np.take(augmented.T, order, axis=1, out=ordered)
-                ordered_w = np.take(w, order, axis=1)  # (K, T)
-                result = scratch["result"][:T]
-                for lo, hi in itertools.pairwise(edges):
-                    self._group(int(ordered_code[lo]), ordered_w[:, lo:hi], ordered[:, lo:hi],
-                                result[lo:hi], scratch)  # fmt: skip
-                out[order] = result
+                # one GEMM over the tile's active components, each pixel's negligible
+                # weights set to zero: no sort, gather or scatter of pixels (the note of
+                # issue 20 measured those at most of the time), and no denormal weights
+                # (float32 exp of log-weights near -100 gives them, and a GEMM on
+                # denormals runs several times slower)
+                dense = np.where(active, w, 0.0).astype(w.dtype, copy=False)
+                self._group(int(np.bitwise_or.reduce(code)), dense, augmented.T, out, scratch)
         if std_out is None:
             return
         operator = self._cache["operator"][np.dtype(np.float64)].reshape(K, m + 1, self.n)
