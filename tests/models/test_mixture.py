@@ -260,6 +260,37 @@ class TestFastPath:
         tolerance = FAST_PATH_FLOAT32 * np.abs(expected).max()
         assert_allclose(got, expected, rtol=0, atol=tolerance)
 
+    @pytest.mark.parametrize("dtype", [np.float32, np.float64])
+    def test_tiles_match_the_definition_to_the_dtypes_rounding(self, four, dtype) -> None:
+        """Each result within the rounding of its sum: (K (m + 1) + 32) eps times
+        sum_k w_k (|W_k| |v| + |b_k|), the GEMM's K (m + 1)-term accumulation and 32 eps for
+        the weights (a float32 exp of a log-weight down to log 1e-7 = -16, the softmax),
+        plus 1e-7 (2^-80 for float64) of sum_k |rho_k| per dropped weight. Several tiles
+        of mixed pixels, so the one-GEMM path over a tile's active components runs."""
+        v = self._pixels(np.random.default_rng(7), 60_000).astype(dtype)
+        v64 = v.astype(np.float64)
+        K = four.K
+        log_w = np.stack(
+            [
+                np.log(pi) - np.log(np.diag(L)).sum()
+                - 0.5 * (scipy.linalg.solve_triangular(L, (v64 - H_mu).T, lower=True) ** 2).sum(0)
+                for pi, L, H_mu in zip(four.pi, four.L, four.H_mu, strict=True)
+            ],
+            axis=1,
+        )  # fmt: skip
+        w = np.exp(log_w - scipy.special.logsumexp(log_w, axis=1, keepdims=True))
+        assert ((w > 1e-3).sum(axis=1) >= 2).mean() > 0.05  # mixed pixels are tested
+        rho_k = np.einsum("knm,pm->pkn", four.W, v64) + four.b  # (P, K, n)
+        scale = np.einsum("knm,pm->pkn", np.abs(four.W), np.abs(v64)) + np.abs(four.b)
+        eps = np.finfo(dtype).eps
+        dropped = {np.float32: 1e-7, np.float64: 2.0**-80}[dtype]
+        tolerance = (K * (m + 1) + 32) * eps * np.einsum("pk,pkn->pn", w, scale)
+        tolerance += dropped * np.abs(rho_k).sum(axis=1)
+        got = four.estimate(v, workers=1)
+        assert got.dtype == dtype
+        error = np.abs(got.astype(np.float64) - np.einsum("pk,pkn->pn", w, rho_k))
+        assert np.all(error <= tolerance), float((error / tolerance).max())
+
 
 class TestEstimate:
     def test_beats_one_gaussian_on_two_families(self, mixture: MixtureEstimator) -> None:
