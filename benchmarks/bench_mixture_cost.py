@@ -15,13 +15,19 @@ are what counts), it prints in ms per 1M pixels and as a multiple of plain Wiene
   component), the floor per active component.
 
 It also prints the mean number of components per pixel whose weight is not dropped.
+With ``--before REV`` it times, interleaved with the others, the `MixtureEstimator` of
+``models/estimators/mixture.py`` as committed at git revision REV (``git show``), on the
+same stored estimator: a before/after ratio from one run.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import subprocess
+import sys
 import time
+import types
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -50,7 +56,22 @@ def _best(runs: dict[str, Callable[[], object]], repeat: int) -> dict[str, float
     return best
 
 
-def run_costs(pixels: int = 1_000_000, repeat: int = 3) -> dict[str, float]:
+def _mixture_at(revision: str) -> type:
+    """`MixtureEstimator` as committed at a git revision (its module run as a copy)."""
+    path = "models/estimators/mixture.py"
+    source = subprocess.run(
+        ["git", "show", f"{revision}:{path}"], capture_output=True, text=True, check=True
+    ).stdout
+    module = types.ModuleType(f"_mixture_at_{revision}")
+    module.__file__ = f"{revision}:{path}"
+    sys.modules[module.__name__] = module  # dataclasses look their module up
+    exec(compile(source, module.__file__, "exec"), module.__dict__)
+    return module.MixtureEstimator
+
+
+def run_costs(
+    pixels: int = 1_000_000, repeat: int = 3, before: str | None = None
+) -> dict[str, float]:
     """Seconds per run of each figure (see the module docstring), plus ``active``."""
     config = SimulationConfig()
     grid = config.grid()
@@ -89,6 +110,9 @@ def run_costs(pixels: int = 1_000_000, repeat: int = 3) -> dict[str, float]:
         "dense GEMM, K (m + 1) columns": lambda: gemm(dense),
         "affine GEMM, m + 1 columns": lambda: gemm(affine),
     }
+    if before is not None:
+        earlier = _mixture_at(before).from_stored(*mixture.to_stored())
+        runs[f"wiener_mixture at {before}"] = lambda: earlier.estimate(v, out=out, workers=1)
     with threadpool_limits(limits=1):
         result = _best(runs, repeat)
         w = mixture.posterior(v[:100_000], error_std=False, workers=1).weights
@@ -104,8 +128,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--pixels", type=int, default=1_000_000)
     parser.add_argument("--repeat", type=int, default=3, help="timing runs (best kept)")
+    parser.add_argument("--before", metavar="REV", help="also time the mixture of git REV")
     args = parser.parse_args(argv)
-    result = run_costs(args.pixels, args.repeat)
+    result = run_costs(args.pixels, args.repeat, args.before)
     active = result.pop("active")
     per_million = 1e6 / args.pixels
     print(f"| {args.pixels} float32 pixels, one thread | ms per 1M px | x wiener |")
@@ -114,6 +139,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         ms = seconds * per_million * 1e3
         print(f"| {name} | {ms:.0f} | {seconds / result['wiener']:.2f} |")
     print(f"\nmixture / wiener rate: {result['wiener'] / result['wiener_mixture']:.3f}")
+    if args.before:
+        earlier = result[f"wiener_mixture at {args.before}"]
+        print(f"mixture at {args.before} / wiener rate: {result['wiener'] / earlier:.3f}")
     print(f"components per pixel with weight > 1e-7: {active:.2f}")
     return 0
 
