@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 import logging
+import re
+from typing import Any
 
 import numpy as np
 import pytest
+from fastapi.routing import iter_route_contexts
 from fastapi.testclient import TestClient
 
 from service.settings import Settings
@@ -79,6 +82,82 @@ class TestWrites:
 
     def test_auth_comes_before_validation(self, keyed: TestClient) -> None:
         _assert_401(keyed.post("/v1/rigs", json={"not": "a rig"}))
+
+
+#: The POST routes that compute an answer and change nothing: reads, open unless
+#: ``auth_reads``. Every other POST, PUT, PATCH and DELETE route changes state and needs the
+#: write key, a route added later included (it is found in the route table).
+COMPUTATIONS = frozenset(
+    {
+        "/v1/estimators/{estimator_id}/estimate",
+        "/v1/estimators/{estimator_id}/estimate.npz",
+        "/v1/estimators/{estimator_id}/estimate.npy",
+        "/v1/estimators/{estimator_id}/estimate/images",
+        "/v1/estimators/{estimator_id}/relight",
+        "/v1/rigs/{rig_id}/simulate",
+        "/v1/rigs/{rig_id}/simulate.npy",
+    }
+)
+STATE_CHANGING_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+
+
+def _route_table(app: Any) -> list[tuple[str, str]]:
+    """(method, path template) of every POST/PUT/PATCH/DELETE route of the application
+    (included routers flattened, as the auth middleware reads them)."""
+    return sorted(
+        (method, context.path_format)
+        for context in iter_route_contexts(app.routes)
+        for method in frozenset(context.methods or ()) & STATE_CHANGING_METHODS
+    )
+
+
+def _concrete(path: str) -> str:
+    """The path template with an id of the right form (that names nothing) per parameter."""
+    return re.sub(r"\{[^}]+\}", "0" * 64, path)
+
+
+class TestAuthMatrix:
+    """Every state-changing route of the route table: 401 without the key, not with it."""
+
+    def test_every_state_changing_route_needs_the_write_key(self, keyed: TestClient) -> None:
+        writes = [
+            (method, path)
+            for method, path in _route_table(keyed.app)
+            if not (method == "POST" and path in COMPUTATIONS)
+        ]
+        # the table is the app's: these are known to be in it (a walk that finds nothing,
+        # or misses objects, fails here rather than passing vacuously)
+        for known in (
+            ("POST", "/v1/rigs"),
+            ("DELETE", "/v1/rigs/{rig_id}"),
+            ("POST", "/v1/rigs/{rig_id}/estimators"),
+            ("DELETE", "/v1/estimators/{estimator_id}"),
+            ("POST", "/v1/objects"),
+            ("DELETE", "/v1/objects/{object_id}"),
+        ):
+            assert known in writes, f"{known} is not in the route table {writes}"
+        open_writes = []
+        for method, path in writes:
+            url = _concrete(path)
+            without = keyed.request(method, url)
+            if without.status_code != 401:
+                open_writes.append(f"{method} {path}: {without.status_code}")
+                continue
+            _assert_401(without)
+            wrong = keyed.request(method, url, headers={"Authorization": f"Bearer {KEY}x"})
+            assert wrong.status_code == 401, f"{method} {path} with a wrong key"
+            with_key = keyed.request(method, url, headers=AUTH)
+            assert with_key.status_code != 401, f"{method} {path} refuses the write key"
+        assert not open_writes, f"state-changing routes open without a key: {open_writes}"
+
+    def test_computations_are_reads(self, keyed: TestClient, keyed_reads: TestClient) -> None:
+        posts = {path for method, path in _route_table(keyed.app) if method == "POST"}
+        assert posts >= COMPUTATIONS, f"not in the route table: {COMPUTATIONS - posts}"
+        for path in sorted(COMPUTATIONS):
+            url = _concrete(path)
+            assert keyed.post(url).status_code != 401, f"POST {path} needs a key by default"
+            _assert_401(keyed_reads.post(url))
+            assert keyed_reads.post(url, headers=AUTH).status_code != 401, path
 
 
 class TestReads:
