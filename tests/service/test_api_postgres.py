@@ -79,6 +79,23 @@ class TestTwoReplicasInOneProcess:
             assert cache.get(estimator_id) is None
             assert_problem(_estimate(second, estimator_id), 404, estimator_id)
 
+    def test_an_estimate_right_after_a_delete_in_the_other_is_404(self, postgres_url: str) -> None:
+        # nothing but estimates on the second between the delete and the 404: the
+        # estimation path (the cache's get_or_load) must itself follow the deletion counter
+        with _app(postgres_url) as first, _app(postgres_url) as second:
+            estimator_id = _train(first)
+            assert _estimate(second, estimator_id).status_code == 200  # now in its cache
+            assert first.delete(f"/v1/estimators/{estimator_id}").status_code == 204
+            deleted_at = time.monotonic()
+            response = _estimate(second, estimator_id)
+            while response.status_code == 200:
+                assert time.monotonic() - deleted_at < INVALIDATION_BOUND_S, (
+                    "the second still estimates with the deleted estimator"
+                )
+                time.sleep(0.01)
+                response = _estimate(second, estimator_id)
+            assert_problem(response, 404, estimator_id)
+
     def test_a_cascading_rig_delete_reaches_the_other(self, postgres_url: str) -> None:
         with _app(postgres_url) as first, _app(postgres_url) as second:
             estimator_id = _train(first)
