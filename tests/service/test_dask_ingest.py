@@ -3,8 +3,10 @@
 The service (the in-process uvicorn server of ``test_ingest``) holds the rig and the
 estimator; the Dask run fetches it once and estimates on the workers. Checked: the
 outputs are byte for byte those of the HTTP path, failures are reported per object as
-the HTTP path reports them, a rerun skips what is done, and the object of a worker
-killed (SIGKILL) while it works on it is done by another worker.
+the HTTP path reports them, a rerun skips what is done, the object of a worker killed
+(SIGKILL) while it works on it is done by another worker, the object of a task whose
+future fails (cancelled while it runs) is submitted again and done, and an output write
+that fails halfway (the workers' RLIMIT_FSIZE: EFBIG after 4 KiB) leaves no file behind.
 """
 
 from __future__ import annotations
@@ -179,3 +181,112 @@ class TestKilledWorker:
         assert (tmp_path / "held" / name).read_bytes() == (tmp_path / "vase" / name).read_bytes()
         alive = dask_client.run(os.getpid)  # type: ignore[attr-defined]
         assert victim not in alive.values()
+
+
+def _copy_object(root: Path, source: str, name: str) -> None:
+    (root / name).mkdir()
+    for path in sorted((root / source).iterdir()):
+        (root / name / path.name).write_bytes(path.read_bytes())
+
+
+def _cancel_when_running(client: object, name: str) -> None:
+    """Wait until the task of ``name`` is on a worker; cancel it for every client."""
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        for keys in client.processing().values():  # type: ignore[attr-defined]
+            for key in keys:
+                if f"brdf-ingest-{name}-" in str(key):
+                    future = distributed.Future(key, client=client)
+                    client.cancel([future], force=True)  # type: ignore[attr-defined]
+                    return
+        time.sleep(0.05)
+    raise TimeoutError(f"the task of {name!r} never reached a worker")
+
+
+class TestLostTask:
+    def test_a_cancelled_task_is_submitted_again_and_its_object_done(
+        self,
+        root: Path,
+        server: tuple[str, str],
+        cluster: tuple[str, object],
+        tmp_path: Path,
+    ) -> None:
+        url, estimator_id = server
+        address, dask_client = cluster
+        # "cancelled": a copy of vase whose task waits on its worker until released, so that
+        # it can be cancelled (its future fails with CancelledError) while it runs
+        _copy_object(root, "vase", "cancelled")
+        release = tmp_path / "release"
+        dask_client.run(_hold_object, "cancelled", str(release))  # type: ignore[attr-defined]
+        result: dict[str, object] = {}
+
+        def run() -> None:
+            with BRDFClient(url, retries=1, timeout=60.0) as client:
+                result["summary"] = ingest_on_dask(
+                    root, client, estimator_id, address, output_dir=tmp_path, progress=False
+                )
+
+        runner = threading.Thread(target=run, daemon=True)
+        runner.start()
+        try:
+            _cancel_when_running(dask_client, "cancelled")
+        finally:
+            release.touch()
+        runner.join(WAIT_S)
+        assert not runner.is_alive(), "the run did not end after its task was cancelled"
+        summary = result["summary"]
+        assert summary.done == ["bowl", "cancelled", "vase"], summary.format()  # type: ignore[attr-defined]
+        name = output_name(estimator_id, "npy")
+        redone = (tmp_path / "cancelled" / name).read_bytes()
+        assert redone == (tmp_path / "vase" / name).read_bytes()
+
+
+#: Bytes a worker may write to one file while its writes are made to fail (RLIMIT_FSIZE):
+#: less than one output (an npy of 16 x 24 x 9 float32), so each write fails halfway.
+WRITE_LIMIT = 4096
+
+
+def _limit_file_size(limit: int | None) -> None:
+    """Run on every worker: writes past ``limit`` bytes fail with EFBIG (None: no limit)."""
+    import resource
+
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # an OSError, not the process's death
+    _, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (hard if limit is None else limit, hard))
+
+
+class TestFailedWrite:
+    def test_a_write_that_fails_halfway_leaves_no_file_and_a_rerun_does_it(
+        self,
+        root: Path,
+        server: tuple[str, str],
+        cluster: tuple[str, object],
+        tmp_path: Path,
+    ) -> None:
+        url, estimator_id = server
+        address, dask_client = cluster
+        with BRDFClient(url, retries=1, timeout=60.0) as client:
+            ingest(root, client, estimator_id, output_dir=tmp_path / "http", progress=False)
+        expected = _outputs(tmp_path / "http")
+        assert min(len(content) for content in expected.values()) > 2 * WRITE_LIMIT
+        output = tmp_path / "dask"
+        dask_client.run(_limit_file_size, WRITE_LIMIT)  # type: ignore[attr-defined]
+        try:
+            with BRDFClient(url, retries=1, timeout=60.0) as client:
+                failed = ingest_on_dask(
+                    root, client, estimator_id, address, output_dir=output, progress=False
+                )
+        finally:
+            dask_client.run(_limit_file_size, None)  # type: ignore[attr-defined]
+        assert failed.done == []
+        assert {"bowl", "vase"} <= set(failed.failed), failed.format()
+        assert "File too large" in failed.failed["vase"]
+        # neither the output's name nor a temporary beside it holds part of an output
+        assert sorted(path for path in output.rglob("*") if path.is_file()) == []
+
+        with BRDFClient(url, retries=1, timeout=60.0) as client:
+            again = ingest_on_dask(
+                root, client, estimator_id, address, output_dir=output, progress=False
+            )
+        assert again.done == ["bowl", "vase"], again.format()
+        assert _outputs(output) == expected
