@@ -559,6 +559,27 @@ class TestRelight:
             client.__exit__(None, None, None)
 
 
+#: Pixels (a fraction) whose flag may differ between the service's fit and one in-process
+#: fit of the same image. The flags are thresholds on float64 quantities (the stopping test
+#: of the damped Newton iteration, the argmin of the families' criteria), and the service's
+#: pixels equal the test's flat-field formula only to float32 rounding; a pixel whose
+#: quantity sits at its threshold or tie can flip with its last bits, and which one
+#: depends on the CPU's BLAS kernels. Measured here: 0 of 1536 flip, also for a 1-ulp
+#: perturbation of every other value, a transposed layout and two tiles instead of one.
+#: A wrong flag or mapping flips most pixels.
+FLAG_FLIP_FRACTION = 0.01
+
+
+def _assert_flags_mostly_equal(flags: np.ndarray, expected: np.ndarray, what: str) -> np.ndarray:
+    """Assert ``flags`` equal ``expected`` but for a few threshold pixels; return where equal."""
+    assert flags.shape == expected.shape
+    same = flags == expected
+    flipped = int(np.count_nonzero(~same))
+    bound = max(1, int(FLAG_FLIP_FRACTION * same.size))
+    assert flipped <= bound, f"{what}: {flipped} of {same.size} pixels differ (bound {bound})"
+    return same
+
+
 @pytest.fixture(scope="module")
 def fit(scene):
     return train_model_fit(
@@ -597,7 +618,7 @@ class TestModelFit:
         with np.load(io.BytesIO(response.content), allow_pickle=False) as npz:
             assert str(npz["family"]) == "ward"
             assert npz["converged"].dtype == bool
-            assert np.array_equal(npz["converged"], expected.converged)
+            _assert_flags_mostly_equal(npz["converged"], expected.converged, "converged")
             assert_allclose(npz["residual"], expected.residual, rtol=1e-4, atol=1e-6)
             for name, tolerance in FIT_PARAMETER_RMSE.items():
                 assert npz[name].shape == (32, 48)
@@ -648,9 +669,14 @@ class TestModelFit:
                 assert npz["families"].tolist() == ["ggx", "ward"]
                 index = npz["family_index"]
                 assert index.dtype == np.int8 and index.shape == (32, 48)
-                assert np.array_equal(np.array(["ggx", "ward"])[index], expected.family)
-                assert_allclose(npz["alpha"], expected.parameters["alpha"], rtol=1e-5, atol=1e-6)
-                assert np.array_equal(npz["converged"], expected.converged)
+                family = np.array(["ggx", "ward"])[index]
+                same = _assert_flags_mostly_equal(family, expected.family, "family")
+                # a pixel may change family only at a near-tie: both fits explain it as well
+                assert_allclose(npz["residual"][~same], expected.residual[~same], rtol=1e-3)
+                assert_allclose(
+                    npz["alpha"][same], expected.parameters["alpha"][same], rtol=1e-5, atol=1e-6
+                )
+                _assert_flags_mostly_equal(npz["converged"], expected.converged, "converged")
         finally:
             client.__exit__(None, None, None)
 
