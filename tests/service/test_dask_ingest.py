@@ -5,7 +5,8 @@ estimator; the Dask run fetches it once and estimates on the workers. Checked: t
 outputs are byte for byte those of the HTTP path, failures are reported per object as
 the HTTP path reports them, a rerun skips what is done, the object of a worker killed
 (SIGKILL) while it works on it is done by another worker, the object of a task whose
-future fails (cancelled while it runs) is submitted again and done, and an output write
+future fails (cancelled while it runs, or KilledWorker once the scheduler allows no lost
+worker) is submitted again and done, and an output write
 that fails halfway (the workers' RLIMIT_FSIZE: EFBIG after 4 KiB) leaves no file behind.
 """
 
@@ -290,3 +291,53 @@ class TestFailedWrite:
             )
         assert again.done == ["bowl", "vase"], again.format()
         assert _outputs(output) == expected
+
+
+def _set_allowed_failures(dask_scheduler: object, count: int) -> int:
+    """Run on the scheduler: tasks err (KilledWorker) after ``count`` lost workers."""
+    before = dask_scheduler.allowed_failures  # type: ignore[attr-defined]
+    dask_scheduler.allowed_failures = count  # type: ignore[attr-defined]
+    return int(before)
+
+
+@pytest.mark.slow
+class TestKilledWorkerError:
+    def test_a_task_that_fails_with_killed_worker_is_submitted_again(
+        self,
+        root: Path,
+        server: tuple[str, str],
+        cluster: tuple[str, object],
+        tmp_path: Path,
+    ) -> None:
+        url, estimator_id = server
+        address, dask_client = cluster
+        # the scheduler gives a task up at its first lost worker: its future fails with
+        # KilledWorker, and only the ingest's own resubmission can still do the object
+        _copy_object(root, "vase", "killed")
+        release = tmp_path / "release"
+        dask_client.run(_hold_object, "killed", str(release))  # type: ignore[attr-defined]
+        before = dask_client.run_on_scheduler(_set_allowed_failures, count=0)  # type: ignore[attr-defined]
+        result: dict[str, object] = {}
+
+        def run() -> None:
+            with BRDFClient(url, retries=1, timeout=60.0) as client:
+                result["summary"] = ingest_on_dask(
+                    root, client, estimator_id, address, output_dir=tmp_path, progress=False
+                )
+
+        runner = threading.Thread(target=run, daemon=True)
+        runner.start()
+        try:
+            victim = _pid_of_worker_running(dask_client, "killed")
+            time.sleep(0.3)  # it is now waiting inside the task
+            os.kill(victim, signal.SIGKILL)
+        finally:
+            release.touch()
+            runner.join(WAIT_S)
+            dask_client.run_on_scheduler(_set_allowed_failures, count=before)  # type: ignore[attr-defined]
+        assert not runner.is_alive(), "the run did not end after the worker was killed"
+        summary = result["summary"]
+        assert summary.done == ["bowl", "killed", "vase"], summary.format()  # type: ignore[attr-defined]
+        name = output_name(estimator_id, "npy")
+        redone = (tmp_path / "killed" / name).read_bytes()
+        assert redone == (tmp_path / "vase" / name).read_bytes()
