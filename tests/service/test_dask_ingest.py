@@ -6,8 +6,8 @@ outputs are byte for byte those of the HTTP path, failures are reported per obje
 the HTTP path reports them, a rerun skips what is done, the object of a worker killed
 (SIGKILL) while it works on it is done by another worker, the object of a task whose
 future fails (cancelled while it runs, or KilledWorker once the scheduler allows no lost
-worker) is submitted again and done, and an output write
-that fails halfway (the workers' RLIMIT_FSIZE: EFBIG after 4 KiB) leaves no file behind.
+worker) is submitted again and done, and an output write that fails halfway (the
+workers' RLIMIT_FSIZE: EFBIG after 4 KiB) leaves no file behind.
 """
 
 from __future__ import annotations
