@@ -13,8 +13,9 @@ the angle ``beta = (theta + view) / 2`` with it (``cos beta = L.h = V.h``).
 
 The package, one module per concept: `models.reflectance.family` (`Parameter`,
 `ReflectanceFamily`), `models.reflectance.lobes` (`Lobe`), `models.reflectance.families`
-(the families, `get_family`) and `models.reflectance.samples` (`parameter_combinations`,
-`sample_brdfs`):
+(the families, `get_family`), `models.reflectance.samples` (`parameter_combinations`,
+`sample_brdfs`), `models.reflectance.geometry` (`DirectionGeometry`: the angles of 3-D
+rays) and `models.reflectance.hemisphere` (reflectance fields, Ward's RTI maps):
 
 - `Parameter`: one named model parameter with its valid range.
 - `ReflectanceFamily`: a family of reflectance models: its parameters, `validate`,
@@ -42,6 +43,14 @@ The package, one module per concept: `models.reflectance.family` (`Parameter`,
 - `parameter_combinations`: all combinations of per-parameter value lists (the patent's
   "all combinations of the table").
 - `sample_brdfs`: those combinations evaluated on an angle grid, one BRDF per row.
+- On the hemisphere (DESIGN section 5): every family evaluates
+  ``rho(w; c, n)`` for a light direction ``w``, a camera direction ``c`` and a surface
+  normal ``n`` (`ReflectanceFamily.evaluate_directions`), the same formula written in
+  the rays' angles (`DirectionGeometry`, `direction_geometry`, `unit_vectors`);
+  `reflectance_field` gives ``f(w) = rho max(0, n . w)``, `sample_fields` the fields of
+  materials times normals on a set of directions (`hemisphere_directions`), and
+  `ward_to_rti` / `ward_from_rti` map Ward's ``rho_d, rho_s, alpha`` to the ``kd, ks,
+  gloss`` maps of RTI viewers.
 
 Every family here is reciprocal in this parametrisation: being isotropic (symmetric
 under the mirror x -> -x) and reciprocal (symmetric under exchanging the light and the
@@ -81,6 +90,15 @@ from models.reflectance.families import (
     get_family,
 )
 from models.reflectance.family import Parameter, ReflectanceFamily
+from models.reflectance.geometry import DirectionGeometry, direction_geometry, unit_vectors
+from models.reflectance.hemisphere import (
+    OPENLIME_ALPHA_LIMITS,
+    hemisphere_directions,
+    reflectance_field,
+    sample_fields,
+    ward_from_rti,
+    ward_to_rti,
+)
 from models.reflectance.lobes import Lobe
 from models.reflectance.samples import parameter_combinations, sample_brdfs
 
@@ -90,12 +108,21 @@ __all__ = [
     "FAMILIES",
     "GGX",
     "LAMBERT",
+    "OPENLIME_ALPHA_LIMITS",
     "OREN_NAYAR",
     "WARD",
+    "DirectionGeometry",
     "Lobe",
     "Parameter",
     "ReflectanceFamily",
+    "direction_geometry",
     "get_family",
+    "hemisphere_directions",
     "parameter_combinations",
+    "reflectance_field",
     "sample_brdfs",
+    "sample_fields",
+    "unit_vectors",
+    "ward_from_rti",
+    "ward_to_rti",
 ]

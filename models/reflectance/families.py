@@ -8,10 +8,12 @@ import numpy as np
 
 from models.errors import UnknownNameError
 from models.reflectance.family import _HALF_PI, Array, Parameter, ReflectanceFamily
+from models.reflectance.geometry import DirectionGeometry
 from models.reflectance.lobes import (
     _COOK_TORRANCE_LOBE,
     _GGX_LOBE,
     _WARD_LOBE,
+    _two_term_directional_kernel,
     _two_term_kernel,
 )
 
@@ -32,6 +34,11 @@ def _lambert(theta: Array, view: Array, rho_d: Array) -> Array:
     return np.asarray(rho_d, dtype=np.float64)
 
 
+def _lambert_directional(geometry: DirectionGeometry, rho_d: Array) -> Array:
+    """Lambert on 3-D rays: ``rho = rho_d``."""
+    return np.asarray(rho_d, dtype=np.float64)
+
+
 def _blinn_phong(theta: Array, view: Array, rho_d: Array, rho_s: Array, shininess: Array) -> Array:
     """Normalised Blinn-Phong (Blinn 1977; normalisation: Real-Time Rendering, eq. 7.49).
 
@@ -44,8 +51,19 @@ def _blinn_phong(theta: Array, view: Array, rho_d: Array, rho_s: Array, shinines
     plain ``cos^n`` lobe instead loses energy as ``n`` grows); ``n = 0`` gives a diffuse
     ``rho_s``. It depends on the half vector only, so it is reciprocal.
     """
-    cos_h = np.cos(0.5 * (theta - view))
+    return _blinn_phong_lobe(np.cos(0.5 * (theta - view)), rho_d, rho_s, shininess)
+
+
+def _blinn_phong_lobe(cos_h: Array, rho_d: Array, rho_s: Array, shininess: Array) -> Array:
+    """Blinn-Phong's ``rho`` from the cosine of the half vector's angle."""
     return rho_d + rho_s * (shininess + 8.0) / 8.0 * cos_h**shininess
+
+
+def _blinn_phong_directional(
+    geometry: DirectionGeometry, rho_d: Array, rho_s: Array, shininess: Array
+) -> Array:
+    """Blinn-Phong on 3-D rays: ``cos delta = n . h``."""
+    return _blinn_phong_lobe(geometry.cos_h, rho_d, rho_s, shininess)
 
 
 def _oren_nayar(theta: Array, view: Array, rho_d: Array, sigma: Array) -> Array:
@@ -66,10 +84,30 @@ def _oren_nayar(theta: Array, view: Array, rho_d: Array, sigma: Array) -> Array:
     a = np.maximum(abs_i, abs_o)
     b = np.minimum(abs_i, abs_o)
     cos_phi = -np.sign(theta) * np.sign(view)
+    A, B = _oren_nayar_weights(sigma)
+    return rho_d * (A + B * np.maximum(cos_phi, 0.0) * np.sin(a) * np.tan(b))
+
+
+def _oren_nayar_weights(sigma: Array) -> tuple[Array, Array]:
+    """Oren-Nayar's ``A`` and ``B`` of the facet slope deviation ``sigma``."""
     sigma2 = sigma * sigma
     A = 1.0 - 0.5 * sigma2 / (sigma2 + 0.33)
     B = 0.45 * sigma2 / (sigma2 + 0.09)
-    return rho_d * (A + B * np.maximum(cos_phi, 0.0) * np.sin(a) * np.tan(b))
+    return A, B
+
+
+def _oren_nayar_directional(geometry: DirectionGeometry, rho_d: Array, sigma: Array) -> Array:
+    """Oren-Nayar on 3-D rays.
+
+    ``max(0, cos(phi_r - phi_i)) sin a tan b = max(0, t) / max(cos theta_i, cos theta_o)``
+    with ``t = sin theta_i sin theta_o cos(phi_r - phi_i)`` the dot product of the
+    light's and the camera's projections on the tangent plane (`DirectionGeometry`'s
+    ``tangent_dot``): ``sin a sin b = sin theta_i sin theta_o`` and ``b``, the smaller
+    angle, has the larger cosine. No azimuth is needed, so none is undefined.
+    """
+    A, B = _oren_nayar_weights(sigma)
+    cos_b = np.maximum(geometry.cos_i, geometry.cos_o)
+    return rho_d * (A + B * np.maximum(geometry.tangent_dot, 0.0) / cos_b)
 
 
 _RHO_D = Parameter("rho_d", 0.0, 1.0, "diffuse albedo (luminance factor of the diffuse part)")
@@ -80,6 +118,7 @@ LAMBERT = ReflectanceFamily(
     parameters=(_RHO_D,),
     formula="rho = rho_d",
     kernel=_lambert,
+    directional_kernel=_lambert_directional,
 )
 """Lambert's perfect diffuser scaled by ``rho_d``."""
 
@@ -96,6 +135,7 @@ WARD = ReflectanceFamily(
     ),
     kernel=_two_term_kernel(_WARD_LOBE),
     lobe=_WARD_LOBE,
+    directional_kernel=_two_term_directional_kernel(_WARD_LOBE),
 )
 """Isotropic Ward (the patent's model), exactly as docs/method.md, 'The Ward model'."""
 
@@ -114,6 +154,7 @@ COOK_TORRANCE = ReflectanceFamily(
     ),
     kernel=_two_term_kernel(_COOK_TORRANCE_LOBE),
     lobe=_COOK_TORRANCE_LOBE,
+    directional_kernel=_two_term_directional_kernel(_COOK_TORRANCE_LOBE),
 )
 """Cook-Torrance: Beckmann distribution, Schlick Fresnel, Torrance-Sparrow geometry."""
 
@@ -135,6 +176,7 @@ GGX = ReflectanceFamily(
     ),
     kernel=_two_term_kernel(_GGX_LOBE),
     lobe=_GGX_LOBE,
+    directional_kernel=_two_term_directional_kernel(_GGX_LOBE),
 )
 """GGX: Trowbridge-Reitz distribution, height-correlated Smith G, Schlick Fresnel."""
 
@@ -147,6 +189,7 @@ BLINN_PHONG = ReflectanceFamily(
     ),
     formula="rho = rho_d + rho_s (n + 8)/8 cos^n(delta), n = shininess, delta = (theta - view)/2",
     kernel=_blinn_phong,
+    directional_kernel=_blinn_phong_directional,
 )
 """Normalised Blinn-Phong with the ``(n + 8) / (8 pi)`` factor."""
 
@@ -162,6 +205,7 @@ OREN_NAYAR = ReflectanceFamily(
         " b = min(|theta|, |view|), cos dphi = -sign(theta) sign(view)"
     ),
     kernel=_oren_nayar,
+    directional_kernel=_oren_nayar_directional,
 )
 """The qualitative Oren-Nayar model of rough diffuse surfaces."""
 

@@ -2,7 +2,11 @@
 
 A family evaluates rho(theta; view, parameters) as a luminance factor in the incidence
 plane (the conventions of `models.reflectance`), validating the angles and every
-parameter against its range once, then calling its vectorised kernel.
+parameter against its range once, then calling its vectorised kernel; and
+rho(w; c, n, parameters) on 3-D rays (`ReflectanceFamily.evaluate_directions`: a light
+direction w, a camera direction c and a surface normal n, DESIGN section 5's frame)
+through its directional kernel, the same formula written in the rays' angles
+(`models.reflectance.geometry`).
 """
 
 from __future__ import annotations
@@ -23,11 +27,14 @@ from models.errors import (
     ShapeError,
     UnknownNameError,
 )
+from models.reflectance.geometry import (
+    _check_shapes,
+    direction_geometry,
+    unit_vectors,
+)
 
 if TYPE_CHECKING:
     from models.reflectance.lobes import Lobe
-
-    pass
 
 __all__ = ["Parameter", "ReflectanceFamily"]
 
@@ -179,6 +186,9 @@ class ReflectanceFamily:
         For a family of the form ``rho = rho_d + rho_s g(theta; q)`` (its first two
         parameters are ``rho_d`` and ``rho_s``): the lobe ``g`` with its derivatives,
         which ``kernel`` evaluates through. None for the other families.
+    directional_kernel : callable or None
+        ``directional_kernel(geometry, **params) -> rho``: the same formula on 3-D rays,
+        ``geometry`` a `DirectionGeometry` (use `evaluate_directions`, which validates).
 
     Examples
     --------
@@ -197,6 +207,7 @@ class ReflectanceFamily:
     formula: str
     kernel: Callable[..., Array] = field(repr=False)
     lobe: Lobe | None = field(default=None, repr=False)
+    directional_kernel: Callable[..., Array] | None = field(default=None, repr=False)
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -315,6 +326,88 @@ class ReflectanceFamily:
                 f"theta {theta_arr.shape} and view {view_arr.shape} do not broadcast"
             ) from exc
         rho = self.kernel(theta_arr, view_arr, **{k: a[..., None] for k, a in checked.items()})
+        if rho.shape != shape:
+            rho = np.broadcast_to(rho, shape).copy()
+        return rho
+
+    def evaluate_directions(
+        self,
+        light: ArrayLike,
+        normal: ArrayLike = (0.0, 0.0, 1.0),
+        camera: ArrayLike = (0.0, 0.0, 1.0),
+        **params: ArrayLike,
+    ) -> Array:
+        """The luminance factor ``rho(w; c, n)`` on 3-D rays.
+
+        Isotropic and reciprocal: ``rho`` depends on the angles between ``n``, ``w``,
+        ``c`` only (rotating all three together leaves it unchanged) and is symmetric in
+        ``w`` and ``c``. It is 0 where the light or the camera lies on or below the
+        tangent plane (``n . w <= 0`` or ``n . c <= 0``). With ``n = +z``, a light at the
+        signed in-plane angle ``theta`` (``w = (sin theta, 0, cos theta)``) and the camera
+        at ``-view`` it equals `evaluate` ``(theta, view)`` to rounding.
+
+        Parameters
+        ----------
+        light : (..., n, 3) or (n, 3) array_like
+            Unit directions towards the light, in DESIGN section 5's frame.
+        normal : (3,) or (..., 3) array_like, optional
+            Unit surface normals, one per sample (default +z); their leading shape
+            broadcasts with the batch.
+        camera : (3,) or (..., 3) array_like, optional
+            Unit directions towards the camera, one per sample (default +z, the
+            orthographic camera along +z).
+        **params : array_like
+            The family's parameters, each a number or an array; their shapes broadcast to
+            the batch shape ``B``.
+
+        Returns
+        -------
+        rho : ndarray
+            Shape ``broadcast(B + (1,), normal.shape[:-1] + (1,),
+            camera.shape[:-1] + (1,), light.shape[:-1])``: e.g. ``(P, n)`` for ``P``
+            samples (parameter sets and normals) on ``n`` directions.
+
+        Raises
+        ------
+        UnknownNameError, ParameterRangeError, NonFiniteError, InvalidInputError
+            As `validate`; for vectors that are not finite or not of unit length (a zero
+            normal among them), `NonFiniteError` or `InvalidInputError`.
+        ShapeError
+            A last axis is not of length 3, or the shapes do not broadcast.
+
+        Examples
+        --------
+        >>> from models.reflectance import WARD
+        >>> w = [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]]
+        >>> WARD.evaluate_directions(w, rho_d=0.3, rho_s=0.2, alpha=0.15).round(4)
+        array([2.5222, 0.3178])
+        >>> tilted = [[0.6, 0.0, 0.8], [0.0, 0.0, 1.0]]  # two normals, one per sample
+        >>> WARD.evaluate_directions(w, tilted, rho_d=0.3, rho_s=0.2, alpha=0.15).shape
+        (2, 2)
+        """
+        if self.directional_kernel is None:
+            raise InvalidInputError(f"{self.name} has no 3-D form (no directional kernel)")
+        w = unit_vectors(light, "light directions")
+        if w.ndim < 2:
+            raise ShapeError(
+                f"light directions must be an (n, 3) array (one direction per row), got shape "
+                f"{w.shape}"
+            )
+        n = unit_vectors(normal, "normals")[..., None, :]
+        c = unit_vectors(camera, "camera directions")[..., None, :]
+        checked = self.validate(params)
+        batch = np.broadcast_shapes(*(a.shape for a in checked.values()))
+        shape = _check_shapes(
+            f"{self.name}: the parameter batch (plus a trailing direction axis), normals, "
+            "cameras and light directions",
+            (*batch, 1),
+            n.shape[:-1],
+            c.shape[:-1],
+            w.shape[:-1],
+        )
+        geometry = direction_geometry(w, n, c)
+        rho = self.directional_kernel(geometry, **{k: a[..., None] for k, a in checked.items()})
+        rho = np.where(geometry.visible, rho, 0.0)
         if rho.shape != shape:
             rho = np.broadcast_to(rho, shape).copy()
         return rho

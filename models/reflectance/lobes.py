@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from models.reflectance.family import Array
+from models.reflectance.geometry import DirectionGeometry
 
 __all__ = ["Lobe"]
 
@@ -50,6 +51,11 @@ class Lobe:
     derivatives : callable
         ``derivatives(geometry, q) -> (g, dg, d2g)``: ``g`` (S), ``dg`` (Q_s, *S) the
         first and ``d2g`` (Q_s, Q_s, *S) the second derivatives with respect to ``q``.
+    directional_geometry : callable
+        ``directional_geometry(DirectionGeometry) -> Geometry``: the same per-ray
+        constants from the angles of 3-D rays (a light, a normal and a camera, see
+        `models.reflectance.geometry`), so that `value` and `derivatives` hold on the
+        hemisphere as they are; in the plane it agrees with `geometry` to rounding.
 
     Examples
     --------
@@ -67,6 +73,7 @@ class Lobe:
     geometry: Callable[[Array, Array | float], Geometry]
     value: Callable[[Geometry, Sequence[Array]], Array]
     derivatives: Callable[[Geometry, Sequence[Array]], tuple[Array, Array, Array]]
+    directional_geometry: Callable[[DirectionGeometry], Geometry]
 
     def coordinates(self, params: Mapping[str, ArrayLike]) -> list[Array]:
         """The lobe coordinates ``q`` of natural shape-parameter values.
@@ -98,6 +105,17 @@ def _two_term_kernel(lobe: Lobe) -> Callable[..., Array]:
     return kernel
 
 
+def _two_term_directional_kernel(lobe: Lobe) -> Callable[..., Array]:
+    """The 3-D evaluator ``rho = rho_d + rho_s g`` of a family with this lobe, on the rays
+    of a `DirectionGeometry`."""
+
+    def kernel(geometry: DirectionGeometry, rho_d: Array, rho_s: Array, **shapes: Array) -> Array:
+        g = lobe.value(lobe.directional_geometry(geometry), lobe.coordinates(shapes))
+        return rho_d + rho_s * g
+
+    return kernel
+
+
 _EXPONENT_CAP = 600.0
 """Exponents of the Gaussian lobes are capped here: exp(-600) ~ 1e-261 is zero for every
 purpose (times the lobe's 1 / (4 alpha^2) <= 2.5e5 it stays below 1e-250), and capping
@@ -115,8 +133,17 @@ def _gaussian(t2: Array, log_width: Array) -> tuple[Array, Array, Array]:
 def _ward_geometry(theta: Array, view: Array | float) -> Geometry:
     """Ward: ``tan^2 delta`` and ``1 / (4 sqrt(cos theta cos view))``."""
     t2 = np.tan(0.5 * (theta - view)) ** 2
-    w = 0.25 / np.sqrt(np.cos(theta) * np.cos(view))
-    return (t2, w)
+    return (t2, _ward_weight(np.cos(theta), np.cos(view)))
+
+
+def _ward_weight(cos_i: Array, cos_o: Array) -> Array:
+    """Ward's ``1 / (4 sqrt(cos theta cos view))``."""
+    return 0.25 / np.sqrt(cos_i * cos_o)
+
+
+def _ward_directional_geometry(geometry: DirectionGeometry) -> Geometry:
+    """Ward's geometry on 3-D rays: ``tan^2`` of the half vector's angle, the weight."""
+    return (geometry.tan2_h, _ward_weight(geometry.cos_i, geometry.cos_o))
 
 
 def _ward_lobe(geometry: Geometry, q: Sequence[Array]) -> Array:
@@ -153,11 +180,23 @@ def _cook_torrance_geometry(theta: Array, view: Array | float) -> Geometry:
     delta = 0.5 * (theta - view)
     cos_i, cos_o, cos_h = np.cos(theta), np.cos(view), np.cos(delta)
     cos_b = np.cos(0.5 * (theta + view))
+    return _cook_torrance_factors(np.tan(delta) ** 2, cos_i, cos_o, cos_h, cos_b)
+
+
+def _cook_torrance_factors(
+    t2: Array, cos_i: Array, cos_o: Array, cos_h: Array, cos_b: Array
+) -> Geometry:
+    """Cook-Torrance's geometry from the ray's angles (in the plane or in 3-D)."""
     G = np.minimum(1.0, 2.0 * cos_h * np.minimum(cos_i, cos_o) / cos_b)
-    t2 = np.tan(delta) ** 2
     geo = G / (4.0 * cos_h**4 * cos_i * cos_o)
     c5 = (1.0 - cos_b) ** 5
     return (t2, geo, c5)
+
+
+def _cook_torrance_directional_geometry(geometry: DirectionGeometry) -> Geometry:
+    """Cook-Torrance's geometry on 3-D rays."""
+    g = geometry
+    return _cook_torrance_factors(g.tan2_h, g.cos_i, g.cos_o, g.cos_h, g.cos_b)
 
 
 def _cook_torrance_lobe(geometry: Geometry, q: Sequence[Array]) -> Array:
@@ -215,9 +254,22 @@ def _ggx_geometry(theta: Array, view: Array | float) -> Geometry:
     cos_i, cos_o, cos_h = np.cos(theta), np.cos(view), np.cos(delta)
     cos_b = np.cos(0.5 * (theta + view))
     t2 = np.tan(delta) ** 2
+    return _ggx_factors(t2, cos_i, cos_o, cos_h, cos_b, np.tan(theta) ** 2, np.tan(view) ** 2)
+
+
+def _ggx_factors(
+    t2: Array, cos_i: Array, cos_o: Array, cos_h: Array, cos_b: Array, tan2_i: Array, tan2_o: Array
+) -> Geometry:
+    """The GGX geometry from the ray's angles (in the plane or in 3-D)."""
     geo = 1.0 / (4.0 * cos_h**4 * cos_i * cos_o)
     c5 = (1.0 - cos_b) ** 5
-    return (t2, geo, c5, np.tan(theta) ** 2, np.tan(view) ** 2)
+    return (t2, geo, c5, tan2_i, tan2_o)
+
+
+def _ggx_directional_geometry(geometry: DirectionGeometry) -> Geometry:
+    """The GGX geometry on 3-D rays."""
+    g = geometry
+    return _ggx_factors(g.tan2_h, g.cos_i, g.cos_o, g.cos_h, g.cos_b, g.tan2_i, g.tan2_o)
 
 
 def _smith_lambda(y: Array) -> tuple[Array, Array]:
@@ -311,6 +363,7 @@ _WARD_LOBE = Lobe(
     geometry=_ward_geometry,
     value=_ward_lobe,
     derivatives=_ward_lobe_derivatives,
+    directional_geometry=_ward_directional_geometry,
 )
 _COOK_TORRANCE_LOBE = Lobe(
     shapes=("m", "f0"),
@@ -318,6 +371,7 @@ _COOK_TORRANCE_LOBE = Lobe(
     geometry=_cook_torrance_geometry,
     value=_cook_torrance_lobe,
     derivatives=_cook_torrance_lobe_derivatives,
+    directional_geometry=_cook_torrance_directional_geometry,
 )
 _GGX_LOBE = Lobe(
     shapes=("alpha", "f0"),
@@ -325,4 +379,5 @@ _GGX_LOBE = Lobe(
     geometry=_ggx_geometry,
     value=_ggx_lobe,
     derivatives=_ggx_lobe_derivatives,
+    directional_geometry=_ggx_directional_geometry,
 )
