@@ -33,10 +33,9 @@ from models.reflectance import (
 )
 
 EPS = float(np.finfo(np.float64).eps)
-ROUNDING_RTOL = 1e4 * EPS
-"""Two float64 evaluations of one formula from differently rounded angles: the angles
-agree to a few eps, and the lobes amplify that by their exponent (Gaussian exponents up
-to 600, Blinn-Phong powers up to 1e4), so 1e4 eps of the values' scale."""
+ROUNDING_RTOL = 16 * EPS
+"""Two float64 evaluations of one formula from differently rounded angles agree to a few
+eps of the values' scale, times the lobe's condition number (`_condition`)."""
 CLOSED_FORM_RTOL = 1e-12
 QUADRATURE_RTOL = 2e-3  # midpoint rule on a 400 x 400 (cos, azimuth) grid
 MAX_EXAMPLES = 60
@@ -63,6 +62,20 @@ def unit(draw: st.DrawFn) -> np.ndarray:
     return v / norm
 
 
+def _condition(params: dict[str, float]) -> float:
+    """How much a lobe amplifies a relative rounding of its angles: a Gaussian or GGX lobe
+    of width ``a`` has ``d log g / d delta ~ 1 / a`` on its flank, and ``cos^n`` turns a
+    rounding of ``cos delta`` by ``eps`` into ``n eps``."""
+    widths = [params[k] for k in ("alpha", "m") if k in params]
+    return 1.0 + max([1.0 / w for w in widths] + [params.get("shininess", 0.0)])
+
+
+def _tolerance(values: np.ndarray, params: dict[str, float]) -> dict[str, float]:
+    """`assert_allclose` tolerances: rounding of the values' scale times the condition."""
+    rtol = ROUNDING_RTOL * _condition(params)
+    return {"rtol": rtol, "atol": rtol * max(float(np.abs(values).max()), 1e-300)}
+
+
 def _in_plane(angle: np.ndarray) -> np.ndarray:
     """The direction at the signed in-plane angle (DESIGN section 2) as a 3-D vector."""
     return np.stack([np.sin(angle), np.zeros_like(angle), np.cos(angle)], axis=-1)
@@ -85,8 +98,7 @@ class TestInPlaneEquivalence:
         expected = family.evaluate(theta, view, **params)
         camera = _in_plane(np.array(-view))
         got = family.evaluate_directions(_in_plane(theta), PLUS_Z, camera, **params)
-        scale = max(float(np.max(np.abs(expected))), 1e-300)
-        assert_allclose(got, expected, rtol=ROUNDING_RTOL, atol=ROUNDING_RTOL * scale)
+        assert_allclose(got, expected, **_tolerance(expected, params))
 
     def test_every_family_has_a_3d_form(self) -> None:
         missing = [name for name, f in FAMILIES.items() if f.directional_kernel is None]
@@ -99,7 +111,7 @@ class TestInPlaneEquivalence:
         params = {"rho_d": 0.0, "rho_s": 1.0, "alpha": 1e-3}
         expected = WARD.evaluate(theta, view, **params)
         got = WARD.evaluate_directions(_in_plane(theta), PLUS_Z, _in_plane(-view), **params)
-        assert_allclose(got, expected, rtol=ROUNDING_RTOL, atol=ROUNDING_RTOL * expected.max())
+        assert_allclose(got, expected, **_tolerance(expected, params))
 
 
 class TestProperties:
@@ -115,8 +127,7 @@ class TestProperties:
         family, params = fp
         forward = family.evaluate_directions(w[None], n, c, **params)
         backward = family.evaluate_directions(c[None], n, w, **params)
-        scale = max(float(np.abs(forward).max()), 1e-300)
-        assert_allclose(backward, forward, rtol=ROUNDING_RTOL, atol=ROUNDING_RTOL * scale)
+        assert_allclose(backward, forward, **_tolerance(forward, params))
 
     @settings(max_examples=MAX_EXAMPLES, deadline=None)
     @given(family_params(), unit(), st.lists(unit(), min_size=1, max_size=6), unit())
@@ -149,10 +160,16 @@ class TestProperties:
         R = Rotation.random(random_state=seed).as_matrix()
         rho = family.evaluate_directions(w, n, c, **params)
         rotated = family.evaluate_directions(w @ R.T, R @ n, R @ c, **params)
-        # rays within rounding of the tangent plane may switch sides: compare the others
-        clear = (np.abs(w @ n) > 1e-9) & (abs(float(n @ c)) > 1e-9)
-        scale = max(float(np.abs(rho).max()), 1e-300)
-        assert_allclose(rotated[clear], rho[clear], rtol=ROUNDING_RTOL, atol=ROUNDING_RTOL * scale)
+        # rotating rounds the cosines by ~eps, a relative 1 / cos near the tangent plane
+        # (Ward's 1 / sqrt(cos), GGX's tan^2); rays that close to it may switch sides
+        clear = np.minimum(np.abs(w @ n), abs(float(n @ c))) > 1e-3
+        if not clear.any():
+            return
+        grazing = 1.0 / float(np.minimum(np.abs(w @ n), abs(float(n @ c)))[clear].min())
+        tol = _tolerance(rho[clear], params)
+        assert_allclose(
+            rotated[clear], rho[clear], rtol=tol["rtol"] * grazing, atol=tol["atol"] * grazing
+        )
 
     def test_zero_below_the_tangent_plane(self) -> None:
         n = np.array([0.6, 0.0, 0.8])
