@@ -21,11 +21,14 @@ specular lobes), or be a named prior of `models.priors`. Every form has a JSON s
 - ``{"prior": NAME}``: the named prior's components pooled into one set (`PriorSet`).
 
 Every set except `BrdfSet` is a function of angle, so it can be evaluated at any angles
-(the grid, or the exact rays of a rig for a ray-exact simulation).
+(the grid, or the exact rays of a rig for a ray-exact simulation), and on 3-D rays: its
+reflectance fields ``f(w) = rho(w; c, n) max(0, n . w)`` on a set of hemisphere directions,
+materials times normals (`SampleSet.fields`, `models.normals`; DESIGN section 5).
 
 Offers
 ------
-- `SampleSet`: base class (`count`, `evaluate`, `brdfs`, `to_spec`).
+- `SampleSet`: base class (`count`, `evaluate`, `brdfs`, `evaluate_directions`,
+  `fields`, `to_spec`).
 - `BrdfSet`, `GridSet`, `RandomSet`, `LayeredSet`, `PriorSet`: the forms above.
 - `Lobe`: one lobe of a layered set.
 - `sample_set(spec)`: parse and validate a JSON spec.
@@ -53,7 +56,14 @@ from scipy.stats import qmc
 from models._validation import angle_grid, finite_array, real_array
 from models.errors import InvalidInputError, ShapeError, UnknownNameError
 from models.grid import AngleGrid
-from models.reflectance import ReflectanceFamily, get_family, parameter_combinations
+from models.normals import materials_times_normals, normal_distribution
+from models.reflectance import (
+    ReflectanceFamily,
+    get_family,
+    hemisphere_directions,
+    parameter_combinations,
+    unit_vectors,
+)
 
 __all__ = [
     "MAX_COUNT",
@@ -142,6 +152,67 @@ class SampleSet:
         """
         grid = angle_grid(grid)
         return self.evaluate(grid.radians, _view_rad(view_deg))
+
+    def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
+        """The set's BRDFs on 3-D rays, every BRDF under every normal.
+
+        Parameters
+        ----------
+        light : (n, 3) ndarray
+            Unit directions towards the light (validated).
+        normals : (K, 3) ndarray
+            Unit normals (validated).
+        camera : (3,) ndarray
+            The unit direction towards the camera (validated).
+
+        Returns
+        -------
+        rho : (N K, n) ndarray
+            Luminance factors, material-major (row ``i K + k``: BRDF ``i``, normal ``k``).
+        """
+        raise InvalidInputError(
+            f"a {type(self).__name__} is given on its grid only and cannot be evaluated on "
+            "hemisphere directions"
+        )
+
+    def fields(
+        self,
+        directions: ArrayLike,
+        normals: Mapping[str, Any] | ArrayLike | None = None,
+        camera: ArrayLike = (0.0, 0.0, 1.0),
+    ) -> Array:
+        """The set's reflectance fields on hemisphere directions: materials times normals.
+
+        Parameters
+        ----------
+        directions : (n, 3) array_like
+            Unit incidence directions with z >= 0 (the domain).
+        normals : mapping or (K, 3) array_like, optional
+            A ``"normals"`` member (`models.normals.normal_distribution`:
+            ``{"max_tilt_deg": t, ...}`` or explicit normals); default +z only.
+        camera : (3,) array_like, optional
+            The unit direction towards the camera (default +z).
+
+        Returns
+        -------
+        f : (N K, n) ndarray
+            ``rho(w; c, n) max(0, n . w)``, row ``i K + k`` BRDF ``i`` under normal ``k``.
+
+        Examples
+        --------
+        >>> s = sample_set({"model": "lambert", "ranges": {"rho_d": [0.2, 0.8]}, "count": 4})
+        >>> w = [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]]
+        >>> s.fields(w, {"max_tilt_deg": 20.0, "count": 3}).shape
+        (12, 2)
+        """
+        w = hemisphere_directions(directions)
+        n = np.array([[0.0, 0.0, 1.0]]) if normals is None else normal_distribution(normals)
+        c = unit_vectors(camera, "the camera direction")
+        if c.shape != (3,):
+            raise ShapeError(f"the camera direction must be one (3,) vector, got shape {c.shape}")
+        rho = self.evaluate_directions(w, n, c)
+        cosine = np.maximum(np.tile(n, (rho.shape[0] // n.shape[0], 1)) @ w.T, 0.0)
+        return rho * cosine
 
     def to_spec(self) -> dict[str, Any]:
         """The canonical JSON form; `sample_set` inverts it."""
@@ -233,11 +304,26 @@ class GridSet(SampleSet):
     def evaluate(self, theta: ArrayLike, view: float) -> Array:
         return self.family.evaluate(theta, view, **self._combos)  # type: ignore[attr-defined]
 
+    def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
+        return _family_directions(self.family, self._combos, light, normals, camera)  # type: ignore[attr-defined]
+
     def to_spec(self) -> dict[str, Any]:
         return {
             "model": self.family.name,
             "parameters": {k: list(v) for k, v in self.parameters.items()},
         }
+
+
+def _family_directions(
+    family: ReflectanceFamily,
+    params: Mapping[str, Array],
+    light: Array,
+    normals: Array,
+    camera: Array,
+) -> Array:
+    """``rho`` of N parameter sets times K normals on 3-D rays, (N K, n)."""
+    repeated, n = materials_times_normals(params, normals)
+    return family.evaluate_directions(light, n, camera, **repeated)
 
 
 def _ranges(
@@ -387,6 +473,9 @@ class RandomSet(SampleSet):
     def evaluate(self, theta: ArrayLike, view: float) -> Array:
         return self.family.evaluate(theta, view, **self.parameters())
 
+    def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
+        return _family_directions(self.family, self.parameters(), light, normals, camera)
+
     def to_spec(self) -> dict[str, Any]:
         return {
             "model": self.family.name,
@@ -506,6 +595,14 @@ class LayeredSet(SampleSet):
         assert total is not None
         return total
 
+    def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
+        total: Array | None = None
+        for lobe, values in zip(self.lobes, self.parameters(), strict=True):
+            rho = _family_directions(lobe.family, values, light, normals, camera)
+            total = rho if total is None else total + rho
+        assert total is not None
+        return total
+
     def to_spec(self) -> dict[str, Any]:
         return {
             "lobes": [lobe.to_spec() for lobe in self.lobes],
@@ -544,6 +641,11 @@ class PriorSet(SampleSet):
 
     def evaluate(self, theta: ArrayLike, view: float) -> Array:
         return np.concatenate([s.evaluate(theta, view) for _, s in self.components])
+
+    def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
+        return np.concatenate(
+            [s.evaluate_directions(light, normals, camera) for _, s in self.components]
+        )
 
     def brdfs(self, grid: AngleGrid, view_deg: float) -> Array:
         return np.concatenate([s.brdfs(grid, view_deg) for _, s in self.components])

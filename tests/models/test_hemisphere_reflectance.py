@@ -405,3 +405,56 @@ class TestWardRti:
             ward_from_rti(0.1, 0.1, 1.5)
         with pytest.raises(InvalidInputError):
             ward_to_rti(0.1, 0.1, 0.1, alpha_limits=(0.5, 0.1))
+
+
+class TestSampleSetFields:
+    W = cap_normals(85.0, 11, seed=21)
+
+    def test_grid_set_is_sample_fields(self) -> None:
+        from models.sample_sets import GridSet
+
+        values = {"rho_d": [0.1, 0.5], "rho_s": [0.2], "alpha": [0.05, 0.3]}
+        spec = {"max_tilt_deg": 30.0, "count": 4, "seed": 3}
+        got = GridSet("ward", values).fields(self.W, spec)
+        from models.reflectance import parameter_combinations
+
+        want = sample_fields(
+            WARD, self.W, parameter_combinations("ward", values), normal_distribution(spec)
+        )
+        assert got.shape == (16, 11)
+        assert_allclose(got, want, rtol=CLOSED_FORM_RTOL)
+
+    def test_layered_set_sums_its_lobes(self) -> None:
+        from models.sample_sets import LayeredSet
+
+        lobes = [
+            {"model": "lambert", "ranges": {"rho_d": 0.3}},
+            {"model": "ggx", "ranges": {"rho_s": 0.4, "alpha": 0.2, "f0": 0.04}},
+        ]
+        normals = [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]]
+        got = LayeredSet(lobes, 1).fields(self.W, normals)
+        for k, n in enumerate(normals):
+            diffuse = reflectance_field(LAMBERT, self.W, n, rho_d=0.3)
+            coat = reflectance_field(GGX, self.W, n, rho_d=0.0, rho_s=0.4, alpha=0.2, f0=0.04)
+            assert_allclose(got[k], diffuse + coat, rtol=CLOSED_FORM_RTOL)
+
+    def test_in_plane_set_agrees_with_its_brdfs(self) -> None:
+        # n = +z, camera at -view in the x-z plane: fields are the set's BRDFs times cos
+        from models.grid import AngleGrid
+        from models.sample_sets import sample_set
+
+        s = sample_set({"prior": "common-materials"})
+        grid = AngleGrid.from_range(-80, 80, 10)
+        view = math.radians(45.0)
+        rho = s.brdfs(grid, 45.0)
+        f = s.fields(_in_plane(grid.radians), None, _in_plane(np.array(-view)))
+        want = rho * np.cos(grid.radians)
+        assert f.shape == want.shape
+        # rounding times the lobes' condition (6e-15 relative measured on this prior)
+        assert_allclose(f, want, rtol=1e3 * EPS, atol=1e3 * EPS * np.abs(want).max())
+
+    def test_brdf_set_refuses(self) -> None:
+        from models.sample_sets import BrdfSet
+
+        with pytest.raises(InvalidInputError, match="hemisphere"):
+            BrdfSet([[0.5, 0.5]]).fields(self.W)
