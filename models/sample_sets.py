@@ -64,6 +64,7 @@ from models.reflectance import (
     parameter_combinations,
     unit_vectors,
 )
+from models.reflectance.hemisphere import _rho_rows
 
 __all__ = [
     "MAX_COUNT",
@@ -323,7 +324,7 @@ def _family_directions(
 ) -> Array:
     """``rho`` of N parameter sets times K normals on 3-D rays, (N K, n)."""
     repeated, n = materials_times_normals(params, normals)
-    return family.evaluate_directions(light, n, camera, **repeated)
+    return _rho_rows(family, light, n, camera, repeated)
 
 
 def _ranges(

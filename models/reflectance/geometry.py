@@ -9,10 +9,12 @@ same physics in 3-D as in the incidence plane: there, with ``n = +z``, a light a
 signed angle ``theta`` and the camera at ``-view``, ``cos_h = cos delta`` with
 ``delta = (theta - view) / 2`` and ``cos_b = cos beta`` with ``beta = (theta + view) / 2``.
 
-A ray is *visible* when the light and the camera both lie strictly above the tangent
-plane (``n . w > 0`` and ``n . c > 0``). Every family's luminance factor is 0 on the other
-rays; their entries of the geometry hold normal-incidence values (all cosines 1, all
-tangents 0), so that a formula evaluated there stays finite and is then masked.
+A ray is *visible* when the light and the camera both lie above the tangent plane, by
+more than `GRAZING` in cosine (``n . w > GRAZING`` and ``n . c > GRAZING``: closer to it,
+Ward's ``1 / sqrt(cos theta_i cos theta_o)`` would overflow for no physical meaning).
+Every family's luminance factor is 0 on the other rays; their entries of the geometry
+hold normal-incidence values (all cosines 1, all tangents 0), so that a formula
+evaluated there stays finite and is then masked.
 """
 
 from __future__ import annotations
@@ -25,13 +27,18 @@ from numpy.typing import ArrayLike, NDArray
 from models._validation import real_array
 from models.errors import InvalidInputError, NonFiniteError, ShapeError
 
-__all__ = ["UNIT_TOLERANCE", "DirectionGeometry", "direction_geometry", "unit_vectors"]
+__all__ = ["GRAZING", "UNIT_TOLERANCE", "DirectionGeometry", "direction_geometry", "unit_vectors"]
 
 Array = NDArray[np.float64]
 
 UNIT_TOLERANCE = 1e-6
 """Largest accepted ``| |v| - 1 |`` of a unit vector (float32 rounding passes, a vector
 that was never normalised does not); accepted vectors are normalised exactly."""
+
+
+GRAZING = 1e-12
+"""Rays whose light or camera cosine with the normal is at most this are not visible
+(within 1e-12 rad of the tangent plane)."""
 
 
 def unit_vectors(values: ArrayLike, what: str) -> Array:
@@ -84,14 +91,22 @@ def unit_vectors(values: ArrayLike, what: str) -> Array:
     return v / norm[..., None]
 
 
-def _dot(a: Array, b: Array) -> Array:
-    return np.sum(a * b, axis=-1)
+def _dot(a: tuple[Array, ...], b: tuple[Array, ...]) -> Array:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-def _cross2(a: Array, b: Array) -> Array:
-    """``|a x b|^2``, accurate when ``a`` and ``b`` are nearly parallel."""
-    cross = np.cross(a, b)
-    return np.sum(cross * cross, axis=-1)
+def _cross2(a: tuple[Array, ...], b: tuple[Array, ...]) -> Array:
+    """``|a x b|^2`` from the components, accurate when ``a`` and ``b`` are nearly
+    parallel (``|a|^2 |b|^2 - (a . b)^2`` would cancel)."""
+    x = a[1] * b[2] - a[2] * b[1]
+    y = a[2] * b[0] - a[0] * b[2]
+    z = a[0] * b[1] - a[1] * b[0]
+    return x * x + y * y + z * z
+
+
+def _components(v: ArrayLike) -> tuple[Array, ...]:
+    arr = np.asarray(v, dtype=np.float64)
+    return arr[..., 0], arr[..., 1], arr[..., 2]
 
 
 @dataclass(frozen=True)
@@ -113,7 +128,8 @@ class DirectionGeometry:
         ``w . h = c . h = |w + c| / 2``: the cosine of the angle between the light (or the
         camera) and the half vector (``cos beta``).
     tan2_i, tan2_o : ndarray
-        ``tan^2`` of the light's and the camera's angles from the normal.
+        ``tan^2`` of the light's and the camera's angles from the normal (``tan2_i`` as
+        ``1 / cos_i^2 - 1``: to rounding of 1, not relative to its size).
     tangent_dot : ndarray
         ``w . c - (n . w)(n . c)``: the dot product of the light's and the camera's
         projections on the tangent plane, ``sin theta_i sin theta_o cos(phi_i - phi_o)``.
@@ -158,25 +174,30 @@ def direction_geometry(light: ArrayLike, normal: ArrayLike, camera: ArrayLike) -
     >>> float(g.cos_i), float(g.cos_o), round(float(g.tan2_o), 6)
     (1.0, 0.8, 0.5625)
     """
-    w = np.asarray(light, dtype=np.float64)
-    n = np.asarray(normal, dtype=np.float64)
-    c = np.asarray(camera, dtype=np.float64)
+    # component arrays: the rays' shape S without a trailing axis of 3, so no (S, 3)
+    # temporaries (np.cross and sums over a last axis of 3 cost ten times more)
+    w, n, c = _components(light), _components(normal), _components(camera)
     cos_i = _dot(n, w)
     cos_o = _dot(n, c)
-    s = w + c  # along the half vector, |s| = 2 cos_b
-    visible = (cos_i > 0.0) & (cos_o > 0.0)
+    s = (w[0] + c[0], w[1] + c[1], w[2] + c[2])  # along the half vector, |s| = 2 cos_b
+    visible = (cos_i > GRAZING) & (cos_o > GRAZING)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         n_s = _dot(n, s)
         s_len = np.sqrt(_dot(s, s))
         cos_h = n_s / s_len
         tan2_h = _cross2(n, s) / (n_s * n_s)
-        tan2_i = _cross2(n, w) / (cos_i * cos_i)
+        # 1 / cos^2 - 1 cancels as cos_i -> 1, where tan^2 is near 0 and only enters
+        # GGX's Smith term as 1 + alpha^2 tan^2 / 4: harmless there, and a third cheaper
+        # than the cross product on the (P, n) rays
+        tan2_i = 1.0 / (cos_i * cos_i) - 1.0
         tan2_o = _cross2(n, c) / (cos_o * cos_o)
     cos_b = 0.5 * s_len
     tangent_dot = _dot(w, c) - cos_i * cos_o
 
+    everywhere = bool(visible.all())
+
     def _seen(values: Array, hidden: float) -> Array:
-        return np.where(visible, values, hidden)
+        return values if everywhere else np.where(visible, values, hidden)
 
     return DirectionGeometry(
         cos_i=_seen(cos_i, 1.0),

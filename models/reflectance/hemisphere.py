@@ -39,7 +39,7 @@ from models._validation import finite_array
 from models.errors import InvalidInputError, ShapeError
 from models.reflectance.families import get_family
 from models.reflectance.family import ReflectanceFamily
-from models.reflectance.geometry import unit_vectors
+from models.reflectance.geometry import _components, _dot, unit_vectors
 
 __all__ = [
     "OPENLIME_ALPHA_LIMITS",
@@ -54,6 +54,11 @@ Array = NDArray[np.float64]
 
 OPENLIME_ALPHA_LIMITS = (0.01, 0.5)
 """OpenLIME's default ``alphaLimits`` of the Ward gloss map (sharpest, roughest)."""
+
+_BLOCK_VALUES = 1 << 18
+"""Rays per block of `sample_fields`: the geometry's dozen temporaries stay at a few tens
+of megabytes however many samples there are (memory traffic, not arithmetic, bounds the
+speed of these element-wise kernels)."""
 
 _GLOSS_EXPONENT = 4.0
 """OpenLIME's ``ISO_WARD_EXPONENT``: gloss is linear in ``alpha^(1/4)``."""
@@ -132,7 +137,7 @@ def reflectance_field(
     rho = fam.evaluate_directions(directions, normal, camera, **params)
     w = unit_vectors(directions, "light directions")
     n = unit_vectors(normal, "normals")[..., None, :]
-    cosine = np.maximum(np.sum(n * w, axis=-1), 0.0)
+    cosine = np.maximum(_dot(_components(n), _components(w)), 0.0)
     return rho * cosine
 
 
@@ -181,7 +186,39 @@ def sample_fields(
 
     fam.check_names(params)
     repeated, n = materials_times_normals(params, normals)
-    return reflectance_field(fam, w, n, c, **repeated)
+    return _rows_in_blocks(reflectance_field, fam, w, n, c, repeated)
+
+
+def _rows_in_blocks(
+    evaluate: object,
+    family: ReflectanceFamily,
+    w: Array,
+    normals: Array,
+    camera: Array,
+    params: Mapping[str, Array],
+) -> Array:
+    """``evaluate(family, w, normals, camera, **params)`` for P rows of (P,) parameters
+    and (P, 3) normals on (n, 3) directions, in blocks of rows, into one (P, n) array."""
+    rows = normals.shape[0]
+    out = np.empty((rows, w.shape[0]))
+    step = max(1, _BLOCK_VALUES // w.shape[0])
+    for start in range(0, rows, step):
+        block = slice(start, start + step)
+        out[block] = evaluate(  # type: ignore[operator]
+            family, w, normals[block], camera, **{k: v[block] for k, v in params.items()}
+        )
+    return out
+
+
+def _rho_rows(
+    family: ReflectanceFamily, w: Array, normals: Array, camera: Array, params: Mapping[str, Array]
+) -> Array:
+    """`ReflectanceFamily.evaluate_directions` of P rows in blocks (see `_rows_in_blocks`)."""
+
+    def rho(fam: ReflectanceFamily, w: Array, n: Array, c: Array, **p: Array) -> Array:
+        return fam.evaluate_directions(w, n, c, **p)
+
+    return _rows_in_blocks(rho, family, w, normals, camera, params)
 
 
 def _gloss_roots(alpha_limits: tuple[float, float]) -> tuple[float, float]:
