@@ -19,6 +19,9 @@ specular lobes), or be a named prior of `models.priors`. Every form has a JSON s
   (with ``rho_s``); a specular lobe's ``rho_d`` is 0 unless its ranges give it, so a
   coat adds its lobe only;
 - ``{"prior": NAME}``: the named prior's components pooled into one set (`PriorSet`).
+- any of the forms but ``brdfs`` with a ``"normals"`` member (``{"max_tilt_deg": t,
+  "count": K, "seed": s}`` or explicit unit normals, `models.normals`): its materials
+  times those normals, for hemisphere rigs only (`NormalsSet`).
 
 Every set except `BrdfSet` is a function of angle, so it can be evaluated at any angles
 (the grid, or the exact rays of a rig for a ray-exact simulation), and on 3-D rays: its
@@ -29,7 +32,8 @@ Offers
 ------
 - `SampleSet`: base class (`count`, `evaluate`, `brdfs`, `evaluate_directions`,
   `fields`, `to_spec`).
-- `BrdfSet`, `GridSet`, `RandomSet`, `LayeredSet`, `PriorSet`: the forms above.
+- `BrdfSet`, `GridSet`, `RandomSet`, `LayeredSet`, `PriorSet`, `NormalsSet`: the forms
+  above.
 - `Lobe`: one lobe of a layered set.
 - `sample_set(spec)`: parse and validate a JSON spec.
 - `SAMPLERS`, `MAX_COUNT`.
@@ -73,6 +77,7 @@ __all__ = [
     "GridSet",
     "LayeredSet",
     "Lobe",
+    "NormalsSet",
     "PriorSet",
     "RandomSet",
     "SampleSet",
@@ -655,6 +660,74 @@ class PriorSet(SampleSet):
         return {"prior": self.name}
 
 
+@dataclass(frozen=True, eq=False)
+class NormalsSet(SampleSet):
+    """A sample set seen through a distribution of normals: materials times normals.
+
+    For hemisphere rigs (DESIGN section 5): its fields are the base set's under each
+    normal (`SampleSet.fields`, rows material-major); in the plane the normal is +z, so
+    `evaluate` refuses.
+
+    Parameters
+    ----------
+    base : SampleSet or mapping
+        The materials: any set but a `BrdfSet` (given on a grid only) or a `NormalsSet`.
+    normals : mapping or (K, 3) array_like
+        ``{"max_tilt_deg": t, "count": K, "seed": s}`` or explicit unit normals
+        (`models.normals.normal_distribution`).
+
+    Examples
+    --------
+    >>> s = sample_set({"prior": "metals", "normals": {"max_tilt_deg": 30.0, "count": 8}})
+    >>> s.count == 8 * sample_set({"prior": "metals"}).count
+    True
+    >>> s.fields([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]]).shape[1]
+    2
+    """
+
+    base: SampleSet
+    normals: Any
+
+    def __post_init__(self) -> None:
+        base = sample_set(self.base)
+        if isinstance(base, BrdfSet | NormalsSet):
+            raise InvalidInputError(
+                f"a {type(base).__name__} cannot take normals: explicit BRDFs are given on the "
+                "grid only, and a set takes one normals member"
+            )
+        array = normal_distribution(self.normals)
+        spec = dict(self.normals) if isinstance(self.normals, Mapping) else array.tolist()
+        object.__setattr__(self, "base", base)
+        object.__setattr__(self, "normals", spec)
+        object.__setattr__(self, "_normals", array)
+
+    @property
+    def count(self) -> int:
+        return self.base.count * self._normals.shape[0]  # type: ignore[attr-defined]
+
+    def evaluate(self, theta: ArrayLike, view: float) -> Array:
+        raise InvalidInputError(
+            "a sample set with normals is for hemisphere rigs; in the incidence plane the "
+            "normal is +z"
+        )
+
+    def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
+        raise InvalidInputError("a sample set with normals has its own: use fields")
+
+    def fields(
+        self,
+        directions: ArrayLike,
+        normals: Mapping[str, Any] | ArrayLike | None = None,
+        camera: ArrayLike = (0.0, 0.0, 1.0),
+    ) -> Array:
+        if normals is not None:
+            raise InvalidInputError("this sample set has its normals member; pass no others")
+        return self.base.fields(directions, self._normals, camera)  # type: ignore[attr-defined]
+
+    def to_spec(self) -> dict[str, Any]:
+        return {**self.base.to_spec(), "normals": self.normals}
+
+
 def _lobe_from_spec(spec: object, index: int) -> Lobe:
     if isinstance(spec, Lobe):
         return spec
@@ -707,6 +780,8 @@ def sample_set(spec: Mapping[str, Any] | SampleSet) -> SampleSet:
         return spec
     if not isinstance(spec, Mapping):
         raise InvalidInputError(f"a sample set must be an object, got {type(spec).__name__}")
+    if "normals" in spec:
+        return NormalsSet({k: v for k, v in spec.items() if k != "normals"}, spec["normals"])
     if "brdfs" in spec:
         _keys(spec, {"brdfs"}, {"brdfs"}, "brdfs")
         return BrdfSet(spec["brdfs"])

@@ -458,3 +458,43 @@ class TestSampleSetFields:
 
         with pytest.raises(InvalidInputError, match="hemisphere"):
             BrdfSet([[0.5, 0.5]]).fields(self.W)
+
+
+class TestNormalsSet:
+    W = cap_normals(85.0, 7, seed=8)
+
+    def test_spec_round_trip_and_fields(self) -> None:
+        from models.sample_sets import NormalsSet, sample_set
+
+        base = {"model": "ward", "ranges": {"rho_d": [0.1, 0.7], "rho_s": [0.1, 0.9],
+                "alpha": [0.05, 0.35]}, "count": 16, "seed": 4}  # fmt: skip
+        normals = {"max_tilt_deg": 25.0, "count": 5, "seed": 2}
+        s = sample_set({**base, "normals": normals})
+        assert isinstance(s, NormalsSet) and s.count == 80
+        assert s.to_spec() == {**sample_set(base).to_spec(), "normals": normals}
+        again = sample_set(s.to_spec())
+        assert_allclose(again.fields(self.W), s.fields(self.W), rtol=0, atol=0)
+        want = sample_set(base).fields(self.W, normals)
+        assert_allclose(s.fields(self.W), want, rtol=0, atol=0)
+
+    def test_explicit_normals(self) -> None:
+        from models.sample_sets import sample_set
+
+        s = sample_set({"prior": "metals", "normals": [[0.0, 0.0, 1.0], [0.0, 0.6, 0.8]]})
+        assert s.to_spec()["normals"] == [[0.0, 0.0, 1.0], [0.0, 0.6, 0.8]]
+        assert s.fields(self.W).shape == (s.count, 7)
+
+    def test_refusals(self) -> None:
+        from models.grid import AngleGrid
+        from models.sample_sets import sample_set
+
+        s = sample_set({"model": "lambert", "parameters": {"rho_d": [0.5]},
+                        "normals": {"max_tilt_deg": 10.0}})  # fmt: skip
+        with pytest.raises(InvalidInputError, match="hemisphere rigs"):
+            s.brdfs(AngleGrid.from_range(0, 80, 10), 45.0)
+        with pytest.raises(InvalidInputError, match="normals member"):
+            s.fields(self.W, {"max_tilt_deg": 5.0})
+        with pytest.raises(InvalidInputError, match="cannot take normals"):
+            sample_set({"brdfs": [[0.5, 0.5]], "normals": {"max_tilt_deg": 10.0}})
+        with pytest.raises(InvalidInputError):
+            sample_set({"prior": "metals", "normals": {"max_tilt_deg": 95.0}})
