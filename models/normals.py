@@ -1,6 +1,6 @@
 """Distributions of surface normals for the sample sets of hemisphere rigs.
 
-On a hemisphere rig a prior is materials times normals (DESIGN section 5): every sample
+On a hemisphere rig a prior is materials times normals (issue 18): every sample
 BRDF is seen through each of a set of surface normals, so that the estimator learns the
 fields of tilted surfaces too. The normals are given in a sample set's or a named
 prior's ``"normals"`` member:

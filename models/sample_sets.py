@@ -26,7 +26,7 @@ specular lobes), or be a named prior of `models.priors`. Every form has a JSON s
 Every set except `BrdfSet` is a function of angle, so it can be evaluated at any angles
 (the grid, or the exact rays of a rig for a ray-exact simulation), and on 3-D rays: its
 reflectance fields ``f(w) = rho(w; c, n) max(0, n . w)`` on a set of hemisphere directions,
-materials times normals (`SampleSet.fields`, `models.normals`; DESIGN section 5).
+materials times normals (`SampleSet.fields`, `models.normals`; issue 18).
 
 Offers
 ------
@@ -664,7 +664,7 @@ class PriorSet(SampleSet):
 class NormalsSet(SampleSet):
     """A sample set seen through a distribution of normals: materials times normals.
 
-    For hemisphere rigs (DESIGN section 5): its fields are the base set's under each
+    For hemisphere rigs (issue 18): its fields are the base set's under each
     normal (`SampleSet.fields`, rows material-major); in the plane the normal is +z, so
     `evaluate` refuses.
 

@@ -43,7 +43,7 @@ rays) and `models.reflectance.hemisphere` (reflectance fields, Ward's RTI maps):
 - `parameter_combinations`: all combinations of per-parameter value lists (the patent's
   "all combinations of the table").
 - `sample_brdfs`: those combinations evaluated on an angle grid, one BRDF per row.
-- On the hemisphere (DESIGN section 5): every family evaluates
+- On the hemisphere (issue 18): every family evaluates
   ``rho(w; c, n)`` for a light direction ``w``, a camera direction ``c`` and a surface
   normal ``n`` (`ReflectanceFamily.evaluate_directions`), the same formula written in
   the rays' angles (`DirectionGeometry`, `direction_geometry`, `unit_vectors`);

@@ -4,7 +4,7 @@ A family evaluates rho(theta; view, parameters) as a luminance factor in the inc
 plane (the conventions of `models.reflectance`), validating the angles and every
 parameter against its range once, then calling its vectorised kernel; and
 rho(w; c, n, parameters) on 3-D rays (`ReflectanceFamily.evaluate_directions`: a light
-direction w, a camera direction c and a surface normal n, DESIGN section 5's frame)
+direction w, a camera direction c and a surface normal n, the hemisphere frame (issue 18))
 through its directional kernel, the same formula written in the rays' angles
 (`models.reflectance.geometry`).
 """
@@ -349,7 +349,7 @@ class ReflectanceFamily:
         Parameters
         ----------
         light : (..., n, 3) or (n, 3) array_like
-            Unit directions towards the light, in DESIGN section 5's frame.
+            Unit directions towards the light, in the hemisphere frame (issue 18).
         normal : (3,) or (..., 3) array_like, optional
             Unit surface normals, one per sample (default +z); their leading shape
             broadcasts with the batch.

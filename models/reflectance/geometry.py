@@ -2,7 +2,7 @@
 
 The families' formulas are written in the angles between the normal ``n``, the direction
 towards the light ``w``, the direction towards the camera ``c`` and their half vector
-``h = (w + c) / |w + c|`` (DESIGN section 5's frame: +z out of the object's mean surface).
+``h = (w + c) / |w + c|`` (the hemisphere frame of issue 18: +z out of the object's mean surface).
 `direction_geometry` computes them once per set of rays, in forms without cancellation
 (``tan^2`` from a cross product, not from ``1 - cos^2``), so that a family evaluates the
 same physics in 3-D as in the incidence plane: there, with ``n = +z``, a light at the

@@ -1,6 +1,6 @@
 """Reflectance fields on the hemisphere and Ward's parameters as RTI viewers take them.
 
-On a hemisphere rig (DESIGN section 5) the estimators estimate, per pixel, the
+On a hemisphere rig (issue 18) the estimators estimate, per pixel, the
 reflectance field ``f(w) = rho(w; c, n) max(0, n . w)`` on the rig's set of incidence
 directions: ``rho`` the family's luminance factor (`ReflectanceFamily.evaluate_directions`),
 ``c`` the camera direction, ``n`` the pixel's normal. A white diffuser facing the camera
@@ -70,7 +70,7 @@ def hemisphere_directions(directions: ArrayLike) -> Array:
     Parameters
     ----------
     directions : (n, 3) array_like
-        Unit vectors with z >= 0, in DESIGN section 5's frame.
+        Unit vectors with z >= 0, in the hemisphere frame (issue 18).
 
     Returns
     -------

@@ -77,7 +77,8 @@ def _tolerance(values: np.ndarray, params: dict[str, float]) -> dict[str, float]
 
 
 def _in_plane(angle: np.ndarray) -> np.ndarray:
-    """The direction at the signed in-plane angle (DESIGN section 2) as a 3-D vector."""
+    """The direction at a signed in-plane angle as a 3-D vector (the signs of
+    docs/method.md, 'Incidence plane and signs')."""
     return np.stack([np.sin(angle), np.zeros_like(angle), np.cos(angle)], axis=-1)
 
 
