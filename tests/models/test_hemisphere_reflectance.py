@@ -31,6 +31,7 @@ from models.reflectance import (
     ward_from_rti,
     ward_to_rti,
 )
+from models.reflectance.geometry import GRAZING
 
 EPS = float(np.finfo(np.float64).eps)
 ROUNDING_RTOL = 16 * EPS
@@ -71,9 +72,13 @@ def _condition(params: dict[str, float]) -> float:
 
 
 def _tolerance(values: np.ndarray, params: dict[str, float]) -> dict[str, float]:
-    """`assert_allclose` tolerances: rounding of the values' scale times the condition."""
+    """`assert_allclose` tolerances: rounding of the values' scale times the condition.
+
+    The scale is at least 1, a white diffuser's luminance factor: a lobe that Schlick's
+    ``(1 - cos beta)^5`` with ``f0 = 0`` shrinks to 1e-9 is known to either evaluation
+    only to eps of the luminance factors around it, not to eps of itself."""
     rtol = ROUNDING_RTOL * _condition(params)
-    return {"rtol": rtol, "atol": rtol * max(float(np.abs(values).max()), 1e-300)}
+    return {"rtol": rtol, "atol": rtol * max(float(np.abs(values).max()), 1.0)}
 
 
 def _in_plane(angle: np.ndarray) -> np.ndarray:
@@ -201,10 +206,12 @@ class TestClosedForms:
     @given(st.floats(0.0, 1.0), unit(), st.lists(unit(), min_size=1, max_size=6))
     def test_lambert_field(self, rho_d: float, n: np.ndarray, ws: list) -> None:
         w = np.array(ws)
-        f = reflectance_field(LAMBERT, w, n, rho_d=rho_d) if n[2] > 0 else None
-        if f is None:
+        if not n[2] > GRAZING:  # the camera (+z) must see the surface
             return
-        assert_allclose(f, rho_d * np.maximum(0.0, w @ n), rtol=CLOSED_FORM_RTOL, atol=1e-15)
+        f = reflectance_field(LAMBERT, w, n, rho_d=rho_d)
+        # rays within GRAZING of the tangent plane count as unseen: f = 0 there
+        want = rho_d * np.maximum(0.0, w @ n)
+        assert_allclose(f, want, rtol=CLOSED_FORM_RTOL, atol=GRAZING)
 
     def test_mirror_peaks(self) -> None:
         z = PLUS_Z[None]
