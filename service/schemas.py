@@ -28,7 +28,7 @@ Offers:
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, Union, get_args
 
 from pydantic import (
     AfterValidator,
@@ -361,10 +361,43 @@ ReflectanceParameters = Annotated[
 ]
 
 
+def _admits_bool(annotation: Any) -> bool:
+    """Whether a field's annotation names bool anywhere (``bool``, ``bool | None``, ...)."""
+    if annotation is bool:
+        return True
+    return any(_admits_bool(argument) for argument in get_args(annotation))
+
+
+def _holds_bool(value: Any) -> bool:
+    """Whether a value is a boolean or a (nested) list holding one."""
+    if isinstance(value, bool):
+        return True
+    return isinstance(value, list) and any(_holds_bool(item) for item in value)
+
+
 class ApiModel(BaseModel):
-    """Base of request schemas: no unknown members, no NaN or infinities."""
+    """Base of request schemas: no unknown members, no NaN or infinities, no booleans as numbers.
+
+    pydantic's lax mode reads ``false`` as 0 for a number, which the spec (``type: number``)
+    refuses; a strict mode for the whole model would also refuse the numbers that form
+    fields carry as text, so booleans alone are refused here, where no bool is declared.
+    """
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_booleans_for_numbers(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            for name, field in cls.model_fields.items():
+                value = data.get(field.alias or name)
+                if not _admits_bool(field.annotation) and _holds_bool(value):
+                    raise PydanticCustomError(
+                        "bool_type_unexpected",
+                        "{name}: a boolean where the schema expects a number or text",
+                        {"name": field.alias or name},
+                    )
+        return data
 
 
 class NoiseSpec(ApiModel):

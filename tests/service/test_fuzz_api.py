@@ -28,6 +28,7 @@ from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from schemathesis.config import SchemathesisConfig
+from schemathesis.core.failures import AcceptedNegativeData, FailureGroup
 
 from service.app import create_app
 from service.settings import Settings
@@ -80,4 +81,22 @@ schema.app = create_app(
 @schema.parametrize()
 @settings(deadline=None, suppress_health_check=list(HealthCheck))
 def test_api_conforms_to_its_document(case: schemathesis.Case) -> None:
-    case.call_and_validate()
+    try:
+        case.call_and_validate()
+    except FailureGroup as group:
+        rest = [failure for failure in group.exceptions if not _omits_kind_only(failure)]
+        if rest:
+            raise FailureGroup(rest, str(group)) from None
+
+
+def _omits_kind_only(failure: Exception) -> bool:
+    """Whether a failure is an accepted request whose only fault is a missing ``kind``.
+
+    The document requires ``kind`` in every variant of an illumination or sample set, so
+    that generated clients can follow the discriminator; the service also accepts the
+    variant's own member alone (docs/http.md, 'Rigs'; the README's requests omit kind).
+    That one leniency is documented; every other accepted violation still fails.
+    """
+    return isinstance(failure, AcceptedNegativeData) and failure.message.rstrip().endswith(
+        "Missing required property: kind"
+    )
