@@ -75,6 +75,16 @@ def _generate(output: Path) -> str:
     return printed
 
 
+def _kinded(rig: dict[str, Any]) -> dict[str, Any]:
+    """The rig with each illumination's ``kind``, which the document requires of a client.
+
+    The service also takes an illumination without it (its one member says the same); a
+    client generated from the document follows the discriminator and so needs it.
+    """
+    illuminations = [{"kind": next(iter(light)), **light} for light in rig["illuminations"]]
+    return {**rig, "illuminations": illuminations}
+
+
 @pytest.fixture(scope="module")
 def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ModuleType]:
     """The generated package, imported from a temporary folder."""
@@ -126,7 +136,7 @@ def quickstart(api: ModuleType, writer: Any) -> dict[str, Any]:
     register_rig = _module("api.rigs.register_rig")
     train_estimator = _module("api.estimators.train_estimator")
     rig_response = register_rig.sync_detailed(
-        client=writer, body=models.RigDefinition.from_dict(patent_rig())
+        client=writer, body=models.RigDefinition.from_dict(_kinded(patent_rig()))
     )
     assert rig_response.status_code in (200, 201)
     rig = rig_response.parsed
@@ -135,7 +145,7 @@ def quickstart(api: ModuleType, writer: Any) -> dict[str, Any]:
         {
             "method": "wiener",
             "noise": {"relative": 0.02},
-            "samples": {"model": "ward", "parameters": ward_training_grid()},
+            "samples": {"kind": "grid", "model": "ward", "parameters": ward_training_grid()},
         }
     )
     estimator_response = train_estimator.sync_detailed(rig.id, client=writer, body=request)
@@ -282,7 +292,7 @@ class TestQuickstart:
         rig = patent_rig()
         rig["illuminations"][0]["source_array"]["distance_cm"] = -1.0
         problem = _module("api.rigs.register_rig").sync(
-            client=writer, body=models.RigDefinition.from_dict(rig)
+            client=writer, body=models.RigDefinition.from_dict(_kinded(rig))
         )
         assert isinstance(problem, models.Problem)
         assert problem.status == 422
@@ -292,7 +302,7 @@ class TestQuickstart:
     def test_a_write_without_the_key_is_a_401_problem(self, api: ModuleType, reader: Any) -> None:
         models = _module("models")
         response = _module("api.rigs.register_rig").sync_detailed(
-            client=reader, body=models.RigDefinition.from_dict(patent_rig())
+            client=reader, body=models.RigDefinition.from_dict(_kinded(patent_rig()))
         )
         assert response.status_code == 401
         assert isinstance(response.parsed, models.Problem)
