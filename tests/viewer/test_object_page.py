@@ -333,12 +333,14 @@ class TestObjectList:
         tab, log = page
         tab.goto(f"{server.url}/viewer/#objects")
         tab.wait_for_selector(READY, state="attached", timeout=20_000)
-        image = tab.locator("ul.thumbs img").first
+        # the session's server holds other tests' objects too: find this one's thumbnail
+        image = tab.locator(f"ul.thumbs img[alt*={stored_object['label']!r}]")
         image.scroll_into_view_if_needed()
         tab.wait_for_function(
             "() => [...document.querySelectorAll('ul.thumbs img')].every("
             "(i) => i.complete && i.naturalWidth > 0)"
         )
+        assert image.count() == 1
         assert stored_object["label"] in image.get_attribute("alt")
         image.click()
         tab.wait_for_selector(READY, state="attached", timeout=30_000)
