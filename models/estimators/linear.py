@@ -8,7 +8,6 @@ metadata (`Estimator.to_stored`, `Estimator.from_stored`).
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
@@ -20,6 +19,7 @@ from models._validation import finite_array, pixel_vectors
 from models.errors import InvalidInputError, ShapeError, UnknownNameError
 from models.estimators.kinds import Estimation, refuse_options, register_kind
 from models.estimators.operator import LinearOperator, _default_workers
+from models.estimators.solve import _error_std, _predicted_rmse
 from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
 
@@ -135,12 +135,12 @@ class Estimator:
     @property
     def error_std(self) -> NDArray[np.float64]:
         """(n,) ndarray: the predicted standard deviation of the error at each angle."""
-        return np.sqrt(np.clip(np.diag(self.error_covariance), 0.0, None))
+        return _error_std(self.error_covariance)
 
     @property
     def predicted_rmse(self) -> float:
         """float: the predicted RMSE over the angles, sqrt(trace(E) / n)."""
-        return math.sqrt(max(float(np.trace(self.error_covariance)), 0.0) / self.n)
+        return _predicted_rmse(self.error_covariance)
 
     def estimate(
         self,

@@ -36,6 +36,7 @@ from models.errors import (
 from models.estimators.kinds import Estimation, refuse_options, register_kind
 from models.estimators.linear import _read_only
 from models.estimators.operator import _PARALLEL_MIN_ROWS, _default_workers
+from models.estimators.solve import _error_std, _predicted_rmse
 from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
 
@@ -275,12 +276,12 @@ class MixtureEstimator:
     @property
     def error_std(self) -> NDArray[np.float64]:
         """(n,) ndarray: the predicted standard deviation of the error over the prior."""
-        return np.sqrt(np.clip(np.diag(self.error_covariance), 0.0, None))
+        return _error_std(self.error_covariance)
 
     @property
     def predicted_rmse(self) -> float:
         """float: the predicted RMSE over the prior, sqrt(trace(E) / n)."""
-        return math.sqrt(max(float(np.trace(self.error_covariance)), 0.0) / self.n)
+        return _predicted_rmse(self.error_covariance)
 
     def _pixels(self, v: ArrayLike) -> NDArray[Any]:
         return pixel_vectors(v if isinstance(v, np.ndarray) else np.asarray(v), self.m)

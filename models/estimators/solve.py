@@ -102,6 +102,16 @@ def _symmetric(E: NDArray[np.float64]) -> NDArray[np.float64]:
     return (E + E.T) / 2.0
 
 
+def _error_std(E: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(n,) standard deviations of an error covariance E (round-off negatives read as 0)."""
+    return np.sqrt(np.clip(np.diag(E), 0.0, None))
+
+
+def _predicted_rmse(E: NDArray[np.float64]) -> float:
+    """The RMSE over the n angles that an error covariance E predicts, sqrt(trace(E) / n)."""
+    return math.sqrt(max(float(np.trace(E)), 0.0) / E.shape[0])
+
+
 def _summary(
     H: NDArray[np.float64],
     svals: NDArray[np.float64],
@@ -121,7 +131,7 @@ def _summary(
         "condition_number_system": _json_float(condition_system),
         "max_condition_number": max_condition,
         "prior": "none" if prior is None else "samples",
-        "predicted_rmse": math.sqrt(max(float(np.trace(E)), 0.0) / n),
+        "predicted_rmse": _predicted_rmse(E),
     }
 
 
