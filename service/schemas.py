@@ -369,10 +369,19 @@ def _admits_bool(annotation: Any) -> bool:
 
 
 def _holds_bool(value: Any) -> bool:
-    """Whether a value is a boolean or a (nested) list holding one."""
+    """Whether a value is a boolean or a (nested) list holding one.
+
+    The types of a list's items are collected in C (``set(map(type, ...))``), so a
+    10,000-row pixel matrix costs a pass per row, not a Python call per value.
+    """
     if isinstance(value, bool):
         return True
-    return isinstance(value, list) and any(_holds_bool(item) for item in value)
+    if not isinstance(value, list):
+        return False
+    types = set(map(type, value))
+    if bool in types:
+        return True
+    return list in types and any(_holds_bool(item) for item in value if type(item) is list)
 
 
 class ApiModel(BaseModel):

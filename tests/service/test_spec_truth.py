@@ -95,6 +95,21 @@ class TestChannelSensitivity:
         assert accepted.status_code == 201, accepted.text
 
 
+class TestBooleansAreNotNumbers:
+    """``false`` where the document says ``type: number`` is a 422 (lax pydantic read it as 0)."""
+
+    def test_a_boolean_camera_angle_is_refused(self, client: TestClient) -> None:
+        assert_problem(client.post("/v1/rigs", json=small_rig(view_deg=False)), 422, "view_deg")
+
+    def test_a_boolean_inside_a_list_is_refused(self, client: TestClient) -> None:
+        rig = small_rig()
+        rig["illuminations"][0] = {"measured": [True] + [0.0] * 8}  # 9 angles: 0 to 80 by 10
+        assert_problem(client.post("/v1/rigs", json=rig), 422, "illuminations")
+
+    def test_integers_are_still_numbers(self, client: TestClient) -> None:
+        assert client.post("/v1/rigs", json=small_rig(view_deg=45)).status_code in (200, 201)
+
+
 class TestCreateObjectImages:
     def test_images_are_required_and_not_empty(self, spec: dict[str, Any]) -> None:
         body = spec["paths"]["/v1/objects"]["post"]["requestBody"]
