@@ -71,6 +71,7 @@ from service.openapi_parts import (
     json_content,
     register_openapi_schema,
 )
+from service.schemas import holds_bool
 
 __all__ = [
     "NPY_CONTENT",
@@ -230,6 +231,8 @@ def numeric_matrix(rows: Any, name: str, what: str) -> np.ndarray:
             f"{name} must be a non-empty list of {what}, each a non-empty list of numbers; "
             f"got an array of shape {array.shape} and dtype kind {array.dtype.kind!r}"
         )
+    if holds_bool(rows):  # NumPy reads [true, 1.5] as [1.0, 1.5]
+        raise Unprocessable(f"{name} must hold numbers only; a boolean is not a number")
     return array.astype(np.float64, copy=False)
 
 

@@ -66,6 +66,7 @@ __all__ = [
     "RandomSamples",
     "ReflectanceFamily",
     "Samples",
+    "holds_bool",
     "kind_field",
     "kinded_union",
     "named_enum",
@@ -368,7 +369,7 @@ def _admits_bool(annotation: Any) -> bool:
     return any(_admits_bool(argument) for argument in get_args(annotation))
 
 
-def _holds_bool(value: Any) -> bool:
+def holds_bool(value: Any) -> bool:
     """Whether a value is a boolean or a (nested) list holding one.
 
     The types of a list's items are collected in C (``set(map(type, ...))``), so a
@@ -381,7 +382,7 @@ def _holds_bool(value: Any) -> bool:
     types = set(map(type, value))
     if bool in types:
         return True
-    return list in types and any(_holds_bool(item) for item in value if type(item) is list)
+    return list in types and any(holds_bool(item) for item in value if type(item) is list)
 
 
 class ApiModel(BaseModel):
@@ -400,7 +401,7 @@ class ApiModel(BaseModel):
         if isinstance(data, dict):
             for name, field in cls.model_fields.items():
                 value = data.get(field.alias or name)
-                if not _admits_bool(field.annotation) and _holds_bool(value):
+                if not _admits_bool(field.annotation) and holds_bool(value):
                     raise PydanticCustomError(
                         "bool_type_unexpected",
                         "{name}: a boolean where the schema expects a number or text",

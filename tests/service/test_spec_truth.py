@@ -109,6 +109,16 @@ class TestBooleansAreNotNumbers:
     def test_integers_are_still_numbers(self, client: TestClient) -> None:
         assert client.post("/v1/rigs", json=small_rig(view_deg=45)).status_code in (200, 201)
 
+    def test_a_boolean_among_pixel_values_is_refused(
+        self, client: TestClient, wiener_id: str
+    ) -> None:
+        # the pixels' own reader: NumPy reads [true, 1.5] as [1.0, 1.5]
+        url = f"/v1/estimators/{wiener_id}/estimate"
+        m = len(SMALL_RIG["illuminations"])
+        pixels = [[0.5] * m, [True] + [0.5] * (m - 1)]
+        assert_problem(client.post(url, json={"pixels": pixels}), 422, "boolean")
+        assert client.post(url, json={"pixels": [[1] + [0.5] * (m - 1)]}).status_code == 200
+
 
 class TestCreateObjectImages:
     def test_images_are_required_and_not_empty(self, spec: dict[str, Any]) -> None:
