@@ -317,16 +317,19 @@ class TestEstimate:
         v = np.concatenate([MATTE, GLOSSY])[rng.integers(0, 100, 40_000)] @ H.T
         v = v + 0.01 * rng.standard_normal(v.shape)
         flat = mixture.estimate(v, workers=1)
-        assert_allclose(mixture.estimate(v, workers=2), flat, rtol=0, atol=1e-12)
+        # the same arithmetic in other blocks: BLAS kernels may sum in another order, so
+        # the bound is a few hundred float64 roundings of the result's scale, not 1e-12
+        rounding = 256 * np.finfo(np.float64).eps * np.abs(flat).max()
+        assert_allclose(mixture.estimate(v, workers=2), flat, rtol=0, atol=rounding)
         assert_allclose(
-            mixture.estimate(v.reshape(200, 200, m)).reshape(-1, n), flat, rtol=0, atol=1e-12
+            mixture.estimate(v.reshape(200, 200, m)).reshape(-1, n), flat, rtol=0, atol=rounding
         )
         single = mixture.estimate(v.astype(np.float32))
         assert single.dtype == np.float32
         assert_allclose(single, flat, atol=FLOAT32 * np.abs(flat).max())
         posterior = mixture.posterior(v[:10].reshape(2, 5, m), weights=False)
         assert posterior.weights is None and posterior.error_std.shape == (2, 5, n)
-        assert_allclose(posterior.brdf.reshape(10, n), flat[:10], atol=1e-12)
+        assert_allclose(posterior.brdf.reshape(10, n), flat[:10], atol=rounding)
         assert mixture.estimate(v[0]).shape == (n,)
         out = np.empty((100, n))
         assert mixture.estimate(v[:100], out=out) is out
