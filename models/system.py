@@ -7,7 +7,8 @@ measurement calibrates s.
 
 Offers
 ------
-- `system_matrix`: H = s L for a rig's illuminations on a grid.
+- `system_matrix`: H = s L for a rig's illuminations on its domain (an angle grid or
+  hemisphere directions; defined in `models.domain`, beside the light matrix).
 - `forward`: noise-free pixel values H rho for BRDFs on the grid.
 - `simulate`: H rho plus noise drawn from a noise model (seeded).
 - `simulate_exact`: the ray-exact forward model from reflectance-model parameters,
@@ -32,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from models._validation import finite_array, matrix, positive
+from models.domain import system_matrix
 from models.errors import (
     FlatFieldError,
     InvalidInputError,
@@ -39,7 +41,7 @@ from models.errors import (
     ShapeError,
 )
 from models.grid import AngleGrid
-from models.lights import Illumination, light_matrix, ray_matrix
+from models.lights import Illumination, ray_matrix
 from models.noise import NoiseModel, noise_from_spec
 from models.reflectance import ReflectanceFamily, get_family
 
@@ -60,43 +62,6 @@ def _generator(seed: int | np.random.Generator | None) -> np.random.Generator:
     if isinstance(seed, np.random.Generator):
         return seed
     return np.random.default_rng(seed)
-
-
-def system_matrix(
-    illuminations: Sequence[Illumination], grid: AngleGrid, sensitivity: float = 1.0
-) -> NDArray[np.float64]:
-    """Return the system matrix H = s L.
-
-    Parameters
-    ----------
-    illuminations : sequence of Illumination
-        The rig's m illuminations.
-    grid : AngleGrid
-        The n incidence angles.
-    sensitivity : float
-        The camera's total sensitivity s, > 0.
-
-    Returns
-    -------
-    H : (m, n) ndarray
-
-    Raises
-    ------
-    RayOffGridError
-        If a ray of an illumination lies outside the grid (see `models.lights`).
-    InvalidInputError
-        For an invalid sensitivity or illumination.
-
-    Examples
-    --------
-    >>> from models.grid import AngleGrid
-    >>> from models.lights import SourceArray
-    >>> rig = [SourceArray(centre_deg=c, distance_cm=10) for c in (15, 45, 75)]
-    >>> H = system_matrix(rig, AngleGrid.from_range(0, 89, 1), sensitivity=2.0)
-    >>> H.shape, bool((H >= 0).all())
-    ((3, 90), True)
-    """
-    return positive(sensitivity, "sensitivity s") * light_matrix(illuminations, grid)
 
 
 def forward(H: ArrayLike, rho: ArrayLike) -> NDArray[np.float64]:

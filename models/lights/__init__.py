@@ -34,10 +34,26 @@ Functions:
 - `nominal_angle_deg`: the single angle an illumination is usually idealised to.
 - `illumination_from_spec` / `illumination_to_spec`: the rig JSON form (docs/http.md, 'Rigs').
 
+Lights of hemisphere rigs (DESIGN section 5, `models.lights.hemisphere`; their
+distributions on a domain come from `models.domain.light_matrix`):
+
+- `DirectionalLight`, `PointLight` (an LED: position, axis, mu, intensity), `PointLights`
+  (several LEDs lit together); `HemisphereLight` any of them.
+- `HemisphereRays` and `hemisphere_rays`: their rays reaching a surface point.
+
 Reference: the patent's sections 0026-0042 (5 point sources 0.17 cm apart on a light
 plane 10 cm from the point).
 """
 
+from models.lights.hemisphere import (
+    HEMISPHERE_LIGHT_TYPES,
+    DirectionalLight,
+    HemisphereLight,
+    HemisphereRays,
+    PointLight,
+    PointLights,
+    hemisphere_rays,
+)
 from models.lights.rays import (
     Rays,
     distribution_on_grid,
@@ -58,15 +74,22 @@ from models.lights.sources import (
 from models.lights.spec import illumination_from_spec, illumination_to_spec
 
 __all__ = [
+    "HEMISPHERE_LIGHT_TYPES",
     "ON_GRID_TOLERANCE_DEG",
+    "DirectionalLight",
     "DistantSource",
+    "HemisphereLight",
+    "HemisphereRays",
     "Illumination",
     "MeasuredDistribution",
+    "PointLight",
+    "PointLights",
     "PointSource",
     "PointSources",
     "Rays",
     "SourceArray",
     "distribution_on_grid",
+    "hemisphere_rays",
     "illumination_from_spec",
     "illumination_to_spec",
     "light_matrix",

@@ -9,6 +9,13 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from models.errors import InvalidInputError, UnknownNameError
+from models.lights.hemisphere import (
+    HEMISPHERE_LIGHT_TYPES,
+    DirectionalLight,
+    HemisphereLight,
+    PointLight,
+    PointLights,
+)
 from models.lights.rays import _check_illumination
 from models.lights.sources import (
     DistantSource,
@@ -27,7 +34,17 @@ __all__ = ["illumination_from_spec", "illumination_to_spec"]
 _POINT_SOURCE_KEYS = {"x_cm", "z_cm", "intensity", "anisotropy", "axis"}
 _SOURCE_ARRAY_KEYS = {f.name for f in dataclasses.fields(SourceArray)}
 _DISTANT_KEYS = {f.name for f in dataclasses.fields(DistantSource)}
-_SPEC_KINDS = ("measured", "point_sources", "source_array", "distant")
+_DIRECTIONAL_KEYS = {f.name for f in dataclasses.fields(DirectionalLight)}
+_POINT_KEYS = {f.name for f in dataclasses.fields(PointLight)}
+_SPEC_KINDS = (
+    "measured",
+    "point_sources",
+    "source_array",
+    "distant",
+    "directional",
+    "point",
+    "points",
+)
 
 
 def _build(cls: type, spec: object, keys: set[str], required: set[str], what: str) -> Any:
@@ -45,7 +62,7 @@ def _build(cls: type, spec: object, keys: set[str], required: set[str], what: st
             + f"; expected keys {sorted(keys)}"
         )
     kwargs = dict(spec)
-    if kwargs.get("axis") is not None:
+    if cls is PointSource and kwargs.get("axis") is not None:
         axis = kwargs["axis"]
         if not isinstance(axis, Sequence) or isinstance(axis, str | bytes):
             raise InvalidInputError(f"{what}: axis must be a pair [ax, az], got {axis!r}")
@@ -53,25 +70,30 @@ def _build(cls: type, spec: object, keys: set[str], required: set[str], what: st
     return cls(**kwargs)
 
 
-def illumination_from_spec(spec: Mapping[str, Any]) -> Illumination:
+def illumination_from_spec(spec: Mapping[str, Any]) -> Illumination | HemisphereLight:
     """Build an illumination from its rig JSON form.
 
     Parameters
     ----------
     spec : mapping
-        Exactly one of ``{"measured": [l_1, ..., l_n]}``,
+        Exactly one of ``{"measured": [l_1, ..., l_n]}`` (on the rig's grid or domain);
+        in the incidence plane
         ``{"point_sources": [{"x_cm", "z_cm", "intensity"?, "anisotropy"?, "axis"?}, ...]}``,
         ``{"source_array": {"centre_deg", "distance_cm", "count"?, "spacing_cm"?,
-        "intensity"?, "anisotropy"?}}`` or ``{"distant": {"theta_deg", "irradiance"?}}``.
+        "intensity"?, "anisotropy"?}}`` or ``{"distant": {"theta_deg", "irradiance"?}}``;
+        on the hemisphere (DESIGN section 5, `models.lights.hemisphere`)
+        ``{"directional": {"direction": [x, y, z], "intensity"?: I or [r, g, b]}}``,
+        ``{"point": {"position_cm": [x, y, z], "axis"?, "mu"?, "intensity"?}}`` or
+        ``{"points": [point, ...]}``.
 
     Returns
     -------
-    Illumination
+    Illumination or HemisphereLight
 
     Raises
     ------
     UnknownNameError
-        If the kind is not one of the four.
+        If the kind is not one of the seven.
     InvalidInputError
         If the form or a value is invalid.
 
@@ -82,6 +104,11 @@ def illumination_from_spec(spec: Mapping[str, Any]) -> Illumination:
     DistantSource(theta_deg=30.0, irradiance=1.0)
     >>> illumination_from_spec({'source_array': {'centre_deg': 15, 'distance_cm': 10}}).count
     5
+    >>> illumination_from_spec({'directional': {'direction': [0, 0, 1], 'intensity': 2}})
+    DirectionalLight(direction=(0.0, 0.0, 1.0), intensity=2.0)
+    >>> len(illumination_from_spec({'points': [{'position_cm': [1, 0, 9]},
+    ...                                        {'position_cm': [-1, 0, 9], 'mu': 1}]}).points)
+    2
     """
     if not isinstance(spec, Mapping) or len(spec) != 1:
         raise InvalidInputError(
@@ -107,12 +134,26 @@ def illumination_from_spec(spec: Mapping[str, Any]) -> Illumination:
         )
     if kind == "distant":
         return _build(DistantSource, body, _DISTANT_KEYS, {"theta_deg"}, "distant")
+    if kind == "directional":
+        return _build(DirectionalLight, body, _DIRECTIONAL_KEYS, {"direction"}, "directional")
+    if kind == "point":
+        return _build(PointLight, body, _POINT_KEYS, {"position_cm"}, "point")
+    if kind == "points":
+        if not isinstance(body, Sequence) or isinstance(body, str | bytes):
+            raise InvalidInputError("points must be a list of point-light objects")
+        points = []
+        for i, item in enumerate(body):
+            try:
+                points.append(_build(PointLight, item, _POINT_KEYS, {"position_cm"}, "point"))
+            except InvalidInputError as exc:
+                raise type(exc)(f"points[{i}]: {exc}") from None
+        return PointLights(tuple(points))
     raise UnknownNameError(
         f"unknown illumination kind {kind!r}; expected one of {list(_SPEC_KINDS)}"
     )
 
 
-def illumination_to_spec(illumination: Illumination) -> dict[str, Any]:
+def illumination_to_spec(illumination: Illumination | HemisphereLight) -> dict[str, Any]:
     """Return the rig JSON form of an illumination (inverse of `illumination_from_spec`).
 
     Parameters
@@ -132,7 +173,12 @@ def illumination_to_spec(illumination: Illumination) -> dict[str, Any]:
     >>> from models.lights import DistantSource
     >>> illumination_to_spec(DistantSource(30.0))
     {'distant': {'theta_deg': 30.0, 'irradiance': 1.0}}
+    >>> from models.lights import PointLight
+    >>> illumination_to_spec(PointLight((0, 0, 10), mu=1, intensity=(1, 0.5, 0.5)))
+    {'point': {'position_cm': [0.0, 0.0, 10.0], 'mu': 1.0, 'intensity': [1.0, 0.5, 0.5]}}
     """
+    if isinstance(illumination, HEMISPHERE_LIGHT_TYPES):
+        return _hemisphere_spec(illumination)
     _check_illumination(illumination)
     if isinstance(illumination, MeasuredDistribution):
         return {"measured": list(illumination.values)}
@@ -149,3 +195,29 @@ def illumination_to_spec(illumination: Illumination) -> dict[str, Any]:
         return {"point_sources": entries}
     kind = "source_array" if isinstance(illumination, SourceArray) else "distant"
     return {kind: dataclasses.asdict(illumination)}
+
+
+def _intensity_spec(intensity: float | tuple[float, ...]) -> float | list[float]:
+    return list(intensity) if isinstance(intensity, tuple) else intensity
+
+
+def _point_spec(point: PointLight) -> dict[str, Any]:
+    entry: dict[str, Any] = {"position_cm": list(point.position_cm)}
+    if point.axis is not None:
+        entry["axis"] = list(point.axis)
+    entry["mu"] = point.mu
+    entry["intensity"] = _intensity_spec(point.intensity)
+    return entry
+
+
+def _hemisphere_spec(light: HemisphereLight) -> dict[str, Any]:
+    if isinstance(light, DirectionalLight):
+        return {
+            "directional": {
+                "direction": list(light.direction),
+                "intensity": _intensity_spec(light.intensity),
+            }
+        }
+    if isinstance(light, PointLight):
+        return {"point": _point_spec(light)}
+    return {"points": [_point_spec(p) for p in light.points]}
