@@ -22,6 +22,8 @@ Offers
 - `is_hemisphere(domain)`.
 - `light_matrix(illuminations, domain, *, point_cm=None)`: L (m, n); in the plane
   `models.lights.light_matrix`, unchanged.
+- `ray_matrix(illuminations, domain=None, *, point_cm=None)`: every ray of a hemisphere
+  rig's illuminations, w (K, 3) and A (m, K), for the ray-exact forward model.
 - `channel_gains(illuminations)`: per-channel factors of RGB intensities, (m, C) or None.
 - `training_samples(sample_set, domain, *, view_deg=None, camera=(0, 0, 1))`: a sample
   set's (N, n) vectors on the domain: BRDFs on a grid, reflectance fields on directions.
@@ -60,6 +62,7 @@ __all__ = [
     "domain_of",
     "is_hemisphere",
     "light_matrix",
+    "ray_matrix",
     "system_matrix",
     "training_samples",
 ]
@@ -289,6 +292,84 @@ def system_matrix(
     """
     s = positive(sensitivity, "sensitivity s")
     return s * light_matrix(illuminations, domain, point_cm=point_cm)
+
+
+def ray_matrix(
+    illuminations: Sequence[AnyIllumination],
+    domain: DirectionSet | None = None,
+    *,
+    point_cm: ArrayLike | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Every ray of a hemisphere rig's illuminations, for the ray-exact forward model.
+
+    With the field evaluated on each ray's own direction, the pixel values are
+    ``v = s A f(w)``: ``v_i = s sum_k E_k f(w_k)`` over the rays k of illumination i
+    (no split over the domain). A measured distribution's rays are the domain's
+    directions with its values.
+
+    Parameters
+    ----------
+    illuminations : sequence of HemisphereLight or MeasuredDistribution
+        The m illuminations.
+    domain : DirectionSet, optional
+        Needed only for measured distributions.
+    point_cm : (3,) array_like, optional
+        The surface point the rays reach (default the origin).
+
+    Returns
+    -------
+    w : (K, 3) ndarray
+        The unit directions of all K rays, illumination by illumination.
+    A : (m, K) ndarray
+        ``A[i, k] = E_k`` when ray k belongs to illumination i, else 0.
+
+    Raises
+    ------
+    InvalidInputError
+        An in-plane illumination, a measured one without its domain; the index in front.
+    RayOffGridError
+        An LED not above the point.
+
+    Examples
+    --------
+    >>> from models.lights import DirectionalLight, PointLight, PointLights
+    >>> rig = [DirectionalLight((0, 0, 1)), PointLights((PointLight((1, 0, 5)),
+    ...                                                  PointLight((-1, 0, 5))))]
+    >>> w, A = ray_matrix(rig)
+    >>> w.shape, (A > 0).sum(axis=1).tolist()
+    ((3, 3), [1, 2])
+    """
+    ray_sets = []
+    for index, light in enumerate(_checked(illuminations)):
+        try:
+            if isinstance(light, MeasuredDistribution):
+                if not isinstance(domain, DirectionSet):
+                    raise InvalidInputError(
+                        "a measured distribution's rays are its domain's directions: give the "
+                        "domain"
+                    )
+                ray_sets.append((domain.vectors, _hemisphere_row(light, domain, None)))
+                continue
+            if not isinstance(light, HEMISPHERE_LIGHT_TYPES):
+                raise InvalidInputError(
+                    f"a {type(light).__name__} lies in the incidence plane; the hemisphere's "
+                    "exact rays come from directional, point, points or measured illuminations"
+                )
+            if point_cm is not None and np.shape(point_cm) != (3,):
+                raise ShapeError(
+                    f"point_cm must be one point (3,) in cm, got shape {np.shape(point_cm)}"
+                )
+            rays = hemisphere_rays(light, point_cm)
+            ray_sets.append((rays.w, rays.E))
+        except InvalidInputError as exc:
+            raise type(exc)(f"illumination {index}: {exc}") from None
+    w = np.concatenate([r[0] for r in ray_sets])
+    A = np.zeros((len(ray_sets), w.shape[0]))
+    start = 0
+    for i, (_, E) in enumerate(ray_sets):
+        A[i, start : start + E.size] = E
+        start += E.size
+    return w, A
 
 
 def _illumination_colour(light: AnyIllumination) -> NDArray[np.float64] | None:

@@ -13,7 +13,8 @@ Offers
 - `simulate`: H rho plus noise drawn from a noise model (seeded).
 - `simulate_exact`: the ray-exact forward model from reflectance-model parameters,
   v_i = s sum_k rho(theta_k) E_k over the rays of illumination i (no grid
-  discretisation), optionally with noise.
+  discretisation), optionally with noise; on hemisphere rigs
+  v_i = s sum_k E_k rho(w_k; c, n) max(0, n . w_k) for a normal n at a surface point.
 - `calibrate_sensitivity`: least-squares s from white-reference pixel values.
 - `white_response`: the pixel values H rho_white of a diffuse white reference, the
   factor that flat-field normalisation of photographs scales by.
@@ -32,18 +33,19 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from models._validation import finite_array, matrix, positive
-from models.domain import system_matrix
+from models._validation import finite_array, matrix, positive, real_array
+from models.directions import DirectionSet
+from models.domain import Domain, system_matrix
+from models.domain import ray_matrix as hemisphere_ray_matrix
 from models.errors import (
     FlatFieldError,
     InvalidInputError,
     NonFiniteSampleError,
     ShapeError,
 )
-from models.grid import AngleGrid
-from models.lights import Illumination, ray_matrix
+from models.lights import HEMISPHERE_LIGHT_TYPES, HemisphereLight, Illumination, ray_matrix
 from models.noise import NoiseModel, noise_from_spec
-from models.reflectance import ReflectanceFamily, get_family
+from models.reflectance import ReflectanceFamily, get_family, reflectance_field
 
 __all__ = [
     "calibrate_sensitivity",
@@ -138,17 +140,25 @@ def simulate(
 def simulate_exact(
     family: str | ReflectanceFamily,
     params: Mapping[str, ArrayLike],
-    illuminations: Sequence[Illumination],
-    view_deg: float,
+    illuminations: Sequence[Illumination | HemisphereLight],
+    view_deg: float | None = None,
     sensitivity: float = 1.0,
-    grid: AngleGrid | None = None,
+    grid: Domain | None = None,
     noise: NoiseModel | Mapping | None = None,
     seed: int | np.random.Generator | None = None,
+    *,
+    normal: ArrayLike = (0.0, 0.0, 1.0),
+    position_cm: ArrayLike | None = None,
+    camera: ArrayLike = (0.0, 0.0, 1.0),
 ) -> NDArray[np.float64]:
     """Return pixel values from the ray-exact forward model.
 
-    v_i = s sum_k rho(theta_k) E_k over the rays k of illumination i: the reflectance is
-    evaluated at each ray's own angle, with no grid discretisation.
+    In the plane, v_i = s sum_k rho(theta_k) E_k over the rays k of illumination i: the
+    reflectance is evaluated at each ray's own angle, with no grid discretisation. On a
+    hemisphere rig (its lights `models.lights.hemisphere`, or ``grid`` a `DirectionSet`),
+    v_i = s sum_k E_k rho(w_k; c, n) max(0, n . w_k) over the rays of illumination i
+    reaching the surface point ``position_cm`` with normal n, each point source along its
+    own ray (`models.domain.ray_matrix`).
 
     Parameters
     ----------
@@ -156,18 +166,24 @@ def simulate_exact(
         The reflectance family (or its name, see `models.reflectance.FAMILIES`).
     params : mapping of str to array_like
         The family's parameters, each broadcastable to a batch shape B.
-    illuminations : sequence of Illumination
+    illuminations : sequence of Illumination or HemisphereLight
         The m illuminations.
-    view_deg : float
-        The camera angle in degrees.
+    view_deg : float, optional
+        The camera angle in degrees (in-plane rigs: required; hemisphere rigs: none).
     sensitivity : float
         The camera sensitivity s, > 0.
-    grid : AngleGrid, optional
-        Needed only for measured distributions (their rays are the grid angles).
+    grid : AngleGrid or DirectionSet, optional
+        Needed only for measured distributions (their rays are the domain's).
     noise : NoiseModel or mapping or None
         Noise added to the values (None for none).
     seed : int or numpy.random.Generator or None
         Seed for the noise.
+    normal : (3,) or (*B, 3) array_like, optional
+        Hemisphere rigs: the unit surface normal(s) (default +z).
+    position_cm : (3,) array_like, optional
+        Hemisphere rigs: the surface point in cm (default the origin).
+    camera : (3,) array_like, optional
+        Hemisphere rigs: the unit direction towards the camera (default +z).
 
     Returns
     -------
@@ -178,7 +194,8 @@ def simulate_exact(
     ParameterRangeError, UnknownNameError, NonFiniteError
         For invalid parameters (see `models.reflectance`).
     InvalidInputError
-        For invalid illuminations, sensitivity or view angle.
+        For invalid illuminations, sensitivity, view angle, normal or camera, and for
+        the arguments of the other kind of rig.
 
     Examples
     --------
@@ -186,18 +203,58 @@ def simulate_exact(
     >>> rig = [SourceArray(centre_deg=c, distance_cm=10) for c in (15, 45, 75)]
     >>> simulate_exact('lambert', {'rho_d': 0.5}, rig, 45.0).round(6)
     array([0.024127, 0.017662, 0.006465])
+    >>> from models.lights import PointLight
+    >>> led = [PointLight((0.0, 0.0, 10.0), intensity=100.0)]  # 1 at the origin, from +z
+    >>> simulate_exact('lambert', {'rho_d': 0.5}, led, normal=(0.6, 0.0, 0.8)).round(6)
+    array([0.4])
     """
     fam = get_family(family)
     s = positive(sensitivity, "sensitivity s")
-    theta, A = ray_matrix(illuminations, grid)
-    view = finite_array(view_deg, "view_deg")
-    if view.ndim != 0:
-        raise ShapeError(f"view_deg must be one number, got an array of shape {view.shape}")
-    rho = fam.evaluate(theta, np.deg2rad(view), **params)
-    v = s * (rho @ A.T)
+    hemisphere = isinstance(grid, DirectionSet) or any(
+        isinstance(light, HEMISPHERE_LIGHT_TYPES) for light in _sequence(illuminations)
+    )
+    if hemisphere:
+        if view_deg is not None:
+            raise InvalidInputError(
+                "view_deg is for in-plane rigs; a hemisphere rig's camera is its camera direction"
+            )
+        w, A = hemisphere_ray_matrix(illuminations, grid, point_cm=position_cm)  # type: ignore[arg-type]
+        f = reflectance_field(fam, w, normal, camera, **params)
+        v = s * (f @ A.T)
+    else:
+        _in_plane_only(normal, position_cm, camera)
+        theta, A = ray_matrix(illuminations, grid)  # type: ignore[arg-type]
+        if view_deg is None:
+            raise InvalidInputError("an in-plane rig's exact simulation needs its view_deg")
+        view = finite_array(view_deg, "view_deg")
+        if view.ndim != 0:
+            raise ShapeError(f"view_deg must be one number, got an array of shape {view.shape}")
+        rho = fam.evaluate(theta, np.deg2rad(view), **params)
+        v = s * (rho @ A.T)
     if noise is None:
         return v
     return noise_from_spec(noise).sample(v, _generator(seed))
+
+
+def _sequence(illuminations: object) -> Sequence[object]:
+    if isinstance(illuminations, Sequence) and not isinstance(illuminations, str | bytes):
+        return illuminations
+    return ()
+
+
+def _in_plane_only(normal: ArrayLike, position_cm: ArrayLike | None, camera: ArrayLike) -> None:
+    given = [
+        name
+        for name, value in (("normal", normal), ("camera", camera))
+        if not np.array_equal(real_array(value, name), (0.0, 0.0, 1.0))
+    ]
+    if position_cm is not None:
+        given.append("position_cm")
+    if given:
+        raise InvalidInputError(
+            f"{', '.join(given)} apply to hemisphere rigs; an in-plane rig's surface faces +z "
+            "and its camera is its view_deg"
+        )
 
 
 def calibrate_sensitivity(

@@ -33,8 +33,9 @@ from models.lights import (
     SourceArray,
     hemisphere_rays,
 )
+from models.reflectance import reflectance_field
 from models.sample_sets import sample_set
-from models.system import system_matrix
+from models.system import simulate_exact, system_matrix
 
 ROUNDING = 1e-12
 """Relative rounding of sums of a few thousand O(1) float64 terms."""
@@ -266,3 +267,84 @@ class TestTrainingSamples:
             training_samples(WHITE, grid, view_deg=45.0, camera=(0, 0.6, 0.8))
         with pytest.raises(InvalidInputError, match="view_deg is for in-plane rigs"):
             training_samples(WHITE, hemisphere(30), view_deg=45.0)
+
+
+class TestExactSimulation:
+    """models.system.simulate_exact on hemisphere rigs: each source along its own ray."""
+
+    def test_led_against_the_closed_form(self) -> None:
+        # v = s rho_d I cos(psi)^mu / r^2 max(0, n . w) for a Lambertian surface
+        x = np.array([2.0, -1.0, 0.0])
+        S = np.array([5.0, 3.0, 30.0])
+        led = PointLight(tuple(S), axis=(0.0, 0.0, -1.0), mu=1.5, intensity=900.0)
+        n = np.array([0.3, 0.1, math.sqrt(0.9)])
+        v = simulate_exact("lambert", {"rho_d": 0.4}, [led], normal=n, position_cm=x,
+                           sensitivity=2.0)  # fmt: skip
+        d = S - x
+        r = np.linalg.norm(d)
+        expected = 2.0 * 0.4 * 900.0 * (d[2] / r) ** 1.5 / r**2 * (n @ d / r)
+        assert_allclose(v, [expected], rtol=ROUNDING)
+
+    def test_batches_of_materials_and_normals(self) -> None:
+        rig = [DirectionalLight((0, 0, 1), 2.0), DirectionalLight((0.6, 0, 0.8))]
+        normals = np.array([[0, 0, 1.0], [0.6, 0, 0.8], [-0.6, 0, 0.8]])
+        v = simulate_exact("lambert", {"rho_d": np.array([0.5, 0.2, 1.0])}, rig, normal=normals)
+        cosine = np.maximum(normals @ np.array([[0, 0, 1.0], [0.6, 0, 0.8]]).T, 0.0)
+        assert_allclose(v, np.array([0.5, 0.2, 1.0])[:, None] * cosine * [2.0, 1.0],
+                        rtol=ROUNDING)  # fmt: skip
+
+    def test_points_are_the_sum_of_their_leds(self) -> None:
+        a, b = PointLight((3.0, 1.0, 20.0), mu=1.0), PointLight((-2.0, 4.0, 15.0), mu=2.0)
+        ward = {"rho_d": 0.3, "rho_s": 0.4, "alpha": 0.2}
+        both = simulate_exact("ward", ward, [PointLights((a, b))], position_cm=(1, 1, 0))
+        each = simulate_exact("ward", ward, [a, b], position_cm=(1, 1, 0))
+        assert_allclose(both, [each.sum()], rtol=ROUNDING)
+
+    def test_rays_on_domain_directions_equal_the_binned_model(self) -> None:
+        # a ray on a domain direction gets the single weight 1, so H f is exact there
+        domain = hemisphere(10)
+        rig = [DirectionalLight(tuple(domain.vectors[j]), 1.5) for j in (0, 9, 40, 150)]
+        rig.append(MeasuredDistribution(tuple(np.linspace(0.0, 0.1, domain.n))))
+        ward = {"rho_d": 0.3, "rho_s": 0.4, "alpha": 0.2}
+        camera = (0.0, 0.6, 0.8)
+        exact = simulate_exact("ward", ward, rig, grid=domain, camera=camera, sensitivity=3.0)
+        f = reflectance_field("ward", domain.vectors, camera=camera, **ward)
+        assert_allclose(exact, system_matrix(rig, domain, 3.0) @ f, rtol=ROUNDING)
+
+    def test_binned_converges_to_exact_with_the_resolution(self) -> None:
+        # the split over the domain reproduces the field to second order in the spacing
+        led = [PointLight((7.0, -4.0, 25.0), mu=1.0, intensity=625.0)]
+        ward = {"rho_d": 0.3, "rho_s": 0.2, "alpha": 0.3}
+        exact = simulate_exact("ward", ward, led)
+        errors = []
+        for resolution in (10.0, 5.0, 2.5):
+            domain = hemisphere(resolution)
+            f = reflectance_field("ward", domain.vectors, **ward)
+            binned = float((system_matrix(led, domain) @ f)[0])
+            errors.append(abs(binned - exact[0]) / exact[0])
+        assert errors[0] < 0.05 and errors[2] < errors[0] / 4
+
+    @pytest.mark.parametrize(
+        ("kwargs", "text"),
+        [
+            ({"view_deg": 45.0}, "view_deg is for in-plane rigs"),
+            ({"illuminations": [MeasuredDistribution((1.0, 2.0, 3.0))], "grid": hemisphere(30)},
+             "illumination 0: measured distribution has 3"),
+            ({"illuminations": [DirectionalLight((0, 0, 1)), DistantSource(10.0)]},
+             "illumination 1: a DistantSource lies in the incidence plane"),
+            ({"position_cm": (0.0, 0.0, 20.0)}, "not above the point"),
+        ],
+    )  # fmt: skip
+    def test_bad_hemisphere_input(self, kwargs: dict, text: str) -> None:
+        args = {"illuminations": [PointLight((0, 0, 10))], **kwargs}
+        with pytest.raises(InvalidInputError, match=text):
+            simulate_exact("lambert", {"rho_d": 0.5}, args.pop("illuminations"), **args)
+
+    def test_in_plane_rigs_refuse_hemisphere_arguments(self) -> None:
+        rig = [SourceArray(centre_deg=30, distance_cm=10)]
+        with pytest.raises(InvalidInputError, match="normal apply to hemisphere rigs"):
+            simulate_exact("lambert", {"rho_d": 0.5}, rig, 45.0, normal=(0.6, 0, 0.8))
+        with pytest.raises(InvalidInputError, match="position_cm apply to hemisphere rigs"):
+            simulate_exact("lambert", {"rho_d": 0.5}, rig, 45.0, position_cm=(0, 0, 0))
+        with pytest.raises(InvalidInputError, match="needs its view_deg"):
+            simulate_exact("lambert", {"rho_d": 0.5}, rig)
