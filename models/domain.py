@@ -2,9 +2,9 @@
 
 One code path for both kinds of rig (issue 18): the light distributions l_i of a rig's
 illuminations are vectors over its domain, H = s [l_1 .. l_m]^t, and an estimator learns
-from sample vectors on the same domain. An in-plane rig (DESIGN section 2) has an
+from sample vectors on the same domain. An in-plane rig (docs/method.md, Conventions) has an
 `AngleGrid` of signed incidence angles and its l_i carry the cosine of the incidence
-angle; a hemisphere rig (DESIGN section 5) has a `DirectionSet` and its l_i carry no
+angle; a hemisphere rig (docs/method.md, Hemisphere rigs) has a `DirectionSet` and its l_i carry no
 cosine: what it estimates is the reflectance field f(w) = rho(w; c, n) max(0, n . w),
 so v_i = s sum_k l_ik f(w_k).
 
@@ -31,7 +31,7 @@ Offers
 - `system_matrix(illuminations, domain, sensitivity=1.0, *, point_cm=None)`: H = s L
   (also `models.system.system_matrix`, its name there since the patent's grids).
 
-Reference: DESIGN sections 2 and 5; the LED model of Queau et al. (2018), see
+Reference: docs/method.md (Conventions; Hemisphere rigs); the LED model of Queau et al. (2018), see
 `models.lights.hemisphere`.
 """
 

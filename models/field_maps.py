@@ -1,6 +1,6 @@
 """Normals, albedo and Ward kd/ks/gloss maps from reflectance fields on the hemisphere.
 
-On a hemisphere rig (issue 18, DESIGN section 5) an estimator gives per pixel the
+On a hemisphere rig (issue 18; docs/method.md, Hemisphere rigs) an estimator gives per pixel the
 reflectance field ``f(w) = rho(w; c, n) max(0, n . w)`` on the rig's `DirectionSet`
 (``rho`` luminance factors, 1 for a white diffuser). This module turns fields into the
 maps RTI viewers and photometric stereo use.

@@ -34,7 +34,7 @@ Functions:
 - `nominal_angle_deg`: the single angle an illumination is usually idealised to.
 - `illumination_from_spec` / `illumination_to_spec`: the rig JSON form (docs/http.md, 'Rigs').
 
-Lights of hemisphere rigs (DESIGN section 5, `models.lights.hemisphere`; their
+Lights of hemisphere rigs (docs/method.md, Hemisphere rigs; `models.lights.hemisphere`; their
 distributions on a domain come from `models.domain.light_matrix`):
 
 - `DirectionalLight`, `PointLight` (an LED: position, axis, mu, intensity), `PointLights`

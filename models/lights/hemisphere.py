@@ -1,4 +1,4 @@
-"""Lights anywhere above the object (DESIGN section 5): directional lights and point LEDs.
+"""Lights anywhere above the object: directional lights and point LEDs.
 
 In the hemisphere frame (x to the right of the image, y towards its top row, +z out of
 the object's mean surface z = 0) a light reaches a surface point x along rays. On

@@ -81,7 +81,7 @@ def illumination_from_spec(spec: Mapping[str, Any]) -> Illumination | Hemisphere
         ``{"point_sources": [{"x_cm", "z_cm", "intensity"?, "anisotropy"?, "axis"?}, ...]}``,
         ``{"source_array": {"centre_deg", "distance_cm", "count"?, "spacing_cm"?,
         "intensity"?, "anisotropy"?}}`` or ``{"distant": {"theta_deg", "irradiance"?}}``;
-        on the hemisphere (DESIGN section 5, `models.lights.hemisphere`)
+        on the hemisphere (docs/method.md, Hemisphere rigs; `models.lights.hemisphere`)
         ``{"directional": {"direction": [x, y, z], "intensity"?: I or [r, g, b]}}``,
         ``{"point": {"position_cm": [x, y, z], "axis"?, "mu"?, "intensity"?}}`` or
         ``{"points": [point, ...]}``.
