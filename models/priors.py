@@ -4,15 +4,34 @@ A prior is one or more components, each a sample set (`models.sample_sets`); met
 ``wiener_mixture`` makes one Gaussian of each component, the other methods pool them into
 one set. Every definition is a JSON sample-set spec, so ``GET /v1/priors`` can show it.
 The draws are quasi-random (scrambled Sobol, fixed seeds): a name always means the same
-BRDFs. Ranges are the valid ranges of `models.reflectance` restricted to what the
-materials named show; roughness starts at 0.03-0.05 because a sharper lobe falls between
-the rig's illuminations and only blurs the prior.
+BRDFs, and an estimator stored under a name keeps its meaning, so a prior's samples are
+never changed: a new version gets a new name. Ranges are the valid ranges of
+`models.reflectance` restricted to what the materials named show. The first priors'
+roughness starts at 0.03-0.05 because a sharper lobe falls between the rig's
+illuminations and only blurs a prior of resolvable materials.
+
+Polished metals, glazed ceramic and lacquer are sharper than any rig resolves (roughness
+near 0.01, highlight peaks of luminance factors in the thousands). ``polished`` covers
+them with GGX lobes whose roughness is drawn log-uniformly down to 0.008 (a uniform range
+would leave that end almost empty): a rig sees only the energy of such a lobe in the
+illumination that catches it, and a prior of sharp lobes of every width teaches the
+estimator to return a lobe of that energy, broadened to what the rig resolves, where a
+prior of broad lobes explains the same pixel with a broad lobe of the wrong energy
+(1.4-1.9 times too much on the mirror-like materials of `benchmarks.bench_accuracy`).
+``common-materials-2`` is ``common-materials`` plus ``polished``'s components: the default
+for ``wiener_mixture`` when the material is not known (issue 18, item 5). Its shiny
+components hold 256 draws each (a mixture's prior weights follow the counts; the tail is
+rarer than the middle). Plain ``wiener`` pools it into one Gaussian that the shiny draws
+dominate, which costs matte materials; use the mixture, or ``common-materials`` when
+nothing shiny is expected.
 
 Offers
 ------
 - `Prior`: a named prior (name, one-line description, labelled components).
 - `PRIORS`: the priors by name: ``ward-patent``, ``dielectrics``, ``metals``, ``matte``,
-  ``layered`` and ``common-materials`` (all components of the others).
+  ``layered``, ``common-materials`` (all components of the others), ``polished`` and
+  ``common-materials-2`` (``common-materials`` and ``polished``).
+- `DEFAULT_PRIOR`: the name of the default prior, ``common-materials-2``.
 - `get_prior(name)`.
 """
 
@@ -26,7 +45,7 @@ from models.errors import UnknownNameError
 from models.sample_sets import SampleSet, sample_set
 from models.simulation import SimulationConfig
 
-__all__ = ["PRIORS", "Prior", "get_prior"]
+__all__ = ["DEFAULT_PRIOR", "PRIORS", "Prior", "get_prior"]
 
 _COUNT = 1024
 """Draws per random component: a power of two (Sobol's balance), and in n = 90 angles
@@ -144,6 +163,44 @@ _TWO_LOBE = (
     },
 )
 
+_SHINY_COUNT = 256
+"""Draws per shiny component: a mixture's prior weights follow the counts, and a shiny
+draw's luminance factors (up to thousands) dominate a pooled covariance, so the tail
+is given a quarter of a common component's weight."""
+
+_MIRROR_METAL = (
+    "mirror-metal",
+    {
+        "model": "ggx",
+        "ranges": {"rho_d": 0.0, "rho_s": [0.2, 1.0], "alpha": {"log": [0.008, 0.035]},
+                   "f0": [0.5, 1.0]},
+        "count": _SHINY_COUNT,
+        "seed": 21,
+    },
+)  # fmt: skip
+_POLISHED_METAL = (
+    "polished-metal",
+    {
+        "model": "ggx",
+        "ranges": {"rho_d": 0.0, "rho_s": [0.2, 1.0], "alpha": {"log": [0.03, 0.1]},
+                   "f0": [0.5, 1.0]},
+        "count": _SHINY_COUNT,
+        "seed": 23,
+    },
+)  # fmt: skip
+_GLOSSY_COAT = (
+    "glossy-coat",
+    {
+        "lobes": [
+            {"model": "lambert", "ranges": {"rho_d": [0.0, 0.9]}},
+            {"model": "ggx", "ranges": {"rho_s": [0.05, 1.0], "alpha": {"log": [0.008, 0.06]},
+                                        "f0": [0.02, 0.1]}},
+        ],
+        "count": _SHINY_COUNT,
+        "seed": 22,
+    },
+)  # fmt: skip
+
 PRIORS: dict[str, Prior] = {
     p.name: p
     for p in (
@@ -177,7 +234,7 @@ PRIORS: dict[str, Prior] = {
         ),
         Prior(
             "common-materials",
-            "All of the above as mixture components: the default when the material is not known.",
+            "All of the above as mixture components (the default before common-materials-2).",
             (
                 _WARD_PATENT,
                 _DIELECTRIC_GGX,
@@ -188,9 +245,35 @@ PRIORS: dict[str, Prior] = {
                 _TWO_LOBE,
             ),
         ),
+        Prior(
+            "polished",
+            "Polished metals, glazed ceramic, lacquer and polished stone: mirror-like GGX "
+            "lobes, roughness log-uniform 0.008-0.1.",
+            (_MIRROR_METAL, _POLISHED_METAL, _GLOSSY_COAT),
+        ),
+        Prior(
+            "common-materials-2",
+            "common-materials and polished as mixture components, chalk to mirror: the "
+            "default when the material is not known.",
+            (
+                _WARD_PATENT,
+                _DIELECTRIC_GGX,
+                _DIELECTRIC_CT,
+                _METAL,
+                _LAMBERT,
+                _ROUGH_DIFFUSE,
+                _TWO_LOBE,
+                _MIRROR_METAL,
+                _POLISHED_METAL,
+                _GLOSSY_COAT,
+            ),
+        ),
     )
 }
 """The named priors."""
+
+DEFAULT_PRIOR = "common-materials-2"
+"""The prior for a material not known in advance (with ``wiener_mixture``)."""
 
 
 def get_prior(name: str) -> Prior:

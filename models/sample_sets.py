@@ -8,10 +8,11 @@ specular lobes), or be a named prior of `models.priors`. Every form has a JSON s
 
 - ``{"brdfs": [[...n values...], ...]}``: explicit BRDFs on the grid (`BrdfSet`);
 - ``{"model": NAME, "parameters": {p: [values]}}``: all combinations (`GridSet`);
-- ``{"model": NAME, "ranges": {p: [low, high] or value}, "count": N, "seed": s,
-  "sampler": "sobol" | "lhs"}``: N quasi-random draws, uniform over the box of ranges,
-  from `scipy.stats.qmc` (scrambled Sobol by default, or a Latin hypercube); the same
-  spec gives the same draws (`RandomSet`);
+- ``{"model": NAME, "ranges": {p: [low, high], value or {"log": [low, high]}}, "count": N,
+  "seed": s, "sampler": "sobol" | "lhs"}``: N quasi-random draws, uniform over the box of
+  ranges (a ``log`` range uniformly in the logarithm, `models._ranges`), from
+  `scipy.stats.qmc` (scrambled Sobol by default, or a Latin hypercube); the same spec gives
+  the same draws (`RandomSet`);
 - ``{"lobes": [{"model": NAME, "ranges": {...}}, ...], "count": N, "seed": s}``: a
   layered material, the sum of its lobes' luminance factors, all lobes' parameters drawn
   jointly as for a random set (`LayeredSet`). At most one lobe is a diffuse family
@@ -48,17 +49,27 @@ input variables in the analysis of output from a computer code", Technometrics 2
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import qmc
 
+from models._ranges import (
+    MAX_COUNT,
+    SAMPLERS,
+    count_of,
+    free_count,
+    parse_ranges,
+    sampler_of,
+    scaled,
+    seed_of,
+    spec_ranges,
+    unit_draws,
+)
 from models._validation import angle_grid, finite_array, real_array
-from models.errors import InvalidInputError, ShapeError, UnknownNameError
+from models.errors import InvalidInputError, ShapeError
 from models.grid import AngleGrid
 from models.normals import materials_times_normals, normal_distribution
 from models.reflectance import (
@@ -85,13 +96,6 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-
-SAMPLERS = ("sobol", "lhs")
-"""Quasi-random samplers of `RandomSet` and `LayeredSet`: scrambled Sobol (the default;
-low discrepancy, so a few thousand draws cover a 4-D box evenly) or Latin hypercube."""
-
-MAX_COUNT = 1_000_000
-"""Most draws of one random or layered set."""
 
 MAX_LOBES = 3
 """A layered set has at most one diffuse and two specular lobes."""
@@ -332,101 +336,6 @@ def _family_directions(
     return _rho_rows(family, light, n, camera, repeated)
 
 
-def _ranges(
-    family: ReflectanceFamily, ranges: object, optional: Sequence[str] = ()
-) -> dict[str, tuple[float, float]]:
-    """Validate ``{p: [low, high] or value}``; every parameter but `optional` is needed."""
-    if not isinstance(ranges, Mapping):
-        raise InvalidInputError(
-            f"{family.name} ranges must be a mapping of parameter name to [low, high] or one "
-            f"value, got {type(ranges).__name__}"
-        )
-    unknown = [k for k in ranges if k not in family.parameter_names]
-    if unknown:
-        raise UnknownNameError(
-            f"unknown {family.name} parameter(s) {', '.join(map(repr, unknown))} in ranges; "
-            f"expected {', '.join(family.parameter_names)}"
-        )
-    missing = [p for p in family.parameter_names if p not in ranges and p not in optional]
-    if missing:
-        raise UnknownNameError(
-            f"{family.name} ranges lack {', '.join(map(repr, missing))}; give [low, high] or "
-            "one value for every parameter"
-        )
-    out: dict[str, tuple[float, float]] = {}
-    for name, value in ranges.items():
-        bounds = finite_array(value, f"{family.name} range of {name!r}")
-        if bounds.ndim == 0:
-            bounds = np.array([bounds, bounds])
-        if bounds.shape != (2,) or not bounds[0] <= bounds[1]:
-            raise InvalidInputError(
-                f"{family.name} range of {name!r} must be [low, high] with low <= high or one "
-                f"value, got {np.asarray(value).tolist()}"
-            )
-        parameter = family.parameter(name)
-        if not np.all(parameter.contains(bounds)):
-            raise InvalidInputError(
-                f"{family.name} range of {name!r} [{bounds[0]:g}, {bounds[1]:g}] leaves the "
-                f"parameter's valid range {parameter.range_text}"
-            )
-        out[name] = (float(bounds[0]), float(bounds[1]))
-    return {p: out[p] for p in family.parameter_names if p in out}
-
-
-def _count(value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
-        raise InvalidInputError(f"count must be an integer, got {value!r}")
-    if not 1 <= int(value) <= MAX_COUNT:
-        raise InvalidInputError(f"count must lie in [1, {MAX_COUNT}], got {value}")
-    return int(value)
-
-
-def _seed(value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or int(value) < 0:
-        raise InvalidInputError(f"seed must be a non-negative integer, got {value!r}")
-    return int(value)
-
-
-def _sampler(value: object) -> str:
-    if value not in SAMPLERS:
-        raise UnknownNameError(f"unknown sampler {value!r}; expected one of {', '.join(SAMPLERS)}")
-    return str(value)
-
-
-def _draws(dimensions: int, count: int, seed: int, sampler: str) -> Array:
-    """(count, dimensions) quasi-random points in [0, 1), reproducible by seed."""
-    if dimensions == 0:
-        return np.zeros((count, 0))
-    if sampler == "lhs":
-        return qmc.LatinHypercube(dimensions, rng=seed).random(count)
-    with warnings.catch_warnings():
-        # Sobol's balance is exact only for powers of two; the first `count` points of the
-        # sequence are still the best prefix it has, so the warning says nothing useful
-        warnings.filterwarnings("ignore", message=".*balance properties.*", category=UserWarning)
-        return qmc.Sobol(dimensions, scramble=True, rng=seed).random(count)
-
-
-def _scaled(ranges: Mapping[str, tuple[float, float]], u: Array, count: int) -> dict[str, Array]:
-    """Map the unit draws (one column per non-fixed parameter, in order) onto the ranges."""
-    values: dict[str, Array] = {}
-    column = 0
-    for name, (low, high) in ranges.items():
-        if low == high:
-            values[name] = np.full(count, low)
-        else:
-            values[name] = np.clip(low + u[:, column] * (high - low), low, high)
-            column += 1
-    return values
-
-
-def _free(ranges: Mapping[str, tuple[float, float]]) -> int:
-    return sum(1 for low, high in ranges.values() if low != high)
-
-
-def _spec_ranges(ranges: Mapping[str, tuple[float, float]]) -> dict[str, Any]:
-    return {k: (lo if lo == hi else [lo, hi]) for k, (lo, hi) in ranges.items()}
-
-
 @dataclass(frozen=True, eq=False)
 class RandomSet(SampleSet):
     """`count` quasi-random draws of a family's parameters, uniform over a box.
@@ -434,8 +343,9 @@ class RandomSet(SampleSet):
     Parameters
     ----------
     family : str or ReflectanceFamily
-    ranges : mapping of str to (low, high) or float
-        Every parameter's range (inside its valid range), or one value to hold it fixed.
+    ranges : mapping of str to (low, high), float or {"log": (low, high)}
+        Every parameter's range (inside its valid range), one value to hold it fixed, or a
+        range drawn uniformly in the logarithm (0 < low; e.g. roughness down to 0.01).
     count : int
         Number of draws, 1 .. `MAX_COUNT`.
     seed : int
@@ -451,6 +361,12 @@ class RandomSet(SampleSet):
     (True, 0.04)
     >>> bool((s.parameters()["alpha"] == p["alpha"]).all())  # the same seed, the same draws
     True
+    >>> sharp = RandomSet("ggx", {"rho_d": 0, "rho_s": 1, "alpha": {"log": [0.01, 1.0]},
+    ...                           "f0": 1}, 64)
+    >>> int((sharp.parameters()["alpha"] < 0.1).sum())  # half the draws below sqrt(0.01)
+    32
+    >>> sharp.to_spec()["ranges"]["alpha"]
+    {'log': [0.01, 1.0]}
     """
 
     family: ReflectanceFamily
@@ -458,14 +374,18 @@ class RandomSet(SampleSet):
     count_: int
     seed: int = 0
     sampler: str = "sobol"
+    log: frozenset[str] = field(init=False, default=frozenset(), repr=False)
+    """The parameters drawn uniformly in the logarithm."""
 
     def __post_init__(self) -> None:
         family = get_family(self.family)
+        ranges, log = parse_ranges(family, self.ranges)
         object.__setattr__(self, "family", family)
-        object.__setattr__(self, "ranges", _ranges(family, self.ranges))
-        object.__setattr__(self, "count_", _count(self.count_))
-        object.__setattr__(self, "seed", _seed(self.seed))
-        object.__setattr__(self, "sampler", _sampler(self.sampler))
+        object.__setattr__(self, "ranges", ranges)
+        object.__setattr__(self, "log", log)
+        object.__setattr__(self, "count_", count_of(self.count_))
+        object.__setattr__(self, "seed", seed_of(self.seed))
+        object.__setattr__(self, "sampler", sampler_of(self.sampler))
 
     @property
     def count(self) -> int:
@@ -473,8 +393,8 @@ class RandomSet(SampleSet):
 
     def parameters(self) -> dict[str, Array]:
         """The drawn parameters: one (count,) array per parameter, canonical order."""
-        u = _draws(_free(self.ranges), self.count_, self.seed, self.sampler)
-        return _scaled(self.ranges, u, self.count_)
+        u = unit_draws(free_count(self.ranges), self.count_, self.seed, self.sampler)
+        return scaled(self.ranges, u, self.count_, self.log)
 
     def evaluate(self, theta: ArrayLike, view: float) -> Array:
         return self.family.evaluate(theta, view, **self.parameters())
@@ -485,7 +405,7 @@ class RandomSet(SampleSet):
     def to_spec(self) -> dict[str, Any]:
         return {
             "model": self.family.name,
-            "ranges": _spec_ranges(self.ranges),
+            "ranges": spec_ranges(self.ranges, self.log),
             "count": self.count_,
             "seed": self.seed,
             "sampler": self.sampler,
@@ -507,17 +427,20 @@ class Lobe:
 
     family: ReflectanceFamily
     ranges: Mapping[str, tuple[float, float]]
+    log: frozenset[str] = field(init=False, default=frozenset(), repr=False)
+    """The parameters drawn uniformly in the logarithm (``{"log": [low, high]}``)."""
 
     def __post_init__(self) -> None:
         family = get_family(self.family)
         specular = "rho_s" in family.parameter_names
         optional = ("rho_d",) if specular else ()
-        ranges = _ranges(family, self.ranges, optional)
+        ranges, log = parse_ranges(family, self.ranges, optional)
         if specular and "rho_d" not in ranges:
             ranges = {"rho_d": (0.0, 0.0), **ranges}
             ranges = {p: ranges[p] for p in family.parameter_names}
         object.__setattr__(self, "family", family)
         object.__setattr__(self, "ranges", ranges)
+        object.__setattr__(self, "log", log)
 
     @property
     def specular(self) -> bool:
@@ -528,7 +451,7 @@ class Lobe:
         ranges = dict(self.ranges)
         if self.specular and ranges.get("rho_d") == (0.0, 0.0):
             del ranges["rho_d"]
-        return {"model": self.family.name, "ranges": _spec_ranges(ranges)}
+        return {"model": self.family.name, "ranges": spec_ranges(ranges, self.log)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -574,9 +497,9 @@ class LayeredSet(SampleSet):
                 f"{specular} specular"
             )
         object.__setattr__(self, "lobes", lobes)
-        object.__setattr__(self, "count_", _count(self.count_))
-        object.__setattr__(self, "seed", _seed(self.seed))
-        object.__setattr__(self, "sampler", _sampler(self.sampler))
+        object.__setattr__(self, "count_", count_of(self.count_))
+        object.__setattr__(self, "seed", seed_of(self.seed))
+        object.__setattr__(self, "sampler", sampler_of(self.sampler))
 
     @property
     def count(self) -> int:
@@ -584,12 +507,12 @@ class LayeredSet(SampleSet):
 
     def parameters(self) -> list[dict[str, Array]]:
         """The drawn parameters of each lobe, in order."""
-        u = _draws(sum(_free(lobe.ranges) for lobe in self.lobes), self.count_, self.seed,
-                   self.sampler)  # fmt: skip
+        u = unit_draws(sum(free_count(lobe.ranges) for lobe in self.lobes), self.count_,
+                       self.seed, self.sampler)  # fmt: skip
         out, column = [], 0
         for lobe in self.lobes:
-            free = _free(lobe.ranges)
-            out.append(_scaled(lobe.ranges, u[:, column : column + free], self.count_))
+            free = free_count(lobe.ranges)
+            out.append(scaled(lobe.ranges, u[:, column : column + free], self.count_, lobe.log))
             column += free
         return out
 

@@ -57,6 +57,7 @@ __all__ = [
     "BrdfSamples",
     "LayeredSamples",
     "LobeSpec",
+    "LogRange",
     "Matrix",
     "MixtureSamples",
     "ModelSamples",
@@ -503,12 +504,24 @@ class ModelSamples(ApiModel):
     )
 
 
-#: A parameter's range in a random or layered sample set: [low, high], or one value.
-ParameterRange = Annotated[list[float], Field(min_length=2, max_length=2)] | float
+class LogRange(ApiModel):
+    """A parameter range drawn uniformly in the logarithm (e.g. roughness down to 0.01)."""
+
+    log: list[float] = Field(
+        min_length=2,
+        max_length=2,
+        description="[low, high] with 0 < low <= high, inside the parameter's valid range.",
+    )
+
+
+#: A parameter's range in a random or layered sample set: [low, high], one value, or
+#: {"log": [low, high]}.
+ParameterRange = Annotated[list[float], Field(min_length=2, max_length=2)] | float | LogRange
 
 _RANGES_DESCRIPTION = (
     "One range per parameter of the family: [low, high] (inside the parameter's valid "
-    "range) or one number to hold it fixed."
+    'range), one number to hold it fixed, or {"log": [low, high]} (0 < low) drawn '
+    "uniformly in the logarithm."
 )
 _SAMPLER_DESCRIPTION = (
     "sobol (scrambled Sobol sequence, the default) or lhs (Latin hypercube), from "
@@ -524,16 +537,25 @@ def _ranges_component() -> dict[str, Any]:
     names = dict.fromkeys(p.name for family in FAMILIES.values() for p in family.parameters)
     number = {"type": "number"}
     pair = {"type": "array", "items": number, "minItems": 2, "maxItems": 2}
+    log = {
+        "type": "object",
+        "properties": {
+            "log": {**pair, "description": "[low, high], 0 < low, drawn log-uniformly."}
+        },
+        "required": ["log"],
+        "additionalProperties": False,
+    }
     return {
         "title": "ParameterRanges",
         "description": (
-            "A range [low, high] or one fixed number per parameter of the family (each "
-            "family takes its own, see ReflectanceParameters)."
+            'A range [low, high], one fixed number or {"log": [low, high]} (drawn uniformly '
+            "in the logarithm) per parameter of the family (each family takes its own, see "
+            "ReflectanceParameters)."
         ),
         "type": "object",
         "additionalProperties": False,
         "properties": {
-            name: {"anyOf": [pair, number], "description": f"The range of {name}."}
+            name: {"anyOf": [pair, number, log], "description": f"The range of {name}."}
             for name in names
         },
     }

@@ -68,10 +68,48 @@ class TestRandomSet:
             sample_set(spec).brdfs(GRID, VIEW).tolist()
         )
 
+    def test_a_log_range_is_uniform_in_the_logarithm(self) -> None:
+        spec = {"model": "ggx", "ranges": {"rho_d": 0.0, "rho_s": [0.2, 1.0],
+                "alpha": {"log": [0.01, 1.0]}, "f0": 0.9}, "count": 1024, "seed": 7,
+                "sampler": "sobol"}  # fmt: skip
+        samples = sample_set(spec)
+        alpha = samples.parameters()["alpha"]
+        assert alpha.min() >= 0.01 and alpha.max() <= 1.0
+        # every decade of [0.01, 1] holds half the draws, every tenth of log10 a tenth
+        counts = np.histogram(np.log10(alpha), bins=10, range=(-2.0, 0.0))[0]
+        assert counts.min() >= 95 and counts.max() <= 105, counts
+        # rho_s stays uniform: its draws are not in the logarithm
+        counts = np.histogram(samples.parameters()["rho_s"], bins=10, range=(0.2, 1.0))[0]
+        assert counts.min() >= 95, counts
+        assert samples.to_spec() == spec
+        assert_array_equal(sample_set(samples.to_spec()).brdfs(GRID, VIEW),
+                           samples.brdfs(GRID, VIEW))  # fmt: skip
+        # a log range of one value is a fixed value
+        fixed = sample_set({**spec, "ranges": {**spec["ranges"], "alpha": {"log": [0.1, 0.1]}}})
+        assert fixed.to_spec()["ranges"]["alpha"] == 0.1
+        assert np.all(fixed.parameters()["alpha"] == 0.1)
+
+    def test_a_layered_lobe_takes_a_log_range(self) -> None:
+        lobes = [{"model": "lambert", "ranges": {"rho_d": [0.0, 0.5]}},
+                 {"model": "ggx", "ranges": {"rho_s": 0.5, "alpha": {"log": [0.01, 0.1]},
+                                             "f0": 0.04}}]  # fmt: skip
+        layered = sample_set({"lobes": lobes, "count": 512, "seed": 1})
+        _, coat = layered.parameters()
+        assert np.count_nonzero(coat["alpha"] < math.sqrt(0.01 * 0.1)) == 256
+        assert layered.to_spec()["lobes"] == lobes
+
     @pytest.mark.parametrize(
         ("change", "error", "match"),
         [
             ({"ranges": {"rho_d": [0, 1], "rho_s": [0, 1]}}, UnknownNameError, "lack 'alpha'"),
+            ({"ranges": {"rho_d": 0, "rho_s": 0, "alpha": {"log": [0, 0.1]}}}, InvalidInputError,
+             "low > 0"),
+            ({"ranges": {"rho_d": 0, "rho_s": 0, "alpha": {"log": 0.1}}}, InvalidInputError,
+             "low <= high"),
+            ({"ranges": {"rho_d": 0, "rho_s": 0, "alpha": {"exp": [0.1, 0.2]}}},
+             InvalidInputError, "log"),
+            ({"ranges": {"rho_d": 0, "rho_s": 0, "alpha": {"log": [1e-4, 0.1]}}},
+             InvalidInputError, "valid range"),
             ({"ranges": {"rho_d": [0, 1], "rho_s": [0, 1], "alpha": [0, 2]}}, InvalidInputError,
              "valid range"),
             ({"ranges": {"rho_d": [1, 0], "rho_s": 0, "alpha": 0.1}}, InvalidInputError,
@@ -190,10 +228,10 @@ class TestPriors:
                 assert np.all(np.isfinite(brdfs)) and np.all(brdfs >= 0.0)
             spec = prior.to_spec()
             assert spec["sample_count"] == prior.count
-        common = {label for label, _ in PRIORS["common-materials"].components}
-        others = {label for n, p in PRIORS.items() if n != "common-materials"
-                  for label, _ in p.components}  # fmt: skip
-        assert common == others
+        first = ("ward-patent", "dielectrics", "metals", "matte", "layered")
+        labels = {name: [label for label, _ in p.components] for name, p in PRIORS.items()}
+        assert labels["common-materials"] == [x for name in first for x in labels[name]]
+        assert labels["common-materials-2"] == labels["common-materials"] + labels["polished"]
 
     def test_ward_patent_is_the_simulation_grid(self) -> None:
         from models.simulation import SimulationConfig

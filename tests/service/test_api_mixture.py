@@ -89,6 +89,32 @@ class TestTrainWithNewSampleSets:
         )
         assert again["id"] == body["id"]
 
+    def test_a_log_range_trains_and_a_bad_one_is_a_problem(
+        self, client: TestClient, rig_id: str
+    ) -> None:
+        sharp = {**RANDOM_GGX, "ranges": {**RANDOM_GGX["ranges"], "alpha": {"log": [0.01, 0.1]}}}
+        body = _train(client, rig_id, {"method": "wiener", "samples": sharp, "noise": NOISE})
+        assert body["request"]["samples"]["ranges"]["alpha"] == {"log": [0.01, 0.1]}
+        expected = train("wiener", _H(client, rig_id), _brdfs(sharp), NOISE, GRID)
+        assert_allclose(
+            body["predicted_error"]["predicted_rmse"], expected.predicted_rmse, rtol=SAME
+        )
+        # the same box drawn uniformly is another prior, another estimator
+        uniform = {**sharp, "ranges": {**sharp["ranges"], "alpha": [0.01, 0.1]}}
+        other = _train(client, rig_id, {"method": "wiener", "samples": uniform, "noise": NOISE})
+        assert other["id"] != body["id"]
+        for alpha, match in (([0.0, 0.1], "low > 0"), ([1e-4, 0.1], "valid range")):
+            bad = {**sharp, "ranges": {**sharp["ranges"], "alpha": {"log": alpha}}}
+            response = client.post(
+                f"/v1/rigs/{rig_id}/estimators", json={"method": "wiener", "samples": bad}
+            )
+            assert_problem(response, 422, match)
+        bad = {**sharp, "ranges": {**sharp["ranges"], "alpha": {"exp": [0.01, 0.1]}}}
+        response = client.post(
+            f"/v1/rigs/{rig_id}/estimators", json={"method": "wiener", "samples": bad}
+        )
+        assert response.status_code == 422
+
     def test_random_sets_are_identified_by_their_definition(
         self, client: TestClient, rig_id: str
     ) -> None:
@@ -312,6 +338,17 @@ class TestListPriors:
         # each component's samples are a request's sample set as they are
         ward = items[0]["components"][0]["samples"]
         assert ward["model"] == "ward" and len(ward["parameters"]["alpha"]) == 19
+
+    def test_lists_the_shiny_priors_with_their_log_ranges(self, client: TestClient) -> None:
+        items = {p["name"]: p for p in client.get("/v1/priors").json()["items"]}
+        assert {"polished", "common-materials-2", "common-materials"} <= set(items)
+        labels = [c["label"] for c in items["common-materials-2"]["components"]]
+        assert labels == [c["label"] for c in items["common-materials"]["components"]] + [
+            c["label"] for c in items["polished"]["components"]
+        ]
+        mirror = next(c for c in items["polished"]["components"] if c["label"] == "mirror-metal")
+        assert mirror["samples"]["kind"] == "random"
+        assert mirror["samples"]["ranges"]["alpha"] == {"log": [0.008, 0.035]}
 
     def test_a_listed_component_trains(self, client: TestClient, rig_id: str) -> None:
         metals = client.get("/v1/priors").json()["items"]
