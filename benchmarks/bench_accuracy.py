@@ -25,10 +25,24 @@ and checks the goals: on every family ``wiener_mixture`` within 1.25x of the ora
 within 0.01 of it, whichever is looser; on Ward at most 5 % worse than the Ward-prior
 Wiener; at least 1/4 of plain Wiener's throughput.
 
+The tail (issue 18, item 5): the 24 reference materials of `benchmarks.materials` (chalk
+to mirror, 32 instances each; synthetic stand-ins, the tree holds no measured set),
+rendered the same way, and the RMSE of each instance (over the grid's angles) for plain
+``wiener`` and ``wiener_mixture`` trained on each named prior of `TAIL_PRIORS`, beside a
+Wiener trained on the other reference materials (leave one material out: every
+material's instances are estimated by a Wiener that never saw that material). It prints
+the 50th, 90th and 99th percentiles and the mean of those RMSEs, and on the mirror-like
+materials (`benchmarks.materials.SHINY`) the ratio of the estimate's energy (its integral
+over the grid) to the truth's: a rig cannot resolve a lobe narrower than its
+illuminations, so what an estimate can get right is that energy, and a ratio far from 1
+is the wrong scale. ``--tail-only`` prints the tail alone.
+
 Offers
 ------
 - `TestFamily`, `TEST_FAMILIES`: the held-out test materials and their own priors.
 - `AccuracyResult`, `run_accuracy`, `format_table`, `main`.
+- `TailResult`, `TAIL_PRIORS`, `PERCENTILES`, `reference_renders`, `instance_rmse`,
+  `energy_ratio`, `run_tail`, `format_tail`: the tail on the reference materials.
 - `BENCHMARKS`: the `benchmarks.bench` plugin hook (``python -m benchmarks.bench --only
   accuracy``).
 """
@@ -47,22 +61,31 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from benchmarks.bench import BenchConfig, Benchmark, Figure
+from benchmarks.materials import REFERENCE_MATERIALS, SHINY
 from models.estimators import train
 from models.lights import ray_matrix
 from models.noise import RelativeNoise
-from models.priors import get_prior
+from models.priors import DEFAULT_PRIOR, get_prior
 from models.sample_sets import SampleSet, sample_set
 from models.simulation import SimulationConfig
 
 __all__ = [
     "BENCHMARKS",
     "NOISE",
+    "PERCENTILES",
+    "TAIL_PRIORS",
     "TEST_FAMILIES",
     "AccuracyResult",
+    "TailResult",
     "TestFamily",
+    "energy_ratio",
     "format_table",
+    "format_tail",
+    "instance_rmse",
     "main",
+    "reference_renders",
     "run_accuracy",
+    "run_tail",
 ]
 
 NOISE = 0.01
@@ -77,6 +100,17 @@ GOAL_RATIO = 1.25
 GOAL_ABSOLUTE = 0.01
 GOAL_WARD = 1.05
 GOAL_THROUGHPUT = 0.25
+
+TAIL_PRIORS = ("ward-patent", "common-materials", DEFAULT_PRIOR)
+"""The named priors of the tail table: the patent's, the default before issue 18's item 5
+(the same run's "before") and the default."""
+
+PERCENTILES = (50, 90, 99)
+"""The percentiles of the instances' RMSE the tail table prints."""
+
+LEAVE_ONE_OUT = "wiener, other reference materials"
+"""The tail's reference row: a Wiener trained on every reference material but the one
+estimated."""
 
 
 @dataclass(frozen=True)
@@ -336,6 +370,115 @@ def format_table(result: AccuracyResult) -> str:
     return "\n".join(lines)
 
 
+@dataclass
+class TailResult:
+    """The tail table: RMSE percentiles and shiny energy ratios by prior and method.
+
+    Attributes
+    ----------
+    rmse : dict of str to ndarray
+        Each row's RMSE of every reference instance (material-major, `REFERENCE_MATERIALS`
+        order), by row name (``"PRIOR, METHOD"`` or `LEAVE_ONE_OUT`).
+    energy : dict of str to ndarray
+        Each row's energy ratios (estimate over truth) on the `SHINY` instances.
+    """
+
+    rmse: dict[str, np.ndarray] = field(default_factory=dict)
+    energy: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def percentiles(self, row: str) -> dict[int, float]:
+        """The `PERCENTILES` of a row's instance RMSEs."""
+        values = np.percentile(self.rmse[row], PERCENTILES)
+        return {p: float(v) for p, v in zip(PERCENTILES, values, strict=True)}
+
+
+def reference_renders(
+    config: SimulationConfig, rng: np.random.Generator
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Noisy ray-exact pixels (32, m) and true BRDFs (32, n) of each reference material."""
+    return {m.name: _render(sample_set(m.samples), config, rng) for m in REFERENCE_MATERIALS}
+
+
+def instance_rmse(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(N,) RMSE over the angles of each estimated BRDF (N, n) against the truth."""
+    error = np.asarray(estimate, dtype=np.float64) - truth
+    return np.sqrt(np.mean(error * error, axis=-1))
+
+
+def energy_ratio(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(N,) the estimate's integral over the grid's angles over the truth's (same grid)."""
+    return np.sum(np.asarray(estimate, dtype=np.float64), axis=-1) / np.sum(truth, axis=-1)
+
+
+def _tail_estimators(
+    H: np.ndarray, config: SimulationConfig, priors: Sequence[str]
+) -> dict[str, Any]:
+    """``wiener`` and ``wiener_mixture`` of each named prior, by row name."""
+    grid, noise = config.grid(), {"relative": NOISE}
+    out: dict[str, Any] = {}
+    for name in priors:
+        prior = get_prior(name)
+        sets = [s.brdfs(grid, config.view_deg) for _, s in prior.components]
+        out[f"{name}, wiener"] = train("wiener", H, np.concatenate(sets), noise, grid)
+        if len(sets) > 1:
+            labels = [label for label, _ in prior.components]
+            out[f"{name}, wiener_mixture"] = train(
+                "wiener_mixture", H, sets, noise, grid, labels=labels
+            )
+    return out
+
+
+def run_tail(priors: Sequence[str] = TAIL_PRIORS, *, seed: int = 20261) -> TailResult:
+    """Measure the tail table on the reference materials (see the module docstring)."""
+    from models.system import system_matrix
+
+    config = SimulationConfig()
+    grid = config.grid()
+    H = system_matrix(config.illuminations(), grid, config.sensitivity)
+    renders = reference_renders(config, np.random.default_rng(seed))
+    result = TailResult()
+    for row, estimator in _tail_estimators(H, config, priors).items():
+        estimates = {k: estimator.estimate(v) for k, (v, _) in renders.items()}
+        result.rmse[row] = np.concatenate(
+            [instance_rmse(estimates[k], t) for k, (_, t) in renders.items()]
+        )
+        result.energy[row] = np.concatenate(
+            [energy_ratio(estimates[k], renders[k][1]) for k in renders if k in SHINY]
+        )
+    rmse, energy = [], []
+    for name, (v, truth) in renders.items():
+        others = np.concatenate([t for k, (_, t) in renders.items() if k != name])
+        estimate = train("wiener", H, others, {"relative": NOISE}, grid).estimate(v)
+        rmse.append(instance_rmse(estimate, truth))
+        if name in SHINY:
+            energy.append(energy_ratio(estimate, truth))
+    result.rmse[LEAVE_ONE_OUT] = np.concatenate(rmse)
+    result.energy[LEAVE_ONE_OUT] = np.concatenate(energy)
+    return result
+
+
+def format_tail(result: TailResult) -> str:
+    """The tail as a Markdown table."""
+    count = len(REFERENCE_MATERIALS)
+    lines = [
+        f"tail: RMSE (luminance factor) of each of the {count} reference materials' instances "
+        f"(benchmarks.materials, synthetic), percentiles over all of them; energy = "
+        f"integral of the estimate over the truth's on the {len(SHINY)} mirror-like materials",
+        "",
+        "| prior, method | "
+        + " | ".join(f"p{p}" for p in PERCENTILES)
+        + " | mean | energy median | energy min | energy max |",
+        "|" + "---|" * (len(PERCENTILES) + 5),
+    ]
+    for row, values in result.rmse.items():
+        cells = [f"{v:.3f}" for v in result.percentiles(row).values()]
+        ratio = result.energy[row]
+        cells += [f"{values.mean():.3f}"]
+        cells += [f"{x:.3f}" for x in (np.median(ratio), ratio.min(), ratio.max())]
+        lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _figures(config: BenchConfig) -> list[Figure]:
     result = run_accuracy(repeat=config.repeat)
     figures = [
@@ -348,6 +491,16 @@ def _figures(config: BenchConfig) -> list[Figure]:
         Figure("accuracy", f"throughput {name}", value, "Mpx/s" if name != "ratio" else "ratio")
         for name, value in result.throughput.items()
     ]
+    tail = run_tail()
+    for row in tail.rmse:
+        figures += [
+            Figure("accuracy", f"tail RMSE p{p} {row}", value, "rmse")
+            for p, value in tail.percentiles(row).items()
+        ]
+        figures.append(
+            Figure("accuracy", f"tail energy median {row}", float(np.median(tail.energy[row])),
+                   "ratio")
+        )  # fmt: skip
     return figures
 
 
@@ -365,14 +518,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=3, help="timing runs (best kept)")
     parser.add_argument("--no-model-fit", action="store_true", help="skip the model_fit columns")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    parser.add_argument("--tail-only", action="store_true",
+                        help="print the tail on the reference materials only")  # fmt: skip
     args = parser.parse_args(argv)
+    tail = run_tail()
+    if args.tail_only:
+        if args.json:
+            print(json.dumps({row: tail.percentiles(row) for row in tail.rmse}, indent=2))
+        else:
+            print(format_tail(tail))
+        return 0
     result = run_accuracy(
         throughput_pixels=args.pixels, repeat=args.repeat, model_fit=not args.no_model_fit
     )
     if args.json:
-        print(json.dumps(result.__dict__, indent=2))
+        tails = {row: tail.percentiles(row) for row in tail.rmse}
+        print(json.dumps({**result.__dict__, "tail": tails}, indent=2))
     else:
-        print(format_table(result))
+        print(format_table(result) + "\n\n" + format_tail(tail))
     return 0
 
 
