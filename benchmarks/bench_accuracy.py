@@ -13,6 +13,9 @@ view 45 degrees) with 1 % relative noise, and estimated by
   set (one Gaussian);
 - ``wiener_mixture``: the Gaussian-mixture estimator of ``common-materials``, one
   component per family, no family label given;
+- ``wiener_mixture, common-materials-2``: the same with the default prior, which adds
+  the shiny components of ``polished`` (what covering the tail costs in the middle; the
+  goals below stay those of ``common-materials``);
 - ``model_fit ward``: the per-pixel Ward fit (`models.model_fit`), bounded by the Ward
   prior's ranges;
 - ``model_fit auto``: the per-pixel fit of the best family, when `models.model_fit`
@@ -286,11 +289,17 @@ def run_accuracy(
     pooled = train("wiener", H, np.concatenate(list(sets.values())), noise, grid)
     mixture = train("wiener_mixture", H, list(sets.values()), noise, grid, labels=labels)
     own = {label: train("wiener", H, values, noise, grid) for label, values in sets.items()}
+    default = get_prior(DEFAULT_PRIOR)
+    default_mixture = train(
+        "wiener_mixture", H, [s.brdfs(grid, config.view_deg) for _, s in default.components],
+        noise, grid, labels=[label for label, _ in default.components],
+    )  # fmt: skip
     estimators: dict[str, Any] = {
         "wiener, Ward prior": ward.estimate,
         "wiener, own prior": None,
         "wiener, pooled": pooled.estimate,
         "wiener_mixture": mixture.estimate,
+        f"wiener_mixture, {DEFAULT_PRIOR}": default_mixture.estimate,
     }
     result = AccuracyResult(methods=[*estimators, "model_fit ward", "model_fit auto"])
     fits: dict[str, Any] = {}

@@ -20,9 +20,9 @@ prior of broad lobes explains the same pixel with a broad lobe of the wrong ener
 (1.4-1.9 times too much on the mirror-like materials of `benchmarks.bench_accuracy`).
 ``common-materials-2`` is ``common-materials`` plus ``polished``'s components: the default
 for ``wiener_mixture`` when the material is not known (issue 18, item 5). Its shiny
-components hold 256 draws each (a mixture's prior weights follow the counts; the tail is
-rarer than the middle). Plain ``wiener`` pools it into one Gaussian that the shiny draws
-dominate, which costs matte materials; use the mixture, or ``common-materials`` when
+components hold 16 draws each (`_SHINY_COUNT`: the mixture's pooled relative noise).
+Plain ``wiener`` pools it into one Gaussian that the shiny draws dominate, which costs
+matte materials several times their error; use the mixture, or ``common-materials`` when
 nothing shiny is expected.
 
 Offers
@@ -163,10 +163,13 @@ _TWO_LOBE = (
     },
 )
 
-_SHINY_COUNT = 256
-"""Draws per shiny component: a mixture's prior weights follow the counts, and a shiny
-draw's luminance factors (up to thousands) dominate a pooled covariance, so the tail
-is given a quarter of a common component's weight."""
+_SHINY_COUNT = 16
+"""Draws per shiny component. A mixture's relative noise is taken from the pooled samples
+(DESIGN 2), whose mean square a mirror draw (pixel values in the hundreds) dominates: with
+256 draws each the mirror illumination's assumed noise grew 8.6 times and the middle
+materials of `benchmarks.bench_accuracy` lost 2-4 times in RMSE; with 16 (0.6 % of the
+prior) they stay within 1.3 times of ``common-materials`` and the tail keeps its gain. A
+sharp GGX lobe has 4 parameters, so 16 quasi-random draws span its component."""
 
 _MIRROR_METAL = (
     "mirror-metal",

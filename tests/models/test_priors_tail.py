@@ -30,7 +30,7 @@ Renders = dict[str, tuple[np.ndarray, np.ndarray]]
 
 P90_BOUND = 10.0
 """The 90th percentile of the default's instance RMSEs on the reference materials, at most
-(measured 6.9; common-materials gives 37, the Ward prior 37, a Wiener trained on the other
+(measured 7.1; common-materials gives 37, the Ward prior 37, a Wiener trained on the other
 reference materials 29: `python -m benchmarks.bench_accuracy --tail-only`)."""
 
 ENERGY_FACTOR = 1.25
@@ -125,13 +125,16 @@ class TestTheTail:
 class TestShinyPriors:
     def test_roughness_is_log_uniform_down_to_the_mirror(self) -> None:
         components = dict(get_prior("polished").components)
-        alpha = components["mirror-metal"].parameters()["alpha"]
-        assert alpha.min() < 0.0085 and alpha.max() <= 0.035
-        # log-uniform: as many draws below the geometric middle as above it
-        middle = math.sqrt(0.008 * 0.035)
-        assert abs(np.count_nonzero(alpha < middle) - alpha.size / 2) <= 2
-        (_, coat) = components["glossy-coat"].parameters()
-        assert coat["alpha"].min() < 0.0085
+        mirror, coat = components["mirror-metal"], components["glossy-coat"]
+        assert mirror.log == {"alpha"} and mirror.ranges["alpha"] == (0.008, 0.035)
+        assert coat.lobes[1].log == {"alpha"} and coat.lobes[1].ranges["alpha"][0] == 0.008
+        # log-uniform: as many draws below the geometric middle of the range as above it
+        for alpha, (low, high) in (
+            (mirror.parameters()["alpha"], mirror.ranges["alpha"]),
+            (coat.parameters()[1]["alpha"], coat.lobes[1].ranges["alpha"]),
+        ):
+            assert alpha.min() < 0.01 and alpha.max() <= high
+            assert np.count_nonzero(alpha < math.sqrt(low * high)) == alpha.size // 2
 
     def test_the_old_priors_keep_their_samples(self) -> None:
         # stored estimators name them: common-materials is what it was, component by
