@@ -138,14 +138,17 @@ class TestShinyPriors:
 
     def test_the_old_priors_keep_their_samples(self) -> None:
         # stored estimators name them: common-materials is what it was, component by
-        # component (the labels and the first two draws' parameters of its metal)
+        # component (its labels, its metal's spec and its size)
         old = get_prior("common-materials")
         assert [label for label, _ in old.components] == [
             "ward-patent", "dielectric-ggx", "dielectric-cook-torrance", "metal", "lambert",
             "rough-diffuse", "two-lobe",
         ]  # fmt: skip
         metal = dict(old.components)["metal"]
-        assert metal.to_spec()["ranges"]["alpha"] == [0.08, 0.5]
+        assert metal.to_spec() == {
+            "model": "ggx", "ranges": {"rho_d": 0.0, "rho_s": [0.2, 1.0], "alpha": [0.08, 0.5],
+            "f0": [0.5, 1.0]}, "count": 1024, "seed": 12, "sampler": "sobol",
+        }  # fmt: skip
         assert old.count == 1900 + 5 * 1024 + 256
 
     @pytest.mark.parametrize("name", ["polished", DEFAULT_PRIOR])
