@@ -58,6 +58,7 @@ from service.observability import (
 from service.openapi_parts import complete_openapi
 from service.priors.router import router as priors_router
 from service.rigs.router import router as rigs_router
+from service.rti.router import router as rti_router
 from service.settings import Settings
 from service.storage import open_store
 from service.storage.cache import ValueCache
@@ -243,6 +244,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(estimator_router, prefix=API_PREFIX)
     app.include_router(images_router, prefix=API_PREFIX)
     app.include_router(objects_router, prefix=API_PREFIX)
+    app.include_router(rti_router, prefix=API_PREFIX)
     app.include_router(priors_router, prefix=API_PREFIX)
     app.include_router(metrics_router)
     app.include_router(docs_router)

@@ -15,6 +15,7 @@ Offers (tuples of FastAPI ``Depends``, in the order they run):
 - `RENDER`: getObjectTile, getObjectIiifImage (read key, ``If-None-Match``, an image slot
   with the image time budget).
 - `PIXEL`: getObjectPixel (read key, an image slot with the image time budget).
+- `EXPORT`: exportRelight (read key, an image slot with the image time budget).
 
 The image uploads (estimateImages, relightImages, createObject) take the same image slot
 inside `service.images.router` (after the media type is checked, before the body is
@@ -29,7 +30,7 @@ from fastapi import Depends
 from service.arrays import require_json
 from service.deps import ConditionalGet, HeavySlot, ImageWork, ReadAuth, WriteAuth
 
-__all__ = ["ESTIMATE", "PIXEL", "REGISTER", "RENDER", "SIMULATE", "TRAIN"]
+__all__ = ["ESTIMATE", "EXPORT", "PIXEL", "REGISTER", "RENDER", "SIMULATE", "TRAIN"]
 
 _JSON = Depends(require_json)
 
@@ -39,3 +40,4 @@ SIMULATE = (ReadAuth, _JSON, HeavySlot)
 ESTIMATE = (ReadAuth, HeavySlot)
 RENDER = (ReadAuth, ConditionalGet, ImageWork)
 PIXEL = (ReadAuth, ImageWork)
+EXPORT = (ReadAuth, ImageWork)

@@ -199,7 +199,8 @@ def pca_planes(
     u_mean : (d,) array_like
         Mean of the pixel vectors u over the object.
     u_cov : (d, d) array_like
-        Their covariance.
+        Their covariance. The components are those of the relit values' second moments
+        about the stored mean (the mean clipped to [0, 1] and rounded to 8 bits).
     max_planes : int
         At most this many planes (a multiple of 3, at most 45).
     tolerance : float
@@ -235,9 +236,15 @@ def pca_planes(
     if u_mean.shape != (d,) or u_cov.shape != (d, d) or t.shape != (T.shape[0],):
         raise ShapeError(f"u_mean must be ({d},), u_cov ({d}, {d}) and t ({T.shape[0]},)")
     N = T.shape[0] // 3
+    mean = T @ u_mean + t
+    mean_codes = np.clip(np.rint(mean * 255.0), 0, 255).astype(np.uint8)
+    mean_q = mean_codes / 255.0
+    # second moments about the stored mean: a mean outside [0, 1] (highlights brighter
+    # than full scale) is clipped there, and the planes must carry the difference
     D, E = scipy.linalg.eigh((u_cov + u_cov.T) / 2, check_finite=False)
     S = E * np.sqrt(np.maximum(D, 0.0))
-    U, sigma, _ = scipy.linalg.svd(T @ S, full_matrices=True, check_finite=False)
+    spread = np.column_stack([T @ S, mean - mean_q])
+    U, sigma, _ = scipy.linalg.svd(spread, full_matrices=True, check_finite=False)
     variance = np.zeros(3 * N)
     variance[: sigma.size] = sigma**2
     k = 3
@@ -250,9 +257,6 @@ def pca_planes(
     ranges = 127.0 / np.where(peak > 0, peak, 1.0)
     basis_codes = np.clip(np.rint(directions * ranges + 127.0), 0, 255).astype(np.uint8)
     Bq = (basis_codes.astype(np.float64) - 127.0) / ranges
-    mean = T @ u_mean + t
-    mean_codes = np.clip(np.rint(mean * 255.0), 0, 255).astype(np.uint8)
-    mean_q = mean_codes / 255.0
     # planes by least squares against the quantised basis: its rounding is compensated
     solve = scipy.linalg.pinv(Bq, check_finite=False)
     planes = PlaneMap(solve @ T, solve @ (t - mean_q))

@@ -173,6 +173,12 @@ def _requests(rig: str, est: str) -> dict[str, tuple[str, str, dict[str, Any], s
             {"url": f"/v1/objects/{UNKNOWN}/iiif/default/full/max/0/default.png"},
             {404},
         ),
+        "exportRelight": (
+            "image",
+            "GET",
+            {"url": f"/v1/objects/{UNKNOWN}/export/relight", "params": {"type": "ptm"}},
+            {404},
+        ),
     }
 
 

@@ -1,0 +1,265 @@
+"""RTI exports of objects: relight's zip layout (info.json and plane images) that OpenLIME reads.
+
+Offers
+------
+- `EXPORT_TYPES`: the ``type`` values of ``GET /v1/objects/{id}/export/relight``.
+- `ExportOptions`: type, image format, JPEG quality, exposure, planes and resolutions.
+- `export_relight(loaded, options) -> bytes`: the zip.
+- `light_for(loaded, direction)`: the object's light for a unit direction (a directional
+  light on a hemisphere rig; on an in-plane rig the distant light at the direction's
+  angle in the incidence plane, atan2(x, z), clamped to the grid).
+
+The layout (relight's ``saveJSON``; OpenLIME's ``LayerRTI``/``ShaderRTI`` read it):
+``info.json`` with ``width``, ``height``, ``format``, ``type``, ``colorspace``,
+``nplanes``, ``quality``, ``lights`` (flat x, y, z list), ``materials: [{scale, bias}]``
+(and ``range`` for PCA planes), ``basis`` and ``resolution`` for ``bilinear``; images
+``plane_0.jpg`` ... each holding three planes in its R, G, B. A plane's value is
+``(c / 255 - bias) * scale``; the shown value under a light l is
+``sum_j w_j(l) value_j`` per channel (``ptm``/``hsh``, colour space ``rgb``) or
+``mean(l) + sum_p B_p(l) value_p`` (``bilinear``, colour space ``mrgb``).
+
+Values are display values in [0, 1]: the relit value times the export's exposure
+``scale / 255`` (the tiles' ``scale`` query: code values per unit relit value), so the
+export shows what ``GET .../tiles/...?scale=S`` shows. No physics here: bases, fits,
+quantisation and PCA are `models.rti`'s; relighting rows are the object's operator.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import zipfile
+from dataclasses import dataclass
+from typing import Any
+
+import imagecodecs
+import numpy as np
+
+from models.directions import hemisphere
+from models.errors import BRDFModelError
+from models.rti.bases import bilinear_nodes, light_basis
+from models.rti.fit import fit_operator, quantise_planes
+from models.rti.planes import PlaneMap, fit_planes, pca_planes, relit_map
+from service.budget import check_time
+from service.errors import Conflict, PayloadTooLarge, Unprocessable
+from service.objects.service import Light, LoadedObject
+
+__all__ = ["EXPORT_TYPES", "ExportOptions", "export_relight", "light_for", "sample_lights"]
+
+EXPORT_TYPES = ("ptm", "hsh", "bln")
+#: Pixel values (H W C m) an export reads at once; larger objects are refused (413).
+MAX_EXPORT_VALUES = 1 << 27
+#: Sample lights of the PTM/HSH fits: the near-uniform hemisphere set at this resolution,
+#: above this elevation (domes and hand-held RTI rarely light lower).
+FIT_RESOLUTION_DEG = 10.0
+FIT_MIN_ELEVATION_DEG = 10.0
+#: Pixels whose mean and covariance choose the PCA planes (a stride over the image).
+_PCA_SAMPLE = 200_000
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """What to export.
+
+    Attributes
+    ----------
+    type : {"ptm", "hsh", "bln"}
+    format : {"jpg", "png"}
+    quality : int
+        JPEG quality (1 to 100).
+    scale : float or None
+        Code values per unit relit value; None: 255 over the object's auto reference
+        under the light from straight above.
+    terms : int
+        HSH terms (4 or 9).
+    planes : int
+        bilinear: at most this many PCA planes (a multiple of 3).
+    resolution : int
+        bilinear: nodes per side.
+    """
+
+    type: str
+    format: str = "jpg"
+    quality: int = 95
+    scale: float | None = None
+    terms: int = 9
+    planes: int = 27
+    resolution: int = 12
+
+
+def light_for(loaded: LoadedObject, direction: np.ndarray) -> Light:
+    """The object's light for a unit direction (x, y, z) in the hemisphere frame."""
+    grid = loaded.context.grid
+    if hasattr(grid, "vectors"):  # a hemisphere rig's domain
+        return Light({"directional": {"direction": [float(c) for c in direction]}})
+    angles = loaded.context.angles_deg
+    theta = math.degrees(math.atan2(float(direction[0]), float(direction[2])))
+    theta = min(max(theta, float(angles[0])), float(angles[-1]))
+    return Light({"distant": {"theta_deg": theta, "irradiance": 1.0}})
+
+
+def sample_lights() -> np.ndarray:
+    """The sample lights (N, 3) of the PTM/HSH fits."""
+    vectors = hemisphere(FIT_RESOLUTION_DEG).vectors
+    return vectors[vectors[:, 2] >= math.sin(math.radians(FIT_MIN_ELEVATION_DEG))]
+
+
+def _operator_rows(loaded: LoadedObject, lights: np.ndarray, factor: float) -> tuple:
+    """``(A (N, m), c (N,))`` of the relit values times ``factor`` under each light."""
+    rows, offsets = [], []
+    for direction in lights:
+        check_time()
+        a, c, _ = loaded.operator(light_for(loaded, direction))
+        rows.append(np.asarray(a, dtype=np.float64) * factor)
+        offsets.append(float(c) * factor)
+    return np.array(rows), np.array(offsets)
+
+
+def _pixels(loaded: LoadedObject) -> np.ndarray:
+    """The full-resolution pixel vectors u (P, C m) float32, channel after channel."""
+    meta = loaded.stored.metadata
+    count = loaded.width * loaded.height * int(meta["channels"]) * int(meta["m"])
+    if count > MAX_EXPORT_VALUES:
+        raise PayloadTooLarge(
+            f"the object has {count} pixel values; an export reads at most "
+            f"{MAX_EXPORT_VALUES} (export a smaller object)"
+        )
+    v = np.asarray(loaded.levels[loaded.max_level][...], dtype=np.float32)  # (H, W, C, m)
+    return v.reshape(v.shape[0] * v.shape[1], -1)
+
+
+def _exposure(loaded: LoadedObject, scale: float | None) -> float:
+    """The export's code values per unit relit value (the tiles' ``scale``)."""
+    if scale is not None:
+        return scale
+    reference = loaded.auto_reference(light_for(loaded, np.array([0.0, 0.0, 1.0])))
+    return 255.0 / reference if reference > 0 else 255.0
+
+
+def _encode(image: np.ndarray, options: ExportOptions) -> bytes:
+    if options.format == "png":
+        return bytes(imagecodecs.png_encode(image, level=6))
+    # 4:4:4: each channel is a plane of its own, chroma subsampling would blur two of three
+    return bytes(imagecodecs.jpeg8_encode(image, level=options.quality, subsampling="444"))
+
+
+def _zip(info: dict[str, Any], codes: np.ndarray, height: int, options: ExportOptions) -> bytes:
+    """info.json and plane_j.<format> of codes (P, k), three planes per image."""
+    buffer = io.BytesIO()
+    k = codes.shape[1]
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
+        archive.writestr("info.json", json.dumps(info, indent=1))
+        for j in range(-(-k // 3)):
+            check_time()
+            image = np.zeros((codes.shape[0], 3), dtype=np.uint8)
+            part = codes[:, 3 * j : 3 * j + 3]
+            image[:, : part.shape[1]] = part
+            archive.writestr(
+                f"plane_{j}.{options.format}",
+                _encode(image.reshape(height, -1, 3), options),
+            )
+    return buffer.getvalue()
+
+
+def _planes(u: np.ndarray, planes: PlaneMap) -> np.ndarray:
+    """Plane values (P, k) float32 of pixel vectors u (P, d), in bands of rows."""
+    M = planes.M.T.astype(np.float32)
+    o = planes.o.astype(np.float32)
+    out = np.empty((u.shape[0], M.shape[1]), dtype=np.float32)
+    step = 1 << 16
+    for start in range(0, u.shape[0], step):
+        check_time()
+        out[start : start + step] = u[start : start + step] @ M + o
+    return out
+
+
+def _basis_export(
+    loaded: LoadedObject, u: np.ndarray, factor: float, options: ExportOptions
+) -> tuple[dict[str, Any], PlaneMap]:
+    lights = sample_lights()
+    kind = "ptm" if options.type == "ptm" else ("hsh" if options.terms == 9 else "hsh2")
+    A, c = _operator_rows(loaded, lights, factor)
+    T, t = relit_map(A, c, int(loaded.stored.metadata["channels"]), _gain(loaded))
+    planes = fit_planes(T, t, fit_operator(light_basis(kind, lights)))
+    info = {"type": options.type, "colorspace": "rgb", "lights": _flat(lights)}
+    return info, planes
+
+
+def _bilinear_export(
+    loaded: LoadedObject, u: np.ndarray, factor: float, options: ExportOptions
+) -> tuple[dict[str, Any], PlaneMap]:
+    nodes = bilinear_nodes(options.resolution)
+    A, c = _operator_rows(loaded, nodes, factor)
+    T, t = relit_map(A, c, int(loaded.stored.metadata["channels"]), _gain(loaded))
+    sample = u[:: max(1, u.shape[0] // _PCA_SAMPLE)].astype(np.float64)
+    u_cov = np.atleast_2d(np.cov(sample, rowvar=False)) if sample.shape[0] > 1 else None
+    if u_cov is None:
+        u_cov = np.zeros((u.shape[1], u.shape[1]))
+    pca = pca_planes(T, t, sample.mean(axis=0), u_cov, max_planes=options.planes)
+    basis = np.concatenate([pca.mean_codes[None], pca.basis_codes])  # (k + 1, N, 3)
+    info = {
+        "type": "bilinear",
+        "resolution": options.resolution,
+        "colorspace": "mrgb",
+        "basis": basis.ravel().tolist(),
+        "range": pca.ranges.tolist(),
+        "rms_truncation": pca.rms_truncation,
+    }
+    return info, pca.planes
+
+
+def _gain(loaded: LoadedObject) -> np.ndarray | None:
+    return loaded.context.channel_gain(int(loaded.stored.metadata["channels"]))
+
+
+def _flat(lights: np.ndarray) -> list[float]:
+    return [round(float(x), 6) for x in lights.ravel()]
+
+
+def export_relight(loaded: LoadedObject, options: ExportOptions) -> bytes:
+    """The zip of an object's RTI export (see the module's docstring).
+
+    Raises
+    ------
+    Conflict
+        The object's estimator is not linear (its relighting is not a map of v).
+    PayloadTooLarge
+        The object is too large to export at once.
+    Unprocessable
+        Options the models refuse (a plane count, a resolution).
+    """
+    if not loaded.context.linear:
+        raise Conflict(
+            "an RTI export needs a linear estimator (its relit values are a linear map of "
+            f"the pixel vectors); this object's estimator is {loaded.stored.metadata['method']}"
+        )
+    u = _pixels(loaded)
+    factor = _exposure(loaded, options.scale) / 255.0
+    try:
+        if options.type == "bln":
+            info, planes = _bilinear_export(loaded, u, factor, options)
+        else:
+            info, planes = _basis_export(loaded, u, factor, options)
+    except BRDFModelError as exc:
+        raise Unprocessable(str(exc)) from None
+    values = _planes(u, planes)
+    quantised = quantise_planes(values)
+    material: dict[str, Any] = {
+        "scale": quantised.scale.tolist(),
+        "bias": quantised.bias.tolist(),
+    }
+    if "range" in info:
+        material = {"range": info.pop("range"), **material}
+    header = {
+        "width": loaded.width,
+        "height": loaded.height,
+        "format": options.format,
+        **info,
+        "nplanes": int(values.shape[1]),
+        "quality": options.quality if options.format == "jpg" else 100,
+        "materials": [material],
+        "brdf_object": loaded.stored.id,
+        "exposure": {"scale": factor * 255.0},
+    }
+    return _zip(header, quantised.codes, loaded.height, options)

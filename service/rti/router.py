@@ -1,0 +1,118 @@
+"""Endpoints of RTI exports (DESIGN 6; mounted under ``/v1`` beside the objects' routes).
+
+- ``GET /objects/{object_id}/export/relight`` (exportRelight): ``application/zip`` in
+  relight's layout (`service.rti.export`), ``type`` ``ptm``, ``hsh`` or ``bln``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query
+from starlette.responses import Response
+
+from service.deps import CacheDep, ChunksDep, ObjectId, ObjectsDep, RigsDep, StoreDep
+from service.errors import Unprocessable, problem_responses
+from service.families import EXPORT
+from service.objects import service
+from service.objects.router import exposure
+from service.openapi_parts import binary_content
+from service.rti.export import ExportOptions, export_relight
+
+__all__ = ["ZIP_MEDIA_TYPE", "router"]
+
+ZIP_MEDIA_TYPE = "application/zip"
+router = APIRouter(tags=["objects"])
+
+_PROBLEMS = {
+    400: "A scale that is neither auto nor a positive number.",
+    401: "Missing or wrong API key.",
+    404: "No such object.",
+    409: "The object's estimator is not linear (no export of its relighting).",
+    413: "An object too large to export at once, or work past its time budget.",
+    422: "Invalid options (type, terms, planes, resolution).",
+    503: "Every image slot of the worker stayed busy (Retry-After says when to retry).",
+}
+
+
+@router.get(
+    "/objects/{object_id}/export/relight",
+    operation_id="exportRelight",
+    summary="The object as an RTI in relight's layout (OpenLIME opens it)",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "A zip: info.json and plane_0.<format> ... (DESIGN 6).",
+            "content": binary_content(ZIP_MEDIA_TYPE, description="The export."),
+        },
+        **problem_responses(_PROBLEMS, 400, 401, 404, 409, 413, 422, 503),
+    },
+    dependencies=EXPORT,
+)
+def export_relight_route(
+    object_id: ObjectId,
+    store: StoreDep,
+    chunks: ChunksDep,
+    objects: ObjectsDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+    type: Annotated[
+        Literal["ptm", "hsh", "bln"],
+        Query(
+            description=(
+                "ptm (6 terms) and hsh (4 or 9 terms): least-squares fits of the object's "
+                "relighting at lights over the hemisphere; bln: OpenLIME's bilinear light "
+                "basis with PCA planes, which shows the object's own relighting."
+            )
+        ),
+    ],
+    format: Annotated[
+        Literal["jpg", "png"], Query(description="Plane images: jpg (quality) or png.")
+    ] = "jpg",
+    quality: Annotated[int, Query(ge=1, le=100, description="JPEG quality.")] = 95,
+    scale: Annotated[
+        str,
+        Query(
+            max_length=32,
+            description=(
+                "Exposure as the tiles' scale (code values per unit relit value), or auto: "
+                "the object's auto reference under the light from straight above maps to 255."
+            ),
+        ),
+    ] = "auto",
+    terms: Annotated[
+        int, Query(description="hsh: 4 or 9 terms.", json_schema_extra={"enum": [4, 9]})
+    ] = 9,
+    planes: Annotated[
+        int, Query(ge=3, le=45, description="bln: at most this many PCA planes (3 k).")
+    ] = 27,
+    resolution: Annotated[
+        int, Query(ge=2, le=64, description="bln: light nodes per side of the grid.")
+    ] = 12,
+) -> Response:
+    """Export the object for OpenLIME's RTI layer (relight's zip layout).
+
+    Unpacked next to an OpenLIME page, its ``info.json`` is the url of a layer of type
+    ``rti`` with layout ``image``. ``info.json``'s ``exposure.scale`` is the tiles'
+    ``scale`` that shows the same values.
+    """
+    if terms not in (4, 9):
+        raise Unprocessable(f"terms={terms} is not offered; expected 4 or 9")
+    if planes % 3:
+        raise Unprocessable(f"planes={planes} is not a multiple of 3 (three per image)")
+    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    options = ExportOptions(
+        type=type,
+        format=format,
+        quality=quality,
+        scale=exposure(scale),
+        terms=terms,
+        planes=planes,
+        resolution=resolution,
+    )
+    content = export_relight(loaded, options)
+    return Response(
+        content,
+        media_type=ZIP_MEDIA_TYPE,
+        headers={"Content-Disposition": f'attachment; filename="{object_id[:16]}-{type}.zip"'},
+    )
