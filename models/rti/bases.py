@@ -1,10 +1,10 @@
 """Light bases of RTI formats: the functions of a light direction that weigh coefficient planes.
 
 An RTI image stores, per pixel, k coefficients c_j (per colour channel); under a light of
-unit direction l = (lx, ly, lz) (frame of DESIGN 5: x right, y towards the image's top
-row, z out of the surface) the pixel's value is sum_j b_j(l) c_j. The bases here are
-those of the public decoders, term for term (order, normalisation and constants), so
-that coefficients fitted in them decode in those viewers to what was fitted:
+unit direction l = (lx, ly, lz) (the hemisphere frame of docs/method.md: x right, y
+towards the image's top row, z out of the surface) the pixel's value is sum_j b_j(l) c_j.
+The bases here are those of the public decoders, term for term (order, normalisation
+and constants), so that coefficients fitted in them decode in those viewers to what was fitted:
 
 - `ptm_basis`: the biquadratic polynomial of Malzbender et al. 2001 in relight's and
   OpenLIME's order, b = (1, lx, ly, lx^2, lx ly, ly^2).

@@ -1,4 +1,4 @@
-"""Endpoints of RTI exports (DESIGN 6; mounted under ``/v1`` beside the objects' routes).
+"""Endpoints of RTI exports (docs/http.md; mounted under ``/v1`` beside the objects' routes).
 
 - ``GET /objects/{object_id}/export/relight`` (exportRelight): ``application/zip`` in
   relight's layout (`service.rti.export`), ``type`` ``ptm``, ``hsh`` or ``bln``.
@@ -42,7 +42,7 @@ _PROBLEMS = {
     response_class=Response,
     responses={
         200: {
-            "description": "A zip: info.json and plane_0.<format> ... (DESIGN 6).",
+            "description": "A zip: info.json and plane_0.<format> ... (docs/http.md).",
             "content": binary_content(ZIP_MEDIA_TYPE, description="The export."),
         },
         **problem_responses(_PROBLEMS, 400, 401, 404, 409, 413, 422, 503),

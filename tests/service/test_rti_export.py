@@ -1,4 +1,4 @@
-"""HTTP tests of RTI exports (DESIGN 6): the zips decode, by the formats' own formulas, to
+"""HTTP tests of RTI exports: the zips decode, by the formats' own formulas, to
 what the object's relit tiles show.
 
 The decoders are written here from the format descriptions (relight's info.json and
