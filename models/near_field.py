@@ -1,0 +1,396 @@
+"""Estimators that vary across the image under near lights (issue 18 item 3).
+
+With ``camera.pixel_size_cm`` every pixel is its own surface point x on z = 0 (DESIGN
+section 5): each LED reaches it from its own direction and distance, so the system
+matrix is H(x) = s L(x) (`models.domain.system_matrix` with ``point_cm=x``) and the
+estimator trained for the pixel is W(x) = S H(x)^t (H(x) S H(x)^t + R_nn(x))^-1, with
+S = R = <f f^t> (``wiener``, b = 0) or S = C, the samples' covariance
+(``wiener_affine``, b(x) = mu - W(x) H(x) mu).
+
+Interpolating W between anchor pixels does not reach 1 % of W(x) v: the estimate moves
+with the rays across the domain's directions and with H R H^t's conditioning (on a 13 cm
+object under LEDs 30-40 cm away, 5 x 5 anchors give 50 % and 9 x 9 22 %). This module
+therefore computes each pixel's own estimator, exactly, at the cost of one m x m solve:
+
+- the prior is factored once, S = B B^t (B (n, r), the eigenvectors of S scaled by the
+  square roots of its eigenvalues above ``rank_tolerance`` times the largest);
+- a pixel's rays are split over the domain (`models.directions.direction_weights`),
+  at most 3 directions each, so M(x) = H(x) B (m, r) gathers 3 rows of B per ray;
+- v is estimated as f = B M^t (M M^t + R_nn)^-1 (v - H mu) + mu: the pixel's MMSE
+  estimate, to the rounding of the solve (R_nn relative: r^2 diag(H R H^t) =
+  r^2 (|M_i|^2 [+ (H mu)_i^2]), from the same factor; absolute or full covariance: fixed).
+
+Directional and measured illuminations are the same at every pixel; their rows of M are
+computed once.
+
+Offers
+------
+- `NearFieldEstimator`: the per-pixel estimator, ``estimate(v, points_cm)`` for (P, m)
+  pixel values at (P, 3) points; ``system_matrix(point_cm)`` the pixel's H.
+- `train_near_field(method, illuminations, domain, samples, noise, *, sensitivity)`.
+- `pixel_points(shape, pixel_size_cm, principal_point_px=None)`: DESIGN section 5's
+  pixel-to-point map, (H, W, 3) in cm.
+- `NEAR_FIELD_METHODS`: ``wiener``, ``wiener_affine``.
+
+For the service (``hemisvc``, ``seams2``): build the estimator once per rig and
+estimator request (``train_near_field("wiener", rig_lights, domain, samples, noise,
+sensitivity=s)``; the samples are `models.domain.training_samples`), then for an image
+(H, W, m): ``points = pixel_points((H, W), pixel_size_cm, principal_point_px)`` and
+``field = est.estimate(v.reshape(-1, m), points.reshape(-1, 3))`` in bands of rows.
+
+Reference: the patent's eq. 22 (the Wiener estimator) at each pixel; the push of a
+low-rank prior through the solve is the standard Gaussian-process posterior mean in a
+finite basis (C. E. Rasmussen and C. K. I. Williams, Gaussian Processes for Machine
+Learning, 2006, section 2.1); the LED model of Queau et al. (2018).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+from models._validation import finite_array, positive
+from models.directions import DirectionSet, direction_weights
+from models.domain import AnyIllumination, light_matrix, system_matrix
+from models.errors import IllConditionedError, InvalidInputError, ShapeError, UnknownNameError
+from models.lights import PointLight, PointLights, hemisphere_rays
+from models.noise import NoiseModel, RelativeNoise, noise_from_spec
+
+__all__ = [
+    "NEAR_FIELD_METHODS",
+    "NearFieldEstimator",
+    "pixel_points",
+    "train_near_field",
+]
+
+Array = NDArray[np.float64]
+
+NEAR_FIELD_METHODS = ("wiener", "wiener_affine")
+"""The linear MMSE methods whose estimator is computed at each pixel."""
+
+_BLOCK_VALUES = 4_000_000
+"""Gathered values per block of pixels (B's rows for each ray): bounds the work memory."""
+
+
+class NearFieldEstimator:
+    """A linear MMSE estimator computed at each pixel's own system matrix H(x).
+
+    Build one with `train_near_field`.
+
+    Parameters
+    ----------
+    illuminations : sequence of HemisphereLight or MeasuredDistribution
+        The rig's m illuminations.
+    domain : DirectionSet
+        The rig's n directions.
+    B : (n, r) ndarray
+        The prior's factor, S = B B^t.
+    mu : (n,) ndarray
+        The prior mean (zeros for ``wiener``).
+    noise : NoiseModel
+        The noise model.
+    sensitivity : float
+        The camera sensitivity s.
+    method : str
+        ``wiener`` or ``wiener_affine``.
+
+    Examples
+    --------
+    >>> from models.directions import hemisphere
+    >>> from models.lights import PointLight
+    >>> rig = [PointLight((x, y, 30.0), mu=1.0) for x, y in ((10, 0), (0, 10), (-10, -10))]
+    >>> samples = np.random.default_rng(0).uniform(0.1, 1.0, (50, hemisphere(30).n))
+    >>> est = train_near_field("wiener", rig, hemisphere(30), samples, {"relative": 0.02})
+    >>> est.estimate(np.ones((2, 3)), [[0, 0, 0], [5, 5, 0]]).shape
+    (2, 29)
+    """
+
+    def __init__(
+        self,
+        illuminations: Sequence[AnyIllumination],
+        domain: DirectionSet,
+        B: Array,
+        mu: Array,
+        noise: NoiseModel,
+        sensitivity: float,
+        method: str,
+    ) -> None:
+        self.illuminations = tuple(illuminations)
+        self.domain = domain
+        self.B = B
+        self.mu = mu
+        self.noise = noise
+        self.sensitivity = sensitivity
+        self.method = method
+        self.m = len(self.illuminations)
+        self.n = domain.n
+        varying = [isinstance(i, PointLight | PointLights) for i in self.illuminations]
+        self._varying = np.flatnonzero(varying)
+        self._fixed = np.flatnonzero(~np.asarray(varying))
+        fixed = [self.illuminations[i] for i in self._fixed]
+        L_fixed = light_matrix(fixed, domain) if fixed else np.zeros((0, domain.n))
+        self._M_fixed = sensitivity * (L_fixed @ B)
+        self._Hmu_fixed = sensitivity * (L_fixed @ mu)
+        rays = [
+            len(self.illuminations[i].points) if isinstance(self.illuminations[i], PointLights)
+            else 1
+            for i in self._varying
+        ]  # fmt: skip
+        self._ray_counts = np.array(rays, dtype=np.intp)
+
+    def system_matrix(self, point_cm: ArrayLike) -> Array:
+        """H(x) of one surface point (`models.domain.system_matrix`).
+
+        Parameters
+        ----------
+        point_cm : (3,) array_like
+
+        Returns
+        -------
+        H : (m, n) ndarray
+
+        Examples
+        --------
+        >>> from models.directions import hemisphere
+        >>> from models.lights import PointLight
+        >>> est = train_near_field("wiener", [PointLight((0.0, 0.0, 10.0), intensity=100.0)],
+        ...                        hemisphere(30), np.ones((3, 29)))
+        >>> float(est.system_matrix([0, 0, 0]).sum())
+        1.0
+        """
+        return system_matrix(self.illuminations, self.domain, self.sensitivity, point_cm=point_cm)
+
+    def _rows(self, points: Array) -> tuple[Array, Array]:
+        """M(x) = H(x) B (P, m, r) and H(x) mu (P, m) at P points."""
+        P = points.shape[0]
+        M = np.empty((P, self.m, self.B.shape[1]))
+        Hmu = np.empty((P, self.m))
+        M[:, self._fixed] = self._M_fixed
+        Hmu[:, self._fixed] = self._Hmu_fixed
+        if not self._varying.size:
+            return M, Hmu
+        ws, Es = [], []
+        for i in self._varying:
+            rays = hemisphere_rays(self.illuminations[i], points)  # type: ignore[arg-type]
+            ws.append(rays.w)
+            Es.append(rays.E)
+        w = np.concatenate(ws, axis=1)  # (P, K, 3)
+        E = np.concatenate(Es, axis=1)  # (P, K)
+        K = w.shape[1]
+        A = direction_weights(self.domain, w.reshape(-1, 3))  # (P K, n), <= 3 per row
+        counts = np.diff(A.indptr)
+        row = np.repeat(np.arange(P * K), counts)
+        slot = np.arange(A.nnz) - np.repeat(A.indptr[:-1], counts)
+        index = np.zeros((P * K, 3), dtype=np.intp)
+        weight = np.zeros((P * K, 3))
+        index[row, slot] = A.indices
+        weight[row, slot] = A.data
+        weight *= self.sensitivity * E.reshape(-1, 1)
+        # rows of M: each ray's 3 rows of B, weighted, summed over the rays of its light
+        per_ray = np.einsum("kj,kjr->kr", weight, self.B[index]).reshape(P, K, -1)
+        per_ray_mu = np.einsum("kj,kj->k", weight, self.mu[index]).reshape(P, K)
+        starts = np.concatenate(([0], np.cumsum(self._ray_counts)[:-1]))
+        M_varying = np.add.reduceat(per_ray, starts, axis=1)
+        Hmu_varying = np.add.reduceat(per_ray_mu, starts, axis=1)
+        M[:, self._varying] = M_varying
+        Hmu[:, self._varying] = Hmu_varying
+        return M, Hmu
+
+    def _noise(self, M: Array, Hmu: Array) -> Array:
+        """R_nn(x) (P, m, m): relative noise from the pixel's signal power, else fixed."""
+        P = M.shape[0]
+        if isinstance(self.noise, RelativeNoise):
+            power = np.einsum("pir,pir->pi", M, M)
+            if self.method == "wiener_affine":
+                power = power + Hmu * Hmu  # R = C + mu mu^t
+            R_nn = np.zeros((P, self.m, self.m))
+            R_nn[:, np.arange(self.m), np.arange(self.m)] = self.noise.r**2 * power
+            return R_nn
+        fixed = self.noise.covariance(np.zeros((self.m, 1)), np.zeros((1, 1)))
+        return np.broadcast_to(fixed, (P, self.m, self.m))
+
+    def estimate(self, v: ArrayLike, points_cm: ArrayLike) -> Array:
+        """The estimate of each pixel by the estimator trained at its own point.
+
+        Parameters
+        ----------
+        v : (P, m) array_like
+            Pixel values.
+        points_cm : (P, 3) or (P, 2) array_like
+            Each pixel's surface point in cm (z = 0 when only x, y are given).
+
+        Returns
+        -------
+        f : (P, n) ndarray
+
+        Raises
+        ------
+        ShapeError
+            Values or points of the wrong shape.
+        NonFiniteError
+            NaN or inf among them.
+        RayOffGridError
+            A ray outside the domain or an LED not above a point.
+        IllConditionedError
+            A pixel whose H R H^t + R_nn is singular.
+
+        Examples
+        --------
+        >>> from models.directions import hemisphere
+        >>> from models.lights import PointLight
+        >>> rig = [PointLight((10.0 * x, 0.0, 30.0), mu=1.0) for x in (-1, 0, 1)]
+        >>> est = train_near_field("wiener", rig, hemisphere(30), np.eye(29) + 0.5,
+        ...                        {"sigma": 1e-3})
+        >>> est.estimate([[1e-3, 1e-3, 1e-3]], [[1.0, 2.0]]).shape
+        (1, 29)
+        """
+        values = finite_array(v, "pixel values")
+        points = finite_array(points_cm, "points_cm")
+        if values.ndim != 2 or values.shape[1] != self.m:
+            raise ShapeError(f"pixel values must be (P, {self.m}), got shape {values.shape}")
+        if points.ndim != 2 or points.shape[1] not in (2, 3) or len(points) != len(values):
+            raise ShapeError(
+                f"points_cm must be ({len(values)}, 3) or ({len(values)}, 2), got shape "
+                f"{points.shape}"
+            )
+        if points.shape[1] == 2:
+            points = np.hstack((points, np.zeros((len(points), 1))))
+        out = np.empty((len(values), self.n))
+        rays = max(1, int(self._ray_counts.sum()))
+        step = max(1, _BLOCK_VALUES // (3 * rays * self.B.shape[1]))
+        for start in range(0, len(values), step):
+            block = slice(start, start + step)
+            out[block] = self._estimate_block(values[block], points[block])
+        return out
+
+    def _estimate_block(self, v: Array, points: Array) -> Array:
+        M, Hmu = self._rows(points)
+        G = M @ M.transpose(0, 2, 1) + self._noise(M, Hmu)
+        rhs = v - Hmu if self.method == "wiener_affine" else v
+        try:
+            y = np.linalg.solve(G, rhs[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            raise IllConditionedError(
+                "H R H^t + R_nn is singular at a pixel of this block; the lights give no "
+                "independent signal there (add noise to the model or lights to the rig)"
+            ) from None
+        coefficients = np.einsum("pir,pi->pr", M, y)
+        return coefficients @ self.B.T + self.mu
+
+
+def train_near_field(
+    method: str,
+    illuminations: Sequence[AnyIllumination],
+    domain: DirectionSet,
+    samples: ArrayLike,
+    noise: NoiseModel | Mapping[str, Any] | None = None,
+    *,
+    sensitivity: float = 1.0,
+    rank_tolerance: float = 1e-12,
+) -> NearFieldEstimator:
+    """Factor a prior once for estimators trained at each pixel's own H(x).
+
+    Parameters
+    ----------
+    method : str
+        ``wiener`` (S = R = <f f^t>) or ``wiener_affine`` (S = C, with the mean).
+    illuminations : sequence of HemisphereLight or MeasuredDistribution
+        The rig's m illuminations.
+    domain : DirectionSet
+        The rig's directions.
+    samples : (N, n) array_like
+        Training fields on the domain (`models.domain.training_samples`).
+    noise : NoiseModel or mapping or None
+        The noise model (`models.noise.noise_from_spec`).
+    sensitivity : float
+        The camera sensitivity s, > 0.
+    rank_tolerance : float
+        Eigenvalues of S below this times the largest are dropped from its factor.
+
+    Returns
+    -------
+    NearFieldEstimator
+
+    Raises
+    ------
+    UnknownNameError
+        Another method.
+    ShapeError, NonFiniteError, InvalidInputError
+        Samples not (N, n) or not finite, a domain that is not a `DirectionSet`, a prior
+        without signal.
+
+    Examples
+    --------
+    >>> from models.directions import hemisphere
+    >>> from models.lights import DirectionalLight
+    >>> est = train_near_field("wiener_affine", [DirectionalLight((0, 0, 1))], hemisphere(30),
+    ...                        np.random.default_rng(1).uniform(size=(40, 29)))
+    >>> est.method, est.B.shape[0]
+    ('wiener_affine', 29)
+    """
+    if method not in NEAR_FIELD_METHODS:
+        raise UnknownNameError(
+            f"unknown near-field method {method!r}; expected one of {list(NEAR_FIELD_METHODS)}"
+        )
+    if not isinstance(domain, DirectionSet):
+        raise InvalidInputError(
+            f"near lights vary across the image on hemisphere rigs: the domain must be a "
+            f"DirectionSet, got {type(domain).__name__}"
+        )
+    s = positive(sensitivity, "sensitivity s")
+    F = finite_array(samples, "training samples")
+    if F.ndim != 2 or F.shape[1] != domain.n or F.shape[0] == 0:
+        raise ShapeError(
+            f"training samples must have shape (N, {domain.n}) with N >= 1, got {F.shape}"
+        )
+    mu = F.mean(axis=0) if method == "wiener_affine" else np.zeros(domain.n)
+    centred = F - mu
+    S = centred.T @ centred / F.shape[0]
+    eigenvalues, vectors = scipy.linalg.eigh(S)
+    if not eigenvalues[-1] > 0.0:
+        raise InvalidInputError("the training samples have no signal (their S is zero)")
+    kept = eigenvalues > rank_tolerance * eigenvalues[-1]
+    B = vectors[:, kept] * np.sqrt(eigenvalues[kept])
+    return NearFieldEstimator(illuminations, domain, B, mu, noise_from_spec(noise), s, method)
+
+
+def pixel_points(
+    shape: tuple[int, int],
+    pixel_size_cm: float,
+    principal_point_px: tuple[float, float] | None = None,
+) -> Array:
+    """Each pixel's surface point: pixel (col, row) is ((col - cx) p, (cy - row) p, 0).
+
+    Parameters
+    ----------
+    shape : (H, W) tuple of int
+        The image's rows and columns.
+    pixel_size_cm : float
+        p, the side of a pixel on the object in cm, > 0.
+    principal_point_px : (cx, cy) tuple of float, optional
+        Default ((W - 1)/2, (H - 1)/2), the image's centre.
+
+    Returns
+    -------
+    (H, W, 3) ndarray
+
+    Examples
+    --------
+    >>> pixel_points((2, 3), 0.5)[:, :, :2].tolist()
+    [[[-0.5, 0.25], [0.0, 0.25], [0.5, 0.25]], [[-0.5, -0.25], [0.0, -0.25], [0.5, -0.25]]]
+    """
+    rows, cols = (int(k) for k in shape)
+    if rows < 1 or cols < 1:
+        raise ShapeError(f"an image shape must be (H, W) with H, W >= 1, got {shape!r}")
+    p = positive(pixel_size_cm, "pixel_size_cm")
+    cx, cy = ((cols - 1) / 2.0, (rows - 1) / 2.0) if principal_point_px is None else (
+        float(principal_point_px[0]), float(principal_point_px[1])
+    )  # fmt: skip
+    points = np.zeros((rows, cols, 3))
+    points[..., 0] = (np.arange(cols) - cx)[None, :] * p
+    points[..., 1] = (cy - np.arange(rows))[:, None] * p
+    return points
