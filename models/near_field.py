@@ -57,7 +57,8 @@ from models._validation import finite_array, positive
 from models.directions import DirectionSet, direction_weights
 from models.domain import AnyIllumination, light_matrix, system_matrix
 from models.errors import IllConditionedError, InvalidInputError, ShapeError, UnknownNameError
-from models.lights import PointLight, PointLights, hemisphere_rays
+from models.lights import PointLight, PointLights
+from models.lights.hemisphere import _led_rays
 from models.noise import NoiseModel, RelativeNoise, noise_from_spec
 
 __all__ = [
@@ -135,12 +136,21 @@ class NearFieldEstimator:
         L_fixed = light_matrix(fixed, domain) if fixed else np.zeros((0, domain.n))
         self._M_fixed = sensitivity * (L_fixed @ B)
         self._Hmu_fixed = sensitivity * (L_fixed @ mu)
-        rays = [
-            len(self.illuminations[i].points) if isinstance(self.illuminations[i], PointLights)
-            else 1
-            for i in self._varying
-        ]  # fmt: skip
-        self._ray_counts = np.array(rays, dtype=np.intp)
+        sources = [
+            light.points if isinstance(light, PointLights) else (light,)
+            for light in (self.illuminations[i] for i in self._varying)
+        ]
+        leds = [p for group in sources for p in group]  # type: ignore[attr-defined]
+        self._ray_counts = np.array([len(group) for group in sources], dtype=np.intp)
+        self._leds = (
+            np.array([p.position_cm for p in leds]).reshape(-1, 3),
+            np.array([p.resolved_axis() for p in leds]).reshape(-1, 3),
+            np.array([p.mu for p in leds]),
+            np.array([float(np.mean(p.intensity)) for p in leds]),
+        )
+        # each varying illumination sums its rays: a (m_varying, K) 0/1 matrix
+        owner = np.repeat(np.arange(self._varying.size), self._ray_counts)
+        self._owner = (owner[None, :] == np.arange(self._varying.size)[:, None]).astype(float)
 
     def system_matrix(self, point_cm: ArrayLike) -> Array:
         """H(x) of one surface point (`models.domain.system_matrix`).
@@ -173,29 +183,20 @@ class NearFieldEstimator:
         Hmu[:, self._fixed] = self._Hmu_fixed
         if not self._varying.size:
             return M, Hmu
-        ws, Es = [], []
-        for i in self._varying:
-            rays = hemisphere_rays(self.illuminations[i], points)  # type: ignore[arg-type]
-            ws.append(rays.w)
-            Es.append(rays.E)
-        w = np.concatenate(ws, axis=1)  # (P, K, 3)
-        E = np.concatenate(Es, axis=1)  # (P, K)
+        w, E = _led_rays(*self._leds, points)  # (P, K, 3), (P, K)
         K = w.shape[1]
         A = direction_weights(self.domain, w.reshape(-1, 3))  # (P K, n), <= 3 per row
-        counts = np.diff(A.indptr)
-        row = np.repeat(np.arange(P * K), counts)
-        slot = np.arange(A.nnz) - np.repeat(A.indptr[:-1], counts)
-        index = np.zeros((P * K, 3), dtype=np.intp)
-        weight = np.zeros((P * K, 3))
-        index[row, slot] = A.indices
-        weight[row, slot] = A.data
-        weight *= self.sensitivity * E.reshape(-1, 1)
-        # rows of M: each ray's 3 rows of B, weighted, summed over the rays of its light
-        per_ray = np.einsum("kj,kjr->kr", weight, self.B[index]).reshape(P, K, -1)
-        per_ray_mu = np.einsum("kj,kj->k", weight, self.mu[index]).reshape(P, K)
-        starts = np.concatenate(([0], np.cumsum(self._ray_counts)[:-1]))
-        M_varying = np.add.reduceat(per_ray, starts, axis=1)
-        Hmu_varying = np.add.reduceat(per_ray_mu, starts, axis=1)
+        # rows of M: each ray's (at most 3) rows of B, weighted by E a_k, summed over the
+        # rays of its light; a sparse-dense product
+        A.data *= np.repeat(self.sensitivity * E.reshape(-1), np.diff(A.indptr))
+        per_ray = A @ self.B  # (P K, r)
+        per_ray_mu = A @ self.mu
+        if self._varying.size == K:  # one ray per illumination
+            M_varying = per_ray.reshape(P, K, -1)
+            Hmu_varying = per_ray_mu.reshape(P, K)
+        else:
+            M_varying = self._owner @ per_ray.reshape(P, K, -1)
+            Hmu_varying = per_ray_mu.reshape(P, K) @ self._owner.T
         M[:, self._varying] = M_varying
         Hmu[:, self._varying] = Hmu_varying
         return M, Hmu
@@ -354,7 +355,7 @@ def train_near_field(
     if not eigenvalues[-1] > 0.0:
         raise InvalidInputError("the training samples have no signal (their S is zero)")
     kept = eigenvalues > rank_tolerance * eigenvalues[-1]
-    B = vectors[:, kept] * np.sqrt(eigenvalues[kept])
+    B = np.ascontiguousarray(vectors[:, kept] * np.sqrt(eigenvalues[kept]))  # rows gathered
     return NearFieldEstimator(illuminations, domain, B, mu, noise_from_spec(noise), s, method)
 
 

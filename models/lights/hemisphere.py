@@ -355,6 +355,13 @@ def hemisphere_rays(light: HemisphereLight, point_cm: ArrayLike | None = None) -
     a = np.array([p.resolved_axis() for p in sources])
     mu = np.array([p.mu for p in sources])
     intensity = np.array([_mean(p.intensity) for p in sources])
+    w, E = _led_rays(S, a, mu, intensity, x)
+    return HemisphereRays(w, E, _colour([p.intensity for p in sources]))
+
+
+def _led_rays(S: Array, a: Array, mu: Array, intensity: Array, x: Array) -> tuple[Array, Array]:
+    """The LED model's rays from K sources (S, a, mu, I: (K, 3), (K, 3), (K,), (K,)) to
+    points x (..., 3): w (..., K, 3) and E = I max(0, a . (x - S)/|x - S|)^mu / |x - S|^2."""
     d = S - x[..., None, :]  # (..., K, 3), from the point towards the sources
     r = np.linalg.norm(d, axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -369,4 +376,4 @@ def hemisphere_rays(light: HemisphereLight, point_cm: ArrayLike | None = None) -
         )
     cos_psi = -np.einsum("...kj,kj->...k", w, a)
     E = intensity * np.power(np.maximum(cos_psi, 0.0), mu) / (r * r)
-    return HemisphereRays(w, E, _colour([p.intensity for p in sources]))
+    return w, E
