@@ -1,11 +1,11 @@
 """Estimators that vary across the image under near lights (issue 18 item 3).
 
-With ``camera.pixel_size_cm`` every pixel is its own surface point x on z = 0 (DESIGN
-section 5): each LED reaches it from its own direction and distance, so the system
-matrix is H(x) = s L(x) (`models.domain.system_matrix` with ``point_cm=x``) and the
-estimator trained for the pixel is W(x) = S H(x)^t (H(x) S H(x)^t + R_nn(x))^-1, with
-S = R = <f f^t> (``wiener``, b = 0) or S = C, the samples' covariance
-(``wiener_affine``, b(x) = mu - W(x) H(x) mu).
+With ``camera.pixel_size_cm`` every pixel is its own surface point x on z = 0
+(docs/method.md, 'Hemisphere rigs'): each LED reaches it from its own direction and
+distance, so the system matrix is H(x) = s L(x) (`models.domain.system_matrix` with
+``point_cm=x``) and the estimator trained for the pixel is
+W(x) = S H(x)^t (H(x) S H(x)^t + R_nn(x))^-1, with S = R = <f f^t> (``wiener``, b = 0)
+or S = C, the samples' covariance (``wiener_affine``, b(x) = mu - W(x) H(x) mu).
 
 Interpolating W between anchor pixels does not reach 1 % of W(x) v: the estimate moves
 with the rays across the domain's directions and with H R H^t's conditioning (on a 13 cm
@@ -28,7 +28,7 @@ Offers
 - `NearFieldEstimator`: the per-pixel estimator, ``estimate(v, points_cm)`` for (P, m)
   pixel values at (P, 3) points; ``system_matrix(point_cm)`` the pixel's H.
 - `train_near_field(method, illuminations, domain, samples, noise, *, sensitivity)`.
-- `pixel_points(shape, pixel_size_cm, principal_point_px=None)`: DESIGN section 5's
+- `pixel_points(shape, pixel_size_cm, principal_point_px=None)`: the frame's
   pixel-to-point map, (H, W, 3) in cm.
 - `NEAR_FIELD_METHODS`: ``wiener``, ``wiener_affine``.
 
