@@ -8,7 +8,11 @@ One module per concept:
   and the split of a ray's irradiance over them.
 - `models.reflectance`: reflectance families (Lambert, Ward, Cook-Torrance, GGX,
   Blinn-Phong, Oren-Nayar) as luminance factors, and sample-set builders.
-- `models.lights`: near-field light distributions resolved onto a grid or as exact rays.
+- `models.lights`: near-field light distributions resolved onto a grid or as exact rays;
+  directional lights and point LEDs of hemisphere rigs (`models.lights.hemisphere`).
+- `models.domain`: a rig's incidence domain (an angle grid or hemisphere directions), its
+  light and system matrices, channel gains and training samples, in one code path.
+- `models.near_field`: per-pixel estimators under near LEDs.
 - `models.noise`: camera noise models.
 - `models.system`: the system matrix H, the forward model, calibration of s, flat-field
   normalisation, the condition number.
