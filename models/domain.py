@@ -55,6 +55,7 @@ from models.lights import (
     hemisphere_rays,
 )
 from models.lights import light_matrix as _grid_light_matrix
+from models.sample_sets import BrdfSet
 
 __all__ = [
     "Domain",
@@ -446,7 +447,8 @@ def training_samples(
 
     On an `AngleGrid` the BRDFs ``sample_set.brdfs(grid, view_deg)``; on a
     `DirectionSet` the reflectance fields ``sample_set.fields(domain.vectors, None,
-    camera)`` (materials times the set's normals, +z without).
+    camera)`` (materials times the set's normals, +z without), or an explicit
+    `models.sample_sets.BrdfSet`'s vectors as they are (fields on the domain).
 
     Parameters
     ----------
@@ -491,4 +493,11 @@ def training_samples(
         raise InvalidInputError(
             "view_deg is for in-plane rigs; a hemisphere rig's camera is its camera direction"
         )
+    if isinstance(sample_set, BrdfSet):  # explicit vectors: fields given on the domain
+        if sample_set.values.shape[1] != domain.n:
+            raise ShapeError(
+                f"the explicit samples have {sample_set.values.shape[1]} values each but the "
+                f"domain has n = {domain.n} directions; expected one value per direction"
+            )
+        return sample_set.values.copy()
     return sample_set.fields(domain.vectors, None, camera)

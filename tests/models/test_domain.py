@@ -259,6 +259,13 @@ class TestTrainingSamples:
                         "normals": {"max_tilt_deg": 30.0, "count": 4}})  # fmt: skip
         assert training_samples(s, hemisphere(30)).shape == (12, 29)
 
+    def test_explicit_vectors_are_fields_on_the_domain(self) -> None:
+        domain = hemisphere(30)
+        values = np.random.default_rng(0).uniform(size=(3, domain.n))
+        assert_allclose(training_samples(sample_set({"brdfs": values.tolist()}), domain), values)
+        with pytest.raises(ShapeError, match="n = 29 directions"):
+            training_samples(sample_set({"brdfs": [[1.0, 2.0]]}), domain)
+
     def test_misplaced_camera_arguments(self) -> None:
         grid = AngleGrid.from_range(0, 80, 10)
         with pytest.raises(InvalidInputError, match="need its view_deg"):
