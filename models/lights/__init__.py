@@ -40,6 +40,7 @@ distributions on a domain come from `models.domain.light_matrix`):
 - `DirectionalLight`, `PointLight` (an LED: position, axis, mu, intensity), `PointLights`
   (several LEDs lit together); `HemisphereLight` any of them.
 - `HemisphereRays` and `hemisphere_rays`: their rays reaching a surface point.
+- `directional_from_angles`: a directional light from azimuth and elevation.
 
 Reference: the patent's sections 0026-0042 (5 point sources 0.17 cm apart on a light
 plane 10 cm from the point).
@@ -52,6 +53,7 @@ from models.lights.hemisphere import (
     HemisphereRays,
     PointLight,
     PointLights,
+    directional_from_angles,
     hemisphere_rays,
 )
 from models.lights.rays import (
@@ -88,6 +90,7 @@ __all__ = [
     "PointSources",
     "Rays",
     "SourceArray",
+    "directional_from_angles",
     "distribution_on_grid",
     "hemisphere_rays",
     "illumination_from_spec",

@@ -20,6 +20,7 @@ Offers
 ------
 - `DirectionalLight`, `PointLight`, `PointLights`: frozen, validated illuminations.
 - `HemisphereLight`: any of the three.
+- `directional_from_angles(azimuth_deg, elevation_deg)`: the relight shorthand's light.
 - `HemisphereRays` and `hemisphere_rays(light, point_cm)`: the rays reaching a point,
   vectorised over many points.
 
@@ -47,6 +48,7 @@ __all__ = [
     "HemisphereRays",
     "PointLight",
     "PointLights",
+    "directional_from_angles",
     "hemisphere_rays",
 ]
 
@@ -136,6 +138,53 @@ class DirectionalLight:
             w = (w[0], w[1], 0.0)
         object.__setattr__(self, "direction", w)
         object.__setattr__(self, "intensity", _intensity(self.intensity, f"{owner}: intensity"))
+
+
+def directional_from_angles(
+    azimuth_deg: float, elevation_deg: float, intensity: Intensity = 1.0
+) -> DirectionalLight:
+    """A directional light from its azimuth and elevation (the relight query's shorthand).
+
+    The direction is (cos e cos a, cos e sin a, sin e): the azimuth a from +x towards +y,
+    the elevation e above the z = 0 plane.
+
+    Parameters
+    ----------
+    azimuth_deg : float
+        Any finite angle in degrees.
+    elevation_deg : float
+        In [0, 90] degrees.
+    intensity : float or tuple of float
+        As `DirectionalLight`'s (default 1).
+
+    Returns
+    -------
+    DirectionalLight
+
+    Raises
+    ------
+    InvalidInputError
+        A non-finite azimuth or an elevation outside [0, 90].
+
+    Examples
+    --------
+    >>> light = directional_from_angles(90.0, 30.0)
+    >>> np.round(light.direction, 6).tolist()
+    [0.0, 0.866025, 0.5]
+    >>> directional_from_angles(0.0, 90.0).direction
+    (0.0, 0.0, 1.0)
+    """
+    a = np.radians(number(azimuth_deg, "azimuth_deg"))
+    elevation = number(elevation_deg, "elevation_deg")
+    if not 0.0 <= elevation <= 90.0:
+        raise InvalidInputError(
+            f"elevation_deg must lie in [0, 90] degrees (above the object), got {elevation!r}"
+        )
+    if elevation == 90.0:  # exactly the zenith, not cos(pi/2) = 6e-17 beside it
+        return DirectionalLight((0.0, 0.0, 1.0), intensity)
+    e = np.radians(elevation)
+    direction = (np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e))
+    return DirectionalLight(tuple(float(c) for c in direction), intensity)  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from models.lights import (
     DistantSource,
     PointLight,
     PointLights,
+    directional_from_angles,
     hemisphere_rays,
     illumination_from_spec,
     illumination_to_spec,
@@ -59,6 +60,21 @@ class TestDirectionalLight:
     def test_bad_input_is_a_domain_error(self, kwargs: dict, error: type, text: str) -> None:
         with pytest.raises(error, match=text):
             DirectionalLight(**kwargs)
+
+
+class TestDirectionalFromAngles:
+    @pytest.mark.parametrize(("azimuth", "elevation"), [(0, 0), (90, 45), (-30, 10), (400, 89)])
+    def test_frame(self, azimuth: float, elevation: float) -> None:
+        # the azimuth from +x towards +y, the elevation above z = 0
+        w = np.array(directional_from_angles(azimuth, elevation, 2.0).direction)
+        assert_allclose(np.degrees(np.arcsin(w[2])), elevation, atol=1e-12)
+        assert_allclose(np.degrees(np.arctan2(w[1], w[0])) % 360, azimuth % 360, atol=1e-12)
+        assert directional_from_angles(azimuth, elevation, 2.0).intensity == 2.0
+
+    @pytest.mark.parametrize(("azimuth", "elevation"), [(0, -1), (0, 91), (math.nan, 10)])
+    def test_bad_angles(self, azimuth: float, elevation: float) -> None:
+        with pytest.raises(InvalidInputError):
+            directional_from_angles(azimuth, elevation)
 
 
 class TestPointLight:
