@@ -29,7 +29,10 @@ computed once.
 Offers
 ------
 - `NearFieldEstimator`: the per-pixel estimator, ``estimate(v, points_cm)`` for (P, m)
-  pixel values at (P, 3) points; ``system_matrix(point_cm)`` the pixel's H.
+  pixel values at (P, 3) points; ``system_matrix(point_cm)`` the pixel's H;
+  ``to_stored()`` / ``from_stored(arrays, metadata)`` its stored form (arrays ``B``, ``mu``;
+  metadata with ``kind: "near_field"`` and the rig's lights and directions). It is not a
+  `models.estimators.BrdfEstimator` kind: its estimate needs each pixel's point.
 - `train_near_field(method, illuminations, domain, samples, noise, *, sensitivity)`.
 - `pixel_points(shape, pixel_size_cm, principal_point_px=None)`: the frame's
   pixel-to-point map, (H, W, 3) in cm.
@@ -60,7 +63,7 @@ from models._validation import finite_array, positive
 from models.directions import DirectionSet, direction_weights
 from models.domain import AnyIllumination, light_matrix, system_matrix
 from models.errors import IllConditionedError, InvalidInputError, ShapeError, UnknownNameError
-from models.lights import PointLight, PointLights
+from models.lights import PointLight, PointLights, illumination_from_spec, illumination_to_spec
 from models.lights.hemisphere import _led_rays
 from models.noise import NoiseModel, RelativeNoise, noise_from_spec
 
@@ -154,6 +157,97 @@ class NearFieldEstimator:
         # each varying illumination sums its rays: a (m_varying, K) 0/1 matrix
         owner = np.repeat(np.arange(self._varying.size), self._ray_counts)
         self._owner = (owner[None, :] == np.arange(self._varying.size)[:, None]).astype(float)
+
+    def to_stored(self) -> tuple[dict[str, Array], dict[str, Any]]:
+        """The stored form: the factor's arrays and JSON metadata (`from_stored` inverts).
+
+        Returns
+        -------
+        arrays : dict
+            ``B`` (n, r) and ``mu`` (n,).
+        metadata : dict
+            ``kind`` ("near_field"), ``method``, ``noise``, ``sensitivity``,
+            ``illuminations`` (their rig JSON) and ``directions`` (the domain's).
+
+        Examples
+        --------
+        >>> from models.directions import hemisphere
+        >>> from models.lights import PointLight
+        >>> est = train_near_field("wiener", [PointLight((0.0, 0.0, 10.0))], hemisphere(30),
+        ...                        np.ones((3, 29)))
+        >>> arrays, metadata = est.to_stored()
+        >>> sorted(arrays), metadata["kind"], metadata["directions"]
+        (['B', 'mu'], 'near_field', {'hemisphere': {'resolution_deg': 30.0}})
+        """
+        metadata = {
+            "kind": "near_field",
+            "method": self.method,
+            "noise": self.noise.to_spec(),
+            "sensitivity": self.sensitivity,
+            "illuminations": [illumination_to_spec(i) for i in self.illuminations],
+            "directions": self.domain.to_spec(),
+        }
+        return {"B": self.B, "mu": self.mu}, metadata
+
+    @classmethod
+    def from_stored(
+        cls, arrays: Mapping[str, ArrayLike], metadata: Mapping[str, Any]
+    ) -> NearFieldEstimator:
+        """Rebuild a stored near-field estimator (see `to_stored`).
+
+        Parameters
+        ----------
+        arrays : mapping
+            ``B`` and ``mu``.
+        metadata : mapping
+            As `to_stored` writes it.
+
+        Returns
+        -------
+        NearFieldEstimator
+
+        Raises
+        ------
+        InvalidInputError
+            Missing members, or arrays that do not fit the domain.
+
+        Examples
+        --------
+        >>> from models.directions import hemisphere
+        >>> from models.lights import PointLight
+        >>> est = train_near_field("wiener", [PointLight((0.0, 0.0, 10.0))], hemisphere(30),
+        ...                        np.ones((3, 29)))
+        >>> again = NearFieldEstimator.from_stored(*est.to_stored())
+        >>> bool(np.array_equal(again.B, est.B)), again.method
+        (True, 'wiener')
+        """
+        missing = sorted({"B", "mu"} - set(arrays)) + sorted(
+            {"method", "noise", "sensitivity", "illuminations", "directions"} - set(metadata)
+        )
+        if missing or metadata.get("kind") != "near_field":
+            raise InvalidInputError(
+                f"not a stored near-field estimator (kind {metadata.get('kind')!r}, missing "
+                f"{missing})"
+            )
+        domain = DirectionSet.from_spec(metadata["directions"])
+        B = np.ascontiguousarray(finite_array(arrays["B"], "stored B"))
+        mu = np.array(finite_array(arrays["mu"], "stored mu"))
+        if B.ndim != 2 or B.shape[0] != domain.n or mu.shape != (domain.n,):
+            raise ShapeError(
+                f"stored B {B.shape} and mu {mu.shape} do not fit the domain's n = {domain.n}"
+            )
+        if metadata["method"] not in NEAR_FIELD_METHODS:
+            raise UnknownNameError(f"unknown near-field method {metadata['method']!r}")
+        illuminations = [illumination_from_spec(spec) for spec in metadata["illuminations"]]
+        return cls(
+            illuminations,
+            domain,
+            B,
+            mu,
+            noise_from_spec(metadata["noise"]),
+            positive(metadata["sensitivity"], "sensitivity s"),
+            str(metadata["method"]),
+        )
 
     def system_matrix(self, point_cm: ArrayLike) -> Array:
         """H(x) of one surface point (`models.domain.system_matrix`).

@@ -21,7 +21,7 @@ from models.errors import (
 from models.estimators import train
 from models.grid import AngleGrid
 from models.lights import DirectionalLight, PointLight, PointLights, hemisphere_rays
-from models.near_field import pixel_points, train_near_field
+from models.near_field import NearFieldEstimator, pixel_points, train_near_field
 from models.sample_sets import sample_set
 
 ISSUE_BOUND = 0.01
@@ -106,6 +106,20 @@ def test_pixels_of_one_call_each_get_their_own_estimator(setup: tuple) -> None:
     alone = np.vstack([est.estimate(v[i : i + 1], points[i : i + 1]) for i in range(20)])
     assert_allclose(together, alone, rtol=1e-9, atol=1e-12 * np.abs(alone).max())
     assert_allclose(est.estimate(v, points[:, :2]), together, rtol=1e-12)
+
+
+def test_stored_form_round_trips(setup: tuple) -> None:
+    domain, rig, F = setup
+    est = train_near_field("wiener_affine", rig, domain, F, {"relative": 0.02}, sensitivity=2.0)
+    again = NearFieldEstimator.from_stored(*est.to_stored())
+    points = pixel_points((3, 3), 4.0).reshape(-1, 3)
+    v = np.random.default_rng(1).uniform(0.1, 1.0, (9, len(rig)))
+    assert_allclose(again.estimate(v, points), est.estimate(v, points), rtol=1e-12)
+    arrays, metadata = est.to_stored()
+    with pytest.raises(InvalidInputError, match="not a stored near-field"):
+        NearFieldEstimator.from_stored(arrays, {**metadata, "kind": "linear"})
+    with pytest.raises(ShapeError, match="do not fit"):
+        NearFieldEstimator.from_stored({"B": arrays["B"][:5], "mu": arrays["mu"]}, metadata)
 
 
 def test_system_matrix_is_the_pixels(setup: tuple) -> None:
