@@ -18,8 +18,10 @@ What it does, with our models only:
 - our estimator: Wiener (`models.estimators.train`) on a prior with normals
   (`models.sample_sets`, materials times normals), fields ``W v`` per pixel, normals by
   `models.field_maps.normals_albedo` (the moment) and refined from the field
-  (``--refine``: a Lambertian fit of the field on the directions the lights see,
-  shadowed and mirror-lit directions left out, iterated);
+  in two steps: a Lambertian least-squares fit of the field on the directions the
+  lights see (those within ``--mirror-deg`` of the mirror direction and those in shadow
+  left out, iterated), then `models.field_maps.ward_fit` on the same directions started
+  from it (``--alpha-max``; ``--no-ward`` skips this, the slow step);
 - least-squares photometric stereo computed here (all 96 lights, Woodham 1980) and the
   published baseline's normals (4.10 degrees in the paper);
 - the mean angular error of each in the mask against ``Normal_gt.mat``;
@@ -49,7 +51,12 @@ from numpy.typing import NDArray
 
 from models.directions import DirectionSet, distribution, hemisphere
 from models.estimators import train
-from models.field_maps import moment_operator, normals_albedo, normals_albedo_from_moments
+from models.field_maps import (
+    moment_operator,
+    normals_albedo,
+    normals_albedo_from_moments,
+    ward_fit,
+)
 from models.sample_sets import sample_set
 
 __all__ = ["angular_error_deg", "basis_loo", "least_squares_normals", "load_ball", "main",
@@ -165,7 +172,8 @@ def _refine(
     iterations: int, shadow_cos: float, mirror_deg: float,
 ) -> Array:  # fmt: skip
     """Lambertian least squares of the field on the seen directions, leaving out those
-    within `mirror_deg` of the mirror direction and those with n . w < shadow_cos."""
+    within `mirror_deg` of the mirror direction and those with n . w < shadow_cos (a
+    pixel left with too few directions keeps its normal)."""
     w = domain.vectors[seen]
     f = fields[:, seen]
     omega = domain.solid_angles[seen]
@@ -178,9 +186,11 @@ def _refine(
         weight = keep * omega
         G = np.einsum("pk,ki,kj->pij", weight, w, w)
         y = np.einsum("pk,pk,ki->pi", weight, f, w)
-        G += 1e-12 * np.eye(3)
-        b = np.linalg.solve(G, y[..., None])[..., 0]
-        n = b / np.linalg.norm(b, axis=1, keepdims=True)
+        scale = np.einsum("pii->p", G)
+        solvable = (keep.sum(axis=1) >= 6) & (np.linalg.det(G) > 1e-9 * scale**3)
+        b = np.linalg.solve(G + 1e-12 * np.eye(3), y[..., None])[..., 0]
+        length = np.linalg.norm(b, axis=1, keepdims=True)
+        n = np.where(solvable[:, None] & (length > 0), b / np.maximum(length, 1e-300), n)
     return n
 
 
@@ -223,7 +233,13 @@ def run(args: argparse.Namespace) -> None:
     seen = H.sum(axis=0) > 0
     refined = _refine(fields, domain, moment, seen, args.iterations, args.shadow_cos,
                       args.mirror_deg)  # fmt: skip
-    rows.append((f"ours: + refined on the {int(seen.sum())} seen directions", refined))
+    rows.append((f"ours: + Lambertian refinement, {int(seen.sum())} seen directions", refined))
+    if args.ward:
+        start = time.perf_counter()
+        sub = DirectionSet.from_vectors(domain.vectors[seen])
+        fit = ward_fit(fields[:, seen], sub, alpha_max=args.alpha_max, normals=refined)
+        rows.append((f"ours: + ward_fit from it (alpha <= {args.alpha_max})", fit["normals"]))
+        print(f"ward_fit of {P} fields on the seen directions: {time.perf_counter() - start:.0f} s")
     print("\nmean angular error in the mask against Normal_gt (goal <= 2.5, published "
           "baseline 4.10):")  # fmt: skip
     for label, normals in rows:
@@ -268,12 +284,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--diligent", required=True, help="DiLiGenT's ballPNG folder")
     parser.add_argument("--prior", default="dielectrics", help="named prior (models.priors)")
     parser.add_argument("--normals", type=int, default=24, help="normals per material")
-    parser.add_argument("--max-tilt", type=float, default=80.0, help="normals' cap, degrees")
+    parser.add_argument("--max-tilt", type=float, default=85.0, help="normals' cap, degrees")
     parser.add_argument("--noise", type=float, default=0.02, help="relative noise of training")
     parser.add_argument("--resolution", type=float, default=3.0, help="domain, degrees")
-    parser.add_argument("--iterations", type=int, default=3, help="refinement iterations")
+    parser.add_argument("--iterations", type=int, default=6, help="refinement iterations")
     parser.add_argument("--shadow-cos", type=float, default=0.1, help="refinement: n . w above")
-    parser.add_argument("--mirror-deg", type=float, default=20.0, help="refinement: cone left out")
+    parser.add_argument("--mirror-deg", type=float, default=40.0, help="refinement: cone left out")
+    parser.add_argument("--no-ward", dest="ward", action="store_false", help="skip ward_fit")
+    parser.add_argument("--alpha-max", type=float, default=0.3, help="ward_fit's largest alpha")
     run(parser.parse_args(argv))
 
 

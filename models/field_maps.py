@@ -412,15 +412,17 @@ def _linear_terms(f: Array, omega: Array, b1: Array, b2: Array) -> tuple[Array, 
     # the better of the two one-term fits where the pair is not feasible
     res_d = -only_d * y1
     res_s = -only_s * y2
-    rho_d = np.where(both, rd, np.where(res_d <= res_s, only_d, 0.0))
-    rho_s = np.where(both, rs, np.where(res_d <= res_s, 0.0, only_s))
+    # Ward's ranges [0, 1] (a lobe too sharp for the domain would otherwise take any
+    # weight); the residual is the clipped pair's
+    rho_d = np.minimum(np.where(both, rd, np.where(res_d <= res_s, only_d, 0.0)), 1.0)
+    rho_s = np.minimum(np.where(both, rs, np.where(res_d <= res_s, 0.0, only_s)), 1.0)
     model = rho_d[:, None] * b1 + rho_s[:, None] * b2
     residual = np.einsum("pk,pk->p", omega * (f - model), f - model)
     return rho_d, rho_s, residual
 
 
 def _grid_start(
-    f: Array, w: Array, omega: Array, n: Array, c: Array
+    f: Array, w: Array, omega: Array, n: Array, c: Array, alpha_max: float
 ) -> tuple[Array, Array, Array, Array]:
     """The best alpha of `_FIT_ALPHAS` per row at normal n: rho_d, rho_s, log alpha and
     the residual."""
@@ -429,7 +431,7 @@ def _grid_start(
     assert lobe is not None
     cosine, geometry = _ward_geometry(w, n, c)
     best = (np.zeros(P), np.zeros(P), np.zeros(P), np.full(P, np.inf))
-    for alpha in _FIT_ALPHAS:
+    for alpha in _FIT_ALPHAS[np.less_equal(_FIT_ALPHAS, alpha_max * (1 + 1e-12))]:
         log_alpha = np.full(P, math.log(alpha))
         b2 = lobe.value(geometry, [log_alpha[:, None]]) * cosine
         rho_d, rho_s, residual = _linear_terms(f, omega, cosine, b2)
@@ -458,23 +460,25 @@ def _rotate(n: Array, u: Array, v: Array, du: Array, dv: Array) -> Array:
     return moved
 
 
-def _ward_fit_block(f: Array, domain: DirectionSet, c: Array) -> dict[str, Array]:
+def _ward_fit_block(
+    f: Array, domain: DirectionSet, c: Array, alpha_max: float, given: Array | None
+) -> dict[str, Array]:
     """`ward_fit` on one block of rows."""
     P = f.shape[0]
     w, omega = domain.vectors, domain.solid_angles
-    moment_normal, _ = normals_albedo(f, domain)
+    moment_normal = normals_albedo(f, domain)[0] if given is None else given
     # the half vector of the brightest direction: the normal a sharp lobe points to
     peak = w[np.argmax(f, axis=1)]
     half = peak + c
     half /= np.linalg.norm(half, axis=1, keepdims=True)
-    start = [(n0, _grid_start(f, w, omega, n0, c)) for n0 in (moment_normal, half)]
+    start = [(n0, _grid_start(f, w, omega, n0, c, alpha_max)) for n0 in (moment_normal, half)]
     pick = start[1][1][3] < start[0][1][3]
     n = np.where(pick[:, None], start[1][0], start[0][0])
     rho_d, rho_s, log_alpha, residual = (
         np.where(pick, b, a) for a, b in zip(start[0][1], start[1][1], strict=True)
     )
     damping = np.full(P, 1e-3)
-    log_min, log_max = math.log(WARD.parameters[2].low), math.log(WARD.parameters[2].high)
+    log_min, log_max = math.log(WARD.parameters[2].low), math.log(alpha_max)
     for _ in range(_FIT_ITERATIONS):
         u, v = _tangent_frame(n)
         b1, b2, db2 = _ward_basis(w, n, c, log_alpha)
@@ -496,8 +500,8 @@ def _ward_fit_block(f: Array, domain: DirectionSet, c: Array) -> dict[str, Array
         except np.linalg.LinAlgError:
             break
         step = np.nan_to_num(step)
-        trial_d = np.maximum(rho_d + step[:, 0], 0.0)
-        trial_s = np.maximum(rho_s + step[:, 1], 0.0)
+        trial_d = np.clip(rho_d + step[:, 0], 0.0, 1.0)
+        trial_s = np.clip(rho_s + step[:, 1], 0.0, 1.0)
         trial_a = np.clip(log_alpha + step[:, 2], log_min, log_max)
         trial_n = _rotate(n, u, v, step[:, 3], step[:, 4])
         trial_n[:, 2] = np.maximum(trial_n[:, 2], 1e-6)
@@ -521,13 +525,19 @@ def _ward_fit_block(f: Array, domain: DirectionSet, c: Array) -> dict[str, Array
 
 
 def ward_fit(
-    fields: ArrayLike, domain: DirectionSet, camera: ArrayLike = (0.0, 0.0, 1.0)
+    fields: ArrayLike,
+    domain: DirectionSet,
+    camera: ArrayLike = (0.0, 0.0, 1.0),
+    *,
+    alpha_max: float = 1.0,
+    normals: ArrayLike | None = None,
 ) -> dict[str, NDArray[np.float64]]:
     """Isotropic Ward fitted to each field, with its normal.
 
     Minimises ``sum_k Omega_k (f(w_k) - (rho_d + rho_s g(w_k; n, c, alpha)) max(0,
-    n . w_k))^2`` (Ward's lobe g as `models.reflectance.WARD`) over the normal n, ``rho_d,
-    rho_s >= 0`` and ``alpha`` in Ward's range [1e-3, 1]. Start: the better (smaller
+    n . w_k))^2`` (Ward's lobe g as `models.reflectance.WARD`) over the normal n and
+    Ward's parameters in their ranges: ``rho_d, rho_s`` in [0, 1], ``alpha`` in [1e-3,
+    alpha_max]. Start: the better (smaller
     residual) of the moment's normal (`normals_albedo`) and the half vector of the
     field's brightest direction, each with the best alpha of a grid from 0.01 to 1 and
     non-negative least squares for ``rho_d, rho_s``; then Levenberg-Marquardt
@@ -543,6 +553,14 @@ def ward_fit(
         The incidence domain (n directions).
     camera : (3,) array_like, optional
         The unit direction towards the camera (default +z).
+    alpha_max : float, optional
+        The largest alpha fitted, in [0.01, 1] (default Ward's whole range). A domain
+        that covers a cap only (a rig's lights within 45 degrees of the camera) cannot
+        tell a broad lobe from the diffuse term: a bound such as OpenLIME's 0.5 keeps
+        the fit from trading one for the other.
+    normals : (..., 3) array_like, optional
+        Starting normals, one per field, tried instead of the moment's (e.g. a robust
+        Lambertian fit's).
 
     Returns
     -------
@@ -573,12 +591,23 @@ def ward_fit(
     c = unit_vectors(camera, "the camera direction")
     if c.shape != (3,) or c[2] <= 0.0:
         raise InvalidInputError(f"the camera must be one unit vector with z > 0, got {c.tolist()}")
+    limit = float(alpha_max) if isinstance(alpha_max, int | float) else math.nan
+    if not 0.01 <= limit <= WARD.parameters[2].high:
+        raise InvalidInputError(f"alpha_max must lie in [0.01, 1], got {alpha_max!r}")
     batch = f.shape[:-1]
     rows = f.reshape(-1, dom.n)
+    starts = None
+    if normals is not None:
+        starts = unit_vectors(normals, "starting normals")
+        if starts.shape != (*batch, 3):
+            raise ShapeError(f"starting normals must be {(*batch, 3)}, got {starts.shape}")
+        starts = starts.reshape(-1, 3)
     out: dict[str, Any] = {}
     step = max(1, _FIT_BLOCK_VALUES // dom.n)
     for start in range(0, rows.shape[0], step):
-        part = _ward_fit_block(rows[start : start + step], dom, c)
+        block = slice(start, start + step)
+        given = None if starts is None else starts[block]
+        part = _ward_fit_block(rows[block], dom, c, limit, given)
         for key, value in part.items():
             out.setdefault(key, []).append(value)
     result = {k: np.concatenate(v) if v else np.empty((0,)) for k, v in out.items()}

@@ -198,3 +198,24 @@ class TestWardFit:
             ward_maps(np.zeros((1, 4)), DOMAIN)
         with pytest.raises(NonFiniteError):
             ward_fit(np.full((1, DOMAIN.n), np.nan), DOMAIN)
+
+    def test_alpha_bound_and_starting_normals(self) -> None:
+        n = _normals(np.array([10.0, 35.0]), np.array([0.5, 2.5]))
+        f = reflectance_field("ward", DOMAIN.vectors, n, rho_d=0.3, rho_s=0.2, alpha=0.4)
+        bounded = ward_fit(f, DOMAIN, alpha_max=0.25)
+        assert np.all(bounded["alpha"] <= 0.25 * (1 + 1e-12))
+        assert np.all(bounded["residual"] > 1e-3)  # the lobe it cannot reach is left over
+        started = ward_fit(f, DOMAIN, normals=n)  # from the true normals: the truth
+        assert np.max(_angle_deg(started["normals"], n)) <= WARD_NORMAL_DEG
+        assert_allclose(started["alpha"], 0.4, rtol=WARD_PARAMETER_REL)
+        with pytest.raises(InvalidInputError, match="alpha_max"):
+            ward_fit(f, DOMAIN, alpha_max=2.0)
+        with pytest.raises(ShapeError, match="starting normals"):
+            ward_fit(f, DOMAIN, normals=n[:1])
+
+    def test_weights_stay_in_wards_ranges(self) -> None:
+        # a lobe sharper than the domain resolves could take any weight; it is held to 1
+        n = _normals(np.array([0.0]), np.array([0.0]))
+        f = reflectance_field("ward", DOMAIN.vectors, n, rho_d=0.2, rho_s=1.0, alpha=0.002)
+        fit = ward_fit(f, DOMAIN)
+        assert 0.0 <= fit["rho_s"][0] <= 1.0 and 0.0 <= fit["rho_d"][0] <= 1.0
