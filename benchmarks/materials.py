@@ -1,7 +1,7 @@
 """Reference materials from chalk to mirror: the held-out set of the prior benchmarks.
 
 The project holds no measured BRDF data (no file in the tree or its history, and none
-may be fetched: DESIGN, 'Real data'); issue 18 item 5 quotes figures on "measured real
+may be fetched: issue 18, 'Real data'); issue 18 item 5 quotes figures on "measured real
 materials" that this tree cannot reproduce. This module is the stand-in it can: 24 named
 materials of the kinds museums photograph, each a small family of instances (32 draws
 over tight ranges, its own seed) of the reflectance model that describes it, with ranges

@@ -165,11 +165,12 @@ _TWO_LOBE = (
 
 _SHINY_COUNT = 16
 """Draws per shiny component. A mixture's relative noise is taken from the pooled samples
-(DESIGN 2), whose mean square a mirror draw (pixel values in the hundreds) dominates: with
-256 draws each the mirror illumination's assumed noise grew 8.6 times and the middle
-materials of `benchmarks.bench_accuracy` lost 2-4 times in RMSE; with 16 (0.6 % of the
-prior) they stay within 1.3 times of ``common-materials`` and the tail keeps its gain. A
-sharp GGX lobe has 4 parameters, so 16 quasi-random draws span its component."""
+(docs/method.md, 'The mixture prior'), whose mean square a mirror draw (pixel values in
+the hundreds) dominates: with 256 draws each the mirror illumination's assumed noise grew
+8.6 times and the middle materials of `benchmarks.bench_accuracy` lost 2-4 times in RMSE;
+with 16 (0.6 % of the prior) they stay within 1.3 times of ``common-materials`` and the
+tail keeps its gain. A sharp GGX lobe has 4 parameters, so 16 quasi-random draws span its
+component."""
 
 _MIRROR_METAL = (
     "mirror-metal",
