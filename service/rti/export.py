@@ -84,8 +84,8 @@ class ExportOptions:
     quality: int = 95
     scale: float | None = None
     terms: int = 9
-    planes: int = 27
-    resolution: int = 12
+    planes: int = 45
+    resolution: int = 24
 
 
 def light_for(loaded: LoadedObject, direction: np.ndarray) -> Light:

@@ -85,10 +85,10 @@ def export_relight_route(
     ] = 9,
     planes: Annotated[
         int, Query(ge=3, le=45, description="bln: at most this many PCA planes (3 k).")
-    ] = 27,
+    ] = 45,
     resolution: Annotated[
         int, Query(ge=2, le=64, description="bln: light nodes per side of the grid.")
-    ] = 12,
+    ] = 24,
 ) -> Response:
     """Export the object for OpenLIME's RTI layer (relight's zip layout).
 

@@ -30,6 +30,7 @@ import imagecodecs
 import numpy as np
 import pytest
 
+from service.rti.formats import read_rti_file
 from tests.service._images_synthetic import make_object
 from tests.service.test_objects_api import _open, _upload, train_estimator
 
@@ -174,6 +175,19 @@ class TestBilinearExport:
         decoded = np.clip(_decode_bilinear(info, values, light)[..., 0] * 255, 0, 255)
         tile = _tile(client, object_id, light, info["exposure"]["scale"])
         assert _psnr(decoded, tile) > 30.0
+
+    def test_the_reader_renders_the_export_as_the_formula_does(self, client, object_id):
+        response = client.get(
+            f"/v1/objects/{object_id}/export/relight",
+            params={"type": "bln", "format": "png", "resolution": 8},
+        )
+        image = read_rti_file(response.content)
+        info, values = _export(client, object_id, type="bln", format="png", resolution=8)
+        lights = np.array([_node(info, 2, 3), [0.3, -0.2, math.sqrt(0.87)]])
+        rendered = image.render(lights)
+        for t, light in enumerate(lights):
+            expected = _decode_bilinear(info, values, light)
+            np.testing.assert_allclose(rendered[t], expected, rtol=1e-5, atol=1e-5)
 
 
 class TestBasisExports:
