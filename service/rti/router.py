@@ -2,6 +2,8 @@
 
 - ``GET /objects/{object_id}/export/relight`` (exportRelight): ``application/zip`` in
   relight's layout (`service.rti.export`), ``type`` ``ptm``, ``hsh`` or ``bln``.
+- ``GET /objects/{object_id}/export/openlime-brdf`` (exportOpenlimeBrdf): the kd, ks,
+  normals and gloss maps of OpenLIME's BRDF layer (`service.rti.brdf`).
 """
 
 from __future__ import annotations
@@ -11,12 +13,15 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Query
 from starlette.responses import Response
 
+from models.reflectance.hemisphere import OPENLIME_ALPHA_LIMITS
 from service.deps import CacheDep, ChunksDep, ObjectId, ObjectsDep, RigsDep, StoreDep
 from service.errors import Unprocessable, problem_responses
 from service.families import EXPORT
 from service.objects import service
 from service.objects.router import exposure
 from service.openapi_parts import binary_content
+from service.rigs.service import load_rig
+from service.rti.brdf import fields_of, openlime_brdf_zip
 from service.rti.export import ExportOptions, export_relight
 
 __all__ = ["ZIP_MEDIA_TYPE", "router"]
@@ -115,4 +120,58 @@ def export_relight_route(
         content,
         media_type=ZIP_MEDIA_TYPE,
         headers={"Content-Disposition": f'attachment; filename="{object_id[:16]}-{type}.zip"'},
+    )
+
+
+@router.get(
+    "/objects/{object_id}/export/openlime-brdf",
+    operation_id="exportOpenlimeBrdf",
+    summary="The object's Ward maps for OpenLIME's BRDF layer (kd, ks, normals, gloss)",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "A zip: info.json, kd.png, ks.png, normals.png, gloss.png.",
+            "content": binary_content(ZIP_MEDIA_TYPE, description="The export."),
+        },
+        **problem_responses(_PROBLEMS, 401, 404, 409, 413, 422, 503),
+    },
+    dependencies=EXPORT,
+)
+def export_openlime_brdf_route(
+    object_id: ObjectId,
+    store: StoreDep,
+    chunks: ChunksDep,
+    objects: ObjectsDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+    alpha_min: Annotated[
+        float, Query(gt=0, lt=10, description="alphaLimits[0]: the sharpest lobe (gloss 1).")
+    ] = OPENLIME_ALPHA_LIMITS[0],
+    alpha_max: Annotated[
+        float, Query(gt=0, lt=10, description="alphaLimits[1]: the roughest lobe (gloss 0).")
+    ] = OPENLIME_ALPHA_LIMITS[1],
+) -> Response:
+    """Isotropic Ward fitted to each pixel's reflectance field, in OpenLIME's conventions.
+
+    Needs an object on a hemisphere rig (fields over its directions) with a linear
+    estimator; ``info.json`` names the channels as LayerBRDF takes them and the
+    ``alphaLimits`` the gloss map was made with.
+    """
+    if not alpha_min < alpha_max:
+        raise Unprocessable(f"alpha_min ({alpha_min}) must be below alpha_max ({alpha_max})")
+    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    definition = load_rig(store, rigs, loaded.stored.rig_id).definition
+    fields, domain = fields_of(loaded, definition)
+    camera = (definition.get("camera") or {}).get("direction", (0.0, 0.0, 1.0))
+    content = openlime_brdf_zip(
+        fields,
+        domain,
+        camera=camera,
+        alpha_limits=(alpha_min, alpha_max),
+        extra={"brdf_object": object_id},
+    )
+    return Response(
+        content,
+        media_type=ZIP_MEDIA_TYPE,
+        headers={"Content-Disposition": f'attachment; filename="{object_id[:16]}-brdf.zip"'},
     )

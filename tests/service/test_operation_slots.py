@@ -179,6 +179,12 @@ def _requests(rig: str, est: str) -> dict[str, tuple[str, str, dict[str, Any], s
             {"url": f"/v1/objects/{UNKNOWN}/export/relight", "params": {"type": "ptm"}},
             {404},
         ),
+        "exportOpenlimeBrdf": (
+            "image",
+            "GET",
+            {"url": f"/v1/objects/{UNKNOWN}/export/openlime-brdf"},
+            {404},
+        ),
     }
 
 
@@ -189,6 +195,7 @@ FAMILIES = [
     ("trainEstimator", "trainEstimatorNpy"),
     ("estimate", "estimateNpy", "estimateNpz"),
     ("getObjectTile", "getObjectIiifImage"),
+    ("exportRelight", "exportOpenlimeBrdf"),
 ]
 
 
