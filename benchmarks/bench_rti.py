@@ -2,8 +2,9 @@
 
 A relief (a bumpy height field, normals up to ~50 degrees) of spatially varying Ward
 material is captured under a 49-light dome (directional lights, rings at 15-75 degrees of
-elevation, the hemisphere frame of DESIGN 5) with 1 % relative noise. A Wiener estimator
-of reflectance fields on a hemisphere domain (materials times normals) relights it; its
+elevation, the hemisphere frame of docs/method.md, 'Hemisphere rigs') with 1 % noise.
+A Wiener estimator of reflectance fields on a hemisphere domain (materials times normals)
+relights it; its
 relighting is exported as PTM, HSH (9 terms) and OpenLIME's bilinear basis with PCA planes
 (`models.rti`, the functions the export endpoint uses), quantised to 8 bits, and decoded
 at held-out lights between the dome's with the formats' formulas.
