@@ -86,8 +86,8 @@ def fetch_context(client: BRDFClient, estimator_id: str) -> ImageContext:
     Returns
     -------
     ImageContext
-        ``W`` (n, m), ``b`` (n,), the grid, the rig's ``H`` (m, n) and sensitivities, as
-        the service holds them (float64, bit-exact).
+        The linear estimator of ``W`` (n, m), ``b`` (n,) and the grid, with the rig's
+        ``H`` (m, n) and sensitivities, as the service holds them (float64, bit-exact).
 
     Raises
     ------
@@ -110,11 +110,12 @@ def fetch_context(client: BRDFClient, estimator_id: str) -> ImageContext:
     rig = client.get_rig(estimator["rig_id"])
     H = client.system_matrix(estimator["rig_id"])
     channels = rig.get("channel_sensitivity")
+    # the linear estimator W v + b on its grid (`ImageContext`'s form of a bare linear map)
     return ImageContext(
-        estimator_id=estimator_id,
-        W=np.asarray(matrix["W"], dtype=np.float64),
-        b=np.asarray(matrix["b"], dtype=np.float64),
-        angles_deg=np.asarray(matrix["angles_deg"], dtype=np.float64),
+        estimator_id,
+        np.asarray(matrix["W"], dtype=np.float64),
+        np.asarray(matrix["b"], dtype=np.float64),
+        np.asarray(matrix["angles_deg"], dtype=np.float64),
         H=np.asarray(H, dtype=np.float64),
         sensitivity=float(rig["sensitivity"]),
         channel_sensitivity=tuple(float(g) for g in channels) if channels else None,

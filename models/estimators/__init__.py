@@ -7,6 +7,8 @@ concept:
 - `models.estimators.kinds`: the one interface of every kind (`BrdfEstimator`, whose
   ``estimation`` returns an `Estimation`) and the registry of stored kinds (`KINDS`,
   `register_kind`, `estimator_from_stored`);
+- `models.estimators.maps`: `PixelMap`, what an estimator computes per pixel of an
+  image (BRDF maps, its other maps and layers, relit values under new lights);
 - `models.estimators.operator`: `LinearOperator`, the one way a linear product
   y = W v + b happens (pixel rows and image tiles alike, with one overflow rule);
 - `models.estimators.linear`: `Estimator`, the trained linear value and its stored form;
@@ -36,6 +38,7 @@ from models.estimators.kinds import (
     register_kind,
 )
 from models.estimators.linear import Estimator
+from models.estimators.maps import PixelMap
 from models.estimators.methods import METHODS
 from models.estimators.mixture import MAX_COMPONENTS, MixtureEstimator, MixturePosterior
 from models.estimators.operator import LinearOperator
@@ -54,6 +57,7 @@ __all__ = [
     "LinearOperator",
     "MixtureEstimator",
     "MixturePosterior",
+    "PixelMap",
     "estimator_from_stored",
     "register_kind",
     "train",

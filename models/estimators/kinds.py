@@ -9,6 +9,14 @@ interface and colour-science's registries of methods):
   and ``error_std``, a model fit's ``parameters``, ``residual``, ``converged`` ...);
 - `BrdfEstimator.linear_operator` is its `LinearOperator` (W, b) when it is linear, the
   one way a linear product happens (None for the others);
+- `BrdfEstimator.pixel_map` is its per-pixel work on images (`models.estimators.maps`):
+  the BRDF at chosen angles, or one of its ``maps`` (a linear estimator's
+  ``coefficients``, a mixture's ``class``, ``weights`` and ``uncertainty``, a model
+  fit's ``parameters``) or ``layers`` (one number per pixel a tile can show), applied
+  to pixel rows and to image tiles alike;
+- `BrdfEstimator.relighting` is its operator for new illuminations: the relit values
+  s l_new^t rho_hat, for a linear estimator one dot product with the pixel vector
+  itself, (H_new W) v + H_new b;
 - `BrdfEstimator.answer_values` counts the numbers per pixel vector of an `estimation`
   with given ``include`` (the BRDF and every extra array), so a caller can bound an
   answer before computing it;
@@ -30,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from models.errors import InvalidInputError
+from models.estimators.maps import PixelMap
 
 __all__ = ["KINDS", "BrdfEstimator", "Estimation", "estimator_from_stored", "register_kind"]
 
@@ -82,6 +91,11 @@ class BrdfEstimator(Protocol):
         How it estimates, for messages ("weighs K linear estimators per pixel").
     outputs : tuple of str
         The names of the extra outputs `estimation` can give besides the BRDF.
+    maps : tuple of str
+        The names `pixel_map` takes for whole maps (``brdf`` first).
+    layers : tuple of str
+        The one-number-per-pixel maps a tile can show besides the relit image and the
+        BRDF (`pixel_map` takes them too).
     angles_deg : (n,) ndarray
         The grid of the BRDFs.
     predicted_rmse : float or None
@@ -91,15 +105,18 @@ class BrdfEstimator(Protocol):
     --------
     >>> from models.estimators import Estimator
     >>> W = Estimator(np.eye(2), np.zeros(2), [0.0, 10.0], 'inverse', None, {}, np.zeros((2, 2)))
-    >>> isinstance(W, BrdfEstimator), W.kind, W.outputs
-    (True, 'linear', ())
+    >>> isinstance(W, BrdfEstimator), W.kind, W.outputs, W.maps
+    (True, 'linear', (), ('brdf', 'coefficients'))
     """
 
     kind: str
     method: str
     describe: str
     outputs: tuple[str, ...]
+    maps: tuple[str, ...]
 
+    @property
+    def layers(self) -> tuple[str, ...]: ...
     @property
     def angles_deg(self) -> NDArray[np.float64]: ...
 
@@ -118,6 +135,12 @@ class BrdfEstimator(Protocol):
     ) -> Estimation: ...
 
     def answer_values(self, include: frozenset[str] = frozenset()) -> int: ...
+
+    def pixel_map(
+        self, name: str = "brdf", rows: ArrayLike | None = None, *, headroom: float = 1.0
+    ) -> PixelMap: ...
+
+    def relighting(self, H_new: ArrayLike, *, headroom: float = 1.0) -> PixelMap: ...
 
     def linear_operator(self, dtype: Any = np.float32) -> Any: ...
 

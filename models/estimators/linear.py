@@ -18,10 +18,18 @@ from numpy.typing import ArrayLike, NDArray
 from models._validation import finite_array, pixel_vectors
 from models.errors import InvalidInputError, ShapeError, UnknownNameError
 from models.estimators.kinds import Estimation, refuse_options, register_kind
+from models.estimators.maps import (
+    PixelMap,
+    operator_map,
+    relighting_targets,
+    target_names,
+    unknown_map,
+)
 from models.estimators.operator import LinearOperator, _default_workers
 from models.estimators.solve import _error_std, _predicted_rmse
 from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
+from models.relighting import relighting_operator
 
 __all__ = ["Estimator"]
 
@@ -213,11 +221,56 @@ class Estimator:
     kind: ClassVar[str] = "linear"
     describe: ClassVar[str] = "applies one linear map per pixel"
     outputs: ClassVar[tuple[str, ...]] = ()
+    maps: ClassVar[tuple[str, ...]] = ("brdf", "coefficients")
+    layers: ClassVar[tuple[str, ...]] = ()
 
     @property
     def predicted_error_std(self) -> NDArray[np.float64]:
         """The predicted error's per-angle standard deviation (`error_std`)."""
         return self.error_std
+
+    def pixel_map(
+        self, name: str = "brdf", rows: ArrayLike | None = None, *, headroom: float = 1.0
+    ) -> PixelMap:
+        """Its per-pixel work on images (`models.estimators.maps`).
+
+        ``brdf``: W v + b at the grid rows ``rows`` (all when None); ``coefficients``: the
+        pixel vector itself (m values, from which the BRDF at any angle is one dot
+        product), with ``W`` and ``b`` (of ``rows``) in its metadata.
+
+        Examples
+        --------
+        >>> W = Estimator(np.eye(2), np.ones(2), [0, 10], 'inverse', None, {}, np.zeros((2, 2)))
+        >>> W.pixel_map("brdf", [1]).rows(np.array([[3.0, 4.0]], np.float32)).tolist()
+        [[5.0]]
+        >>> W.pixel_map("coefficients").metadata["b"].tolist()
+        [1.0, 1.0]
+        """
+        if name not in self.maps:
+            raise unknown_map(name, self.method, self.maps)
+        index = np.arange(self.n) if rows is None else np.asarray(rows, dtype=np.intp)
+        if name == "coefficients":
+            identity = LinearOperator(np.eye(self.m), None, np.float32, headroom=headroom)
+            metadata = {"W": self.W[index], "b": self.b[index]}
+            return operator_map([f"v {i}" for i in range(self.m)], identity, metadata=metadata)
+        operator = self.linear_operator(np.float32, index, headroom=headroom)
+        return operator_map([f"{a:g}" for a in self.angles_deg[index]], operator)
+
+    def relighting(self, H_new: ArrayLike, *, headroom: float = 1.0) -> PixelMap:
+        """Relit values under T new illuminations: ``(H_new W) v + H_new b``, one product.
+
+        ``H_new`` (T, n) holds the system-matrix rows ``s l_new^t`` of the targets on the
+        estimator's grid (`models.relighting.relighting_operator`).
+
+        Examples
+        --------
+        >>> W = Estimator(np.eye(2), np.zeros(2), [0, 10], 'inverse', None, {}, np.zeros((2, 2)))
+        >>> W.relighting([[0.5, 0.5]]).rows(np.array([[2.0, 4.0]], np.float32)).tolist()
+        [[3.0]]
+        """
+        A, c = relighting_operator(relighting_targets(H_new, self.n), self.W, self.b)
+        operator = LinearOperator(A, c, np.float32, headroom=headroom)
+        return operator_map(target_names(A.shape[0]), operator)
 
     def answer_values(self, include: frozenset[str] = frozenset()) -> int:
         """Numbers per pixel vector of `estimation`'s answer: the BRDF's n.
@@ -273,6 +326,8 @@ class Estimator:
         >>> op.apply(np.array([[3.0, 4.0]]), np.empty((1, 1))).tolist()
         [[5.0]]
         """
+        if rows is None and headroom == 1.0 and np.dtype(dtype) in self._operator:
+            return self._operator[np.dtype(dtype)]
         W, b = (self.W, self.b) if rows is None else (self.W[rows], self.b[rows])
         return LinearOperator(W, b, dtype, headroom=headroom)
 

@@ -35,7 +35,14 @@ from models.errors import (
 )
 from models.estimators.kinds import Estimation, refuse_options, register_kind
 from models.estimators.linear import _read_only
-from models.estimators.operator import _PARALLEL_MIN_ROWS, _default_workers
+from models.estimators.maps import (
+    PixelMap,
+    function_map,
+    relighting_targets,
+    target_names,
+    unknown_map,
+)
+from models.estimators.operator import _PARALLEL_MIN_ROWS, LinearOperator, _default_workers
 from models.estimators.solve import _error_std, _predicted_rmse
 from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
@@ -536,6 +543,82 @@ class MixtureEstimator:
     kind: ClassVar[str] = "mixture"
     describe: ClassVar[str] = "weighs K linear estimators per pixel"
     outputs: ClassVar[tuple[str, ...]] = ("weights", "error_std")
+    maps: ClassVar[tuple[str, ...]] = ("brdf", "class", "weights", "uncertainty")
+    layers: ClassVar[tuple[str, ...]] = ("class", "uncertainty")
+
+    def pixel_map(
+        self, name: str = "brdf", rows: ArrayLike | None = None, *, headroom: float = 1.0
+    ) -> PixelMap:
+        """Its per-pixel work on images (`models.estimators.maps`).
+
+        ``brdf``: the posterior mean at the grid rows ``rows`` (all when None);
+        ``class``: the component of the largest posterior weight; ``weights``: the K
+        posterior weights; ``uncertainty``: the posterior error std, averaged over the
+        angles. The component ``labels`` are in the metadata. ``headroom`` is not used
+        (no product of one operator to bound).
+
+        Examples
+        --------
+        >>> from models.estimators import train
+        >>> H = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
+        >>> sets = [np.array([[0.1, 0.2], [0.2, 0.1], [0.15, 0.1]]),
+        ...         np.array([[0.8, 0.9], [0.9, 0.7], [0.7, 0.8]])]
+        >>> mix = train('wiener_mixture', H, sets, {'sigma': 0.01})
+        >>> v = np.asarray([H @ sets[0][0], H @ sets[1][0]], np.float32)
+        >>> mix.pixel_map("class").rows(v).ravel().tolist()
+        [0.0, 1.0]
+        """
+        if name not in self.maps:
+            raise unknown_map(name, self.method, self.maps)
+        metadata = {"labels": self.labels}
+        if name == "class":
+            scale = float(max(self.K - 1, 1))
+            return function_map(("class",), self._classes, metadata=metadata, full_scale=scale)
+        if name == "weights":
+            return function_map(self.labels, self._posterior_weights, metadata=metadata)
+        if name == "uncertainty":
+            return function_map(("uncertainty",), self._uncertainty, metadata=metadata)
+        index = np.arange(self.n) if rows is None else np.asarray(rows, dtype=np.intp)
+
+        def brdf(v: NDArray[Any]) -> NDArray[Any]:
+            return self.estimate(v, workers=1)[:, index]
+
+        return function_map([f"{a:g}" for a in self.angles_deg[index]], brdf, metadata=metadata)
+
+    def _classes(self, v: NDArray[Any]) -> NDArray[Any]:
+        weights = self.posterior(v, error_std=False, workers=1).weights
+        return np.argmax(weights, axis=1)
+
+    def _posterior_weights(self, v: NDArray[Any]) -> NDArray[Any]:
+        return self.posterior(v, error_std=False, workers=1).weights
+
+    def _uncertainty(self, v: NDArray[Any]) -> NDArray[Any]:
+        return self.posterior(v, weights=False, workers=1).error_std.mean(axis=1)
+
+    def relighting(self, H_new: ArrayLike, *, headroom: float = 1.0) -> PixelMap:
+        """Relit values under T new illuminations: ``H_new rho_hat(v)`` per pixel.
+
+        ``H_new`` (T, n) holds the system-matrix rows ``s l_new^t`` of the targets; the
+        product with the posterior mean goes through a `LinearOperator`.
+
+        Examples
+        --------
+        >>> from models.estimators import train
+        >>> H = np.eye(2)
+        >>> sets = [np.array([[0.1, 0.2], [0.2, 0.1]]), np.array([[0.8, 0.9], [0.9, 0.7]])]
+        >>> mix = train('wiener_mixture', H, sets, {'sigma': 0.01})
+        >>> v = np.array([[0.8, 0.9]], np.float32)
+        >>> bool(np.allclose(mix.relighting([[1.0, 1.0]]).rows(v), mix.estimate(v).sum()))
+        True
+        """
+        H_new = relighting_targets(H_new, self.n)
+        operator = LinearOperator(H_new, None, np.float32)
+
+        def relit(v: NDArray[Any]) -> NDArray[Any]:
+            rho = np.asarray(self.estimate(v, workers=1), dtype=np.float32)
+            return operator.apply(rho, np.empty((rho.shape[0], operator.k), np.float32))
+
+        return function_map(target_names(H_new.shape[0]), relit)
 
     @property
     def predicted_error_std(self) -> NDArray[np.float64]:

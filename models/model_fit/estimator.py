@@ -20,6 +20,7 @@ from models.errors import InvalidInputError, ParameterRangeError, ShapeError
 from models.estimators.kinds import Estimation
 from models.model_fit.fitter import ModelFitResult, _Fitter
 from models.model_fit.kernels import _kernel_for
+from models.model_fit.pixel_maps import FitPixelMaps
 from models.noise import NoiseModel, noise_from_spec
 
 __all__ = ["ModelFitEstimator"]
@@ -36,7 +37,7 @@ _DEFAULT_RELATIVE_TOLERANCE = 0.02
 
 
 @dataclass(frozen=True, eq=False)
-class ModelFitEstimator:
+class ModelFitEstimator(FitPixelMaps):
     """A trained model-constrained estimator for one rig and one reflectance family.
 
     Build one with `train_model_fit`, or rebuild a stored one with `from_stored`; the

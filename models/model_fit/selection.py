@@ -20,6 +20,7 @@ from models.estimators.kinds import Estimation, register_kind
 from models.model_fit.estimator import ModelFitEstimator, _noise_spec
 from models.model_fit.fitter import ModelFitResult
 from models.model_fit.kernels import FloatArray
+from models.model_fit.pixel_maps import FitPixelMaps
 from models.noise import NoiseModel
 
 __all__ = ["AUTO", "ModelSelectionEstimator", "model_fit_from_stored"]
@@ -67,7 +68,7 @@ def _criterion(estimator: ModelFitEstimator, cost: FloatArray, wv2: FloatArray) 
 
 
 @dataclass(frozen=True, eq=False)
-class ModelSelectionEstimator:
+class ModelSelectionEstimator(FitPixelMaps):
     """Model selection per pixel: several families fitted, the best one kept.
 
     Every pixel is fitted with each family's `ModelFitEstimator` (the same rig, grid,

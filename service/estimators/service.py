@@ -417,7 +417,7 @@ def _train_sets(job: TrainingJob, rig: Rig) -> AnyEstimator:
 
 def train_estimator(
     store: Store,
-    cache: ValueCache[Any],
+    cache: ValueCache[LoadedEstimator],
     rigs: ValueCache[Rig],
     settings: Settings,
     rig_id: str,
@@ -479,7 +479,9 @@ def _fetch(store: Store, estimator_id: str) -> StoredEstimator:
         raise EstimatorNotFound(estimator_id) from None
 
 
-def load_estimator(store: Store, cache: ValueCache[Any], estimator_id: str) -> LoadedEstimator:
+def load_estimator(
+    store: Store, cache: ValueCache[LoadedEstimator], estimator_id: str
+) -> LoadedEstimator:
     """Return the estimator, from the cache or loaded (and verified) once from the store.
 
     Raises
@@ -538,13 +540,15 @@ def estimator_out(stored: StoredEstimator, estimator: AnyEstimator | None = None
     )
 
 
-def cached_estimator(cache: ValueCache[Any], stored: StoredEstimator) -> LoadedEstimator:
+def cached_estimator(
+    cache: ValueCache[LoadedEstimator], stored: StoredEstimator
+) -> LoadedEstimator:
     """Return the loaded value of a stored estimator, rebuilt from it on a cache miss."""
     return cache.get_or_load(stored.id, lambda: LoadedEstimator(rebuild(stored), stored.rig_id))
 
 
 def get_estimator(
-    store: Store, cache: ValueCache[Any], estimator_id: str
+    store: Store, cache: ValueCache[LoadedEstimator], estimator_id: str
 ) -> tuple[StoredEstimator, AnyEstimator]:
     """Return the stored estimator and its loaded value; `EstimatorNotFound` if absent."""
     stored = _fetch(store, estimator_id)
@@ -561,7 +565,7 @@ def list_estimators(
         raise RigNotFound(rig_id) from None
 
 
-def delete_estimator(store: Store, cache: ValueCache[Any], estimator_id: str) -> None:
+def delete_estimator(store: Store, cache: ValueCache[LoadedEstimator], estimator_id: str) -> None:
     """Delete an estimator and forget it in the cache; `EstimatorNotFound` if absent."""
     try:
         store.delete_estimator(estimator_id)

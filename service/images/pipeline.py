@@ -215,7 +215,8 @@ def map_tiles(
     Raises
     ------
     FlatFieldError, NonFiniteImageError
-        As in `linear_map`.
+        As in `linear_map`; a function's `models.errors.OverflowRangeError` (a linear
+        map's results beyond the float32 range) is a `NonFiniteImageError`.
     """
     m, height, width, channels = stack.shape
     shape = (height, width, channels, k) if layout == "last" else (k, height, width, channels)
@@ -232,7 +233,14 @@ def map_tiles(
         v = _normalised_tile(stack, normalisation, r0, r1).reshape(m, -1)
         p0, p1 = r0 * row_size, r1 * row_size
         result = buffer[: (p1 - p0) * k].reshape(k, p1 - p0)
-        function(v, result)
+        try:
+            function(v, result)
+        except model_errors.OverflowRangeError as exc:
+            raise NonFiniteImageError(
+                f"the normalised pixel values reach magnitude {exc.peak:.3g}, which this "
+                "map takes beyond the float32 range; expected pixel values (and target "
+                "intensities) on the scale of the rig's"
+            ) from None
         if gain is not None:
             result.reshape(k, -1, channels)[...] *= gain
         if layout == "last":

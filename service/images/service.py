@@ -3,14 +3,13 @@
 Framework-free: the router hands over the uploaded files as `FrameSource` lists and the
 parsed options; this module checks every header against the estimator and the limits
 before decoding anything, decodes, normalises (dark, flat-field, channel gains), runs
-the estimator in tiles (`service.images.pipeline`) and encodes the answer
-(`service.images.encode`).
+the estimator's per-pixel map in tiles (`service.images.pipeline`) and encodes the answer
+(`service.images.results`). It never asks which kind of estimator it holds: the
+estimator's `models.estimators.PixelMap` (its BRDF, coefficients, parameters or posterior
+maps) and its relighting are asked of it (`models.estimators.BrdfEstimator`).
 
-Offers:
-
-- `ImageContext` and `load_context(store, cache, rigs, estimator_id)`: the estimator (W and b of a
-  linear one, or a model fit) and its grid with the rig's system matrix, sensitivity and
-  per-channel sensitivities.
+- `ImageContext` and `load_context(store, cache, rigs, estimator_id)`: the estimator and
+  its grid with the rig's system matrix, sensitivity and per-channel sensitivities.
 - `Uploads`: the image, dark and white files of one request.
 - `estimate_images(...)`, `relight_images(...)`: one request each, returning an
   `EncodedResult` (media type, file name, body chunks).
@@ -26,45 +25,28 @@ s_c = g_c s, with s the ``sensitivity`` H was built with). Without white frames 
 is divided by g_c before estimation, and a relit image is multiplied by g_c (the camera's
 response in that channel); with white frames the sensitivities cancel in the flat-field
 ratio.
-
-Model-fit estimators (``kind`` ``"model_fit"``) run their per-pixel fit on each tile:
-BRDF maps, parameter maps (``format=parameters``) and relighting work with them;
-``coefficients`` is for linear estimators only (a fit is not one product per pixel).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tempfile
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import IO, Any
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from brdf_client.wire import (
-    ESTIMATE_FORMATS,
-    NPY_MEDIA_TYPE,
-    NPZ_MEDIA_TYPE,
-    PNG_MEDIA_TYPE,
-    RELIGHT_FORMATS,
-    TIFF_MEDIA_TYPE,
-    ZIP_MEDIA_TYPE,
-)
+from brdf_client.wire import ESTIMATE_FORMATS, RELIGHT_FORMATS
 from models.errors import BRDFModelError, InvalidInputError
-from models.estimators import Estimator, MixtureEstimator
+from models.estimators import BrdfEstimator, Estimator, PixelMap
 from models.grid import AngleGrid
 from models.lights import illumination_from_spec
-from models.relighting import relight_brdf, relighting_operator
 from models.system import system_matrix, white_response
-from service.arrays import npy_chunks, npy_length, npz_chunks
-from service.errors import Unprocessable
-from service.estimators.service import load_estimator
+from service.estimators.service import LoadedEstimator, load_estimator
 from service.images import encode
 from service.images.decode import (
     FrameSource,
-    ImageError,
     ImageLimits,
     ImageShapeError,
     ImageTooLargeError,
@@ -72,14 +54,16 @@ from service.images.decode import (
     decode_stack,
     probe_stack,
 )
-from service.images.pipeline import (
-    Normalisation,
-    TileFunction,
-    checked_product,
-    linear_map,
-    map_tiles,
+from service.images.pipeline import Normalisation, map_tiles
+from service.images.results import (
+    PHYSICAL_BRDF_LIMIT,
+    EncodedResult,
+    ImageRequestError,
+    map_result,
+    physical_range_warning,
+    relit_result,
 )
-from service.rigs.service import check_illumination_limits, load_rig
+from service.rigs.service import Rig, check_illumination_limits, load_rig
 from service.settings import DEFAULT_TILE_PIXELS, Settings
 from service.storage.base import Store
 from service.storage.cache import ValueCache
@@ -102,52 +86,65 @@ __all__ = [
 ]
 
 ANGLE_TOLERANCE_DEG = 1e-6
-_FILE_CHUNK = 1 << 22
-
-
-class ImageRequestError(ImageError, Unprocessable):
-    """An option of an image request that cannot be honoured (422)."""
 
 
 class ImageOutputTooLargeError(ImageTooLargeError):
     """An output larger than the configured limit (413)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class ImageContext:
     """What an image request needs of an estimator and its rig.
+
+    ``ImageContext(estimator_id, estimator, H=..., sensitivity=..., channel_sensitivity=...)``;
+    a bare linear map may stand for its estimator: ``ImageContext(estimator_id, W, b,
+    angles_deg, H)`` is the context of the linear estimator ``W v + b`` on that grid.
 
     Attributes
     ----------
     estimator_id : str
         The estimator's id.
-    W : (n, m) ndarray or None
-        The estimation matrix of a linear estimator (None for a model fit).
-    b : (n,) ndarray or None
-        Its offset (zeros except ``wiener_affine``; None for a model fit).
-    angles_deg : (n,) ndarray
-        The grid angles of the BRDF's components.
+    estimator : models.estimators.BrdfEstimator
+        The estimator (any kind): its maps, layers and relighting are asked of it.
     H : (m, n) ndarray
         The rig's system matrix ``s L``.
     sensitivity : float
         The camera sensitivity s H was built with.
     channel_sensitivity : tuple of float or None
         The rig's relative per-channel sensitivities g_c = s_c / s, if it gives them.
-    model_fit : models.model_fit.ModelFitEstimator or None
-        The estimator when it is a model fit (then W and b are None).
-    mixture : models.estimators.MixtureEstimator or None
-        The estimator when it is a wiener_mixture one (then W and b are None).
     """
 
     estimator_id: str
-    W: np.ndarray | None
-    b: np.ndarray | None
-    angles_deg: np.ndarray
+    estimator: BrdfEstimator
     H: np.ndarray
-    sensitivity: float = 1.0
-    channel_sensitivity: tuple[float, ...] | None = None
-    model_fit: Any = None
-    mixture: MixtureEstimator | None = None
+    sensitivity: float
+    channel_sensitivity: tuple[float, ...] | None
+
+    def __init__(
+        self,
+        estimator_id: str,
+        estimator: BrdfEstimator | np.ndarray,
+        b: np.ndarray | None = None,
+        angles_deg: np.ndarray | None = None,
+        H: np.ndarray | None = None,
+        sensitivity: float = 1.0,
+        channel_sensitivity: tuple[float, ...] | None = None,
+    ) -> None:
+        if not isinstance(estimator, BrdfEstimator):
+            W = np.asarray(estimator, dtype=np.float64)
+            n = W.shape[0]
+            offset = np.zeros(n) if b is None else b
+            estimator = Estimator(
+                W, offset, angles_deg, "pseudo_inverse", None, {}, np.zeros((n, n))
+            )
+        if H is None:
+            raise ImageRequestError("an image context needs the rig's system matrix H")
+        set_ = object.__setattr__
+        set_(self, "estimator_id", estimator_id)
+        set_(self, "estimator", estimator)
+        set_(self, "H", np.asarray(H, dtype=np.float64))
+        set_(self, "sensitivity", float(sensitivity))
+        set_(self, "channel_sensitivity", channel_sensitivity)
 
     @property
     def m(self) -> int:
@@ -155,9 +152,14 @@ class ImageContext:
         return int(self.H.shape[0])
 
     @property
-    def linear(self) -> bool:
-        """Whether the estimator is linear (W, b) rather than a model fit."""
-        return self.model_fit is None and self.mixture is None
+    def W(self) -> np.ndarray:  # noqa: N802 (the patent's symbol)
+        """The matrix of the estimator the context was made of (``ImageContext(id, W, ...)``)."""
+        return np.asarray(self.estimator.W)
+
+    @property
+    def angles_deg(self) -> np.ndarray:
+        """The grid angles (n,) of the BRDF's components."""
+        return np.asarray(self.estimator.angles_deg, dtype=np.float64)
 
     @property
     def grid(self) -> AngleGrid:
@@ -184,7 +186,10 @@ class ImageContext:
 
 
 def load_context(
-    store: Store, cache: ValueCache[Any], rigs: ValueCache[Any], estimator_id: str
+    store: Store,
+    cache: ValueCache[LoadedEstimator],
+    rigs: ValueCache[Rig],
+    estimator_id: str,
 ) -> ImageContext:
     """Load an estimator and its rig (each through its cache).
 
@@ -192,9 +197,9 @@ def load_context(
     ----------
     store : service.storage.base.Store
         The store.
-    cache : service.storage.cache.ValueCache
+    cache : service.storage.cache.ValueCache of LoadedEstimator
         The application's cache of loaded estimators.
-    rigs : service.storage.cache.ValueCache
+    rigs : service.storage.cache.ValueCache of Rig
         The application's cache of rig values.
     estimator_id : str
         The estimator.
@@ -210,19 +215,13 @@ def load_context(
     """
     loaded = load_estimator(store, cache, estimator_id)
     rig = load_rig(store, rigs, loaded.rig_id)
-    estimator = loaded.estimator
-    common = {
-        "estimator_id": estimator_id,
-        "angles_deg": np.asarray(estimator.angles_deg, dtype=np.float64),
-        "H": rig.H,
-        "sensitivity": rig.sensitivity,
-        "channel_sensitivity": rig.channel_sensitivity,
-    }
-    if isinstance(estimator, Estimator):
-        return ImageContext(W=np.asarray(estimator.W), b=np.asarray(estimator.b), **common)
-    if isinstance(estimator, MixtureEstimator):
-        return ImageContext(W=None, b=None, mixture=estimator, **common)
-    return ImageContext(W=None, b=None, model_fit=estimator, **common)
+    return ImageContext(
+        estimator_id,
+        loaded.estimator,
+        H=rig.H,
+        sensitivity=rig.sensitivity,
+        channel_sensitivity=rig.channel_sensitivity,
+    )
 
 
 @dataclass(frozen=True)
@@ -242,31 +241,6 @@ class Uploads:
     images: Sequence[FrameSource]
     dark: Sequence[FrameSource] = ()
     white: Sequence[FrameSource] = ()
-
-
-@dataclass
-class EncodedResult:
-    """An encoded answer.
-
-    Attributes
-    ----------
-    media_type : str
-        Its content type.
-    filename : str
-        A file name for Content-Disposition.
-    chunks : iterator of bytes
-        The body (consumed once; temporary files are removed when it ends).
-    headers : dict
-        Extra response headers (e.g. ``X-Targets``).
-    length : int or None
-        The body's length in bytes, when known before streaming.
-    """
-
-    media_type: str
-    filename: str
-    chunks: Iterator[bytes]
-    headers: dict[str, str] = field(default_factory=dict)
-    length: int | None = None
 
 
 @dataclass(frozen=True)
@@ -432,6 +406,58 @@ def _maps_view(array: np.ndarray, channel_axis: bool, leading: bool) -> np.ndarr
     return array[..., 0] if leading else array[:, :, 0, :]
 
 
+#: The map of the estimator's `PixelMap` each image output format answers.
+_FORMAT_MAPS = {
+    "npy": "brdf",
+    "tiff": "brdf",
+    "npz": "brdf",
+    "coefficients": "coefficients",
+    "parameters": "parameters",
+    "class": "class",
+    "class_npy": "class",
+    "weights": "weights",
+    "uncertainty": "uncertainty",
+}
+#: Which estimators give a map besides the BRDF (for the message of a 422).
+_MAP_GIVERS = {
+    "coefficients": "a linear estimator (one dot product per pixel: inverse, "
+    "pseudo_inverse, wiener, wiener_affine)",
+    "parameters": "a model_fit estimator (fitted reflectance parameters)",
+    "class": "a wiener_mixture estimator (posterior weights of its components)",
+    "weights": "a wiener_mixture estimator (posterior weights of its components)",
+    "uncertainty": "a wiener_mixture estimator (its posterior error)",
+}
+
+
+def _image_map(
+    context: ImageContext, output_format: str, selection: np.ndarray
+) -> tuple[PixelMap, str]:
+    """The estimator's map an output format answers, and how to ask for less of it."""
+    if output_format not in ESTIMATE_FORMATS:
+        raise ImageRequestError(
+            f"format {output_format!r} is not offered; expected one of {list(ESTIMATE_FORMATS)}"
+        )
+    estimator = context.estimator
+    name = _FORMAT_MAPS[output_format]
+    if name not in estimator.maps:
+        offered = [f for f, n in _FORMAT_MAPS.items() if n in estimator.maps]
+        raise ImageRequestError(
+            f"format={output_format} needs {_MAP_GIVERS.get(name, name)}; "
+            f"{context.estimator_id} uses method {estimator.method}, which "
+            f"{estimator.describe}: ask for {', '.join(offered)}"
+        )
+    if name == "brdf":
+        suggestion = "ask for fewer angles with angles_deg" + (
+            ", or for format=coefficients (the m-channel stack from which any angle is "
+            "one dot product per pixel)"
+            if "coefficients" in estimator.maps
+            else ""
+        )
+        return estimator.pixel_map("brdf", selection), suggestion
+    rows = selection if name == "coefficients" else None
+    return estimator.pixel_map(name, rows), "split the images into smaller crops"
+
+
 def estimate_images(
     context: ImageContext,
     uploads: Uploads,
@@ -443,7 +469,7 @@ def estimate_images(
     max_output_values: int = 512_000_000,
     tile_pixels: int = DEFAULT_TILE_PIXELS,
 ) -> EncodedResult:
-    """Estimate the BRDF of every pixel of an image stack.
+    """Estimate the BRDF of every pixel of an image stack (or another map of the estimator).
 
     Parameters
     ----------
@@ -451,13 +477,16 @@ def estimate_images(
         The estimator and its rig.
     uploads : Uploads
         Images (m frames), optional dark (1 or m) and white (m) frames.
-    output_format : {"npy", "tiff", "npz", "coefficients", "parameters"}
-        ``npy``: ``(H, W, [C,] k)`` float32; ``tiff``: one float32 page per angle with
-        the angle in its description; ``npz``: ``brdf`` and ``angles_deg``;
-        ``coefficients`` (linear estimators): npz of the normalised stack ``v``
-        ``(H, W, [C,] m)`` with ``W``, ``b``, ``H`` and ``angles_deg`` (BRDF at any angle:
-        ``W v + b``); ``parameters`` (model-fit estimators): npz of the fitted parameter
-        maps ``(H, W, [C])`` by name, ``residual``, ``converged`` and ``family``.
+    output_format : str
+        A key of `brdf_client.wire.ESTIMATE_FORMATS`. ``npy``: ``(H, W, [C,] k)``
+        float32; ``tiff``: one float32 page per angle with the angle in its description;
+        ``npz``: ``brdf`` and ``angles_deg``; ``coefficients`` (linear estimators): npz
+        of the normalised stack ``v`` ``(H, W, [C,] m)`` with ``W``, ``b``, ``H`` and
+        ``angles_deg`` (BRDF at any angle: ``W v + b``); ``parameters`` (model-fit
+        estimators): npz of the fitted parameter maps ``(H, W, [C])`` by name,
+        ``residual``, ``converged`` and ``family``; ``class``, ``class_npy``,
+        ``weights``, ``uncertainty`` (wiener_mixture estimators): the posterior's. The
+        estimator says which it gives (`models.estimators.BrdfEstimator.maps`).
     angles_deg : sequence of float, optional
         Subset of grid angles (all when omitted).
     white_reflectance : float
@@ -473,142 +502,47 @@ def estimate_images(
     -------
     EncodedResult
     """
-    if output_format not in ESTIMATE_FORMATS:
-        raise ImageRequestError(
-            f"format {output_format!r} is not offered; expected one of {list(ESTIMATE_FORMATS)}"
-        )
     selection = _select(context, angles_deg)
-    coefficients = output_format == "coefficients"
-    parameters = output_format == "parameters"
-    if coefficients and not context.linear:
-        raise ImageRequestError(
-            f"format=coefficients needs a linear estimator, but {context.estimator_id} is a "
-            "model fit (not one dot product per pixel); ask for npy, tiff, npz or parameters"
-        )
-    posterior = output_format in _MIXTURE_FORMATS
-    if posterior and context.mixture is None:
-        raise ImageRequestError(
-            f"format={output_format} needs a wiener_mixture estimator (posterior weights of "
-            f"its components); {context.estimator_id} is not one: ask for npy, tiff or npz"
-        )
-    if parameters and context.model_fit is None:
-        raise ImageRequestError(
-            "format=parameters needs a model_fit estimator (fitted reflectance parameters); "
-            f"{context.estimator_id} is linear: ask for npy, tiff, npz or coefficients"
-        )
-    names = tuple(context.model_fit.parameter_names) if parameters else ()
-    # model selection ("auto") adds the chosen family's index per pixel
-    families = tuple(getattr(context.model_fit, "families", ())) if parameters else ()
-    extra = 2 + (1 if families else 0)
-    if posterior:
-        k = context.mixture.K if output_format == "weights" else 1
-    elif coefficients:
-        k = context.m
-    else:
-        k = len(names) + extra if parameters else selection.size
+    pixel_map, suggestion = _image_map(context, output_format, selection)
     prepared = _prepare(
         context,
         uploads,
         limits or ImageLimits(),
-        output_values=lambda h: h.height * h.width * h.channels * k,
+        output_values=lambda h: h.height * h.width * h.channels * pixel_map.k,
         max_output_values=max_output_values,
-        suggestion=(
-            "ask for fewer angles with angles_deg, or for format=coefficients (the m-channel "
-            "stack from which any angle is one dot product per pixel)"
-            if not coefficients
-            else "split the images into smaller crops"
-        ),
+        suggestion=suggestion,
         white_reflectance=white_reflectance,
     )
     channel_axis = prepared.header.channel_axis
     white_frames = prepared.normalisation.white is not None
-    angles = context.angles_deg[selection]
-    if coefficients:
-        maps = linear_map(
-            prepared.stack,
-            prepared.normalisation,
-            np.eye(context.m),
-            np.zeros(context.m),
-            tile_pixels=tile_pixels,
-        )
-    elif context.mixture is not None:
-        maps = map_tiles(
-            prepared.stack,
-            prepared.normalisation,
-            _mixture_function(context.mixture, output_format, selection),
-            k,
-            tile_pixels=tile_pixels,
-        )
-    elif context.linear:
-        maps = linear_map(
-            prepared.stack,
-            prepared.normalisation,
-            context.W[selection].T,
-            context.b[selection],
-            tile_pixels=tile_pixels,
-        )
-    else:
-        function = (
-            _fit_parameters(context, names, families)
-            if parameters
-            else _fit_brdf(context, selection)
-        )
-        maps = map_tiles(
-            prepared.stack, prepared.normalisation, function, k, tile_pixels=tile_pixels
-        )
-    del prepared
-    maps = _maps_view(maps, channel_axis, leading=False)
-    if parameters:
-        arrays = {name: maps[..., j] for j, name in enumerate(names)}
-        arrays |= {"residual": maps[..., -2], "converged": maps[..., -1] > 0.5}
-        arrays["family"] = np.array(str(context.model_fit.family))
-        if families:
-            arrays["family_index"] = maps[..., len(names)].astype(np.int8)
-            arrays["families"] = np.array(families)
-        return EncodedResult(
-            NPZ_MEDIA_TYPE,
-            f"parameters-{context.estimator_id[:12]}.npz",
-            npz_chunks(arrays),
-            {"X-Parameters": ",".join(names)},
-        )
-    if posterior:
-        return _mixture_result(context, output_format, maps)
-    # The angles are in the npz and TIFF metadata (never a header: one array of them can
-    # be longer than a client reads in a header line); an .npy holds those asked for.
-    headers: dict[str, str] = {}
-    if not white_frames and not coefficients:
-        warning = physical_range_warning(maps)
-        if warning:
-            headers["X-BRDF-Warning"] = warning
-    stem = f"brdf-{context.estimator_id[:12]}"
-    if output_format == "npy":
-        return _npy_result(f"{stem}.npy", maps, headers)
-    if output_format == "npz":
-        arrays = {"brdf": maps, "angles_deg": angles}
-        return EncodedResult(NPZ_MEDIA_TYPE, f"{stem}.npz", npz_chunks(arrays), headers)
-    if coefficients:
-        arrays = {
-            "v": maps,
-            "W": context.W[selection],
-            "b": context.b[selection],
-            "H": context.H,
-            "angles_deg": angles,
-        }
-        return EncodedResult(
-            NPZ_MEDIA_TYPE,
-            f"coefficients-{context.estimator_id[:12]}.npz",
-            npz_chunks(arrays),
-            headers,
-        )
-    pages = (maps[..., t] for t in range(angles.size))
-    descriptions = [
-        {"angle_deg": float(a), "index": t, "estimator_id": context.estimator_id}
-        | ({"angles_deg": angles.tolist()} if t == 0 else {})
-        for t, a in enumerate(angles)
-    ]
-    return _file_result(
-        TIFF_MEDIA_TYPE, f"{stem}.tif", headers, encode.write_tiff_pages, pages, descriptions
+    maps = map_tiles(
+        prepared.stack,
+        prepared.normalisation,
+        pixel_map.columns,
+        pixel_map.k,
+        tile_pixels=tile_pixels,
     )
+    del prepared
+    return map_result(
+        output_format,
+        _maps_view(maps, channel_axis, leading=False),
+        pixel_map,
+        estimator_id=context.estimator_id,
+        angles_deg=context.angles_deg[selection],
+        H=context.H,
+        white_frames=white_frames,
+    )
+
+
+def _relight_targets(context: ImageContext, targets: Sequence[Mapping[str, Any]]) -> np.ndarray:
+    """The system-matrix rows ``s l_new^t`` (T, n) of the targets on the estimator's grid."""
+    illuminations = []
+    for index, spec in enumerate(targets):
+        try:
+            illuminations.append(illumination_from_spec(spec))
+        except InvalidInputError as exc:
+            raise type(exc)(f"target {index}: {exc}") from None
+    return system_matrix(illuminations, context.grid, context.sensitivity)
 
 
 def relight_images(
@@ -623,7 +557,10 @@ def relight_images(
     max_output_values: int = 512_000_000,
     tile_pixels: int = DEFAULT_TILE_PIXELS,
 ) -> EncodedResult:
-    """Render an image stack under new illuminations: ``s l_new^t (W v + b)`` per pixel.
+    """Render an image stack under new illuminations: ``s l_new^t rho_hat`` per pixel.
+
+    The estimator's relighting (`models.estimators.BrdfEstimator.relighting`): for a
+    linear estimator one dot product with the pixel vector, ``(h_new W) v + h_new b``.
 
     Parameters
     ----------
@@ -661,13 +598,7 @@ def relight_images(
         isinstance(scale, int | float) and math.isfinite(scale) and scale > 0
     ):
         raise ImageRequestError(f"scale {scale!r} is neither 'auto' nor a positive number")
-    illuminations = []
-    for index, spec in enumerate(targets):
-        try:
-            illuminations.append(illumination_from_spec(spec))
-        except InvalidInputError as exc:
-            raise type(exc)(f"target {index}: {exc}") from None
-    h_new = system_matrix(illuminations, context.grid, context.sensitivity)  # (T, n)
+    h_new = _relight_targets(context, targets)  # (T, n)
     T = h_new.shape[0]
     prepared = _prepare(
         context,
@@ -680,57 +611,19 @@ def relight_images(
     )
     channel_axis = prepared.header.channel_axis
     gain = prepared.normalisation.channel_gain
-    if context.mixture is not None:
-        images = map_tiles(
-            prepared.stack,
-            prepared.normalisation,
-            _mixture_relit(context.mixture, h_new),
-            T,
-            layout="first",
-            out_gain=gain,
-            tile_pixels=tile_pixels,
-        )
-    elif context.linear:
-        # s l_new^t W (T, m): one dot product per target with the pixel vector itself
-        A, c = relighting_operator(h_new, context.W, context.b)
-        images = linear_map(
-            prepared.stack,
-            prepared.normalisation,
-            A.T,
-            c,
-            layout="first",
-            out_gain=gain,
-            tile_pixels=tile_pixels,
-        )
-    else:
-        images = map_tiles(
-            prepared.stack,
-            prepared.normalisation,
-            _fit_relit(context, h_new),
-            T,
-            layout="first",
-            out_gain=gain,
-            tile_pixels=tile_pixels,
-        )
+    peak_gain = 1.0 if gain is None else float(np.max(np.abs(gain)))
+    relighting = context.estimator.relighting(h_new, headroom=max(peak_gain, 1.0))
+    images = map_tiles(
+        prepared.stack,
+        prepared.normalisation,
+        relighting.columns,
+        T,
+        layout="first",
+        out_gain=gain,
+        tile_pixels=tile_pixels,
+    )
     del prepared
     images = _maps_view(images, channel_axis, leading=True)
-    stem = f"relit-{context.estimator_id[:12]}"
-    headers = {"X-Targets": str(T)}
-    if output_format == "npy":
-        return _npy_result(f"{stem}.npy", images, headers)
-    if output_format == "tiff":
-        descriptions = [
-            {"target": t, "illumination": dict(targets[t]), "estimator_id": context.estimator_id}
-            for t in range(T)
-        ]
-        return _file_result(
-            TIFF_MEDIA_TYPE,
-            f"{stem}.tif",
-            headers,
-            encode.write_tiff_pages,
-            list(images),
-            descriptions,
-        )
 
     def factor(t: int) -> float:
         if scale != "auto":
@@ -742,13 +635,9 @@ def relight_images(
             )
         return 65535.0 / reference if reference > 0 else 1.0
 
-    if T == 1:
-        png = encode.encode_png16(images[0], factor(0))
-        return EncodedResult(PNG_MEDIA_TYPE, f"{stem}.png", iter([png]), headers, len(png))
-    members = (
-        (f"target_{t + 1:02d}.png", encode.encode_png16(images[t], factor(t))) for t in range(T)
+    return relit_result(
+        output_format, images, targets, estimator_id=context.estimator_id, factor=factor
     )
-    return _file_result(ZIP_MEDIA_TYPE, f"{stem}.zip", headers, encode.write_zip, members)
 
 
 @dataclass(frozen=True)
@@ -789,7 +678,7 @@ def normalised_stack(
     """Check, decode and normalise an upload exactly as `estimate_images` does.
 
     A linear estimator's map is applied to every tile under the overflow rule of
-    `estimate_images` (`service.images.pipeline.checked_product`): a stack that estimation
+    `estimate_images` (`models.estimators.LinearOperator`'s): a stack that estimation
     refuses (422) is refused here too.
 
     Parameters
@@ -807,8 +696,11 @@ def normalised_stack(
     """
 
     # the stack is estimated later as estimate/images estimates it: refuse here what the
-    # estimator's map would refuse there (results beyond the float32 range, 422)
-    check, k = checked_product(context.W.T, context.b) if context.linear else (None, 0)
+    # estimator's map would refuse there (results beyond the float32 range, 422); a map
+    # that is no one product per pixel has no such bound and is not run here
+    brdf = context.estimator.pixel_map("brdf")
+    check = brdf.columns if brdf.linear else None
+    k = brdf.k
     scratch = np.empty(0, dtype=np.float32)
 
     def copy(v: np.ndarray, out: np.ndarray) -> None:
@@ -837,168 +729,3 @@ def normalised_stack(
         white=normalisation.white is not None,
         channel_gain=normalisation.channel_gain,
     )
-
-
-_MIXTURE_FORMATS = ("class", "class_npy", "weights", "uncertainty")
-"""Image outputs of wiener_mixture estimators only."""
-
-
-def _mixture_function(
-    mixture: MixtureEstimator, output_format: str, selection: np.ndarray
-) -> TileFunction:
-    """Tile function of a mixture estimator: the BRDF at the selected angles, or the
-    argmax component, the posterior weights or the mean posterior error std."""
-
-    def function(v: np.ndarray, out: np.ndarray) -> None:
-        pixels = v.T  # (Q, m)
-        if output_format in ("class", "class_npy"):
-            weights = mixture.posterior(pixels, error_std=False, workers=1).weights
-            out[0] = np.argmax(weights, axis=1)
-        elif output_format == "weights":
-            out[...] = mixture.posterior(pixels, error_std=False, workers=1).weights.T
-        elif output_format == "uncertainty":
-            std = mixture.posterior(pixels, weights=False, workers=1).error_std
-            out[0] = std.mean(axis=1)
-        else:
-            out[...] = mixture.estimate(pixels, workers=1)[:, selection].T
-
-    return function
-
-
-def _mixture_relit(mixture: MixtureEstimator, h_new: np.ndarray) -> TileFunction:
-    """Tile function of a mixture estimator: ``s l_new^t rho_hat`` per target."""
-    h32 = np.asarray(h_new, dtype=np.float32)
-
-    def function(v: np.ndarray, out: np.ndarray) -> None:
-        np.matmul(h32, mixture.estimate(v.T, workers=1).T, out=out)
-
-    return function
-
-
-def _mixture_result(context: ImageContext, output_format: str, maps: np.ndarray) -> EncodedResult:
-    """Encode the class, weights or uncertainty maps of a mixture estimator."""
-    assert context.mixture is not None
-    headers = {"X-Components": ",".join(context.mixture.labels)}
-    stem = f"{output_format.removesuffix('_npy')}-{context.estimator_id[:12]}"
-    if output_format == "weights":
-        return _npy_result(f"{stem}.npy", maps, headers)
-    image = maps[..., 0]
-    if output_format == "uncertainty":
-        return _npy_result(f"{stem}.npy", image, headers)
-    classes = image.astype(np.uint8)
-    if output_format == "class_npy":
-        return _npy_result(f"{stem}.npy", classes, headers)
-    if classes.ndim == 3 and classes.shape[-1] not in (1, 3):
-        raise ImageRequestError(
-            f"format=class writes 1 or 3 channels as PNG; these images have "
-            f"{classes.shape[-1]}: ask for class_npy"
-        )
-    content = encode.encode_png8(classes[..., 0] if classes.ndim == 3 and classes.shape[-1] == 1
-                                 else classes)  # fmt: skip
-    return EncodedResult(PNG_MEDIA_TYPE, f"{stem}.png", iter([content]), headers, len(content))
-
-
-#: A median |BRDF| beyond this is almost surely raw counts read as rig units: luminance
-#: factors of real surfaces are about 0..1, specular peaks a few tens.
-PHYSICAL_BRDF_LIMIT = 20.0
-_WARNING_SAMPLE = 20_000
-
-
-def physical_range_warning(rho: np.ndarray) -> str | None:
-    """A warning when estimated BRDFs lie far outside a physical range, else None.
-
-    Parameters
-    ----------
-    rho : (..., k) ndarray
-        Estimated BRDF values (luminance factors); at most about 20,000 values along the
-        leading axes are looked at.
-
-    Returns
-    -------
-    str or None
-        What is wrong and what to do (one line, ASCII: it may travel as a header).
-    """
-    flat = np.asarray(rho).reshape(-1)
-    step = max(1, flat.size // _WARNING_SAMPLE)
-    sample = np.abs(flat[::step].astype(np.float64))
-    sample = sample[np.isfinite(sample)]
-    median = float(np.median(sample)) if sample.size else 0.0
-    if median <= PHYSICAL_BRDF_LIMIT:
-        return None
-    # short: it travels as a header too, and headers stay under 200 characters
-    return (
-        f"median BRDF {median:.3g} is far outside the physical range (0 to about 1): raw "
-        "counts without white frames? Upload white and dark frames, or register the rig's "
-        "camera sensitivity"
-    )
-
-
-def _fit_brdf(context: ImageContext, selection: np.ndarray) -> TileFunction:
-    """Tile function of a model fit: the fitted BRDF at the selected angles."""
-
-    def function(v: np.ndarray, out: np.ndarray) -> None:
-        out[...] = context.model_fit.estimate(v.T).brdf[:, selection].T
-
-    return function
-
-
-def _fit_parameters(
-    context: ImageContext, names: Sequence[str], families: Sequence[str] = ()
-) -> TileFunction:
-    """Tile function of a model fit: its parameters, (with model selection) the index of
-    the chosen family in ``families`` (-1: no signal), RMS residual and convergence flag."""
-
-    def function(v: np.ndarray, out: np.ndarray) -> None:
-        result = context.model_fit.estimate(v.T)
-        for j, name in enumerate(names):
-            out[j] = result.parameters[name]
-        if families:
-            index = np.full(result.family.shape, -1.0)
-            for position, family in enumerate(families):
-                index[result.family == family] = position
-            out[len(names)] = index
-        out[-2] = result.residual
-        out[-1] = result.converged
-
-    return function
-
-
-def _fit_relit(context: ImageContext, h_new: np.ndarray) -> TileFunction:
-    """Tile function of a model fit: ``s l_new^t rho_fit`` per target."""
-
-    def function(v: np.ndarray, out: np.ndarray) -> None:
-        out[...] = relight_brdf(context.model_fit.estimate(v.T).brdf, h_new).T
-
-    return function
-
-
-def _npy_result(filename: str, array: np.ndarray, headers: dict[str, str]) -> EncodedResult:
-    array = np.asarray(array, order="C")
-    length = npy_length(array)
-    return EncodedResult(NPY_MEDIA_TYPE, filename, npy_chunks(array), headers, length)
-
-
-def _file_result(
-    media_type: str,
-    filename: str,
-    headers: dict[str, str],
-    writer: Callable[..., None],
-    *args: Any,
-) -> EncodedResult:
-    """Encode into a temporary file now (for seeking writers); stream it, then it is gone."""
-    file: IO[bytes] = tempfile.NamedTemporaryFile(prefix="brdf-images-")  # noqa: SIM115
-    try:
-        writer(file, *args)
-        file.flush()
-        length = file.tell()
-        file.seek(0)
-    except BaseException:
-        file.close()
-        raise
-    return EncodedResult(media_type, filename, _stream_file(file), headers, length)
-
-
-def _stream_file(file: IO[bytes]) -> Iterator[bytes]:
-    with file:
-        while chunk := file.read(_FILE_CHUNK):
-            yield chunk

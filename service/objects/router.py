@@ -32,17 +32,15 @@ from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
 from service import intake
 from service.arrays import OrjsonResponse
 from service.budget import time_budget
+from service.catalogue import Catalogue
 from service.conditional import conditional_response, rendering_etag
 from service.deps import (
-    CacheDep,
     CatalogueDep,
     ChunksDep,
     ObjectId,
     ObjectsDep,
     PageDep,
     ReadAuth,
-    RigsDep,
-    SettingsDep,
     StoreDep,
     WriteAuth,
 )
@@ -167,6 +165,18 @@ def exposure(scale: str) -> float | None:
     if not (value > 0 and value < 1e12):
         raise BadRequest(f"scale={scale!r} is neither 'auto' nor a positive number")
     return value
+
+
+def _loaded(catalogue: Catalogue, object_id: str) -> service.LoadedObject:
+    """The object ready to render, through the catalogue's caches."""
+    return service.load_object(
+        catalogue.store,
+        catalogue.chunks,
+        catalogue.objects,
+        catalogue.estimators,
+        catalogue.rigs,
+        object_id,
+    )
 
 
 def _within_budget(settings: Settings, work: Any, *args: Any, **kwargs: Any) -> Any:
@@ -317,12 +327,7 @@ def get_tile(
         Literal["png", "tif", "tiff"], Path(description="png (8 or 16 bits) or tif (float32).")
     ],
     request: Request,
-    store: StoreDep,
-    chunks: ChunksDep,
-    objects: ObjectsDep,
-    cache: CacheDep,
-    rigs: RigsDep,
-    settings: SettingsDep,
+    catalogue: CatalogueDep,
     light: Annotated[LightQuery, Depends()],
     layer: Annotated[
         str,
@@ -366,8 +371,8 @@ def get_tile(
     """
     if bits not in (8, 16):
         raise Unprocessable(f"bits={bits} is not offered; expected 8 or 16")
-    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
-    lit = light_of(light, loaded, settings)
+    loaded = _loaded(catalogue, object_id)
+    lit = light_of(light, loaded, catalogue.settings)
     factor = exposure(scale)
     box = service.tile_region(loaded, level, col, row)
     output = "tiff" if format in ("tif", "tiff") else f"png{bits}"
@@ -408,14 +413,10 @@ def get_pixel(
     object_id: ObjectId,
     x: Annotated[int, Path(ge=0, le=1 << 31, description="Column, from the left.")],
     y: Annotated[int, Path(ge=0, le=1 << 31, description="Row, from the top.")],
-    store: StoreDep,
-    chunks: ChunksDep,
-    objects: ObjectsDep,
-    cache: CacheDep,
-    rigs: RigsDep,
+    catalogue: CatalogueDep,
 ) -> Response:
     """The estimated BRDF at column x, row y (full resolution) with its predicted error."""
-    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    loaded = _loaded(catalogue, object_id)
     return OrjsonResponse(service.pixel(loaded, x, y))
 
 
@@ -484,15 +485,11 @@ def iiif_info(
     object_id: ObjectId,
     view: _VIEW,
     request: Request,
-    store: StoreDep,
-    chunks: ChunksDep,
-    objects: ObjectsDep,
-    cache: CacheDep,
-    rigs: RigsDep,
-    settings: SettingsDep,
+    catalogue: CatalogueDep,
 ) -> Response:
     """The info.json of the object's image service under ``view`` (level 2, tiled)."""
-    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    settings = catalogue.settings
+    loaded = _loaded(catalogue, object_id)
     _iiif_light(iiif.parse_view(view), loaded, settings)  # a bad view fails here, not later
     base = str(request.url.replace(query=None)).removesuffix("/info.json")
     document = iiif.info(loaded, base, _size_limits(settings))
@@ -531,15 +528,11 @@ def iiif_image(
     quality: Annotated[str, Path(max_length=32, description="default, color, gray, bitonal.")],
     format: Annotated[str, Path(max_length=8, description="jpg, png or tif (float32).")],
     request: Request,
-    store: StoreDep,
-    chunks: ChunksDep,
-    objects: ObjectsDep,
-    cache: CacheDep,
-    rigs: RigsDep,
-    settings: SettingsDep,
+    catalogue: CatalogueDep,
 ) -> Response:
     """A region of the relit object, scaled, rotated and encoded (Image API section 4)."""
-    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    settings = catalogue.settings
+    loaded = _loaded(catalogue, object_id)
     parsed = iiif.parse_view(view)
     light = _iiif_light(parsed, loaded, settings)
     box = iiif.parse_region(region, loaded.width, loaded.height)

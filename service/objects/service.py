@@ -13,40 +13,39 @@ Offers:
   its opened arrays and its estimator, through a cache (rows are immutable).
 - `create_object(...)`: idempotent upload -> (stored, created).
 - `list_objects`, `delete_object`, `object_out`.
-- `Light`, `parse_light(...)`, `resolve_light(loaded, light)`: the light of a tile request.
+- `Light`, `parse_light(...)` (`service.objects.lights`), `resolve_light(loaded, light)`:
+  the light of a tile request.
 - `tile_region(...)`, `render_region(...)`, `encode_image(...)`: relit (or layer) pixels
   of a region of a level, exposed, then encoded as 8/16-bit PNG or float TIFF.
 - `pixel(...)`: the BRDF at one pixel with its predicted error.
 - `sweep_orphans(store, chunks)`: remove chunk groups no row points at.
 
-Relighting is `models.relighting` (no physics here): for a linear estimator the relit
-value of a pixel vector v is ``(H_new W) v + H_new b``, one dot product per pixel.
+Relighting and every layer are the estimator's (`models.estimators.BrdfEstimator`:
+``relighting`` and ``pixel_map``; no physics here and no question of its kind): for a
+linear estimator the relit value of a pixel vector v is ``(H_new W) v + H_new b``, one
+dot product per pixel.
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
-import math
 from collections import OrderedDict
-from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from threading import Lock
 from typing import TYPE_CHECKING, Any
 
 import imagecodecs
 import numpy as np
-import pydantic_core
 import tifffile
-from pydantic import TypeAdapter, ValidationError
 
 from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
+from models.estimators import PixelMap
 from models.lights import illumination_from_spec
-from models.relighting import relighting_operator
 from models.system import system_matrix, white_response
 from service.budget import check_time
-from service.errors import BadRequest, NotFound, ObjectNotFound, Unprocessable
-from service.estimators.service import load_estimator
+from service.errors import NotFound, ObjectNotFound, Unprocessable
+from service.estimators.service import LoadedEstimator, load_estimator
 from service.identity import canonical_json
 from service.images.encode import highlight_reference
 from service.images.service import (
@@ -58,10 +57,10 @@ from service.images.service import (
     physical_range_warning,
 )
 from service.intake import image_limits
+from service.objects.lights import LIGHT_SHORTHANDS, Light, parse_light
+from service.objects.pyramid import level_name, level_shape, max_level_of, pyramid_levels
 from service.objects.schemas import TILE_SIZE, ObjectOut, PixelOut
-from service.rigs.schemas import Illumination
-from service.rigs.service import check_illumination_limits, load_rig
-from service.settings import Settings
+from service.rigs.service import Rig, load_rig
 from service.storage.base import NotFoundError, Store, StoredObject, utc_now
 from service.storage.cache import ValueCache
 from service.storage.chunks import ChunkStore, new_location
@@ -90,13 +89,6 @@ __all__ = [
     "tile_region",
 ]
 
-_ILLUMINATION: TypeAdapter[Any] = TypeAdapter(Illumination)
-#: Query parameters that spell a light without JSON, and the form each builds.
-LIGHT_SHORTHANDS = {
-    "source_array": ("centre_deg", "distance_cm", "count", "spacing_cm", "intensity", "anisotropy"),
-    "point": ("x_cm", "z_cm", "intensity", "anisotropy"),
-    "distant": ("theta_deg", "irradiance"),
-}
 _FLOAT16_MAX = float(np.finfo(np.float16).max)
 _SAMPLE_PIXELS = 20_000
 _OPERATOR_CACHE = 64
@@ -109,53 +101,8 @@ _EXPOSURE_LEVEL = 8
 _FIT_SAMPLE_PIXELS = 4096
 #: Pixels rendered at once (a 256 x 256 tile is one band).
 _BAND_PIXELS = 1 << 16
-
-
-def _level_name(level: int) -> str:
-    return f"level_{level}"
-
-
-def max_level_of(width: int, height: int) -> int:
-    """Deep-zoom level of full resolution: ceil(log2(max(W, H)))."""
-    return max(0, math.ceil(math.log2(max(width, height))))
-
-
-def level_shape(width: int, height: int, level: int) -> tuple[int, int]:
-    """``(w, h)`` of a level: ceil(W / 2^(max_level - level)) and the same for H."""
-    factor = 2 ** (max_level_of(width, height) - level)
-    return -(-width // factor), -(-height // factor)
-
-
-def _halve(v: np.ndarray) -> np.ndarray:
-    """2 x 2 mean of (h, w, C, m), an odd last row or column repeated (Deep Zoom sizes)."""
-    h, w = v.shape[:2]
-    if h % 2:
-        v = np.concatenate([v, v[-1:]], axis=0)
-    if w % 2:
-        v = np.concatenate([v, v[:, -1:]], axis=1)
-    out = v[0::2, 0::2].astype(np.float32)
-    out += v[1::2, 0::2]
-    out += v[0::2, 1::2]
-    out += v[1::2, 1::2]
-    out *= 0.25
-    return out
-
-
-def _pyramid(v: np.ndarray, dtype: np.dtype[Any]) -> Iterator[tuple[str, np.ndarray, tuple]]:
-    """Every level from full resolution down to 1 x 1, in tiles (chunks of all C, m)."""
-    height, width, channels, m = v.shape
-    level = max_level_of(width, height)
-    current = v
-    while True:
-        yield (
-            _level_name(level),
-            current.astype(dtype, copy=False),
-            (TILE_SIZE, TILE_SIZE, channels, m),
-        )
-        if level == 0:
-            return
-        current = _halve(current)
-        level -= 1
+#: The extra outputs of `models.estimators.BrdfEstimator.estimation` a pixel answers.
+_PIXEL_INCLUDES = frozenset({"weights", "error_std"})
 
 
 def object_id_of(estimator_id: str, v: np.ndarray) -> str:
@@ -184,18 +131,6 @@ def object_id_of(estimator_id: str, v: np.ndarray) -> str:
 # -- loaded objects ------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Light:
-    """The light of a tile request in its canonical JSON form (an illumination)."""
-
-    spec: dict[str, Any]
-
-    @property
-    def key(self) -> str:
-        """Canonical JSON text of the light (identity of a rendering)."""
-        return canonical_json(self.spec).decode()
-
-
 @dataclass
 class LoadedObject:
     """An object ready to render: its row, its opened levels and its estimator.
@@ -205,7 +140,7 @@ class LoadedObject:
     stored : StoredObject
         The row.
     context : ImageContext
-        The estimator (W, b or a model fit) with the rig's H and sensitivities.
+        The estimator (any kind) with the rig's H and sensitivities.
     levels : dict of int to zarr.Array
         The pyramid, by deep-zoom level; every read verified against the row's checksums.
     illuminations : tuple of Light
@@ -219,7 +154,7 @@ class LoadedObject:
     levels: dict[int, Any]
     illuminations: tuple[Light, ...]
     error_std: np.ndarray | None
-    _operators: OrderedDict[str, tuple[np.ndarray, np.ndarray, float]] = field(
+    _operators: OrderedDict[str, tuple[PixelMap, float]] = field(
         default_factory=OrderedDict, repr=False
     )
     _references: OrderedDict[str, float] = field(default_factory=OrderedDict, repr=False)
@@ -246,12 +181,10 @@ class LoadedObject:
         """Level of full resolution."""
         return int(self.stored.metadata["max_level"])
 
-    def operator(self, light: Light) -> tuple[np.ndarray, np.ndarray, float]:
-        """``(a, c, white)`` of a light: relit = a . v + c; white = a perfect diffuser's.
-
-        ``a`` is (m,) float32 (``h_new W``), ``c`` a float32 scalar array (``h_new b``),
-        ``white`` the relit value of a diffuser of luminance factor 1 (``sum h_new``).
-        """
+    def relighting(self, light: Light) -> tuple[PixelMap, float]:
+        """``(relit, white)`` of a light: the estimator's relighting map under it
+        (`models.estimators.BrdfEstimator.relighting`) and the relit value of a perfect
+        diffuser of luminance factor 1 (``sum h_new``)."""
         key = light.key
         with self._lock:
             hit = self._operators.get(key)
@@ -261,12 +194,7 @@ class LoadedObject:
         h_new = system_matrix(
             [illumination_from_spec(light.spec)], self.context.grid, self.context.sensitivity
         )
-        white = float(white_response(h_new)[0])
-        if self.context.linear:
-            A, c = relighting_operator(h_new, self.context.W, self.context.b)
-            value = (A[0].astype(np.float32), np.float32(c[0]), white)
-        else:
-            value = (h_new[0].astype(np.float32), np.float32(0.0), white)
+        value = (self.context.estimator.relighting(h_new), float(white_response(h_new)[0]))
         with self._lock:
             self._operators[key] = value
             while len(self._operators) > _OPERATOR_CACHE:
@@ -275,7 +203,7 @@ class LoadedObject:
 
     def diffuser_value(self, light: Light) -> float:
         """A perfect diffuser's relit value under a light (times the largest channel gain)."""
-        white = self.operator(light)[2]
+        white = self.relighting(light)[1]
         gain = self.context.channel_gain(self.stored.metadata["channels"])
         return white if gain is None else white * float(np.max(gain))
 
@@ -295,7 +223,7 @@ class LoadedObject:
                 self._references.move_to_end(key)
                 return hit
         sample = self._exposure_sample()
-        if not self.context.linear:
+        if not self.relighting(light)[0].linear:  # a posterior or a fit per pixel costs more
             sample = sample[:: max(1, sample.shape[0] // _FIT_SAMPLE_PIXELS)]
         values, white = _relit(self, sample, light)
         reference = highlight_reference(values)
@@ -320,9 +248,9 @@ class LoadedObject:
 def load_object(
     store: Store,
     chunks: ChunkStore,
-    objects: ValueCache[Any],
-    cache: ValueCache[Any],
-    rigs: ValueCache[Any],
+    objects: ValueCache[LoadedObject],
+    cache: ValueCache[LoadedEstimator],
+    rigs: ValueCache[Rig],
     object_id: str,
 ) -> LoadedObject:
     """Return the object ready to render (loaded once, then from the ``objects`` cache).
@@ -341,11 +269,10 @@ def load_object(
         context = load_context(store, cache, rigs, stored.estimator_id)
         group = chunks.open(stored.location, stored.checksums, stored.id)
         levels = {
-            level: group[_level_name(level)] for level in range(stored.metadata["max_level"] + 1)
+            level: group[level_name(level)] for level in range(stored.metadata["max_level"] + 1)
         }
         definition = load_rig(store, rigs, stored.rig_id).definition
-        estimator = load_estimator(store, cache, stored.estimator_id).estimator
-        error_std = getattr(estimator, "error_std", None)
+        error_std = context.estimator.predicted_error_std
         return LoadedObject(
             stored=stored,
             context=context,
@@ -361,29 +288,23 @@ def load_object(
 
 
 def _plausibility(context: ImageContext, normalised: NormalisedStack) -> list[str]:
-    """Warnings about an upload whose BRDFs would be far outside a physical range."""
-    if normalised.white or not context.linear:
+    """Warnings about an upload whose BRDFs would be far outside a physical range.
+
+    Looked at when the estimator's BRDF is one product per pixel (a fit of thousands of
+    pixels would cost an upload seconds).
+    """
+    brdf = context.estimator.pixel_map("brdf")
+    if normalised.white or not brdf.linear:
         return []
     v = normalised.v.reshape(-1, context.m)
     step = max(1, v.shape[0] // _SAMPLE_PIXELS)
-    rho = v[::step].astype(np.float64) @ context.W.T + context.b
-    warning = physical_range_warning(rho)
+    warning = physical_range_warning(brdf.rows(v[::step]))
     return [warning] if warning else []
 
 
-def _kind(context: ImageContext) -> str:
-    if context.mixture is not None:
-        return "mixture"
-    return "linear" if context.linear else "model_fit"
-
-
 def _layers(context: ImageContext) -> list[str]:
-    """The tile layers an object offers, by its estimator's kind."""
-    if context.mixture is not None:
-        return ["relit", "brdf", "class", "uncertainty"]
-    if context.model_fit is not None:
-        return ["relit", "brdf", *context.model_fit.parameter_names, "residual", "converged"]
-    return ["relit", "brdf"]
+    """The tile layers an object offers: relit, brdf and the estimator's own layers."""
+    return ["relit", "brdf", *context.estimator.layers]
 
 
 def _exposure_reference(context: ImageContext, normalised: NormalisedStack) -> float:
@@ -396,6 +317,40 @@ def _exposure_reference(context: ImageContext, normalised: NormalisedStack) -> f
     p99 = np.percentile(v[::step], 99.0, axis=0)
     ratios = [p / w for p, w in zip(p99, white, strict=True) if w > 0 and p > 0]
     return float(np.median(ratios)) if ratios else 1.0
+
+
+def _object_metadata(
+    context: ImageContext,
+    normalised: NormalisedStack,
+    dtype: np.dtype[Any],
+    white_reflectance: float,
+) -> dict[str, Any]:
+    """The metadata of an object's row: its sizes, pyramid, estimator, layers, exposure."""
+    height, width, channels, m = normalised.v.shape
+    levels = max_level_of(width, height) + 1
+    pixels = sum(
+        level_shape(width, height, level)[0] * level_shape(width, height, level)[1]
+        for level in range(levels)
+    )
+    return {
+        "width": width,
+        "height": height,
+        "channels": channels,
+        "channel_axis": normalised.channel_axis,
+        "m": m,
+        "dtype": dtype.name,
+        "dark": normalised.dark,
+        "white": normalised.white,
+        "white_reflectance": white_reflectance,
+        "tile_size": TILE_SIZE,
+        "max_level": levels - 1,
+        "method": context.estimator.method,
+        "kind": context.estimator.kind,
+        "layers": _layers(context),
+        "exposure_reference": _exposure_reference(context, normalised),
+        "warnings": _plausibility(context, normalised),
+        "bytes": int(pixels * channels * m * dtype.itemsize),
+    }
 
 
 def create_object(
@@ -468,42 +423,13 @@ def create_object(
         return store.get_object(identity), False
     except NotFoundError:
         pass
-    height, width, channels, m = v.shape
-    levels = max_level_of(width, height) + 1
-    metadata = {
-        "width": width,
-        "height": height,
-        "channels": channels,
-        "channel_axis": normalised.channel_axis,
-        "m": m,
-        "dtype": dtype.name,
-        "dark": normalised.dark,
-        "white": normalised.white,
-        "white_reflectance": white_reflectance,
-        "tile_size": TILE_SIZE,
-        "max_level": levels - 1,
-        "method": estimator.estimator.method,
-        "kind": _kind(context),
-        "layers": _layers(context),
-        "exposure_reference": _exposure_reference(context, normalised),
-        "warnings": _plausibility(context, normalised),
-        "bytes": 0,
-    }
+    metadata = _object_metadata(context, normalised, dtype, white_reflectance)
     location = new_location(identity)
     try:
         checksums = chunks.write(
             location,
-            _pyramid(stored_v, dtype),
+            pyramid_levels(stored_v, dtype),
             attributes={"brdf_object": identity, "estimator_id": estimator_id, "layout": "h,w,c,m"},
-        )
-        metadata["bytes"] = int(
-            sum(
-                level_shape(width, height, level)[0] * level_shape(width, height, level)[1]
-                for level in range(levels)
-            )
-            * channels
-            * m
-            * dtype.itemsize
         )
         stored, created = store.put_object(
             StoredObject(
@@ -539,7 +465,7 @@ def get_object(store: Store, object_id: str) -> StoredObject:
 
 
 def delete_object(
-    store: Store, chunks: ChunkStore, objects: ValueCache[Any], object_id: str
+    store: Store, chunks: ChunkStore, objects: ValueCache[LoadedObject], object_id: str
 ) -> None:
     """Delete the row (the object disappears at once), then its chunks."""
     try:
@@ -597,109 +523,6 @@ def object_out(stored: StoredObject, base_url: str = "/v1") -> ObjectOut:
 
 
 # -- lights ---------------------------------------------------------------------------------
-
-
-def parse_light(
-    light: str | None, shorthand: Mapping[str, str], index: int | None, settings: Settings
-) -> Light | None:
-    """The light of a request: ``light`` JSON, a shorthand, or a rig illumination's index.
-
-    Parameters
-    ----------
-    light : str or None
-        JSON of one illumination in the rig's forms (``{"source_array": {...}}``,
-        ``{"point_sources": [...]}``, ``{"distant": {...}}``, ``{"measured": [...]}``).
-    shorthand : mapping of str to str
-        Query parameters of `LIGHT_SHORTHANDS` (``centre_deg`` and ``distance_cm`` make a
-        source array, ``x_cm`` and ``z_cm`` a point source, ``theta_deg`` a distant light).
-    index : int or None
-        The rig's illumination of this index (from 0).
-    settings : Settings
-        Source limits.
-
-    Returns
-    -------
-    Light or None
-        None when nothing is given (the caller uses the rig's first illumination).
-
-    Raises
-    ------
-    BadRequest
-        ``light`` is not JSON, or more than one way of giving the light is used.
-    Unprocessable
-        The light is not a valid illumination.
-    """
-    given = [
-        name
-        for name, present in (
-            ("light", light is not None),
-            ("illumination", index is not None),
-            ("shorthand", bool(shorthand)),
-        )
-        if present
-    ]
-    if len(given) > 1:
-        raise BadRequest(
-            f"the light is given in {len(given)} ways ({', '.join(given)}); give one: light= "
-            "JSON, illumination= index, or the parameters of one form (centre_deg, "
-            "distance_cm, ...; x_cm, z_cm; theta_deg)"
-        )
-    if index is not None:
-        return Light({"index": index})
-    if light is not None:
-        try:
-            spec = pydantic_core.from_json(light)  # bounded nesting: a ValueError, not a crash
-        except ValueError as exc:
-            raise BadRequest(
-                f"light is not valid JSON ({exc}); expected one illumination in the rig's "
-                'forms, e.g. {"source_array": {"centre_deg": 30, "distance_cm": 10}}'
-            ) from None
-    elif shorthand:
-        spec = _shorthand_spec(shorthand)
-    else:
-        return None
-    try:
-        validated = _ILLUMINATION.validate_python(spec)
-    except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc'] if not str(p).startswith('~')) or 'light'}: "
-            f"{e['msg']}"
-            for e in exc.errors(include_url=False)[:5]
-        )
-        raise Unprocessable(
-            f"light is not a valid illumination: {problems}; expected one of the rig's forms "
-            '({"source_array": {...}}, {"point_sources": [...]}, {"distant": {...}}, '
-            '{"measured": [...]})'
-        ) from None
-    check_illumination_limits([validated], settings, "light")
-    return Light(validated.model_dump(mode="json", exclude_none=True))
-
-
-def _shorthand_spec(values: Mapping[str, str]) -> dict[str, Any]:
-    forms = [
-        form
-        for form, names in LIGHT_SHORTHANDS.items()
-        if {n for n in names if n not in ("intensity", "anisotropy")} & set(values)
-    ]
-    if len(forms) != 1:
-        raise BadRequest(
-            f"the light parameters {sorted(values)} do not name one form; expected "
-            "centre_deg and distance_cm (a source array, optionally count, spacing_cm, "
-            "intensity, anisotropy), x_cm and z_cm (a point source) or theta_deg (distant)"
-        )
-    form = forms[0]
-    extra = set(values) - set(LIGHT_SHORTHANDS[form])
-    if extra:
-        raise BadRequest(f"the light parameters {sorted(extra)} do not belong to a {form} light")
-    body: dict[str, Any] = {}
-    for name, text in values.items():
-        try:
-            body[name] = int(text) if name == "count" else float(text)
-        except ValueError:
-            raise BadRequest(f"light parameter {name}={text!r} is not a number") from None
-    if form == "point":
-        return {"point_sources": [body]}
-    return {form: body}
 
 
 def resolve_light(loaded: LoadedObject, light: Light | None) -> Light:
@@ -805,7 +628,6 @@ def _render_values(
     angle_deg: float | None,
 ) -> tuple[np.ndarray, float]:
     """`render_region` of the pixel vectors ``v`` (h, w, C, m) float32 of one band."""
-    meta = loaded.stored.metadata
     if layer == "relit":
         return _relit(loaded, v, light)[0], loaded.auto_reference(light)
     context = loaded.context
@@ -817,32 +639,22 @@ def _render_values(
             f"layer {layer!r} is not offered by this object; expected one of {layers}"
         )
     if layer == "brdf":
-        k = _grid_index(context, angle_deg)
-        if context.linear:
-            row = context.W[k].astype(np.float32)
-            out = (flat @ row).reshape(shape)
-            out += np.float32(context.b[k])
-        else:
-            out = _estimate_brdf(context, flat)[:, k].reshape(shape)
-        return out, 1.0
-    if context.mixture is not None:
-        if layer == "class":
-            weights = context.mixture.posterior(flat, error_std=False, workers=1).weights
-            return np.argmax(weights, axis=1).astype(np.float32).reshape(shape), float(
-                max(context.mixture.K - 1, 1)
-            )
-        std = context.mixture.posterior(flat, weights=False, workers=1).error_std
-        return std.mean(axis=1).astype(np.float32).reshape(shape), 1.0
-    result = context.model_fit.estimate(flat)
-    if layer == "residual":
+        brdf = context.estimator.pixel_map("brdf", [_grid_index(context, angle_deg)])
+        return _finite(brdf.rows(flat)).reshape(shape), 1.0
+    pixel_map = context.estimator.pixel_map(layer)
+    reference = pixel_map.full_scale
+    if reference is None:  # a layer in pixel units: a tenth of a white diffuser's brightest
         reference = (
-            0.1 * float(np.max(white_response(context.H))) * float(meta["exposure_reference"])
+            0.1
+            * float(np.max(white_response(context.H)))
+            * float(loaded.stored.metadata["exposure_reference"])
         )
-        return np.asarray(result.residual, dtype=np.float32).reshape(shape), reference
-    if layer == "converged":
-        return np.asarray(result.converged, dtype=np.float32).reshape(shape), 1.0
-    values = np.nan_to_num(np.asarray(result.parameters[layer], dtype=np.float32))
-    return values.reshape(shape), float(context.model_fit.bounds[layer][1]) or 1.0
+    return pixel_map.rows(flat).reshape(shape), reference
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+    """NaN (pixels a fit cannot fit: no signal) as 0, in place; infinities kept."""
+    return np.nan_to_num(values, copy=False, nan=0.0, posinf=np.inf, neginf=-np.inf)
 
 
 def _relit(loaded: LoadedObject, v: np.ndarray, light: Light) -> tuple[np.ndarray, float]:
@@ -850,13 +662,8 @@ def _relit(loaded: LoadedObject, v: np.ndarray, light: Light) -> tuple[np.ndarra
 
     Both are times the rig's channel sensitivities (the diffuser's by the largest).
     """
-    a, c, _ = loaded.operator(light)
-    if loaded.context.linear:
-        # one (P, m) @ (m,) product: a 4-D matmul broadcast was measured 4x slower
-        out = (v.reshape(-1, v.shape[-1]) @ a).reshape(v.shape[:-1])
-        out += c
-    else:
-        out = _fit_relit(loaded, v, a)
+    relighting, _ = loaded.relighting(light)
+    out = _finite(relighting.rows(v.reshape(-1, v.shape[-1]))).reshape(v.shape[:-1])
     gain = loaded.context.channel_gain(loaded.stored.metadata["channels"])
     if gain is not None:
         out *= gain.astype(np.float32)
@@ -877,21 +684,6 @@ def _grid_index(context: ImageContext, angle_deg: float | None) -> int:
             f"from {angles[0]:g} to {angles[-1]:g} deg)"
         )
     return int(hits[0])
-
-
-def _estimate_brdf(context: ImageContext, flat: np.ndarray) -> np.ndarray:
-    """BRDFs (P, n) float32 of pixel vectors (P, m) by a non-linear estimator."""
-    if context.mixture is not None:
-        rho = context.mixture.estimate(flat, workers=1)
-    else:
-        rho = context.model_fit.estimate(flat).brdf
-    return np.nan_to_num(np.asarray(rho, dtype=np.float32))
-
-
-def _fit_relit(loaded: LoadedObject, v: np.ndarray, h_new: np.ndarray) -> np.ndarray:
-    """Relit values of a non-linear estimator's object: estimate, then ``h_new rho``."""
-    flat = v.reshape(-1, v.shape[-1])
-    return (_estimate_brdf(loaded.context, flat) @ h_new).reshape(v.shape[:-1])
 
 
 def encode_image(
@@ -951,6 +743,7 @@ def pixel(loaded: LoadedObject, x: int, y: int) -> PixelOut:
         )
     v = np.asarray(loaded.levels[loaded.max_level][y, x], dtype=np.float64)  # (C, m)
     context = loaded.context
+    estimator = context.estimator
     body: dict[str, Any] = {
         "object_id": loaded.stored.id,
         "x": x,
@@ -959,22 +752,20 @@ def pixel(loaded: LoadedObject, x: int, y: int) -> PixelOut:
         "v": v.tolist(),
         "error_std": None if loaded.error_std is None else loaded.error_std.tolist(),
     }
-    if context.linear:
-        rho = v @ context.W.T + context.b  # (C, n)
-    elif context.mixture is not None:
-        posterior = context.mixture.posterior(v, workers=1)
-        rho = np.asarray(posterior.brdf, dtype=np.float64)
-        body["error_std"] = np.asarray(posterior.error_std).mean(axis=0).tolist()
+    # every extra output the estimator gives (a mixture's posterior, a fit's parameters)
+    result = estimator.estimation(v, include=frozenset(estimator.outputs) & _PIXEL_INCLUDES)
+    rho = np.asarray(result.brdf, dtype=np.float64)  # (C, n)
+    if "error_std" in result:
+        body["error_std"] = np.asarray(result["error_std"]).mean(axis=0).tolist()
+    if "weights" in result:
         body["extra"] = {
-            "weights": np.asarray(posterior.weights).tolist(),
-            "labels": list(context.mixture.labels),
+            "weights": np.asarray(result["weights"]).tolist(),
+            "labels": list(result["components"]),
         }
-    else:
-        result = context.model_fit.estimate(v)
-        rho = np.asarray(result.brdf, dtype=np.float64)
-        body["parameters"] = {k: np.asarray(p).tolist() for k, p in result.parameters.items()}
-        body["residual"] = np.asarray(result.residual).tolist()
-        body["converged"] = np.asarray(result.converged).tolist()
+    if "parameters" in result:
+        body["parameters"] = {k: np.asarray(p).tolist() for k, p in result["parameters"].items()}
+        body["residual"] = np.asarray(result["residual"]).tolist()
+        body["converged"] = np.asarray(result["converged"]).tolist()
     body["brdf"] = np.nan_to_num(rho.mean(axis=0)).tolist()
     if rho.shape[0] > 1:
         body["brdf_channels"] = np.nan_to_num(rho).tolist()

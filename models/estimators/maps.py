@@ -1,0 +1,232 @@
+"""What an estimator computes per pixel of an image: `PixelMap`, and how kinds build one.
+
+Every kind of estimator (`models.estimators.kinds.BrdfEstimator`) hands out its per-pixel
+work as a `PixelMap`: k named numbers per pixel vector, applied to pixel vectors in rows
+(``v`` (P, m) -> (P, k)) and to image tiles in columns (``v`` (m, Q) -> ``out`` (k, Q)),
+so that an image pipeline, a tile renderer or a pixel probe never asks which kind it
+holds:
+
+- ``pixel_map("brdf", rows)``: the BRDF at the grid angles ``rows``;
+- ``pixel_map(name)`` for a name of the kind's ``maps`` (``coefficients`` of a linear
+  estimator, ``class``/``weights``/``uncertainty`` of a mixture, ``parameters`` of a
+  model fit) or of its ``layers`` (one number per pixel, with the value a display maps
+  to full scale);
+- ``relighting(H_new)``: the relit values ``s l_new^t rho_hat`` under T new illuminations,
+  for a linear estimator one dot product with the pixel vector itself,
+  ``(H_new W) v + H_new b`` (`models.relighting.relighting_operator`).
+
+Two builders make them: `operator_map` (one `LinearOperator` product, under its overflow
+rule) and `function_map` (any function of pixel rows, e.g. a posterior or a fit).
+
+Reference: the patent's eqs. 1-5 (v_i = s rho^t l_i) applied to a new l_i.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from models._validation import matrix
+from models.errors import InvalidInputError, ShapeError
+from models.estimators.operator import LinearOperator
+
+__all__ = [
+    "PixelMap",
+    "function_map",
+    "operator_map",
+    "relighting_targets",
+    "target_names",
+    "unknown_map",
+]
+
+RowFunction = Callable[[NDArray[Any]], NDArray[Any]]
+"""``function(v)``: the (P, k) outputs of P pixel vectors ``v`` (P, m)."""
+
+
+@dataclass(frozen=True)
+class PixelMap:
+    """k named numbers per pixel vector, applied in rows or in image-tile columns.
+
+    Attributes
+    ----------
+    names : tuple of str
+        The k outputs, in order.
+    rows : callable
+        ``rows(v)``: ``v`` (P, m) float32 -> (P, k) float32. Results beyond the float
+        range are inf (a display clips them).
+    columns : callable
+        ``columns(v, out)``: ``v`` (m, Q) float32, written into ``out`` (k, Q) float32 (a
+        reused tile buffer). A linear map raises `models.errors.OverflowRangeError` for
+        finite values whose results leave the float32 range (`LinearOperator`'s rule).
+    linear : bool
+        Whether the map is one `LinearOperator` product per pixel (cheap, and bounded by
+        the overflow rule), rather than a posterior or a fit per pixel.
+    metadata : mapping
+        What a file of the map's outputs carries besides them (a mixture's component
+        ``labels``, a fit's ``parameters``, ``family`` and ``families``, a linear
+        estimator's ``W`` and ``b`` for its coefficients).
+    full_scale : float or None
+        The value a display maps to full scale (1 unless the layer says otherwise);
+        None for a layer in the units of the pixel values (a fit's residual).
+
+    Examples
+    --------
+    >>> op = LinearOperator(np.array([[1.0, 1.0]]), None, np.float32)
+    >>> pm = operator_map(("sum",), op)
+    >>> pm.k, pm.rows(np.ones((2, 2), np.float32)).tolist()
+    (1, [[2.0], [2.0]])
+    """
+
+    names: tuple[str, ...]
+    rows: RowFunction
+    columns: Callable[[NDArray[Any], NDArray[Any]], None]
+    linear: bool = False
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+    full_scale: float | None = 1.0
+
+    @property
+    def k(self) -> int:
+        """The number of outputs per pixel vector."""
+        return len(self.names)
+
+
+def operator_map(
+    names: Sequence[str],
+    operator: LinearOperator,
+    *,
+    metadata: Mapping[str, Any] | None = None,
+    full_scale: float | None = 1.0,
+) -> PixelMap:
+    """The `PixelMap` of one linear product ``W v + b`` (a `LinearOperator`).
+
+    Parameters
+    ----------
+    names : sequence of str
+        One name per row of the operator.
+    operator : LinearOperator
+        The map, prepared for float32.
+    metadata, full_scale
+        As `PixelMap`.
+
+    Returns
+    -------
+    PixelMap
+
+    Examples
+    --------
+    >>> op = LinearOperator(np.array([[2.0, 0.0], [0.0, 1.0]]), np.array([0.0, 1.0]), np.float32)
+    >>> pm = operator_map(("a", "b"), op)
+    >>> out = np.empty((2, 1), np.float32)
+    >>> pm.columns(np.array([[1.0], [3.0]], np.float32), out)
+    >>> out.ravel().tolist(), pm.linear
+    ([2.0, 4.0], True)
+    """
+    if len(names) != operator.k:
+        raise ShapeError(f"{len(names)} names for an operator of {operator.k} outputs")
+
+    def rows(v: NDArray[Any]) -> NDArray[Any]:
+        v = np.ascontiguousarray(v, dtype=operator.dtype)
+        out = np.empty((v.shape[0], operator.k), dtype=operator.dtype)
+        return operator.apply(v, out)
+
+    def columns(v: NDArray[Any], out: NDArray[Any]) -> None:
+        operator.apply(v, out, layout="columns", overflow="raise")
+
+    return PixelMap(tuple(names), rows, columns, True, dict(metadata or {}), full_scale)
+
+
+def function_map(
+    names: Sequence[str],
+    function: RowFunction,
+    *,
+    metadata: Mapping[str, Any] | None = None,
+    full_scale: float | None = 1.0,
+) -> PixelMap:
+    """The `PixelMap` of a function of pixel rows (a posterior, a fit per pixel).
+
+    Parameters
+    ----------
+    names : sequence of str
+        The function's k outputs.
+    function : callable
+        ``function(v)``: (P, m) -> (P, k).
+    metadata, full_scale
+        As `PixelMap`.
+
+    Returns
+    -------
+    PixelMap
+
+    Examples
+    --------
+    >>> pm = function_map(("peak",), lambda v: v.max(axis=1, keepdims=True))
+    >>> out = np.empty((1, 2), np.float32)
+    >>> pm.columns(np.array([[1.0, 5.0], [3.0, 2.0]], np.float32), out)
+    >>> out.tolist(), pm.linear
+    ([[3.0, 5.0]], False)
+    """
+    k = len(names)
+
+    def rows(v: NDArray[Any]) -> NDArray[Any]:
+        return np.asarray(function(v), dtype=np.float32).reshape(-1, k)
+
+    def columns(v: NDArray[Any], out: NDArray[Any]) -> None:
+        out[...] = rows(v.T).T
+
+    return PixelMap(tuple(names), rows, columns, False, dict(metadata or {}), full_scale)
+
+
+def relighting_targets(H_new: ArrayLike, n: int) -> NDArray[np.float64]:
+    """Check the system-matrix rows of T new illuminations against a grid of n angles.
+
+    Parameters
+    ----------
+    H_new : (T, n) array_like
+        Rows ``s l_new^t`` on the estimator's grid (`models.system.system_matrix`).
+    n : int
+        The estimator's grid size.
+
+    Returns
+    -------
+    (T, n) ndarray
+
+    Examples
+    --------
+    >>> relighting_targets([[0.0, 1.0]], 2).shape
+    (1, 2)
+    """
+    H_new = matrix(H_new, "new system matrix H_new")
+    if H_new.shape[1] != n:
+        raise ShapeError(
+            f"H_new must have one column per grid angle of the estimator (n = {n}), got "
+            f"shape {H_new.shape}"
+        )
+    return H_new
+
+
+def unknown_map(name: str, method: str, offered: Sequence[str]) -> InvalidInputError:
+    """The error for a map or layer an estimator does not give (raise it).
+
+    Examples
+    --------
+    >>> str(unknown_map("class", "wiener", ("brdf", "coefficients")))
+    "'class' is not given by wiener estimators; they give brdf, coefficients"
+    """
+    return InvalidInputError(
+        f"{name!r} is not given by {method} estimators; they give {', '.join(offered)}"
+    )
+
+
+def target_names(count: int) -> tuple[str, ...]:
+    """Names of the outputs of a relighting under ``count`` targets.
+
+    Examples
+    --------
+    >>> target_names(2)
+    ('target 0', 'target 1')
+    """
+    return tuple(f"target {t}" for t in range(count))
