@@ -1,11 +1,13 @@
 // The object page: a deep-zoom view of a stored object relit under a virtual light.
 //
 // Tiles come from GET /v1/objects/{id}/tiles/{level}/{col}/{row}.png?light=...; the light
-// is the rig's first illumination moved to the direction theta chosen with the slider or
-// the half-sphere (a source array keeps its distance, count and spacing; point sources
-// turn about the measured point; a distant or measured light becomes a distant light).
-// Clicking the image plots the BRDF there (GET /v1/objects/{id}/pixels/{x},{y}) with its
-// predicted error band; a second click adds a point to compare.
+// is the one of the rig's kind (objectlight.js): on an in-plane rig its first illumination
+// moved to the direction theta chosen with the slider or the half-sphere, on a hemisphere
+// rig a directional light dragged over the disc. Clicking the image plots what was
+// estimated there (GET /v1/objects/{id}/pixels/{x},{y}): the BRDF against the angle with
+// its predicted error band, or on a hemisphere rig the reflectance field over the disc
+// with its predicted error (fieldplot.js, on GET /v1/rigs/{id}/directions); a second click
+// adds a point to compare.
 //
 // A change of light, layer or exposure loads a second image on top of the first and
 // removes the first once every tile of the second is drawn, so the view never goes blank;
@@ -14,7 +16,7 @@
 
 import { apiKey, authHeaders, getJSON, pageParam } from "./api.js";
 import { colour, fmt, h, keyValueTable, showError } from "./dom.js";
-import { hemisphere } from "./hemisphere.js";
+import { fieldPlot } from "./fieldplot.js";
 import {
   actualPixels,
   chooseDrawer,
@@ -22,10 +24,10 @@ import {
   exactTilesWhenPixelAligned,
   OSD,
 } from "./deepzoom.js";
+import { discLight, planeLight } from "./objectlight.js";
 import { iiifBase, tileUrl } from "./objects.js";
 import { linePlot } from "./plot.js";
 
-const STEP_DEG = 0.5;
 const LAYER_NAMES = {
   relit: "Relit (virtual light)",
   brdf: "BRDF at one angle",
@@ -33,58 +35,9 @@ const LAYER_NAMES = {
   converged: "Fit converged",
   class: "Class map",
   uncertainty: "Uncertainty (predicted error)",
+  normals: "Normals ((n + 1)/2 as RGB)",
+  albedo: "Albedo",
 };
-
-function degrees(rad) {
-  return (rad * 180) / Math.PI;
-}
-
-/** The virtual light's family, from the rig's first illumination. */
-export function lightModel(rig) {
-  const first = rig.definition.illuminations[0];
-  const geometry = rig.geometry[0];
-  const nominals = rig.geometry.map((g) => g.nominal_deg).filter((d) => d !== null);
-  const grid = rig.angles_deg;
-  // how far the first illumination's rays spread around its nominal angle
-  const spread = Math.max(
-    0,
-    ...geometry.sources.map((s) => Math.abs(degrees(Math.atan2(s.x_cm, s.z_cm)) - geometry.nominal_deg)),
-  );
-  let min = Math.min(...nominals);
-  let max = Math.max(...nominals);
-  if (!(max > min)) {
-    min = grid[0];
-    max = grid[grid.length - 1];
-  }
-  min = Math.max(min, grid[0] + spread);
-  max = Math.min(max, grid[grid.length - 1] - spread);
-  const snap = (d) => Math.round(d / STEP_DEG) * STEP_DEG;
-  const start = geometry.nominal_deg ?? (min + max) / 2;
-  let spec;
-  if (first.source_array) {
-    spec = (theta) => ({ source_array: { ...first.source_array, centre_deg: theta } });
-  } else if (first.point_sources) {
-    spec = (theta) => {
-      const turn = ((theta - geometry.nominal_deg) * Math.PI) / 180;
-      const [c, s] = [Math.cos(turn), Math.sin(turn)];
-      return {
-        point_sources: first.point_sources.map(({ axis, ...source }) => ({
-          ...source,
-          x_cm: source.x_cm * c + source.z_cm * s,
-          z_cm: -source.x_cm * s + source.z_cm * c,
-        })),
-      };
-    };
-  } else {
-    spec = (theta) => ({ distant: { theta_deg: theta } });
-  }
-  return {
-    min: Math.ceil(min / STEP_DEG) * STEP_DEG,
-    max: Math.floor(max / STEP_DEG) * STEP_DEG,
-    start: snap(Math.min(max, Math.max(min, start))),
-    spec,
-  };
-}
 
 async function main() {
   const page = document.getElementById("page");
@@ -99,14 +52,18 @@ async function main() {
       getJSON(`rigs/${encodeURIComponent(object.rig_id)}`),
       getJSON(`estimators/${encodeURIComponent(object.estimator_id)}`),
     ]);
-    render(page, object, rig, estimator);
+    const directions =
+      rig.domain === "hemisphere"
+        ? (await getJSON(`rigs/${encodeURIComponent(rig.id)}/directions`)).directions
+        : null;
+    render(page, object, rig, estimator, directions);
   } catch (error) {
     showError(page, error);
     document.body.dataset.ready = "true";
   }
 }
 
-function render(page, object, rig, estimator) {
+function render(page, object, rig, estimator, directions) {
   const label = object.label || "(no label)";
   document.title = `${label} \u2014 BRDF viewer`;
   document.getElementById("title").textContent = `Object: ${label}`;
@@ -116,27 +73,19 @@ function render(page, object, rig, estimator) {
     " \u00b7 rig ",
     h("a", { href: `rig.html?id=${encodeURIComponent(rig.id)}` }, rig.label || rig.id.slice(0, 12)),
   );
-  const model = lightModel(rig);
+  const angles = estimator.angles_deg ?? [];
   const state = {
-    theta: model.start,
     layer: "relit",
-    angle: estimator.angles_deg[Math.floor(estimator.angles_deg.length / 2)],
+    angle: angles[Math.floor(angles.length / 2)],
     stops: 0,
     points: [],
   };
+  const light = (directions ? discLight : planeLight)(rig, (started) => {
+    reload(started);
+    if (directions) drawPoints(); // the light's mark on the fields
+  });
 
   // -- the controls ------------------------------------------------------------------
-  const slider = h("input", {
-    type: "range",
-    id: "light-slider",
-    min: model.min,
-    max: model.max,
-    step: STEP_DEG,
-    value: state.theta,
-    "aria-describedby": "light-help",
-  });
-  const sliderOut = h("output", { for: "light-slider", id: "light-value" }, `${fmt(state.theta)}\u00b0`);
-  const hemiBox = h("div", { id: "hemisphere" });
   const exposure = h("input", { type: "range", id: "exposure", min: -4, max: 4, step: 0.5, value: 0 });
   const exposureOut = h("output", { for: "exposure" }, "auto");
   const layerSelect = h(
@@ -147,7 +96,7 @@ function render(page, object, rig, estimator) {
   const angleSelect = h(
     "select",
     { id: "layer-angle", disabled: true },
-    estimator.angles_deg.map((a) => h("option", { value: a, selected: a === state.angle }, `${fmt(a)}\u00b0`)),
+    angles.map((a) => h("option", { value: a, selected: a === state.angle }, `${fmt(a)}\u00b0`)),
   );
   const status = h("p", { class: "status", id: "status", "aria-live": "polite" }, "\u00a0");
   const save = h("button", { type: "button", class: "primary", id: "save-png" }, "Save view as PNG");
@@ -163,14 +112,15 @@ function render(page, object, rig, estimator) {
     h("button", { type: "submit", class: "secondary" }, "Inspect pixel"),
   );
   const osdBox = h("div", { id: "osd", role: "application", "aria-label": `Deep-zoom view of ${label}; click a point to plot its BRDF` });
-  const plotBox = h("div", { id: "brdf-plot" }, h("p", { class: "empty" }, "Click the image (or inspect a pixel) to plot the BRDF there; a second click compares two points."));
+  const what = directions ? "reflectance field" : "BRDF";
+  const plotBox = h("div", { id: directions ? "field-plot" : "brdf-plot" }, h("p", { class: "empty" }, `Click the image (or inspect a pixel) to plot the ${what} there; a second click compares two points.`));
   const pointInfo = h("div", { id: "point-info" });
 
   const iiifLink = h("a", { id: "iiif-link" }, "this view as a IIIF image");
   const updateIiif = () => {
     // auto exposure, as the tiles here: an image service's own default is the capture's
     const view = state.layer === "relit"
-      ? { light: model.spec(state.theta), scale: "auto" }
+      ? { light: light.spec(), scale: "auto" }
       : { layer: state.layer, angle_deg: state.angle, scale: "auto" };
     const base = iiifBase(object, view);
     iiifLink.href = `iiif.html?url=${encodeURIComponent(`${base}/info.json`)}`;
@@ -180,15 +130,7 @@ function render(page, object, rig, estimator) {
   const controls = h(
     "div",
     { class: "controls" },
-    h(
-      "fieldset",
-      {},
-      h("legend", {}, "Virtual light"),
-      h("label", { for: "light-slider" }, "Direction \u03b8 (deg) ", sliderOut),
-      slider,
-      h("p", { class: "sub", id: "light-help" }, `From ${fmt(model.min)}\u00b0 to ${fmt(model.max)}\u00b0, the rig's range; arrow keys move it by ${STEP_DEG}\u00b0. Or drag the light on the half-sphere:`),
-      hemiBox,
-    ),
+    light.element,
     h(
       "fieldset",
       {},
@@ -197,8 +139,8 @@ function render(page, object, rig, estimator) {
       exposure,
       h("label", { for: "layer" }, "Layer "),
       layerSelect,
-      h("label", { for: "layer-angle" }, "Angle of the BRDF layer "),
-      angleSelect,
+      directions ? null : h("label", { for: "layer-angle" }, "Angle of the BRDF layer "),
+      directions ? null : angleSelect,
     ),
     h("div", {}, save, " ", actual),
     status,
@@ -216,7 +158,10 @@ function render(page, object, rig, estimator) {
     h(
       "section",
       { class: "card", "aria-labelledby": "brdf-h", style: "margin-top:1rem" },
-      h("h2", { id: "brdf-h" }, "BRDF at a point"),
+      h("h2", { id: "brdf-h" }, directions ? "Reflectance field at a point" : "BRDF at a point"),
+      directions
+        ? h("p", { class: "sub" }, "The estimated field f(\u03c9) = \u03c1 max(0, n \u00b7 \u03c9) over the rig's directions, seen from the camera like the light disc, with the predicted error beside it where the method gives one; n is the pixel's normal. Both points share each colour scale.")
+        : null,
       h("div", { style: "display:flex;gap:1rem;flex-wrap:wrap;align-items:end" }, pickForm, clear),
       plotBox,
       pointInfo,
@@ -226,7 +171,7 @@ function render(page, object, rig, estimator) {
   // -- the deep-zoom view ------------------------------------------------------------
   const query = () => {
     const q = { layer: state.layer === "relit" ? undefined : state.layer };
-    if (state.layer === "relit") q.light = JSON.stringify(model.spec(state.theta));
+    if (state.layer === "relit") q.light = JSON.stringify(light.spec());
     if (state.layer === "brdf") q.angle_deg = state.angle;
     if (state.stops !== 0) q.gain = 2 ** state.stops;
     return q;
@@ -266,7 +211,7 @@ function render(page, object, rig, estimator) {
   viewer.world.addOnceHandler("add-item", (event) => {
     const ready = () => {
       document.body.dataset.ready = "true";
-      document.body.dataset.lightDeg = String(state.theta);
+      Object.assign(document.body.dataset, light.snapshot());
       document.body.dataset.query = JSON.stringify(query());
     };
     if (event.item.getFullyLoaded()) ready();
@@ -285,9 +230,8 @@ function render(page, object, rig, estimator) {
     document.body.dataset.repainting = "true";
     updateIiif();
     const wanted = query();
-    const theta = state.theta;
     const key = JSON.stringify(wanted);
-    loading = { item: null, started, key, theta };
+    loading = { item: null, started, key, snapshot: light.snapshot() };
     viewer.addTiledImage({
       tileSource: tileSource(wanted),
       index: viewer.world.getItemCount(),
@@ -302,7 +246,7 @@ function render(page, object, rig, estimator) {
               repaints.push(ms);
               document.body.dataset.repaintMs = ms.toFixed(1);
               document.body.dataset.repaints = String(repaints.length);
-              document.body.dataset.lightDeg = String(loading.theta);
+              Object.assign(document.body.dataset, loading.snapshot);
               document.body.dataset.query = loading.key;
               status.textContent = `Repainted in ${ms.toFixed(0)} ms`;
               loading = null;
@@ -326,25 +270,6 @@ function render(page, object, rig, estimator) {
   }
 
   // -- light, exposure, layer --------------------------------------------------------
-  const hemi = hemisphere(hemiBox, {
-    min: model.min,
-    max: model.max,
-    step: STEP_DEG,
-    value: state.theta,
-    viewDeg: rig.view_deg,
-    label: "Light direction on the half-sphere (drag, or arrow keys)",
-    onInput: (value) => setTheta(value),
-  });
-  function setTheta(value) {
-    const started = performance.now();
-    if (value === state.theta) return;
-    state.theta = value;
-    slider.value = String(value);
-    sliderOut.textContent = `${fmt(value)}\u00b0`;
-    hemi.set(value);
-    reload(started);
-  }
-  slider.addEventListener("input", () => setTheta(Number(slider.value)));
   exposure.addEventListener("input", () => {
     state.stops = Number(exposure.value);
     exposureOut.textContent = state.stops === 0 ? "auto" : `auto ${state.stops > 0 ? "+" : ""}${state.stops}`;
@@ -353,10 +278,7 @@ function render(page, object, rig, estimator) {
   layerSelect.addEventListener("change", () => {
     state.layer = layerSelect.value;
     angleSelect.disabled = state.layer !== "brdf";
-    const lit = state.layer === "relit";
-    slider.disabled = !lit;
-    hemi.element.setAttribute("aria-disabled", String(!lit));
-    hemi.element.style.opacity = lit ? "" : "0.4";
+    light.setEnabled(state.layer === "relit");
     reload();
   });
   angleSelect.addEventListener("change", () => {
@@ -391,6 +313,41 @@ function render(page, object, rig, estimator) {
   function drawPoints() {
     const ready = state.points.filter((p) => p.data);
     if (ready.length === 0) return;
+    if (directions) drawFields(ready);
+    else drawBrdfs(ready);
+    pointInfo.replaceChildren(
+      ...ready.map((p) =>
+        keyValueTable(
+          {
+            point: `${p.letter}: x = ${p.x}, y = ${p.y}`,
+            "pixel values v": p.data.v.map((row) => row.map((value) => fmt(value, 4)).join(", ")).join(" | "),
+            ...(directions ? pixelShape(p.data) : {}),
+            ...(p.data.parameters ?? {}),
+            ...(p.data.extra ?? {}),
+          },
+        ),
+      ),
+    );
+    document.body.dataset.points = String(ready.length);
+  }
+  function drawFields(ready) {
+    const finite = (rows) => rows.flat().filter(Number.isFinite);
+    const span = (values) => (values.length ? [Math.min(0, ...values), Math.max(1e-12, ...values)] : undefined);
+    const stds = ready.map((p) => (Array.isArray(p.data.error_std) ? p.data.error_std : null));
+    const range = span(finite(ready.map((p) => p.data.field)));
+    const stdRange = span(finite(stds.filter(Boolean)));
+    const boxes = ready.map((p, k) => {
+      const box = h("div", { class: "field-point", "data-point": p.letter });
+      const marks = [{ direction: light.direction(), label: "light", colour: "#e69f00" }];
+      const normal = pixelNormal(p.data);
+      if (normal) marks.push({ direction: normal, label: "n", colour: "#000" });
+      fieldPlot(box, { directions, values: p.data.field, std: stds[k], range, stdRange, marks, label: `${p.letter} (${p.x}, ${p.y})` });
+      return box;
+    });
+    plotBox.replaceChildren(...boxes);
+    plotBox.fields = boxes.map((box) => box.field);
+  }
+  function drawBrdfs(ready) {
     const series = ready.map((p, k) => {
       const { brdf, error_std: std } = p.data;
       const s = { label: `${p.letter} (${p.x}, ${p.y})`, values: brdf, colour: colour(k) };
@@ -407,19 +364,6 @@ function render(page, object, rig, estimator) {
       markers: [{ x: rig.view_deg, label: "mirror" }],
       height: 280,
     });
-    pointInfo.replaceChildren(
-      ...ready.map((p) =>
-        keyValueTable(
-          {
-            point: `${p.letter}: x = ${p.x}, y = ${p.y}`,
-            "pixel values v": p.data.v.map((row) => row.map((value) => fmt(value, 4)).join(", ")).join(" | "),
-            ...(p.data.parameters ?? {}),
-            ...(p.data.extra ?? {}),
-          },
-        ),
-      ),
-    );
-    document.body.dataset.points = String(ready.length);
   }
   viewer.addHandler("canvas-click", (event) => {
     if (!event.quick) return;
@@ -439,7 +383,7 @@ function render(page, object, rig, estimator) {
     viewer.drawer.canvas.toBlob((blob) => {
       const link = h("a", {
         href: URL.createObjectURL(blob),
-        download: `${(object.label || object.id.slice(0, 12)).replace(/[^\w.-]+/g, "_")}-${state.layer}-${fmt(state.theta)}deg.png`,
+        download: `${(object.label || object.id.slice(0, 12)).replace(/[^\w.-]+/g, "_")}-${state.layer}-${light.name()}.png`,
       });
       document.body.append(link);
       link.click();
@@ -449,6 +393,25 @@ function render(page, object, rig, estimator) {
       }, 1000);
     }, "image/png");
   });
+}
+
+/** A hemisphere pixel's unit normal ([x, y, z], or null where the answer has none). */
+function pixelNormal(data) {
+  const normal = data.normal ?? data.normals;
+  if (!Array.isArray(normal)) return null;
+  return Array.isArray(normal[0]) ? normal[0] : normal;
+}
+
+/** The shape facts of a hemisphere pixel: its normal (and tilt) and albedo. */
+function pixelShape(data) {
+  const normal = pixelNormal(data);
+  const facts = {};
+  if (normal) {
+    facts["normal n"] = normal.map((c) => fmt(c, 4)).join(", ");
+    facts["tilt from +z (deg)"] = fmt((Math.acos(Math.min(1, Math.max(-1, normal[2]))) * 180) / Math.PI, 3);
+  }
+  if (data.albedo !== undefined && data.albedo !== null) facts.albedo = data.albedo;
+  return facts;
 }
 
 main();
