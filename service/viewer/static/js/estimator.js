@@ -1,9 +1,12 @@
 // The estimator page: predicted error per angle, training summary, W as a heatmap and,
-// for a mixture prior (wiener_mixture), its components.
+// for a mixture prior (wiener_mixture), its components. On a hemisphere rig the error
+// and each column of W (what one illumination's pixel value adds to the field) are drawn
+// over the disc of the rig's directions (fieldplot.js) instead.
 
 import { getJSON, pageParam } from "./api.js";
 import { colour, fmt, h, keyValueTable, showError } from "./dom.js";
-import { heatmap } from "./heatmap.js";
+import { fieldDisc } from "./fieldplot.js";
+import { diverging, heatmap } from "./heatmap.js";
 import { linePlot } from "./plot.js";
 
 async function main() {
@@ -19,7 +22,11 @@ async function main() {
       getJSON(`rigs/${encodeURIComponent(estimator.rig_id)}`),
       getJSON(`estimators/${encodeURIComponent(id)}/matrix`).catch((error) => ({ error })),
     ]);
-    render(page, estimator, rig, matrix);
+    const directions =
+      rig.domain === "hemisphere"
+        ? (await getJSON(`rigs/${encodeURIComponent(rig.id)}/directions`)).directions
+        : null;
+    render(page, estimator, rig, matrix, directions);
   } catch (error) {
     showError(page, error);
   }
@@ -54,7 +61,7 @@ function mixtureComponents(estimator) {
   }));
 }
 
-function render(page, estimator, rig, matrix) {
+function render(page, estimator, rig, matrix, directions) {
   document.title = `${estimator.method} estimator \u2014 BRDF viewer`;
   document.getElementById("title").textContent =
     `Estimator: ${estimator.method}${estimator.model ? ` (${estimator.model})` : ""}`;
@@ -82,7 +89,7 @@ function render(page, estimator, rig, matrix) {
     h(
       "section",
       { class: "card", "aria-labelledby": "err-h" },
-      h("h2", { id: "err-h" }, "Predicted error standard deviation per angle"),
+      h("h2", { id: "err-h" }, `Predicted error standard deviation per ${directions ? "direction" : "angle"}`),
       h("p", { class: "sub" }, "Under the training prior and the noise model, for one estimated BRDF."),
       errorBox,
     ),
@@ -99,7 +106,13 @@ function render(page, estimator, rig, matrix) {
       "section",
       { class: "card", "aria-labelledby": "w-h" },
       h("h2", { id: "w-h" }, "W: the estimation matrix (\u03c1\u0302 = W v + b)"),
-      h("p", { class: "sub" }, "Rows: grid angles; columns: illuminations. Hover for a value."),
+      h(
+        "p",
+        { class: "sub" },
+        directions
+          ? "Column j of W over the directions, seen from the camera: what a unit value of illumination j adds to the estimated field. Choose j:"
+          : "Rows: grid angles; columns: illuminations. Hover for a value.",
+      ),
       matrixBox,
     ),
   ];
@@ -143,7 +156,7 @@ function render(page, estimator, rig, matrix) {
         meansBox,
       ),
     );
-    if (components.some((c) => Array.isArray(c.mean))) {
+    if (!directions && components.some((c) => Array.isArray(c.mean))) {
       queueMicrotask(() =>
         linePlot(meansBox, {
           x: estimator.angles_deg,
@@ -158,6 +171,10 @@ function render(page, estimator, rig, matrix) {
   page.replaceChildren(h("div", { class: "grid2" }, cards));
 
   const std = estimator.predicted_error?.error_std;
+  if (directions) {
+    renderHemisphere(errorBox, matrixBox, directions, std, matrix, estimator);
+    return;
+  }
   if (Array.isArray(std)) {
     linePlot(errorBox, {
       x: estimator.angles_deg,
@@ -186,6 +203,36 @@ function render(page, estimator, rig, matrix) {
       linePlot(bBox, { x: matrix.angles_deg, series: [{ label: "b", values: matrix.b, colour: colour(2) }], yLabel: "b", height: 180 });
     }
   }
+}
+
+/** The error and W of a hemisphere estimator over the disc of its directions. */
+function renderHemisphere(errorBox, matrixBox, directions, std, matrix, estimator) {
+  if (Array.isArray(std)) {
+    fieldDisc(errorBox, { directions, values: std, size: 260, title: "error std (luminance factor)", label: "Predicted error standard deviation over the hemisphere, seen from above" });
+  } else {
+    errorBox.append(h("p", { class: "empty" }, "This estimator predicts no error per direction."));
+  }
+  if (matrix.error) {
+    matrixBox.append(h("p", { class: "empty", id: "no-matrix" }, noMatrixMessage(estimator, matrix.error)));
+    return;
+  }
+  const legend = h("div", { class: "legend", role: "group", "aria-label": "Column of W to draw" });
+  const disc = h("div", { id: "w-column" });
+  const buttons = matrix.W[0].map((_, j) => {
+    const button = h("button", { type: "button", "aria-pressed": "false" }, String(j + 1));
+    button.addEventListener("click", () => show(j));
+    legend.append(button);
+    return button;
+  });
+  function show(j) {
+    buttons.forEach((b, k) => b.setAttribute("aria-pressed", String(k === j)));
+    const values = matrix.W.map((row) => row[j]);
+    const limit = Math.max(1e-300, ...values.map(Math.abs));
+    fieldDisc(disc, { directions, values, range: [-limit, limit], colourMap: (t) => diverging(2 * t - 1), size: 260, title: `W column ${j + 1}`, label: `Column ${j + 1} of W over the hemisphere, seen from above` });
+    disc.shown = { column: j, values };
+  }
+  matrixBox.append(legend, disc);
+  show(0);
 }
 
 /** Why there is no W to draw, in words (never the raw problem). */

@@ -90,12 +90,12 @@ function cachedCells(directions, size) {
 }
 
 /** A vertical colour bar of `height` px in all, its labels inside that height. */
-function colourBar(range, total) {
+function colourBar(range, total, map) {
   const height = Math.max(40, total - 36);
   const bar = h("canvas", { width: 14, height, class: "field-bar", style: `width:14px;height:${height}px` });
   const ctx = bar.getContext("2d");
   for (let y = 0; y < height; y += 1) {
-    const [r, g, b] = viridis(1 - y / (height - 1));
+    const [r, g, b] = map(1 - y / (height - 1));
     ctx.fillStyle = `rgb(${r},${g},${b})`;
     ctx.fillRect(0, y, 14, 1);
   }
@@ -114,7 +114,8 @@ function colourBar(range, total) {
  * @param {HTMLElement} container
  * @param {object} spec  directions ([[x, y, z], ...] unit), values (n), range ([lo, hi],
  *   default [min(0, min), max]), size (px, default 220), label (aria), title,
- *   marks ([{direction, label, colour}]), describe(index): text of the hover read-out.
+ *   marks ([{direction, label, colour}]), describe(index): text of the hover read-out,
+ *   colourMap (t in [0, 1] -> [r, g, b], default viridis).
  * @returns {HTMLCanvasElement} the disc (with .range, .cells, .size for tests).
  */
 export function fieldDisc(container, spec) {
@@ -127,7 +128,8 @@ export function fieldDisc(container, spec) {
   const canvas = h("canvas", { class: "field-disc", width: size, height: size, role: "img", "aria-label": spec.label ?? "values over the hemisphere" });
   const ctx = canvas.getContext("2d");
   const image = ctx.createImageData(size, size);
-  const colours = values.map((value) => viridis((value - range[0]) / span));
+  const map = spec.colourMap ?? viridis;
+  const colours = values.map((value) => map((value - range[0]) / span));
   for (let p = 0; p < cells.length; p += 1) {
     const index = cells[p];
     if (index < 0) continue;
@@ -165,7 +167,7 @@ export function fieldDisc(container, spec) {
   });
   container.replaceChildren(
     h("div", { class: "field-title" }, spec.title ?? ""),
-    h("div", { class: "heatmap-wrap" }, canvas, colourBar(range, size)),
+    h("div", { class: "heatmap-wrap" }, canvas, colourBar(range, size, map)),
     readout,
   );
   return canvas;

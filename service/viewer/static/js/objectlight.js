@@ -8,7 +8,8 @@
 //   and spacing; point sources turn about the measured point; a distant or measured light
 //   becomes a distant light).
 // - discLight (hemisphere rigs): a directional light of intensity 1 dragged over the disc
-//   (azimuth and elevation, DESIGN 5), starting at the rig's first illumination's direction.
+//   (azimuth and elevation, DESIGN 5; elevation at least one step, above the horizon),
+//   starting at the rig's first illumination's direction.
 
 import { fmt, h } from "./dom.js";
 import { hemisphere } from "./hemisphere.js";
@@ -133,7 +134,7 @@ function startAngles(rig) {
   const mean = unit([0, 1, 2].map((j) => first.reduce((sum, s) => sum + s.direction[j], 0)));
   const snap = (d) => Math.round(d / STEP_DEG) * STEP_DEG + 0;
   const { azimuth, elevation } = angles(mean);
-  return { azimuth: snap(azimuth), elevation: Math.max(0, snap(elevation)) };
+  return { azimuth: snap(azimuth), elevation: Math.max(STEP_DEG, snap(elevation)) };
 }
 
 /** The light disc of a hemisphere rig; onChange(started) on every move. */
@@ -145,6 +146,8 @@ export function discLight(rig, onChange) {
     id: "light",
     ...value,
     step: STEP_DEG,
+    // a directional light must be above the horizon (z > 0)
+    minElevation: STEP_DEG,
     lights: sources.map((s) => s.direction),
     label: "Light direction on the disc, seen from the camera (drag, or arrow keys)",
     onInput: (next) => {
