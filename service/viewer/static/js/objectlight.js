@@ -8,7 +8,7 @@
 //   and spacing; point sources turn about the measured point; a distant or measured light
 //   becomes a distant light).
 // - discLight (hemisphere rigs): a directional light of intensity 1 dragged over the disc
-//   (azimuth and elevation, DESIGN 5; elevation at least one step, above the horizon),
+//   (azimuth and elevation, issue 18; elevation at least one step, above the horizon),
 //   starting at the rig's first illumination's direction.
 
 import { fmt, h } from "./dom.js";

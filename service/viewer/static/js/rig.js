@@ -2,7 +2,7 @@
 //
 // l_i comes from the system matrix, H = s [l_1 .. l_m]^t (docs/method.md,
 // 'The measurement model'): row i of H
-// divided by the camera sensitivity s. A hemisphere rig (DESIGN 5) is drawn in 3-D
+// divided by the camera sensitivity s. A hemisphere rig (issue 18) is drawn in 3-D
 // instead (rig3d.js: top and side views, one marker per light source), and its l_i are
 // drawn over the disc of its directions (fieldplot.js), one illumination at a time.
 

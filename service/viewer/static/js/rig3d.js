@@ -1,4 +1,4 @@
-// The drawing of a hemisphere rig in 3-D (DESIGN 5's frame, sphere.js): a top view (x
+// The drawing of a hemisphere rig in 3-D (the hemisphere frame of issue 18, sphere.js): a top view (x
 // right, y up, as the camera sees the object) and a side view (x right, z up, looking
 // along +y), with one marker per light source. Point LEDs (`point`, and each source of
 // `points`) sit at their positions in cm, drawn to scale with a scale bar; directional
