@@ -1,4 +1,5 @@
-// Directions on the hemisphere in the frame of hemisphere rigs (issue 18):
+// Directions on the hemisphere in the frame of hemisphere rigs (docs/method.md, "Hemisphere
+// rigs"):
 // x to the right of the image, y towards its top row, z out of the object's surface.
 // Azimuth is measured from +x towards +y, elevation above the z = 0 plane (the
 // `azimuth_deg` / `elevation_deg` of the API). The viewer draws the hemisphere as a disc
