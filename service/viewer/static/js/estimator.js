@@ -90,7 +90,7 @@ function render(page, estimator, rig, matrix, directions) {
       "section",
       { class: "card", "aria-labelledby": "err-h" },
       h("h2", { id: "err-h" }, `Predicted error standard deviation per ${directions ? "direction" : "angle"}`),
-      h("p", { class: "sub" }, "Under the training prior and the noise model, for one estimated BRDF."),
+      h("p", { class: "sub" }, `Under the training prior and the noise model, for one estimated ${directions ? "reflectance field" : "BRDF"}.`),
       errorBox,
     ),
     h(

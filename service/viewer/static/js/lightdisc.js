@@ -78,6 +78,8 @@ export function lightDisc(container, spec) {
     tabindex: 0,
     "aria-label": spec.label ?? "Light direction on the disc (drag, or arrow keys)",
     "aria-roledescription": "two-dimensional slider",
+    "aria-valuemin": minElevation,
+    "aria-valuemax": 90,
     "aria-keyshortcuts": "ArrowLeft ArrowRight ArrowUp ArrowDown PageUp PageDown Home",
   });
   drawFrame(root, spec);
@@ -108,6 +110,8 @@ export function lightDisc(container, spec) {
     elevationField.value = String(current.elevation);
     const text = `azimuth ${current.azimuth.toFixed(1)} degrees, elevation ${current.elevation.toFixed(1)} degrees`;
     root.setAttribute("aria-valuetext", text);
+    // a slider needs one number: the elevation (the text says both)
+    root.setAttribute("aria-valuenow", String(current.elevation));
     root.dataset.azimuth = String(current.azimuth);
     root.dataset.elevation = String(current.elevation);
   }

@@ -93,13 +93,14 @@ function drawView(spec, geometry) {
   );
   // the camera: its direction as a dashed line from the point, to the rim
   const [camX, camY] = px(cameraDirection.map((c) => c * radius));
-  root.append(
-    svg("line", { x1: cx, y1: cy, x2: camX, y2: camY, stroke: "#222", "stroke-dasharray": "6 4", class: "camera" }),
-  );
+  // (no label in the drawing, where the lights above would hide it: the caption says it)
+  const cameraTitle = `camera, looking at the object from (${cameraDirection.map((c) => fmt(c, 3)).join(", ")})`;
   if (Math.hypot(camX - cx, camY - cy) > 12) {
-    root.append(svg("text", { x: camX + 5, y: camY + 12, class: "camera-label" }, "camera"));
+    root.append(
+      svg("line", { x1: cx, y1: cy, x2: camX, y2: camY, stroke: "#222", "stroke-dasharray": "6 4", class: "camera" }, svg("title", {}, cameraTitle)),
+    );
   } else {
-    root.append(svg("circle", { cx, cy, r: 9, fill: "none", stroke: "#222", "stroke-dasharray": "3 2", class: "camera" }, svg("title", {}, "camera, looking down along -z")));
+    root.append(svg("circle", { cx, cy, r: 9, fill: "none", stroke: "#222", "stroke-dasharray": "3 2", class: "camera" }, svg("title", {}, cameraTitle)));
   }
   // far sources first, so the near ones stay visible on top
   const depth = 3 - axes[0] - axes[1];
@@ -163,8 +164,8 @@ export function drawRig3d(container, rig, options = {}) {
   const wrap = document.createElement("div");
   wrap.className = "rig3d-wrap";
   wrap.append(
-    figure(top, "Top view, as the camera sees the object (x right, y up)"),
-    figure(side, "Side view, looking along +y (x right, z up)"),
+    figure(top, "Top view, as the camera sees the object (x right, y up); the camera's direction dashed"),
+    figure(side, "Side view, looking along +y (x right, z up); the camera's direction dashed"),
   );
   container.replaceChildren(wrap);
   return { top, side, sources: placed, unplaced, radius, scale, unitsCm };
