@@ -34,5 +34,7 @@ _PROBLEMS = {401: "Missing or wrong API key."}
 )
 def list_priors() -> Response:
     """The named priors (``ward-patent``, ``dielectrics``, ``metals``, ``matte``,
-    ``layered``, ``common-materials``) with what each is meant for and its components."""
+    ``layered``, ``common-materials``, ``polished`` and ``common-materials-2``, the default
+    for wiener_mixture when the material is not known) with what each is meant for and
+    its components."""
     return OrjsonResponse(service.prior_list())
