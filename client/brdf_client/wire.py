@@ -68,6 +68,8 @@ IMAGE_MEDIA_TYPES: Mapping[str, str] = {
     ".tif": TIFF_MEDIA_TYPE,
     ".tiff": TIFF_MEDIA_TYPE,
     ".png": PNG_MEDIA_TYPE,
+    ".jpg": "image/jpeg",
+    ".jpeg": "image/jpeg",
     ".npy": NPY_MEDIA_TYPE,
 }
 

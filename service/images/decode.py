@@ -12,7 +12,8 @@ Offers:
 - `ImageLimits`: the size limits a stack is checked against.
 - `FrameSource`: one uploaded file (a label for messages and a binary file object).
 - `FileHeader`, `StackHeader`: what the headers say (frames, frame shape, dtype, format).
-- `sniff_format(head)`: ``"tiff"``, ``"png"`` or ``"npy"`` from a file's first bytes.
+- `sniff_format(head)`: ``"tiff"``, ``"png"``, ``"jpeg"`` or ``"npy"`` from a file's
+  first bytes.
 - `read_header(source)`: a `FileHeader` from one file, reading only its header.
 - `probe_stack(sources, limits)`: the `StackHeader` of several files, checked for one
   shape, one dtype and the limits.
@@ -24,7 +25,8 @@ Offers:
 
 Accepted: TIFF (8/16-bit unsigned integer or 32-bit float, grey or RGB, one or many
 pages, any compression tifffile decodes; read with tifffile), PNG (8/16-bit grey or RGB;
-decoded with imagecodecs, which keeps 16 bits per sample in RGB too) and NumPy ``.npy``
+decoded with imagecodecs, which keeps 16 bits per sample in RGB too), JPEG (8-bit grey or
+RGB, one frame per file, used as decoded: `service.images.jpeg`) and NumPy ``.npy``
 (uint8, uint16, float32 or float64; ``(H, W)`` one frame, ``(m, H, W)`` or
 ``(m, H, W, C)``; read with ``allow_pickle=False`` semantics: object arrays are refused).
 """
@@ -51,6 +53,7 @@ from service.errors import (
     Unprocessable,
     UnsupportedMediaType,
 )
+from service.images.jpeg import JPEG_MAGIC, JpegHeaderError, decode_jpeg, jpeg_frame
 
 __all__ = [
     "ACCEPTED_FORMATS",
@@ -71,7 +74,8 @@ __all__ = [
 
 ACCEPTED_FORMATS = (
     "TIFF (image/tiff: 8/16-bit unsigned integer or 32-bit float samples, grey or RGB, "
-    "one or more pages), PNG (image/png: 8/16-bit, grey or RGB) and NumPy .npy "
+    "one or more pages), PNG (image/png: 8/16-bit, grey or RGB), JPEG (image/jpeg: 8-bit, "
+    "grey or RGB, used as decoded) and NumPy .npy "
     "(application/x-npy: uint8, uint16, float32 or float64 of shape (H, W), (m, H, W) or "
     "(m, H, W, C))"
 )
@@ -195,7 +199,7 @@ class FileHeader:
     label : str
         The file's label.
     format : str
-        ``"tiff"``, ``"png"`` or ``"npy"``.
+        ``"tiff"``, ``"png"``, ``"jpeg"`` or ``"npy"``.
     frames : int
         Number of frames (pages) in the file.
     height, width, channels : int
@@ -269,7 +273,7 @@ def sniff_format(head: bytes) -> str:
     Returns
     -------
     str
-        ``"tiff"``, ``"png"`` or ``"npy"``.
+        ``"tiff"``, ``"png"``, ``"jpeg"`` or ``"npy"``.
 
     Raises
     ------
@@ -282,6 +286,8 @@ def sniff_format(head: bytes) -> str:
         return "png"
     if head[:6] == _NPY_MAGIC:
         return "npy"
+    if head[:3] == JPEG_MAGIC:
+        return "jpeg"
     raise UnsupportedImageError(f"unsupported file format; accepted are {ACCEPTED_FORMATS}")
 
 
@@ -311,7 +317,7 @@ def read_header(source: FrameSource, limits: ImageLimits | None = None) -> FileH
         raise UnsupportedImageError(f"{source.label}: {exc}") from None
     if fmt == "tiff":
         return _tiff_header(source, (limits or ImageLimits()).max_pages)
-    reader = {"png": _png_header, "npy": _npy_header}[fmt]
+    reader = {"png": _png_header, "jpeg": _jpeg_header, "npy": _npy_header}[fmt]
     return reader(source)
 
 
@@ -417,7 +423,12 @@ def decode_stack(sources: Sequence[FrameSource], header: StackHeader) -> np.ndar
     for source, file_header in zip(sources, header.files, strict=True):
         check_time()  # a request past its budget stops here (service.budget)
         out = stack[start : start + file_header.frames]
-        decoder = {"tiff": _decode_tiff, "png": _decode_png, "npy": _decode_npy}
+        decoder = {
+            "tiff": _decode_tiff,
+            "png": _decode_png,
+            "jpeg": _decode_jpeg,
+            "npy": _decode_npy,
+        }
         try:
             decoder[file_header.format](source, file_header, out)
         except (ImageError, MemoryError, TimeBudgetExceeded):
@@ -671,6 +682,28 @@ def _decode_png(source: FrameSource, header: FileHeader, out: np.ndarray) -> Non
             f"{source.label}: the PNG decodes to {decoded.shape} {decoded.dtype}, not the "
             f"{frame.shape} {frame.dtype} its header announced"
         )
+
+
+def _jpeg_header(source: FrameSource) -> FileHeader:
+    source.file.seek(2)  # after SOI
+    try:
+        height, width, components, precision = jpeg_frame(source.file.read)
+    except JpegHeaderError as exc:
+        raise CorruptImageError(f"{source.label}: the JPEG header cannot be read ({exc})") from None
+    if height == 0 or width == 0:
+        raise CorruptImageError(f"{source.label}: the JPEG header says {width} x {height}")
+    if precision != 8 or components not in (1, 3):
+        raise UnsupportedImageError(
+            f"{source.label}: JPEG images of {precision} bits and {components} components "
+            "are not supported; accepted are 8-bit grey and RGB JPEG"
+        )
+    return FileHeader(source.label, "jpeg", 1, height, width, components, np.dtype(np.uint8),
+                      components > 1)  # fmt: skip
+
+
+def _decode_jpeg(source: FrameSource, header: FileHeader, out: np.ndarray) -> None:
+    source.file.seek(0)
+    decode_jpeg(source.file.read(), out[0] if header.channel_axis else out[0, :, :, 0])
 
 
 # --- NPY -------------------------------------------------------------------------------

@@ -268,7 +268,7 @@ class TestNpy:
 class TestStackChecks:
     def test_unknown_format_lists_the_accepted_ones(self):
         with pytest.raises(UnsupportedImageError, match="accepted are TIFF") as info:
-            probe_stack([_source(b"\xff\xd8\xff\xe0 a JPEG, not accepted")], LIMITS)
+            probe_stack([_source(b"GIF89a a GIF, not accepted")], LIMITS)
         assert "PNG" in str(info.value)
         assert ".npy" in str(info.value)
 
