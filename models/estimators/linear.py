@@ -250,11 +250,11 @@ class Estimator:
             raise unknown_map(name, self.method, self.maps)
         index = np.arange(self.n) if rows is None else np.asarray(rows, dtype=np.intp)
         if name == "coefficients":
-            identity = LinearOperator(np.eye(self.m), None, np.float32, headroom=headroom)
             metadata = {"W": self.W[index], "b": self.b[index]}
-            return operator_map([f"v {i}" for i in range(self.m)], identity, metadata=metadata)
-        operator = self.linear_operator(np.float32, index, headroom=headroom)
-        return operator_map([f"{a:g}" for a in self.angles_deg[index]], operator)
+            names = [f"v {i}" for i in range(self.m)]
+            return operator_map(names, np.eye(self.m), headroom=headroom, metadata=metadata)
+        names = [f"{a:g}" for a in self.angles_deg[index]]
+        return operator_map(names, self.W[index], self.b[index], headroom=headroom)
 
     def relighting(self, H_new: ArrayLike, *, headroom: float = 1.0) -> PixelMap:
         """Relit values under T new illuminations: ``(H_new W) v + H_new b``, one product.
@@ -269,8 +269,7 @@ class Estimator:
         [[3.0]]
         """
         A, c = relighting_operator(relighting_targets(H_new, self.n), self.W, self.b)
-        operator = LinearOperator(A, c, np.float32, headroom=headroom)
-        return operator_map(target_names(A.shape[0]), operator)
+        return operator_map(target_names(A.shape[0]), A, c, headroom=headroom)
 
     def answer_values(self, include: frozenset[str] = frozenset()) -> int:
         """Numbers per pixel vector of `estimation`'s answer: the BRDF's n.

@@ -62,9 +62,11 @@ class PixelMap:
         ``columns(v, out)``: ``v`` (m, Q) float32, written into ``out`` (k, Q) float32 (a
         reused tile buffer). A linear map raises `models.errors.OverflowRangeError` for
         finite values whose results leave the float32 range (`LinearOperator`'s rule).
-    linear : bool
-        Whether the map is one `LinearOperator` product per pixel (cheap, and bounded by
-        the overflow rule), rather than a posterior or a fit per pixel.
+    affine : (A, c) or None
+        The map as one affine product ``A v + c`` (A (k, m), c (k,), float64) when it is
+        one `LinearOperator` product per pixel (cheap, and bounded by the overflow rule);
+        None for a posterior or a fit per pixel. A caller composes it with other linear
+        maps (e.g. fits of RTI bases to relit values) instead of applying it.
     metadata : mapping
         What a file of the map's outputs carries besides them (a mixture's component
         ``labels``, a fit's ``parameters``, ``family`` and ``families``, a linear
@@ -75,16 +77,15 @@ class PixelMap:
 
     Examples
     --------
-    >>> op = LinearOperator(np.array([[1.0, 1.0]]), None, np.float32)
-    >>> pm = operator_map(("sum",), op)
-    >>> pm.k, pm.rows(np.ones((2, 2), np.float32)).tolist()
-    (1, [[2.0], [2.0]])
+    >>> pm = operator_map(("sum",), np.array([[1.0, 1.0]]))
+    >>> pm.k, pm.rows(np.ones((2, 2), np.float32)).tolist(), pm.linear
+    (1, [[2.0], [2.0]], True)
     """
 
     names: tuple[str, ...]
     rows: RowFunction
     columns: Callable[[NDArray[Any], NDArray[Any]], None]
-    linear: bool = False
+    affine: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
     metadata: Mapping[str, Any] = field(default_factory=dict)
     full_scale: float | None = 1.0
 
@@ -93,22 +94,34 @@ class PixelMap:
         """The number of outputs per pixel vector."""
         return len(self.names)
 
+    @property
+    def linear(self) -> bool:
+        """Whether the map is one affine product per pixel (`affine` is given)."""
+        return self.affine is not None
+
 
 def operator_map(
     names: Sequence[str],
-    operator: LinearOperator,
+    A: ArrayLike,
+    c: ArrayLike | None = None,
     *,
+    headroom: float = 1.0,
     metadata: Mapping[str, Any] | None = None,
     full_scale: float | None = 1.0,
 ) -> PixelMap:
-    """The `PixelMap` of one linear product ``W v + b`` (a `LinearOperator`).
+    """The `PixelMap` of one affine product ``A v + c``, through a float32 `LinearOperator`.
 
     Parameters
     ----------
     names : sequence of str
-        One name per row of the operator.
-    operator : LinearOperator
-        The map, prepared for float32.
+        One name per row of ``A``.
+    A : (k, m) array_like
+        The map.
+    c : (k,) array_like, optional
+        The offset (zero when omitted).
+    headroom : float
+        Factor (>= 1) applied to the results afterwards (a channel gain), for the
+        overflow rule (`LinearOperator`).
     metadata, full_scale
         As `PixelMap`.
 
@@ -118,15 +131,17 @@ def operator_map(
 
     Examples
     --------
-    >>> op = LinearOperator(np.array([[2.0, 0.0], [0.0, 1.0]]), np.array([0.0, 1.0]), np.float32)
-    >>> pm = operator_map(("a", "b"), op)
+    >>> pm = operator_map(("a", "b"), np.array([[2.0, 0.0], [0.0, 1.0]]), np.array([0.0, 1.0]))
     >>> out = np.empty((2, 1), np.float32)
     >>> pm.columns(np.array([[1.0], [3.0]], np.float32), out)
     >>> out.ravel().tolist(), pm.linear
     ([2.0, 4.0], True)
     """
-    if len(names) != operator.k:
-        raise ShapeError(f"{len(names)} names for an operator of {operator.k} outputs")
+    A = matrix(A, "map A")
+    c = np.zeros(A.shape[0]) if c is None else np.asarray(c, dtype=np.float64)
+    if len(names) != A.shape[0] or c.shape != (A.shape[0],):
+        raise ShapeError(f"{len(names)} names and an offset {c.shape} for a map {A.shape}")
+    operator = LinearOperator(A, c, np.float32, headroom=headroom)
 
     def rows(v: NDArray[Any]) -> NDArray[Any]:
         v = np.ascontiguousarray(v, dtype=operator.dtype)
@@ -136,7 +151,7 @@ def operator_map(
     def columns(v: NDArray[Any], out: NDArray[Any]) -> None:
         operator.apply(v, out, layout="columns", overflow="raise")
 
-    return PixelMap(tuple(names), rows, columns, True, dict(metadata or {}), full_scale)
+    return PixelMap(tuple(names), rows, columns, (A, c), dict(metadata or {}), full_scale)
 
 
 def function_map(
@@ -177,7 +192,7 @@ def function_map(
     def columns(v: NDArray[Any], out: NDArray[Any]) -> None:
         out[...] = rows(v.T).T
 
-    return PixelMap(tuple(names), rows, columns, False, dict(metadata or {}), full_scale)
+    return PixelMap(tuple(names), rows, columns, None, dict(metadata or {}), full_scale)
 
 
 def relighting_targets(H_new: ArrayLike, n: int) -> NDArray[np.float64]:

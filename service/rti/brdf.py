@@ -111,9 +111,9 @@ def fields_of(loaded: LoadedObject, definition: Mapping[str, Any]) -> tuple[np.n
             "OpenLIME's BRDF layer needs reflectance fields over the hemisphere; this "
             "object's rig is in-plane (a hemisphere rig has directions)"
         )
-    context = loaded.context
-    if not context.linear:
+    field = loaded.context.estimator.pixel_map("brdf")
+    if not field.linear:
         raise Conflict("the BRDF export needs a linear estimator (fields W v + b)")
     v = np.asarray(loaded.levels[loaded.max_level][...], dtype=np.float32)  # (H, W, C, m)
-    fields = v @ np.asarray(context.W, dtype=np.float32).T + np.asarray(context.b, np.float32)
+    fields = field.rows(v.reshape(-1, v.shape[-1])).reshape(*v.shape[:-1], field.k)
     return fields, domain

@@ -110,10 +110,20 @@ def _operator_rows(loaded: LoadedObject, lights: np.ndarray, factor: float) -> t
     rows, offsets = [], []
     for direction in lights:
         check_time()
-        a, c, _ = loaded.operator(light_for(loaded, direction))
-        rows.append(np.asarray(a, dtype=np.float64) * factor)
-        offsets.append(float(c) * factor)
+        relighting, _ = loaded.relighting(light_for(loaded, direction))
+        if relighting.affine is None:
+            raise _not_linear(loaded)
+        a, c = relighting.affine
+        rows.append(a[0] * factor)
+        offsets.append(float(c[0]) * factor)
     return np.array(rows), np.array(offsets)
+
+
+def _not_linear(loaded: LoadedObject) -> Conflict:
+    return Conflict(
+        "an RTI export needs a linear estimator (its relit values are a linear map of "
+        f"the pixel vectors); this object's estimator is {loaded.stored.metadata['method']}"
+    )
 
 
 def _pixels(loaded: LoadedObject) -> np.ndarray:
@@ -229,11 +239,8 @@ def export_relight(loaded: LoadedObject, options: ExportOptions) -> bytes:
     Unprocessable
         Options the models refuse (a plane count, a resolution).
     """
-    if not loaded.context.linear:
-        raise Conflict(
-            "an RTI export needs a linear estimator (its relit values are a linear map of "
-            f"the pixel vectors); this object's estimator is {loaded.stored.metadata['method']}"
-        )
+    if not loaded.relighting(loaded.default_light)[0].linear:
+        raise _not_linear(loaded)
     u = _pixels(loaded)
     factor = _exposure(loaded, options.scale) / 255.0
     try:
