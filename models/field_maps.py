@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import functools
 import math
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -69,6 +70,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from models.directions import DirectionSet
 from models.errors import InvalidInputError, NonFiniteError, ShapeError
+from models.estimators.operator import _default_workers
 from models.reflectance.families import WARD
 from models.reflectance.geometry import GRAZING, unit_vectors
 from models.reflectance.hemisphere import OPENLIME_ALPHA_LIMITS, ward_to_rti
@@ -92,6 +94,14 @@ albedo / rho_d). benchmarks/bench_fieldmaps.py prints it again."""
 _TABLE_SIZE = 4097
 """Entries of the tan(t'/2) table of `normals_albedo_from_moments` (uniform in
 tan(t'/2)): linear interpolation errs by < 1e-6 rad of tilt."""
+
+_CORRECTION_BLOCK = 16384
+"""Rows per block of `normals_albedo_from_moments` (its dozen 1-D temporaries of a block
+fit in a core's L2 cache)."""
+
+_PARALLEL_ROWS = 1 << 17
+"""From this many moments on, `normals_albedo_from_moments` spreads its blocks over the
+cores (threads)."""
 
 _CALIBRATION_TILTS = 181
 """Tilts 0 to 90 degrees (half a degree apart) of the domain's calibration."""
@@ -272,28 +282,66 @@ def normals_albedo_from_moments(
     """
     step, table = _tilt_table(_domain(domain))
     M = _float_array(moments, 3, "moments")
-    dtype = M.dtype
-    table = table.astype(dtype, copy=False)
-    x, y, z = M[..., 0], M[..., 1], M[..., 2]
+    batch = M.shape[:-1]
+    rows = M.reshape(-1, 3)
+    dtype = rows.dtype
+    base = np.ascontiguousarray(table.T, dtype=dtype)  # (_TABLE_SIZE, 3)
+    slope = np.zeros_like(base)
+    slope[:-1] = base[1:] - base[:-1]
+    normals = np.empty((rows.shape[0], 3), dtype=dtype)
+    albedo = np.empty(rows.shape[0], dtype=dtype)
+    inv_step = dtype.type(1.0 / step)
+
+    def run(begin: int) -> None:
+        block = slice(begin, begin + _CORRECTION_BLOCK)
+        _correct(rows[block], inv_step, base, slope, normals[block], albedo[block])
+
+    starts = range(0, rows.shape[0], _CORRECTION_BLOCK)
+    workers = min(_default_workers(), len(starts))
+    if workers <= 1 or rows.shape[0] < _PARALLEL_ROWS:
+        for begin in starts:
+            run(begin)
+    else:  # NumPy's ufuncs release the GIL: the blocks run side by side
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            list(pool.map(run, starts))
+    return normals.reshape(*batch, 3), albedo.reshape(batch)
+
+
+def _correct(
+    M: NDArray[np.floating],
+    inv_step: np.floating,
+    base: NDArray[np.floating],
+    slope: NDArray[np.floating],
+    normals: NDArray[np.floating],
+    albedo: NDArray[np.floating],
+) -> None:
+    """`normals_albedo_from_moments` on one cache-sized block of rows, into the outputs:
+    every temporary is a 1-D block (the block stays in cache, memory traffic bounds the
+    speed)."""
+    x, y, z = M[:, 0], M[:, 1], M[:, 2]
     planar = np.sqrt(x * x + y * y)
     length = np.sqrt(planar * planar + z * z)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = planar / (length + z)  # tan(t'/2), t' the moment's tilt
-        position = r * dtype.type(1.0 / step)
-    position = np.clip(np.nan_to_num(position, nan=0.0, posinf=_TABLE_SIZE - 1.0), 0.0,
-                       _TABLE_SIZE - 1.0)  # fmt: skip
-    index = np.minimum(position.astype(np.intp), _TABLE_SIZE - 2)
-    frac = position - index.astype(dtype)
-    low, high = table[:, index], table[:, index + 1]
-    cos_t, ratio, inverse = low + frac * (high - low)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        scale = ratio / length
+    # tan(t'/2), t' the moment's tilt; |M| + M_z > 0 unless M is zero or straight down
+    position = planar / np.maximum(length + z, np.finfo(M.dtype).tiny)
+    position *= inv_step
+    np.minimum(position, _TABLE_SIZE - 1.0, out=position)
+    index = position.astype(np.intp)
+    position -= index
+    # (B, 3): cos t, sin t / sin t' and 1 / |I(t)|, linear between the table's entries
+    values = np.take(base, index, axis=0)
+    values += position[:, None] * np.take(slope, index, axis=0)
+    cos_t, ratio = values[:, 0], values[:, 1]
     flat = planar == 0.0
-    scale = np.where(flat, 0.0, scale)
-    cos_t = np.where(flat, dtype.type(1.0), cos_t)
-    normals = np.stack([x * scale, y * scale, cos_t], axis=-1)
-    normals /= np.sqrt(np.einsum("...k,...k->...", normals, normals))[..., None]
-    return normals, length * inverse
+    scale = ratio / np.where(flat, 1.0, length)
+    scale[flat] = 0.0
+    cos_t[flat] = 1.0
+    # interpolated sin and cos are unit to O(step^2) only: normalise
+    inverse = 1.0 / np.sqrt((planar * scale) ** 2 + cos_t * cos_t)
+    scale *= inverse
+    normals[:, 0] = x * scale
+    normals[:, 1] = y * scale
+    np.multiply(cos_t, inverse, out=normals[:, 2])
+    np.multiply(length, values[:, 2], out=albedo)
 
 
 def normals_albedo(

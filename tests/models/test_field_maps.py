@@ -106,6 +106,15 @@ class TestNormalsAlbedo:
         assert np.max(_angle_deg(normals.astype(np.float64), n)) < 0.05  # float32 rounding
         assert_allclose(albedo, 0.5, rtol=1e-3)
 
+    def test_large_batches_in_threaded_blocks(self) -> None:
+        # past _PARALLEL_ROWS the blocks run on threads: the same answers as alone
+        M = np.random.default_rng(8).uniform(-0.5, 1.0, (140_000, 3))
+        normals, albedo = normals_albedo_from_moments(M, DOMAIN)
+        for rows in (slice(0, 7), slice(70_001, 70_009), slice(139_990, None)):
+            alone = normals_albedo_from_moments(M[rows], DOMAIN)
+            assert_allclose(normals[rows], alone[0], rtol=1e-12, atol=1e-15)
+            assert_allclose(albedo[rows], alone[1], rtol=1e-12)
+
     def test_zero_and_downward_moments(self) -> None:
         normals, albedo = normals_albedo_from_moments([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0]], DOMAIN)
         assert_allclose(normals, [[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])

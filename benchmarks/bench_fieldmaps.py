@@ -1,0 +1,186 @@
+"""Speed on the hemisphere (issue 18, "Speed"): ``python -m benchmarks.bench_fieldmaps``.
+
+With m = 49 directional lights (rings at 15-60 degrees from the camera) on the 3-degree
+hemisphere domain (2353 directions), prints, never asserts:
+
+- training: the 100,000 sample fields of a prior with normals (``dielectrics`` x
+  normals within 60 degrees, `models.sample_sets`) made, and ``wiener`` trained from them
+  (`models.estimators.train`), each in seconds (goal: training < 10 s);
+- normals and albedo maps of a stack of ``--pixels`` float32 pixels: the moment operator
+  composed with W (`models.field_maps.moment_operator`, A W + A b, applied by
+  `models.estimators.LinearOperator` over the stack's columns) and the clipped-cosine
+  correction (`normals_albedo_from_moments`), in Mpx/s (goal: >= 10);
+- a relit 256 x 256 tile under a new light: the light's distribution on the domain,
+  ``r = W^t l`` (m values) and ``r^t v`` over the tile's (m, 256 x 256) float32 stack,
+  in ms (goal: < 5 ms);
+- ward_fit's throughput (fields per second) and the moment's specular bias on Ward
+  fields (`models.field_maps.SPECULAR_BIAS`, measured again).
+
+Every time is the best of ``--repeat`` runs, wall clock, on however many cores the
+process gets (the figures say how loaded the machine was: ``os.getloadavg``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from models.directions import distribution, hemisphere
+from models.estimators import LinearOperator, train
+from models.field_maps import (
+    SPECULAR_BIAS,
+    moment_operator,
+    normals_albedo,
+    normals_albedo_from_moments,
+    ward_fit,
+)
+from models.reflectance import reflectance_field
+from models.sample_sets import sample_set
+
+__all__ = ["main", "rig_directions"]
+
+GOALS = {"train_s": 10.0, "normals_mpx_s": 10.0, "relight_ms": 5.0}
+
+
+def rig_directions(m: int = 49) -> np.ndarray:
+    """m light directions on rings 15 to 60 degrees from +z (a dome's), plus the zenith."""
+    rings = [(15.0, 6), (30.0, 12), (45.0, 14), (60.0, 16)]
+    out = [[0.0, 0.0, 1.0]]
+    for tilt, count in rings:
+        t = math.radians(tilt)
+        for k in range(count):
+            phi = 2 * math.pi * (k + 0.5 * (count % 2)) / count
+            out.append([math.sin(t) * math.cos(phi), math.sin(t) * math.sin(phi), math.cos(t)])
+    directions = np.array(out)
+    if len(directions) != m:
+        raise SystemExit(f"this rig has {len(directions)} lights, not {m}")
+    return directions
+
+
+_CPU: dict[str, float] = {}
+"""The CPU seconds (all threads) of the best run of each timed step, by step name."""
+
+
+def _best(run: Callable[[], object], repeat: int, name: str = "") -> float:
+    best, cpu = math.inf, math.inf
+    for _ in range(repeat):
+        start, start_cpu = time.perf_counter(), time.process_time()
+        run()
+        elapsed = time.perf_counter() - start
+        if elapsed < best:
+            best, cpu = elapsed, time.process_time() - start_cpu
+    _CPU[name] = cpu
+    return best
+
+
+def _training(domain, H, samples_wanted: int, repeat: int):  # type: ignore[no-untyped-def]
+    materials = sample_set({"prior": "dielectrics"}).count
+    per_material = max(1, math.ceil(samples_wanted / materials))
+    spec = {"prior": "dielectrics", "normals": {"max_tilt_deg": 60.0, "count": per_material}}
+    start = time.perf_counter()
+    samples = sample_set(spec).fields(domain.vectors)[:samples_wanted]
+    made = time.perf_counter() - start
+    estimator = None
+
+    def fit() -> None:
+        nonlocal estimator
+        estimator = train("wiener", H, samples, {"relative": 0.02})
+
+    trained = _best(fit, repeat, "train")
+    print(f"training: {samples.shape[0]} fields on {domain.n} directions made in {made:.1f} s; "
+          f"wiener trained in {trained:.2f} s, {_CPU['train']:.2f} CPU s (goal < "
+          f"{GOALS['train_s']:.0f} s)")  # fmt: skip
+    return estimator
+
+
+def _maps(domain, estimator, pixels: int, repeat: int) -> None:  # type: ignore[no-untyped-def]
+    A = moment_operator(domain)
+    operator = LinearOperator(A @ estimator.W, A @ estimator.b, np.float32)
+    rng = np.random.default_rng(0)
+    stack = rng.uniform(0.0, 1.0, (estimator.m, pixels)).astype(np.float32)  # (m, Q)
+    moments = np.empty((3, pixels), dtype=np.float32)
+
+    def product() -> None:
+        operator.apply(stack, moments, layout="columns")
+
+    def correction() -> None:
+        normals_albedo_from_moments(moments.T, domain)
+
+    t_product = _best(product, repeat, "product")
+    t_correction = _best(correction, repeat, "correction")
+    total = t_product + t_correction
+    cpu = _CPU["product"] + _CPU["correction"]
+    rate = pixels / 1e6
+    print(
+        f"normals + albedo of {pixels} float32 pixels: moment (A W) {rate / t_product:.1f} "
+        f"Mpx/s, correction {rate / t_correction:.1f} Mpx/s, both {rate / total:.1f} Mpx/s "
+        f"wall, {rate / cpu:.1f} Mpx per CPU s (goal >= {GOALS['normals_mpx_s']:.0f})"
+    )
+
+
+def _relight(domain, estimator, repeat: int) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(1)
+    tile = rng.uniform(0.0, 1.0, (estimator.m, 256 * 256)).astype(np.float32)
+    W_t = np.ascontiguousarray(estimator.W.T)  # (m, n)
+    light = np.array([[math.sin(0.5) * math.cos(1.0), math.sin(0.5) * math.sin(1.0),
+                       math.cos(0.5)]])  # fmt: skip
+
+    def relight() -> np.ndarray:
+        l_new = distribution(domain, light, [1.0])
+        r = (W_t @ l_new).astype(np.float32)
+        return (r @ tile).reshape(256, 256)
+
+    seconds = _best(relight, repeat)
+    print(
+        f"relit 256 x 256 tile under a new light: {seconds * 1e3:.2f} ms "
+        f"(goal < {GOALS['relight_ms']:.0f} ms)"
+    )
+
+
+def _ward(domain, repeat: int) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(2)
+    P = 64
+    t = np.radians(rng.uniform(0, 40, P))
+    phi = rng.uniform(0, 2 * np.pi, P)
+    n = np.stack([np.sin(t) * np.cos(phi), np.sin(t) * np.sin(phi), np.cos(t)], -1)
+    f = reflectance_field("ward", domain.vectors, n, rho_d=0.4, rho_s=0.3, alpha=0.15)
+    seconds = _best(lambda: ward_fit(f, domain), repeat, "ward")
+    print(
+        f"ward_fit: {P / seconds:.1f} fields/s wall, {P / _CPU['ward']:.1f} per CPU s, on "
+        f"{domain.n} directions"
+    )
+    for tilt in SPECULAR_BIAS:
+        nv = np.array([math.sin(math.radians(tilt)), 0.0, math.cos(math.radians(tilt))])
+        field = reflectance_field("ward", domain.vectors, nv, rho_d=0.5, rho_s=0.2, alpha=0.2)
+        normal, albedo = normals_albedo(field, domain)
+        error = math.degrees(math.acos(min(1.0, float(normal @ nv))))
+        print(
+            f"  moment's bias at tilt {tilt:4.1f} deg (Ward 0.5, 0.2, 0.2): normal "
+            f"{error:.2f} deg, albedo / rho_d {float(albedo) / 0.5:.3f}"
+        )
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """The command line."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--samples", type=int, default=100_000)
+    parser.add_argument("--pixels", type=int, default=2_000_000)
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args(argv)
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    domain = hemisphere(3)
+    directions = rig_directions()
+    H = np.stack([distribution(domain, d[None], [1.0]) for d in directions])
+    estimator = _training(domain, H, args.samples, 1)
+    _maps(domain, estimator, args.pixels, args.repeat)
+    _relight(domain, estimator, max(args.repeat, 20))
+    _ward(domain, 1)
+
+
+if __name__ == "__main__":
+    main()
