@@ -10,6 +10,11 @@ Run them from the clone's root (README, "Benchmarks"):
   for each estimator, and mixture against plain Wiener throughput (issue 10, section 5).
 - ``python -m benchmarks.bench_mixture_cost``: where the mixture's time goes (its weights,
   the GEMMs a fused kernel would take) against plain Wiener in one run (issue 20).
+- ``python -m benchmarks.bench_realdata --diligent PATH``: DiLiGenT's ``ball`` through a
+  hemisphere rig: normals' angular error beside least squares, leave-one-light-out
+  relighting PSNR beside PTM and HSH (issue 18, "Real data").
+- ``python -m benchmarks.bench_fieldmaps``: hemisphere speed with 49 lights on the
+  3-degree domain: training, normals and albedo maps, a relit tile (issue 18, "Speed").
 
 They print figures (ratios against a baseline measured in the same process); tests check
 what the figures are, never the wall time.
