@@ -135,10 +135,10 @@ def _relight(domain, estimator, repeat: int) -> None:  # type: ignore[no-untyped
         r = (W_t @ l_new).astype(np.float32)
         return (r @ tile).reshape(256, 256)
 
-    seconds = _best(relight, repeat)
+    seconds = _best(relight, repeat, "relight")
     print(
-        f"relit 256 x 256 tile under a new light: {seconds * 1e3:.2f} ms "
-        f"(goal < {GOALS['relight_ms']:.0f} ms)"
+        f"relit 256 x 256 tile under a new light: {seconds * 1e3:.2f} ms wall, "
+        f"{_CPU['relight'] * 1e3:.2f} CPU ms (goal < {GOALS['relight_ms']:.0f} ms)"
     )
 
 
