@@ -138,7 +138,7 @@ def _body_limit_overrides(settings: Settings) -> list[tuple[str, int, str]]:
 
 
 #: The image services archive viewers read from other origins (tiles and IIIF).
-_CROSS_ORIGIN_READS = (rf"^{API_PREFIX}/objects/[^/]+/(tiles|iiif)(/|$)",)
+_CROSS_ORIGIN_READS = (rf"^{API_PREFIX}/objects/[^/]+/(tiles|iiif|rti)(/|$)",)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:

@@ -15,7 +15,8 @@ Offers (tuples of FastAPI ``Depends``, in the order they run):
 - `RENDER`: getObjectTile, getObjectIiifImage (read key, ``If-None-Match``, an image slot
   with the image time budget).
 - `PIXEL`: getObjectPixel (read key, an image slot with the image time budget).
-- `EXPORT`: exportRelight, exportOpenlimeBrdf (read key, an image slot with the image time budget).
+- `EXPORT`: exportRelight, exportOpenlimeBrdf, getObjectRtiInfo, getObjectRtiPlaneInfo,
+  getObjectRtiPlaneImage (read key, an image slot with the image time budget).
 
 The image uploads (estimateImages, relightImages, createObject) take the same image slot
 inside `service.images.router` (after the media type is checked, before the body is

@@ -4,7 +4,8 @@ Offers
 ------
 - `EXPORT_TYPES`: the ``type`` values of ``GET /v1/objects/{id}/export/relight``.
 - `ExportOptions`: type, image format, JPEG quality, exposure, planes and resolutions.
-- `export_relight(loaded, options) -> bytes`: the zip.
+- `export_relight(loaded, options) -> bytes`: the zip; `export_planes`: its info.json
+  document and 8-bit plane codes (H, W, nplanes), which IIIF serves plane image by image.
 - `light_for(loaded, direction)`: the object's light for a unit direction (a directional
   light on a hemisphere rig; on an in-plane rig the distant light at the direction's
   angle in the incidence plane, atan2(x, z), clamped to the grid).
@@ -45,7 +46,14 @@ from service.budget import check_time
 from service.errors import Conflict, PayloadTooLarge, Unprocessable
 from service.objects.service import Light, LoadedObject
 
-__all__ = ["EXPORT_TYPES", "ExportOptions", "export_relight", "light_for", "sample_lights"]
+__all__ = [
+    "EXPORT_TYPES",
+    "ExportOptions",
+    "export_planes",
+    "export_relight",
+    "light_for",
+    "sample_lights",
+]
 
 EXPORT_TYPES = ("ptm", "hsh", "bln")
 #: Pixel values (H W C m) an export reads at once; larger objects are refused (413).
@@ -217,8 +225,10 @@ def _flat(lights: np.ndarray) -> list[float]:
     return [round(float(x), 6) for x in lights.ravel()]
 
 
-def export_relight(loaded: LoadedObject, options: ExportOptions) -> bytes:
-    """The zip of an object's RTI export (see the module's docstring).
+def export_planes(
+    loaded: LoadedObject, options: ExportOptions
+) -> tuple[dict[str, Any], np.ndarray]:
+    """The export's ``info.json`` document and its 8-bit plane codes (H, W, nplanes).
 
     Raises
     ------
@@ -262,4 +272,10 @@ def export_relight(loaded: LoadedObject, options: ExportOptions) -> bytes:
         "brdf_object": loaded.stored.id,
         "exposure": {"scale": factor * 255.0},
     }
-    return _zip(header, quantised.codes, loaded.height, options)
+    return header, quantised.codes.reshape(loaded.height, loaded.width, -1)
+
+
+def export_relight(loaded: LoadedObject, options: ExportOptions) -> bytes:
+    """The zip of an object's RTI export (see the module's docstring and `export_planes`)."""
+    header, codes = export_planes(loaded, options)
+    return _zip(header, codes.reshape(-1, codes.shape[-1]), loaded.height, options)

@@ -4,25 +4,40 @@
   relight's layout (`service.rti.export`), ``type`` ``ptm``, ``hsh`` or ``bln``.
 - ``GET /objects/{object_id}/export/openlime-brdf`` (exportOpenlimeBrdf): the kd, ks,
   normals and gloss maps of OpenLIME's BRDF layer (`service.rti.brdf`).
+- ``GET /objects/{object_id}/rti/{export}/info.json`` (getObjectRtiInfo),
+  ``.../rti/{export}/{plane}/info.json`` (getObjectRtiPlaneInfo) and
+  ``.../rti/{export}/{plane}/{region}/{size}/{rotation}/{quality}.{format}``
+  (getObjectRtiPlaneImage): the export's planes as IIIF image services (`service.rti.iiif`).
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Path, Query, Request
 from starlette.responses import Response
 
 from models.reflectance.hemisphere import OPENLIME_ALPHA_LIMITS
-from service.deps import CacheDep, ChunksDep, ObjectId, ObjectsDep, RigsDep, StoreDep
-from service.errors import Unprocessable, problem_responses
+from service.arrays import OrjsonResponse
+from service.deps import (
+    CacheDep,
+    ChunksDep,
+    ObjectId,
+    ObjectsDep,
+    RigsDep,
+    SettingsDep,
+    StoreDep,
+)
+from service.errors import NotFound, Unprocessable, problem_responses
 from service.families import EXPORT
 from service.objects import service
 from service.objects.router import exposure
 from service.openapi_parts import binary_content
 from service.rigs.service import load_rig
+from service.rti import iiif
 from service.rti.brdf import fields_of, openlime_brdf_zip
-from service.rti.export import ExportOptions, export_relight
+from service.rti.export import ExportOptions, export_planes, export_relight
+from service.settings import Settings
 
 __all__ = ["ZIP_MEDIA_TYPE", "router"]
 
@@ -175,3 +190,119 @@ def export_openlime_brdf_route(
         media_type=ZIP_MEDIA_TYPE,
         headers={"Content-Disposition": f'attachment; filename="{object_id[:16]}-brdf.zip"'},
     )
+
+
+_PLANES = iiif.PlaneCache()
+_EXPORT = Annotated[
+    str, Path(max_length=16, description="ptm, hsh, hsh4 or bln (the export's defaults).")
+]
+_PLANE = Annotated[str, Path(max_length=16, description="plane_0, plane_1, ...")]
+
+
+def _export_of(
+    name: str, object_id: str, store: Any, chunks: Any, objects: Any, cache: Any, rigs: Any
+) -> tuple[dict[str, Any], Any]:
+    if name not in iiif.EXPORTS:
+        raise NotFound(f"{name!r} names no export; expected one of {sorted(iiif.EXPORTS)}")
+    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    return _PLANES.get((object_id, name), lambda: export_planes(loaded, iiif.EXPORTS[name]))
+
+
+def _limits(settings: Settings) -> Any:
+    side = settings.object_max_region_side
+    return iiif.SizeLimits(settings.object_max_region_pixels, side, side)
+
+
+@router.get(
+    "/objects/{object_id}/rti/{export}/info.json",
+    operation_id="getObjectRtiInfo",
+    summary="The relight info.json of an export whose planes IIIF serves",
+    response_class=Response,
+    responses={
+        200: {"description": "relight's info.json (its planes: .../{plane}/info.json)."},
+        **problem_responses(_PROBLEMS, 401, 404, 409, 413, 422, 503),
+    },
+    dependencies=EXPORT,
+)
+def rti_info(
+    object_id: ObjectId,
+    export: _EXPORT,
+    store: StoreDep,
+    chunks: ChunksDep,
+    objects: ObjectsDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+) -> Response:
+    """The export's ``info.json``; plane image j is the IIIF service ``.../plane_{j}``."""
+    header, _ = _export_of(export, object_id, store, chunks, objects, cache, rigs)
+    return OrjsonResponse(header)
+
+
+@router.get(
+    "/objects/{object_id}/rti/{export}/{plane}/info.json",
+    operation_id="getObjectRtiPlaneInfo",
+    summary="IIIF image information of one export plane image",
+    response_class=Response,
+    responses={
+        200: {"description": "The IIIF Image API 3.0 image information document."},
+        **problem_responses(_PROBLEMS, 401, 404, 409, 413, 422, 503),
+    },
+    dependencies=EXPORT,
+)
+def rti_plane_info(
+    object_id: ObjectId,
+    export: _EXPORT,
+    plane: _PLANE,
+    request: Request,
+    store: StoreDep,
+    chunks: ChunksDep,
+    objects: ObjectsDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+    settings: SettingsDep,
+) -> Response:
+    """The info.json of plane image ``plane`` (three coefficient planes in R, G, B)."""
+    _, codes = _export_of(export, object_id, store, chunks, objects, cache, rigs)
+    iiif.plane_image(codes, plane)  # an unknown plane is a 404 here
+    base = str(request.url.replace(query=None)).removesuffix("/info.json")
+    height, width = codes.shape[:2]
+    return OrjsonResponse(iiif.plane_info(width, height, base, _limits(settings)))
+
+
+@router.get(
+    "/objects/{object_id}/rti/{export}/{plane}/{region}/{size}/{rotation}/{quality}.{format}",
+    operation_id="getObjectRtiPlaneImage",
+    summary="IIIF image request of one export plane image",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "The plane image's codes (png exactly; jpg lossy).",
+            "content": binary_content("image/png", "image/jpeg", description="The image."),
+        },
+        **problem_responses(_PROBLEMS, 400, 401, 404, 409, 413, 422, 503),
+    },
+    dependencies=EXPORT,
+)
+def rti_plane_image(
+    object_id: ObjectId,
+    export: _EXPORT,
+    plane: _PLANE,
+    region: Annotated[str, Path(max_length=200, description="full, square, x,y,w,h, pct:...")],
+    size: Annotated[str, Path(max_length=100, description="max, w,, ,h, pct:n, w,h, !w,h, ^...")],
+    rotation: Annotated[str, Path(max_length=32, description="0, 90, 180, 270, !n (mirror).")],
+    quality: Annotated[str, Path(max_length=32, description="default, color, gray.")],
+    format: Annotated[str, Path(max_length=8, description="png (exact codes) or jpg.")],
+    store: StoreDep,
+    chunks: ChunksDep,
+    objects: ObjectsDep,
+    cache: CacheDep,
+    rigs: RigsDep,
+    settings: SettingsDep,
+) -> Response:
+    """A region of a plane image, scaled, rotated and encoded (Image API section 4)."""
+    _, codes = _export_of(export, object_id, store, chunks, objects, cache, rigs)
+    image = iiif.plane_image(codes, plane)
+    content, media_type = iiif.render_plane(
+        image, region, size, rotation, quality, format, _limits(settings)
+    )
+    return Response(content, media_type=media_type)

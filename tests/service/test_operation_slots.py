@@ -185,6 +185,24 @@ def _requests(rig: str, est: str) -> dict[str, tuple[str, str, dict[str, Any], s
             {"url": f"/v1/objects/{UNKNOWN}/export/openlime-brdf"},
             {404},
         ),
+        "getObjectRtiInfo": (
+            "image",
+            "GET",
+            {"url": f"/v1/objects/{UNKNOWN}/rti/bln/info.json"},
+            {404},
+        ),
+        "getObjectRtiPlaneInfo": (
+            "image",
+            "GET",
+            {"url": f"/v1/objects/{UNKNOWN}/rti/bln/plane_0/info.json"},
+            {404},
+        ),
+        "getObjectRtiPlaneImage": (
+            "image",
+            "GET",
+            {"url": f"/v1/objects/{UNKNOWN}/rti/bln/plane_0/full/max/0/default.png"},
+            {404},
+        ),
     }
 
 
@@ -195,7 +213,7 @@ FAMILIES = [
     ("trainEstimator", "trainEstimatorNpy"),
     ("estimate", "estimateNpy", "estimateNpz"),
     ("getObjectTile", "getObjectIiifImage"),
-    ("exportRelight", "exportOpenlimeBrdf"),
+    ("exportRelight", "exportOpenlimeBrdf", "getObjectRtiInfo", "getObjectRtiPlaneImage"),
 ]
 
 

@@ -263,3 +263,41 @@ class TestErrors:
         self._problem(client.get(url, params={"type": "hsh", "terms": 6}), 422)
         self._problem(client.get(url, params={"type": "ptm", "scale": "-1"}), 400)
         self._problem(client.get(url, params={"type": "ptm", "format": "gif"}), 422)
+
+
+class TestPlanesThroughIIIF:
+    """Each plane image of an export is a IIIF image service (OpenLIME's iiif layout)."""
+
+    def test_planes_are_the_zip_planes(self, client, object_id):
+        base = f"/v1/objects/{object_id}/rti/bln"
+        info = client.get(f"{base}/info.json")
+        assert info.status_code == 200, info.text
+        header = info.json()
+        assert header["type"] == "bilinear" and header["resolution"] == 24
+        zipped = zipfile.ZipFile(
+            io.BytesIO(
+                client.get(f"/v1/objects/{object_id}/export/relight?type=bln&format=png").content
+            )
+        )
+        assert json.loads(zipped.read("info.json"))["materials"] == header["materials"]
+        plane_info = client.get(f"{base}/plane_1/info.json").json()
+        assert (plane_info["width"], plane_info["height"]) == (WIDTH, HEIGHT)
+        assert plane_info["id"].endswith(f"{base}/plane_1")
+        assert plane_info["tiles"][0]["scaleFactors"][0] == 1
+        full = client.get(f"{base}/plane_1/full/max/0/default.png")
+        assert full.status_code == 200 and full.headers["content-type"] == "image/png"
+        expected = imagecodecs.png_decode(zipped.read("plane_1.png"))
+        np.testing.assert_array_equal(imagecodecs.png_decode(full.content), expected)
+        crop = client.get(f"{base}/plane_1/8,4,16,12/16,/0/default.png")
+        np.testing.assert_array_equal(imagecodecs.png_decode(crop.content), expected[4:16, 8:24])
+        half = imagecodecs.png_decode(client.get(f"{base}/plane_0/full/32,/0/gray.png").content)
+        assert half.shape == (HEIGHT // 2, WIDTH // 2)
+
+    def test_errors(self, client, object_id):
+        base = f"/v1/objects/{object_id}/rti"
+        assert client.get(f"{base}/sh/info.json").status_code == 404
+        assert client.get(f"{base}/ptm/plane_9/info.json").status_code == 404  # 6 images
+        response = client.get(f"{base}/ptm/plane_0/0,0,0,0/max/0/default.png")
+        assert response.status_code == 400
+        assert response.headers["content-type"] == PROBLEM
+        assert client.get(f"{base}/ptm/plane_0/full/max/0/bitonal.png").status_code == 400
