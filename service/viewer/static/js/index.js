@@ -17,7 +17,7 @@ function rigTable(rigs, estimatorCounts) {
       h(
         "tr",
         {},
-        ["Label", "Id", "Illuminations m", "Angles n", "View (deg)", "Estimators", "Registered"].map((t) =>
+        ["Label", "Id", "Illuminations m", "Angles or directions n", "View (deg)", "Estimators", "Registered"].map((t) =>
           h("th", { scope: "col" }, t),
         ),
       ),
@@ -33,7 +33,7 @@ function rigTable(rigs, estimatorCounts) {
           h("td", { class: "mono", title: rig.id }, shortId(rig.id)),
           h("td", { class: "num" }, rig.m),
           h("td", { class: "num" }, rig.n),
-          h("td", { class: "num" }, fmt(rig.view_deg)),
+          rig.domain === "hemisphere" ? h("td", {}, "hemisphere") : h("td", { class: "num" }, fmt(rig.view_deg)),
           h("td", { class: "num" }, estimatorCounts.get(rig.id) ?? 0),
           h("td", {}, rig.created_at),
         ),
