@@ -331,3 +331,59 @@ class TestFieldPlot:
         assert out["field"]["std"] is None
         assert out["empty"] == "This method gives no uncertainty."
         log.check()
+
+
+class TestDiscLight:
+    def test_the_object_pages_light_starts_at_the_rigs_first_and_stays_above(
+        self, page: Any, server: ServerProcess
+    ) -> None:
+        """objectlight.discLight: the tiles' directional light from the disc's angles."""
+        tab, log = page
+        first = [[10.0, 0.0, 20.0], [0.0, 10.0, 20.0]]  # two LEDs lit together
+        definition = {
+            "illuminations": [
+                {"kind": "points", "points": [{"position_cm": p} for p in first]},
+                *RIG_DEFINITION["illuminations"][:3],
+            ]
+        }
+        out = _mount(
+            tab,
+            server,
+            log,
+            """async (definition) => {
+              const { discLight } = await import(new URL("js/objectlight.js", document.baseURI));
+              window.changes = [];
+              window.light = discLight({ definition }, (started) => window.changes.push(started));
+              document.getElementById("mount").append(window.light.element);
+              return { spec: window.light.spec(), snapshot: window.light.snapshot() };
+            }""",
+            definition,
+        )
+        # the mean direction of the first illumination's LEDs, on the 0.5-degree steps
+        mean = np.sum([np.array(p) / np.linalg.norm(p) for p in first], axis=0)
+        azimuth = round(math.degrees(math.atan2(mean[1], mean[0])) * 2) / 2
+        elevation = round(math.degrees(math.atan2(mean[2], math.hypot(*mean[:2]))) * 2) / 2
+        assert out["snapshot"] == {
+            "lightAzimuth": f"{azimuth:g}",
+            "lightElevation": f"{elevation:g}",
+        }
+        a, e = math.radians(azimuth), math.radians(elevation)
+        expected = [math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)]
+        assert out["spec"].keys() == {"directional"}
+        assert_allclose(out["spec"]["directional"]["direction"], expected, atol=5e-7)
+        assert tab.locator("svg.light-disc .rig-light").count() == 2 + 3
+
+        tab.locator("svg.light-disc").focus()
+        tab.keyboard.press("ArrowLeft")
+        assert tab.evaluate("() => window.changes.length") == 1
+        assert tab.evaluate("() => window.light.snapshot().lightAzimuth") == f"{azimuth - 0.5:g}"
+        for _ in range(30):
+            tab.keyboard.press("PageDown")
+        # a directional light must be above the horizon: the lowest is one step up
+        spec = tab.evaluate("() => window.light.spec()")
+        assert tab.evaluate("() => window.light.snapshot().lightElevation") == "0.5"
+        assert_allclose(spec["directional"]["direction"][2], math.sin(math.radians(0.5)), atol=1e-6)
+        tab.evaluate("() => window.light.setEnabled(false)")
+        assert tab.locator("svg.light-disc").get_attribute("aria-disabled") == "true"
+        assert tab.get_by_label("Azimuth (deg)").is_disabled()
+        log.check()
