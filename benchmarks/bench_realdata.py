@@ -37,17 +37,18 @@ Measured (December 2026, defaults: ``dielectrics`` x 24 normals within 85 degree
 49,152 fields, relative noise 0.02): least squares 4.29 degrees here (published 4.10);
 ours 6.99 by the moment alone (specular lobes pull it, `models.field_maps`), 2.39 after
 the Lambertian refinement, 1.99 after ward_fit (median 1.95, 90th percentile 2.79).
-Tried on the way: 8 normals within 80 degrees gave 8.76 / 3.31 (the rim, tilts beyond
-75 degrees, was off by 4.4 degrees until the prior's normals reached it); mirror cones
-of 12 / 20 / 30 / 40 degrees gave 3.44 / 3.30 / 3.01 / 2.75 with those 8 normals, and
-40 / 50 degrees 2.39 / 2.54 with 24 (the centre, tilts below 20 degrees, stays worst:
-4.2 degrees, its highlight covers the lights' cap); rejecting directions whose field exceeds the Lambertian
-fit (residual thresholds 0.03-0.1 of |b|) did not help (2.9-3.0); ward_fit from the
-moment's normal with alpha up to 1 traded the lobe for the diffuse term (11 degrees),
-bounded to 0.2-0.3 it gave 2.4-2.9 with the rim at 6-11 degrees; started from the
-refined normals it gives the 1.99. Relighting: ours 34.24 dB, PTM 34.32, HSH 34.31
-(worst light 31.64 / 31.05 / 31.54). Wall time about 12 minutes on two loaded cores,
-most of it making the prior's fields and ward_fit (298 s for 15,791 pixels).
+Tried on the way: 8 normals within 80 degrees gave 8.76 / 3.31 (the rim, tilts beyond 75
+degrees, was off by 4.4 degrees until the prior's normals reached it); mirror cones of
+12 / 20 / 30 / 40 degrees gave 3.44 / 3.30 / 3.01 / 2.75 with those 8 normals, and 40 /
+50 degrees 2.39 / 2.54 with 24 (the centre, tilts below 20 degrees, stays worst: 4.2
+degrees, its highlight covers the lights' cap); rejecting directions whose field exceeds
+the Lambertian fit (residual thresholds 0.03-0.1 of |b|) did not help (2.9-3.0);
+ward_fit from the moment's normal with alpha up to 1 traded the lobe for the diffuse
+term (11 degrees), bounded to 0.2-0.3 it gave 2.4-2.9 with the rim at 6-11 degrees;
+started from the refined normals it gives the 1.99. Relighting: ours 34.24 dB, PTM
+34.32, HSH 34.31 (worst light 31.64 / 31.05 / 31.54). Wall time about 12 minutes on two
+loaded cores, most of it making the prior's fields and ward_fit (298 s for 15,791
+pixels).
 
 Offers ``main`` (the command line), `load_ball`, `least_squares_normals`,
 `angular_error_deg`, `basis_loo`, `wiener_loo`.
