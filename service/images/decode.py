@@ -105,7 +105,9 @@ class UnsupportedImageError(ImageError, UnsupportedMediaType):
 
     def __init__(self, message: str) -> None:
         # the detail describes the formats (ACCEPTED_FORMATS); `accepted` lists media types
-        super().__init__(message, accepted=[TIFF_MEDIA_TYPE, PNG_MEDIA_TYPE, NPY_MEDIA_TYPE])
+        super().__init__(
+            message, accepted=[TIFF_MEDIA_TYPE, PNG_MEDIA_TYPE, "image/jpeg", NPY_MEDIA_TYPE]
+        )
 
 
 class CorruptImageError(ImageError, BadRequest):

@@ -2,6 +2,8 @@
 encoded as ``.npy``, ``.npz``, TIFF, PNG or zip, streamed from memory or a temporary file.
 
 - `ImageRequestError` (422): an option of an image request that cannot be honoured.
+- `FORMAT_MAPS`, `MAP_GIVERS`: the estimator map each output format answers, and which
+  estimators give it (for messages).
 - `EncodedResult`: media type, file name, body chunks, headers, length.
 - `npy_result`, `npz_result`, `file_result`: the three ways an answer is written.
 - `map_result(...)`: the answer of estimate/images for an output format, from the maps
@@ -33,6 +35,8 @@ from service.images import encode
 from service.images.decode import ImageError
 
 __all__ = [
+    "FORMAT_MAPS",
+    "MAP_GIVERS",
     "PHYSICAL_BRDF_LIMIT",
     "EncodedResult",
     "ImageRequestError",
@@ -49,6 +53,29 @@ _FILE_CHUNK = 1 << 22
 #: factors of real surfaces are about 0..1, specular peaks a few tens.
 PHYSICAL_BRDF_LIMIT = 20.0
 _WARNING_SAMPLE = 20_000
+
+
+#: The map of the estimator's `PixelMap` each image output format answers.
+FORMAT_MAPS = {
+    "npy": "brdf",
+    "tiff": "brdf",
+    "npz": "brdf",
+    "coefficients": "coefficients",
+    "parameters": "parameters",
+    "class": "class",
+    "class_npy": "class",
+    "weights": "weights",
+    "uncertainty": "uncertainty",
+}
+#: Which estimators give a map besides the BRDF (for the message of a 422).
+MAP_GIVERS = {
+    "coefficients": "a linear estimator (one dot product per pixel: inverse, "
+    "pseudo_inverse, wiener, wiener_affine)",
+    "parameters": "a model_fit estimator (fitted reflectance parameters)",
+    "class": "a wiener_mixture estimator (posterior weights of its components)",
+    "weights": "a wiener_mixture estimator (posterior weights of its components)",
+    "uncertainty": "a wiener_mixture estimator (its posterior error)",
+}
 
 
 class ImageRequestError(ImageError, Unprocessable):

@@ -185,6 +185,7 @@ async def estimate_images(
             limits=intake.image_limits(settings),
             max_output_values=settings.image_max_output_values,
             tile_pixels=settings.image_tile_pixels,
+            output=options.output,
         )
 
     return await _image_request(request, estimator_id, catalogue, EstimateImagesOptions, work)

@@ -123,6 +123,15 @@ class EstimateImagesOptions(BaseModel):
             "All angles when omitted."
         ),
     )
+    output: Literal["normals", "albedo", "kd", "ks", "gloss"] | None = Field(
+        default=None,
+        description=(
+            "Hemisphere rigs: a map of the estimated reflectance fields instead of the "
+            "fields, as float32 .npy (format=npy): `normals` (H, W, 3) unit normals, "
+            "`albedo` (H, W[, C]), `kd`, `ks`, `gloss` (H, W[, C]) of isotropic Ward in "
+            "OpenLIME's convention."
+        ),
+    )
     white_reflectance: float = _WHITE_REFLECTANCE
 
 

@@ -38,13 +38,15 @@ from typing import Any
 import numpy as np
 
 from brdf_client.wire import ESTIMATE_FORMATS, RELIGHT_FORMATS
+from models.domain import Domain, domain_of, is_hemisphere
 from models.errors import BRDFModelError, InvalidInputError
 from models.estimators import BrdfEstimator, Estimator, PixelMap
 from models.grid import AngleGrid
 from models.lights import illumination_from_spec
+from models.reflectance.geometry import unit_vectors
 from models.system import system_matrix, white_response
 from service.estimators.service import LoadedEstimator, load_estimator
-from service.images import encode
+from service.images import encode, field_outputs
 from service.images.decode import (
     FrameSource,
     ImageLimits,
@@ -56,10 +58,13 @@ from service.images.decode import (
 )
 from service.images.pipeline import Normalisation, map_tiles
 from service.images.results import (
+    FORMAT_MAPS,
+    MAP_GIVERS,
     PHYSICAL_BRDF_LIMIT,
     EncodedResult,
     ImageRequestError,
     map_result,
+    npy_result,
     physical_range_warning,
     relit_result,
 )
@@ -112,6 +117,11 @@ class ImageContext:
         The camera sensitivity s H was built with.
     channel_sensitivity : tuple of float or None
         The rig's relative per-channel sensitivities g_c = s_c / s, if it gives them.
+    domain : models.domain.Domain
+        The rig's incidence domain (`models.domain.domain_of`): the angle grid of an
+        in-plane rig (default: the estimator's grid), the directions of a hemisphere rig.
+    camera : (3,) tuple of float
+        The unit direction towards the camera (hemisphere rigs; +z by default).
     """
 
     estimator_id: str
@@ -119,6 +129,8 @@ class ImageContext:
     H: np.ndarray
     sensitivity: float
     channel_sensitivity: tuple[float, ...] | None
+    domain: Domain
+    camera: tuple[float, float, float]
 
     def __init__(
         self,
@@ -129,6 +141,9 @@ class ImageContext:
         H: np.ndarray | None = None,
         sensitivity: float = 1.0,
         channel_sensitivity: tuple[float, ...] | None = None,
+        *,
+        domain: Domain | None = None,
+        camera: tuple[float, float, float] = (0.0, 0.0, 1.0),
     ) -> None:
         if not isinstance(estimator, BrdfEstimator):
             W = np.asarray(estimator, dtype=np.float64)
@@ -145,6 +160,10 @@ class ImageContext:
         set_(self, "H", np.asarray(H, dtype=np.float64))
         set_(self, "sensitivity", float(sensitivity))
         set_(self, "channel_sensitivity", channel_sensitivity)
+        if domain is None:
+            domain = AngleGrid.from_list([float(a) for a in estimator.angles_deg])
+        set_(self, "domain", domain)
+        set_(self, "camera", tuple(float(c) for c in camera))
 
     @property
     def m(self) -> int:
@@ -162,9 +181,14 @@ class ImageContext:
         return np.asarray(self.estimator.angles_deg, dtype=np.float64)
 
     @property
-    def grid(self) -> AngleGrid:
-        """The angle grid."""
-        return AngleGrid.from_list([float(a) for a in self.angles_deg])
+    def grid(self) -> Domain:
+        """The domain (`domain`; the angle grid of an in-plane rig)."""
+        return self.domain
+
+    @property
+    def hemisphere(self) -> bool:
+        """Whether the rig lights the object from the hemisphere (a `DirectionSet`)."""
+        return is_hemisphere(self.domain)
 
     def channel_gain(self, channels: int) -> np.ndarray | None:
         """The relative sensitivities ``g_c`` for ``channels`` channels (None: all 1).
@@ -215,12 +239,15 @@ def load_context(
     """
     loaded = load_estimator(store, cache, estimator_id)
     rig = load_rig(store, rigs, loaded.rig_id)
+    camera = (rig.definition.get("camera") or {}).get("direction", (0.0, 0.0, 1.0))
     return ImageContext(
         estimator_id,
         loaded.estimator,
         H=rig.H,
         sensitivity=rig.sensitivity,
         channel_sensitivity=rig.channel_sensitivity,
+        domain=domain_of(rig.definition),
+        camera=tuple(np.asarray(unit_vectors(camera, "camera direction"), float).ravel()),
     )
 
 
@@ -406,29 +433,6 @@ def _maps_view(array: np.ndarray, channel_axis: bool, leading: bool) -> np.ndarr
     return array[..., 0] if leading else array[:, :, 0, :]
 
 
-#: The map of the estimator's `PixelMap` each image output format answers.
-_FORMAT_MAPS = {
-    "npy": "brdf",
-    "tiff": "brdf",
-    "npz": "brdf",
-    "coefficients": "coefficients",
-    "parameters": "parameters",
-    "class": "class",
-    "class_npy": "class",
-    "weights": "weights",
-    "uncertainty": "uncertainty",
-}
-#: Which estimators give a map besides the BRDF (for the message of a 422).
-_MAP_GIVERS = {
-    "coefficients": "a linear estimator (one dot product per pixel: inverse, "
-    "pseudo_inverse, wiener, wiener_affine)",
-    "parameters": "a model_fit estimator (fitted reflectance parameters)",
-    "class": "a wiener_mixture estimator (posterior weights of its components)",
-    "weights": "a wiener_mixture estimator (posterior weights of its components)",
-    "uncertainty": "a wiener_mixture estimator (its posterior error)",
-}
-
-
 def _image_map(
     context: ImageContext, output_format: str, selection: np.ndarray
 ) -> tuple[PixelMap, str]:
@@ -438,11 +442,11 @@ def _image_map(
             f"format {output_format!r} is not offered; expected one of {list(ESTIMATE_FORMATS)}"
         )
     estimator = context.estimator
-    name = _FORMAT_MAPS[output_format]
+    name = FORMAT_MAPS[output_format]
     if name not in estimator.maps:
-        offered = [f for f, n in _FORMAT_MAPS.items() if n in estimator.maps]
+        offered = [f for f, n in FORMAT_MAPS.items() if n in estimator.maps]
         raise ImageRequestError(
-            f"format={output_format} needs {_MAP_GIVERS.get(name, name)}; "
+            f"format={output_format} needs {MAP_GIVERS.get(name, name)}; "
             f"{context.estimator_id} uses method {estimator.method}, which "
             f"{estimator.describe}: ask for {', '.join(offered)}"
         )
@@ -468,6 +472,7 @@ def estimate_images(
     limits: ImageLimits | None = None,
     max_output_values: int = 512_000_000,
     tile_pixels: int = DEFAULT_TILE_PIXELS,
+    output: str | None = None,
 ) -> EncodedResult:
     """Estimate the BRDF of every pixel of an image stack (or another map of the estimator).
 
@@ -497,11 +502,25 @@ def estimate_images(
         Most output values.
     tile_pixels : int
         Pixels per tile.
+    output : {"normals", "albedo", "kd", "ks", "gloss"}, optional
+        Hemisphere rigs: a map of the fields instead (`service.images.field_outputs`),
+        as float32 ``.npy`` (``format=npy``).
 
     Returns
     -------
     EncodedResult
     """
+    if output is not None:
+        return _field_output(
+            context,
+            uploads,
+            output,
+            output_format,
+            limits or ImageLimits(),
+            white_reflectance=white_reflectance,
+            max_output_values=max_output_values,
+            tile_pixels=tile_pixels,
+        )
     selection = _select(context, angles_deg)
     pixel_map, suggestion = _image_map(context, output_format, selection)
     prepared = _prepare(
@@ -534,15 +553,49 @@ def estimate_images(
     )
 
 
+def _field_output(
+    context: ImageContext,
+    uploads: Uploads,
+    output: str,
+    output_format: str,
+    limits: ImageLimits,
+    *,
+    white_reflectance: float,
+    max_output_values: int,
+    tile_pixels: int,
+) -> EncodedResult:
+    """``?output=`` of estimate/images: normals, albedo or a Ward map of the fields."""
+    field_outputs.check_output(output, output_format, context.hemisphere, context.estimator_id)
+    per_pixel = field_outputs.values_per_pixel(output)
+    prepared = _prepare(
+        context,
+        uploads,
+        limits,
+        output_values=lambda h: h.height * h.width * h.channels * per_pixel,
+        max_output_values=max_output_values,
+        suggestion="split the images into smaller crops",
+        white_reflectance=white_reflectance,
+    )
+    maps = field_outputs.field_map_tiles(
+        context,
+        prepared.stack,
+        prepared.normalisation,
+        output,
+        channel_axis=prepared.header.channel_axis,
+        tile_pixels=tile_pixels,
+    )
+    return npy_result(f"{output}-{context.estimator_id[:12]}.npy", maps, {})
+
+
 def _relight_targets(context: ImageContext, targets: Sequence[Mapping[str, Any]]) -> np.ndarray:
-    """The system-matrix rows ``s l_new^t`` (T, n) of the targets on the estimator's grid."""
+    """The system-matrix rows ``s l_new^t`` (T, n) of the targets on the rig's domain."""
     illuminations = []
     for index, spec in enumerate(targets):
         try:
             illuminations.append(illumination_from_spec(spec))
         except InvalidInputError as exc:
             raise type(exc)(f"target {index}: {exc}") from None
-    return system_matrix(illuminations, context.grid, context.sensitivity)
+    return system_matrix(illuminations, context.domain, context.sensitivity)
 
 
 def relight_images(

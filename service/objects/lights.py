@@ -14,6 +14,9 @@ from typing import Any
 import pydantic_core
 from pydantic import TypeAdapter, ValidationError
 
+from models.errors import InvalidInputError
+from models.lights import illumination_to_spec
+from models.lights.hemisphere import directional_from_angles
 from service.errors import BadRequest, Unprocessable
 from service.identity import canonical_json
 from service.rigs.schemas import Illumination
@@ -28,6 +31,7 @@ LIGHT_SHORTHANDS = {
     "source_array": ("centre_deg", "distance_cm", "count", "spacing_cm", "intensity", "anisotropy"),
     "point": ("x_cm", "z_cm", "intensity", "anisotropy"),
     "distant": ("theta_deg", "irradiance"),
+    "directional": ("azimuth_deg", "elevation_deg"),
 }
 
 
@@ -100,6 +104,8 @@ def parse_light(
             ) from None
     elif shorthand:
         spec = _shorthand_spec(shorthand)
+        if "directional" in spec:  # built by models from two checked angles
+            return Light(spec)
     else:
         return None
     try:
@@ -129,7 +135,8 @@ def _shorthand_spec(values: Mapping[str, str]) -> dict[str, Any]:
         raise BadRequest(
             f"the light parameters {sorted(values)} do not name one form; expected "
             "centre_deg and distance_cm (a source array, optionally count, spacing_cm, "
-            "intensity, anisotropy), x_cm and z_cm (a point source) or theta_deg (distant)"
+            "intensity, anisotropy), x_cm and z_cm (a point source), theta_deg (distant) or "
+            "azimuth_deg and elevation_deg (a directional light of a hemisphere rig)"
         )
     form = forms[0]
     extra = set(values) - set(LIGHT_SHORTHANDS[form])
@@ -143,4 +150,21 @@ def _shorthand_spec(values: Mapping[str, str]) -> dict[str, Any]:
             raise BadRequest(f"light parameter {name}={text!r} is not a number") from None
     if form == "point":
         return {"point_sources": [body]}
+    if form == "directional":
+        return _directional(body)
     return {form: body}
+
+
+def _directional(angles: Mapping[str, float]) -> dict[str, Any]:
+    """The directional light of intensity 1 from ``azimuth_deg`` (from +x towards +y) and
+    ``elevation_deg`` (above the z = 0 plane), both needed."""
+    missing = {"azimuth_deg", "elevation_deg"} - set(angles)
+    if missing:
+        raise BadRequest(
+            f"a directional light needs azimuth_deg and elevation_deg; {sorted(missing)} missing"
+        )
+    try:
+        light = directional_from_angles(angles["azimuth_deg"], angles["elevation_deg"])
+    except InvalidInputError as exc:
+        raise Unprocessable(f"light: {exc}") from None
+    return illumination_to_spec(light)

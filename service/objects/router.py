@@ -130,6 +130,21 @@ class LightQuery:
         irradiance: Annotated[
             float | None, Query(ge=0, le=1e12, description="Distant light: irradiance.")
         ] = None,
+        azimuth_deg: Annotated[
+            float | None,
+            Query(
+                ge=-360,
+                le=360,
+                description=(
+                    "Hemisphere rigs: a directional light of intensity 1, its azimuth from +x "
+                    "towards +y (deg; with elevation_deg)."
+                ),
+            ),
+        ] = None,
+        elevation_deg: Annotated[
+            float | None,
+            Query(ge=0, le=90, description="Its elevation above the z = 0 plane (deg)."),
+        ] = None,
     ) -> None:
         self.light = light
         self.illumination = illumination
@@ -144,6 +159,8 @@ class LightQuery:
             "intensity": intensity,
             "anisotropy": anisotropy,
             "irradiance": irradiance,
+            "azimuth_deg": azimuth_deg,
+            "elevation_deg": elevation_deg,
         }
         self.shorthand = {k: str(v) for k, v in shorthand.items() if v is not None}
 

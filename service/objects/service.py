@@ -192,7 +192,7 @@ class LoadedObject:
                 self._operators.move_to_end(key)
                 return hit
         h_new = system_matrix(
-            [illumination_from_spec(light.spec)], self.context.grid, self.context.sensitivity
+            [illumination_from_spec(light.spec)], self.context.domain, self.context.sensitivity
         )
         value = (self.context.estimator.relighting(h_new), float(white_response(h_new)[0]))
         with self._lock:

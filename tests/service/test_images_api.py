@@ -256,9 +256,9 @@ class TestEstimateImages:
         assert "JSON" not in assert_problem(response, 400, "multipart/form-data with")["detail"]
 
     def test_unknown_format_is_415_listing_the_accepted_ones(self, client):
-        files = [("images", ("photo.jpg", b"\xff\xd8\xff\xe0 JFIF data", "image/jpeg"))]
-        body = assert_problem(_estimate(client, files), 415, "photo.jpg", "TIFF", "PNG", ".npy")
-        assert body["accepted"] == ["image/tiff", "image/png", "application/x-npy"]
+        files = [("images", ("photo.gif", b"GIF89a data", "image/gif"))]
+        body = assert_problem(_estimate(client, files), 415, "photo.gif", "TIFF", "PNG", ".npy")
+        assert body["accepted"] == ["image/tiff", "image/png", "image/jpeg", "application/x-npy"]
 
     def test_mismatched_shapes_are_422_naming_the_odd_image(self, client, scene):
         files = _parts(scene, images="png", dark=False, white=False)
