@@ -10,7 +10,8 @@ within 40 degrees); 2 % relative noise.
 
 - the time to factor the prior (`models.near_field.train_near_field`) and its rank;
 - the time to estimate every pixel of the image with its own estimator, in s per Mpx,
-  beside applying one fixed estimator (the centre pixel's) to the same pixels;
+  by `NearFieldEstimator.estimate` and by `NearFieldEstimator.estimate_image`, beside
+  applying one fixed estimator (the centre pixel's) to the same pixels;
 - the worst relative deviation |f - f_x| / |f_x| over ``--check`` pixels (the corners
   and random ones) and 20 fields each, f_x the estimate of the estimator trained at that
   pixel by `models.estimators.train` (the issue's goal: <= 1 %);
@@ -108,8 +109,14 @@ def bench_near_field(
     rng = np.random.default_rng(config.seed)
     v = rng.uniform(0.0, 2.0, (len(points), len(rig))) * _irradiance(rig, np.zeros(3))
     fixed = train("wiener", system_matrix(rig, domain), F, NOISE)
+    image = v.reshape(size, size, len(rig))
+    pixel_cm = OBJECT_CM / (size - 1)
     times = best_times(
-        {"near": lambda: est.estimate(v, points), "fixed": lambda: fixed.estimate(v)},
+        {
+            "near": lambda: est.estimate(v, points),
+            "image": lambda: est.estimate_image(image, pixel_cm),
+            "fixed": lambda: fixed.estimate(v),
+        },
         config.repeat,
     )
     corners = [0, size - 1, len(points) - size, len(points) - 1]
@@ -139,6 +146,13 @@ def bench_near_field(
             times["near"] / mpx,
             "s/Mpx",
             key="near_s_per_mpx",
+        ),
+        Figure(
+            _NAME,
+            "  the same by estimate_image (16 x 16 tiles)",
+            times["image"] / mpx,
+            "s/Mpx",
+            key="image_s_per_mpx",
         ),
         Figure(_NAME, "  one fixed estimator, same pixels", times["fixed"] / mpx, "s/Mpx"),
         Figure(

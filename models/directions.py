@@ -16,6 +16,8 @@ Offers
 - `hemisphere(resolution_deg)`: the near-uniform set at a resolution in degrees.
 - `direction_weights(domain, w)`: the split of rays w (K, 3) over the domain, a sparse
   (K, n) matrix, barycentric on the spherical Delaunay triangulation of the domain.
+- `direction_facets(domain, w)`: the triangle each ray passes through, its vertices and
+  the transform to its barycentric coordinates (for callers that move rays smoothly).
 - `distribution(domain, directions, irradiance)`: rays' irradiance summed onto the
   domain, a light distribution l_i (n,) or (n, C).
 
@@ -46,6 +48,7 @@ from models.grid import MAX_GRID_SIZE
 
 __all__ = [
     "DirectionSet",
+    "direction_facets",
     "direction_weights",
     "distribution",
     "hemisphere",
@@ -480,6 +483,57 @@ def direction_weights(domain: DirectionSet, w: ArrayLike) -> scipy.sparse.csr_ar
     )
     matrix.eliminate_zeros()
     return matrix
+
+
+def direction_facets(
+    domain: DirectionSet, w: ArrayLike
+) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """The spherical Delaunay triangle of the domain each ray passes through.
+
+    ``T @ u`` for any vector u along the ray (not only the unit one) is proportional to
+    the barycentric coordinates `direction_weights` normalises, so a caller that moves a
+    ray within one triangle gets its weights as ``T @ u / sum(T @ u)``.
+
+    Parameters
+    ----------
+    domain : DirectionSet
+        The incidence domain.
+    w : (K, 3) array_like
+        Ray directions, as in `direction_weights`.
+
+    Returns
+    -------
+    vertices : (K, 3) ndarray of int
+        The domain directions at the corners of each ray's triangle.
+    T : (K, 3, 3) ndarray
+        The triangle's triple-product transform (rows: its corners' dual vectors).
+
+    Raises
+    ------
+    RayOffGridError
+        A ray outside the domain, as `direction_weights`.
+
+    Examples
+    --------
+    >>> domain = DirectionSet([[0, 0, 1], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]])
+    >>> vertices, T = direction_facets(domain, [[1, 1, 1]])
+    >>> sorted(vertices[0].tolist()), (T[0] @ [2.0, 2.0, 2.0]).round(4).tolist()
+    ([0, 1, 2], [2.0, 2.0, 2.0])
+    """
+    if not isinstance(domain, DirectionSet):
+        raise InvalidInputError(
+            f"domain must be a DirectionSet (models.directions), got {type(domain).__name__}"
+        )
+    rays = _unit_rays(w)
+    triangulation = _triangulation(domain)
+    facet, _, found = triangulation.locate(rays)
+    if not found.all():
+        bad = int(np.flatnonzero(~found)[0])
+        raise RayOffGridError(
+            f"ray {bad} from {rays[bad].round(6).tolist()} passes outside the domain's "
+            "directions; use a domain that covers every light"
+        )
+    return triangulation.facets[facet], triangulation.dual[facet]
 
 
 def distribution(

@@ -29,7 +29,10 @@ computed once.
 Offers
 ------
 - `NearFieldEstimator`: the per-pixel estimator, ``estimate(v, points_cm)`` for (P, m)
-  pixel values at (P, 3) points; ``system_matrix(point_cm)`` the pixel's H;
+  pixel values at (P, 3) points, ``estimate_image(v, pixel_size_cm, principal_point_px)``
+  for an (H, W, m) image (the same estimates, tiled: an LED whose ray stays in one
+  triangle of the domain over a tile needs no search there); ``system_matrix(point_cm)``
+  the pixel's H;
   ``to_stored()`` / ``from_stored(arrays, metadata)`` its stored form (arrays ``B``, ``mu``;
   metadata with ``kind: "near_field"`` and the rig's lights and directions). It is not a
   `models.estimators.BrdfEstimator` kind: its estimate needs each pixel's point.
@@ -42,7 +45,9 @@ For the service (``hemisvc``, ``seams2``): build the estimator once per rig and
 estimator request (``train_near_field("wiener", rig_lights, domain, samples, noise,
 sensitivity=s)``; the samples are `models.domain.training_samples`), then for an image
 (H, W, m): ``points = pixel_points((H, W), pixel_size_cm, principal_point_px)`` and
-``field = est.estimate(v.reshape(-1, m), points.reshape(-1, 3))`` in bands of rows.
+``field = est.estimate(v.reshape(-1, m), points.reshape(-1, 3))``, or directly
+``est.estimate_image(v, pixel_size_cm, principal_point_px)``, in bands of rows (a band
+from row r0 has the principal point (cx, cy - r0)).
 
 Reference: the patent's eq. 22 (the Wiener estimator) at each pixel; the push of a
 low-rank prior through the solve is the standard Gaussian-process posterior mean in a
@@ -60,7 +65,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from models._validation import finite_array, positive
-from models.directions import DirectionSet, direction_weights
+from models.directions import DirectionSet, direction_facets, direction_weights
 from models.domain import AnyIllumination, light_matrix, system_matrix
 from models.errors import IllConditionedError, InvalidInputError, ShapeError, UnknownNameError
 from models.lights import PointLight, PointLights, illumination_from_spec, illumination_to_spec
@@ -280,23 +285,26 @@ class NearFieldEstimator:
         Hmu[:, self._fixed] = self._Hmu_fixed
         if not self._varying.size:
             return M, Hmu
-        w, E = _led_rays(*self._leds, points)  # (P, K, 3), (P, K)
-        K = w.shape[1]
-        A = direction_weights(self.domain, w.reshape(-1, 3))  # (P K, n), <= 3 per row
-        # rows of M: each ray's (at most 3) rows of B, weighted by E a_k, summed over the
-        # rays of its light; a sparse-dense product
-        A.data *= np.repeat(self.sensitivity * E.reshape(-1), np.diff(A.indptr))
-        per_ray = A @ self.B  # (P K, r)
-        per_ray_mu = A @ self.mu
+        per_ray, per_ray_mu = self._ray_rows(points, slice(None))
+        K = per_ray.shape[1]
         if self._varying.size == K:  # one ray per illumination
-            M_varying = per_ray.reshape(P, K, -1)
-            Hmu_varying = per_ray_mu.reshape(P, K)
+            M_varying, Hmu_varying = per_ray, per_ray_mu
         else:
-            M_varying = self._owner @ per_ray.reshape(P, K, -1)
-            Hmu_varying = per_ray_mu.reshape(P, K) @ self._owner.T
+            M_varying = self._owner @ per_ray
+            Hmu_varying = per_ray_mu @ self._owner.T
         M[:, self._varying] = M_varying
         Hmu[:, self._varying] = Hmu_varying
         return M, Hmu
+
+    def _ray_rows(self, points: Array, rays: slice | NDArray[np.bool_]) -> tuple[Array, Array]:
+        """Each LED ray's row of M = H B (P, k, r) and of H mu (P, k) at P points: its
+        (at most 3) rows of B, weighted by s E a_k, as one sparse-dense product."""
+        S, a, mu, intensity = (x[rays] for x in self._leds)
+        w, E = _led_rays(S, a, mu, intensity, points)  # (P, k, 3), (P, k)
+        P, k = E.shape
+        A = direction_weights(self.domain, w.reshape(-1, 3))  # (P k, n), <= 3 per row
+        A.data *= np.repeat(self.sensitivity * E.reshape(-1), np.diff(A.indptr))
+        return (A @ self.B).reshape(P, k, -1), (A @ self.mu).reshape(P, k)
 
     def _noise(self, M: Array, Hmu: Array) -> Array:
         """R_nn(x) (P, m, m): relative noise from the pixel's signal power, else fixed."""
@@ -365,8 +373,105 @@ class NearFieldEstimator:
             out[block] = self._estimate_block(values[block], points[block])
         return out
 
+    def estimate_image(
+        self,
+        v: ArrayLike,
+        pixel_size_cm: float,
+        principal_point_px: tuple[float, float] | None = None,
+        *,
+        tile: int = 16,
+    ) -> Array:
+        """`estimate` of every pixel of an image, its points from `pixel_points`.
+
+        The same estimates, faster: an LED whose ray stays in one triangle of the domain
+        over a tile of pixels (checked at the tile's corners: the points whose ray lies in
+        a triangle form a convex region of the plane, as its barycentric coordinates are
+        T (S - x) up to a positive scale, affine in x) needs no search of the domain at
+        its pixels; the other LEDs' rays are split as `estimate` splits them. Rigs with
+        several LEDs per illumination go through `estimate`.
+
+        Parameters
+        ----------
+        v : (H, W, m) array_like
+            The image's pixel values.
+        pixel_size_cm : float
+            The side of a pixel on the object, > 0.
+        principal_point_px : (cx, cy), optional
+            As `pixel_points`.
+        tile : int
+            The side of a tile in pixels, >= 2.
+
+        Returns
+        -------
+        f : (H, W, n) ndarray
+
+        Examples
+        --------
+        >>> from models.directions import hemisphere
+        >>> from models.lights import PointLight
+        >>> rig = [PointLight((10.0 * x, 5.0, 30.0), mu=1.0) for x in (-1, 0, 1)]
+        >>> est = train_near_field("wiener", rig, hemisphere(30), np.eye(29) + 0.5,
+        ...                        {"sigma": 1e-3})
+        >>> v = np.full((4, 5, 3), 1e-3)
+        >>> f = est.estimate_image(v, 1.0)
+        >>> points = pixel_points((4, 5), 1.0).reshape(-1, 3)
+        >>> bool(np.allclose(f.reshape(-1, 29), est.estimate(v.reshape(-1, 3), points)))
+        True
+        """
+        values = finite_array(v, "pixel values")
+        if values.ndim != 3 or values.shape[2] != self.m:
+            raise ShapeError(f"an image must be (H, W, {self.m}), got shape {values.shape}")
+        if isinstance(tile, bool) or not isinstance(tile, int) or tile < 2:
+            raise InvalidInputError(f"tile must be an integer >= 2, got {tile!r}")
+        rows, cols = values.shape[:2]
+        points = pixel_points((rows, cols), pixel_size_cm, principal_point_px)
+        out = np.empty((rows, cols, self.n))
+        single = bool(np.all(self._ray_counts == 1))
+        for r0 in range(0, rows, tile):
+            for c0 in range(0, cols, tile):
+                block = (slice(r0, r0 + tile), slice(c0, c0 + tile))
+                shape = points[block].shape[:2]
+                flat = points[block].reshape(-1, 3)
+                M, Hmu = self._tile_rows(points[block]) if single else self._rows(flat)
+                f = self._solve(values[block].reshape(-1, self.m), M, Hmu)
+                out[block] = f.reshape(*shape, self.n)
+        return out
+
     def _estimate_block(self, v: Array, points: Array) -> Array:
         M, Hmu = self._rows(points)
+        return self._solve(v, M, Hmu)
+
+    def _tile_rows(self, points: Array) -> tuple[Array, Array]:
+        """`_rows` of a tile of pixels (h, w, 3) of single-LED illuminations, (h w, ...)."""
+        corners = points[[0, 0, -1, -1], [0, -1, 0, -1]]  # (4, 3)
+        flat = points.reshape(-1, 3)
+        w, _ = _led_rays(*self._leds, corners)  # (4, K, 3)
+        vertices, T = direction_facets(self.domain, w.reshape(-1, 3))
+        vertices = vertices.reshape(4, -1, 3)
+        planar = np.all(vertices == vertices[:1], axis=(0, 2))  # (K,): one triangle
+        M = np.empty((len(flat), self.m, self.B.shape[1]))
+        Hmu = np.empty((len(flat), self.m))
+        M[:, self._fixed] = self._M_fixed
+        Hmu[:, self._fixed] = self._Hmu_fixed
+        if planar.any():
+            S, a, mu, intensity = (x[planar] for x in self._leds)
+            V, T0 = vertices[0][planar], T.reshape(4, -1, 3, 3)[0][planar]
+            lam = np.maximum(np.einsum("kij,pkj->pki", T0, S - flat[:, None, :]), 0.0)
+            _, E = _led_rays(S, a, mu, intensity, flat)  # (P, k)
+            weights = lam * (self.sensitivity * E / lam.sum(axis=2))[..., None]
+            # per LED, (P, 3) weights times its triangle's 3 rows of B: k small products
+            M[:, self._varying[planar]] = np.matmul(
+                weights.transpose(1, 0, 2), self.B[V]
+            ).transpose(1, 0, 2)
+            Hmu[:, self._varying[planar]] = np.einsum("pkv,kv->pk", weights, self.mu[V])
+        if not planar.all():
+            M_x, Hmu_x = self._ray_rows(flat, ~planar)
+            M[:, self._varying[~planar]] = M_x
+            Hmu[:, self._varying[~planar]] = Hmu_x
+        return M, Hmu
+
+    def _solve(self, v: Array, M: Array, Hmu: Array) -> Array:
+        """f = B M^t (M M^t + R_nn)^-1 (v - H mu) + mu for P pixels' M (P, m, r)."""
         G = M @ M.transpose(0, 2, 1) + self._noise(M, Hmu)
         rhs = v - Hmu if self.method == "wiener_affine" else v
         try:
@@ -376,7 +481,7 @@ class NearFieldEstimator:
                 "H R H^t + R_nn is singular at a pixel of this block; the lights give no "
                 "independent signal there (add noise to the model or lights to the rig)"
             ) from None
-        coefficients = np.einsum("pir,pi->pr", M, y)
+        coefficients = np.matmul(y[:, None, :], M)[:, 0]  # M^t y, (P, r)
         return coefficients @ self.B.T + self.mu
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from models.directions import hemisphere
+from models.directions import direction_facets, hemisphere
 from models.domain import system_matrix, training_samples
 from models.errors import (
     IllConditionedError,
@@ -170,3 +170,38 @@ def test_a_pixel_without_independent_signal_is_refused() -> None:
     est = train_near_field("wiener", rig, domain, np.eye(domain.n) + 0.1)
     with pytest.raises(IllConditionedError, match="singular"):
         est.estimate(np.ones((1, 2)), [[0.0, 0.0]])
+
+
+@pytest.mark.parametrize(
+    ("method", "noise"),
+    [("wiener", {"relative": 0.02}), ("wiener_affine", {"relative": 0.02}),
+     ("wiener_affine", {"sigma": 1e-4})],
+)  # fmt: skip
+def test_image_tiles_give_the_per_pixel_estimates(setup: tuple, method: str, noise: dict) -> None:
+    # single-LED illuminations (and a distant light): most tiles take the planes' path
+    domain, rig, F = setup
+    rig = rig[:24] + rig[-1:]
+    est = train_near_field(method, rig, domain, F, noise, sensitivity=2.0)
+    size, p = 20, OBJECT_CM / 19
+    points = pixel_points((size, size), p)
+    # both branches run: rays that stay in one triangle over a tile, and rays that do not
+    corners = points[[0, 0, 4, 4], [0, 4, 0, 4]]
+    rays = np.stack([hemisphere_rays(light, corners).w[:, 0] for light in rig[:24]], axis=1)
+    vertices = direction_facets(domain, rays.reshape(-1, 3))[0].reshape(4, 24, 3)
+    planar = np.all(vertices == vertices[:1], axis=(0, 2))
+    assert planar.any() and not planar.all()
+    H = system_matrix(rig, domain, 2.0, point_cm=points[7, 3])
+    v = np.random.default_rng(3).uniform(0.5, 1.5, (size, size, 1)) * (F[:1] @ H.T)
+    image = est.estimate_image(v, p, tile=5)
+    pixels = est.estimate(v.reshape(-1, len(rig)), points.reshape(-1, 3))
+    scale = np.abs(pixels).max()
+    assert_allclose(image.reshape(-1, domain.n), pixels, rtol=1e-7, atol=1e-9 * scale)
+
+
+def test_image_input_is_checked(setup: tuple) -> None:
+    domain, rig, F = setup
+    est = train_near_field("wiener", rig, domain, F, {"relative": 0.02})
+    with pytest.raises(ShapeError, match="an image must be"):
+        est.estimate_image(np.ones((4, len(rig))), 1.0)
+    with pytest.raises(InvalidInputError, match="tile"):
+        est.estimate_image(np.ones((2, 2, len(rig))), 1.0, tile=1)
