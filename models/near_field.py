@@ -10,9 +10,10 @@ or S = C, the samples' covariance (``wiener_affine``, b(x) = mu - W(x) H(x) mu).
 Interpolating W between anchor pixels does not reach 1 % of W(x) v: the estimate moves
 with the rays across the domain's directions and with H R H^t's conditioning. On a 13 cm
 object under 49 LEDs 30-40 cm away, W D(x) trained at 5 x 5 anchors and interpolated
-bilinearly, each LED's irradiance change D(x) factored out exactly, is 59 % off at worst
-(``python -m benchmarks.bench_near_field``); in trials 9 x 9 anchors only about halved
-it, the rays' kinks at the domain's triangle edges being first order. This module
+bilinearly, each LED's irradiance change D(x) factored out exactly, is 59-67 % off at
+worst (``python -m benchmarks.bench_near_field``, 64 and 128 px images); in trials
+9 x 9 anchors only about halved it, the rays' kinks at the domain's triangle edges being
+first order. This module
 therefore computes each pixel's own estimator, exactly, at the cost of one m x m solve:
 
 - the prior is factored once, S = B B^t (B (n, r), the eigenvectors of S scaled by the
