@@ -44,7 +44,8 @@ from models.rti.fit import fit_operator, quantise_planes
 from models.rti.planes import PlaneMap, fit_planes, pca_planes, relit_map
 from service.budget import check_time
 from service.errors import Conflict, PayloadTooLarge, Unprocessable
-from service.objects.service import Light, LoadedObject
+from service.objects.lights import Light
+from service.objects.service import LoadedObject
 
 __all__ = [
     "EXPORT_TYPES",
@@ -96,10 +97,9 @@ class ExportOptions:
     resolution: int = 24
 
 
-def light_for(loaded: LoadedObject, direction: np.ndarray) -> Light:
+def light_for(loaded: LoadedObject, direction: np.ndarray, hemisphere_rig: bool) -> Light:
     """The object's light for a unit direction (x, y, z) in the hemisphere frame."""
-    grid = loaded.context.grid
-    if hasattr(grid, "vectors"):  # a hemisphere rig's domain
+    if hemisphere_rig:
         return Light({"directional": {"direction": [float(c) for c in direction]}})
     angles = loaded.context.angles_deg
     theta = math.degrees(math.atan2(float(direction[0]), float(direction[2])))
@@ -113,12 +113,18 @@ def sample_lights() -> np.ndarray:
     return vectors[vectors[:, 2] >= math.sin(math.radians(FIT_MIN_ELEVATION_DEG))]
 
 
-def _operator_rows(loaded: LoadedObject, lights: np.ndarray, factor: float) -> tuple:
-    """``(A (N, m), c (N,))`` of the relit values times ``factor`` under each light."""
+def _operator_rows(
+    loaded: LoadedObject, lights: np.ndarray, factor: float, hemisphere_rig: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(A (N, m), c (N,))`` of the relit values times ``factor`` under each light.
+
+    The object's relighting map under a light carries its affine form (`Conflict` when
+    it is not one product).
+    """
     rows, offsets = [], []
     for direction in lights:
         check_time()
-        relighting, _ = loaded.relighting(light_for(loaded, direction))
+        relighting, _ = loaded.relighting(light_for(loaded, direction, hemisphere_rig))
         if relighting.affine is None:
             raise _not_linear(loaded)
         a, c = relighting.affine
@@ -147,11 +153,12 @@ def _pixels(loaded: LoadedObject) -> np.ndarray:
     return v.reshape(v.shape[0] * v.shape[1], -1)
 
 
-def _exposure(loaded: LoadedObject, scale: float | None) -> float:
+def _exposure(loaded: LoadedObject, scale: float | None, hemisphere_rig: bool) -> float:
     """The export's code values per unit relit value (the tiles' ``scale``)."""
     if scale is not None:
         return scale
-    reference = loaded.auto_reference(light_for(loaded, np.array([0.0, 0.0, 1.0])))
+    zenith = light_for(loaded, np.array([0.0, 0.0, 1.0]), hemisphere_rig)
+    reference = loaded.auto_reference(zenith)
     return 255.0 / reference if reference > 0 else 255.0
 
 
@@ -193,11 +200,11 @@ def _planes(u: np.ndarray, planes: PlaneMap) -> np.ndarray:
 
 
 def _basis_export(
-    loaded: LoadedObject, u: np.ndarray, factor: float, options: ExportOptions
+    loaded: LoadedObject, factor: float, options: ExportOptions, hemisphere_rig: bool
 ) -> tuple[dict[str, Any], PlaneMap]:
     lights = sample_lights()
     kind = "ptm" if options.type == "ptm" else ("hsh" if options.terms == 9 else "hsh2")
-    A, c = _operator_rows(loaded, lights, factor)
+    A, c = _operator_rows(loaded, lights, factor, hemisphere_rig)
     T, t = relit_map(A, c, int(loaded.stored.metadata["channels"]), _gain(loaded))
     planes = fit_planes(T, t, fit_operator(light_basis(kind, lights)))
     info = {"type": options.type, "colorspace": "rgb", "lights": _flat(lights)}
@@ -205,10 +212,14 @@ def _basis_export(
 
 
 def _bilinear_export(
-    loaded: LoadedObject, u: np.ndarray, factor: float, options: ExportOptions
+    loaded: LoadedObject,
+    u: np.ndarray,
+    factor: float,
+    options: ExportOptions,
+    hemisphere_rig: bool,
 ) -> tuple[dict[str, Any], PlaneMap]:
     nodes = bilinear_nodes(options.resolution)
-    A, c = _operator_rows(loaded, nodes, factor)
+    A, c = _operator_rows(loaded, nodes, factor, hemisphere_rig)
     T, t = relit_map(A, c, int(loaded.stored.metadata["channels"]), _gain(loaded))
     sample = u[:: max(1, u.shape[0] // _PCA_SAMPLE)].astype(np.float64)
     u_cov = np.atleast_2d(np.cov(sample, rowvar=False)) if sample.shape[0] > 1 else None
@@ -236,9 +247,12 @@ def _flat(lights: np.ndarray) -> list[float]:
 
 
 def export_planes(
-    loaded: LoadedObject, options: ExportOptions
+    loaded: LoadedObject, options: ExportOptions, *, hemisphere_rig: bool
 ) -> tuple[dict[str, Any], np.ndarray]:
     """The export's ``info.json`` document and its 8-bit plane codes (H, W, nplanes).
+
+    ``hemisphere_rig``: whether the object's rig is a hemisphere rig (its lights are
+    directional lights) or in-plane (`light_for`).
 
     Raises
     ------
@@ -252,12 +266,12 @@ def export_planes(
     if not loaded.relighting(loaded.default_light)[0].linear:
         raise _not_linear(loaded)
     u = _pixels(loaded)
-    factor = _exposure(loaded, options.scale) / 255.0
+    factor = _exposure(loaded, options.scale, hemisphere_rig) / 255.0
     try:
         if options.type == "bln":
-            info, planes = _bilinear_export(loaded, u, factor, options)
+            info, planes = _bilinear_export(loaded, u, factor, options, hemisphere_rig)
         else:
-            info, planes = _basis_export(loaded, u, factor, options)
+            info, planes = _basis_export(loaded, factor, options, hemisphere_rig)
     except BRDFModelError as exc:
         raise Unprocessable(str(exc)) from None
     values = _planes(u, planes)
@@ -282,7 +296,7 @@ def export_planes(
     return header, quantised.codes.reshape(loaded.height, loaded.width, -1)
 
 
-def export_relight(loaded: LoadedObject, options: ExportOptions) -> bytes:
+def export_relight(loaded: LoadedObject, options: ExportOptions, *, hemisphere_rig: bool) -> bytes:
     """The zip of an object's RTI export (see the module's docstring and `export_planes`)."""
-    header, codes = export_planes(loaded, options)
+    header, codes = export_planes(loaded, options, hemisphere_rig=hemisphere_rig)
     return _zip(header, codes.reshape(-1, codes.shape[-1]), loaded.height, options)

@@ -17,6 +17,7 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Path, Query, Request
 from starlette.responses import Response
 
+from models.domain import domain_of, is_hemisphere
 from models.reflectance.hemisphere import OPENLIME_ALPHA_LIMITS
 from service.arrays import OrjsonResponse
 from service.deps import (
@@ -130,7 +131,7 @@ def export_relight_route(
         planes=planes,
         resolution=resolution,
     )
-    content = export_relight(loaded, options)
+    content = export_relight(loaded, options, hemisphere_rig=_hemisphere(store, rigs, loaded))
     return Response(
         content,
         media_type=ZIP_MEDIA_TYPE,
@@ -193,6 +194,13 @@ def export_openlime_brdf_route(
 
 
 _PLANES = iiif.PlaneCache()
+
+
+def _hemisphere(store: Any, rigs: Any, loaded: service.LoadedObject) -> bool:
+    """Whether the object's rig is a hemisphere rig (directional lights)."""
+    return is_hemisphere(domain_of(load_rig(store, rigs, loaded.stored.rig_id).definition))
+
+
 _EXPORT = Annotated[
     str, Path(max_length=16, description="ptm, hsh, hsh4 or bln (the export's defaults).")
 ]
@@ -205,7 +213,11 @@ def _export_of(
     if name not in iiif.EXPORTS:
         raise NotFound(f"{name!r} names no export; expected one of {sorted(iiif.EXPORTS)}")
     loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
-    return _PLANES.get((object_id, name), lambda: export_planes(loaded, iiif.EXPORTS[name]))
+    hemisphere_rig = _hemisphere(store, rigs, loaded)
+    return _PLANES.get(
+        (object_id, name),
+        lambda: export_planes(loaded, iiif.EXPORTS[name], hemisphere_rig=hemisphere_rig),
+    )
 
 
 def _limits(settings: Settings) -> Any:
