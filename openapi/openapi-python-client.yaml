@@ -15,3 +15,4 @@ content_type_overrides:
   image/jpeg: application/octet-stream
   image/png: application/octet-stream
   image/tiff: application/octet-stream
+  text/x-lp: application/octet-stream

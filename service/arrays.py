@@ -96,6 +96,7 @@ __all__ = [
     "register_openapi_schema",
     "request_media_type",
     "require_json",
+    "validate_document",
     "written_as_float32",
 ]
 
@@ -293,7 +294,17 @@ def parse_json(body: bytes, model: type[M]) -> M:
     RequestValidationError
         If the document does not match the schema (rendered as the 422 problem).
     """
-    document = load_json(body, f"a JSON {model.__name__} document")
+    return validate_document(load_json(body, f"a JSON {model.__name__} document"), model)
+
+
+def validate_document(document: Any, model: type[M]) -> M:
+    """Validate a decoded document (a JSON body, or one read from another format).
+
+    Raises
+    ------
+    RequestValidationError
+        If the document does not match the schema (rendered as the 422 problem).
+    """
     try:
         return model.model_validate(document)
     except ValidationError as exc:

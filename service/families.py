@@ -8,7 +8,8 @@ or their time budget: a new twin gets them by naming its family.
 
 Offers (tuples of FastAPI ``Depends``, in the order they run):
 
-- `REGISTER`: registerRig (write key, JSON body, a computing slot).
+- `REGISTER`: registerRig (write key, a computing slot; its body is JSON or an ``.lp``
+  file, told apart by the endpoint).
 - `TRAIN`: trainEstimator, trainEstimatorNpy (write key, a computing slot).
 - `SIMULATE`: simulate, simulateNpy (read key, JSON body, a computing slot).
 - `ESTIMATE`: estimate, estimateNpy, estimateNpz (read key, a computing slot).
@@ -35,7 +36,7 @@ __all__ = ["ESTIMATE", "EXPORT", "PIXEL", "REGISTER", "RENDER", "SIMULATE", "TRA
 
 _JSON = Depends(require_json)
 
-REGISTER = (WriteAuth, _JSON, HeavySlot)
+REGISTER = (WriteAuth, HeavySlot)
 TRAIN = (WriteAuth, HeavySlot)
 SIMULATE = (ReadAuth, _JSON, HeavySlot)
 ESTIMATE = (ReadAuth, HeavySlot)

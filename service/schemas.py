@@ -46,6 +46,8 @@ from pydantic_core import PydanticCustomError, core_schema
 
 from models.estimators import MAX_COMPONENTS
 from models.noise import AbsoluteNoise, CovarianceNoise, NoiseModel, NoNoise, RelativeNoise
+from models.normals import DEFAULT_COUNT as DEFAULT_NORMALS
+from models.normals import MAX_COUNT as MAX_NORMALS
 from models.priors import PRIORS
 from models.reflectance import FAMILIES
 from models.sample_sets import MAX_COUNT as MAX_DRAWS
@@ -62,6 +64,8 @@ __all__ = [
     "MixtureSamples",
     "ModelSamples",
     "NoiseSpec",
+    "Normals",
+    "NormalsCap",
     "Page",
     "PriorSamples",
     "RandomSamples",
@@ -102,6 +106,9 @@ Reflectance = Annotated[float, Field(ge=-MAX_REFLECTANCE, le=MAX_REFLECTANCE)]
 
 #: Most incidence angles n of a grid (and measured values of one illumination).
 MAX_ANGLES = 2048
+#: Most incidence directions n of a hemisphere rig's domain (and measured values of one of
+#: its illuminations): about a 1.1-degree hemisphere.
+MAX_DIRECTIONS = 16384
 #: Most illuminations m of a rig.
 MAX_ILLUMINATIONS = 1024
 #: Most point sources of one illumination.
@@ -132,10 +139,11 @@ Matrix = Annotated[list[Annotated[list[float], Field(min_length=1)]], AfterValid
 """A rectangular list of lists of finite numbers."""
 
 BrdfMatrix = Annotated[
-    list[Annotated[list[Reflectance], Field(min_length=1, max_length=MAX_ANGLES)]],
+    list[Annotated[list[Reflectance], Field(min_length=1, max_length=MAX_DIRECTIONS)]],
     AfterValidator(_rectangular),
 ]
-"""A rectangular list of BRDFs, each value within +-MAX_REFLECTANCE."""
+"""A rectangular list of BRDFs (or hemisphere reflectance fields), each value within
++-MAX_REFLECTANCE, at most MAX_DIRECTIONS values each (a rig's n bounds them further)."""
 
 CovarianceMatrix = Annotated[
     list[
@@ -473,6 +481,39 @@ class NoiseSpec(ApiModel):
         return NoNoise()
 
 
+class NormalsCap(ApiModel):
+    """Normals drawn uniformly by solid angle within ``max_tilt_deg`` of +z (seeded)."""
+
+    max_tilt_deg: float = Field(
+        ge=0.0, lt=90.0, description="Half angle of the cap of normals, degrees, in [0, 90)."
+    )
+    count: int = Field(
+        default=DEFAULT_NORMALS, ge=1, le=MAX_NORMALS, description="Number of normals K."
+    )
+    seed: int = Field(default=0, ge=0, le=2**32 - 1, description="Seed of the draws.")
+
+
+_NormalComponent = Annotated[float, Field(ge=-1.0, le=1.0)]
+#: A ``"normals"`` member: a cap of normals or explicit unit normals (z > 0).
+Normals = (
+    NormalsCap
+    | Annotated[
+        list[Annotated[list[_NormalComponent], Field(min_length=3, max_length=3)]],
+        Field(min_length=1, max_length=MAX_NORMALS),
+    ]
+)
+_NORMALS_DESCRIPTION = (
+    'Hemisphere rigs only: a distribution of surface normals, {"max_tilt_deg": t, "count": '
+    'K, "seed": s} or explicit unit normals [[x, y, z], ...] (z > 0); the set is then its '
+    "materials times these normals (row i K + k: material i under normal k)."
+)
+
+
+def normals_field() -> Any:
+    """The optional ``normals`` member of a sample set or named prior."""
+    return Field(default=None, description=_NORMALS_DESCRIPTION)
+
+
 class BrdfSamples(ApiModel):
     """BRDFs given explicitly, as luminance factors on the rig's grid."""
 
@@ -502,6 +543,7 @@ class ModelSamples(ApiModel):
         ),
         max_length=16,
     )
+    normals: Normals | None = normals_field()
 
 
 class LogRange(ApiModel):
@@ -582,6 +624,7 @@ class RandomSamples(ApiModel):
     count: int = Field(ge=1, le=MAX_DRAWS, description="Number of draws N (<= max_samples).")
     seed: int = Field(default=0, ge=0, le=2**32 - 1, description="Seed of the draws.")
     sampler: Sampler = Field(default="sobol", description=_SAMPLER_DESCRIPTION)
+    normals: Normals | None = normals_field()
 
 
 class LobeSpec(ApiModel):
@@ -615,6 +658,7 @@ class LayeredSamples(ApiModel):
     count: int = Field(ge=1, le=MAX_DRAWS, description="Number of draws N (<= max_samples).")
     seed: int = Field(default=0, ge=0, le=2**32 - 1, description="Seed of the draws.")
     sampler: Sampler = Field(default="sobol", description=_SAMPLER_DESCRIPTION)
+    normals: Normals | None = normals_field()
 
 
 PriorName = named_enum("PriorName", tuple(PRIORS), "A named prior (GET /v1/priors).")
@@ -631,6 +675,7 @@ class PriorSamples(ApiModel):
             "components; the other methods pool them into one set."
         ),
     )
+    normals: Normals | None = normals_field()
 
 
 def _samples_kind(value: Mapping[str, Any]) -> str | None:

@@ -21,7 +21,13 @@ from typing import Annotated, Literal
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from service.schemas import MAX_ANGLES, MAX_ILLUMINATIONS, MAX_PAGE_SIZE, MAX_SOURCES
+from service.schemas import (
+    MAX_ANGLES,
+    MAX_DIRECTIONS,
+    MAX_ILLUMINATIONS,
+    MAX_PAGE_SIZE,
+    MAX_SOURCES,
+)
 
 __all__ = ["DEFAULT_TILE_PIXELS", "Settings"]
 
@@ -207,6 +213,12 @@ class Settings(BaseSettings):
         ge=1,
         le=MAX_ANGLES,  # the schemas state the ceiling (service.schemas)
         description="Most incidence angles n in a rig's grid.",
+    )
+    max_directions: int = Field(
+        default=MAX_DIRECTIONS,
+        ge=1,
+        le=MAX_DIRECTIONS,  # the schemas state the ceiling (service.schemas)
+        description="Most incidence directions n in a hemisphere rig's domain.",
     )
     max_illuminations: int = Field(
         default=MAX_ILLUMINATIONS,

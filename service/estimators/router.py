@@ -32,6 +32,7 @@ operations so that a client generated from the OpenAPI document types both forms
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Annotated, Any
 
 import numpy as np
@@ -71,6 +72,7 @@ from service.deps import (
 )
 from service.errors import Unprocessable, UnsupportedMediaType, problem_responses
 from service.estimators import service
+from service.estimators.fields import FIELD_INCLUDES, estimate_field
 from service.estimators.schemas import (
     ESTIMATE_NPY_DESCRIPTION,
     TRAIN_NPY_DESCRIPTION,
@@ -84,6 +86,7 @@ from service.estimators.schemas import (
 )
 from service.families import ESTIMATE, TRAIN
 from service.openapi_parts import binary_content, header_refs
+from service.rigs.service import load_rig
 from service.schemas import MAX_NOISE, MAX_RELATIVE_NOISE, NoiseSpec
 
 __all__ = ["estimator_router", "rig_estimators_router"]
@@ -92,6 +95,18 @@ rig_estimators_router = APIRouter(tags=["estimators"])
 estimator_router = APIRouter(tags=["estimators"])
 
 Body = Annotated[bytes, Depends(read_body)]
+ChannelQuery = Annotated[
+    int | None,
+    Query(
+        ge=0,
+        le=15,
+        description=(
+            "Hemisphere rigs whose lights have per-channel intensities ([r, g, b]): the "
+            "colour channel of the pixel values (0-based); each value is divided by its "
+            "light's gain of that channel before estimating. Refused on other rigs."
+        ),
+    ),
+]
 
 _PROBLEMS = {
     400: "Malformed JSON or .npy body.",
@@ -107,13 +122,14 @@ _PROBLEMS = {
 
 _W_NPY = "W, shape (n, m), float64, as an .npy file (numpy.load reads it)."
 _BRDF_NPY = (
-    "The estimated BRDFs, shape (P, n) ((n,) for one pixel vector given as (m,)), float32 "
-    "for float32 pixels, else float64, as an .npy file."
+    "The estimated BRDFs (hemisphere rigs: reflectance fields), shape (P, n) ((n,) for one "
+    "pixel vector given as (m,)), float32 for float32 pixels, else float64, as an .npy file."
 )
 _ESTIMATE_NPZ = (
-    "Every array of the estimate as one .npz: brdf (P, n) and angles_deg, with weights "
-    "(P, K) and error_std (P, n) for wiener_mixture, residual, converged and "
-    "parameter_NAME (P,) for model_fit."
+    "Every array of the estimate as one .npz: brdf (P, n) and angles_deg (hemisphere rigs: "
+    "field (P, n), normals (P, 3), albedo, kd, ks, gloss (P,)), with weights (P, K) and "
+    "error_std (P, n) for wiener_mixture, residual, converged and parameter_NAME (P,) for "
+    "model_fit."
 )
 _IMMUTABLE = header_refs("ETag", "Vary")
 _NOT_MODIFIED = {
@@ -464,6 +480,7 @@ def estimate(
     body: Body,
     store: StoreDep,
     cache: CacheDep,
+    rigs: RigsDep,
     settings: SettingsDep,
     metrics: MetricsDep,
     saturation: Annotated[
@@ -476,12 +493,14 @@ def estimate(
             max_length=64,
             pattern=r"^[a-z_]+(,[a-z_]+)*$",
             description=(
-                "wiener_mixture only, comma-separated: weights (posterior weights P x K, with "
-                "the components' labels) and/or error_std (posterior error std P x n) in the "
-                "JSON response. An application/x-npz response holds them all."
+                "Comma-separated extras of the JSON response: for wiener_mixture weights "
+                "(posterior weights P x K, with the components' labels) and/or error_std "
+                "(posterior error std P x n); on hemisphere rigs kd, ks and/or gloss (the "
+                "isotropic Ward maps). An application/x-npz response holds them all."
             ),
         ),
     ] = None,
+    channel: ChannelQuery = None,
 ) -> Response:
     """BRDFs on the estimator's grid for every pixel vector.
 
@@ -499,9 +518,8 @@ def estimate(
     """
     accept = negotiate(request, (JSON_MEDIA_TYPE, NPY_MEDIA_TYPE, NPZ_MEDIA_TYPE))
     pixels = _pixels(request, body)
-    return _estimate(
-        estimator_id, pixels, accept, store, cache, settings, metrics, saturation, include
-    )
+    where = _Where(store, cache, rigs, settings, metrics)
+    return _estimate(estimator_id, pixels, accept, where, saturation, include, channel)
 
 
 @estimator_router.post(
@@ -525,12 +543,14 @@ def estimate_npz(
     body: Body,
     store: StoreDep,
     cache: CacheDep,
+    rigs: RigsDep,
     settings: SettingsDep,
     metrics: MetricsDep,
     saturation: Annotated[
         float | None,
         Query(gt=0.0, description="model_fit only: flag pixels with a value at or above it."),
     ] = None,
+    channel: ChannelQuery = None,
 ) -> Response:
     """The answer of estimate with ``Accept: application/x-npz``, whatever ``Accept`` says.
 
@@ -540,7 +560,8 @@ def estimate_npz(
     """
     accept = negotiate(request, (NPZ_MEDIA_TYPE,))
     pixels = _pixels(request, body)
-    return _estimate(estimator_id, pixels, accept, store, cache, settings, metrics, saturation)
+    where = _Where(store, cache, rigs, settings, metrics)
+    return _estimate(estimator_id, pixels, accept, where, saturation, channel=channel)
 
 
 def _pixels(request: Request, body: bytes) -> np.ndarray:
@@ -582,12 +603,14 @@ def estimate_npy(
     body: Body,
     store: StoreDep,
     cache: CacheDep,
+    rigs: RigsDep,
     settings: SettingsDep,
     metrics: MetricsDep,
     saturation: Annotated[
         float | None,
         Query(gt=0.0, description="model_fit only: flag pixels with a value at or above it."),
     ] = None,
+    channel: ChannelQuery = None,
 ) -> Response:
     """BRDFs (P, n) as ``.npy`` for pixel vectors (P, m) sent as ``.npy``.
 
@@ -604,7 +627,8 @@ def estimate_npy(
             accepted=[NPY_MEDIA_TYPE],
         )
     pixels = _npy_pixels(body)
-    return _estimate(estimator_id, pixels, accept, store, cache, settings, metrics, saturation)
+    where = _Where(store, cache, rigs, settings, metrics)
+    return _estimate(estimator_id, pixels, accept, where, saturation, channel=channel)
 
 
 def _npy_pixels(body: bytes) -> np.ndarray:
@@ -616,34 +640,58 @@ def _npy_pixels(body: bytes) -> np.ndarray:
     return pixels
 
 
+@dataclass(frozen=True)
+class _Where:
+    """The dependencies every estimate route passes on."""
+
+    store: Any
+    cache: Any
+    rigs: Any
+    settings: Any
+    metrics: Any
+
+
 def _estimate(
     estimator_id: str,
     pixels: np.ndarray,
     accept: str,
-    store: StoreDep,
-    cache: CacheDep,
-    settings: SettingsDep,
-    metrics: MetricsDep,
+    where: _Where,
     saturation: float | None,
     include: str | None = None,
+    channel: int | None = None,
 ) -> Response:
-    estimator = service.load_estimator(store, cache, estimator_id).estimator
+    loaded = service.load_estimator(where.store, where.cache, estimator_id)
+    estimator = loaded.estimator
     includes = frozenset(include.split(",")) if include else frozenset()
     offered = frozenset(service.INCLUDES) & frozenset(estimator.outputs)
+    if loaded.hemisphere:
+        offered |= frozenset(FIELD_INCLUDES)
     if accept == NPZ_MEDIA_TYPE and offered:  # an .npz carries every extra offered
         includes = offered
-    result = service.estimate(
-        estimator_id,
-        estimator,
-        pixels,
-        settings,
-        saturation,
-        includes,
-        json_answer=accept not in (NPY_MEDIA_TYPE, NPZ_MEDIA_TYPE),
-    )
-    metrics.count_pixels(estimator.method, 1 if pixels.ndim == 1 else int(pixels.shape[0]))
+    json_answer = accept not in (NPY_MEDIA_TYPE, NPZ_MEDIA_TYPE)
+    if loaded.hemisphere:
+        if saturation is not None:
+            raise Unprocessable("saturation applies to model_fit estimators (in-plane rigs)")
+        rig = load_rig(where.store, where.rigs, loaded.rig_id)
+        result = estimate_field(estimator_id, estimator, rig, pixels, where.settings, includes,
+                                channel=channel, json_answer=json_answer)  # fmt: skip
+    else:
+        if channel is not None:
+            raise Unprocessable(
+                "channel applies to hemisphere rigs whose lights have per-channel intensities"
+            )
+        result = service.estimate(
+            estimator_id,
+            estimator,
+            pixels,
+            where.settings,
+            saturation,
+            includes,
+            json_answer=json_answer,
+        )
+    where.metrics.count_pixels(estimator.method, 1 if pixels.ndim == 1 else int(pixels.shape[0]))
     if accept == NPY_MEDIA_TYPE:
-        return npy_response(result.brdf)
+        return npy_response(result.field if loaded.hemisphere else result.brdf)
     if accept == NPZ_MEDIA_TYPE:
         return Response(b"".join(npz_chunks(service.estimate_arrays(result))),
                         media_type=NPZ_MEDIA_TYPE)  # fmt: skip

@@ -12,7 +12,7 @@ Offers:
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -273,9 +273,18 @@ class EstimatorOut(BaseModel):
     model: ModelFitModel | None = Field(
         default=None, description='For model_fit: the fitted family, or "auto" (see summary).'
     )
+    domain: Literal["plane", "hemisphere"] = Field(
+        default="plane",
+        description=(
+            "plane: it estimates BRDFs on its rig's angle grid; hemisphere: reflectance "
+            "fields on its rig's directions (GET /v1/rigs/{rig_id}/directions)."
+        ),
+    )
     m: int = Field(description="Pixel-vector length (the rig's illuminations).")
-    n: int = Field(description="BRDF length (the rig's grid angles).")
-    angles_deg: list[float] = Field(description="Angles of the estimated BRDFs, degrees.")
+    n: int = Field(description="BRDF (field) length: the rig's grid angles or directions.")
+    angles_deg: list[float] | None = Field(
+        default=None, description="In-plane rigs: angles of the estimated BRDFs, degrees."
+    )
     noise: NoiseSpec | None = Field(default=None, description="The noise model assumed.")
     request: CanonicalTrainRequest = Field(
         description="The canonical training request (as hashed into the id)."
@@ -311,15 +320,44 @@ class EstimateRequest(ApiModel):
 
 
 class EstimateOut(BaseModel):
-    """Estimated BRDFs (and, for model_fit, the fitted parameters)."""
+    """Estimated BRDFs (and, for model_fit, the fitted parameters); on hemisphere rigs
+    reflectance fields with normals and albedo."""
 
     estimator_id: str = Field(description="The estimator used.")
-    angles_deg: list[float] = Field(description="Angles of the BRDF values, degrees.")
-    brdf: list[list[float | None]] = Field(
+    angles_deg: list[float] | None = Field(
+        default=None, description="In-plane rigs: angles of the BRDF values, degrees."
+    )
+    brdf: list[list[float | None]] | None = Field(
+        default=None,
         description=(
-            "P BRDFs (P x n) as luminance factors; null only for model_fit pixels that "
-            "carry no signal (converged false)."
-        )
+            "In-plane rigs: P BRDFs (P x n) as luminance factors; null only for model_fit "
+            "pixels that carry no signal (converged false)."
+        ),
+    )
+    field: list[list[float]] | None = Field(
+        default=None,
+        description=(
+            "Hemisphere rigs: P reflectance fields f = rho max(0, n . w) on the rig's "
+            "directions (P x n), rho in luminance factors."
+        ),
+    )
+    normals: list[list[float]] | None = Field(
+        default=None, description="Hemisphere rigs: each pixel's unit normal [x, y, z] (P x 3)."
+    )
+    albedo: list[float] | None = Field(
+        default=None, description="Hemisphere rigs: each pixel's albedo (P)."
+    )
+    kd: list[float] | None = Field(
+        default=None, description="Hemisphere rigs with include=kd: isotropic Ward's kd (P)."
+    )
+    ks: list[float] | None = Field(
+        default=None, description="Hemisphere rigs with include=ks: isotropic Ward's ks (P)."
+    )
+    gloss: list[float] | None = Field(
+        default=None,
+        description=(
+            "Hemisphere rigs with include=gloss: Ward's alpha as OpenLIME's gloss in [0, 1] (P)."
+        ),
     )
     parameters: dict[str, list[float | None]] | None = Field(
         default=None,

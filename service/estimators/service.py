@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from models.domain import training_samples
 from models.estimators import BrdfEstimator, estimator_from_stored, train
 from models.model_fit import (
     train_model_fit,
@@ -69,6 +70,7 @@ __all__ = [
     "LoadedEstimator",
     "TrainingJob",
     "cached_estimator",
+    "check_answer_size",
     "delete_estimator",
     "estimate",
     "estimate_arrays",
@@ -79,6 +81,7 @@ __all__ = [
     "list_estimators",
     "load_estimator",
     "matrix_out",
+    "pixel_count",
     "rebuild",
     "train_estimator",
 ]
@@ -99,10 +102,14 @@ class LoadedEstimator:
         The `models` value (any kind).
     rig_id : str
         Its rig (image requests need the rig's system matrix and sensitivities).
+    hemisphere : bool
+        Whether its rig is a hemisphere rig (it estimates reflectance fields on the rig's
+        directions, from which estimates derive normals, albedo and Ward maps).
     """
 
     estimator: AnyEstimator
     rig_id: str
+    hemisphere: bool = False
 
 
 @dataclass(frozen=True)
@@ -177,20 +184,30 @@ def _lists(parameters: Mapping[str, list[float] | float]) -> dict[str, list[floa
     }
 
 
+def _normals(samples: Any) -> dict[str, Any]:
+    """A sample set's ``normals`` member as JSON (``{}`` when it has none)."""
+    normals = getattr(samples, "normals", None)
+    if normals is None:
+        return {}
+    return {"normals": normals if isinstance(normals, list) else normals.model_dump()}
+
+
 def _set_spec(samples: Any) -> tuple[str, tuple[dict[str, Any], ...], dict[str, Any]]:
     """One sample-set schema -> its label, its `models` sets, and its canonical JSON."""
     if isinstance(samples, BrdfSamples):
         brdfs = np.asarray(samples.brdfs, dtype=np.float64)
         digest = {"sha256": array_digest(brdfs), "shape": list(brdfs.shape)}
         return "brdfs", ({"brdfs": brdfs},), {"brdfs": digest}
+    normals = _normals(samples)
     if isinstance(samples, ModelSamples):
-        spec = {"model": samples.model, "parameters": _lists(samples.parameters)}
+        spec = {"model": samples.model, "parameters": _lists(samples.parameters), **normals}
         return samples.model, (spec,), spec
     if isinstance(samples, PriorSamples):
         prior = get_prior(samples.prior)
-        return prior.name, tuple(s.to_spec() for _, s in prior.components), {"prior": prior.name}
+        sets = tuple({**s.to_spec(), **normals} for _, s in prior.components)
+        return prior.name, sets, {"prior": prior.name, **normals}
     # random and layered sets: their canonical form is the models value's own
-    canonical = sample_set(samples.model_dump()).to_spec()
+    canonical = sample_set(samples.model_dump(exclude_none=True)).to_spec()
     label = samples.model if isinstance(samples, RandomSamples) else "layered"
     return label, (canonical,), canonical
 
@@ -238,7 +255,7 @@ def job_from_json(request: TrainRequest) -> TrainingJob:
         if isinstance(samples, BrdfSamples):
             return TrainingJob(method, np.asarray(samples.brdfs, dtype=np.float64), None, None,
                                noise)  # fmt: skip
-        if isinstance(samples, ModelSamples):
+        if isinstance(samples, ModelSamples) and samples.normals is None:
             return TrainingJob(method, None, samples.model, _lists(samples.parameters), noise)
         if samples is None:
             families = tuple(request.families) if request.families is not None else None
@@ -256,7 +273,7 @@ def job_from_json(request: TrainRequest) -> TrainingJob:
     if method == "wiener_mixture" and isinstance(samples, PriorSamples) and not request.components:
         # a prior's own components, one Gaussian each
         components = tuple(
-            (component_label, (s.to_spec(),))
+            (component_label, ({**s.to_spec(), **_normals(samples)},))
             for component_label, s in get_prior(samples.prior).components
         )
         return TrainingJob(method, None, None, None, noise, components=components, spec=spec)
@@ -355,6 +372,15 @@ _training_locks = _KeyedLocks()
 
 
 def _train(job: TrainingJob, rig: Rig) -> AnyEstimator:
+    if job.method == "model_fit" and rig.hemisphere:
+        raise Unprocessable(
+            "model_fit fits a reflectance family per pixel in the incidence plane (normal "
+            "+z, each ray at its own angle); on a hemisphere rig every pixel has its own "
+            "unknown normal as well, which this fit does not estimate. Train wiener, "
+            'wiener_affine or wiener_mixture with samples that take "normals" (e.g. '
+            '{"prior": "common-materials", "normals": {"max_tilt_deg": 30}}); the estimate '
+            "answers the field, normals, albedo and the Ward kd, ks, gloss maps"
+        )
     if job.method == "model_fit":
         assert job.model is not None
         return train_model_fit(
@@ -372,18 +398,35 @@ def _train(job: TrainingJob, rig: Rig) -> AnyEstimator:
     samples = job.brdfs
     if samples is None and job.parameters is not None:
         assert job.model is not None
-        samples = sample_brdfs(job.model, rig.grid, rig.view_deg, job.parameters)
+        if rig.hemisphere:
+            grid_set = sample_set({"model": job.model, "parameters": job.parameters})
+            samples = _on_domain(grid_set, rig)
+        else:
+            samples = sample_brdfs(job.model, rig.grid, rig.view_deg, job.parameters)
     if samples is not None and samples.shape[-1] != rig.n:
+        what = "directions" if rig.hemisphere else "angles"
         raise Unprocessable(
-            f"the sample BRDFs have {samples.shape[-1]} values each but the rig's grid has "
-            f"n = {rig.n} angles; expected one value per grid angle",
+            f"the sample BRDFs have {samples.shape[-1]} values each but the rig's domain has "
+            f"n = {rig.n} {what}; expected one value per grid angle or direction",
             n=rig.n,
         )
-    return train(job.method, rig.H, samples, job.noise, angles_deg=rig.grid.degrees)
+    return train(job.method, rig.H, samples, job.noise, angles_deg=_angles(rig))
+
+
+def _angles(rig: Rig) -> np.ndarray | None:
+    """The grid angles an estimator carries (None on a hemisphere rig: the indices)."""
+    return None if rig.hemisphere else rig.grid.degrees
+
+
+def _on_domain(samples: Any, rig: Rig) -> np.ndarray:
+    """A `models.sample_sets` set's training vectors on the rig's domain."""
+    if rig.hemisphere:
+        return training_samples(samples, rig.domain, camera=rig.camera)
+    return samples.brdfs(rig.grid, rig.view_deg)
 
 
 def _component_brdfs(sets: tuple[dict[str, Any], ...], rig: Rig) -> np.ndarray:
-    brdfs = np.concatenate([sample_set(spec).brdfs(rig.grid, rig.view_deg) for spec in sets])
+    brdfs = np.concatenate([_on_domain(sample_set(spec), rig) for spec in sets])
     if not np.all(np.isfinite(brdfs)) or float(np.max(np.abs(brdfs))) > MAX_REFLECTANCE:
         raise Unprocessable(
             f"a sample set evaluates to BRDF values beyond +-{MAX_REFLECTANCE:g} on this rig's "
@@ -398,18 +441,18 @@ def _train_sets(job: TrainingJob, rig: Rig) -> AnyEstimator:
     components = [(label, _component_brdfs(sets, rig)) for label, sets in job.components]
     if job.method != "wiener_mixture":
         pooled = np.concatenate([brdfs for _, brdfs in components])
-        return train(job.method, rig.H, pooled, job.noise, angles_deg=rig.grid.degrees)
+        return train(job.method, rig.H, pooled, job.noise, angles_deg=_angles(rig))
     if job.split:
         ((label, pooled),) = components
         labels = [label] if job.split == 1 else [f"{label} {k}" for k in range(job.split)]
-        return train("wiener_mixture", rig.H, pooled, job.noise, rig.grid.degrees,
+        return train("wiener_mixture", rig.H, pooled, job.noise, _angles(rig),
                      components=job.split, labels=labels)  # fmt: skip
     return train(
         "wiener_mixture",
         rig.H,
         [brdfs for _, brdfs in components],
         job.noise,
-        rig.grid.degrees,
+        _angles(rig),
         weights=job.weights,
         labels=[label for label, _ in components],
     )
@@ -451,6 +494,8 @@ def train_estimator(
             pass
         estimator = _train(job, rig)
         arrays, metadata = estimator.to_stored()
+        if rig.hemisphere:  # the models value does not know its domain; the row does
+            metadata = {**metadata, "domain": "hemisphere"}
         candidate = StoredEstimator(
             id=identity,
             rig_id=rig.id,
@@ -463,7 +508,7 @@ def train_estimator(
             stored, created = store.put_estimator(candidate)
         except NotFoundError:
             raise RigNotFound(rig_id) from None  # deleted while training
-    cache.get_or_load(identity, lambda: LoadedEstimator(estimator, rig.id))
+    cache.get_or_load(identity, lambda: LoadedEstimator(estimator, rig.id, rig.hemisphere))
     return stored, created
 
 
@@ -491,10 +536,14 @@ def load_estimator(
     """
 
     def load() -> LoadedEstimator:
-        stored = _fetch(store, estimator_id)
-        return LoadedEstimator(rebuild(stored), stored.rig_id)
+        return _loaded(_fetch(store, estimator_id))
 
     return cache.get_or_load(estimator_id, load)
+
+
+def _loaded(stored: StoredEstimator) -> LoadedEstimator:
+    hemisphere = stored.metadata.get("domain") == "hemisphere"
+    return LoadedEstimator(rebuild(stored), stored.rig_id, hemisphere)
 
 
 def _predicted(metadata: Mapping[str, Any], estimator: AnyEstimator | None) -> PredictedError:
@@ -523,6 +572,9 @@ def estimator_out(stored: StoredEstimator, estimator: AnyEstimator | None = None
     """
     metadata = stored.metadata
     m, n = _sizes(stored)
+    hemisphere = metadata.get("domain") == "hemisphere"
+    # a hemisphere estimator's "angles" are the indices of its rig's directions
+    angles = {} if hemisphere else {"angles_deg": metadata.get("angles_deg", [])}
     return EstimatorOut(
         id=stored.id,
         rig_id=stored.rig_id,
@@ -530,9 +582,10 @@ def estimator_out(stored: StoredEstimator, estimator: AnyEstimator | None = None
         kind=metadata.get("kind", "linear"),
         method=metadata.get("method"),
         model=metadata.get("model"),
+        domain="hemisphere" if hemisphere else "plane",
         m=m,
         n=n,
-        angles_deg=metadata.get("angles_deg", []),
+        **angles,
         noise=metadata.get("noise"),
         request=stored.request,
         summary=metadata.get("summary", {}),
@@ -544,7 +597,7 @@ def cached_estimator(
     cache: ValueCache[LoadedEstimator], stored: StoredEstimator
 ) -> LoadedEstimator:
     """Return the loaded value of a stored estimator, rebuilt from it on a cache miss."""
-    return cache.get_or_load(stored.id, lambda: LoadedEstimator(rebuild(stored), stored.rig_id))
+    return cache.get_or_load(stored.id, lambda: _loaded(stored))
 
 
 def get_estimator(
@@ -598,7 +651,11 @@ def matrix_out(estimator_id: str, estimator: AnyEstimator) -> EstimatorMatrixOut
 
 def estimate_arrays(result: EstimateOut) -> dict[str, np.ndarray]:
     """The arrays of an estimate, by name, for an ``.npz`` answer."""
-    arrays = {"brdf": np.asarray(result.brdf), "angles_deg": np.asarray(result.angles_deg)}
+    arrays = {}
+    for name in ("brdf", "angles_deg", "field", "normals", "albedo", "kd", "ks", "gloss"):
+        value = getattr(result, name, None)
+        if value is not None:
+            arrays[name] = np.asarray(value)
     for name in ("weights", "error_std", "residual", "converged"):
         value = getattr(result, name, None)
         if value is not None:
@@ -606,6 +663,38 @@ def estimate_arrays(result: EstimateOut) -> dict[str, np.ndarray]:
     for name, values in (getattr(result, "parameters", None) or {}).items():
         arrays[f"parameter_{name}"] = np.asarray(values, dtype=np.float64)
     return arrays
+
+
+def pixel_count(pixels: np.ndarray, settings: Settings) -> int:
+    """The number of pixel vectors (P of (P, m), 1 of (m,)); 413 over the setting."""
+    count = int(np.prod(pixels.shape[:-1])) if pixels.ndim > 1 else 1
+    limit = settings.max_pixels_per_request
+    if count > limit:
+        raise too_large("pixel vectors", count, limit, "max_pixels_per_request")
+    return count
+
+
+def check_answer_size(
+    count: int, values: int, what: str, settings: Settings, json_answer: bool
+) -> None:
+    """Refuse (413) an answer of ``values`` numbers over ``max_result_values`` (JSON: also
+    ``max_json_result_values``), before anything is computed."""
+    if values > settings.max_result_values:
+        raise too_large(
+            f"values to estimate ({count} pixel vectors x {what})",
+            values,
+            settings.max_result_values,
+            "max_result_values",
+        )
+    # encoding JSON holds the worker's interpreter (about 0.1 s of CPU per million numbers)
+    if json_answer and values > settings.max_json_result_values:
+        raise too_large(
+            f"values in a JSON answer ({count} pixel vectors x {what}; ask for .npy or "
+            ".npz with Accept, or POST to estimate.npz)",
+            values,
+            settings.max_json_result_values,
+            "max_json_result_values",
+        )
 
 
 def _answer_values(estimator: AnyEstimator, count: int, include: frozenset[str]) -> tuple[int, str]:
@@ -661,27 +750,9 @@ def estimate(
         (`models.errors.OverflowRangeError`) for finite ones whose estimate leaves the
         floating-point range.
     """
-    count = int(np.prod(pixels.shape[:-1])) if pixels.ndim > 1 else 1
-    limit = settings.max_pixels_per_request
-    if count > limit:
-        raise too_large("pixel vectors", count, limit, "max_pixels_per_request")
+    count = pixel_count(pixels, settings)
     values, what = _answer_values(estimator, count, include)
-    if values > settings.max_result_values:
-        raise too_large(
-            f"values to estimate ({count} pixel vectors x {what})",
-            values,
-            settings.max_result_values,
-            "max_result_values",
-        )
-    # encoding JSON holds the worker's interpreter (about 0.1 s of CPU per million numbers)
-    if json_answer and values > settings.max_json_result_values:
-        raise too_large(
-            f"values in a JSON answer ({count} pixel vectors x {what}; ask for .npy or "
-            ".npz with Accept, or POST to estimate.npz)",
-            values,
-            settings.max_json_result_values,
-            "max_json_result_values",
-        )
+    check_answer_size(count, values, what, settings, json_answer)
     unknown = sorted(include - set(INCLUDES))
     if unknown:
         raise Unprocessable(f"include {unknown} is not one of {', '.join(INCLUDES)}")

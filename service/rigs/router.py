@@ -2,13 +2,17 @@
 
 Offers ``router`` (mounted under ``/v1``):
 
-- ``POST /rigs`` (registerRig): 201 + ``Location`` for a new rig, 200 for a stored one.
+- ``POST /rigs`` (registerRig): 201 + ``Location`` for a new rig, 200 for a stored one;
+  the body is a JSON `RigDefinition` or an RTI ``.lp`` file (``Content-Type: text/x-lp``,
+  with ``?label=`` and ``?resolution_deg=``).
 - ``GET /rigs`` (listRigs): ``?limit=&offset=`` pages, oldest first, with ``total``.
 - ``GET /rigs/{rig_id}`` (getRig), ``DELETE /rigs/{rig_id}`` (deleteRig, 204; 409 while
   the rig has estimators unless ``?cascade=true``).
 - ``GET /rigs/{rig_id}/system-matrix`` (getSystemMatrix): H as JSON or, with
   ``Accept: application/x-npy``, as an (m, n) float64 ``.npy``;
   ``GET /rigs/{rig_id}/system-matrix.npy`` (getSystemMatrixNpy): always the ``.npy``.
+- ``GET /rigs/{rig_id}/directions`` (getRigDirections): a hemisphere rig's directions and
+  solid angles (409 for an in-plane rig).
 - ``POST /rigs/{rig_id}/simulate`` (simulate): pixel values as JSON or ``.npy`` (P, m);
   ``POST /rigs/{rig_id}/simulate.npy`` (simulateNpy): always the ``.npy``.
 
@@ -18,17 +22,23 @@ operations so that a client generated from the OpenAPI document types both answe
 
 from __future__ import annotations
 
-from typing import Annotated
+import json
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Depends, Query, Request
 from starlette.responses import Response
 
 from brdf_client.wire import NPY_MEDIA_TYPE
 from service.arrays import (
     OrjsonResponse,
     immutable_response,
+    is_json_media_type,
+    load_json,
     negotiate,
     npy_response,
+    read_body,
+    request_media_type,
+    validate_document,
 )
 from service.deps import (
     CacheDep,
@@ -41,11 +51,13 @@ from service.deps import (
     StoreDep,
     WriteAuth,
 )
-from service.errors import problem_responses
+from service.errors import BadRequest, UnsupportedMediaType, problem_responses
 from service.families import REGISTER, SIMULATE
-from service.openapi_parts import binary_content, header_refs
+from service.openapi_parts import binary_content, header_refs, json_content
 from service.rigs import service
+from service.rigs.lp import LP_MEDIA_TYPE, lp_definition
 from service.rigs.schemas import (
+    DirectionsOut,
     RigDefinition,
     RigOut,
     RigPage,
@@ -63,9 +75,9 @@ _PROBLEMS = {
     401: "Missing or wrong API key.",
     404: "No such rig.",
     406: "Accept names neither JSON nor .npy.",
-    409: "The rig has estimators.",
+    409: "The rig has estimators (or, for its directions, it is an in-plane rig).",
     413: "Over a configured size limit (the problem names it).",
-    415: "The body is not JSON.",
+    415: "The body is neither JSON nor an .lp file.",
     422: "Invalid content (see detail).",
 }
 _H_NPY = "H, shape (m, n), float64, as an .npy file (numpy.load reads it)."
@@ -74,6 +86,16 @@ _IMMUTABLE = header_refs("ETag", "Vary")
 _NOT_MODIFIED = {
     304: {"description": "Not modified: If-None-Match names the ETag.", "headers": _IMMUTABLE}
 }
+
+
+_LP_DESCRIPTION = (
+    "An RTI .lp light file: the number of lights m on the first line, then m lines "
+    "'filename x y z' (file names may contain spaces; the last three fields are the "
+    "direction towards the light in the hemisphere frame, normalised, z > 0). It registers "
+    "a hemisphere rig of m directional lights of intensity 1 in file order, on the domain "
+    '{"hemisphere": {"resolution_deg": resolution_deg}}, labelled `label`.'
+)
+Body = Annotated[bytes, Depends(read_body)]
 
 
 @router.post(
@@ -92,21 +114,76 @@ _NOT_MODIFIED = {
         **problem_responses(_PROBLEMS, 400, 401, 413, 415, 422),
     },
     dependencies=REGISTER,
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {
+                **json_content(RigDefinition),
+                **binary_content(LP_MEDIA_TYPE, description=_LP_DESCRIPTION),
+            },
+        }
+    },
 )
 def register_rig(
-    body: RigDefinition, store: StoreDep, rigs: RigsDep, settings: SettingsDep
+    request: Request,
+    body: Body,
+    store: StoreDep,
+    rigs: RigsDep,
+    settings: SettingsDep,
+    label: Annotated[
+        str | None,
+        Query(max_length=200, description="An .lp body's rig label (JSON bodies carry theirs)."),
+    ] = None,
+    resolution_deg: Annotated[
+        float,
+        Query(
+            gt=0.0,
+            le=90.0,
+            description="An .lp body's hemisphere resolution in degrees (default 3).",
+        ),
+    ] = 3.0,
 ) -> Response:
     """Register a rig; its id is the hash of its canonical definition.
 
     The same rig posted again (other key order, other label, other spellings of the
     same numbers) returns the stored one with 200; a new rig gets 201 and a ``Location``.
+    The body is a JSON rig (in-plane with ``angles_deg``, or hemisphere with
+    ``directions``) or, with ``Content-Type: text/x-lp``, an RTI ``.lp`` light file.
     """
-    rig, created = service.register_rig(store, rigs, settings, body)
+    media = request_media_type(request)
+    if media == LP_MEDIA_TYPE:
+        definition = lp_definition(body, label, resolution_deg, settings.max_illuminations)
+        rig_request = validate_document(definition, RigDefinition)
+    elif is_json_media_type(media):
+        rig_request = validate_document(_json_document(body), RigDefinition)
+    else:
+        shown = f"Content-Type {media!r}" if media else "no Content-Type"
+        raise UnsupportedMediaType(
+            f"the request has {shown}; this endpoint reads application/json (a rig "
+            f"definition) or {LP_MEDIA_TYPE} (an RTI .lp light file)",
+            accepted=["application/json", LP_MEDIA_TYPE],
+        )
+    rig, created = service.register_rig(store, rigs, settings, rig_request)
     return OrjsonResponse(
         service.rig_out(rig),
         status_code=201 if created else 200,
         headers={"Location": f"/v1/rigs/{rig.id}"},
     )
+
+
+def _json_document(body: bytes) -> Any:
+    """A JSON rig body, read as FastAPI reads the bodies it validates (the standard
+    library's decoder): NaN or Infinity reach the schema, whose problem names the member
+    that holds them; malformed JSON is a 400 (`service.arrays.load_json` says where)."""
+    try:
+        return json.loads(body)
+    except RecursionError:
+        raise BadRequest(
+            "the request body could not be read (nested too deeply for the decoder); "
+            "expected a well-formed JSON document (nested at most a few hundred levels)"
+        ) from None
+    except ValueError:
+        return load_json(body, "a JSON RigDefinition document")
 
 
 @router.get(
@@ -164,6 +241,34 @@ def delete_rig(
     """Delete a rig; 409 while it has estimators unless ``cascade=true``."""
     service.delete_rig(store, rigs, cache, rig_id, cascade)
     return Response(status_code=204)
+
+
+@router.get(
+    "/rigs/{rig_id}/directions",
+    operation_id="getRigDirections",
+    summary="A hemisphere rig's directions",
+    response_model=DirectionsOut,
+    responses={
+        200: {
+            "description": "The directions and their solid angles.",
+            "headers": _IMMUTABLE,
+        },
+        **_NOT_MODIFIED,
+        **problem_responses(_PROBLEMS, 401, 404, 409, 422),
+    },
+    dependencies=[ReadAuth, ConditionalGet],
+)
+def get_rig_directions(rig_id: RigId, request: Request, store: StoreDep, rigs: RigsDep) -> Response:
+    """The n unit directions of a hemisphere rig (the columns of H) and their solid angles.
+
+    409 for an in-plane rig, whose domain is its ``angles_deg``. The answer never changes
+    for a rig id: the ``ETag`` answers ``If-None-Match`` with 304.
+    """
+    rig = service.read_rig(store, rigs, rig_id)
+    body = service.directions_out(rig)
+    return immutable_response(
+        request, f"{rig.id}.directions", "application/json", lambda: OrjsonResponse(body)
+    )
 
 
 @router.get(

@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from models.directions import DirectionSet
+from models.domain import Domain, channel_gains, domain_of, is_hemisphere
 from models.errors import BRDFModelError
 from models.grid import AngleGrid, grid_size
 from models.lights import (
@@ -42,14 +44,18 @@ from models.lights import (
     nominal_angle_deg,
 )
 from models.noise import NoNoise
+from models.normals import materials_times_normals, normal_distribution
 from models.reflectance import parameter_combinations, sample_brdfs
+from models.sample_sets import sample_set
 from models.system import condition_number, simulate_exact, system_matrix
 from models.system import simulate as simulate_on_grid
-from service.errors import RigNotFound
+from service.errors import Conflict, RigNotFound, Unprocessable
 from service.identity import rig_id as make_rig_id
 from service.limits import too_large
 from service.rigs.schemas import (
     AngleRange,
+    CameraSpec,
+    DirectionsOut,
     IlluminationGeometry,
     RigDefinition,
     RigOut,
@@ -68,6 +74,7 @@ __all__ = [
     "check_illumination_limits",
     "count_combinations",
     "delete_rig",
+    "directions_out",
     "list_rigs",
     "load_rig",
     "read_rig",
@@ -84,7 +91,7 @@ class Rig:
     """A stored rig as a value: its definition parsed once into `models` values, and H.
 
     Built once per process and rig (`load_rig` caches it by id, like estimators), so a
-    request never re-parses the definition, rebuilds the grid or refactors H.
+    request never re-parses the definition, rebuilds the domain or refactors H.
 
     Attributes
     ----------
@@ -96,12 +103,12 @@ class Rig:
         Time of the first registration (ISO 8601 UTC).
     definition : mapping
         The canonical definition (as hashed).
-    grid : AngleGrid
-        The n incidence angles.
+    domain : AngleGrid or DirectionSet
+        The n incidence angles (in-plane rig) or directions (hemisphere rig).
     illuminations : tuple
         The m illuminations (`models.lights` values).
-    view_deg : float
-        Camera angle in degrees.
+    view_deg : float or None
+        In-plane rigs: the camera angle in degrees.
     sensitivity : float
         Camera total sensitivity s.
     channel_sensitivity : tuple of float or None
@@ -114,9 +121,9 @@ class Rig:
     label: str | None
     created_at: str
     definition: Mapping[str, Any]
-    grid: AngleGrid
+    domain: Domain
     illuminations: tuple[Any, ...]
-    view_deg: float
+    view_deg: float | None
     sensitivity: float
     channel_sensitivity: tuple[float, ...] | None
     H: np.ndarray
@@ -128,40 +135,75 @@ class Rig:
 
     @property
     def n(self) -> int:
-        """Number of grid angles."""
-        return self.grid.n
+        """Number of grid angles or domain directions."""
+        return self.domain.n
+
+    @property
+    def hemisphere(self) -> bool:
+        """Whether this is a hemisphere rig (its domain a `DirectionSet`)."""
+        return is_hemisphere(self.domain)
+
+    @property
+    def grid(self) -> AngleGrid:
+        """The angle grid of an in-plane rig.
+
+        Raises
+        ------
+        Unprocessable
+            For a hemisphere rig (what asks for a grid works in the incidence plane).
+        """
+        if isinstance(self.domain, AngleGrid):
+            return self.domain
+        raise Unprocessable(
+            f"rig {self.id!r} is a hemisphere rig (directions, no angle grid); this "
+            "operation works on in-plane rigs (angles_deg) only"
+        )
+
+    @property
+    def camera(self) -> tuple[float, float, float]:
+        """The unit direction towards the camera (hemisphere frame; +z for in-plane rigs)."""
+        camera = self.definition.get("camera") or {}
+        x, y, z = (float(c) for c in camera.get("direction", (0.0, 0.0, 1.0)))
+        norm = math.sqrt(x * x + y * y + z * z)
+        return (x / norm, y / norm, z / norm)
 
     @cached_property
     def condition_number(self) -> float | None:
         """The 2-norm condition number of H (None if rank-deficient); computed once."""
         return _condition_number(self.H)
 
+    @cached_property
+    def channel_gains(self) -> np.ndarray | None:
+        """Per-channel light factors (m, C) of RGB intensities, None if all are scalar."""
+        return channel_gains(self.illuminations)
+
     @classmethod
     def from_stored(
         cls,
         stored: StoredRig,
-        grid: AngleGrid | None = None,
+        domain: Domain | None = None,
         illuminations: tuple[Any, ...] | None = None,
     ) -> Rig:
-        """Parse a stored rig (``grid``, ``illuminations``: when the caller built them).
+        """Parse a stored rig (``domain``, ``illuminations``: when the caller built them).
 
         Raises
         ------
         models.errors.BRDFModelError
-            For an invalid grid or illumination (rendered as 422).
+            For an invalid domain or illumination (rendered as 422).
         """
         definition = stored.definition
         channels = definition.get("channel_sensitivity")
+        view = definition.get("view_deg")
         return cls(
             id=stored.id,
             label=stored.label,
             created_at=stored.created_at,
             definition=definition,
-            grid=grid if grid is not None else AngleGrid.from_spec(definition["angles_deg"]),
+            domain=domain if domain is not None else domain_of(definition),
             illuminations=illuminations
             if illuminations is not None
             else tuple(illumination_from_spec(spec) for spec in definition["illuminations"]),
-            view_deg=float(definition["view_deg"]),
+            view_deg=None if view is None else float(view),
             sensitivity=float(definition.get("sensitivity", 1.0)),
             channel_sensitivity=tuple(float(c) for c in channels) if channels else None,
             H=stored.H,
@@ -198,10 +240,15 @@ def _check_rig_limits(request: RigDefinition, settings: Settings) -> None:
     m = len(request.illuminations)
     if m > settings.max_illuminations:
         raise too_large("illuminations", m, settings.max_illuminations, "max_illuminations")
-    n = _grid_size(request.angles_deg)
-    if n > settings.max_angles:
-        raise too_large("grid angles", n, settings.max_angles, "max_angles")
-    check_illumination_limits(request.illuminations, settings)
+    if request.angles_deg is not None:
+        n = _grid_size(request.angles_deg)
+        if n > settings.max_angles:
+            raise too_large("grid angles", n, settings.max_angles, "max_angles")
+    elif isinstance(request.directions, list):
+        _check_directions(len(request.directions), settings)
+    elif request.directions is not None:
+        _check_resolution(request.directions.hemisphere.resolution_deg, settings)
+    check_illumination_limits(request.illuminations, settings, hemisphere=request.is_hemisphere)
     # H costs one ray per source and angle bracket: bound the whole rig's sources (CPU).
     total = sum(_source_count(illumination) for illumination in request.illuminations)
     if total > settings.max_rig_sources:
@@ -211,14 +258,42 @@ def _check_rig_limits(request: RigDefinition, settings: Settings) -> None:
         )  # fmt: skip
 
 
+def _check_resolution(resolution_deg: float, settings: Settings) -> None:
+    """Refuse a resolution far too fine before its set is built (a subnormal one too).
+
+    A hemisphere at r radians holds about 2 pi / r^2 directions (within a few per cent),
+    so one estimated at more than 4 times the limit cannot fit; closer ones are built and
+    counted exactly.
+    """
+    r = math.radians(resolution_deg)
+    estimate = 2.0 * math.pi / (r * r) if r > 1e-100 else math.inf
+    if estimate > 4.0 * settings.max_directions:
+        size = int(estimate) if estimate < _UNCOUNTABLE else _UNCOUNTABLE
+        what = f"domain directions (estimated, at resolution_deg {resolution_deg:g})"
+        raise too_large(what, size, settings.max_directions, "max_directions")
+
+
+def _check_directions(n: int, settings: Settings) -> None:
+    if n > settings.max_directions:
+        raise too_large("domain directions", n, settings.max_directions, "max_directions")
+
+
 def _source_count(illumination: Any) -> int:
-    sources = getattr(illumination, "point_sources", None)
+    sources = getattr(illumination, "point_sources", None) or getattr(illumination, "points", None)
     array = getattr(illumination, "source_array", None)
-    return len(sources) if sources is not None else (array.count if array else 0)
+    if sources is not None:
+        return len(sources)
+    if getattr(illumination, "point", None) is not None:
+        return 1
+    return array.count if array else 0
 
 
 def check_illumination_limits(
-    illuminations: Sequence[Any], settings: Settings, what: str = "illumination"
+    illuminations: Sequence[Any],
+    settings: Settings,
+    what: str = "illumination",
+    *,
+    hemisphere: bool = False,
 ) -> None:
     """Check validated illuminations (`service.rigs.schemas.Illumination`) against limits.
 
@@ -230,12 +305,17 @@ def check_illumination_limits(
         ``max_sources`` and ``max_angles``.
     what : str
         How to name one in an error (``"illumination"``, ``"target"``); numbered from 0.
+    hemisphere : bool
+        Whether they light a hemisphere rig (measured values bounded by
+        ``max_directions``, not ``max_angles``).
 
     Raises
     ------
     PayloadTooLarge
-        More sources than ``max_sources`` or measured values than ``max_angles``.
+        More sources than ``max_sources`` or measured values than ``max_angles``
+        (``max_directions`` on a hemisphere rig).
     """
+    setting = "max_directions" if hemisphere else "max_angles"
     for index, illumination in enumerate(illuminations):
         count = _source_count(illumination)
         if count > settings.max_sources:
@@ -243,13 +323,9 @@ def check_illumination_limits(
                 f"point sources in {what} {index}", count, settings.max_sources, "max_sources"
             )
         measured = getattr(illumination, "measured", None)
-        if measured is not None and len(measured) > settings.max_angles:
-            raise too_large(
-                f"measured values in {what} {index}",
-                len(measured),
-                settings.max_angles,
-                "max_angles",
-            )
+        limit = getattr(settings, setting)
+        if measured is not None and len(measured) > limit:
+            raise too_large(f"measured values in {what} {index}", len(measured), limit, setting)
 
 
 def register_rig(
@@ -257,7 +333,7 @@ def register_rig(
 ) -> tuple[Rig, bool]:
     """Register a rig, or return the stored one with the same id.
 
-    The grid and the illuminations are built once, H is computed from them, and the
+    The domain and the illuminations are built once, H is computed from them, and the
     value that is stored is the one cached (the store does not decode what it just wrote).
 
     Parameters
@@ -286,9 +362,11 @@ def register_rig(
         pass
     else:
         return rigs.get_or_load(identity, lambda: Rig.from_stored(stored)), False
-    grid = AngleGrid.from_spec(definition["angles_deg"])
+    domain = domain_of(definition)
+    if isinstance(domain, DirectionSet):
+        _check_directions(domain.n, settings)
     illuminations = tuple(illumination_from_spec(spec) for spec in definition["illuminations"])
-    H = system_matrix(illuminations, grid, float(definition.get("sensitivity", 1.0)))
+    H = system_matrix(illuminations, domain, float(definition.get("sensitivity", 1.0)))
     candidate = StoredRig(
         id=identity,
         label=request.label,
@@ -299,7 +377,7 @@ def register_rig(
     stored, created = store.put_rig(candidate)
     if not created:  # registered meanwhile by another request: its label and time hold
         return rigs.get_or_load(identity, lambda: Rig.from_stored(stored)), False
-    rig = Rig.from_stored(stored, grid=grid, illuminations=illuminations)
+    rig = Rig.from_stored(stored, domain=domain, illuminations=illuminations)
     return rigs.get_or_load(identity, lambda: rig), True
 
 
@@ -417,25 +495,66 @@ def _illumination_geometry(illumination: Any, grid: AngleGrid) -> IlluminationGe
     )
 
 
+def _unit(vector: Sequence[float]) -> list[float] | None:
+    norm = math.sqrt(sum(c * c for c in vector))
+    return [c / norm for c in vector] if norm > 0.0 else None
+
+
+def _mean_intensity(intensity: float | Sequence[float]) -> float:
+    return float(np.mean(intensity))
+
+
+def _hemisphere_geometry(spec: Mapping[str, Any]) -> IlluminationGeometry:
+    """The drawing of one hemisphere illumination, read from its rig JSON."""
+    ((kind, body),) = ((k, v) for k, v in spec.items() if k != "kind")
+    if kind == "directional":
+        return IlluminationGeometry(
+            kind=kind, nominal_deg=None, direction=_unit(body["direction"]), sources=[]
+        )
+    if kind == "measured":
+        return IlluminationGeometry(kind=kind, nominal_deg=None, direction=None, sources=[])
+    leds = [body] if kind == "point" else list(body)
+    positions = np.array([led["position_cm"] for led in leds], dtype=np.float64)
+    return IlluminationGeometry(
+        kind=kind,
+        nominal_deg=None,
+        direction=_unit(positions.mean(axis=0).tolist()),
+        sources=[
+            SourcePosition(
+                x_cm=float(x), y_cm=float(y), z_cm=float(z),
+                intensity=_mean_intensity(led.get("intensity", 1.0)),
+            )
+            for (x, y, z), led in zip(positions, leds, strict=True)
+        ],
+    )  # fmt: skip
+
+
 def rig_geometry(rig: Rig) -> list[IlluminationGeometry]:
     """Return the geometry of each illumination (`service.rigs.schemas.IlluminationGeometry`).
 
-    Source positions are those `models.lights` computes (a source array's sources on its
-    light plane); a distant light or a measured distribution has none, only its angle.
+    In-plane rigs: source positions are those `models.lights` computes (a source array's
+    sources on its light plane); a distant light or a measured distribution has none, only
+    its angle. Hemisphere rigs: each light's direction and its LEDs' positions as defined.
     """
-    return [_illumination_geometry(item, rig.grid) for item in rig.illuminations]
+    if isinstance(rig.domain, AngleGrid):
+        return [_illumination_geometry(item, rig.domain) for item in rig.illuminations]
+    return [_hemisphere_geometry(spec) for spec in rig.definition["illuminations"]]
 
 
 def rig_out(rig: Rig, *, with_condition: bool = True) -> RigOut:
     """Return the response of a rig (lists leave out the condition number and geometry)."""
+    if rig.hemisphere:  # the members of one kind of rig only (answers hold what is set)
+        own: dict[str, Any] = {"camera": CameraSpec(**rig.definition["camera"])}
+    else:
+        own = {"view_deg": rig.view_deg, "angles_deg": rig.grid.degrees.tolist()}
     return RigOut(
         id=rig.id,
         label=rig.label,
         created_at=rig.created_at,
+        domain="hemisphere" if rig.hemisphere else "plane",
         m=rig.m,
         n=rig.n,
-        view_deg=rig.view_deg,
-        angles_deg=rig.grid.degrees.tolist(),
+        **own,
         sensitivity=rig.sensitivity,
         channel_sensitivity=rig.definition.get("channel_sensitivity"),
         condition_number=rig.condition_number if with_condition else None,
@@ -456,8 +575,22 @@ def _definition_out(definition: Mapping[str, Any]) -> dict[str, Any]:
 
 def system_matrix_out(rig: Rig) -> SystemMatrixOut:
     """Return the JSON response of a rig's system matrix (H as an array for orjson)."""
-    return SystemMatrixOut.model_construct(
-        rig_id=rig.id, m=rig.m, n=rig.n, angles_deg=rig.grid.degrees, H=rig.H
+    angles = {} if rig.hemisphere else {"angles_deg": rig.grid.degrees}
+    return SystemMatrixOut.model_construct(rig_id=rig.id, m=rig.m, n=rig.n, H=rig.H, **angles)
+
+
+def directions_out(rig: Rig) -> DirectionsOut:
+    """Return a hemisphere rig's directions and solid angles; `Conflict` for an in-plane rig."""
+    if not isinstance(rig.domain, DirectionSet):
+        raise Conflict(
+            f"rig {rig.id!r} is an in-plane rig: its domain is the angle grid angles_deg "
+            "(GET /v1/rigs/{rig_id}), not hemisphere directions"
+        )
+    return DirectionsOut.model_construct(
+        rig_id=rig.id,
+        n=rig.n,
+        directions=rig.domain.vectors,
+        solid_angles_sr=rig.domain.solid_angles,
     )
 
 
@@ -484,9 +617,11 @@ def _check_result_values(count: int, width: int, settings: Settings) -> None:
 def simulate(rig: Rig, request: SimulateRequest, settings: Settings) -> SimulateOut:
     """Simulate pixel values on a rig.
 
-    With ``brdfs``: v = H rho (+ noise). With ``model`` and ``parameters``: every
-    combination of the parameter lists, as H rho of its BRDF on the grid or, with
-    ``exact``, by the ray-exact forward model; the BRDFs and parameters are returned too.
+    With ``brdfs``: v = H rho (+ noise), rho BRDFs on the grid or reflectance fields on
+    a hemisphere rig's directions. With ``model`` and ``parameters``: every combination
+    of the parameter lists (on a hemisphere rig under every normal of ``normal`` or
+    ``normals``), as H rho of its BRDF (field) on the domain or, with ``exact``, by the
+    ray-exact forward model; the BRDFs (fields) and parameters are returned too.
 
     Returns
     -------
@@ -497,32 +632,69 @@ def simulate(rig: Rig, request: SimulateRequest, settings: Settings) -> Simulate
     ------
     PayloadTooLarge
         If the pixel count exceeds ``max_pixels_per_request``.
+    Unprocessable
+        For the hemisphere members (normal, normals, position_cm) on an in-plane rig.
     models.errors.BRDFModelError
         For BRDFs of the wrong length, unknown families or parameters out of range.
     """
     noise = request.noise.to_noise() if request.noise is not None else NoNoise()
-    limit = settings.max_pixels_per_request
     common = {
         "rig_id": rig.id,
-        "angles_deg": rig.grid.degrees,
         "exact": request.exact,
         "noise": noise.to_spec(),
         "seed": request.seed,
     }
-    width = rig.n + rig.m  # each simulated vector holds its BRDF (n) and its pixels (m)
     if request.brdfs is not None:
         count = len(request.brdfs)
+        limit = settings.max_pixels_per_request
         if count > limit:
             raise too_large("BRDFs to simulate", count, limit, "max_pixels_per_request")
-        _check_result_values(count, width, settings)
+        _check_result_values(count, rig.n + rig.m, settings)
         rho = np.asarray(request.brdfs, dtype=np.float64)
-        pixels = simulate_on_grid(rig.H, rho, noise, request.seed)
+        pixels = simulate_on_grid(_point_matrix(rig, request), rho, noise, request.seed)
+        if not rig.hemisphere:
+            common["angles_deg"] = rig.grid.degrees
         return SimulateOut.model_construct(pixels=pixels, brdf=None, parameters=None, **common)
-    assert request.model is not None and request.parameters is not None
-    count = count_combinations(request.parameters)
+    if rig.hemisphere:
+        return _simulate_hemisphere(rig, request, settings, noise, common)
+    given = [k for k in ("normal", "normals", "position_cm") if getattr(request, k) is not None]
+    if given:
+        raise Unprocessable(
+            f"{', '.join(given)} apply to hemisphere rigs (directions); on an in-plane rig "
+            "the normal is +z and the point the origin"
+        )
+    return _simulate_plane(rig, request, settings, noise, common)
+
+
+def _point_matrix(rig: Rig, request: SimulateRequest) -> np.ndarray:
+    """H at the request's ``position_cm`` (the rig's stored H at the origin)."""
+    if request.position_cm is None:
+        return rig.H
+    if not rig.hemisphere:
+        raise Unprocessable(
+            "position_cm applies to hemisphere rigs (directions); an in-plane rig's lights "
+            "reach the origin"
+        )
+    return system_matrix(
+        rig.illuminations, rig.domain, rig.sensitivity, point_cm=request.position_cm
+    )
+
+
+def _model_count(request: SimulateRequest, normals: int, settings: Settings) -> int:
+    assert request.parameters is not None
+    count = count_combinations(request.parameters) * normals
+    limit = settings.max_pixels_per_request
     if count > limit:
         raise too_large("parameter combinations", count, limit, "max_pixels_per_request")
-    _check_result_values(count, width, settings)
+    return count
+
+
+def _simulate_plane(
+    rig: Rig, request: SimulateRequest, settings: Settings, noise: Any, common: dict[str, Any]
+) -> SimulateOut:
+    assert request.model is not None and request.parameters is not None
+    limit = settings.max_pixels_per_request
+    _check_result_values(_model_count(request, 1, settings), rig.n + rig.m, settings)
     combos = parameter_combinations(request.model, request.parameters, max_count=limit)
     rho = sample_brdfs(request.model, rig.grid, rig.view_deg, request.parameters, max_count=limit)
     if request.exact:
@@ -538,4 +710,47 @@ def simulate(rig: Rig, request: SimulateRequest, settings: Settings) -> Simulate
         )
     else:
         pixels = simulate_on_grid(rig.H, rho, noise, request.seed)
-    return SimulateOut.model_construct(pixels=pixels, brdf=rho, parameters=combos, **common)
+    return SimulateOut.model_construct(
+        pixels=pixels, brdf=rho, parameters=combos, angles_deg=rig.grid.degrees, **common
+    )
+
+
+def _simulate_hemisphere(
+    rig: Rig, request: SimulateRequest, settings: Settings, noise: Any, common: dict[str, Any]
+) -> SimulateOut:
+    """Fields of every combination under every normal, and their pixel values."""
+    assert request.model is not None and request.parameters is not None
+    normals = normal_distribution(request.normals or [request.normal or [0.0, 0.0, 1.0]])
+    count = _model_count(request, normals.shape[0], settings)
+    _check_result_values(count, rig.n + rig.m + 3, settings)
+    grid_set = sample_set({"model": request.model, "parameters": _lists(request.parameters)})
+    field = grid_set.fields(rig.domain.vectors, normals, rig.camera)
+    combos, tiled = materials_times_normals(
+        parameter_combinations(request.model, request.parameters, max_count=count), normals
+    )
+    if request.exact:  # each point source along its own ray to the point, not binned
+        pixels = simulate_exact(
+            request.model,
+            combos,
+            rig.illuminations,
+            None,
+            rig.sensitivity,
+            grid=rig.domain,
+            noise=noise,
+            seed=request.seed,
+            normal=tiled,
+            position_cm=request.position_cm,
+            camera=rig.camera,
+        )
+    else:
+        pixels = simulate_on_grid(_point_matrix(rig, request), field, noise, request.seed)
+    return SimulateOut.model_construct(
+        pixels=pixels, field=field, normals=tiled, parameters=combos, **common
+    )
+
+
+def _lists(parameters: Mapping[str, Any]) -> dict[str, list[float]]:
+    return {
+        name: list(values) if isinstance(values, list) else [values]
+        for name, values in parameters.items()
+    }

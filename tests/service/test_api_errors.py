@@ -57,11 +57,14 @@ class TestEnvelope:
 
     def test_validation_errors_list_each_field(self, client: TestClient) -> None:
         body = assert_problem(
-            client.post("/v1/rigs", json={"view_deg": "high", "illuminations": []}), 422
+            client.post(
+                "/v1/rigs", json={"view_deg": "high", "sensitivity": "one", "illuminations": []}
+            ),
+            422,
         )
         locations = {tuple(error["loc"]) for error in body["errors"]}
         assert ("body", "view_deg") in locations
-        assert ("body", "angles_deg") in locations
+        assert ("body", "sensitivity") in locations
         assert ("body", "illuminations") in locations
         assert all(error["msg"] and error["type"] for error in body["errors"])
         assert "body.view_deg" in body["detail"]
