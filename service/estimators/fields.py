@@ -70,6 +70,7 @@ def estimate_field(
     *,
     channel: int | None = None,
     json_answer: bool = False,
+    field_only: bool = False,
 ) -> EstimateOut:
     """Estimate reflectance fields, normals and albedo (and Ward maps) from pixel vectors.
 
@@ -92,6 +93,8 @@ def estimate_field(
         The colour channel of the pixel values (rigs with per-channel intensities).
     json_answer : bool
         Whether the answer is JSON (its own, smaller limit).
+    field_only : bool
+        Whether only the field is answered (``.npy``): no normals, albedo or maps made.
 
     Returns
     -------
@@ -113,6 +116,11 @@ def estimate_field(
             f"include {unknown} is not one of {', '.join((*FIELD_INCLUDES, *INCLUDES))}"
         )
     count = pixel_count(pixels, settings)
+    if field_only:
+        width = estimator.answer_values(frozenset())
+        check_answer_size(count, count * width, f"the field's {rig.n}", settings, json_answer)
+        result = estimator.estimation(_gained(pixels, rig, channel))
+        return EstimateOut.model_construct(estimator_id=estimator_id, field=result.brdf)
     width = estimator.answer_values(extras) + _MAP_WIDTH + len(maps)
     what = f"{width} values: the field's {rig.n}, normals, albedo" + "".join(
         f", {name}" for name in sorted(include)

@@ -674,7 +674,8 @@ def _estimate(
             raise Unprocessable("saturation applies to model_fit estimators (in-plane rigs)")
         rig = load_rig(where.store, where.rigs, loaded.rig_id)
         result = estimate_field(estimator_id, estimator, rig, pixels, where.settings, includes,
-                                channel=channel, json_answer=json_answer)  # fmt: skip
+                                channel=channel, json_answer=json_answer,
+                                field_only=accept == NPY_MEDIA_TYPE)  # fmt: skip
     else:
         if channel is not None:
             raise Unprocessable(
