@@ -14,7 +14,8 @@ directions (`models.domain`); RTI viewers and photometric stereo want maps of it
   (`models.field_maps.ward_maps`, OpenLIME's convention), in tiles of rows.
 
 `OUTPUTS` names them; `check_output(...)` refuses what cannot be answered (422);
-`field_map_tiles(...)` computes one from a prepared stack.
+`field_map_tiles(...)` computes one from a prepared stack; `normals_albedo_of(...)` the
+normal and albedo of stored pixel vectors (object tiles and pixels).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ __all__ = [
     "WARD_OUTPUTS",
     "check_output",
     "field_map_tiles",
+    "normals_albedo_of",
     "values_per_pixel",
 ]
 
@@ -112,6 +114,21 @@ def field_map_tiles(
     rows = max(1, _WARD_TILE_VALUES // max(1, field.k))
     values = map_tiles(stack, normalisation, ward, 1, tile_pixels=min(tile_pixels, rows))
     return _channels(values[..., 0], channel_axis)
+
+
+def normals_albedo_of(context: object, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normals (..., 3) and albedo (..., C) of pixel vectors ``v`` (..., C, m) float32.
+
+    The normal is that of the channels' mean moment (as ``output=normals``), the albedo
+    one per channel.
+    """
+    estimator, domain = context.estimator, context.domain  # type: ignore[attr-defined]
+    moments = estimator.relighting(moment_operator(domain))
+    flat = np.ascontiguousarray(v, dtype=np.float32).reshape(-1, v.shape[-1])
+    M = moments.rows(flat).astype(np.float64).reshape(*v.shape[:-1], 3)
+    normals, _ = normals_albedo_from_moments(M.mean(axis=-2), domain)
+    _, albedo = normals_albedo_from_moments(M, domain)
+    return np.asarray(normals, dtype=np.float32), np.asarray(albedo, dtype=np.float32)
 
 
 def _channels(values: np.ndarray, channel_axis: bool) -> np.ndarray:

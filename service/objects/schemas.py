@@ -167,6 +167,19 @@ class PixelOut(BaseModel):
     extra: dict[str, Any] | None = Field(
         default=None, description="Estimator-specific members (e.g. mixture weights)."
     )
+    field: list[float] | None = Field(
+        default=None,
+        description=(
+            "Hemisphere rigs: the estimated reflectance field on the rig's directions "
+            "(the mean over channels), as brdf."
+        ),
+    )
+    normals: list[float] | None = Field(
+        default=None, description="Hemisphere rigs: the unit normal (x, y, z) of the field."
+    )
+    albedo: list[float] | None = Field(
+        default=None, description="Hemisphere rigs: the albedo of the field, per channel."
+    )
 
 
 class IIIFSize(BaseModel):

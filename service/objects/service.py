@@ -47,6 +47,7 @@ from service.budget import check_time
 from service.errors import NotFound, ObjectNotFound, Unprocessable
 from service.estimators.service import LoadedEstimator, load_estimator
 from service.identity import canonical_json
+from service.images import field_outputs
 from service.images.encode import highlight_reference
 from service.images.service import (
     ImageContext,
@@ -303,8 +304,10 @@ def _plausibility(context: ImageContext, normalised: NormalisedStack) -> list[st
 
 
 def _layers(context: ImageContext) -> list[str]:
-    """The tile layers an object offers: relit, brdf and the estimator's own layers."""
-    return ["relit", "brdf", *context.estimator.layers]
+    """The tile layers an object offers: relit, brdf, the estimator's own layers and, on
+    a hemisphere rig, the fields' ``normals`` ((n + 1)/2 as RGB) and ``albedo``."""
+    fields = list(field_outputs.MOMENT_OUTPUTS) if context.hemisphere else []
+    return ["relit", "brdf", *fields, *context.estimator.layers]
 
 
 def _exposure_reference(context: ImageContext, normalised: NormalisedStack) -> float:
@@ -641,6 +644,9 @@ def _render_values(
     if layer == "brdf":
         brdf = context.estimator.pixel_map("brdf", [_grid_index(context, angle_deg)])
         return _finite(brdf.rows(flat)).reshape(shape), 1.0
+    if layer in field_outputs.MOMENT_OUTPUTS:
+        normals, albedo = field_outputs.normals_albedo_of(context, v)
+        return ((normals + 1.0) / 2.0 if layer == "normals" else albedo), 1.0
     pixel_map = context.estimator.pixel_map(layer)
     reference = pixel_map.full_scale
     if reference is None:  # a layer in pixel units: a tenth of a white diffuser's brightest
@@ -766,6 +772,10 @@ def pixel(loaded: LoadedObject, x: int, y: int) -> PixelOut:
         body["parameters"] = {k: np.asarray(p).tolist() for k, p in result["parameters"].items()}
         body["residual"] = np.asarray(result["residual"]).tolist()
         body["converged"] = np.asarray(result["converged"]).tolist()
+    if context.hemisphere:  # the field over the rig's directions, and its normal, albedo
+        normals, albedo = field_outputs.normals_albedo_of(context, v[None].astype(np.float32))
+        body |= {"field": np.nan_to_num(rho.mean(axis=0)).tolist(), "normals": normals[0].tolist(),
+                 "albedo": albedo[0].tolist()}  # fmt: skip
     body["brdf"] = np.nan_to_num(rho.mean(axis=0)).tolist()
     if rho.shape[0] > 1:
         body["brdf_channels"] = np.nan_to_num(rho).tolist()

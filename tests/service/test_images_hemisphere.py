@@ -34,6 +34,10 @@ from models.system import system_matrix
 from service.images.decode import FrameSource
 from service.images.results import ImageRequestError
 from service.images.service import ImageContext, Uploads, estimate_images, relight_images
+from service.objects.lights import Light, parse_light
+from service.objects.service import LoadedObject, _layers, pixel, render_region
+from service.settings import Settings
+from service.storage.base import StoredObject
 from tests.service.conftest import assert_problem
 from tests.service.test_images_api import _estimate, _parts
 from tests.service.test_images_jpeg import client, scene  # noqa: F401 (fixtures)
@@ -151,3 +155,44 @@ class TestOutputErrors:
     def test_an_in_plane_rig_has_no_normals_over_http(self, client, scene):  # noqa: F811
         response = _estimate(client, _parts(scene), output="normals")
         assert_problem(response, 422, "hemisphere rig")
+
+
+def _loaded_object(dome) -> LoadedObject:
+    """The dome as a stored object would be opened: its full-resolution level in memory."""
+    v = (dome["fields"] @ dome["context"].H.T).astype(np.float32).reshape(SIZE, SIZE, 1, -1)
+    metadata = {"width": SIZE, "height": SIZE, "channels": 1, "max_level": 0,
+                "exposure_reference": 1.0}  # fmt: skip
+    stored = StoredObject("o" * 64, "d" * 64, "r" * 64, None, "here", metadata, {}, "now")
+    lights = tuple(Light(illumination_to_spec(light)) for light in LIGHTS)
+    return LoadedObject(stored, dome["context"], {0: v}, lights, None)
+
+
+class TestDomeObject:
+    def test_the_normals_layer_is_the_spheres_as_rgb(self, dome):
+        loaded = _loaded_object(dome)
+        assert {"normals", "albedo"} <= set(_layers(loaded.context))
+        light = loaded.default_light
+        values, reference = render_region(loaded, 0, (0, 0, SIZE, SIZE), light, "normals")
+        assert values.shape == (SIZE, SIZE, 3) and reference == 1.0
+        normals = 2.0 * values - 1.0
+        cosine = np.clip(np.sum(normals * dome["normals"], axis=-1), -1.0, 1.0)
+        assert np.degrees(np.arccos(cosine))[dome["mask"]].mean() < NORMAL_MEAN_DEG
+
+    def test_a_tile_under_the_azimuth_elevation_shorthand_is_the_rendered_image(self, dome):
+        loaded = _loaded_object(dome)
+        light = parse_light(None, {"azimuth_deg": "200", "elevation_deg": "47"}, None, Settings())
+        relit, _ = render_region(loaded, 0, (0, 0, SIZE, SIZE), light)
+        h_new = system_matrix([HELD_OUT], DOMAIN, SENSITIVITY)[0]
+        expected = (dome["fields"] @ h_new).reshape(SIZE, SIZE)
+        rms = np.sqrt(np.mean((relit[..., 0] - expected) ** 2)) / np.sqrt(np.mean(expected**2))
+        assert rms < RELIT_RMS, rms
+
+    def test_the_pixel_answers_its_field_normal_and_albedo(self, dome):
+        loaded = _loaded_object(dome)
+        row, col = SIZE // 2 - 4, SIZE // 2 + 5
+        answer = pixel(loaded, col, row)
+        assert len(answer.field) == DOMAIN.n and answer.field == answer.brdf
+        truth = dome["normals"][row, col]
+        angle = np.degrees(np.arccos(np.clip(np.dot(answer.normals, truth), -1.0, 1.0)))
+        assert angle < NORMAL_P95_DEG, angle
+        assert len(answer.albedo) == 1 and answer.albedo[0] > 0
