@@ -253,7 +253,9 @@ class MixtureEstimator:
             {
                 "G": np.ascontiguousarray(G),
                 "offsets": offsets,
-                "G_offsets": np.ascontiguousarray(np.hstack([G, -offsets[:, None]])),
+                # scaled by sqrt(1/2): the squares are then the halved distances
+                "G_offsets": np.ascontiguousarray(np.hstack([G, -offsets[:, None]]))
+                * math.sqrt(0.5),
                 "log_prior": np.log(self.pi) - log_det,
                 "operator": {
                     np.dtype(t): np.ascontiguousarray(operator, dtype=t)
@@ -261,7 +263,6 @@ class MixtureEstimator:
                 },
                 "E_diag": np.ascontiguousarray(np.diagonal(self.E, axis1=1, axis2=2)),
                 "active": {},
-                "bits": (1 << np.arange(K)).astype(np.uint16 if K <= 16 else np.int64),
             },
         )
 
@@ -294,37 +295,44 @@ class MixtureEstimator:
         return pixel_vectors(v if isinstance(v, np.ndarray) else np.asarray(v), self.m)
 
     def _weights(
-        self, v: NDArray[Any], buffer: NDArray[np.float64] | None = None
+        self,
+        v: NDArray[Any],
+        buffer: NDArray[np.float64] | None = None,
+        columns: NDArray[Any] | None = None,
     ) -> NDArray[np.float64]:
-        """Posterior weights (K, T) of a tile of pixels (T, m), in float64.
+        """Posterior weights (K, T) of a tile of pixels (T, m), in float64 (float32 for
+        float32 pixels), those below `_NEGLIGIBLE` of the dtype exactly zero.
 
         Laid out component-major, so every reduction over the K components is an
-        element-wise operation over the T pixels. `buffer` (at least (K m + m + 1) T float64)
+        element-wise operation over the T pixels. `buffer` (at least (K m + m + K + 1) T)
         holds the whitened residuals and [v; 1] (a fresh large array would cost page
-        faults per tile).
+        faults per tile); `columns` (m + 1, T), when given, is [v; 1] already in columns.
         """
         cache = self._cache
         K, m = self.K, self.m
         T = v.shape[0]
         if buffer is None:
-            buffer = np.empty((K * m + m + 1) * T)
+            buffer = np.empty((K * m + m + K + 1) * T)
         Z = buffer[: K * m * T].reshape(K * m, T)
         # [v; 1] (m + 1, T) against [G | -offsets]: the residuals in one GEMM, without a
         # separate pass subtracting the offsets
         augmented = buffer[K * m * T : (K * m + m + 1) * T].reshape(m + 1, T)
-        augmented[:m] = v.T
-        augmented[m] = 1.0
+        if columns is None:
+            augmented[:m] = v.T
+            augmented[m] = 1.0
+        else:
+            augmented[...] = columns
         with np.errstate(over="ignore", invalid="ignore"):
-            np.matmul(cache["G_offsets"], augmented, out=Z)  # L_k^-1 (v - H mu_k)
+            np.matmul(cache["G_offsets"], augmented, out=Z)  # L_k^-1 (v - H mu_k) / sqrt(2)
             Z *= Z
-            # the sum over each component's m rows as m - 1 additions of (K, T) slices: a
-            # reduction over the middle axis of (K, m, T) takes a slower strided loop
+            # log pi_k - log det L_k minus the halved squared distances, as m subtractions
+            # of (K, T) slices: a reduction over the middle axis of (K, m, T) takes a
+            # slower strided loop
             squares = Z.reshape(K, m, T)
-            log_w = squares[:, 0].copy()
+            log_w = buffer[(K * m + m + 1) * T : (K * m + m + K + 1) * T].reshape(K, T)
+            np.subtract(cache["log_prior"][:, None], squares[:, 0], out=log_w)
             for i in range(1, m):
-                log_w += squares[:, i]
-            log_w *= -0.5
-            log_w += cache["log_prior"][:, None]
+                log_w -= squares[:, i]
             best = log_w.max(axis=0)
         if not np.all(np.isfinite(best)):
             # the squared distances overflow: such a pixel is far from every component, and
@@ -336,40 +344,42 @@ class MixtureEstimator:
             log_w[:, far] = -np.inf
             log_w[nearest, far] = 0.0
             best[far] = 0.0
-        log_w -= best
         if v.dtype == np.float32:
             # float32 weights for float32 results: exp runs on twice the SIMD lanes, and a
             # weight below float32's range (log weight < -103) cannot matter
-            w32 = np.exp(log_w.astype(np.float32))
-            w32 /= w32.sum(axis=0)
-            return w32
-        # below -700 exp is a denormal (slow) or zero, and such a weight cannot matter
-        np.maximum(log_w, -700.0, out=log_w)
-        w = np.exp(log_w, out=log_w)
+            w = np.subtract(log_w, best, out=np.empty((K, T), dtype=np.float32))
+        else:
+            # below -700 exp is a denormal (slow) or zero, and such a weight cannot matter
+            w = np.maximum(log_w - best, -700.0)
+        np.exp(w, out=w)
+        # zero below the negligible weight (before normalising, where the largest is 1, so
+        # every dropped weight is below it): the GEMMs then meet no denormals, which run
+        # several times slower (a product by the mask: a masked copy was measured 17x slower)
+        np.multiply(w, w >= _NEGLIGIBLE[w.dtype], out=w)
         w /= w.sum(axis=0)
         return w
 
     def _scratch(self, rows: int, dtype: np.dtype[Any]) -> dict[str, NDArray[Any]]:
         """Per-thread work arrays of `_tile` for tiles of up to `rows` pixels."""
         K, m = self.K, self.m
-        augmented = np.ones((rows, m + 1), dtype=dtype)
         return {
-            "Z": np.empty((K * m + m + 1) * rows),
-            "augmented": augmented,
+            "Z": np.empty((K * m + m + K + 1) * rows),
+            # [v; 1] in columns (m + 1, T): each feature row w_k [v; 1]_j is then one
+            # contiguous product (a broadcast over the strided v^t was measured 6x slower)
+            "columns": np.ones((m + 1, rows), dtype=dtype),
+            # [v, 1] in rows (T, m + 1): the single-component product, wiener_affine's GEMM
+            "rows": np.ones((rows, m + 1), dtype=dtype),
             "features": np.empty(rows * K * (m + 1), dtype=dtype),
         }
 
-    def _active_operator(
-        self, code: int, dtype: np.dtype[Any]
-    ) -> tuple[NDArray[Any], NDArray[Any]]:
-        """The components of an active-set bit mask and their stacked [W_k^t; b_k^t] rows."""
-        key = (code, dtype)
+    def _active_operator(self, components: NDArray[np.intp], dtype: np.dtype[Any]) -> NDArray[Any]:
+        """The stacked [W_k^t; b_k^t] rows of the given components."""
+        key = (components.tobytes(), dtype)
         found = self._cache["active"].get(key)
         if found is None:
             m = self.m
-            components = np.flatnonzero([(code >> k) & 1 for k in range(self.K)])
             rows = np.concatenate([np.arange(k * (m + 1), (k + 1) * (m + 1)) for k in components])
-            found = (components, np.ascontiguousarray(self._cache["operator"][dtype][rows]))
+            found = np.ascontiguousarray(self._cache["operator"][dtype][rows])
             self._cache["active"][key] = found  # a benign race: both threads store the same
         return found
 
@@ -383,57 +393,40 @@ class MixtureEstimator:
         less than the result's rounding and is dropped (its weight set to zero). The tile
         takes one GEMM of [w_k v, w_k] over the components active at any of its pixels
         against their [W_k^t; b_k^t] rows: m + 1 columns for a tile wholly of one
-        component (as wiener_affine, weight exactly 1), at most K (m + 1).
+        component (as wiener_affine, weight exactly 1), at most K (m + 1). No sort, gather
+        or scatter of pixels (the note of issue 20 measured those at most of the time).
         """
         T, m = v.shape
-        K = self.K
-        w = self._weights(v, scratch["Z"])  # (K, T)
+        columns = scratch["columns"][:, :T]
+        columns[:m] = v.T
+        w = self._weights(v, scratch["Z"], columns)  # (K, T)
         if weights_out is not None:
             weights_out[...] = w.T
-        augmented = scratch["augmented"][:T]
-        augmented[:, :m] = v
-        # the active set of each pixel as a bit mask
-        active = w > _NEGLIGIBLE[v.dtype]
-        code = self._cache["bits"] @ active.astype(self._cache["bits"].dtype)
+        components = np.flatnonzero(w.any(axis=1))  # the negligible weights are zero
+        operator = self._active_operator(components, v.dtype)
         with np.errstate(over="ignore", invalid="ignore"):
-            if np.all(code == code[0]):
-                self._group(int(code[0]), w, augmented.T, out, scratch)
+            if components.size == 1:  # its weight is 1 to the result's precision
+                rows = scratch["rows"][:T]
+                rows[:, :m] = v
+                np.matmul(rows, operator, out=out)
             else:
-                # one GEMM over the tile's active components, each pixel's negligible
-                # weights set to zero: no sort, gather or scatter of pixels (the note of
-                # issue 20 measured those at most of the time), and no denormal weights
-                # (float32 exp of log-weights near -100 gives them, and a GEMM on
-                # denormals runs several times slower)
-                dense = np.where(active, w, 0.0).astype(w.dtype, copy=False)
-                self._group(int(np.bitwise_or.reduce(code)), dense, augmented.T, out, scratch)
-        if std_out is None:
-            return
-        operator = self._cache["operator"][np.dtype(np.float64)].reshape(K, m + 1, self.n)
+                dense = w if components.size == self.K else w[components]
+                features = scratch["features"][: components.size * (m + 1) * T]
+                features = features.reshape(components.size, m + 1, T)
+                np.multiply(dense[:, None, :], columns[None, :, :], out=features)
+                np.matmul(features.reshape(-1, T).T, operator, out=out)
+        if std_out is not None:
+            self._posterior_std(columns, w, std_out)
+
+    def _posterior_std(self, columns: NDArray[Any], w: NDArray[Any], std_out: NDArray[Any]) -> None:
+        """std_out = the posterior error std of a tile ([v; 1] in columns, weights (K, T))."""
+        operator = self._cache["operator"][np.dtype(np.float64)].reshape(self.K, self.m + 1, self.n)
         with np.errstate(over="ignore", invalid="ignore"):
-            Y = np.einsum("tj,kjn->tkn", augmented.astype(np.float64), operator)  # components
+            Y = np.einsum("jt,kjn->tkn", columns.astype(np.float64), operator)  # components
             mean = np.einsum("kt,tkn->tn", w, Y)
             spread = np.einsum("kt,tkn->tn", w, (Y - mean[:, None, :]) ** 2)
             variance = w.T @ self._cache["E_diag"] + spread
         np.sqrt(np.clip(variance, 0.0, None), out=std_out)
-
-    def _group(
-        self, code: int, w: NDArray[Any], augmented: NDArray[Any], out: NDArray[Any],
-        scratch: dict[str, NDArray[Any]],
-    ) -> None:  # fmt: skip
-        """out = sum over the active k of w_k [v, 1] [W_k^t; b_k^t] for one group.
-
-        `w` (K, count) are the group's weights, `augmented` (m + 1, count) its [v; 1] in
-        columns; the GEMMs take their transposes (BLAS reads them as they are).
-        """
-        components, operator = self._active_operator(code, augmented.dtype)
-        if components.size == 1:  # its weight is 1 to the result's precision
-            np.matmul(augmented.T, operator, out=out)
-            return
-        width, count = augmented.shape
-        features = scratch["features"][: count * components.size * width]
-        features = features.reshape(components.size, width, count)
-        np.multiply(w[components, None, :], augmented[None, :, :], out=features)
-        np.matmul(features.reshape(-1, count).T, operator, out=out)
 
     def _run(
         self, v: NDArray[Any], out: NDArray[Any], weights: NDArray[Any] | None,
