@@ -47,6 +47,7 @@ from service.errors import install_error_handlers, problem_responses
 from service.estimators.router import estimator_router, rig_estimators_router
 from service.images.router import router as images_router
 from service.limits import BodyLimitMiddleware
+from service.objects.building import resume_builds, stop_builds
 from service.objects.router import router as objects_router
 from service.objects.service import sweep_orphans
 from service.observability import (
@@ -181,9 +182,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         logger.info("store open: %r, object chunks at %s", store, chunks.root)
         if orphans:
             logger.warning("removed %d chunk group(s) of unfinished uploads", len(orphans))
+        resumed = resume_builds(store, chunks, app.state.objects)
+        if resumed:
+            logger.warning("resumed building the pyramids of %d object(s)", len(resumed))
         try:
             yield
         finally:
+            stop_builds(store)  # before the store closes (a restart resumes them)
             app.state.store = None
             app.state.chunks = None
             for cached in (app.state.cache, app.state.rigs, app.state.objects):

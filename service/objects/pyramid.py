@@ -19,7 +19,15 @@ import numpy as np
 
 from service.objects.schemas import TILE_SIZE
 
-__all__ = ["halve", "level_name", "level_shape", "max_level_of", "pyramid_levels"]
+__all__ = [
+    "coarser_levels",
+    "direct_level",
+    "halve",
+    "level_name",
+    "level_shape",
+    "max_level_of",
+    "pyramid_levels",
+]
 
 
 def level_name(level: int) -> str:
@@ -67,3 +75,69 @@ def pyramid_levels(v: np.ndarray, dtype: np.dtype[Any]) -> Iterator[tuple[str, n
             return
         current = halve(current)
         level -= 1
+
+
+def _axis_weights(n: int, steps: int) -> np.ndarray:
+    """Weight of each of ``n`` samples in the one it reduces to after ``steps`` halvings.
+
+    Sample ``i`` always ends in ``i >> steps``; each halving weighs it 1/2, or 1 when it
+    is the repeated last sample of an odd length.
+    """
+    weights = np.ones(n, dtype=np.float64)
+    position = np.arange(n)
+    length = n
+    for _ in range(steps):
+        weights *= np.where((length % 2 == 1) & (position == length - 1), 1.0, 0.5)
+        position >>= 1
+        length = -(-length // 2)
+    return weights
+
+
+def _reduce_axis(v: np.ndarray, axis: int, steps: int) -> np.ndarray:
+    """``steps`` halvings of one axis in one pass: block sums, the ragged last block weighed."""
+    n = v.shape[axis]
+    block = 1 << steps
+    weights = _axis_weights(n, steps)
+    out = np.add.reduceat(v, np.arange(0, n, block), axis=axis, dtype=np.float32)
+    out *= np.float32(0.5**steps)
+    last = (n - 1) >> steps
+    if not np.all(weights[last * block :] == 0.5**steps):
+        tail = np.take(v, np.arange(last * block, n), axis=axis).astype(np.float32)
+        shape = [1] * v.ndim
+        shape[axis] = n - last * block
+        edge = (tail * weights[last * block :].astype(np.float32).reshape(shape)).sum(axis=axis)
+        index = [slice(None)] * v.ndim
+        index[axis] = last
+        out[tuple(index)] = edge
+    return out
+
+
+def direct_level(v: np.ndarray, level: int) -> np.ndarray:
+    """Level ``level`` of the stack ``v`` (h, w, C, m) in one pass, float32.
+
+    The same means as `halve` repeated down to it (equal to float32 rounding: the order
+    of the sums differs), without the intermediate levels: what an upload computes
+    before the pyramid is built (`coarser_levels`).
+    """
+    height, width = v.shape[:2]
+    steps = max_level_of(width, height) - level
+    if steps <= 0:
+        return np.asarray(v, dtype=np.float32)
+    return _reduce_axis(_reduce_axis(v, 0, steps), 1, steps)
+
+
+def coarser_levels(
+    v: np.ndarray, dtype: np.dtype[Any], known: dict[int, np.ndarray]
+) -> Iterator[tuple[int, np.ndarray]]:
+    """The levels below full resolution of ``v`` (h, w, C, m) not in ``known``, as ``dtype``.
+
+    Finest first; it stops where every level left is known (an upload stores the
+    exposure level and every level below it, `service.objects.building.first_levels`).
+    """
+    height, width = v.shape[:2]
+    current = v
+    for level in range(max_level_of(width, height) - 1, -1, -1):
+        if all(lower in known for lower in range(level + 1)):
+            return
+        current = halve(current)
+        yield level, current.astype(dtype, copy=False)

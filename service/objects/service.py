@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from threading import Lock
@@ -57,8 +58,16 @@ from service.images.service import (
     physical_range_warning,
 )
 from service.intake import image_limits
+from service.objects.building import (
+    EXPOSURE_LEVEL,
+    LevelNotBuilt,
+    first_levels,
+    level_arrays,
+    start_build,
+    stop_build,
+)
 from service.objects.lights import LIGHT_SHORTHANDS, Light, parse_light
-from service.objects.pyramid import level_name, level_shape, max_level_of, pyramid_levels
+from service.objects.pyramid import level_shape, max_level_of
 from service.objects.schemas import TILE_SIZE, ObjectOut, PixelOut
 from service.rigs.service import Rig, load_rig
 from service.storage.base import NotFoundError, Store, StoredObject, utc_now
@@ -92,12 +101,14 @@ __all__ = [
 _FLOAT16_MAX = float(np.finfo(np.float16).max)
 _SAMPLE_PIXELS = 20_000
 _OPERATOR_CACHE = 64
+#: Seconds between looks at the row of an object whose pyramid is still being built.
+_ROW_RECHECK_S = 0.5
 #: Auto exposure of a light is measured on the pyramid level of at most 2**8 = 256 pixels
 #: a side (one chunk, read once per object; a damaged chunk elsewhere spoils no other
 #: tile), on at most `_SAMPLE_PIXELS` of its pixels, or `_FIT_SAMPLE_PIXELS` for
 #: estimators that fit or weigh each pixel. Its pixels are 2 x 2 means of the level above:
-#: highlights smaller than a pixel of it weigh less (they may clip a little more).
-_EXPOSURE_LEVEL = 8
+#: highlights smaller than a pixel of it weigh less (they may clip a little more). The level
+#: is `service.objects.building.EXPOSURE_LEVEL`, written with full resolution at upload.
 _FIT_SAMPLE_PIXELS = 4096
 #: Pixels rendered at once (a 256 x 256 tile is one band).
 _BAND_PIXELS = 1 << 16
@@ -160,6 +171,7 @@ class LoadedObject:
     _references: OrderedDict[str, float] = field(default_factory=OrderedDict, repr=False)
     _sample: np.ndarray | None = field(default=None, repr=False)
     _lock: Lock = field(default_factory=Lock, repr=False)
+    checked_at: float = field(default_factory=time.monotonic, repr=False)
 
     @property
     def default_light(self) -> Light:
@@ -238,7 +250,7 @@ class LoadedObject:
     def _exposure_sample(self) -> np.ndarray:
         """Pixel vectors (S, C, m) float32 of the whole object, read once."""
         if self._sample is None:
-            level = min(self.max_level, _EXPOSURE_LEVEL)
+            level = min(self.max_level, EXPOSURE_LEVEL)
             v = np.asarray(self.levels[level][...], dtype=np.float32)  # (h, w, C, m)
             flat = v.reshape(-1, *v.shape[2:])
             self._sample = np.ascontiguousarray(flat[:: max(1, flat.shape[0] // _SAMPLE_PIXELS)])
@@ -268,9 +280,7 @@ def load_object(
             raise ObjectNotFound(object_id) from None
         context = load_context(store, cache, rigs, stored.estimator_id)
         group = chunks.open(stored.location, stored.checksums, stored.id)
-        levels = {
-            level: group[level_name(level)] for level in range(stored.metadata["max_level"] + 1)
-        }
+        levels = {level: group[name] for level, name in level_arrays(stored.metadata).items()}
         definition = load_rig(store, rigs, stored.rig_id).definition
         error_std = context.estimator.predicted_error_std
         return LoadedObject(
@@ -281,7 +291,24 @@ def load_object(
             error_std=None if error_std is None else np.asarray(error_std),
         )
 
-    return objects.get_or_load(object_id, load)
+    loaded = objects.get_or_load(object_id, load)
+    if len(loaded.levels) <= loaded.max_level and _row_moved(store, loaded):
+        objects.invalidate(object_id)  # another worker's build named more levels
+        loaded = objects.get_or_load(object_id, load)
+    return loaded
+
+
+def _row_moved(store: Store, loaded: LoadedObject) -> bool:
+    """Whether the row of an object whose pyramid is being built names more levels now
+    (looked at most every `_ROW_RECHECK_S` per object)."""
+    now = time.monotonic()
+    if now - loaded.checked_at < _ROW_RECHECK_S:
+        return False
+    loaded.checked_at = now
+    try:
+        return store.get_object(loaded.stored.id).metadata != loaded.stored.metadata
+    except NotFoundError:
+        return True
 
 
 # -- create, list, delete ------------------------------------------------------------------
@@ -426,11 +453,14 @@ def create_object(
     metadata = _object_metadata(context, normalised, dtype, white_reflectance)
     location = new_location(identity)
     try:
+        # full resolution and the exposure level first; the rest behind (building.py)
+        arrays, metadata["level_arrays"] = first_levels(stored_v, dtype)
         checksums = chunks.write(
             location,
-            pyramid_levels(stored_v, dtype),
+            arrays,
             attributes={"brdf_object": identity, "estimator_id": estimator_id, "layout": "h,w,c,m"},
         )
+        del arrays
         stored, created = store.put_object(
             StoredObject(
                 id=identity,
@@ -448,6 +478,8 @@ def create_object(
         raise
     if not created:
         chunks.delete(location)
+    else:
+        start_build(store, chunks, catalogue.objects, stored, stored_v)
     return stored, created
 
 
@@ -468,6 +500,7 @@ def delete_object(
     store: Store, chunks: ChunkStore, objects: ValueCache[LoadedObject], object_id: str
 ) -> None:
     """Delete the row (the object disappears at once), then its chunks."""
+    stop_build(store, object_id)  # its pyramid's build, if this process runs it
     try:
         stored = store.delete_object(object_id)
     except NotFoundError:
@@ -550,6 +583,15 @@ def _check_level(loaded: LoadedObject, level: int) -> tuple[int, int]:
             f"level {level} does not exist; object {loaded.stored.id} has levels 0 to "
             f"{loaded.max_level} (full resolution at {loaded.max_level})"
         )
+    if level not in loaded.levels:
+        built = sorted(loaded.levels)
+        raise LevelNotBuilt(
+            f"level {level} of object {loaded.stored.id} is still being built (its pyramid "
+            f"is built after the upload, full resolution first); levels {built} are "
+            "served now: retry after Retry-After seconds",
+            level=level,
+            levels=built,
+        )
     return level_shape(loaded.width, loaded.height, level)
 
 
@@ -602,6 +644,7 @@ def render_region(
     service.budget.TimeBudgetExceeded
         When the request's time budget runs out (checked before each band of rows).
     """
+    _check_level(loaded, level)
     x0, y0, x1, y1 = box
     # bands of rows: the temporaries stay one band's, and the time budget is checked
     rows = max(1, _BAND_PIXELS // max(1, x1 - x0))

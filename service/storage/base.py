@@ -424,6 +424,17 @@ class Store(Protocol):
         """Return the object's row with its checksums; `NotFoundError` if absent."""
         ...
 
+    def update_object(
+        self,
+        object_id: str,
+        expected: Mapping[str, Any],
+        metadata: Mapping[str, Any],
+        checksums: Mapping[str, str],
+    ) -> bool:
+        """Replace the row's metadata and checksums if its metadata is still ``expected``
+        (the levels of its pyramid built after the upload); whether it was changed."""
+        ...
+
     def list_objects(self, limit: int, offset: int) -> tuple[list[StoredObject], int]:
         """Return one page of objects (checksums left empty) and the total."""
         ...

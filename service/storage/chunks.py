@@ -25,6 +25,7 @@ be served in milliseconds).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import secrets
@@ -174,18 +175,29 @@ class ChunkStore:
         checksums: dict[str, str] = {}
         store = _ChecksummedStore(self._base(location, False), checksums, location, False)
         group = zarr.open_group(store=store, mode="w-", attributes=dict(attributes or {}))
-        for name, array, chunks in arrays:
-            target = group.create_array(
-                name,
-                shape=array.shape,
-                dtype=array.dtype,
-                chunks=chunks,
-                compressors=None,
-                fill_value=0,
-                config={"write_empty_chunks": True},
-            )
-            target[...] = array
+        _write_arrays(group, arrays)
         return checksums
+
+    def add(
+        self, location: str, arrays: Iterable[tuple[str, np.ndarray, tuple[int, ...]]]
+    ) -> dict[str, str]:
+        """Write more arrays into a written group; the SHA-256 of every key written.
+
+        Readers verify against the row's checksums, so arrays added here stay invisible
+        until their checksums are stored with the row (`Store.update_object`).
+        """
+        checksums: dict[str, str] = {}
+        store = _ChecksummedStore(self._base(location, False), checksums, location, False)
+        _write_arrays(zarr.open_group(store=store, mode="r+"), arrays)
+        return checksums
+
+    def remove_array(self, location: str, name: str) -> None:
+        """Remove one array of a group (one its row never named); nothing if absent."""
+        if not name or not set(name) <= _LOCATION_CHARS | {"_"}:
+            raise StorageError(f"array name {name!r} is not one this store writes")
+        path = f"{self._path}/{_check_location(location)}/{name}"
+        with contextlib.suppress(FileNotFoundError):
+            self._fs.rm(path, recursive=True)
 
     def open(self, location: str, checksums: Mapping[str, str], owner: str) -> zarr.Group:
         """Open a group read-only; every key read is verified against ``checksums``.
@@ -269,3 +281,19 @@ class ChunkStore:
             if now - modified >= older_than_s and self.delete(location):
                 removed.append(location)  # unless another worker's sweep was first
         return removed
+
+
+def _write_arrays(
+    group: zarr.Group, arrays: Iterable[tuple[str, np.ndarray, tuple[int, ...]]]
+) -> None:
+    for name, array, chunks in arrays:
+        target = group.create_array(
+            name,
+            shape=array.shape,
+            dtype=array.dtype,
+            chunks=chunks,
+            compressors=None,
+            fill_value=0,
+            config={"write_empty_chunks": True},
+        )
+        target[...] = array

@@ -52,6 +52,7 @@ from sqlalchemy import (
     delete,
     func,
     select,
+    update,
 )
 from sqlalchemy.engine import Dialect
 from sqlalchemy.sql.expression import ClauseElement
@@ -202,6 +203,10 @@ def _statements(insert: Callable[[Table], Any]) -> dict[str, ClauseElement]:
         .select_from(objects)
         .where(objects.c.estimator_id == bindparam("estimator_id")),
         "object_delete": delete(objects).where(by["object"]),
+        # compare and set: only the builder that saw the row as it is stores its levels
+        "object_update": update(objects)
+        .where(by["object"], objects.c.metadata == bindparam("old_metadata"))
+        .values(metadata=bindparam("new_metadata"), checksums=bindparam("new_checksums")),
     }
     for kind, (table, owner_column) in _ARRAY_TABLES.items():
         statements[f"insert_{kind}_arrays"] = table.insert().values(
@@ -670,6 +675,29 @@ class SQLStore:
             created = self._execute(conn, "insert_object", values).rowcount == 1
             stored = self._read_object(conn, object_id)
         return stored, created
+
+    def update_object(
+        self,
+        object_id: str,
+        expected: Mapping[str, Any],
+        metadata: Mapping[str, Any],
+        checksums: Mapping[str, str],
+    ) -> bool:
+        """Replace an object's metadata and checksums if its metadata is still ``expected``.
+
+        The one change a row sees after its insert: its pyramid's coarser levels, stored
+        once their chunks are written (`service.objects.building`). Returns whether the
+        row was changed (False: it is gone, or another builder changed it first).
+        """
+        object_id = check_id(object_id, "object id")
+        values = {
+            "object_id": object_id,
+            "old_metadata": dump_json(expected, "metadata", "object", object_id),
+            "new_metadata": dump_json(metadata, "metadata", "object", object_id),
+            "new_checksums": dump_json(checksums, "checksums", "object", object_id),
+        }
+        with self._session(write=True) as conn:
+            return self._execute(conn, "object_update", values).rowcount == 1
 
     def get_object(self, object_id: str) -> StoredObject:
         """Return the object's row with its checksums.

@@ -1,0 +1,191 @@
+"""HTTP tests of an object's pyramid built behind its upload (real files, real store).
+
+Full resolution (and the exposure level with every level below it) is stored before the
+201; the levels in between are built after it (`service.objects.building`). A tile of
+a level not built yet is the documented 503; once built it is the 2 x 2 mean of the
+level above; a restart in the middle of a build leaves no row naming a missing chunk
+and finishes the build.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from pathlib import Path
+
+import imagecodecs
+import numpy as np
+import pytest
+import tifffile
+from numpy.testing import assert_allclose
+
+from service.objects.pyramid import direct_level, halve, max_level_of
+from tests.service.conftest import both_stores
+from tests.service.test_objects_api import (
+    PROBLEM,
+    _open,
+    _upload,
+    make_object,
+    train_estimator,
+)
+
+pytestmark = both_stores
+
+#: Full resolution 600 x 520: max_level 10, exposure level 8, level 9 built behind.
+HEIGHT, WIDTH = 520, 600
+MAX_LEVEL = 10
+#: Polls of a level being built before the test gives up (a bound, not a timing).
+POLLS = 600
+#: float32 means of values of order 1e4, summed in another order.
+MEAN_RTOL = 1e-5
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return make_object(height=HEIGHT, width=WIDTH)
+
+
+@pytest.fixture(scope="module")
+def estimator(scene):
+    return train_estimator(scene)
+
+
+@pytest.fixture
+def client(store_settings, scene, estimator):
+    client = _open(store_settings, scene, estimator)
+    yield client
+    client.__exit__(None, None, None)
+
+
+def _tile(client, object_id, level, col=0, row=0, ext="png"):
+    return client.get(f"/v1/objects/{object_id}/tiles/{level}/{col}/{row}.{ext}")
+
+
+def _tiff(response):
+    assert response.status_code == 200, response.text
+    return tifffile.imread(io.BytesIO(response.content))
+
+
+def _served_or_building(response, level):
+    """A tile of a level being built: 200, or the documented 503 naming what is served."""
+    if response.status_code == 200:
+        return True
+    assert response.status_code == 503, response.text
+    assert response.headers["content-type"].startswith(PROBLEM)
+    assert response.headers["retry-after"] == "1"
+    body = response.json()
+    assert body["type"].endswith("/level-not-built")
+    assert body["title"] == "Level not built yet"
+    assert body["level"] == level
+    assert MAX_LEVEL in body["levels"] and 8 in body["levels"] and level not in body["levels"]
+    return False
+
+
+def _wait_served(client, object_id, level):
+    for _ in range(POLLS):
+        response = _tile(client, object_id, level, ext="tif")
+        if _served_or_building(response, level):
+            return response
+        time.sleep(0.2)
+    raise AssertionError(f"level {level} was never built")
+
+
+def _checksummed_files_exist(data_dir: Path, row) -> None:
+    group = data_dir / "objects" / row.location
+    missing = [key for key in row.checksums if not (group / key).is_file()]
+    assert not missing, f"the row names chunks that do not exist: {missing[:5]}"
+
+
+class TestUploadToView:
+    def test_full_resolution_and_the_overview_are_served_right_after_the_201(self, client, scene):
+        response = _upload(client, scene)
+        assert response.status_code == 201, response.text
+        object_id = response.json()["id"]
+        assert response.json()["max_level"] == MAX_LEVEL
+        for level in (MAX_LEVEL, 8, 3, 0):  # full resolution, exposure level and below
+            tile = _tile(client, object_id, level)
+            assert tile.status_code == 200, (level, tile.text)
+            assert imagecodecs.png_decode(tile.content).max() > 0
+        # level 9 is either served already or the documented answer
+        _served_or_building(_tile(client, object_id, 9), 9)
+
+    def test_the_level_built_behind_is_the_mean_of_full_resolution(self, client, scene):
+        object_id = _upload(client, scene).json()["id"]
+        built = tifffile.imread(io.BytesIO(_wait_served(client, object_id, 9).content))
+        full = np.concatenate(
+            [
+                np.concatenate(
+                    [_tiff(_tile(client, object_id, MAX_LEVEL, c, r, "tif")) for c in range(3)],
+                    axis=1,
+                )
+                for r in range(3)
+            ],
+            axis=0,
+        )
+        assert full.shape[:2] == (HEIGHT, WIDTH)
+        # relighting is linear per pixel: the relit mean is the mean of the relit pixels
+        expected = halve(full.reshape(HEIGHT, WIDTH, 1, 1))[:256, :256, 0, 0]
+        assert_allclose(built.reshape(expected.shape), expected, rtol=MEAN_RTOL, atol=1e-3)
+
+    def test_a_restart_mid_build_names_no_missing_chunk_and_finishes(
+        self, store_settings, scene, estimator, data_dir
+    ):
+        client = _open(store_settings, scene, estimator)
+        object_id = _upload(client, scene).json()["id"]
+        _wait_served(client, object_id, 9)
+        store = client.app.state.store
+        row = store.get_object(object_id)
+        # what a crash mid-build leaves: a row naming the upload's levels only, and the
+        # level being written half there (its array document and some chunks)
+        built = row.metadata["level_arrays"]["9"]
+        first = {k: v for k, v in row.metadata["level_arrays"].items() if k != "9"}
+        metadata = {**row.metadata, "level_arrays": first}
+        checksums = {k: v for k, v in row.checksums.items() if not k.startswith(built + "/")}
+        assert len(checksums) < len(row.checksums)
+        assert store.update_object(object_id, row.metadata, metadata, checksums)
+        group = data_dir / "objects" / row.location
+        chunks = [p for p in sorted((group / built).rglob("*")) if p.name != "zarr.json"]
+        chunk = next(p for p in chunks if p.is_file())
+        chunk.write_bytes(chunk.read_bytes()[:100])  # half written
+        client.__exit__(None, None, None)
+        restarted = _open(store_settings, scene, estimator)
+        try:
+            # the first requests after the restart: served, or the documented 503
+            _checksummed_files_exist(data_dir, restarted.app.state.store.get_object(object_id))
+            tile = _wait_served(restarted, object_id, 9)
+            assert tile.status_code == 200
+            after = restarted.app.state.store.get_object(object_id)
+            _checksummed_files_exist(data_dir, after)
+            assert after.metadata["level_arrays"]["9"] != built  # written again, not reused
+            for level in range(MAX_LEVEL + 1):
+                assert _tile(restarted, object_id, level).status_code == 200
+        finally:
+            restarted.__exit__(None, None, None)
+
+    def test_delete_while_building_leaves_no_chunks(self, client, scene, data_dir):
+        object_id = _upload(client, scene).json()["id"]
+        assert client.delete(f"/v1/objects/{object_id}").status_code == 204
+        assert _tile(client, object_id, MAX_LEVEL).status_code == 404
+        assert list((data_dir / "objects").iterdir()) == []
+
+
+class TestDirectLevel:
+    @pytest.mark.parametrize("shape", [(520, 600), (513, 257), (1, 300), (4099, 37), (256, 256)])
+    def test_one_pass_equals_the_repeated_halving(self, shape):
+        rng = np.random.default_rng(7)
+        v = rng.random((*shape, 2, 3), dtype=np.float32)
+        top = max_level_of(shape[1], shape[0])
+        expected = v
+        for level in range(top - 1, -1, -1):
+            expected = halve(expected)
+            assert_allclose(direct_level(v, level), expected, rtol=MEAN_RTOL, atol=1e-6)
+
+
+def test_the_row_names_each_level_by_its_array(client, scene):
+    """Levels stored by the upload keep their plain names; built ones a unique one."""
+    object_id = _upload(client, scene).json()["id"]
+    _wait_served(client, object_id, 9)
+    names = client.app.state.store.get_object(object_id).metadata["level_arrays"]
+    assert sorted(map(int, names)) == list(range(MAX_LEVEL + 1))
+    assert names[str(MAX_LEVEL)] == f"level_{MAX_LEVEL}" and names["0"] == "level_0"
+    assert names["9"].startswith("level_9-")
