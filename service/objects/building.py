@@ -17,7 +17,8 @@ A tile or IIIF region of a level not built yet is answered ``503`` with ``Retry-
 (`LevelNotBuilt`, docs/http.md "Objects").
 
 - `first_levels(v, dtype)`: the arrays an upload writes and the metadata naming them.
-- `level_arrays(metadata)`: level -> array name of the levels a row names.
+- `level_arrays(metadata)`: level -> array name of the levels a row names;
+  `row_moved(store, stored)`: whether another worker's build named more since.
 - `start_build(store, chunks, objects, stored, v)`, `build_levels(...)`, `resume_builds(...)`;
   `stop_build(store, object_id)` (before a delete), `stop_builds(store)` (at shutdown).
 """
@@ -27,6 +28,7 @@ from __future__ import annotations
 import logging
 import secrets
 import threading
+import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -52,6 +54,7 @@ __all__ = [
     "first_levels",
     "level_arrays",
     "resume_builds",
+    "row_moved",
     "start_build",
     "stop_build",
     "stop_builds",
@@ -70,6 +73,33 @@ class LevelNotBuilt(ServiceUnavailable):
 
     slug = "level-not-built"
     title = "Level not built yet"
+
+    def __init__(self, object_id: str, level: int, built: list[int]) -> None:
+        super().__init__(
+            f"level {level} of object {object_id} is still being built (its pyramid is "
+            f"built after the upload, full resolution first); levels {built} are served "
+            "now: retry after Retry-After seconds",
+            level=level,
+            levels=built,
+        )
+
+
+#: Seconds between looks at the row of an object whose pyramid is still being built.
+_ROW_RECHECK_S = 0.5
+_checked: dict[tuple[int, str], float] = {}
+
+
+def row_moved(store: Store, stored: StoredObject) -> bool:
+    """Whether the row of an object whose pyramid is being built (by any worker) names
+    more levels than ``stored`` (looked at most every `_ROW_RECHECK_S` per object)."""
+    key, now = (id(store), stored.id), time.monotonic()
+    if now - _checked.get(key, 0.0) < _ROW_RECHECK_S:
+        return False
+    _checked[key] = now
+    try:
+        return store.get_object(stored.id).metadata != stored.metadata
+    except NotFoundError:
+        return True
 
 
 def level_arrays(metadata: Mapping[str, Any]) -> dict[int, str]:

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import hashlib
 import io
-import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from threading import Lock
@@ -63,6 +62,7 @@ from service.objects.building import (
     LevelNotBuilt,
     first_levels,
     level_arrays,
+    row_moved,
     start_build,
     stop_build,
 )
@@ -101,8 +101,6 @@ __all__ = [
 _FLOAT16_MAX = float(np.finfo(np.float16).max)
 _SAMPLE_PIXELS = 20_000
 _OPERATOR_CACHE = 64
-#: Seconds between looks at the row of an object whose pyramid is still being built.
-_ROW_RECHECK_S = 0.5
 #: Auto exposure of a light is measured on the pyramid level of at most 2**8 = 256 pixels
 #: a side (one chunk, read once per object; a damaged chunk elsewhere spoils no other
 #: tile), on at most `_SAMPLE_PIXELS` of its pixels, or `_FIT_SAMPLE_PIXELS` for
@@ -171,7 +169,6 @@ class LoadedObject:
     _references: OrderedDict[str, float] = field(default_factory=OrderedDict, repr=False)
     _sample: np.ndarray | None = field(default=None, repr=False)
     _lock: Lock = field(default_factory=Lock, repr=False)
-    checked_at: float = field(default_factory=time.monotonic, repr=False)
 
     @property
     def default_light(self) -> Light:
@@ -292,23 +289,10 @@ def load_object(
         )
 
     loaded = objects.get_or_load(object_id, load)
-    if len(loaded.levels) <= loaded.max_level and _row_moved(store, loaded):
+    if len(loaded.levels) <= loaded.max_level and row_moved(store, loaded.stored):
         objects.invalidate(object_id)  # another worker's build named more levels
         loaded = objects.get_or_load(object_id, load)
     return loaded
-
-
-def _row_moved(store: Store, loaded: LoadedObject) -> bool:
-    """Whether the row of an object whose pyramid is being built names more levels now
-    (looked at most every `_ROW_RECHECK_S` per object)."""
-    now = time.monotonic()
-    if now - loaded.checked_at < _ROW_RECHECK_S:
-        return False
-    loaded.checked_at = now
-    try:
-        return store.get_object(loaded.stored.id).metadata != loaded.stored.metadata
-    except NotFoundError:
-        return True
 
 
 # -- create, list, delete ------------------------------------------------------------------
@@ -584,14 +568,7 @@ def _check_level(loaded: LoadedObject, level: int) -> tuple[int, int]:
             f"{loaded.max_level} (full resolution at {loaded.max_level})"
         )
     if level not in loaded.levels:
-        built = sorted(loaded.levels)
-        raise LevelNotBuilt(
-            f"level {level} of object {loaded.stored.id} is still being built (its pyramid "
-            f"is built after the upload, full resolution first); levels {built} are "
-            "served now: retry after Retry-After seconds",
-            level=level,
-            levels=built,
-        )
+        raise LevelNotBuilt(loaded.stored.id, level, sorted(loaded.levels))
     return level_shape(loaded.width, loaded.height, level)
 
 

@@ -676,26 +676,18 @@ class SQLStore:
             stored = self._read_object(conn, object_id)
         return stored, created
 
-    def update_object(
-        self,
-        object_id: str,
-        expected: Mapping[str, Any],
-        metadata: Mapping[str, Any],
-        checksums: Mapping[str, str],
-    ) -> bool:
-        """Replace an object's metadata and checksums if its metadata is still ``expected``.
-
-        The one change a row sees after its insert: its pyramid's coarser levels, stored
-        once their chunks are written (`service.objects.building`). Returns whether the
-        row was changed (False: it is gone, or another builder changed it first).
-        """
+    def update_object(self, object_id: str, expected: Any, metadata: Any, checksums: Any) -> bool:
+        """Replace an object's metadata and checksums if its metadata is still ``expected``
+        (the one change of a row: levels of its pyramid built after the upload,
+        `service.objects.building`); False if it is gone or another builder was first."""
         object_id = check_id(object_id, "object id")
-        values = {
-            "object_id": object_id,
-            "old_metadata": dump_json(expected, "metadata", "object", object_id),
-            "new_metadata": dump_json(metadata, "metadata", "object", object_id),
-            "new_checksums": dump_json(checksums, "checksums", "object", object_id),
-        }
+        values = {"object_id": object_id}
+        for name, value, what in (
+            ("old_metadata", expected, "metadata"),
+            ("new_metadata", metadata, "metadata"),
+            ("new_checksums", checksums, "checksums"),
+        ):
+            values[name] = dump_json(value, what, "object", object_id)
         with self._session(write=True) as conn:
             return self._execute(conn, "object_update", values).rowcount == 1
 
