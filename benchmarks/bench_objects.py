@@ -16,14 +16,24 @@ each for the rig's first light (its operator cached after the first tile) and fo
 light per tile (the operator computed too). The tiles cycle over the level, so every
 request reads another chunk. Figures are printed, never asserted (goal: under 10 ms in
 process for a linear estimator, m = 7).
+
+Upload to view (``--upload-side``, default 4899: 24 Mpx, 7 uint16 frames as one
+``application/x-npy`` body, on the real server): the seconds from the start of
+``POST /v1/objects`` to its 201, to the first full-resolution relit tile served, and to
+the last level of the pyramid served (``503 level-not-built`` polled every 50 ms): what
+the 201 waited for before the pyramid was built behind it (`service.objects.building`).
+``--upload-side 0`` skips it; ``--before DIR`` runs the same upload on a server started
+from another checkout (``git archive REV | tar -x -C DIR``), in the same run.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import http.client
 import io
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -89,13 +99,87 @@ def _setup(client: Any, images: bytes, dark: bytes) -> str:
     return response.json()["id"]
 
 
+def _npy_stack(side: int, seed: int) -> bytes:
+    """7 frames of a smooth 16-bit scene, ``side`` pixels square, as one .npy (7, H, W)."""
+    rng = np.random.default_rng(seed)
+    row = np.sin(np.linspace(0, 6, side, dtype=np.float32))
+    out = io.BytesIO()
+    frames = np.empty((7, side, side), np.uint16)
+    for i in range(7):
+        shade = 0.5 + 0.4 * np.outer(np.cos(row - i), np.sin(row + i))
+        noise = rng.integers(0, 100, size=(side, side), dtype=np.uint16)
+        frames[i] = (800 + 30_000 * shade).astype(np.uint16) + noise
+    np.save(out, frames)
+    return out.getvalue()
+
+
+def _upload_to_view(body: bytes, tree: str | None = None) -> list[float]:
+    """Seconds from the start of the upload to its 201, first tile, and whole pyramid.
+
+    ``tree``: the server runs from another checkout (its ``service`` package first on
+    ``python -m``'s path), e.g. the last release's, for a before/after in one run.
+    """
+    with (
+        tempfile.TemporaryDirectory(prefix="brdf-bench-upload-") as served_dir,
+        contextlib.chdir(tree or os.getcwd()),
+        ServerProcess(served_dir, workers=1) as server,
+        httpx.Client(base_url=server.url, timeout=600.0) as client,
+    ):
+        rig = client.post("/v1/rigs", json=patent_rig()).json()["id"]
+        estimator = client.post(f"/v1/rigs/{rig}/estimators", json=_WIENER).json()["id"]
+        start = time.perf_counter()
+        response = client.post(
+            "/v1/objects",
+            content=body,
+            params={"estimator_id": estimator},
+            headers={"content-type": "application/x-npy"},
+        )
+        created = time.perf_counter() - start
+        if response.status_code != 201:
+            raise SystemExit(f"upload failed: {response.status_code} {response.text[:300]}")
+        top = response.json()["max_level"]
+        tiles = f"/v1/objects/{response.json()['id']}/tiles"
+        first = client.get(f"{tiles}/{top}/0/0.png")
+        if first.status_code != 200:
+            raise SystemExit(f"first tile failed: {first.status_code} {first.text[:300]}")
+        viewed = time.perf_counter() - start
+        while (last := client.get(f"{tiles}/{top - 1}/0/0.png")).status_code == 503:
+            time.sleep(0.05)
+        if last.status_code != 200:
+            raise SystemExit(f"level {top - 1} failed: {last.status_code} {last.text[:300]}")
+        built = time.perf_counter() - start
+    return [created, viewed, built]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print its figures (0: goals are reported, not enforced)."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_objects", description=__doc__)
     parser.add_argument("--size", type=int, default=2048, help="object edge in pixels")
     parser.add_argument("--tiles", type=int, default=200, help="tiles timed per figure")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--upload-side", type=int, default=4899, help="upload-to-view stack edge (0: skip)"
+    )
+    parser.add_argument("--skip-tiles", action="store_true", help="only upload to view")
+    parser.add_argument(
+        "--before", metavar="DIR", help="also upload to a server run from this checkout"
+    )
     args = parser.parse_args(argv)
+    if args.upload_side:
+        body = _npy_stack(args.upload_side, args.seed)
+        runs = [("this tree", _upload_to_view(body))]
+        if args.before:
+            runs.append((f"--before {args.before}", _upload_to_view(body, args.before)))
+        print(
+            f"upload to view: {args.upload_side} x {args.upload_side} px "
+            f"({args.upload_side**2 / 1e6:.1f} Mpx) x 7 uint16 .npy body, one worker"
+        )
+        print("| server | to the 201 (s) | to the first full-resolution tile | to every level |")
+        print("|---|---|---|---|")
+        for name, (created, viewed, built) in runs:
+            print(f"| {name} | {created:.2f} | {viewed:.2f} | {built:.2f} |")
+    if args.skip_tiles:
+        return 0
     images, dark = _stack(args.size, args.seed)
     tiles_per_side = -(-args.size // 256)
 
