@@ -52,6 +52,7 @@ from sqlalchemy import (
     delete,
     func,
     select,
+    update,
 )
 from sqlalchemy.engine import Dialect
 from sqlalchemy.sql.expression import ClauseElement
@@ -202,6 +203,10 @@ def _statements(insert: Callable[[Table], Any]) -> dict[str, ClauseElement]:
         .select_from(objects)
         .where(objects.c.estimator_id == bindparam("estimator_id")),
         "object_delete": delete(objects).where(by["object"]),
+        # compare and set: only the builder that saw the row as it is stores its levels
+        "object_update": update(objects)
+        .where(by["object"], objects.c.metadata == bindparam("old_metadata"))
+        .values(metadata=bindparam("new_metadata"), checksums=bindparam("new_checksums")),
     }
     for kind, (table, owner_column) in _ARRAY_TABLES.items():
         statements[f"insert_{kind}_arrays"] = table.insert().values(
@@ -670,6 +675,21 @@ class SQLStore:
             created = self._execute(conn, "insert_object", values).rowcount == 1
             stored = self._read_object(conn, object_id)
         return stored, created
+
+    def update_object(self, object_id: str, expected: Any, metadata: Any, checksums: Any) -> bool:
+        """Replace an object's metadata and checksums if its metadata is still ``expected``
+        (the one change of a row: levels of its pyramid built after the upload,
+        `service.objects.building`); False if it is gone or another builder was first."""
+        object_id = check_id(object_id, "object id")
+        values = {"object_id": object_id}
+        for name, value, what in (
+            ("old_metadata", expected, "metadata"),
+            ("new_metadata", metadata, "metadata"),
+            ("new_checksums", checksums, "checksums"),
+        ):
+            values[name] = dump_json(value, what, "object", object_id)
+        with self._session(write=True) as conn:
+            return self._execute(conn, "object_update", values).rowcount == 1
 
     def get_object(self, object_id: str) -> StoredObject:
         """Return the object's row with its checksums.
