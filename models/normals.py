@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from models._validation import number
+from models._validation import finite_array, number
 from models.errors import InvalidInputError, ShapeError
 from models.reflectance.geometry import unit_vectors
 
@@ -106,7 +106,8 @@ def normal_distribution(spec: Mapping[str, Any] | ArrayLike) -> Array:
     ----------
     spec : mapping or (K, 3) array_like
         ``{"max_tilt_deg": t, "count": K, "seed": s}`` (`cap_normals`; ``count`` and
-        ``seed`` optional) or explicit unit normals with z > 0.
+        ``seed`` optional) or explicit normals with z > 0, normalised here (as light
+        directions are: ``[0.5, 0, 0.866]`` is the unit normal it rounds).
 
     Returns
     -------
@@ -116,8 +117,8 @@ def normal_distribution(spec: Mapping[str, Any] | ArrayLike) -> Array:
     Raises
     ------
     InvalidInputError
-        Unknown or missing keys, bad values, normals that are not unit vectors or face
-        away from the camera's side (z <= 0); `ShapeError` for an array not (K, 3).
+        Unknown or missing keys, bad values, zero or non-finite normals, or normals that
+        face away from the camera's side (z <= 0); `ShapeError` for an array not (K, 3).
 
     Examples
     --------
@@ -125,6 +126,8 @@ def normal_distribution(spec: Mapping[str, Any] | ArrayLike) -> Array:
     (3, 3)
     >>> normal_distribution([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])[1].tolist()
     [0.6, 0.0, 0.8]
+    >>> normal_distribution([[0.0, 0.0, 2.0]]).tolist()
+    [[0.0, 0.0, 1.0]]
     """
     if isinstance(spec, Mapping):
         unknown = set(spec) - {"max_tilt_deg", "count", "seed"}
@@ -136,7 +139,7 @@ def normal_distribution(spec: Mapping[str, Any] | ArrayLike) -> Array:
         return cap_normals(
             spec["max_tilt_deg"], spec.get("count", DEFAULT_COUNT), seed=spec.get("seed", 0)
         )
-    normals = unit_vectors(spec, "normals")
+    normals = unit_vectors(_normalised(spec), "normals")
     if normals.ndim != 2 or not 1 <= normals.shape[0] <= MAX_COUNT:
         raise ShapeError(
             f"explicit normals must be a (K, 3) array with 1 <= K <= {MAX_COUNT}, got shape "
@@ -149,6 +152,18 @@ def normal_distribution(spec: Mapping[str, Any] | ArrayLike) -> Array:
             f"index {int(np.argmax(away))}"
         )
     return normals
+
+
+def _normalised(spec: ArrayLike) -> Array:
+    """Explicit normals scaled to unit length (shape errors are `unit_vectors`' to give)."""
+    vectors = finite_array(spec, "normals")
+    if vectors.ndim == 0 or vectors.shape[-1] != 3:
+        return vectors
+    norms = np.linalg.norm(vectors, axis=-1, keepdims=True)
+    if not np.all(norms > 0.0):
+        index = tuple(int(i) for i in np.unravel_index(int(np.argmin(norms)), norms.shape)[:-1])
+        raise InvalidInputError(f"normals must be non-zero vectors, got the zero vector at {index}")
+    return vectors / norms
 
 
 def materials_times_normals(

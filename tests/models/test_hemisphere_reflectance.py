@@ -359,10 +359,13 @@ class TestNormals:
             {"max_tilt_deg": 10.0, "count": 0},
             {"max_tilt_deg": 10.0, "seed": -1},
             [[0.0, 0.6, -0.8]],
-            [[0.0, 0.0, 0.5]],
+            [[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]],
         ):
             with pytest.raises(InvalidInputError):
                 normal_distribution(bad)
+        # explicit normals are normalised, as light directions are
+        assert_allclose(normal_distribution([[0.0, 0.0, 0.5], [3.0, 0.0, 4.0]]),
+                        [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]], rtol=0, atol=4 * EPS)  # fmt: skip
 
     def test_materials_times_normals(self) -> None:
         p, n = materials_times_normals({"a": [1.0, 2.0, 3.0]}, cap_normals(10.0, 2, seed=0))
