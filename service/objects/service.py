@@ -689,7 +689,9 @@ def _relit(loaded: LoadedObject, v: np.ndarray, light: Light) -> tuple[np.ndarra
     Both are times the rig's channel sensitivities (the diffuser's by the largest).
     """
     relighting, _ = loaded.relighting(light)
-    out = _finite(relighting.rows(v.reshape(-1, v.shape[-1]))).reshape(v.shape[:-1])
+    out = relighting.rows(v.reshape(-1, v.shape[-1])).reshape(v.shape[:-1])
+    if not relighting.linear:  # a posterior or a fit: NaN where a pixel cannot be fitted
+        _finite(out)
     gain = loaded.context.channel_gain(loaded.stored.metadata["channels"])
     if gain is not None:
         out *= gain.astype(np.float32)
