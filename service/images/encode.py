@@ -8,6 +8,8 @@ Offers:
   0..65535 and rounded.
 - `write_zip(file, members)`: a zip archive of already-encoded files (stored, since PNG
   is compressed already).
+- `encode_image(values, output, scale, reference)`: rendered values (a tile, an IIIF
+  region) as 8/16-bit PNG or float32 TIFF, exposed by a factor or auto.
 - `TIFF_SOFTWARE`: the Software tag written into TIFF files.
 - `HIGHLIGHT_PERCENTILE`, `highlight_reference(values)`: auto exposure, the one rule of
   relight and of the objects' tiles: this percentile of the lit values maps to full scale.
@@ -15,6 +17,7 @@ Offers:
 
 from __future__ import annotations
 
+import io
 import json
 import zipfile
 from collections.abc import Iterable, Mapping, Sequence
@@ -24,9 +27,12 @@ import imagecodecs
 import numpy as np
 import tifffile
 
+from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
+
 __all__ = [
     "HIGHLIGHT_PERCENTILE",
     "TIFF_SOFTWARE",
+    "encode_image",
     "encode_png8",
     "encode_png16",
     "write_tiff_pages",
@@ -155,3 +161,42 @@ def write_zip(file: IO[bytes], members: Iterable[tuple[str, bytes]]) -> None:
     with zipfile.ZipFile(file, "w", compression=zipfile.ZIP_STORED) as archive:
         for name, data in members:
             archive.writestr(name, data)
+
+
+def encode_image(
+    values: np.ndarray,
+    output: str,
+    scale: float | None,
+    reference: float,
+) -> tuple[bytes, str]:
+    """Encode values as 8-bit PNG, 16-bit PNG or float32 TIFF.
+
+    Parameters
+    ----------
+    values : (h, w, C) ndarray
+        Values (grey when C = 1, RGB when C = 3).
+    output : {"png8", "png16", "tiff"}
+    scale : float or None
+        Exposure factor; None is ``auto``: ``reference`` maps to full scale. A TIFF holds
+        ``scale * values`` (the values themselves with ``auto``).
+    reference : float
+        See ``scale``.
+
+    Returns
+    -------
+    (bytes, media type)
+    """
+    image = values[..., 0] if values.shape[-1] == 1 else values
+    if output == "tiff":
+        buffer = io.BytesIO()
+        data = image if scale is None else image * np.float32(scale)
+        tifffile.imwrite(buffer, np.ascontiguousarray(data, dtype=np.float32))
+        return buffer.getvalue(), TIFF_MEDIA_TYPE
+    full = 255.0 if output == "png8" else 65535.0
+    factor = full / reference if scale is None and reference > 0 else (scale or 1.0)
+    scaled = np.multiply(image, np.float32(factor), dtype=np.float32)
+    np.nan_to_num(scaled, copy=False, nan=0.0, posinf=full, neginf=0.0)
+    np.clip(scaled, 0.0, full, out=scaled)
+    np.rint(scaled, out=scaled)
+    pixels = scaled.astype(np.uint8 if output == "png8" else np.uint16)
+    return bytes(imagecodecs.png_encode(pixels, level=1)), PNG_MEDIA_TYPE

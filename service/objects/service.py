@@ -29,17 +29,13 @@ dot product per pixel.
 from __future__ import annotations
 
 import hashlib
-import io
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from threading import Lock
 from typing import TYPE_CHECKING, Any
 
-import imagecodecs
 import numpy as np
-import tifffile
 
-from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
 from models.estimators import PixelMap
 from models.lights import illumination_from_spec
 from models.system import system_matrix, white_response
@@ -48,7 +44,7 @@ from service.errors import NotFound, ObjectNotFound, Unprocessable
 from service.estimators.service import LoadedEstimator, load_estimator
 from service.identity import canonical_json
 from service.images import field_outputs
-from service.images.encode import highlight_reference
+from service.images.encode import encode_image, highlight_reference
 from service.images.service import (
     ImageContext,
     NormalisedStack,
@@ -712,45 +708,6 @@ def _grid_index(context: ImageContext, angle_deg: float | None) -> int:
             f"from {angles[0]:g} to {angles[-1]:g} deg)"
         )
     return int(hits[0])
-
-
-def encode_image(
-    values: np.ndarray,
-    output: str,
-    scale: float | None,
-    reference: float,
-) -> tuple[bytes, str]:
-    """Encode values as 8-bit PNG, 16-bit PNG or float32 TIFF.
-
-    Parameters
-    ----------
-    values : (h, w, C) ndarray
-        Values (grey when C = 1, RGB when C = 3).
-    output : {"png8", "png16", "tiff"}
-    scale : float or None
-        Exposure factor; None is ``auto``: ``reference`` maps to full scale. A TIFF holds
-        ``scale * values`` (the values themselves with ``auto``).
-    reference : float
-        See ``scale``.
-
-    Returns
-    -------
-    (bytes, media type)
-    """
-    image = values[..., 0] if values.shape[-1] == 1 else values
-    if output == "tiff":
-        buffer = io.BytesIO()
-        data = image if scale is None else image * np.float32(scale)
-        tifffile.imwrite(buffer, np.ascontiguousarray(data, dtype=np.float32))
-        return buffer.getvalue(), TIFF_MEDIA_TYPE
-    full = 255.0 if output == "png8" else 65535.0
-    factor = full / reference if scale is None and reference > 0 else (scale or 1.0)
-    scaled = np.multiply(image, np.float32(factor), dtype=np.float32)
-    np.nan_to_num(scaled, copy=False, nan=0.0, posinf=full, neginf=0.0)
-    np.clip(scaled, 0.0, full, out=scaled)
-    np.rint(scaled, out=scaled)
-    pixels = scaled.astype(np.uint8 if output == "png8" else np.uint16)
-    return bytes(imagecodecs.png_encode(pixels, level=1)), PNG_MEDIA_TYPE
 
 
 # -- one pixel ------------------------------------------------------------------------------
