@@ -11,9 +11,9 @@ Checked: the normals map (``output=normals``) is within a stated angle of the sp
 true normals; a relit image under a held-out light matches the image rendered there;
 outputs that cannot be answered are 422 (through HTTP on an in-plane rig too).
 
-The hemisphere rigs' HTTP registration is the `hemisvc` branch's; until it lands these
-tests build the image context from models values and go through the service functions
-with real image files.
+The service functions are tested on an image context built from models values, and the
+whole path through HTTP (a rig with directions, a trained estimator, estimate/images,
+an object, its tile under the azimuth/elevation shorthand, a pixel).
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ import io
 import imagecodecs
 import numpy as np
 import pytest
+import tifffile
+from fastapi.testclient import TestClient
 
 from models.directions import hemisphere
 from models.domain import training_samples
@@ -31,6 +33,7 @@ from models.lights import illumination_to_spec
 from models.lights.hemisphere import directional_from_angles
 from models.sample_sets import sample_set
 from models.system import system_matrix
+from service.app import create_app
 from service.images.decode import FrameSource
 from service.images.results import ImageRequestError
 from service.images.service import ImageContext, Uploads, estimate_images, relight_images
@@ -49,6 +52,14 @@ HELD_OUT = directional_from_angles(200.0, 47.0)
 SENSITIVITY = 20_000.0  # counts of a white diffuser lit head-on: 16-bit PNG frames
 MATERIAL = {"rho_d": [0.6], "rho_s": [0.04], "alpha": [0.3]}
 SIZE, RADIUS = 28, 12.0
+#: The prior: Ward materials times normals up to 75 degrees of tilt
+TRAINING = {
+    "model": "ward",
+    "ranges": {"rho_d": [0.05, 0.95], "rho_s": [0.0, 0.3], "alpha": [0.1, 0.5]},
+    "count": 40,
+    "seed": 3,
+    "normals": {"max_tilt_deg": 75.0, "count": 80, "seed": 4},
+}
 #: Mean and 95th percentile of the normals' angular error on the sphere where its tilt is
 #: below 60 degrees (measured 3.1 and 5.8 degrees: the moment of Wiener fields on a
 #: 10-degree domain, the prior's spread of tilts and materials; by tilt 1.7 / 4.5 / 2.4
@@ -80,18 +91,7 @@ def dome():
     v = fields @ H.T  # (P, m) counts
     assert v.max() < 65535
     frames = np.ascontiguousarray(np.rint(v.T.reshape(len(LIGHTS), SIZE, SIZE)), np.uint16)
-    training = training_samples(
-        sample_set(
-            {
-                "model": "ward",
-                "ranges": {"rho_d": [0.05, 0.95], "rho_s": [0.0, 0.3], "alpha": [0.1, 0.5]},
-                "count": 40,
-                "seed": 3,
-                "normals": {"max_tilt_deg": 75.0, "count": 80, "seed": 4},
-            }
-        ),
-        DOMAIN,
-    )
+    training = training_samples(sample_set(TRAINING), DOMAIN)
     estimator = train("wiener", H, training, {"relative": 0.005})
     context = ImageContext("d" * 64, estimator, H=H, sensitivity=SENSITIVITY, domain=DOMAIN)
     return {"context": context, "frames": frames, "normals": normals, "mask": mask,
@@ -196,3 +196,46 @@ class TestDomeObject:
         angle = np.degrees(np.arccos(np.clip(np.dot(answer.normals, truth), -1.0, 1.0)))
         assert angle < NORMAL_P95_DEG, angle
         assert len(answer.albedo) == 1 and answer.albedo[0] > 0
+
+
+class TestOverHttp:
+    """The same dome through HTTP: a hemisphere rig registered and trained by the API."""
+
+    def test_rig_estimator_normals_object_tile_and_pixel(self, dome, tmp_path):
+        app = create_app(Settings(data_dir=tmp_path))
+        files = [
+            ("images", (f"dome_{i:02d}.png", bytes(imagecodecs.png_encode(f)), "image/png"))
+            for i, f in enumerate(dome["frames"])
+        ]
+        with TestClient(app) as http:
+            rig = {"label": "dome", "directions": {"hemisphere": {"resolution_deg": 10.0}},
+                   "sensitivity": SENSITIVITY,
+                   "illuminations": [illumination_to_spec(light) for light in LIGHTS]}  # fmt: skip
+            rig_id = http.post("/v1/rigs", json=rig).json()["id"]
+            training = {"method": "wiener", "samples": TRAINING, "noise": {"relative": 0.005}}
+            trained = http.post(f"/v1/rigs/{rig_id}/estimators", json=training)
+            assert trained.status_code == 201, trained.text
+            estimator_id = trained.json()["id"]
+            url = f"/v1/estimators/{estimator_id}/estimate/images"
+            answer = http.post(url, files=files, data={"output": "normals"})
+            assert answer.status_code == 200, answer.text
+            normals = np.load(io.BytesIO(answer.content))
+            cosine = np.clip(np.sum(normals * dome["normals"], axis=-1), -1.0, 1.0)
+            assert np.degrees(np.arccos(cosine))[dome["mask"]].mean() < NORMAL_MEAN_DEG
+            assert_problem(http.post(url, files=files, data={"output": "curvature"}), 422)
+            stored = http.post("/v1/objects", files=files, data={"estimator_id": estimator_id})
+            assert stored.status_code == 201, stored.text
+            body = stored.json()
+            assert {"normals", "albedo"} <= set(body["layers"])
+            tile = f"/v1/objects/{body['id']}/tiles/{body['max_level']}/0/0.tif"
+            relit = http.get(tile, params={"azimuth_deg": 200, "elevation_deg": 47})
+            assert relit.status_code == 200, relit.text
+            values = tifffile.imread(io.BytesIO(relit.content))
+            h_new = system_matrix([HELD_OUT], DOMAIN, SENSITIVITY)[0]
+            expected = (dome["fields"] @ h_new).reshape(SIZE, SIZE)
+            rms = np.sqrt(np.mean((values - expected) ** 2)) / np.sqrt(np.mean(expected**2))
+            assert rms < RELIT_RMS, rms
+            too_high = http.get(tile, params={"azimuth_deg": 0, "elevation_deg": 95})
+            assert_problem(too_high, 422)
+            point = http.get(f"/v1/objects/{body['id']}/pixels/14,10").json()
+            assert len(point["field"]) == DOMAIN.n and len(point["normals"]) == 3
