@@ -60,8 +60,10 @@ class Estimator:
         JSON-able training summary: ``sample_count``, ``condition_number_H``,
         ``condition_number_system``, ``rank_H``, ``max_condition_number``, ``prior``,
         ``m``, ``n``, ``predicted_rmse``.
-    error_covariance : (n, n) array_like
-        The predicted error covariance under the training prior.
+    error_covariance : (n, n) or (n,) array_like
+        The predicted error covariance under the training prior, or only its diagonal
+        (the per-angle error variances) for large domains
+        (`models.estimators.methods.FULL_COVARIANCE_MAX_N`).
 
     The arrays are stored as read-only float64 copies. Two estimators are equal when
     all their parts are.
@@ -104,9 +106,10 @@ class Estimator:
                 f"estimator angles_deg must have shape ({n},) for W {W.shape}, got {angles.shape}"
             )
         E = finite_array(self.error_covariance, "estimator error_covariance")
-        if E.shape != (n, n):
+        if E.shape not in ((n, n), (n,)):
             raise ShapeError(
-                f"estimator error_covariance must have shape ({n}, {n}), got {E.shape}"
+                f"estimator error_covariance must have shape ({n}, {n}) (or ({n},), its "
+                f"diagonal), got {E.shape}"
             )
         from models.estimators.methods import METHODS  # the methods module builds Estimators
 
@@ -336,7 +339,8 @@ class Estimator:
         Returns
         -------
         arrays : dict of str to ndarray
-            ``W`` (n, m), ``b`` (n,) and ``error_covariance`` (n, n).
+            ``W`` (n, m), ``b`` (n,) and ``error_covariance`` (n, n), or (n,) when only
+            its diagonal is kept.
         metadata : dict
             ``kind`` ("linear"), ``method``, ``angles_deg``, ``noise`` (its JSON form) and
             ``summary``.
@@ -358,7 +362,8 @@ class Estimator:
         Parameters
         ----------
         arrays : mapping of str to array_like
-            ``W`` (n, m), ``b`` (n,) and ``error_covariance`` (n, n).
+            ``W`` (n, m), ``b`` (n,) and ``error_covariance`` (n, n), or (n,) when only
+            its diagonal is kept.
         metadata : mapping
             ``kind`` (must be ``"linear"``), ``method``, ``angles_deg``, ``summary`` and
             optionally ``noise`` (its JSON form; absent or null for none).

@@ -61,7 +61,8 @@ def _direct_estimator(
     prior = _prior(samples, centred=False)
     R_nn = noise.covariance(H, None if prior is None else prior.R)
     E = _direct_error(W, H, prior, R_nn)
-    summary = _summary(H, svals, prior, condition, MAX_CONDITION_INVERSE, rank, E)
+    count = None if prior is None else prior.count
+    summary = _summary(H, svals, count, condition, MAX_CONDITION_INVERSE, rank, E)
     return Estimator(W, np.zeros(H.shape[1]), angles_deg, method, noise, summary, E)
 
 
@@ -141,12 +142,11 @@ def _mmse_estimator(
             f"{method} learns from training samples: give samples, an (N, n) array of BRDFs "
             "on the grid"
         )
+    if samples.shape[1] > FULL_COVARIANCE_MAX_N:
+        return _mmse_estimator_large(method, H, samples, noise, angles_deg, centred)
     prior = _prior(samples, centred)
     assert prior is not None
-    if centred:
-        S, name, zero_row = prior.C, "H C H^t + R_nn", "does not vary over the training samples"
-    else:
-        S, name, zero_row = prior.R, "H R H^t + R_nn", "gives no signal on the training samples"
+    S, name, zero_row = _mmse_words(prior.C if centred else prior.R, centred)
     R_nn = noise.covariance(H, prior.R)
     HS = H @ S  # (m, n); H S H^t + R_nn is symmetric, so W^t solves it against H S
     X, condition = _solve_spd(HS @ H.T + R_nn, HS, name, zero_row)
@@ -155,9 +155,76 @@ def _mmse_estimator(
     E = _symmetric(S - W @ HS)
     svals = _singular_values(H)
     summary = _summary(
-        H, svals, prior, condition, MAX_CONDITION_SYSTEM, _numerical_rank(svals, H.shape), E
+        H, svals, prior.count, condition, MAX_CONDITION_SYSTEM, _numerical_rank(svals, H.shape), E
     )
     return Estimator(W, b, angles_deg, method, noise, summary, E)
+
+
+def _mmse_words(S: NDArray[np.float64], centred: bool) -> tuple[NDArray[np.float64], str, str]:
+    """S with the name of H S H^t + R_nn and what a zero diagonal entry of it means."""
+    if centred:
+        return S, "H C H^t + R_nn", "does not vary over the training samples"
+    return S, "H R H^t + R_nn", "gives no signal on the training samples"
+
+
+FULL_COVARIANCE_MAX_N = 1024
+"""Largest n whose MMSE estimators keep the full (n, n) error covariance (every in-plane
+grid). Beyond it (hemisphere domains: 2353 directions at 3 degrees) training never forms
+the n x n prior S (R or C: N n^2 flops): it takes S's products with H from the samples F,
+H S = G^t F / N and H S H^t = G^t G / N with G = F H^t (centred: G - <G>), about
+2 m N n flops, and keeps only the error covariance's diagonal, the per-direction variances
+diag(S) - diag(W H S) that ``predicted_rmse`` and ``error_std`` are made of."""
+
+_BLOCK_ROWS = 4096
+"""Samples per block of diag(C) (bounds the temporary of the centred samples)."""
+
+
+def _seen_through(samples: NDArray[np.float64], H: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``samples @ H^t`` over the columns of H that some light reaches only (a directional
+    light's ray is split over a few directions: 3 of 2353 per row on a dome)."""
+    lit = np.flatnonzero(np.any(H != 0.0, axis=0))
+    if lit.size * 2 > H.shape[1]:
+        return samples @ H.T
+    return samples[:, lit] @ H[:, lit].T
+
+
+def _mmse_estimator_large(
+    method: str,
+    H: NDArray[np.float64],
+    samples: NDArray[np.float64],
+    noise: NoiseModel,
+    angles_deg: NDArray[np.float64],
+    centred: bool,
+) -> Estimator:
+    """`_mmse_estimator` for n > `FULL_COVARIANCE_MAX_N`: the same W and b, the error
+    covariance's diagonal (n,) only."""
+    N, m = samples.shape[0], H.shape[0]
+    mu = samples.mean(axis=0)
+    G = _seen_through(samples, H)  # (N, m): H rho of every sample
+    R_v = G.T @ G / N  # H R H^t
+    # relative noise needs diag(H R H^t) only: the noise models' covariance of the
+    # identity system with R_v is theirs of (H, R)
+    R_nn = noise.covariance(np.eye(m), R_v)
+    if centred:
+        G -= G.mean(axis=0)  # sum of rows 0: G^t F = G^t (F - 1 mu^t)
+        variance = np.zeros(samples.shape[1])
+        for start in range(0, N, _BLOCK_ROWS):
+            block = samples[start : start + _BLOCK_ROWS] - mu
+            variance += np.einsum("ij,ij->j", block, block)
+        variance /= N  # diag(C)
+    else:
+        variance = np.einsum("ij,ij->j", samples, samples) / N  # diag(R)
+    HS = G.T @ samples / N  # (m, n)
+    _, name, zero_row = _mmse_words(HS, centred)
+    X, condition = _solve_spd((G.T @ G / N if centred else R_v) + R_nn, HS, name, zero_row)
+    W = X.T
+    b = mu - W @ (H @ mu) if centred else np.zeros(H.shape[1])
+    E_diagonal = variance - np.einsum("ij,ji->i", W, HS)
+    svals = _singular_values(H)
+    summary = _summary(
+        H, svals, N, condition, MAX_CONDITION_SYSTEM, _numerical_rank(svals, H.shape), E_diagonal
+    )
+    return Estimator(W, b, angles_deg, method, noise, summary, E_diagonal)
 
 
 def _train_wiener(

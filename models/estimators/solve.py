@@ -102,35 +102,44 @@ def _symmetric(E: NDArray[np.float64]) -> NDArray[np.float64]:
     return (E + E.T) / 2.0
 
 
+def _error_variance(E: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(n,) the diagonal of an error covariance E: (n, n), or (n,) when only it is kept."""
+    return E if E.ndim == 1 else np.diag(E)
+
+
 def _error_std(E: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(n,) standard deviations of an error covariance E (round-off negatives read as 0)."""
-    return np.sqrt(np.clip(np.diag(E), 0.0, None))
+    """(n,) standard deviations of an error covariance E (round-off negatives read as 0);
+    E is (n, n), or its diagonal (n,) (large domains, `FULL_COVARIANCE_MAX_N`)."""
+    return np.sqrt(np.clip(_error_variance(E), 0.0, None))
 
 
 def _predicted_rmse(E: NDArray[np.float64]) -> float:
-    """The RMSE over the n angles that an error covariance E predicts, sqrt(trace(E) / n)."""
-    return math.sqrt(max(float(np.trace(E)), 0.0) / E.shape[0])
+    """The RMSE over the n angles that an error covariance E (or its diagonal) predicts,
+    sqrt(trace(E) / n)."""
+    trace = float(np.trace(E)) if E.ndim == 2 else float(np.sum(E))
+    return math.sqrt(max(trace, 0.0) / E.shape[0])
 
 
 def _summary(
     H: NDArray[np.float64],
     svals: NDArray[np.float64],
-    prior: _Prior | None,
+    sample_count: int | None,
     condition_system: float,
     max_condition: float,
     rank: int,
     E: NDArray[np.float64],
 ) -> dict[str, Any]:
+    """The training summary; `sample_count` None when there were no samples (no prior)."""
     m, n = H.shape
     return {
-        "sample_count": 0 if prior is None else prior.count,
+        "sample_count": 0 if sample_count is None else sample_count,
         "m": m,
         "n": n,
         "condition_number_H": _json_float(_condition(svals)),
         "rank_H": rank,
         "condition_number_system": _json_float(condition_system),
         "max_condition_number": max_condition,
-        "prior": "none" if prior is None else "samples",
+        "prior": "none" if sample_count is None else "samples",
         "predicted_rmse": _predicted_rmse(E),
     }
 

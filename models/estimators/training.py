@@ -260,7 +260,7 @@ def _train_wiener_mixture(
     E = _symmetric(E)
     svals = _singular_values(H)
     summary = _summary(
-        H, svals, pooled_prior, max(conditions), MAX_CONDITION_SYSTEM,
+        H, svals, pooled_prior.count, max(conditions), MAX_CONDITION_SYSTEM,
         _numerical_rank(svals, H.shape), E,
     )  # fmt: skip
     known = float(np.einsum("k,kii->", pi, stacked["E"]))
