@@ -71,7 +71,7 @@ from models._ranges import (
 from models._validation import angle_grid, finite_array, real_array
 from models.errors import InvalidInputError, ShapeError
 from models.grid import AngleGrid
-from models.normals import materials_times_normals, normal_distribution
+from models.normals import normal_distribution
 from models.reflectance import (
     ReflectanceFamily,
     get_family,
@@ -79,7 +79,7 @@ from models.reflectance import (
     parameter_combinations,
     unit_vectors,
 )
-from models.reflectance.hemisphere import _rho_rows
+from models.reflectance.hemisphere import _rho_materials_normals
 
 __all__ = [
     "MAX_COUNT",
@@ -220,9 +220,10 @@ class SampleSet:
         c = unit_vectors(camera, "the camera direction")
         if c.shape != (3,):
             raise ShapeError(f"the camera direction must be one (3,) vector, got shape {c.shape}")
-        rho = self.evaluate_directions(w, n, c)
-        cosine = np.maximum(np.tile(n, (rho.shape[0] // n.shape[0], 1)) @ w.T, 0.0)
-        return rho * cosine
+        rho = np.ascontiguousarray(self.evaluate_directions(w, n, c))
+        cosine = np.maximum(n @ w.T, 0.0)  # (K, n): the same for every material
+        rho.reshape(-1, *cosine.shape)[...] *= cosine  # a view: rho is C-contiguous
+        return rho
 
     def to_spec(self) -> dict[str, Any]:
         """The canonical JSON form; `sample_set` inverts it."""
@@ -332,8 +333,7 @@ def _family_directions(
     camera: Array,
 ) -> Array:
     """``rho`` of N parameter sets times K normals on 3-D rays, (N K, n)."""
-    repeated, n = materials_times_normals(params, normals)
-    return _rho_rows(family, light, n, camera, repeated)
+    return _rho_materials_normals(family, light, normals, camera, params)
 
 
 @dataclass(frozen=True, eq=False)

@@ -210,15 +210,36 @@ def _rows_in_blocks(
     return out
 
 
-def _rho_rows(
-    family: ReflectanceFamily, w: Array, normals: Array, camera: Array, params: Mapping[str, Array]
+_MATERIAL_BLOCK_VALUES = 1 << 20
+"""Rays per block of `_rho_materials_normals`: the (K, n) geometry of the normals is
+computed once per block of materials, so a block holds many materials."""
+
+
+def _rho_materials_normals(
+    family: ReflectanceFamily,
+    w: Array,
+    normals: Array,
+    camera: Array,
+    params: Mapping[str, Array],
 ) -> Array:
-    """`ReflectanceFamily.evaluate_directions` of P rows in blocks (see `_rows_in_blocks`)."""
+    """`ReflectanceFamily.evaluate_directions` of N materials ((N,) parameters) times K
+    normals ((K, 3)) on (n, 3) directions, (N K, n) material-major (row ``i K + k``).
 
-    def rho(fam: ReflectanceFamily, w: Array, n: Array, c: Array, **p: Array) -> Array:
-        return fam.evaluate_directions(w, n, c, **p)
-
-    return _rows_in_blocks(rho, family, w, normals, camera, params)
+    The rays' geometry depends on the normals only: each block of materials is evaluated
+    as a (B, 1, 1) parameter batch against the (K, n) rays of the K normals, so the
+    geometry is computed once per block rather than once per row (the same element-wise
+    formulas on the same inputs: the same values)."""
+    sizes = {np.shape(v) for v in params.values()}
+    count = next(iter(sizes))[0] if sizes else 1
+    K, n = normals.shape[0], w.shape[0]
+    out = np.empty((count, K, n))
+    step = max(1, _MATERIAL_BLOCK_VALUES // (K * n))
+    for start in range(0, count, step):
+        block = slice(start, start + step)
+        out[block] = family.evaluate_directions(
+            w, normals, camera, **{k: np.asarray(v)[block, None] for k, v in params.items()}
+        )
+    return out.reshape(count * K, n)
 
 
 def _gloss_roots(alpha_limits: tuple[float, float]) -> tuple[float, float]:
