@@ -152,9 +152,15 @@ export function fieldDisc(container, spec) {
     ctx.strokeStyle = mark.colour ?? "#000";
     ctx.lineWidth = 1.5;
     ctx.stroke();
-    ctx.fillStyle = "#fff";
+    // dark text on a white halo: readable on every colour of the scale
     ctx.font = "bold 11px system-ui, sans-serif";
-    ctx.fillText(mark.label, x + 8, y - 6);
+    ctx.textAlign = x > size * 0.75 ? "right" : "left";
+    const tx = x > size * 0.75 ? x - 8 : x + 8;
+    ctx.lineWidth = 3;
+    ctx.strokeStyle = "#fff";
+    ctx.strokeText(mark.label, tx, y - 6);
+    ctx.fillStyle = "#000";
+    ctx.fillText(mark.label, tx, y - 6);
   }
   Object.assign(canvas, { range, cells, size });
   const readout = h("div", { class: "tooltip", "aria-live": "polite" }, "\u00a0");

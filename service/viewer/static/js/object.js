@@ -91,7 +91,10 @@ function render(page, object, rig, estimator, directions) {
   const layerSelect = h(
     "select",
     { id: "layer" },
-    object.layers.map((name) => h("option", { value: name }, LAYER_NAMES[name] ?? name)),
+    // on a hemisphere rig there are no grid angles for the layer of the BRDF at one angle
+    object.layers
+      .filter((name) => !(directions && name === "brdf"))
+      .map((name) => h("option", { value: name }, LAYER_NAMES[name] ?? name)),
   );
   const angleSelect = h(
     "select",
@@ -334,14 +337,19 @@ function render(page, object, rig, estimator, directions) {
     const finite = (rows) => rows.flat().filter(Number.isFinite);
     const span = (values) => (values.length ? [Math.min(0, ...values), Math.max(1e-12, ...values)] : undefined);
     const stds = ready.map((p) => (Array.isArray(p.data.error_std) ? p.data.error_std : null));
-    const range = span(finite(ready.map((p) => p.data.field)));
+    const range = span(finite(ready.map((p) => fieldOf(p.data))));
     const stdRange = span(finite(stds.filter(Boolean)));
     const boxes = ready.map((p, k) => {
       const box = h("div", { class: "field-point", "data-point": p.letter });
       const marks = [{ direction: light.direction(), label: "light", colour: "#e69f00" }];
       const normal = pixelNormal(p.data);
       if (normal) marks.push({ direction: normal, label: "n", colour: "#000" });
-      fieldPlot(box, { directions, values: p.data.field, std: stds[k], range, stdRange, marks, label: `${p.letter} (${p.x}, ${p.y})` });
+      const values = fieldOf(p.data);
+      if (values.length !== directions.length) {
+        box.append(h("p", { class: "error" }, `The field at ${p.letter} has ${values.length} values, the rig ${directions.length} directions.`));
+        return box;
+      }
+      fieldPlot(box, { directions, values, std: stds[k], range, stdRange, marks, label: `${p.letter} (${p.x}, ${p.y})` });
       return box;
     });
     plotBox.replaceChildren(...boxes);
@@ -393,6 +401,11 @@ function render(page, object, rig, estimator, directions) {
       }, 1000);
     }, "image/png");
   });
+}
+
+/** A hemisphere pixel's field on the rig's directions (`field`; servers before it said `brdf`). */
+function fieldOf(data) {
+  return data.field ?? data.brdf ?? [];
 }
 
 /** A hemisphere pixel's unit normal ([x, y, z], or null where the answer has none). */
