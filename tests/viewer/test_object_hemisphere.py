@@ -90,12 +90,6 @@ def _albedo() -> np.ndarray:
 @pytest.fixture(scope="module")
 def dome_object(api: httpx.Client) -> dict[str, Any]:
     rig = api.post("/v1/rigs", json=DOME)
-    if rig.status_code == 422 and "directions" in rig.text:
-        # TRANSITIONAL: remove once branch hemisvc (hemisphere rigs over HTTP) is on main
-        pytest.skip(
-            "this tree serves no hemisphere rigs yet (branch hemisvc): POST /v1/rigs answered "
-            f"422, {rig.json()['detail'][:120]}..."
-        )
     assert rig.status_code in (200, 201), rig.text
     rig_id = rig.json()["id"]
     estimator = api.post(f"/v1/rigs/{rig_id}/estimators", json=TRAINING, timeout=300.0)
@@ -230,16 +224,21 @@ class TestHemisphereObjectPage:
         assert len(plotted) == 2
         for drawn, (col, row) in zip(plotted, points, strict=True):
             truth = api.get(f"/v1/objects/{dome_object['id']}/pixels/{col},{row}").json()
-            # the contract's `field`; the server before it answered the field as `brdf`
-            field = truth.get("field", truth.get("brdf"))
-            assert len(field) == len(dome_object["directions"])
-            assert_allclose(drawn["values"], field, rtol=1e-12)
+            assert len(truth["field"]) == len(dome_object["directions"])
+            assert_allclose(drawn["values"], truth["field"], rtol=1e-12)
             assert_allclose(drawn["std"], truth["error_std"], rtol=1e-12)
         # both share one scale: from the lower of 0 and both fields' minima to their maximum
         both = [value for d in plotted for value in d["values"]]
         for drawn in plotted:
             assert_allclose(drawn["range"], [min(0.0, *both), max(both)], rtol=1e-12)
         assert tab.locator("#field-plot canvas.field-disc").count() == 4  # field and std each
+        # each point's normal and albedo beside its plot, as the service answers them
+        info = tab.locator("#point-info table").all_inner_texts()
+        for said, (col, row) in zip(info, points, strict=True):
+            truth = api.get(f"/v1/objects/{dome_object['id']}/pixels/{col},{row}").json()
+            shown = said.split("normal n")[1].split("\n")[0].strip()
+            assert_allclose([float(c) for c in shown.split(",")], truth["normals"], atol=5e-4)
+            assert "albedo" in said
         # the bump's pixel faces the upper left: its field peaks there (the disc's frame)
         first = np.array(plotted[0]["values"])
         peak = dome_object["directions"][int(np.argmax(first))]
@@ -248,11 +247,6 @@ class TestHemisphereObjectPage:
         tab.screenshot(path=str(screenshot_dir / "object-dome-field.png"), full_page=True)
         log.check()
 
-    @pytest.mark.xfail(
-        strict=True,
-        reason="objects on hemisphere rigs offer no normals layer yet (branch seams2: the "
-        "contract's layers normals and albedo); remove this mark when they do",
-    )
     def test_normals_layer(
         self,
         page: Any,

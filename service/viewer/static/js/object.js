@@ -403,9 +403,9 @@ function render(page, object, rig, estimator, directions) {
   });
 }
 
-/** A hemisphere pixel's field on the rig's directions (`field`; servers before it said `brdf`). */
+/** A hemisphere pixel's field on the rig's directions. */
 function fieldOf(data) {
-  return data.field ?? data.brdf ?? [];
+  return data.field ?? [];
 }
 
 /** A hemisphere pixel's unit normal ([x, y, z], or null where the answer has none). */
@@ -423,7 +423,8 @@ function pixelShape(data) {
     facts["normal n"] = normal.map((c) => fmt(c, 4)).join(", ");
     facts["tilt from +z (deg)"] = fmt((Math.acos(Math.min(1, Math.max(-1, normal[2]))) * 180) / Math.PI, 3);
   }
-  if (data.albedo !== undefined && data.albedo !== null) facts.albedo = data.albedo;
+  if (Array.isArray(data.albedo)) facts.albedo = data.albedo.map((a) => fmt(a, 4)).join(", ");
+  else if (typeof data.albedo === "number") facts.albedo = data.albedo;
   return facts;
 }
 
