@@ -91,7 +91,10 @@ function render(page, object, rig, estimator, directions) {
   const layerSelect = h(
     "select",
     { id: "layer" },
-    object.layers.map((name) => h("option", { value: name }, LAYER_NAMES[name] ?? name)),
+    // on a hemisphere rig there are no grid angles for the layer of the BRDF at one angle
+    object.layers
+      .filter((name) => !(directions && name === "brdf"))
+      .map((name) => h("option", { value: name }, LAYER_NAMES[name] ?? name)),
   );
   const angleSelect = h(
     "select",
@@ -334,14 +337,19 @@ function render(page, object, rig, estimator, directions) {
     const finite = (rows) => rows.flat().filter(Number.isFinite);
     const span = (values) => (values.length ? [Math.min(0, ...values), Math.max(1e-12, ...values)] : undefined);
     const stds = ready.map((p) => (Array.isArray(p.data.error_std) ? p.data.error_std : null));
-    const range = span(finite(ready.map((p) => p.data.field)));
+    const range = span(finite(ready.map((p) => fieldOf(p.data))));
     const stdRange = span(finite(stds.filter(Boolean)));
     const boxes = ready.map((p, k) => {
       const box = h("div", { class: "field-point", "data-point": p.letter });
       const marks = [{ direction: light.direction(), label: "light", colour: "#e69f00" }];
       const normal = pixelNormal(p.data);
       if (normal) marks.push({ direction: normal, label: "n", colour: "#000" });
-      fieldPlot(box, { directions, values: p.data.field, std: stds[k], range, stdRange, marks, label: `${p.letter} (${p.x}, ${p.y})` });
+      const values = fieldOf(p.data);
+      if (values.length !== directions.length) {
+        box.append(h("p", { class: "error" }, `The field at ${p.letter} has ${values.length} values, the rig ${directions.length} directions.`));
+        return box;
+      }
+      fieldPlot(box, { directions, values, std: stds[k], range, stdRange, marks, label: `${p.letter} (${p.x}, ${p.y})` });
       return box;
     });
     plotBox.replaceChildren(...boxes);
@@ -395,6 +403,11 @@ function render(page, object, rig, estimator, directions) {
   });
 }
 
+/** A hemisphere pixel's field on the rig's directions. */
+function fieldOf(data) {
+  return data.field ?? [];
+}
+
 /** A hemisphere pixel's unit normal ([x, y, z], or null where the answer has none). */
 function pixelNormal(data) {
   const normal = data.normal ?? data.normals;
@@ -410,7 +423,8 @@ function pixelShape(data) {
     facts["normal n"] = normal.map((c) => fmt(c, 4)).join(", ");
     facts["tilt from +z (deg)"] = fmt((Math.acos(Math.min(1, Math.max(-1, normal[2]))) * 180) / Math.PI, 3);
   }
-  if (data.albedo !== undefined && data.albedo !== null) facts.albedo = data.albedo;
+  if (Array.isArray(data.albedo)) facts.albedo = data.albedo.map((a) => fmt(a, 4)).join(", ");
+  else if (typeof data.albedo === "number") facts.albedo = data.albedo;
   return facts;
 }
 
