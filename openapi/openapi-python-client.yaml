@@ -11,6 +11,8 @@ package_name_override: brdf_api_client
 content_type_overrides:
   application/x-npy: application/octet-stream
   application/x-npz: application/octet-stream
+  application/x-ptm: application/octet-stream
+  application/x-rti: application/octet-stream
   application/zip: application/octet-stream
   image/jpeg: application/octet-stream
   image/png: application/octet-stream

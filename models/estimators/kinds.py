@@ -42,7 +42,12 @@ from models.estimators.maps import PixelMap
 
 __all__ = ["KINDS", "BrdfEstimator", "Estimation", "estimator_from_stored", "register_kind"]
 
-_KIND_MODULES = ("models.estimators.linear", "models.estimators.mixture", "models.model_fit")
+_KIND_MODULES = (
+    "models.estimators.linear",
+    "models.estimators.mixture",
+    "models.model_fit",
+    "models.rti.estimator",
+)
 """The modules of the kinds shipped here; importing each registers its kind."""
 
 
@@ -167,7 +172,7 @@ def register_kind(kind: str, loader: Loader) -> None:
     --------
     >>> register_kind("linear", KINDS["linear"])  # registering again changes nothing
     >>> sorted(KINDS)
-    ['linear', 'mixture', 'model_fit']
+    ['linear', 'mixture', 'model_fit', 'rti']
     """
     KINDS[kind] = loader
 

@@ -30,7 +30,7 @@ from starlette.responses import RedirectResponse, Response
 
 from brdf_client.wire import PNG_MEDIA_TYPE, TIFF_MEDIA_TYPE
 from service import intake
-from service.arrays import OrjsonResponse
+from service.arrays import OrjsonResponse, request_media_type
 from service.budget import time_budget
 from service.catalogue import Catalogue
 from service.conditional import conditional_response, rendering_etag
@@ -50,6 +50,7 @@ from service.images.encode import HIGHLIGHT_PERCENTILE
 from service.images.schemas import multipart_openapi
 from service.objects import iiif, service
 from service.objects.schemas import (
+    LABEL_MAX,
     CreateObjectOptions,
     IIIFInfo,
     ObjectOut,
@@ -57,6 +58,7 @@ from service.objects.schemas import (
     PixelOut,
 )
 from service.openapi_parts import binary_content, header_refs, json_content
+from service.rti import importer
 from service.settings import Settings
 
 __all__ = ["IMMUTABLE", "LightQuery", "exposure", "light_of", "router"]
@@ -69,8 +71,11 @@ _PROBLEMS = {
     404: "No such object, level, tile or pixel.",
     409: "Conflict.",
     413: "An upload over a limit, or work past its time budget (the problem names it).",
-    415: "Not multipart/form-data, or an image format that is not accepted.",
-    422: "Invalid content: unknown estimator, image shapes, light, layer or options.",
+    415: "Not multipart/form-data (nor an RTI file's type), or an image format not accepted.",
+    422: (
+        "Invalid content: unknown estimator, image shapes, light, layer or options; an RTI "
+        "file that is damaged, truncated or of an unsupported type."
+    ),
     503: "Every image slot of the worker stayed busy (Retry-After says when to retry).",
 }
 #: Cache-Control of renderings: an object id and a query always give the same bytes.
@@ -218,6 +223,20 @@ def _rendering(
     return conditional_response(request, tag, headers, response)
 
 
+def _create_body() -> dict[str, Any]:
+    """The request body of createObject: a multipart stack, or an RTI file to import."""
+    extra = multipart_openapi(
+        CreateObjectOptions,
+        "The object's photographs (as for estimate/images), the estimator and a label; or "
+        "an RTI file to import: a relight zip (application/zip), a PTM_1.2 .ptm "
+        "(application/x-ptm) or an HSH .rti (application/x-rti).",
+    )
+    extra["requestBody"]["content"].update(
+        binary_content(*importer.IMPORT_MEDIA_TYPES, description="An RTI file to import.")
+    )
+    return extra
+
+
 @router.post(
     "/objects",
     operation_id="createObject",
@@ -234,18 +253,35 @@ def _rendering(
         **problem_responses(_PROBLEMS, 400, 401, 413, 415, 422, 503),
     },
     dependencies=[WriteAuth],
-    openapi_extra=multipart_openapi(
-        CreateObjectOptions,
-        "The object's photographs (as for estimate/images), the estimator and a label.",
-    ),
+    openapi_extra=_create_body(),
 )
-async def create_object(request: Request, catalogue: CatalogueDep) -> Response:
+async def create_object(
+    request: Request,
+    catalogue: CatalogueDep,
+    label: Annotated[
+        str | None,
+        Query(
+            max_length=LABEL_MAX,
+            description="The label of an imported RTI file (a multipart upload has its field).",
+        ),
+    ] = None,
+) -> Response:
     """Normalise a stack (dark, flat-field) and store it as an object to look at.
 
     The stored stack is the one ``estimate/images`` estimates from, in the rig's pixel
     units, kept as float32 (or float16 with ``BRDF_OBJECT_DTYPE=float16``) in a pyramid
     of 256 x 256 chunks. The id is a content hash: the same upload again answers 200.
+
+    An RTI file as the body imports it (`service.rti.importer`): ``application/zip`` (a
+    relight zip: info.json and planes), ``application/x-ptm`` (a PTM_1.2 .ptm) or
+    ``application/x-rti`` (an HSH .rti); query ``label``.
     """
+    if request_media_type(request) in importer.IMPORT_MEDIA_TYPES:
+        content = await request.body()
+        stored, created = await run_in_threadpool(
+            _within_budget, catalogue.settings, importer.import_rti, catalogue, content, label
+        )
+        return _created(stored, created)
     async with intake.frames(request, catalogue.settings) as frames:
         options = intake.parse_options(CreateObjectOptions, frames.fields, frames.location)
         stored, created = await run_in_threadpool(
@@ -258,6 +294,10 @@ async def create_object(request: Request, catalogue: CatalogueDep) -> Response:
             label=options.label,
             white_reflectance=options.white_reflectance,
         )
+    return _created(stored, created)
+
+
+def _created(stored: Any, created: bool) -> Response:
     return OrjsonResponse(
         service.object_out(stored),
         status_code=201 if created else 200,

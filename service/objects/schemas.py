@@ -32,7 +32,7 @@ __all__ = [
 #: Edge of a deep-zoom tile in pixels (edge tiles are smaller; no overlap).
 TILE_SIZE = 256
 _ID_MAX = 128
-_LABEL_MAX = 256
+LABEL_MAX = 256
 
 
 class CreateObjectOptions(BaseModel):
@@ -47,7 +47,7 @@ class CreateObjectOptions(BaseModel):
     )
     label: str | None = Field(
         default=None,
-        max_length=_LABEL_MAX,
+        max_length=LABEL_MAX,
         description="Free label (not part of the identity; the first upload's is kept).",
     )
     white_reflectance: float = Field(

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from threading import Lock
 from typing import TYPE_CHECKING, Any
@@ -91,6 +92,7 @@ __all__ = [
     "pixel",
     "render_region",
     "resolve_light",
+    "store_object",
     "sweep_orphans",
     "tile_region",
 ]
@@ -401,12 +403,7 @@ def create_object(
     Unprocessable
         If the estimator is not stored.
     """
-    store, chunks, cache, settings = (
-        catalogue.store,
-        catalogue.chunks,
-        catalogue.estimators,
-        catalogue.settings,
-    )
+    store, cache, settings = catalogue.store, catalogue.estimators, catalogue.settings
     try:
         context = load_context(store, cache, catalogue.rigs, estimator_id)
     except NotFound as exc:
@@ -428,12 +425,37 @@ def create_object(
     if settings.object_dtype == "float16" and float(np.max(np.abs(v), initial=0.0)) < _FLOAT16_MAX:
         dtype = np.dtype(np.float16)
     stored_v = v.astype(dtype, copy=False)
+    return store_object(
+        catalogue,
+        estimator_id,
+        estimator.rig_id,
+        stored_v,
+        lambda: _object_metadata(context, normalised, dtype, white_reflectance),
+        label,
+    )
+
+
+def store_object(
+    catalogue: Catalogue,
+    estimator_id: str,
+    rig_id: str,
+    stored_v: np.ndarray,
+    metadata_of: Callable[[], dict[str, Any]],
+    label: str | None,
+) -> tuple[StoredObject, bool]:
+    """Store pixel vectors ``stored_v`` (H, W, C, m) as an object, unless it is stored.
+
+    ``metadata_of()`` gives its row's metadata (called only for a new object). Returns
+    ``(stored, created)`` as `create_object`.
+    """
+    store, chunks = catalogue.store, catalogue.chunks
+    dtype = stored_v.dtype
     identity = object_id_of(estimator_id, stored_v)
     try:
         return store.get_object(identity), False
     except NotFoundError:
         pass
-    metadata = _object_metadata(context, normalised, dtype, white_reflectance)
+    metadata = metadata_of()
     location = new_location(identity)
     try:
         # full resolution and the exposure level first; the rest behind (building.py)
@@ -448,7 +470,7 @@ def create_object(
             StoredObject(
                 id=identity,
                 estimator_id=estimator_id,
-                rig_id=estimator.rig_id,
+                rig_id=rig_id,
                 label=label,
                 location=location,
                 metadata=metadata,
