@@ -32,8 +32,10 @@ Offers
 - `NearFieldEstimator`: the per-pixel estimator, ``estimate(v, points_cm)`` for (P, m)
   pixel values at (P, 3) points, ``estimate_image(v, pixel_size_cm, principal_point_px)``
   for an (H, W, m) image (the same estimates, tiled: an LED whose ray stays in one
-  triangle of the domain over a tile needs no search there); ``system_matrix(point_cm)``
-  the pixel's H;
+  triangle of the domain over a tile has weights affine in x there, so H S H^t and
+  S H^t y are products with the tile's constant matrices, without B, and the per-pixel
+  work is one m x m solve; the few rays that cross a triangle's edge in a tile are split
+  per pixel, through S = B B^t); ``system_matrix(point_cm)`` the pixel's H;
   ``to_stored()`` / ``from_stored(arrays, metadata)`` its stored form (arrays ``B``, ``mu``;
   metadata with ``kind: "near_field"`` and the rig's lights and directions). It is not a
   `models.estimators.BrdfEstimator` kind: its estimate needs each pixel's point.
@@ -146,7 +148,9 @@ class NearFieldEstimator:
         self._fixed = np.flatnonzero(~np.asarray(varying))
         fixed = [self.illuminations[i] for i in self._fixed]
         L_fixed = light_matrix(fixed, domain) if fixed else np.zeros((0, domain.n))
-        self._M_fixed = sensitivity * (L_fixed @ B)
+        self._H_fixed = sensitivity * L_fixed
+        self._M_fixed = self._H_fixed @ B
+        self._S: tuple[Array, Array, Array] | None = None
         self._Hmu_fixed = sensitivity * (L_fixed @ mu)
         sources = [
             light.points if isinstance(light, PointLights) else (light,)
@@ -162,6 +166,7 @@ class NearFieldEstimator:
         )
         # each varying illumination sums its rays: a (m_varying, K) 0/1 matrix
         owner = np.repeat(np.arange(self._varying.size), self._ray_counts)
+        self._single = bool(np.all(self._ray_counts == 1))
         self._owner = (owner[None, :] == np.arange(self._varying.size)[:, None]).astype(float)
 
     def to_stored(self) -> tuple[dict[str, Array], dict[str, Any]]:
@@ -427,14 +432,16 @@ class NearFieldEstimator:
         rows, cols = values.shape[:2]
         points = pixel_points((rows, cols), pixel_size_cm, principal_point_px)
         out = np.empty((rows, cols, self.n))
-        single = bool(np.all(self._ray_counts == 1))
         for r0 in range(0, rows, tile):
             for c0 in range(0, cols, tile):
                 block = (slice(r0, r0 + tile), slice(c0, c0 + tile))
                 shape = points[block].shape[:2]
                 flat = points[block].reshape(-1, 3)
-                M, Hmu = self._tile_rows(points[block]) if single else self._rows(flat)
-                f = self._solve(values[block].reshape(-1, self.m), M, Hmu)
+                tile_v = values[block].reshape(-1, self.m)
+                if self._single:
+                    f = self._tile_estimate(tile_v, points[block])
+                else:
+                    f = self._solve(tile_v, *self._rows(flat))
                 out[block] = f.reshape(*shape, self.n)
         return out
 
@@ -442,48 +449,146 @@ class NearFieldEstimator:
         M, Hmu = self._rows(points)
         return self._solve(v, M, Hmu)
 
-    def _tile_rows(self, points: Array) -> tuple[Array, Array]:
-        """`_rows` of a tile of pixels (h, w, 3) of single-LED illuminations, (h w, ...)."""
-        corners = points[[0, 0, -1, -1], [0, -1, 0, -1]]  # (4, 3)
+    def _gram(self) -> tuple[Array, Array, Array]:
+        """S = B B^t (n, n), S H_f^t (n, m_f) and H_f S H_f^t of the fixed rows, once."""
+        if self._S is None:
+            S = self.B @ self.B.T
+            self._S = (S, S @ self._H_fixed.T, self._M_fixed @ self._M_fixed.T)
+        return self._S
+
+    def _tile_estimate(self, v: Array, points: Array) -> Array:
+        """The estimates of a tile of pixels (h, w, 3) of single-LED illuminations.
+
+        An LED whose ray stays in one triangle of the domain over the tile (checked at
+        its corners: that region is convex) has barycentric weights l_i(x) = T_i (S_i - x),
+        affine in x, so its row of H(x) is g_i(x) sum_k phi_k(x) h_ik with phi = (1, x - x0)
+        and g_i = s E_i / sum(l_i); fixed illuminations are rows with g = 1 and phi_0 only.
+        Among these rows H S H^t = g g^t o sum_kl phi_k phi_l Q_kl (Q = h S h^t) and
+        their part of f = S H^t y + mu is sum_ik g_i y_i phi_k (S h_ik^t): products with
+        the tile's constant C = S h^t and Q. The other LEDs' rows are split per pixel as
+        `estimate` splits them (at most 3 directions), through S.
+        """
+        S, _, _ = self._gram()
         flat = points.reshape(-1, 3)
+        P, m, n = len(flat), self.m, self.n
+        x0 = flat.mean(axis=0)
+        moving = np.flatnonzero(np.ptp(flat, axis=0) > 0.0)
+        phi = np.hstack((np.ones((P, 1)), (flat - x0)[:, moving]))  # (P, d)
+        d = phi.shape[1]
+        corners = points[[0, 0, -1, -1], [0, -1, 0, -1]]
         w, _ = _led_rays(*self._leds, corners)  # (4, K, 3)
         vertices, T = direction_facets(self.domain, w.reshape(-1, 3))
-        vertices = vertices.reshape(4, -1, 3)
+        vertices, T = vertices.reshape(4, -1, 3), T.reshape(4, -1, 3, 3)
         planar = np.all(vertices == vertices[:1], axis=(0, 2))  # (K,): one triangle
-        M = np.empty((len(flat), self.m, self.B.shape[1]))
-        Hmu = np.empty((len(flat), self.m))
-        M[:, self._fixed] = self._M_fixed
-        Hmu[:, self._fixed] = self._Hmu_fixed
-        if planar.any():
-            S, a, mu, intensity = (x[planar] for x in self._leds)
-            V, T0 = vertices[0][planar], T.reshape(4, -1, 3, 3)[0][planar]
-            lam = np.maximum(np.einsum("kij,pkj->pki", T0, S - flat[:, None, :]), 0.0)
-            _, E = _led_rays(S, a, mu, intensity, flat)  # (P, k)
-            weights = lam * (self.sensitivity * E / lam.sum(axis=2))[..., None]
-            # per LED, (P, 3) weights times its triangle's 3 rows of B: k small products
-            M[:, self._varying[planar]] = np.matmul(
-                weights.transpose(1, 0, 2), self.B[V]
-            ).transpose(1, 0, 2)
-            Hmu[:, self._varying[planar]] = np.einsum("pkv,kv->pk", weights, self.mu[V])
-        if not planar.all():
-            M_x, Hmu_x = self._ray_rows(flat, ~planar)
-            M[:, self._varying[~planar]] = M_x
-            Hmu[:, self._varying[~planar]] = Hmu_x
-        return M, Hmu
+        _, E = _led_rays(*self._leds, flat)  # (P, K)
+        C, Q, hmu, gains = self._structured(phi, E, planar, vertices[0], T[0], x0, moving)
+        order = np.concatenate((self._varying[planar], self._fixed, self._varying[~planar]))
+        ms = C.shape[1]
+        phi2 = (phi[:, :, None] * phi[:, None, :]).reshape(P, d * d)
+        G = np.empty((P, m, m))
+        G[:, :ms, :ms] = (phi2 @ Q.transpose(1, 3, 0, 2).reshape(d * d, ms * ms)).reshape(
+            P, ms, ms
+        ) * (gains[:, :, None] * gains[:, None, :])
+        Hmu = np.empty((P, m))
+        Hmu[:, :ms] = gains * (phi @ hmu.T)
+        C_flat = C.reshape(n, ms * d)
+        if ms < m:  # the rays that cross a triangle's edge in the tile
+            A = self._ray_weights(flat, ~planar)  # (P k, n), <= 3 per row
+            k = m - ms
+            AC = (A @ C_flat).reshape(P, k, ms, d)
+            G[:, ms:, :ms] = np.einsum("pisd,pd->pis", AC, phi) * gains[:, None, :]
+            G[:, :ms, ms:] = G[:, ms:, :ms].transpose(0, 2, 1)
+            AS = (A @ S).reshape(P, k, n)
+            index, weight = _padded(A, 3)  # (P k, 3): the rows' directions and weights
+            gathered = np.take_along_axis(AS, index.reshape(P, 1, 3 * k), axis=2)
+            G[:, ms:, ms:] = (gathered.reshape(P, k, k, 3) * weight.reshape(P, 1, k, 3)).sum(3)
+            Hmu[:, ms:] = (A @ self.mu).reshape(P, k)
+        self._add_noise(G, Hmu, order)
+        values = v[:, order]
+        y = _solve_pixels(G, values - Hmu if self.method == "wiener_affine" else values)
+        z = ((gains * y[:, :ms])[:, :, None] * phi[:, None, :]).reshape(P, ms * d)
+        f = z @ C_flat.T + self.mu
+        if ms < m:
+            f += np.einsum("pi,pin->pn", y[:, ms:], AS)
+        return f
+
+    def _structured(self, phi, E, planar, vertices, T, x0, moving) -> tuple[Array, ...]:
+        """C = S h^t (n, ms, d), Q = h S h^t (ms, d, ms, d), h mu (ms, d) and the gains g
+        (P, ms) of a tile's rows with weights affine in phi: planar LEDs, then fixed."""
+        S, SH_f, HSH_f = self._gram()
+        d = phi.shape[1]
+        V = vertices[planar]  # (kp, 3)
+        T_p = T[planar]
+        Lam = np.concatenate(
+            (np.einsum("kij,kj->ki", T_p, self._leds[0][planar] - x0)[..., None],
+             -T_p[:, :, moving]), axis=2)  # (kp, 3, d), l_i = Lam_i phi  # fmt: skip
+        gains = np.hstack(
+            (self.sensitivity * E[:, planar] / (phi @ Lam.sum(axis=1).T),
+             np.ones((len(phi), self._fixed.size))))  # fmt: skip
+        kp, mf = V.shape[0], self._fixed.size
+        C = np.zeros((self.n, kp + mf, d))
+        C[:, :kp] = np.einsum("nka,kad->nkd", S[:, V], Lam)
+        C[:, kp:, 0] = SH_f
+        Q = np.zeros((kp + mf, d, kp + mf, d))
+        Q[:kp] = np.einsum("kad,kajl->kdjl", Lam, C[V])
+        Q[kp:, 0] = (self._H_fixed @ C.reshape(self.n, -1)).reshape(mf, kp + mf, d)
+        Q[kp:, 0, kp:, 0] = HSH_f  # the same, kept symmetric
+        hmu = np.zeros((kp + mf, d))
+        hmu[:kp] = np.einsum("kad,ka->kd", Lam, self.mu[V])
+        hmu[kp:, 0] = self._Hmu_fixed
+        return C, Q, hmu, gains
+
+    def _ray_weights(self, points: Array, rays: NDArray[np.bool_]) -> Any:
+        """H(x)'s rows of the chosen LEDs at P points, (P k, n) sparse: s E a_k."""
+        S, a, mu, intensity = (x[rays] for x in self._leds)
+        w, E = _led_rays(S, a, mu, intensity, points)  # (P, k, 3), (P, k)
+        A = direction_weights(self.domain, w.reshape(-1, 3))
+        A.data *= np.repeat(self.sensitivity * E.reshape(-1), np.diff(A.indptr))
+        return A
+
+    def _add_noise(self, G: Array, Hmu: Array, order: NDArray[np.intp]) -> None:
+        """G += R_nn(x), rows in ``order``: relative from the pixel's signal, else fixed."""
+        diagonal = np.arange(self.m)
+        if isinstance(self.noise, RelativeNoise):
+            power = G[:, diagonal, diagonal]
+            if self.method == "wiener_affine":
+                power = power + Hmu * Hmu  # R = C + mu mu^t
+            G[:, diagonal, diagonal] += self.noise.r**2 * power
+            return
+        fixed = self.noise.covariance(np.zeros((self.m, 1)), np.zeros((1, 1)))
+        G += fixed[np.ix_(order, order)]
 
     def _solve(self, v: Array, M: Array, Hmu: Array) -> Array:
         """f = B M^t (M M^t + R_nn)^-1 (v - H mu) + mu for P pixels' M (P, m, r)."""
         G = M @ M.transpose(0, 2, 1) + self._noise(M, Hmu)
         rhs = v - Hmu if self.method == "wiener_affine" else v
-        try:
-            y = np.linalg.solve(G, rhs[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            raise IllConditionedError(
-                "H R H^t + R_nn is singular at a pixel of this block; the lights give no "
-                "independent signal there (add noise to the model or lights to the rig)"
-            ) from None
+        y = _solve_pixels(G, rhs)
         coefficients = np.matmul(y[:, None, :], M)[:, 0]  # M^t y, (P, r)
         return coefficients @ self.B.T + self.mu
+
+
+def _padded(A: Any, width: int) -> tuple[NDArray[np.intp], Array]:
+    """A CSR matrix with at most ``width`` entries a row as (rows, width) columns and
+    values, padded with column 0 and value 0."""
+    counts = np.diff(A.indptr)
+    rows = np.repeat(np.arange(A.shape[0]), counts)
+    slot = np.arange(A.nnz) - np.repeat(A.indptr[:-1], counts)
+    index = np.zeros((A.shape[0], width), dtype=np.intp)
+    value = np.zeros((A.shape[0], width))
+    index[rows, slot] = A.indices
+    value[rows, slot] = A.data
+    return index, value
+
+
+def _solve_pixels(G: Array, rhs: Array) -> Array:
+    """y = G^-1 rhs for each pixel's G (P, m, m), rhs (P, m); a singular G refused."""
+    try:
+        return np.linalg.solve(G, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        raise IllConditionedError(
+            "H R H^t + R_nn is singular at a pixel of this block; the lights give no "
+            "independent signal there (add noise to the model or lights to the rig)"
+        ) from None
 
 
 def train_near_field(
