@@ -12,6 +12,9 @@ within 40 degrees); 2 % relative noise.
 - the time to estimate every pixel of the image with its own estimator, in s per Mpx,
   by `NearFieldEstimator.estimate` and by `NearFieldEstimator.estimate_image`, beside
   applying one fixed estimator (the centre pixel's) to the same pixels;
+- the same by the general path (M = H(x) B at every pixel, as estimate_image was
+  before its tiles' affine rows), and the worst relative deviation of estimate_image
+  from estimate over all pixels;
 - the worst relative deviation |f - f_x| / |f_x| over ``--check`` pixels (the corners
   and random ones) and 20 fields each, f_x the estimate of the estimator trained at that
   pixel by `models.estimators.train` (the issue's goal: <= 1 %);
@@ -69,6 +72,16 @@ def _irradiance(rig: Sequence[PointLight], x: np.ndarray) -> np.ndarray:
     return np.array([hemisphere_rays(light, x).E.sum() for light in rig])
 
 
+def _general_path(est, v: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The per-pixel estimates by M = H(x) B at every pixel (the path of rigs with several
+    LEDs per illumination, and of estimate_image before its tiles' affine rows)."""
+    out = np.empty((len(points), est.n))
+    for start in range(0, len(points), 256):
+        block = slice(start, start + 256)
+        out[block] = est._solve(v[block], *est._rows(points[block]))
+    return out
+
+
 def _interpolated(rig, domain, F, anchors: int, x: np.ndarray, v: np.ndarray) -> np.ndarray:
     """The anchor alternative at one point: bilinear W D over the anchors, times D(x)^-1."""
     half = OBJECT_CM / 2.0
@@ -115,9 +128,15 @@ def bench_near_field(
         {
             "near": lambda: est.estimate(v, points),
             "image": lambda: est.estimate_image(image, pixel_cm),
+            "general": lambda: _general_path(est, v, points),
             "fixed": lambda: fixed.estimate(v),
         },
         config.repeat,
+    )
+    exact = est.estimate(v, points)
+    tiled = est.estimate_image(image, pixel_cm).reshape(len(points), -1)
+    tiled_deviation = float(
+        (np.linalg.norm(tiled - exact, axis=1) / np.linalg.norm(exact, axis=1)).max()
     )
     corners = [0, size - 1, len(points) - size, len(points) - 1]
     others = rng.choice(len(points), max(0, check - 4), replace=False)
@@ -154,7 +173,22 @@ def bench_near_field(
             "s/Mpx",
             key="image_s_per_mpx",
         ),
+        Figure(
+            _NAME,
+            "  the general path, M = H(x) B per pixel (before)",
+            times["general"] / mpx,
+            "s/Mpx",
+        ),
         Figure(_NAME, "  one fixed estimator, same pixels", times["fixed"] / mpx, "s/Mpx"),
+        Figure(
+            _NAME,
+            "worst deviation of estimate_image from estimate (all px)",
+            tiled_deviation,
+            "ratio",
+            "<= 0.01",
+            tiled_deviation <= 0.01,
+            key="image_deviation",
+        ),
         Figure(
             _NAME,
             f"worst deviation from each pixel's own estimator ({len(chosen)} px)",
