@@ -25,6 +25,11 @@ _BLOCK_BYTES = 1 << 18
 """Output bytes per block in `Estimator.estimate` (256 KiB): small enough for the L2 cache
 and for one BLAS call on it to stay single-threaded, large enough to amortise the call."""
 
+_MIN_BLOCK_ROWS = 512
+"""Fewest rows per block whatever the output width: on a hemisphere domain (n = 2353) the
+256 KiB rule gave 64-row blocks, and 157 small GEMMs of 10,000 pixels took 5.3 s against
+0.2 s in 1,024-row blocks (multithreaded OpenBLAS under load: a thread start per call)."""
+
 _PARALLEL_MIN_ROWS = 1 << 15
 """Below this many pixels `Estimator.estimate` runs on the calling thread only."""
 
@@ -170,7 +175,7 @@ class LinearOperator:
                 if affine:
                     out += self._offset[:, 0]
             return
-        rows = max(64, _BLOCK_BYTES // (n * out.itemsize))
+        rows = max(_MIN_BLOCK_ROWS, _BLOCK_BYTES // (n * out.itemsize))
 
         def run(lo: int, hi: int) -> None:
             if affine:
