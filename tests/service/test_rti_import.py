@@ -105,7 +105,7 @@ class TestImportRelightZip:
         content = _zip_bytes(client, object_id, type="ptm", format="png")
         info = json.loads(zipfile.ZipFile(io.BytesIO(content)).read("info.json"))
         imported = _import(client, content, ZIP)
-        # the stored rig (GET /v1/rigs of hemisphere rigs is another branch's)
+        # the stored rig definition, as the import wrote it
         definition = client.app.state.store.get_rig(imported["rig_id"]).definition
         lights = np.reshape(info["lights"], (-1, 3))
         directions = [spec["directional"]["direction"] for spec in definition["illuminations"]]
