@@ -70,7 +70,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from models.directions import DirectionSet
 from models.errors import InvalidInputError, NonFiniteError, ShapeError
-from models.estimators.operator import _default_workers
+from models.estimators.operator import default_workers
 from models.reflectance.families import WARD
 from models.reflectance.geometry import GRAZING, unit_vectors
 from models.reflectance.hemisphere import OPENLIME_ALPHA_LIMITS, ward_to_rti
@@ -297,7 +297,7 @@ def normals_albedo_from_moments(
         _correct(rows[block], inv_step, base, slope, normals[block], albedo[block])
 
     starts = range(0, rows.shape[0], _CORRECTION_BLOCK)
-    workers = min(_default_workers(), len(starts))
+    workers = min(default_workers(), len(starts))
     if workers <= 1 or rows.shape[0] < _PARALLEL_ROWS:
         for begin in starts:
             run(begin)

@@ -72,7 +72,7 @@ from models.directions import DirectionSet, direction_facets, direction_weights
 from models.domain import AnyIllumination, light_matrix, system_matrix
 from models.errors import IllConditionedError, InvalidInputError, ShapeError, UnknownNameError
 from models.lights import PointLight, PointLights, illumination_from_spec, illumination_to_spec
-from models.lights.hemisphere import _led_rays
+from models.lights.hemisphere import led_rays
 from models.noise import NoiseModel, RelativeNoise, noise_from_spec
 
 __all__ = [
@@ -306,7 +306,7 @@ class NearFieldEstimator:
         """Each LED ray's row of M = H B (P, k, r) and of H mu (P, k) at P points: its
         (at most 3) rows of B, weighted by s E a_k, as one sparse-dense product."""
         S, a, mu, intensity = (x[rays] for x in self._leds)
-        w, E = _led_rays(S, a, mu, intensity, points)  # (P, k, 3), (P, k)
+        w, E = led_rays(S, a, mu, intensity, points)  # (P, k, 3), (P, k)
         P, k = E.shape
         A = direction_weights(self.domain, w.reshape(-1, 3))  # (P k, n), <= 3 per row
         A.data *= np.repeat(self.sensitivity * E.reshape(-1), np.diff(A.indptr))
@@ -476,11 +476,11 @@ class NearFieldEstimator:
         phi = np.hstack((np.ones((P, 1)), (flat - x0)[:, moving]))  # (P, d)
         d = phi.shape[1]
         corners = points[[0, 0, -1, -1], [0, -1, 0, -1]]
-        w, _ = _led_rays(*self._leds, corners)  # (4, K, 3)
+        w, _ = led_rays(*self._leds, corners)  # (4, K, 3)
         vertices, T = direction_facets(self.domain, w.reshape(-1, 3))
         vertices, T = vertices.reshape(4, -1, 3), T.reshape(4, -1, 3, 3)
         planar = np.all(vertices == vertices[:1], axis=(0, 2))  # (K,): one triangle
-        _, E = _led_rays(*self._leds, flat)  # (P, K)
+        _, E = led_rays(*self._leds, flat)  # (P, K)
         C, Q, hmu, gains = self._structured(phi, E, planar, vertices[0], T[0], x0, moving)
         order = np.concatenate((self._varying[planar], self._fixed, self._varying[~planar]))
         ms = C.shape[1]
@@ -541,7 +541,7 @@ class NearFieldEstimator:
     def _ray_weights(self, points: Array, rays: NDArray[np.bool_]) -> Any:
         """H(x)'s rows of the chosen LEDs at P points, (P k, n) sparse: s E a_k."""
         S, a, mu, intensity = (x[rays] for x in self._leds)
-        w, E = _led_rays(S, a, mu, intensity, points)  # (P, k, 3), (P, k)
+        w, E = led_rays(S, a, mu, intensity, points)  # (P, k, 3), (P, k)
         A = direction_weights(self.domain, w.reshape(-1, 3))
         A.data *= np.repeat(self.sensitivity * E.reshape(-1), np.diff(A.indptr))
         return A

@@ -79,7 +79,7 @@ from models.reflectance import (
     parameter_combinations,
     unit_vectors,
 )
-from models.reflectance.hemisphere import _rho_materials_normals
+from models.reflectance.hemisphere import rho_materials_normals
 
 __all__ = [
     "MAX_COUNT",
@@ -333,7 +333,7 @@ def _family_directions(
     camera: Array,
 ) -> Array:
     """``rho`` of N parameter sets times K normals on 3-D rays, (N K, n)."""
-    return _rho_materials_normals(family, light, normals, camera, params)
+    return rho_materials_normals(family, light, normals, camera, params)
 
 
 @dataclass(frozen=True, eq=False)

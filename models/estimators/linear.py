@@ -25,7 +25,7 @@ from models.estimators.maps import (
     target_names,
     unknown_map,
 )
-from models.estimators.operator import LinearOperator, _default_workers
+from models.estimators.operator import LinearOperator, default_workers
 from models.estimators.solve import _error_std, _predicted_rmse
 from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
@@ -216,7 +216,7 @@ class Estimator:
         self._operator[v.dtype].apply(
             v.reshape(-1, m),
             out.reshape(-1, self.n),
-            workers=_default_workers() if workers is None else max(1, int(workers)),
+            workers=default_workers() if workers is None else max(1, int(workers)),
             overflow=overflow,
         )
         return out

@@ -42,7 +42,7 @@ from models.estimators.maps import (
     target_names,
     unknown_map,
 )
-from models.estimators.operator import _PARALLEL_MIN_ROWS, LinearOperator, _default_workers
+from models.estimators.operator import _PARALLEL_MIN_ROWS, LinearOperator, default_workers
 from models.estimators.solve import _error_std, _predicted_rmse
 from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
@@ -451,7 +451,7 @@ class MixtureEstimator:
                     scratch,
                 )
 
-        workers = _default_workers() if workers is None else max(1, int(workers))
+        workers = default_workers() if workers is None else max(1, int(workers))
         if workers <= 1 or P < _PARALLEL_MIN_ROWS:
             run(0, P)
             return

@@ -34,7 +34,7 @@ _PARALLEL_MIN_ROWS = 1 << 15
 """Below this many pixels `Estimator.estimate` runs on the calling thread only."""
 
 
-def _default_workers() -> int:
+def default_workers() -> int:
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux

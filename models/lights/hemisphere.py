@@ -404,11 +404,11 @@ def hemisphere_rays(light: HemisphereLight, point_cm: ArrayLike | None = None) -
     a = np.array([p.resolved_axis() for p in sources])
     mu = np.array([p.mu for p in sources])
     intensity = np.array([_mean(p.intensity) for p in sources])
-    w, E = _led_rays(S, a, mu, intensity, x)
+    w, E = led_rays(S, a, mu, intensity, x)
     return HemisphereRays(w, E, _colour([p.intensity for p in sources]))
 
 
-def _led_rays(S: Array, a: Array, mu: Array, intensity: Array, x: Array) -> tuple[Array, Array]:
+def led_rays(S: Array, a: Array, mu: Array, intensity: Array, x: Array) -> tuple[Array, Array]:
     """The LED model's rays from K sources (S, a, mu, I: (K, 3), (K, 3), (K,), (K,)) to
     points x (..., 3): w (..., K, 3) and E = I max(0, a . (x - S)/|x - S|)^mu / |x - S|^2."""
     d = S - x[..., None, :]  # (..., K, 3), from the point towards the sources

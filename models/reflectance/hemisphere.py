@@ -211,11 +211,11 @@ def _rows_in_blocks(
 
 
 _MATERIAL_BLOCK_VALUES = 1 << 20
-"""Rays per block of `_rho_materials_normals`: the (K, n) geometry of the normals is
+"""Rays per block of `rho_materials_normals`: the (K, n) geometry of the normals is
 computed once per block of materials, so a block holds many materials."""
 
 
-def _rho_materials_normals(
+def rho_materials_normals(
     family: ReflectanceFamily,
     w: Array,
     normals: Array,
