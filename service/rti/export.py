@@ -39,6 +39,7 @@ import numpy as np
 
 from models.directions import hemisphere
 from models.errors import BRDFModelError
+from models.estimators.operator import LinearOperator
 from models.rti.bases import bilinear_nodes, light_basis
 from models.rti.fit import fit_operator, quantise_planes
 from models.rti.planes import PlaneMap, fit_planes, pca_planes, relit_map
@@ -189,13 +190,13 @@ def _zip(info: dict[str, Any], codes: np.ndarray, height: int, options: ExportOp
 
 def _planes(u: np.ndarray, planes: PlaneMap) -> np.ndarray:
     """Plane values (P, k) float32 of pixel vectors u (P, d), in bands of rows."""
-    M = planes.M.T.astype(np.float32)
-    o = planes.o.astype(np.float32)
-    out = np.empty((u.shape[0], M.shape[1]), dtype=np.float32)
+    operator = LinearOperator(planes.M, planes.o, np.float32)
+    out = np.empty((u.shape[0], operator.k), dtype=np.float32)
     step = 1 << 16
     for start in range(0, u.shape[0], step):
         check_time()
-        out[start : start + step] = u[start : start + step] @ M + o
+        block = np.ascontiguousarray(u[start : start + step], dtype=np.float32)
+        operator.apply(block, out[start : start + step])
     return out
 
 

@@ -36,7 +36,7 @@ from typing import Any
 import imagecodecs
 import numpy as np
 
-from models.rti.bases import bilinear_weights, hsh_basis, legacy_hsh_basis, ptm_basis
+from models.rti.decode import decode_planes
 from service.errors import Unprocessable
 
 __all__ = ["RTIImage", "read_hsh_rti", "read_ptm", "read_relight_zip", "read_rti_file"]
@@ -78,31 +78,9 @@ class RTIImage:
     def width(self) -> int:
         return int(self.planes.shape[1])
 
-    def _weights(self, directions: np.ndarray) -> np.ndarray:
-        if self.type == "ptm":
-            return ptm_basis(directions)
-        if self.type in ("hsh", "legacy-hsh"):
-            terms = self.planes.shape[-1] // 3 if self.colorspace == "rgb" else 0
-            terms = terms or self.planes.shape[-1] - 3
-            order = 2 if terms == 4 else 3
-            basis = hsh_basis if self.type == "hsh" else legacy_hsh_basis
-            return basis(directions, order)
-        raise Unprocessable(f"RTI type {self.type!r} has no light basis here")
-
     def render(self, directions: np.ndarray) -> np.ndarray:
         """Display values (T, H, W, 3) under light directions (T, 3)."""
-        d = np.atleast_2d(np.asarray(directions, dtype=np.float64))
-        if self.type == "bilinear":
-            basis = self.extra["basis"]  # (k + 1, R^2, 3)
-            w = np.einsum("tn,pnk->tpk", bilinear_weights(d, self.extra["resolution"]), basis)
-            return w[:, None, None, 0] + np.einsum("hwp,tpk->thwk", self.planes, w[:, 1:])
-        b = self._weights(d)  # (T, terms)
-        if self.colorspace == "lrgb":
-            luminance = np.einsum("hwj,tj->thw", self.planes[..., 3:], b)
-            return luminance[..., None] * self.planes[None, ..., :3]
-        terms = b.shape[1]
-        coefficients = self.planes.reshape(self.height, self.width, terms, 3)
-        return np.einsum("hwjk,tj->thwk", coefficients, b)
+        return decode_planes(self.type, self.colorspace, self.planes, directions, self.extra)
 
 
 def read_rti_file(content: bytes) -> RTIImage:
