@@ -19,9 +19,10 @@ What it does, with our models only:
   (`models.sample_sets`, materials times normals), fields ``W v`` per pixel, normals by
   `models.field_maps.normals_albedo` (the moment) and refined from the field
   in two steps: a Lambertian least-squares fit of the field on the directions the
-  lights see (those within ``--mirror-deg`` of the mirror direction and those in shadow
-  left out, iterated), then `models.field_maps.ward_fit` on the same directions started
-  from it (``--alpha-max``; ``--no-ward`` skips this, the slow step);
+  lights see (`models.field_refine.refine_normals`, as the service does; those within
+  ``--mirror-deg`` of the mirror direction and those in shadow left out, iterated),
+  then `models.field_maps.ward_fit` on the same directions started from it
+  (``--alpha-max``; ``--no-ward`` skips this, the slow step);
 - least-squares photometric stereo computed here (all 96 lights, Woodham 1980) and the
   published baseline's normals (4.10 degrees in the paper);
 - the mean angular error of each in the mask against ``Normal_gt.mat``;
@@ -74,6 +75,7 @@ from models.field_maps import (
     normals_albedo_from_moments,
     ward_fit,
 )
+from models.field_refine import refine_normals
 from models.sample_sets import sample_set
 
 __all__ = ["angular_error_deg", "basis_loo", "least_squares_normals", "load_ball", "main",
@@ -184,33 +186,6 @@ def _system_matrix(domain: DirectionSet, directions: Array) -> Array:
     return np.stack([distribution(domain, d[None], [1.0]) for d in directions])
 
 
-def _refine(
-    fields: Array, domain: DirectionSet, normals: Array, seen: NDArray[np.bool_],
-    iterations: int, shadow_cos: float, mirror_deg: float,
-) -> Array:  # fmt: skip
-    """Lambertian least squares of the field on the seen directions, leaving out those
-    within `mirror_deg` of the mirror direction and those with n . w < shadow_cos (a
-    pixel left with too few directions keeps its normal)."""
-    w = domain.vectors[seen]
-    f = fields[:, seen]
-    omega = domain.solid_angles[seen]
-    camera = np.array([0.0, 0.0, 1.0])
-    cos_mirror = math.cos(math.radians(mirror_deg))
-    n = normals
-    for _ in range(iterations):
-        mirror = 2.0 * (n @ camera)[:, None] * n - camera
-        keep = (n @ w.T > shadow_cos) & (mirror @ w.T < cos_mirror)
-        weight = keep * omega
-        G = np.einsum("pk,ki,kj->pij", weight, w, w)
-        y = np.einsum("pk,pk,ki->pi", weight, f, w)
-        scale = np.einsum("pii->p", G)
-        solvable = (keep.sum(axis=1) >= 6) & (np.linalg.det(G) > 1e-9 * scale**3)
-        b = np.linalg.solve(G + 1e-12 * np.eye(3), y[..., None])[..., 0]
-        length = np.linalg.norm(b, axis=1, keepdims=True)
-        n = np.where(solvable[:, None] & (length > 0), b / np.maximum(length, 1e-300), n)
-    return n
-
-
 def _prior_fields(domain: DirectionSet, args: argparse.Namespace) -> Array:
     spec = {"prior": args.prior, "normals": {"max_tilt_deg": args.max_tilt, "count": args.normals,
                                              "seed": 1}}  # fmt: skip
@@ -248,8 +223,8 @@ def run(args: argparse.Namespace) -> None:
     composed, _ = normals_albedo_from_moments(v.T @ (A @ estimator.W).T, domain)
     rows.append(("ours: Wiener field, moment (normals_albedo)", moment))
     seen = H.sum(axis=0) > 0
-    refined = _refine(fields, domain, moment, seen, args.iterations, args.shadow_cos,
-                      args.mirror_deg)  # fmt: skip
+    refined, _ = refine_normals(fields, domain, moment, seen=seen, mirror_deg=args.mirror_deg,
+                                shadow_cos=args.shadow_cos, iterations=args.iterations)  # fmt: skip
     rows.append((f"ours: + Lambertian refinement, {int(seen.sum())} seen directions", refined))
     if args.ward:
         start = time.perf_counter()

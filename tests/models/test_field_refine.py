@@ -1,0 +1,130 @@
+"""Tests of models.field_refine: normals and albedo refined by Lambertian least squares,
+against closed forms (Lambertian and Ward fields at tilted normals)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from models.directions import hemisphere
+from models.errors import InvalidInputError, NonFiniteError, ShapeError
+from models.field_maps import normals_albedo
+from models.field_refine import refine_normals
+from models.reflectance import reflectance_field
+
+DOMAIN = hemisphere(3)
+
+ROUNDING_NORMAL = 1e-9
+"""Lambertian fields: the least squares is exact on the lit directions, so the refined
+normal is the truth to float64 rounding of sums over ~2,000 directions (measured ~1e-15)."""
+
+ROUNDING_ALBEDO_REL = 1e-9
+
+WARD_REFINED_DEG = 1.0
+"""Ward fields (lobe alpha 0.2) at tilts 10-50 degrees: the refined normal's bound
+(measured at most 0.36 degree, where the moment errs by 1.1-14.4 degrees)."""
+
+WARD_ALBEDO_REL = 0.03
+"""Ward fields: the refined albedo against rho_d (the lobe's tails outside the 40-degree
+cone add a little; measured within 1.8 %)."""
+
+
+def _normal(tilt_deg: float, azimuth: float = 0.7) -> np.ndarray:
+    t = np.radians(tilt_deg)
+    return np.array([np.sin(t) * np.cos(azimuth), np.sin(t) * np.sin(azimuth), np.cos(t)])
+
+
+def _error_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.degrees(np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)))
+
+
+class TestRefineNormals:
+    def test_lambertian_fields_unchanged(self) -> None:
+        tilts = [0.0, 20.0, 45.0, 70.0, 85.0]
+        normals = np.array([_normal(t, 0.3 * i) for i, t in enumerate(tilts)])
+        albedo = np.array([0.2, 0.5, 0.9, 1.0, 0.7])
+        f = reflectance_field("lambert", DOMAIN.vectors, normals, rho_d=albedo)
+        refined, a = refine_normals(f, DOMAIN)
+        assert_allclose(refined, normals, atol=ROUNDING_NORMAL)
+        assert_allclose(a, albedo, rtol=ROUNDING_ALBEDO_REL)
+
+    @pytest.mark.parametrize("rho_s", [0.05, 0.2])
+    def test_ward_lobe_much_closer_than_moment(self, rho_s: float) -> None:
+        tilts = [10.0, 20.0, 30.0, 40.0, 50.0]
+        normals = np.array([_normal(t) for t in tilts])
+        f = np.stack(
+            [
+                reflectance_field("ward", DOMAIN.vectors, n, rho_d=0.6, rho_s=rho_s, alpha=0.2)
+                for n in normals
+            ]
+        )
+        moment, _ = normals_albedo(f, DOMAIN)
+        refined, albedo = refine_normals(f, DOMAIN)
+        before, after = _error_deg(moment, normals), _error_deg(refined, normals)
+        assert np.all(after < WARD_REFINED_DEG), after
+        assert np.all(after < before / 3), (before, after)
+        assert_allclose(albedo, 0.6, rtol=WARD_ALBEDO_REL)
+
+    def test_seen_directions_only(self) -> None:
+        # a field that is the truth where the lights reach and garbage elsewhere
+        n = _normal(30.0)
+        f = reflectance_field("lambert", DOMAIN.vectors, n, rho_d=0.8)
+        seen = DOMAIN.vectors[:, 2] > np.cos(np.radians(60.0))
+        f = np.where(seen, f, 5.0)
+        refined, albedo = refine_normals(f, DOMAIN, seen=seen)
+        assert_allclose(refined, n, atol=ROUNDING_NORMAL)
+        assert_allclose(albedo, 0.8, rtol=ROUNDING_ALBEDO_REL)
+        unmasked, _ = refine_normals(f, DOMAIN, normals=n)
+        assert _error_deg(unmasked, n) > 1.0
+
+    def test_batch_shape_and_float32(self) -> None:
+        normals = np.array([[_normal(10.0), _normal(40.0)], [_normal(0.0), _normal(60.0)]])
+        f = reflectance_field("lambert", DOMAIN.vectors, normals.reshape(-1, 3), rho_d=0.5)
+        f = f.reshape(2, 2, DOMAIN.n).astype(np.float32)
+        refined, albedo = refine_normals(f, DOMAIN)
+        assert refined.shape == (2, 2, 3) and albedo.shape == (2, 2)
+        assert refined.dtype == np.float32 and albedo.dtype == np.float32
+        assert_allclose(refined, normals, atol=1e-5)  # float32 fields
+        assert_allclose(albedo, 0.5, rtol=1e-5)
+
+    def test_zero_iterations_keep_the_start(self) -> None:
+        n = _normal(25.0)
+        f = reflectance_field("lambert", DOMAIN.vectors, n, rho_d=0.4)
+        start = _normal(27.0)
+        refined, albedo = refine_normals(f, DOMAIN, start, iterations=0)
+        assert_allclose(refined, start, atol=1e-15)
+        # the projection on a normal 2 degrees off: near 0.4, not it
+        assert 0.0 < abs(float(albedo) - 0.4) < 0.02
+        _, albedo = refine_normals(f, DOMAIN, start, iterations=1)
+        assert_allclose(albedo, 0.4, rtol=ROUNDING_ALBEDO_REL)
+
+    def test_too_few_directions_keep_the_normal(self) -> None:
+        n = _normal(20.0)
+        f = reflectance_field("lambert", DOMAIN.vectors, n, rho_d=0.4)
+        seen = np.zeros(DOMAIN.n, dtype=bool)
+        seen[:3] = True
+        start = _normal(22.0)
+        refined, _ = refine_normals(f, DOMAIN, start, seen=seen)
+        assert_allclose(refined, start, atol=1e-15)
+
+    def test_bad_input(self) -> None:
+        f = reflectance_field("lambert", DOMAIN.vectors, _normal(10.0), rho_d=0.4)
+        with pytest.raises(InvalidInputError):
+            refine_normals(f, np.eye(3))
+        with pytest.raises(ShapeError):
+            refine_normals(f[:-1], DOMAIN)
+        with pytest.raises(ShapeError):
+            refine_normals(f, DOMAIN, np.zeros((2, 3)))
+        with pytest.raises(NonFiniteError):
+            refine_normals(np.where(np.arange(DOMAIN.n) == 5, np.nan, f), DOMAIN)
+        with pytest.raises(InvalidInputError, match="seen"):
+            refine_normals(f, DOMAIN, seen=np.ones(DOMAIN.n))
+        with pytest.raises(InvalidInputError, match="mirror_deg"):
+            refine_normals(f, DOMAIN, mirror_deg=90.0)
+        with pytest.raises(InvalidInputError, match="shadow_cos"):
+            refine_normals(f, DOMAIN, shadow_cos=-0.1)
+        with pytest.raises(InvalidInputError, match="iterations"):
+            refine_normals(f, DOMAIN, iterations=-1)
+        with pytest.raises(InvalidInputError, match="camera"):
+            refine_normals(f, DOMAIN, camera=(0.0, 0.0, 0.0))
