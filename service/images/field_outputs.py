@@ -4,12 +4,13 @@ On a hemisphere rig an estimator estimates per pixel the reflectance field f on 
 directions (`models.domain`); RTI viewers and photometric stereo want maps of it
 (`models.field_maps`):
 
-- ``normals`` ((H, W, 3) unit) and ``albedo`` ((H, W[, C])): from the field's first
-  moment ``M = A f`` (`models.field_maps.moment_operator`), which is a linear map of the
-  field, so the estimator's operator for it gives it straight from the m pixel values
-  (for a linear estimator ``(A W) v + A b``, three dot products per pixel, the way a
-  relit value is one: `models.estimators.BrdfEstimator.relighting`); the normal of a
-  colour pixel is that of its channels' mean moment, its albedo one per channel;
+- ``normals`` ((H, W, 3) unit) and ``albedo`` ((H, W[, C])): Lambertian least squares
+  of each pixel's field on the directions the rig's lights reach (``H.sum(axis=0) > 0``),
+  shadowed directions and a cone about the mirror direction left out, started from the
+  field's first moment (`models.field_refine.refine_normals`; the moment alone is pulled
+  by specular lobes); the field is computed per tile as for the Ward maps; the normal of
+  a colour pixel is that of its channels' mean field, its albedo one per channel (the
+  Lambertian factor on that normal);
 - ``kd``, ``ks``, ``gloss`` ((H, W[, C])): isotropic Ward fitted to each pixel's field
   (`models.field_maps.ward_maps`, OpenLIME's convention), in tiles of rows.
 
@@ -22,7 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from models.field_maps import moment_operator, normals_albedo_from_moments, ward_maps
+from models.field_maps import ward_maps
+from models.field_refine import refine_normals
 from service.images.pipeline import Normalisation, map_tiles
 from service.images.results import ImageRequestError
 
@@ -41,6 +43,8 @@ WARD_OUTPUTS = ("kd", "ks", "gloss")
 OUTPUTS = (*MOMENT_OUTPUTS, *WARD_OUTPUTS)
 #: Field values of one tile of the Ward fit (its temporaries are (Q, n) float64).
 _WARD_TILE_VALUES = 1 << 21
+#: Field values of one tile of the normals and albedo (float32 fields, float64 blocks).
+_REFINE_TILE_VALUES = 1 << 22
 
 
 def check_output(output: str, output_format: str, hemisphere: bool, estimator_id: str) -> None:
@@ -98,13 +102,8 @@ def field_map_tiles(
     """
     estimator, domain = context.estimator, context.domain  # type: ignore[attr-defined]
     if output in MOMENT_OUTPUTS:
-        moments = estimator.relighting(moment_operator(domain))
-        M = map_tiles(stack, normalisation, moments.columns, 3, tile_pixels=tile_pixels)
-        if output == "normals":
-            normals, _ = normals_albedo_from_moments(M.mean(axis=2, dtype=np.float64), domain)
-            return np.asarray(normals, dtype=np.float32)
-        _, albedo = normals_albedo_from_moments(M.astype(np.float64), domain)
-        return _channels(np.asarray(albedo, dtype=np.float32), channel_axis)
+        return _normals_albedo_map(context, stack, normalisation, output, channel_axis,
+                                   tile_pixels)  # fmt: skip
     field = estimator.pixel_map("brdf")
     camera = context.camera  # type: ignore[attr-defined]
 
@@ -119,16 +118,54 @@ def field_map_tiles(
 def normals_albedo_of(context: object, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Normals (..., 3) and albedo (..., C) of pixel vectors ``v`` (..., C, m) float32.
 
-    The normal is that of the channels' mean moment (as ``output=normals``), the albedo
+    The normal is that of the channels' mean field (as ``output=normals``), the albedo
     one per channel.
     """
-    estimator, domain = context.estimator, context.domain  # type: ignore[attr-defined]
-    moments = estimator.relighting(moment_operator(domain))
+    field = context.estimator.pixel_map("brdf")  # type: ignore[attr-defined]
     flat = np.ascontiguousarray(v, dtype=np.float32).reshape(-1, v.shape[-1])
-    M = moments.rows(flat).astype(np.float64).reshape(*v.shape[:-1], 3)
-    normals, _ = normals_albedo_from_moments(M.mean(axis=-2), domain)
-    _, albedo = normals_albedo_from_moments(M, domain)
+    f = np.nan_to_num(field.rows(flat)).reshape(*v.shape[:-1], -1)
+    normals, albedo = _normals_albedo_of_fields(context, f)
     return np.asarray(normals, dtype=np.float32), np.asarray(albedo, dtype=np.float32)
+
+
+def _normals_albedo_of_fields(context: object, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normals (..., 3) and albedo (..., C) of fields ``f`` (..., C, n): one function of
+    models (`refine_normals`) on the rig's seen directions."""
+    domain, camera = context.domain, context.camera  # type: ignore[attr-defined]
+    seen = np.asarray(context.H).sum(axis=0) > 0  # type: ignore[attr-defined]
+    normals, albedo = refine_normals(f.mean(axis=-2), domain, seen=seen, camera=camera)
+    if f.shape[-2] == 1:
+        return normals, albedo[..., None]
+    start = np.broadcast_to(normals[..., None, :], (*f.shape[:-1], 3))
+    _, albedo = refine_normals(f, domain, start, seen=seen, camera=camera, iterations=0)
+    return normals, albedo
+
+
+def _normals_albedo_map(
+    context: object,
+    stack: np.ndarray,
+    normalisation: Normalisation,
+    output: str,
+    channel_axis: bool,
+    tile_pixels: int,
+) -> np.ndarray:
+    """``output=normals|albedo`` of a decoded stack: the fields per tile, then
+    `_normals_albedo_of_fields` (4 values per pixel and channel: the normal, repeated
+    over the channels, and the channel's albedo)."""
+    field = context.estimator.pixel_map("brdf")  # type: ignore[attr-defined]
+    channels = stack.shape[3]
+
+    def maps(v: np.ndarray, out: np.ndarray) -> None:
+        f = np.nan_to_num(field.rows(v.T)).reshape(-1, channels, field.k)
+        normals, albedo = _normals_albedo_of_fields(context, f)
+        out[:3] = np.repeat(normals, channels, axis=0).T
+        out[3] = albedo.reshape(-1)
+
+    rows = max(1, _REFINE_TILE_VALUES // max(1, field.k * channels))
+    values = map_tiles(stack, normalisation, maps, 4, tile_pixels=min(tile_pixels, rows))
+    if output == "normals":
+        return np.ascontiguousarray(values[:, :, 0, :3])
+    return _channels(np.ascontiguousarray(values[..., 3]), channel_axis)
 
 
 def _channels(values: np.ndarray, channel_axis: bool) -> np.ndarray:

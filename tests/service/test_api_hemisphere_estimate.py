@@ -25,6 +25,7 @@ from numpy.testing import assert_allclose
 
 from models.directions import DirectionSet
 from models.domain import channel_gains
+from models.field_maps import normals_albedo
 from models.lights import illumination_from_spec
 from models.reflectance.hemisphere import ward_to_rti
 from service.app import create_app
@@ -294,3 +295,24 @@ class TestColourLights:
             params={"channel": 0},
         )
         assert_problem(response, 422, "channel")
+
+
+class TestShinyNormals:
+    def test_a_specular_lobe_does_not_pull_the_normal(self, client: TestClient) -> None:
+        # 24 lights on a 10-degree domain, a Ward material with a small lobe at a normal
+        # tilted 30 degrees: the field's moment is pulled towards the mirror direction
+        # (measured 5.2 degrees off, albedo 0.62); the normals and albedo of the answer
+        # are the Lambertian least squares on the lights' directions, the mirror cone left
+        # out (models.field_refine): measured 1.1 degrees and 0.616
+        rig = client.post("/v1/rigs", json=dome_rig(24, 10.0)).json()
+        prior = {"prior": "common-materials", "normals": {"max_tilt_deg": 60, "count": 12}}
+        estimator = train(client, rig["id"], {"method": "wiener", "samples": prior})
+        normal = [0.5, 0.0, math.sqrt(0.75)]
+        truth = simulate(client, rig["id"], "ward",
+                         {"rho_d": 0.6, "rho_s": 0.05, "alpha": 0.2}, normal=normal)  # fmt: skip
+        answer = estimate(client, estimator["id"], truth["pixels"])
+        moment, _ = normals_albedo(np.array(answer["field"]), DirectionSet.from_resolution(10.0))
+        before, after = angle_deg(moment, normal)[0], angle_deg(answer["normals"], normal)[0]
+        assert before > 3.0  # the case is shiny: the moment is off (measured 5.2 degrees)
+        assert after < 2.5 and after < before / 2
+        assert_allclose(answer["albedo"], 0.6, rtol=0.05)
