@@ -40,9 +40,10 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from models._validation import finite_array
 from models.directions import DirectionSet
 from models.errors import InvalidInputError, ShapeError
-from models.field_maps import _domain, _float_array, normals_albedo
+from models.field_maps import normals_albedo
 
 __all__ = ["refine_normals"]
 
@@ -124,8 +125,15 @@ def refine_normals(
     >>> bool(error_deg(moment) > 3.0), bool(error_deg(refined) < 1.0), round(float(albedo), 2)
     (True, True, 0.6)
     """
-    dom = _domain(domain)
-    f = _float_array(fields, dom.n, "reflectance fields")
+    if not isinstance(domain, DirectionSet):
+        raise InvalidInputError(
+            f"a field's domain must be a DirectionSet (models.directions), got "
+            f"{type(domain).__name__}: normals exist on hemisphere rigs only"
+        )
+    dom = domain
+    given = np.asarray(fields)
+    dtype = np.float32 if given.dtype == np.float32 else np.float64
+    f = _values(given, dom.n, "reflectance fields")
     batch = f.shape[:-1]
     keep_seen = _seen(seen, dom.n)
     c = _camera(camera)
@@ -133,7 +141,7 @@ def refine_normals(
     if normals is None:
         start, _ = normals_albedo(f, dom)
     else:
-        start = _float_array(normals, 3, "normals")
+        start = _values(normals, 3, "normals")
         if start.shape[:-1] != batch:
             raise ShapeError(
                 f"normals of shape {start.shape} do not match fields of shape {f.shape}"
@@ -142,15 +150,14 @@ def refine_normals(
     omega = dom.solid_angles[keep_seen]
     rows = f.reshape(-1, dom.n)[:, keep_seen]
     n0 = np.asarray(start, dtype=np.float64).reshape(-1, 3)
-    out_n = np.empty((rows.shape[0], 3), dtype=f.dtype)
-    out_a = np.empty(rows.shape[0], dtype=f.dtype)
+    out_n = np.empty((rows.shape[0], 3), dtype=dtype)
+    out_a = np.empty(rows.shape[0], dtype=dtype)
     size = max(1, _BLOCK_VALUES // max(1, w.shape[0]))
     for begin in range(0, rows.shape[0], size):
         block = slice(begin, begin + size)
         n, a = _refine_block(
-            rows[block].astype(np.float64), w, omega, n0[block], c, cos_mirror, shadow_cos,
-            iterations,
-        )  # fmt: skip
+            rows[block], w, omega, n0[block], c, cos_mirror, shadow_cos, iterations
+        )
         out_n[block], out_a[block] = n, a
     return out_n.reshape(*batch, 3), out_a.reshape(batch)
 
@@ -189,6 +196,16 @@ def _weights(
     mirror = 2.0 * (n @ c)[:, None] * n - c
     keep = (n @ w.T > shadow_cos) & (mirror @ w.T < cos_mirror)
     return keep * omega
+
+
+def _values(values: ArrayLike, last: int, what: str) -> Array:
+    """`values` as finite float64 with `last` values on the last axis."""
+    array = finite_array(values, what)
+    if array.ndim == 0 or array.shape[-1] != last:
+        raise ShapeError(
+            f"{what} must have {last} values on the last axis, got shape {array.shape}"
+        )
+    return array
 
 
 def _seen(seen: ArrayLike | None, n: int) -> NDArray[np.bool_]:
