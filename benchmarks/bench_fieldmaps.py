@@ -39,6 +39,7 @@ from models.field_maps import (
     normals_albedo_from_moments,
     ward_fit,
 )
+from models.field_refine import refine_normals
 from models.reflectance import reflectance_field
 from models.sample_sets import sample_set
 
@@ -119,7 +120,32 @@ def _maps(domain, estimator, pixels: int, repeat: int) -> None:  # type: ignore[
     print(
         f"normals + albedo of {pixels} float32 pixels: moment (A W) {rate / t_product:.1f} "
         f"Mpx/s, correction {rate / t_correction:.1f} Mpx/s, both {rate / total:.1f} Mpx/s "
-        f"wall, {rate / cpu:.1f} Mpx per CPU s (goal >= {GOALS['normals_mpx_s']:.0f})"
+        f"wall, {rate / cpu:.1f} Mpx per CPU s (goal >= {GOALS['normals_mpx_s']:.0f}); "
+        f"{total / rate:.3f} s/Mpx"
+    )
+
+
+def _refined(domain, estimator, H, pixels: int, repeat: int) -> None:  # type: ignore[no-untyped-def]
+    """The service's normals and albedo (`models.field_refine.refine_normals` on the
+    fields W v + b of the seen directions), per Mpx beside the moment's path."""
+    rng = np.random.default_rng(0)
+    v = rng.uniform(0.0, 1.0, (pixels, estimator.m)).astype(np.float32)  # (Q, m)
+    operator = LinearOperator(estimator.W, estimator.b, np.float32)
+    fields = np.empty((pixels, estimator.n), dtype=np.float32)
+    seen = H.sum(axis=0) > 0
+
+    def field() -> None:
+        operator.apply(v, fields)
+
+    t_field = _best(field, repeat, "field")
+    t_refine = _best(lambda: refine_normals(fields, domain, seen=seen), repeat, "refine")
+    total = t_field + t_refine
+    print(
+        f"refined normals + albedo of {pixels} float32 pixels ({int(seen.sum())} seen "
+        f"directions): field (W v + b) {t_field / pixels * 1e6:.2f} s/Mpx, refinement "
+        f"{t_refine / pixels * 1e6:.2f} s/Mpx, both {total / pixels * 1e6:.2f} s/Mpx wall "
+        f"({pixels / 1e6 / total:.3f} Mpx/s), "
+        f"{(_CPU['field'] + _CPU['refine']) / pixels * 1e6:.2f} CPU s/Mpx"
     )
 
 
@@ -170,6 +196,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--samples", type=int, default=100_000)
     parser.add_argument("--pixels", type=int, default=2_000_000)
+    parser.add_argument("--refine-pixels", type=int, default=50_000)
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args(argv)
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
@@ -178,6 +205,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     H = np.stack([distribution(domain, d[None], [1.0]) for d in directions])
     estimator = _training(domain, H, args.samples, 1)
     _maps(domain, estimator, args.pixels, args.repeat)
+    _refined(domain, estimator, H, args.refine_pixels, args.repeat)
     _relight(domain, estimator, max(args.repeat, 20))
     _ward(domain, 1)
 

@@ -67,8 +67,9 @@ def check_output(output: str, output_format: str, hemisphere: bool, estimator_id
 
 
 def values_per_pixel(output: str) -> int:
-    """Numbers per pixel vector that the computation of ``output`` holds (3 moments or 1)."""
-    return 3 if output in MOMENT_OUTPUTS else 1
+    """Numbers per pixel vector that the computation of ``output`` holds (the normal and
+    the albedo, 4, or 1)."""
+    return 4 if output in MOMENT_OUTPUTS else 1
 
 
 def field_map_tiles(
@@ -93,7 +94,7 @@ def field_map_tiles(
     channel_axis : bool
         Whether the images had a channel axis (the maps keep one, but normals).
     tile_pixels : int
-        Pixels per tile of the moments (the Ward fit's tiles are smaller, by n).
+        Pixels per tile (the fields' tiles are smaller, by n).
 
     Returns
     -------

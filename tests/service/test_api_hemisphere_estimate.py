@@ -120,9 +120,12 @@ class TestTrainOnADome:
         diffuse = np.array(truth["parameters"]["rho_s"]) == 0.02
         true_gloss = ward_to_rti(0.5, 0.1, 0.3)[2]
         assert_allclose(np.array(answer["gloss"])[~diffuse], true_gloss, rtol=0, atol=0.05)
-        # normals of the moment: exact for diffuse fields, pulled towards the mirror
-        # direction by a lobe (models.field_maps); with rho_s = 0.02 measured 1.0-2.0 deg
-        assert (angle_deg(answer["normals"], NORMAL)[diffuse] < 3.0).all()
+        # normals refined by Lambertian least squares (models.field_refine; the moment
+        # alone measured 1.0-2.0 deg with rho_s = 0.02): with rho_s = 0.02 measured
+        # 0.27-0.49 deg, with the broad lobe of rho_s = 0.15 (alpha 0.3, its tails
+        # outside the mirror cone) 2.0-4.7 deg
+        errors = angle_deg(answer["normals"], NORMAL)
+        assert (errors[diffuse] < 1.0).all() and (errors[~diffuse] < 6.0).all(), errors
         assert_allclose(np.linalg.norm(answer["normals"], axis=1), 1.0, rtol=1e-6)
 
     def test_a_named_prior_with_normals_recovers_diffuse_normals_and_albedo(
