@@ -126,23 +126,33 @@ def _maps(domain, estimator, pixels: int, repeat: int) -> None:  # type: ignore[
 
 
 def _refined(domain, estimator, H, pixels: int, repeat: int) -> None:  # type: ignore[no-untyped-def]
-    """The service's normals and albedo (`models.field_refine.refine_normals` on the
-    fields W v + b of the seen directions), per Mpx beside the moment's path."""
+    """The service's normals and albedo (service.images.field_outputs): the composed
+    moment (A W v + A b) as the start, the fields W v + b on the seen directions only and
+    `models.field_refine.refine_normals` on them, per Mpx beside the moment's path."""
     rng = np.random.default_rng(0)
     v = rng.uniform(0.0, 1.0, (pixels, estimator.m)).astype(np.float32)  # (Q, m)
-    operator = LinearOperator(estimator.W, estimator.b, np.float32)
-    fields = np.empty((pixels, estimator.n), dtype=np.float32)
     seen = H.sum(axis=0) > 0
+    A = moment_operator(domain)
+    moment = LinearOperator(A @ estimator.W, A @ estimator.b, np.float32)
+    operator = LinearOperator(estimator.W[seen], estimator.b[seen], np.float32)
+    M = np.empty((pixels, 3), dtype=np.float32)
+    fields = np.empty((pixels, int(seen.sum())), dtype=np.float32)
+    start: list[np.ndarray] = []
 
     def field() -> None:
+        moment.apply(v, M)
+        start[:] = [normals_albedo_from_moments(M, domain)[0]]
         operator.apply(v, fields)
 
+    def refine() -> None:
+        refine_normals(fields, domain, start[0], seen=seen)
+
     t_field = _best(field, repeat, "field")
-    t_refine = _best(lambda: refine_normals(fields, domain, seen=seen), repeat, "refine")
+    t_refine = _best(refine, repeat, "refine")
     total = t_field + t_refine
     print(
         f"refined normals + albedo of {pixels} float32 pixels ({int(seen.sum())} seen "
-        f"directions): field (W v + b) {t_field / pixels * 1e6:.2f} s/Mpx, refinement "
+        f"directions): start and fields {t_field / pixels * 1e6:.2f} s/Mpx, refinement "
         f"{t_refine / pixels * 1e6:.2f} s/Mpx, both {total / pixels * 1e6:.2f} s/Mpx wall "
         f"({pixels / 1e6 / total:.3f} Mpx/s), "
         f"{(_CPU['field'] + _CPU['refine']) / pixels * 1e6:.2f} CPU s/Mpx"

@@ -74,9 +74,11 @@ def refine_normals(
 
     Parameters
     ----------
-    fields : (..., n) array_like
-        Reflectance fields ``f(w) = rho max(0, n . w)`` on the domain; float32 answers
-        float32 (the sums run in float64).
+    fields : (..., n) or (..., k) array_like
+        Reflectance fields ``f(w) = rho max(0, n . w)`` on the domain, or (with
+        ``normals`` and ``seen`` given) on its k seen directions only (the rest is not
+        used: a service computes only those); float32 answers float32 (the sums run in
+        float64 per block).
     domain : DirectionSet
         The incidence domain (n directions).
     normals : (..., 3) array_like, optional
@@ -131,11 +133,10 @@ def refine_normals(
             f"{type(domain).__name__}: normals exist on hemisphere rigs only"
         )
     dom = domain
-    given = np.asarray(fields)
-    dtype = np.float32 if given.dtype == np.float32 else np.float64
-    f = _values(given, dom.n, "reflectance fields")
-    batch = f.shape[:-1]
     keep_seen = _seen(seen, dom.n)
+    k = int(keep_seen.sum())
+    f = _values(fields, dom.n if normals is None or seen is None else (dom.n, k), "fields")
+    batch = f.shape[:-1]
     c = _camera(camera)
     cos_mirror = _parameters(mirror_deg, shadow_cos, iterations)
     if normals is None:
@@ -148,16 +149,19 @@ def refine_normals(
             )
     w = dom.vectors[keep_seen]
     omega = dom.solid_angles[keep_seen]
-    rows = f.reshape(-1, dom.n)[:, keep_seen]
+    rows = f.reshape(-1, f.shape[-1])
+    if rows.shape[1] != k:  # the whole field: its seen directions
+        rows = rows[:, keep_seen]
     n0 = np.asarray(start, dtype=np.float64).reshape(-1, 3)
-    out_n = np.empty((rows.shape[0], 3), dtype=dtype)
-    out_a = np.empty(rows.shape[0], dtype=dtype)
-    size = max(1, _BLOCK_VALUES // max(1, w.shape[0]))
+    out_n = np.empty((rows.shape[0], 3), dtype=f.dtype)
+    out_a = np.empty(rows.shape[0], dtype=f.dtype)
+    size = max(1, _BLOCK_VALUES // max(1, k))
     for begin in range(0, rows.shape[0], size):
         block = slice(begin, begin + size)
         n, a = _refine_block(
-            rows[block], w, omega, n0[block], c, cos_mirror, shadow_cos, iterations
-        )
+            rows[block].astype(np.float64), w, omega, n0[block], c, cos_mirror, shadow_cos,
+            iterations,
+        )  # fmt: skip
         out_n[block], out_a[block] = n, a
     return out_n.reshape(*batch, 3), out_a.reshape(batch)
 
@@ -198,13 +202,24 @@ def _weights(
     return keep * omega
 
 
-def _values(values: ArrayLike, last: int, what: str) -> Array:
-    """`values` as finite float64 with `last` values on the last axis."""
-    array = finite_array(values, what)
-    if array.ndim == 0 or array.shape[-1] != last:
+def _values(values: ArrayLike, last: int | tuple[int, ...], what: str) -> NDArray[np.floating]:
+    """`values` finite, float32 or float64 (others as float64), with one of `last`
+    values on the last axis (one summed pass, no copy of a float array)."""
+    array = values if isinstance(values, np.ndarray) else np.asarray(values)
+    if array.dtype != np.float32 and array.dtype != np.float64:
+        if array.dtype.kind not in "iuf":
+            raise InvalidInputError(f"{what} must be real numbers, got dtype {array.dtype}")
+        array = array.astype(np.float64)
+    sizes = last if isinstance(last, tuple) else (last,)
+    if array.ndim == 0 or array.shape[-1] not in sizes:
         raise ShapeError(
-            f"{what} must have {last} values on the last axis, got shape {array.shape}"
+            f"{what} must have {' or '.join(map(str, sizes))} values on the last axis, got "
+            f"shape {array.shape}"
         )
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = array.sum()
+    if not np.isfinite(total):
+        finite_array(array, what)  # raises, naming the first NaN or inf
     return array
 
 

@@ -8,7 +8,7 @@ directions (`models.domain`); RTI viewers and photometric stereo want maps of it
   of each pixel's field on the directions the rig's lights reach (``H.sum(axis=0) > 0``),
   shadowed directions and a cone about the mirror direction left out, started from the
   field's first moment (`models.field_refine.refine_normals`; the moment alone is pulled
-  by specular lobes); the field is computed per tile as for the Ward maps; the normal of
+  by specular lobes); the field is computed per tile, on the seen directions only; the normal of
   a colour pixel is that of its channels' mean field, its albedo one per channel (the
   Lambertian factor on that normal);
 - ``kd``, ``ks``, ``gloss`` ((H, W[, C])): isotropic Ward fitted to each pixel's field
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from models.field_maps import ward_maps
+from models.field_maps import moment_operator, normals_albedo_from_moments, ward_maps
 from models.field_refine import refine_normals
 from service.images.pipeline import Normalisation, map_tiles
 from service.images.results import ImageRequestError
@@ -122,23 +122,34 @@ def normals_albedo_of(context: object, v: np.ndarray) -> tuple[np.ndarray, np.nd
     The normal is that of the channels' mean field (as ``output=normals``), the albedo
     one per channel.
     """
-    field = context.estimator.pixel_map("brdf")  # type: ignore[attr-defined]
     flat = np.ascontiguousarray(v, dtype=np.float32).reshape(-1, v.shape[-1])
-    f = np.nan_to_num(field.rows(flat)).reshape(*v.shape[:-1], -1)
-    normals, albedo = _normals_albedo_of_fields(context, f)
-    return np.asarray(normals, dtype=np.float32), np.asarray(albedo, dtype=np.float32)
+    normals, albedo = _normals_albedo_of_vectors(context, flat, v.shape[-2])
+    return (
+        np.asarray(normals, dtype=np.float32).reshape(*v.shape[:-2], 3),
+        np.asarray(albedo, dtype=np.float32).reshape(v.shape[:-1]),
+    )
 
 
-def _normals_albedo_of_fields(context: object, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Normals (..., 3) and albedo (..., C) of fields ``f`` (..., C, n): one function of
-    models (`refine_normals`) on the rig's seen directions."""
-    domain, camera = context.domain, context.camera  # type: ignore[attr-defined]
+def _normals_albedo_of_vectors(
+    context: object, flat: np.ndarray, channels: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Normals (Q, 3) and albedo (Q, C) of pixel vectors ``flat`` (Q C, m), channel last.
+
+    One function of models (`refine_normals`) on the rig's seen directions: the field is
+    computed there only (k of n values), started from the composed moment (A W v + A b).
+    """
+    estimator, domain = context.estimator, context.domain  # type: ignore[attr-defined]
+    camera = context.camera  # type: ignore[attr-defined]
     seen = np.asarray(context.H).sum(axis=0) > 0  # type: ignore[attr-defined]
-    normals, albedo = refine_normals(f.mean(axis=-2), domain, seen=seen, camera=camera)
-    if f.shape[-2] == 1:
-        return normals, albedo[..., None]
-    start = np.broadcast_to(normals[..., None, :], (*f.shape[:-1], 3))
-    _, albedo = refine_normals(f, domain, start, seen=seen, camera=camera, iterations=0)
+    M = estimator.relighting(moment_operator(domain)).rows(flat).astype(np.float64)
+    start, _ = normals_albedo_from_moments(M.reshape(-1, channels, 3).mean(axis=1), domain)
+    field = estimator.pixel_map("brdf", np.flatnonzero(seen))
+    f = np.nan_to_num(field.rows(flat)).reshape(-1, channels, field.k)
+    normals, albedo = refine_normals(f.mean(axis=1), domain, start, seen=seen, camera=camera)
+    if channels == 1:
+        return normals, albedo[:, None]
+    many = np.broadcast_to(normals[:, None, :], (*f.shape[:-1], 3))
+    _, albedo = refine_normals(f, domain, many, seen=seen, camera=camera, iterations=0)
     return normals, albedo
 
 
@@ -151,18 +162,17 @@ def _normals_albedo_map(
     tile_pixels: int,
 ) -> np.ndarray:
     """``output=normals|albedo`` of a decoded stack: the fields per tile, then
-    `_normals_albedo_of_fields` (4 values per pixel and channel: the normal, repeated
+    `_normals_albedo_of_vectors` (4 values per pixel and channel: the normal, repeated
     over the channels, and the channel's albedo)."""
-    field = context.estimator.pixel_map("brdf")  # type: ignore[attr-defined]
     channels = stack.shape[3]
 
     def maps(v: np.ndarray, out: np.ndarray) -> None:
-        f = np.nan_to_num(field.rows(v.T)).reshape(-1, channels, field.k)
-        normals, albedo = _normals_albedo_of_fields(context, f)
+        normals, albedo = _normals_albedo_of_vectors(context, np.ascontiguousarray(v.T), channels)
         out[:3] = np.repeat(normals, channels, axis=0).T
         out[3] = albedo.reshape(-1)
 
-    rows = max(1, _REFINE_TILE_VALUES // max(1, field.k * channels))
+    seen = int((np.asarray(context.H).sum(axis=0) > 0).sum())  # type: ignore[attr-defined]
+    rows = max(1, _REFINE_TILE_VALUES // max(1, seen * channels))
     values = map_tiles(stack, normalisation, maps, 4, tile_pixels=min(tile_pixels, rows))
     if output == "normals":
         return np.ascontiguousarray(values[:, :, 0, :3])

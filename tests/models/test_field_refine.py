@@ -75,6 +75,11 @@ class TestRefineNormals:
         refined, albedo = refine_normals(f, DOMAIN, seen=seen)
         assert_allclose(refined, n, atol=ROUNDING_NORMAL)
         assert_allclose(albedo, 0.8, rtol=ROUNDING_ALBEDO_REL)
+        only_seen = refine_normals(f[seen], DOMAIN, _normal(33.0), seen=seen)
+        assert_allclose(only_seen[0], n, atol=ROUNDING_NORMAL)  # the seen values alone
+        assert_allclose(only_seen[1], 0.8, rtol=ROUNDING_ALBEDO_REL)
+        with pytest.raises(ShapeError):  # the seen values alone need a start
+            refine_normals(f[seen], DOMAIN, seen=seen)
         unmasked, _ = refine_normals(f, DOMAIN, normals=n)
         assert _error_deg(unmasked, n) > 1.0
 
