@@ -196,10 +196,16 @@ def _refine_block(
 def _weights(
     n: Array, w: Array, omega: Array, c: Array, cos_mirror: float, shadow_cos: float
 ) -> Array:
-    """(B, k): the solid angles of the directions kept for each row's normal, else 0."""
-    mirror = 2.0 * (n @ c)[:, None] * n - c
-    keep = (n @ w.T > shadow_cos) & (mirror @ w.T < cos_mirror)
-    return keep * omega
+    """(B, k): the solid angles of the directions kept for each row's normal, else 0.
+
+    One product: the mirror direction's cosine is ``r . w = 2 (n . c)(n . w) - c . w``.
+    """
+    cosine = n @ w.T
+    mirror = cosine * (2.0 * (n @ c))[:, None]
+    mirror -= w @ c
+    keep = cosine > shadow_cos
+    keep &= mirror < cos_mirror
+    return np.where(keep, omega, 0.0)
 
 
 def _values(values: ArrayLike, last: int | tuple[int, ...], what: str) -> NDArray[np.floating]:
