@@ -50,6 +50,7 @@ LIGHT = {
     "ready",
     "listRigs",
     "getRig",
+    "getRigDirections",
     "deleteRig",
     "getSystemMatrix",
     "getSystemMatrixNpy",
