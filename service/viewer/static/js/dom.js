@@ -34,6 +34,26 @@ export function svg(tag, attrs = {}, ...children) {
 }
 
 /** A number with `digits` significant digits (null/undefined as an em dash). */
+/** Call onPoint(event) on a press and on every move while the pointer is held on root. */
+export function dragWith(root, onPoint) {
+  let dragging = false;
+  root.addEventListener("pointerdown", (event) => {
+    dragging = true;
+    root.setPointerCapture(event.pointerId);
+    root.style.cursor = "grabbing";
+    onPoint(event);
+  });
+  root.addEventListener("pointermove", (event) => {
+    if (dragging) onPoint(event);
+  });
+  const stop = () => {
+    dragging = false;
+    root.style.cursor = "";
+  };
+  root.addEventListener("pointerup", stop);
+  root.addEventListener("pointercancel", stop);
+}
+
 export function fmt(value, digits = 4) {
   if (value === null || value === undefined || Number.isNaN(value)) return "\u2014";
   if (typeof value !== "number") return String(value);

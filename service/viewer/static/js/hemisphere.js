@@ -3,7 +3,7 @@
 // focus the widget and use the arrow keys) to set the light's direction theta; the rig's
 // range is the thick arc, the camera's direction a dashed line.
 
-import { svg } from "./dom.js";
+import { dragWith, svg } from "./dom.js";
 
 const SIZE = 300;
 const CX = SIZE / 2;
@@ -82,22 +82,7 @@ export function hemisphere(container, spec) {
     set(snapped);
     spec.onInput(value);
   }
-  let dragging = false;
-  root.addEventListener("pointerdown", (event) => {
-    dragging = true;
-    root.setPointerCapture(event.pointerId);
-    root.style.cursor = "grabbing";
-    fromPointer(event);
-  });
-  root.addEventListener("pointermove", (event) => {
-    if (dragging) fromPointer(event);
-  });
-  const stop = () => {
-    dragging = false;
-    root.style.cursor = "";
-  };
-  root.addEventListener("pointerup", stop);
-  root.addEventListener("pointercancel", stop);
+  dragWith(root, fromPointer);
   root.addEventListener("keydown", (event) => {
     const steps = { ArrowLeft: -1, ArrowDown: -1, ArrowRight: 1, ArrowUp: 1, PageDown: -10, PageUp: 10 };
     if (event.key in steps) {

@@ -7,7 +7,7 @@
 // and lower the elevation (Page Up/Down by ten steps, Home straight above); two labelled
 // number fields take exact values.
 
-import { fmt, h, svg } from "./dom.js";
+import { dragWith, fmt, h, svg } from "./dom.js";
 import { angles, direction, fromDisc } from "./sphere.js";
 
 const SIZE = 300;
@@ -131,22 +131,7 @@ export function lightDisc(container, spec) {
     const azimuth = Math.hypot(u, v) < 1e-3 ? current.azimuth : found.azimuth;
     changed({ azimuth, elevation: found.elevation });
   }
-  let dragging = false;
-  root.addEventListener("pointerdown", (event) => {
-    dragging = true;
-    root.setPointerCapture(event.pointerId);
-    root.style.cursor = "grabbing";
-    fromPointer(event);
-  });
-  root.addEventListener("pointermove", (event) => {
-    if (dragging) fromPointer(event);
-  });
-  const stop = () => {
-    dragging = false;
-    root.style.cursor = "";
-  };
-  root.addEventListener("pointerup", stop);
-  root.addEventListener("pointercancel", stop);
+  dragWith(root, fromPointer);
   root.addEventListener("keydown", (event) => {
     const turns = { ArrowLeft: [-1, 0], ArrowRight: [1, 0], ArrowUp: [0, 1], ArrowDown: [0, -1], PageUp: [0, 10], PageDown: [0, -10] };
     if (event.key in turns) {
