@@ -61,7 +61,7 @@ from service.openapi_parts import binary_content, header_refs, json_content
 from service.rti import importer
 from service.settings import Settings
 
-__all__ = ["IMMUTABLE", "LightQuery", "exposure", "light_of", "router"]
+__all__ = ["IMMUTABLE", "LightQuery", "exposure", "light_of", "loaded_object", "router"]
 
 router = APIRouter(tags=["objects"])
 
@@ -189,7 +189,7 @@ def exposure(scale: str) -> float | None:
     return value
 
 
-def _loaded(catalogue: Catalogue, object_id: str) -> service.LoadedObject:
+def loaded_object(catalogue: Catalogue, object_id: str) -> service.LoadedObject:
     """The object ready to render, through the catalogue's caches."""
     return service.load_object(
         catalogue.store,
@@ -428,7 +428,7 @@ def get_tile(
     """
     if bits not in (8, 16):
         raise Unprocessable(f"bits={bits} is not offered; expected 8 or 16")
-    loaded = _loaded(catalogue, object_id)
+    loaded = loaded_object(catalogue, object_id)
     lit = light_of(light, loaded, catalogue.settings)
     factor = exposure(scale)
     box = service.tile_region(loaded, level, col, row)
@@ -473,7 +473,7 @@ def get_pixel(
     catalogue: CatalogueDep,
 ) -> Response:
     """The estimated BRDF at column x, row y (full resolution) with its predicted error."""
-    loaded = _loaded(catalogue, object_id)
+    loaded = loaded_object(catalogue, object_id)
     return OrjsonResponse(service.pixel(loaded, x, y))
 
 
@@ -546,7 +546,7 @@ def iiif_info(
 ) -> Response:
     """The info.json of the object's image service under ``view`` (level 2, tiled)."""
     settings = catalogue.settings
-    loaded = _loaded(catalogue, object_id)
+    loaded = loaded_object(catalogue, object_id)
     _iiif_light(iiif.parse_view(view), loaded, settings)  # a bad view fails here, not later
     base = str(request.url.replace(query=None)).removesuffix("/info.json")
     document = iiif.info(loaded, base, _size_limits(settings))
@@ -589,7 +589,7 @@ def iiif_image(
 ) -> Response:
     """A region of the relit object, scaled, rotated and encoded (Image API section 4)."""
     settings = catalogue.settings
-    loaded = _loaded(catalogue, object_id)
+    loaded = loaded_object(catalogue, object_id)
     parsed = iiif.parse_view(view)
     light = _iiif_light(parsed, loaded, settings)
     box = iiif.parse_region(region, loaded.width, loaded.height)

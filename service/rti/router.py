@@ -20,19 +20,12 @@ from starlette.responses import Response
 from models.domain import domain_of, is_hemisphere
 from models.reflectance.hemisphere import OPENLIME_ALPHA_LIMITS
 from service.arrays import OrjsonResponse
-from service.deps import (
-    CacheDep,
-    ChunksDep,
-    ObjectId,
-    ObjectsDep,
-    RigsDep,
-    SettingsDep,
-    StoreDep,
-)
+from service.catalogue import Catalogue
+from service.deps import CatalogueDep, ObjectId, SettingsDep
 from service.errors import NotFound, Unprocessable, problem_responses
 from service.families import EXPORT
 from service.objects import service
-from service.objects.router import exposure
+from service.objects.router import exposure, loaded_object
 from service.openapi_parts import binary_content
 from service.rigs.service import load_rig
 from service.rti import iiif
@@ -72,11 +65,7 @@ _PROBLEMS = {
 )
 def export_relight_route(
     object_id: ObjectId,
-    store: StoreDep,
-    chunks: ChunksDep,
-    objects: ObjectsDep,
-    cache: CacheDep,
-    rigs: RigsDep,
+    catalogue: CatalogueDep,
     type: Annotated[
         Literal["ptm", "hsh", "bln"],
         Query(
@@ -121,7 +110,7 @@ def export_relight_route(
         raise Unprocessable(f"terms={terms} is not offered; expected 4 or 9")
     if planes % 3:
         raise Unprocessable(f"planes={planes} is not a multiple of 3 (three per image)")
-    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
+    loaded = loaded_object(catalogue, object_id)
     options = ExportOptions(
         type=type,
         format=format,
@@ -131,7 +120,7 @@ def export_relight_route(
         planes=planes,
         resolution=resolution,
     )
-    content = export_relight(loaded, options, hemisphere_rig=_hemisphere(store, rigs, loaded))
+    content = export_relight(loaded, options, hemisphere_rig=_hemisphere(catalogue, loaded))
     return Response(
         content,
         media_type=ZIP_MEDIA_TYPE,
@@ -155,11 +144,7 @@ def export_relight_route(
 )
 def export_openlime_brdf_route(
     object_id: ObjectId,
-    store: StoreDep,
-    chunks: ChunksDep,
-    objects: ObjectsDep,
-    cache: CacheDep,
-    rigs: RigsDep,
+    catalogue: CatalogueDep,
     alpha_min: Annotated[
         float, Query(gt=0, lt=10, description="alphaLimits[0]: the sharpest lobe (gloss 1).")
     ] = OPENLIME_ALPHA_LIMITS[0],
@@ -175,8 +160,8 @@ def export_openlime_brdf_route(
     """
     if not alpha_min < alpha_max:
         raise Unprocessable(f"alpha_min ({alpha_min}) must be below alpha_max ({alpha_max})")
-    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
-    definition = load_rig(store, rigs, loaded.stored.rig_id).definition
+    loaded = loaded_object(catalogue, object_id)
+    definition = load_rig(catalogue.store, catalogue.rigs, loaded.stored.rig_id).definition
     fields, domain = fields_of(loaded, definition)
     camera = (definition.get("camera") or {}).get("direction", (0.0, 0.0, 1.0))
     content = openlime_brdf_zip(
@@ -196,9 +181,10 @@ def export_openlime_brdf_route(
 _PLANES = iiif.PlaneCache()
 
 
-def _hemisphere(store: Any, rigs: Any, loaded: service.LoadedObject) -> bool:
+def _hemisphere(catalogue: Catalogue, loaded: service.LoadedObject) -> bool:
     """Whether the object's rig is a hemisphere rig (directional lights)."""
-    return is_hemisphere(domain_of(load_rig(store, rigs, loaded.stored.rig_id).definition))
+    rig = load_rig(catalogue.store, catalogue.rigs, loaded.stored.rig_id)
+    return is_hemisphere(domain_of(rig.definition))
 
 
 _EXPORT = Annotated[
@@ -207,13 +193,11 @@ _EXPORT = Annotated[
 _PLANE = Annotated[str, Path(max_length=16, description="plane_0, plane_1, ...")]
 
 
-def _export_of(
-    name: str, object_id: str, store: Any, chunks: Any, objects: Any, cache: Any, rigs: Any
-) -> tuple[dict[str, Any], Any]:
+def _export_of(name: str, object_id: str, catalogue: Catalogue) -> tuple[dict[str, Any], Any]:
     if name not in iiif.EXPORTS:
         raise NotFound(f"{name!r} names no export; expected one of {sorted(iiif.EXPORTS)}")
-    loaded = service.load_object(store, chunks, objects, cache, rigs, object_id)
-    hemisphere_rig = _hemisphere(store, rigs, loaded)
+    loaded = loaded_object(catalogue, object_id)
+    hemisphere_rig = _hemisphere(catalogue, loaded)
     return _PLANES.get(
         (object_id, name),
         lambda: export_planes(loaded, iiif.EXPORTS[name], hemisphere_rig=hemisphere_rig),
@@ -239,14 +223,10 @@ def _limits(settings: Settings) -> Any:
 def rti_info(
     object_id: ObjectId,
     export: _EXPORT,
-    store: StoreDep,
-    chunks: ChunksDep,
-    objects: ObjectsDep,
-    cache: CacheDep,
-    rigs: RigsDep,
+    catalogue: CatalogueDep,
 ) -> Response:
     """The export's ``info.json``; plane image j is the IIIF service ``.../plane_{j}``."""
-    header, _ = _export_of(export, object_id, store, chunks, objects, cache, rigs)
+    header, _ = _export_of(export, object_id, catalogue)
     return OrjsonResponse(header)
 
 
@@ -266,15 +246,11 @@ def rti_plane_info(
     export: _EXPORT,
     plane: _PLANE,
     request: Request,
-    store: StoreDep,
-    chunks: ChunksDep,
-    objects: ObjectsDep,
-    cache: CacheDep,
-    rigs: RigsDep,
+    catalogue: CatalogueDep,
     settings: SettingsDep,
 ) -> Response:
     """The info.json of plane image ``plane`` (three coefficient planes in R, G, B)."""
-    _, codes = _export_of(export, object_id, store, chunks, objects, cache, rigs)
+    _, codes = _export_of(export, object_id, catalogue)
     iiif.plane_image(codes, plane)  # an unknown plane is a 404 here
     base = str(request.url.replace(query=None)).removesuffix("/info.json")
     height, width = codes.shape[:2]
@@ -304,15 +280,11 @@ def rti_plane_image(
     rotation: Annotated[str, Path(max_length=32, description="0, 90, 180, 270, !n (mirror).")],
     quality: Annotated[str, Path(max_length=32, description="default, color, gray.")],
     format: Annotated[str, Path(max_length=8, description="png (exact codes) or jpg.")],
-    store: StoreDep,
-    chunks: ChunksDep,
-    objects: ObjectsDep,
-    cache: CacheDep,
-    rigs: RigsDep,
+    catalogue: CatalogueDep,
     settings: SettingsDep,
 ) -> Response:
     """A region of a plane image, scaled, rotated and encoded (Image API section 4)."""
-    _, codes = _export_of(export, object_id, store, chunks, objects, cache, rigs)
+    _, codes = _export_of(export, object_id, catalogue)
     image = iiif.plane_image(codes, plane)
     content, media_type = iiif.render_plane(
         image, region, size, rotation, quality, format, _limits(settings)
