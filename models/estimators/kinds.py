@@ -21,30 +21,46 @@ interface and colour-science's registries of methods):
   with given ``include`` (the BRDF and every extra array), so a caller can bound an
   answer before computing it;
 - ``to_stored`` / ``from_stored`` are its stored form (arrays and JSON metadata, with a
-  ``kind``), and `estimator_from_stored` rebuilds any stored estimator through `KINDS`.
+  ``kind``), and `estimator_from_stored` rebuilds any stored estimator through `KINDS`;
+- `Training` is how a training method trains and which sample forms it takes, and
+  `training_method` finds it in `TRAINING` by name: its caller (the service's training
+  endpoint) never asks which method it has.
 
-A new kind is one module that implements the interface and calls `register_kind` with
-its stored ``kind`` and loader.
+A new kind is one module that implements the interface, calls `register_kind` with its
+stored ``kind`` and loader, and `register_training` with each method that trains it.
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from models.errors import InvalidInputError
+from models.errors import InvalidInputError, UnknownNameError
 from models.estimators.maps import PixelMap
 
-__all__ = ["KINDS", "BrdfEstimator", "Estimation", "estimator_from_stored", "register_kind"]
+__all__ = [
+    "KINDS",
+    "TRAINING",
+    "BrdfEstimator",
+    "Estimation",
+    "Training",
+    "TrainingInput",
+    "TrainingRig",
+    "estimator_from_stored",
+    "register_kind",
+    "register_training",
+    "training_method",
+]
 
 _KIND_MODULES = (
     "models.estimators.linear",
     "models.estimators.mixture",
+    "models.estimators.training",
     "models.model_fit",
     "models.rti.estimator",
 )
@@ -213,6 +229,194 @@ def estimator_from_stored(
 def _load_kinds() -> None:
     for module in _KIND_MODULES:
         importlib.import_module(module)
+
+
+class TrainingRig(Protocol):
+    """What a training method needs of a rig (the service's rig value is one).
+
+    Attributes
+    ----------
+    H : (m, n) ndarray
+        The system matrix s L.
+    domain : AngleGrid or DirectionSet
+        The n incidence angles (in-plane rig) or directions (hemisphere rig).
+    illuminations : sequence
+        The m illuminations (`models.lights` values).
+    view_deg : float or None
+        In-plane rigs: the camera angle in degrees (None on a hemisphere rig).
+    sensitivity : float
+        Camera total sensitivity s.
+    camera : (3,) tuple of float
+        Hemisphere rigs: the unit direction towards the camera.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> from models.grid import AngleGrid
+    >>> from models.lights import SourceArray
+    >>> from models.system import system_matrix
+    >>> grid = AngleGrid.from_range(0, 80, 10)
+    >>> lights = [SourceArray(centre_deg=c, distance_cm=10) for c in (20, 40, 60)]
+    >>> rig = SimpleNamespace(H=system_matrix(lights, grid), domain=grid, illuminations=lights,
+    ...                       view_deg=45.0, sensitivity=1.0, camera=(0.0, 0.0, 1.0))
+    >>> training_method("pseudo_inverse").fit(rig, TrainingInput(None)).W.shape
+    (9, 3)
+    """
+
+    @property
+    def H(self) -> NDArray[np.float64]: ...  # noqa: N802 (the paper's symbol)
+    @property
+    def domain(self) -> Any: ...
+    @property
+    def illuminations(self) -> Sequence[Any]: ...
+    @property
+    def view_deg(self) -> float | None: ...
+    @property
+    def sensitivity(self) -> float: ...
+    @property
+    def camera(self) -> tuple[float, float, float]: ...
+
+
+@dataclass(frozen=True)
+class TrainingInput:
+    """The samples of one training request, in the forms a training method takes.
+
+    At most one of `samples`, `parameters` (with `family`) and `components` holds the
+    training samples; none of them when the method trains without samples.
+
+    Attributes
+    ----------
+    noise : models.noise.NoiseModel
+        The camera noise.
+    samples : (N, n) ndarray, optional
+        Explicit sample vectors on the rig's domain (BRDFs on a grid, fields on
+        directions).
+    family : str, optional
+        The family of a parameter grid, or the family a `Training.fits_family` method
+        fits (``"auto"``: the best of `families` per pixel).
+    parameters : mapping of str to list of float, optional
+        A parameter grid (all combinations); for a method that fits a family, the
+        ranges that bound the fit.
+    families : tuple of str, optional
+        The families to choose from with ``family="auto"``.
+    components : tuple of (str, (N_k, n) ndarray), optional
+        Labelled sample sets on the rig's domain: a `Training.mixes_sets` method trains
+        one component per set, the others pool them.
+    split : int, optional
+        A `Training.mixes_sets` method with one set: split it into this many components.
+    weights : tuple of float, optional
+        A `Training.mixes_sets` method: the components' prior weights.
+
+    Examples
+    --------
+    >>> given = TrainingInput(None, family="lambert", parameters={"rho_d": [0.2, 0.8]})
+    >>> given.family, given.samples is None
+    ('lambert', True)
+    """
+
+    noise: Any
+    samples: NDArray[np.float64] | None = None
+    family: str | None = None
+    parameters: Mapping[str, Sequence[float]] | None = None
+    families: tuple[str, ...] | None = None
+    components: tuple[tuple[str, NDArray[np.float64]], ...] | None = None
+    split: int | None = None
+    weights: tuple[float, ...] | None = None
+
+
+Fit = Callable[[TrainingRig, TrainingInput], BrdfEstimator]
+
+
+@dataclass(frozen=True)
+class Training:
+    """How one training method trains, and which forms of samples it takes.
+
+    Attributes
+    ----------
+    method : str
+        The method's name (``wiener``, ``wiener_mixture``, ``model_fit`` ...).
+    fit : callable
+        ``(rig, given) -> estimator``: trains on a `TrainingRig` from a `TrainingInput`.
+    fits_family : bool
+        It fits a reflectance family per pixel: ``family`` names it (and is part of the
+        request that identifies the estimator), and a parameter grid or a prior only
+        bounds the family's parameters.
+    mixes_sets : bool
+        It trains one component per sample set (a prior's own components, or one set
+        split into ``split``); the others pool every set into one.
+    from_vectors : bool
+        It trains from explicit sample vectors alone (an ``.npy`` body).
+
+    Examples
+    --------
+    >>> wiener = training_method("wiener")
+    >>> wiener.fits_family, wiener.mixes_sets, wiener.from_vectors
+    (False, False, True)
+    >>> training_method("wiener_mixture").mixes_sets, training_method("model_fit").fits_family
+    (True, True)
+    """
+
+    method: str
+    fit: Fit
+    fits_family: bool = False
+    mixes_sets: bool = False
+    from_vectors: bool = True
+
+
+TRAINING: dict[str, Training] = {}
+"""Training method -> its `Training`; filled by `register_training`."""
+
+
+def register_training(training: Training) -> None:
+    """Register a training method (called once by the module that trains it).
+
+    Parameters
+    ----------
+    training : Training
+        The method, how it trains and the sample forms it takes.
+
+    Examples
+    --------
+    >>> register_training(training_method("wiener"))  # registering again changes nothing
+    >>> sorted(TRAINING)[:3]
+    ['inverse', 'model_fit', 'pseudo_inverse']
+    """
+    TRAINING[training.method] = training
+
+
+def training_method(method: str) -> Training:
+    """The registered `Training` of a method.
+
+    Parameters
+    ----------
+    method : str
+        The training method's name.
+
+    Returns
+    -------
+    Training
+
+    Raises
+    ------
+    UnknownNameError
+        For a method no module registered.
+
+    Examples
+    --------
+    >>> training_method("wiener_affine").method
+    'wiener_affine'
+    >>> training_method("nope")
+    Traceback (most recent call last):
+    ...
+    models.errors.UnknownNameError: unknown training method 'nope'; expected one of [...]
+    """
+    _load_kinds()
+    training = TRAINING.get(method) if isinstance(method, str) else None
+    if training is None:
+        raise UnknownNameError(
+            f"unknown training method {method!r}; expected one of {sorted(TRAINING)}"
+        )
+    return training
 
 
 def refuse_options(

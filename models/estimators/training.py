@@ -4,6 +4,11 @@ It dispatches over `models.estimators.methods.METHODS` (the linear methods) and
 ``wiener_mixture``, trained here: one affine MMSE estimator per component (the sets
 given, or one set split by `models.estimators.kmeans`) and the mixture's predicted error
 measured on the training samples (`models.estimators.mixture.MixtureEstimator`).
+
+Each of these methods registers its `models.estimators.kinds.Training` here: it trains on
+a rig from a `models.estimators.kinds.TrainingInput`, a linear method from the one set
+its samples pool into (explicit vectors, a parameter grid evaluated on the rig's domain,
+or every sample set), ``wiener_mixture`` from one component per set.
 """
 
 from __future__ import annotations
@@ -16,7 +21,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from models._validation import finite_array, matrix
+from models.domain import is_hemisphere, training_samples
 from models.errors import IllConditionedError, InvalidInputError, UnknownNameError
+from models.estimators.kinds import Training, TrainingInput, TrainingRig, register_training
 from models.estimators.kmeans import _split
 from models.estimators.linear import Estimator
 from models.estimators.methods import METHODS
@@ -33,6 +40,8 @@ from models.estimators.solve import (
 )
 from models.grid import AngleGrid
 from models.noise import NoiseModel, noise_from_spec
+from models.reflectance import sample_brdfs
+from models.sample_sets import sample_set
 
 __all__ = ["train"]
 
@@ -277,3 +286,59 @@ def _train_wiener_mixture(
         pi, stacked["mu"], stacked["W"], stacked["b"], stacked["L"], stacked["E"],
         stacked["Hmu"], angles_deg, noise, summary, E, tuple(labels),
     )  # fmt: skip
+
+
+# --- the registered training methods ------------------------------------------------
+
+
+def _grid_angles(rig: TrainingRig) -> NDArray[np.float64] | None:
+    """The grid angles an estimator carries (None on a hemisphere rig: the indices)."""
+    return None if is_hemisphere(rig.domain) else rig.domain.degrees
+
+
+def _pooled(rig: TrainingRig, given: TrainingInput) -> NDArray[np.float64] | None:
+    """The one sample set of a pooling method: every set, a grid on the domain, or vectors."""
+    if given.components is not None:
+        return np.concatenate([vectors for _, vectors in given.components])
+    if given.samples is None and given.parameters is not None:
+        assert given.family is not None
+        if is_hemisphere(rig.domain):
+            grid_set = sample_set({"model": given.family, "parameters": given.parameters})
+            return training_samples(grid_set, rig.domain, camera=rig.camera)
+        return sample_brdfs(given.family, rig.domain, rig.view_deg, given.parameters)
+    return given.samples
+
+
+def _linear(method: str) -> Training:
+    def fit(rig: TrainingRig, given: TrainingInput) -> Estimator:
+        estimator = train(method, rig.H, _pooled(rig, given), given.noise, _grid_angles(rig))
+        assert isinstance(estimator, Estimator)
+        return estimator
+
+    return Training(method, fit)
+
+
+def _fit_mixture(rig: TrainingRig, given: TrainingInput) -> Estimator | MixtureEstimator:
+    angles = _grid_angles(rig)
+    if given.components is None:
+        return train("wiener_mixture", rig.H, _pooled(rig, given), given.noise, angles,
+                     components=given.split)  # fmt: skip
+    if given.split:
+        ((label, pooled),) = given.components
+        labels = [label] if given.split == 1 else [f"{label} {k}" for k in range(given.split)]
+        return train("wiener_mixture", rig.H, pooled, given.noise, angles,
+                     components=given.split, labels=labels)  # fmt: skip
+    return train(
+        "wiener_mixture",
+        rig.H,
+        [vectors for _, vectors in given.components],
+        given.noise,
+        angles,
+        weights=given.weights,
+        labels=[label for label, _ in given.components],
+    )
+
+
+for _method in METHODS:
+    register_training(_linear(_method))
+register_training(Training("wiener_mixture", _fit_mixture, mixes_sets=True, from_vectors=False))

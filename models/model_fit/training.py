@@ -5,6 +5,9 @@ Training precomputes per rig the exact rays of every illumination as the ray mat
 the diffuse response a = s A 1, and a table over the shape parameters q_j of the
 unit-lobe pixel vectors b_j = s A g(theta; q_j); then measures the predicted error on
 noisy simulated pixels of the parameter grid.
+
+``model_fit`` registers its `models.estimators.kinds.Training` here: it fits the family a
+request names, within the ranges of its parameter grid or prior.
 """
 
 from __future__ import annotations
@@ -17,7 +20,9 @@ from typing import Any
 import numpy as np
 
 from models._validation import finite_array
+from models.domain import is_hemisphere
 from models.errors import InvalidInputError, UnknownNameError
+from models.estimators.kinds import Training, TrainingInput, TrainingRig, register_training
 from models.grid import AngleGrid
 from models.lights import ray_matrix
 from models.model_fit.estimator import ModelFitEstimator, _noise_spec, _tolerances
@@ -465,3 +470,32 @@ def _measure_rmse(
     if not np.any(valid):
         return float("nan"), count
     return float(np.sqrt(np.mean((fitted[valid] - truth[valid]) ** 2))), count
+
+
+def _fit(rig: TrainingRig, given: TrainingInput) -> ModelFitEstimator | ModelSelectionEstimator:
+    """``model_fit``'s `models.estimators.kinds.Training`: the named family on an in-plane rig."""
+    if is_hemisphere(rig.domain):
+        raise InvalidInputError(
+            "model_fit fits a reflectance family per pixel in the incidence plane (normal "
+            "+z, each ray at its own angle); on a hemisphere rig every pixel has its own "
+            "unknown normal as well, which this fit does not estimate. Train wiener, "
+            'wiener_affine or wiener_mixture with samples that take "normals" (e.g. '
+            '{"prior": "common-materials", "normals": {"max_tilt_deg": 30}}); the estimate '
+            "answers the field, normals, albedo and the Ward kd, ks, gloss maps"
+        )
+    if given.family is None:
+        raise InvalidInputError('model_fit needs the family to fit (e.g. "ward")')
+    assert rig.view_deg is not None
+    return train_model_fit(
+        given.family,
+        rig.illuminations,
+        rig.domain,
+        rig.view_deg,
+        rig.sensitivity,
+        parameters=given.parameters,
+        noise=given.noise,
+        families=given.families,
+    )
+
+
+register_training(Training("model_fit", _fit, fits_family=True, from_vectors=False))

@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from models.estimators import MAX_COMPONENTS
 from models.estimators import METHODS as LINEAR_TRAINERS
+from models.estimators.kinds import training_method
 from models.model_fit import MODEL_FIT_FAMILIES
 from service.schemas import (
     ID_DESCRIPTION,
@@ -144,15 +145,16 @@ class TrainRequest(ApiModel):
 
     @model_validator(mode="after")
     def _consistent(self) -> TrainRequest:
+        training = training_method(self.method)
         if self.families is not None and self.model != "auto":
             raise ValueError('"families" applies to method model_fit with model "auto" only')
-        if self.method == "model_fit" and self.model == "auto" and self.samples is not None:
+        if training.fits_family and self.model == "auto" and self.samples is not None:
             raise ValueError(
                 'model_fit with model "auto" fits every family over its default range and '
                 'takes no "samples"; train one family (e.g. "model": "ward") to bound its '
                 "parameters"
             )
-        if self.method != "wiener_mixture":
+        if not training.mixes_sets:
             if isinstance(self.samples, MixtureSamples):
                 raise ValueError(
                     f'samples {{"mixture": [...]}} apply to wiener_mixture only, not {self.method}'
@@ -168,7 +170,7 @@ class TrainRequest(ApiModel):
             raise ValueError(
                 '"components" splits one sample set; a mixture list is one component per set'
             )
-        if self.method == "model_fit":
+        if training.fits_family:
             if self.model is None:
                 raise ValueError('model_fit needs "model", the family to fit (e.g. "ward")')
             if self.samples is not None and not isinstance(

@@ -18,8 +18,9 @@ Offers:
 - `estimator_out`, `matrix_out`, `estimate`: the response models.
 - `get_estimator`, `list_estimators`, `delete_estimator`.
 
-The numbers come from `models` (`models.estimators.train`,
-`models.model_fit.train_model_fit`, `models.reflectance.sample_brdfs`).
+The numbers come from `models`: each method trains through its registered
+`models.estimators.kinds.Training` (`models.estimators.kinds.training_method`), which
+also says which forms of samples it takes.
 """
 
 from __future__ import annotations
@@ -33,13 +34,10 @@ from typing import Any
 import numpy as np
 
 from models.domain import training_samples
-from models.estimators import BrdfEstimator, estimator_from_stored, train
-from models.model_fit import (
-    train_model_fit,
-)
+from models.estimators import BrdfEstimator, estimator_from_stored
+from models.estimators.kinds import TrainingInput, training_method
 from models.noise import NoiseModel, NoNoise
 from models.priors import get_prior
-from models.reflectance import sample_brdfs
 from models.sample_sets import sample_set
 from service.errors import Conflict, EstimatorNotFound, RigNotFound, Unprocessable
 from service.estimators.schemas import (
@@ -50,6 +48,7 @@ from service.estimators.schemas import (
     PredictedError,
     TrainRequest,
 )
+from service.estimators.schemas import METHODS as TRAINING_METHODS
 from service.identity import array_digest, estimator_id
 from service.limits import too_large
 from service.rigs.service import Rig, count_combinations, load_rig
@@ -170,7 +169,7 @@ class TrainingJob:
             }
         elif self.parameters is not None:
             request["samples"] = {"model": self.model, "parameters": self.parameters}
-        if self.method == "model_fit":
+        if training_method(self.method).fits_family:
             request["model"] = self.model
         if self.families is not None:
             request["families"] = list(self.families)
@@ -246,12 +245,13 @@ def job_from_json(request: TrainRequest) -> TrainingJob:
     noise = request.noise.to_noise() if request.noise is not None else NoNoise()
     samples = request.samples
     method = request.method
-    if method == "model_fit" and isinstance(samples, PriorSamples):
+    training = training_method(method)
+    if training.fits_family and isinstance(samples, PriorSamples):
         assert request.model is not None
         return TrainingJob(
             method, None, request.model, _prior_bounds(samples.prior, request.model), noise
         )
-    if method != "wiener_mixture":
+    if not training.mixes_sets:
         if isinstance(samples, BrdfSamples):
             return TrainingJob(method, np.asarray(samples.brdfs, dtype=np.float64), None, None,
                                noise)  # fmt: skip
@@ -270,14 +270,14 @@ def job_from_json(request: TrainRequest) -> TrainingJob:
         return TrainingJob(method, None, None, None, noise, components=components, spec=spec,
                            weights=weights)  # fmt: skip
     label, sets, spec = _set_spec(samples)
-    if method == "wiener_mixture" and isinstance(samples, PriorSamples) and not request.components:
+    if training.mixes_sets and isinstance(samples, PriorSamples) and not request.components:
         # a prior's own components, one Gaussian each
         components = tuple(
             (component_label, ({**s.to_spec(), **_normals(samples)},))
             for component_label, s in get_prior(samples.prior).components
         )
         return TrainingJob(method, None, None, None, noise, components=components, spec=spec)
-    split = request.components if method == "wiener_mixture" else None
+    split = request.components if training.mixes_sets else None
     return TrainingJob(method, None, None, None, noise, components=((label, sets),), spec=spec,
                        split=split)  # fmt: skip
 
@@ -296,7 +296,7 @@ def job_from_npy(samples: np.ndarray, method: str | None, noise: NoiseModel) -> 
             "an .npy training body needs the query parameter method (one of "
             f"{', '.join(LINEAR_METHODS)})"
         )
-    if method not in LINEAR_METHODS:
+    if method not in TRAINING_METHODS or not training_method(method).from_vectors:
         raise Unprocessable(
             f"method {method!r} cannot be trained from .npy BRDFs; expected one of "
             f"{', '.join(LINEAR_METHODS)} (model_fit takes a JSON parameter grid)"
@@ -372,50 +372,28 @@ _training_locks = _KeyedLocks()
 
 
 def _train(job: TrainingJob, rig: Rig) -> AnyEstimator:
-    if job.method == "model_fit" and rig.hemisphere:
-        raise Unprocessable(
-            "model_fit fits a reflectance family per pixel in the incidence plane (normal "
-            "+z, each ray at its own angle); on a hemisphere rig every pixel has its own "
-            "unknown normal as well, which this fit does not estimate. Train wiener, "
-            'wiener_affine or wiener_mixture with samples that take "normals" (e.g. '
-            '{"prior": "common-materials", "normals": {"max_tilt_deg": 30}}); the estimate '
-            "answers the field, normals, albedo and the Ward kd, ks, gloss maps"
-        )
-    if job.method == "model_fit":
-        assert job.model is not None
-        return train_model_fit(
-            job.model,
-            rig.illuminations,
-            rig.grid,
-            rig.view_deg,
-            rig.sensitivity,
-            parameters=job.parameters,
-            noise=job.noise,
-            families=job.families,
-        )
-    if job.components is not None:
-        return _train_sets(job, rig)
-    samples = job.brdfs
-    if samples is None and job.parameters is not None:
-        assert job.model is not None
-        if rig.hemisphere:
-            grid_set = sample_set({"model": job.model, "parameters": job.parameters})
-            samples = _on_domain(grid_set, rig)
-        else:
-            samples = sample_brdfs(job.model, rig.grid, rig.view_deg, job.parameters)
-    if samples is not None and samples.shape[-1] != rig.n:
+    """Train the job's method on the rig (`models.estimators.kinds.training_method`)."""
+    if job.brdfs is not None and job.brdfs.shape[-1] != rig.n:
         what = "directions" if rig.hemisphere else "angles"
         raise Unprocessable(
-            f"the sample BRDFs have {samples.shape[-1]} values each but the rig's domain has "
-            f"n = {rig.n} {what}; expected one value per grid angle or direction",
+            f"the sample BRDFs have {job.brdfs.shape[-1]} values each but the rig's domain "
+            f"has n = {rig.n} {what}; expected one value per grid angle or direction",
             n=rig.n,
         )
-    return train(job.method, rig.H, samples, job.noise, angles_deg=_angles(rig))
-
-
-def _angles(rig: Rig) -> np.ndarray | None:
-    """The grid angles an estimator carries (None on a hemisphere rig: the indices)."""
-    return None if rig.hemisphere else rig.grid.degrees
+    components = None
+    if job.components is not None:
+        components = tuple((label, _component_brdfs(sets, rig)) for label, sets in job.components)
+    given = TrainingInput(
+        job.noise,
+        samples=job.brdfs,
+        family=job.model,
+        parameters=job.parameters,
+        families=job.families,
+        components=components,
+        split=job.split,
+        weights=job.weights,
+    )
+    return training_method(job.method).fit(rig, given)
 
 
 def _on_domain(samples: Any, rig: Rig) -> np.ndarray:
@@ -433,29 +411,6 @@ def _component_brdfs(sets: tuple[dict[str, Any], ...], rig: Rig) -> np.ndarray:
             "grid (e.g. a very sharp lobe at grazing angles); narrow its ranges"
         )
     return brdfs
-
-
-def _train_sets(job: TrainingJob, rig: Rig) -> AnyEstimator:
-    """Train from the sample sets of issue 10 (random, layered, prior, mixture)."""
-    assert job.components is not None
-    components = [(label, _component_brdfs(sets, rig)) for label, sets in job.components]
-    if job.method != "wiener_mixture":
-        pooled = np.concatenate([brdfs for _, brdfs in components])
-        return train(job.method, rig.H, pooled, job.noise, angles_deg=_angles(rig))
-    if job.split:
-        ((label, pooled),) = components
-        labels = [label] if job.split == 1 else [f"{label} {k}" for k in range(job.split)]
-        return train("wiener_mixture", rig.H, pooled, job.noise, _angles(rig),
-                     components=job.split, labels=labels)  # fmt: skip
-    return train(
-        "wiener_mixture",
-        rig.H,
-        [brdfs for _, brdfs in components],
-        job.noise,
-        _angles(rig),
-        weights=job.weights,
-        labels=[label for label, _ in components],
-    )
 
 
 def train_estimator(
