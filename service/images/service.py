@@ -145,7 +145,7 @@ class ImageContext:
         domain: Domain | None = None,
         camera: tuple[float, float, float] = (0.0, 0.0, 1.0),
     ) -> None:
-        if not isinstance(estimator, BrdfEstimator):
+        if isinstance(estimator, np.ndarray):  # a bare linear map W, with b and the grid
             W = np.asarray(estimator, dtype=np.float64)
             n = W.shape[0]
             offset = np.zeros(n) if b is None else b

@@ -530,9 +530,6 @@ def sweep_orphans(store: Store, chunks: ChunkStore, older_than_s: float = 3600.0
 def object_out(stored: StoredObject, base_url: str = "/v1") -> ObjectOut:
     """The response of an object."""
     meta = stored.metadata
-    layers = meta.get("layers") or (
-        ["relit", "brdf"] if meta.get("kind") == "linear" else ["relit"]
-    )
     return ObjectOut(
         **{
             "id": stored.id,
@@ -550,7 +547,7 @@ def object_out(stored: StoredObject, base_url: str = "/v1") -> ObjectOut:
             "white": meta["white"],
             "tile_size": meta["tile_size"],
             "max_level": meta["max_level"],
-            "layers": layers,
+            "layers": meta["layers"],
             "exposure_reference": meta["exposure_reference"],
             "warnings": list(meta.get("warnings", [])),
             "tiles": f"{base_url}/objects/{stored.id}/tiles/{{level}}/{{col}}/{{row}}.png",
