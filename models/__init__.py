@@ -24,6 +24,7 @@ One module per concept:
 - `models.least_squares`: the batched bounded damped-Newton (Levenberg-Marquardt) solver.
 - `models.model_fit`: model-constrained estimation at Wiener speed.
 - `models.relighting`: s l_new^t rho, and its linear form for stored pixel vectors.
+- `models.luma`: the grey value of RGB pixels (BT.709 weights).
 - `models.rti`: RTI interchange: PTM, HSH and bilinear light bases, least-squares fits,
   8-bit planes, and PCA planes that carry a linear estimator's relighting.
 - `models.simulation`: the patent's simulation; `models.simulation_report` its table,

@@ -14,6 +14,8 @@ and constants), so that coefficients fitted in them decode in those viewers to w
 - `legacy_hsh_basis`: the same functions as relight (and RTIViewer's ``.rti`` files)
   evaluate them: pi to float precision, theta at most pi/2 - 0.01.
 - `light_basis(kind, directions)`: the dispatcher over `LIGHT_BASES`.
+- `unit_directions(directions)`: validated unit light directions; `lights_above(lights,
+  min_z)`: a capture's lights normalised, those at or below ``z = min_z`` left out.
 - `bilinear_nodes(resolution)`, `bilinear_weights(directions, resolution)`: OpenLIME's
   ``bilinear`` (``bln``) light basis, a resolution x resolution grid of light directions
   on the octahedral map of the hemisphere, rotated 45 degrees, and the bilinear weights of
@@ -43,6 +45,7 @@ __all__ = [
     "hsh_basis",
     "legacy_hsh_basis",
     "light_basis",
+    "lights_above",
     "ptm_basis",
     "unit_directions",
 ]
@@ -81,6 +84,42 @@ def unit_directions(directions: ArrayLike) -> NDArray[np.float64]:
     if np.any(d[..., 2] < -1e-12):
         raise InvalidInputError("a light direction points below the horizon (z < 0)")
     return d
+
+
+def lights_above(lights: ArrayLike, min_z: float) -> NDArray[np.float64]:
+    """A capture's light directions (T, 3), normalised, without those at or below z = min_z.
+
+    Unlike `unit_directions` nothing is refused: a zero vector (which stays zero) and a
+    light below the horizon are left out like one at grazing incidence.
+
+    Parameters
+    ----------
+    lights : (T, 3) array_like
+        Light directions, any length (finite).
+    min_z : float
+        The lowest z kept (exclusive).
+
+    Returns
+    -------
+    (T', 3) ndarray
+        The unit directions kept, in their order.
+
+    Raises
+    ------
+    ShapeError
+        If the lights are not (T, 3).
+
+    Examples
+    --------
+    >>> lights_above([[0, 0, 2], [1, 0, 0], [0, 0, 0], [3, 0, 4]], 0.02).tolist()
+    [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]]
+    """
+    d = finite_array(lights, "light directions")
+    if d.ndim != 2 or d.shape[1] != 3:
+        raise ShapeError(f"lights must be (T, 3), got {d.shape}")
+    norms = np.linalg.norm(d, axis=1, keepdims=True)
+    unit = d / np.where(norms > 0, norms, 1.0)
+    return unit[unit[:, 2] > min_z]
 
 
 def ptm_basis(directions: ArrayLike) -> NDArray[np.float64]:

@@ -59,6 +59,7 @@ import imagecodecs
 import numpy as np
 import pydantic_core
 
+from models.luma import luma
 from service.budget import check_time
 from service.errors import BadRequest, NotFound
 from service.objects.schemas import TILE_SIZE, IIIFInfo
@@ -92,7 +93,6 @@ FORMATS = {"jpg": "image/jpeg", "png": "image/png", "tif": "image/tiff"}
 _NUMBER = r"\d+(?:\.\d*)?|\.\d+"
 _PIXELS = re.compile(r"^(\d+),(\d+),(\d+),(\d+)$")
 _PERCENT = re.compile(rf"^pct:({_NUMBER}),({_NUMBER}),({_NUMBER}),({_NUMBER})$")
-_LUMA = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)  # Rec. 709
 _JPEG_QUALITY = 90
 _VIEW_KEYS = frozenset({"light", "illumination", "scale", "layer", "angle_deg"})
 
@@ -547,7 +547,7 @@ def render(
     check_time()
     image = _resample(values, (lx - x0, ly - y0, lw, lh), (out_h, out_w))
     if quality in ("gray", "bitonal") and image.shape[-1] == 3:
-        image = (image @ _LUMA)[..., None]
+        image = luma(image)
     mirror, turns = rotation
     if mirror:
         image = image[:, ::-1]

@@ -29,6 +29,7 @@ from typing import Any
 import imagecodecs
 import numpy as np
 
+from models.luma import luma
 from service.errors import NotFound
 from service.objects.iiif import (
     CONTEXT,
@@ -51,7 +52,6 @@ EXPORTS = {
 }
 PLANE_FORMATS = {"png": "image/png", "jpg": "image/jpeg"}
 _QUALITIES = ("default", "color", "gray")
-_LUMA = np.array([0.2126, 0.7152, 0.0722], dtype=np.float32)
 #: At most this many exports, and this many bytes of plane codes, are kept.
 _CACHE_ENTRIES = 8
 _CACHE_BYTES = 1 << 29
@@ -167,7 +167,7 @@ def render_plane(
     mirror, turns = parse_rotation(rotation)
     values = _resample(image[y : y + h, x : x + w], out_h, out_w)
     if quality == "gray":
-        values = (values @ _LUMA)[..., None]
+        values = luma(values)
     if mirror:
         values = values[:, ::-1]
     if turns:

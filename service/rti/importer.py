@@ -31,6 +31,7 @@ import numpy as np
 from models.directions import hemisphere
 from models.domain import domain_of, system_matrix
 from models.lights import illumination_from_spec
+from models.rti.bases import lights_above
 from models.rti.estimator import RTIBasisEstimator
 from service.errors import Unprocessable
 from service.identity import estimator_id as make_estimator_id
@@ -77,9 +78,7 @@ def _lights(image: RTIImage) -> list[list[float]]:
     lights = image.lights
     if lights is None or not np.all(np.isfinite(lights)):
         return [[0.0, 0.0, 1.0]]
-    norms = np.linalg.norm(lights, axis=1, keepdims=True)
-    unit = lights / np.where(norms > 0, norms, 1.0)
-    kept = unit[unit[:, 2] > _MIN_LIGHT_Z]
+    kept = lights_above(lights, _MIN_LIGHT_Z)
     return [[float(x) for x in row] for row in kept] or [[0.0, 0.0, 1.0]]
 
 
