@@ -216,19 +216,7 @@ def _versus(baseline: Baseline | None, name: str, value: float, unit: str) -> st
     return "-" if baseline is None else baseline.column(name, value, unit)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the benchmark and print its figures.
-
-    Parameters
-    ----------
-    argv : sequence of str, optional
-        See ``python -m benchmarks.bench_http --help``.
-
-    Returns
-    -------
-    int
-        0 (the goals are reported, not enforced).
-    """
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.bench_http",
         description="Estimation throughput over HTTP (.npy and JSON) against in-process.",
@@ -265,7 +253,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=2,
         help="client processes of the concurrent .npy figure (1: skip it)",
     )
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark and print its figures.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        See ``python -m benchmarks.bench_http --help``.
+
+    Returns
+    -------
+    int
+        0 (the goals are reported, not enforced).
+    """
+    args = _parser().parse_args(argv)
 
     rig = patent_rig(args.step_deg)
     grid = AngleGrid.from_spec(rig["angles_deg"])

@@ -44,6 +44,7 @@ import json
 import math
 import time
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
@@ -89,6 +90,45 @@ def _rmse(estimate: np.ndarray, truth: np.ndarray) -> float:
 def _blas_threads() -> int:
     """The largest BLAS thread count in effect (0 if threadpoolctl finds no BLAS)."""
     return max((pool["num_threads"] for pool in threadpool_info()), default=0)
+
+
+def _fit_condition_2(
+    simulation: SimulationConfig, subset: np.ndarray, illuminations: Any, grid: Any
+) -> Any:
+    """Condition 2 of the simulation (Ward fitted with the light distribution modelled)."""
+    return fit_reflectance(
+        subset,
+        illuminations,
+        grid,
+        simulation.view_deg,
+        family=WARD,
+        light_distribution="modelled",
+        sensitivity=simulation.sensitivity,
+        bounds=simulation.fit_bounds(),
+        weighting=simulation.fit_weighting,
+        starts=simulation.fit_starts,
+        coarse_points=simulation.fit_coarse_points,
+    )
+
+
+def _cost_excess(
+    simulation: SimulationConfig,
+    subset: np.ndarray,
+    illuminations: Any,
+    parameters: Any,
+    cost_2: np.ndarray,
+) -> np.ndarray:
+    """Relative excess of model_fit's weighted cost over condition 2's, pattern by pattern."""
+    predicted = simulate_exact(
+        WARD,
+        parameters,
+        illuminations,
+        simulation.view_deg,
+        sensitivity=simulation.sensitivity,
+    )
+    weighted = (subset - predicted) * WEIGHTINGS[simulation.fit_weighting](subset)
+    cost = 0.5 * np.sum(weighted**2, axis=-1)
+    return (cost - cost_2) / np.maximum(cost_2, 1e-300)
 
 
 def bench_model_fit(config: BenchConfig) -> list[Figure]:
@@ -142,32 +182,11 @@ def bench_model_fit(config: BenchConfig) -> list[Figure]:
         small = estimator.estimate(subset)
         small_seconds = best_times({"small": lambda: estimator.estimate(subset)}, config.repeat)
         start = time.perf_counter()
-        condition_2 = fit_reflectance(
-            subset,
-            illuminations,
-            grid,
-            simulation.view_deg,
-            family=WARD,
-            light_distribution="modelled",
-            sensitivity=simulation.sensitivity,
-            bounds=simulation.fit_bounds(),
-            weighting=simulation.fit_weighting,
-            starts=simulation.fit_starts,
-            coarse_points=simulation.fit_coarse_points,
-        )
+        condition_2 = _fit_condition_2(simulation, subset, illuminations, grid)
         condition_2_seconds = time.perf_counter() - start
 
     # both minimise the same weighted residual: compare the optima pattern by pattern
-    predicted = simulate_exact(
-        WARD,
-        small.parameters,
-        illuminations,
-        simulation.view_deg,
-        sensitivity=simulation.sensitivity,
-    )
-    weighted = (subset - predicted) * WEIGHTINGS[simulation.fit_weighting](subset)
-    cost = 0.5 * np.sum(weighted**2, axis=-1)
-    excess = (cost - condition_2.cost) / np.maximum(condition_2.cost, 1e-300)
+    excess = _cost_excess(simulation, subset, illuminations, small.parameters, condition_2.cost)
     lower_or_equal = int(np.count_nonzero(excess <= SAME_COST))
     microseconds = wall / pixels * 1e6
     rmse, rmse_2 = _rmse(small.brdf, truth), _rmse(condition_2.brdf, truth)
