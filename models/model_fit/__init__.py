@@ -49,7 +49,9 @@ The package, one module per concept: `models.model_fit.kernels` (each family's l
 and derivatives, `MODEL_FIT_FAMILIES`), `models.model_fit.fitter` (the batched solver,
 `ModelFitResult`), `models.model_fit.estimator` (`ModelFitEstimator`, the value and its
 stored form), `models.model_fit.selection` (``"auto"``: `ModelSelectionEstimator`) and
-`models.model_fit.training` (`train_model_fit`, `train_model_selection`).
+`models.model_fit.training` (`train_model_fit`, `train_model_selection`) and
+`models.model_fit.hemisphere` (`HemisphereFitEstimator`: on a hemisphere rig the same fit
+with the surface normal among the unknowns).
 
 Conventions: docs/method.md, 'Conventions' (angles from the normal, camera at -view, luminance
 factors). References: G. J. Ward, "Measuring and modeling anisotropic reflection",
@@ -61,6 +63,7 @@ O. Tingleff, "Methods for non-linear least squares problems", DTU 2004 (damping 
 
 from models.model_fit.estimator import ModelFitEstimator
 from models.model_fit.fitter import ModelFitResult
+from models.model_fit.hemisphere import HemisphereFitEstimator
 from models.model_fit.kernels import MODEL_FIT_FAMILIES
 from models.model_fit.selection import AUTO, ModelSelectionEstimator, model_fit_from_stored
 from models.model_fit.training import train_model_fit, train_model_selection
@@ -68,6 +71,7 @@ from models.model_fit.training import train_model_fit, train_model_selection
 __all__ = [
     "AUTO",
     "MODEL_FIT_FAMILIES",
+    "HemisphereFitEstimator",
     "ModelFitEstimator",
     "ModelFitResult",
     "ModelSelectionEstimator",

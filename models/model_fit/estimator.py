@@ -189,6 +189,19 @@ class ModelFitEstimator(FitPixelMaps):
         """The family's parameter names, in the family's order."""
         return self._fitter.kernel.names
 
+    hemisphere: ClassVar[bool] = False
+
+    def same_rig(self, other: object) -> bool:
+        """Whether ``other`` is an in-plane fit for the same rays, grid and view."""
+        return (
+            isinstance(other, ModelFitEstimator)
+            and np.array_equal(other.angles_deg, self.angles_deg)
+            and other.view_deg == self.view_deg
+            and other.sensitivity == self.sensitivity
+            and np.array_equal(other.A, self.A)
+            and np.array_equal(other.ray_theta, self.ray_theta)
+        )
+
     def estimate(self, v: ArrayLike, *, saturation: float | None = None) -> ModelFitResult:
         """Fit the model to every pixel vector.
 

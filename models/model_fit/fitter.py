@@ -77,6 +77,10 @@ class ModelFitResult:
         for each pixel ("" for a pixel without signal); ``parameters`` then holds every
         parameter name of the listed families, NaN where the chosen family has no such
         parameter. None for a one-family estimator.
+    normals : (..., 3) ndarray or None
+        On a hemisphere rig (`models.model_fit.hemisphere`): each pixel's fitted unit
+        normal (NaN without signal), and ``brdf`` is then the fitted reflectance field
+        ``rho max(0, n . w)`` on the rig's directions. None in the incidence plane.
 
     Examples
     --------
@@ -95,6 +99,7 @@ class ModelFitResult:
     residual: np.ndarray
     converged: np.ndarray
     family: np.ndarray | None = None
+    normals: np.ndarray | None = None
 
     def estimation(self) -> Estimation:
         """The result as the shared result type (`models.estimators.kinds`): the BRDF
@@ -114,7 +119,33 @@ class ModelFitResult:
         }
         if self.family is not None:
             extras["family"] = self.family
+        if self.normals is not None:
+            extras["normals"] = self.normals
         return Estimation(self.brdf, extras)
+
+
+def table_costs(
+    G11: FloatArray,
+    G12: FloatArray,
+    G22: FloatArray,
+    h1: FloatArray,
+    h2: FloatArray,
+    low: FloatArray,
+    high: FloatArray,
+) -> FloatArray:
+    """Variable projection's cost (P, J) of every pixel and table entry:
+    ``|W (v - c_d a - c_s b_j)|^2 - |W v|^2`` at amplitudes solved in closed form (the
+    interior minimum made feasible by two projected coordinate steps), from the Gram
+    terms G11 (P,), G12, G22 (P, J) and h1 (P,), h2 (P, J) of a and the b_j."""
+    lo1, lo2 = low[0], low[1]
+    hi1, hi2 = high[0], high[1]
+    G11c, h1c = G11[:, None], h1[:, None]
+    det = G11c * G22 - G12 * G12
+    safe_det = np.where(det > 1e-12 * G11c * G22, det, np.inf)
+    c2 = np.clip((G11c * h2 - G12 * h1c) / safe_det, lo2, hi2)
+    c1 = np.clip((h1c - G12 * c2) / np.maximum(G11c, 1e-300), lo1, hi1)
+    c2 = np.clip((h2 - G12 * c1) / np.maximum(G22, 1e-300), lo2, hi2)
+    return quadratic(c1, c2, G11c, G12, G22, h1c, h2)
 
 
 class _Fitter:
@@ -135,6 +166,24 @@ class _Fitter:
         self.ray_geometry = kernel.geometry(owner.ray_theta, view)
         self.family = get_family(kernel.family)
         self.grid_theta, self.view = np.deg2rad(owner.angles_deg), view
+        self._set_bounds(owner, kernel)
+        # seeding table of unit-lobe pixel vectors b_j = A g(q_j)
+        q_table = self._internal_table(owner, kernel)
+        B = kernel.lobe(self.ray_geometry, q_table) @ self.A_t  # (J, m)
+        keep = np.linalg.norm(B, axis=1) > 1e-12 * np.linalg.norm(self.a)
+        if not np.any(keep):
+            raise InvalidInputError(
+                "no table entry of the shape parameters lights any ray: the specular lobe "
+                "never reaches the rig's illuminations within the fitting range"
+            )
+        self.q_table, self.B_t = q_table[:, keep], np.ascontiguousarray(B[keep].T)  # (m, J)
+        self.B2_t = self.B_t**2
+        self._set_weighting(owner)
+        self.parameter_count = len(kernel.names)
+
+    def _set_bounds(self, owner: Any, kernel: _Kernel) -> None:
+        """``low``, ``high`` (internal coordinates: logs of scale parameters), ``bounds``
+        and ``fixed`` of the family's parameters from the owner's bounds."""
         names = kernel.names
         low = np.array([owner.bounds[name][0] for name in names])
         high = np.array([owner.bounds[name][1] for name in names])
@@ -149,20 +198,16 @@ class _Fitter:
         self.low, self.high = low, high
         self.bounds = dict(owner.bounds)
         self.fixed = low == high
-        # seeding table of unit-lobe pixel vectors b_j = A g(q_j)
+
+    def _internal_table(self, owner: Any, kernel: _Kernel) -> FloatArray:
+        """The seeding table (Q_s, J) in internal coordinates, inside the bounds."""
         q_table = np.stack(
             [_to_internal(owner.table[shape.name], shape) for shape in kernel.shapes]
         )  # (Q_s, J)
-        q_table = np.clip(q_table, low[2:, None], high[2:, None])
-        B = kernel.lobe(self.ray_geometry, q_table) @ self.A_t  # (J, m)
-        keep = np.linalg.norm(B, axis=1) > 1e-12 * np.linalg.norm(self.a)
-        if not np.any(keep):
-            raise InvalidInputError(
-                "no table entry of the shape parameters lights any ray: the specular lobe "
-                "never reaches the rig's illuminations within the fitting range"
-            )
-        self.q_table, self.B_t = q_table[:, keep], np.ascontiguousarray(B[keep].T)  # (m, J)
-        self.B2_t = self.B_t**2
+        return np.clip(q_table, self.low[2:, None], self.high[2:, None])
+
+    def _set_weighting(self, owner: Any) -> None:
+        """The residual weights, the tests' tolerances and the iteration limit."""
         if owner.weighting not in WEIGHTINGS:
             raise UnknownNameError(
                 f"unknown weighting {owner.weighting!r}; expected one of {list(WEIGHTINGS)}"
@@ -248,7 +293,7 @@ class _Fitter:
         """Fit checked pixel vectors (P, m) chunk by chunk: internal parameters x (Q, P),
         RMS residual (P,), converged (P,) and the weighted squared residual (P,)."""
         count = flat.shape[0]
-        x = np.empty((len(self.kernel.names), count))
+        x = np.empty((self.parameter_count, count))
         residual = np.empty(count)
         converged = np.empty(count, dtype=bool)
         cost = np.empty(count)
@@ -270,9 +315,7 @@ class _Fitter:
         out_dtype = np.float32 if pixels.dtype == np.float32 else np.float64
         batch = pixels.shape[:-1]
         flat = pixels.reshape(-1, self.m)
-        count = flat.shape[0]
-        parameters = self._to_natural(x)
-        brdf = self.brdf(parameters, out=np.empty((count, self.n), dtype=out_dtype))
+        parameters, brdf, normals = self.fitted(x, out_dtype)
         no_signal = ~np.any(flat > 0, axis=1)
         if np.any(no_signal):
             for values in parameters.values():
@@ -280,12 +323,24 @@ class _Fitter:
             brdf[no_signal] = np.nan
             residual[no_signal] = np.nan
             converged[no_signal] = False
+            if normals is not None:
+                normals[no_signal] = np.nan
         return ModelFitResult(
             parameters={name: values.reshape(batch) for name, values in parameters.items()},
             brdf=brdf.reshape((*batch, self.n)),
             residual=residual.reshape(batch),
             converged=converged.reshape(batch),
+            normals=None if normals is None else normals.reshape((*batch, 3)),
         )
+
+    def fitted(
+        self, x: FloatArray, out_dtype: Any
+    ) -> tuple[dict[str, FloatArray], np.ndarray, FloatArray | None]:
+        """What internal parameters x (Q, P) give: the natural parameters (P,) by name,
+        the BRDF (P, n) in ``out_dtype`` and the normals (None: the plane's +z)."""
+        parameters = self._to_natural(x)
+        brdf = self.brdf(parameters, out=np.empty((x.shape[1], self.n), dtype=out_dtype))
+        return parameters, brdf, None
 
     def _to_natural(self, x: FloatArray) -> dict[str, FloatArray]:
         """Natural parameters (P,) by name from internal ones x (Q, P), inside the bounds."""
@@ -303,7 +358,7 @@ class _Fitter:
         """Fit one chunk: v (P, m) -> x (Q, P), RMS residual (P,), converged (P,) and the
         weighted squared residual (P,)."""
         w = self.weights(v)
-        Q, P = len(self.kernel.names), v.shape[0]
+        Q, P = self.parameter_count, v.shape[0]
         x = np.empty((Q, P))
         weighted_cost = np.empty(P)
         converged = np.empty(P, dtype=bool)
@@ -368,15 +423,7 @@ class _Fitter:
         h1 = np.einsum("pm,pm->p", wa, v)
         wv = w2 * v
         h2 = wv @ self.B_t
-        lo1, lo2 = self.low[0], self.low[1]
-        hi1, hi2 = self.high[0], self.high[1]
-        G11c, h1c = G11[:, None], h1[:, None]
-        det = G11c * G22 - G12 * G12
-        safe_det = np.where(det > 1e-12 * G11c * G22, det, np.inf)
-        c2 = np.clip((G11c * h2 - G12 * h1c) / safe_det, lo2, hi2)
-        c1 = np.clip((h1c - G12 * c2) / np.maximum(G11c, 1e-300), lo1, hi1)
-        c2 = np.clip((h2 - G12 * c1) / np.maximum(G22, 1e-300), lo2, hi2)
-        best = quadratic(c1, c2, G11c, G12, G22, h1c, h2)  # |W(v - model)|^2 - |W v|^2
+        best = table_costs(G11, G12, G22, h1, h2, self.low, self.high)
         j = np.argmin(best, axis=1)
         rows = np.arange(v.shape[0])
         x = np.empty((len(self.kernel.names), v.shape[0]))
@@ -465,9 +512,10 @@ class _Fitter:
         rw = r * w
         Q = x.shape[0]
         S = np.zeros((Q, Q, x.shape[1]))
-        for q in range(2, Q):
+        shapes = 2 + db.shape[0]  # Q, or less: parameters past the shapes get no S terms
+        for q in range(2, shapes):
             S[1, q] = S[q, 1] = -np.einsum("pm,pm->p", db[q - 2], rw)
-            for t in range(q, Q):
+            for t in range(q, shapes):
                 S[q, t] = S[t, q] = -x[1] * np.einsum("pm,pm->p", d2b[q - 2, t - 2], rw)
         return r, J, np.einsum("pm,pm->p", r, r), S
 

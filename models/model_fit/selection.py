@@ -19,6 +19,7 @@ from models.errors import InvalidInputError
 from models.estimators.kinds import Estimation, register_kind
 from models.model_fit.estimator import ModelFitEstimator, _noise_spec
 from models.model_fit.fitter import ModelFitResult
+from models.model_fit.hemisphere import WARD_MAPS, HemisphereFitEstimator, fit_estimation
 from models.model_fit.kernels import FloatArray
 from models.model_fit.pixel_maps import FitPixelMaps
 from models.noise import NoiseModel
@@ -109,21 +110,17 @@ class ModelSelectionEstimator(FitPixelMaps):
 
     def __post_init__(self) -> None:
         estimators = tuple(self.estimators)
-        if not estimators or not all(isinstance(e, ModelFitEstimator) for e in estimators):
-            raise InvalidInputError("model selection needs at least one ModelFitEstimator")
+        kinds = (ModelFitEstimator, HemisphereFitEstimator)
+        if not estimators or not all(isinstance(e, kinds) for e in estimators):
+            raise InvalidInputError(
+                "model selection needs at least one ModelFitEstimator (or HemisphereFitEstimator)"
+            )
         families = [e.family for e in estimators]
         if len(set(families)) != len(families):
             raise InvalidInputError(f"model selection needs distinct families, got {families}")
         first = estimators[0]
         for other in estimators[1:]:
-            same = (
-                np.array_equal(other.angles_deg, first.angles_deg)
-                and other.view_deg == first.view_deg
-                and other.sensitivity == first.sensitivity
-                and np.array_equal(other.A, first.A)
-                and np.array_equal(other.ray_theta, first.ray_theta)
-            )
-            if not same:
+            if not first.same_rig(other):
                 raise InvalidInputError(
                     f"the {other.family} and {first.family} estimators are for different rigs "
                     "or grids; model selection needs one rig"
@@ -160,6 +157,21 @@ class ModelSelectionEstimator(FitPixelMaps):
     def noise(self) -> NoiseModel | None:
         """The camera noise model."""
         return self.estimators[0].noise
+
+    @property
+    def hemisphere(self) -> bool:
+        """Whether the families are fitted with the normal on a hemisphere rig."""
+        return self.estimators[0].hemisphere
+
+    @property
+    def domain(self) -> Any:
+        """A hemisphere fit's `DirectionSet` (None in the incidence plane)."""
+        return getattr(self.estimators[0], "domain", None)
+
+    @property
+    def camera(self) -> Any:
+        """A hemisphere fit's camera direction (None in the incidence plane)."""
+        return getattr(self.estimators[0], "camera", None)
 
     @property
     def illumination_count(self) -> int:
@@ -215,15 +227,17 @@ class ModelSelectionEstimator(FitPixelMaps):
         parameters = {name: np.full(count, np.nan) for name in self.parameter_names}
         residual = np.empty(count)
         converged = np.empty(count, dtype=bool)
+        normals = np.full((count, 3), np.nan) if self.hemisphere else None
         families = np.array(self.families)
         for row, (fitter, (x, rms, ok, _)) in enumerate(zip(fitters, fits, strict=True)):
             chosen = np.flatnonzero(choice == row)
             if chosen.size == 0:
                 continue
-            natural = fitter._to_natural(x[:, chosen])
+            natural, brdf[chosen], fitted_normals = fitter.fitted(x[:, chosen], out_dtype)
             for name, values in natural.items():
                 parameters[name][chosen] = values
-            brdf[chosen] = fitter.brdf(natural, out=np.empty((chosen.size, fitter.n), out_dtype))
+            if normals is not None:
+                normals[chosen] = fitted_normals
             residual[chosen] = rms[chosen]
             converged[chosen] = ok[chosen]
         family = families[choice] if count else np.empty(0, dtype=families.dtype)
@@ -235,22 +249,33 @@ class ModelSelectionEstimator(FitPixelMaps):
             residual[no_signal] = np.nan
             converged[no_signal] = False
             family[no_signal] = ""
+            if normals is not None:
+                normals[no_signal] = np.nan
         return ModelFitResult(
             parameters={name: values.reshape(batch) for name, values in parameters.items()},
             brdf=brdf.reshape((*batch, fitters[0].n)),
             residual=residual.reshape(batch),
             converged=converged.reshape(batch),
             family=family.reshape(batch),
+            normals=None if normals is None else normals.reshape((*batch, 3)),
         )
 
     kind: ClassVar[str] = "model_fit"
     describe: ClassVar[str] = "fits a model per pixel"
-    outputs: ClassVar[tuple[str, ...]] = ("parameters", "residual", "converged", "family")
     predicted_error_std: ClassVar[None] = None
     """A model fit predicts its RMSE only."""
 
+    @property
+    def outputs(self) -> tuple[str, ...]:
+        """The extras of `estimation`: ``parameters``, ``residual``, ``converged``,
+        ``family``; on a hemisphere rig also ``normals``, ``albedo`` and the Ward maps."""
+        base = ("parameters", "residual", "converged", "family")
+        return (*base, "normals", "albedo", *WARD_MAPS) if self.hemisphere else base
+
     def answer_values(self, include: frozenset[str] = frozenset()) -> int:
-        """Numbers per pixel vector of `estimation`'s answer (``include`` adds nothing).
+        """Numbers per pixel vector of `estimation`'s answer (in the plane ``include``
+        adds nothing; on a hemisphere rig the normal's 3, the albedo and the Ward maps
+        asked for come on top).
 
         The BRDF's n, one per parameter, the residual, the converged flag and the family.
 
@@ -264,7 +289,10 @@ class ModelSelectionEstimator(FitPixelMaps):
         >>> fit.answer_values()  # 90 angles, 3 parameters, residual, converged, family
         96
         """
-        return len(self.angles_deg) + len(self.parameter_names) + 3
+        count = len(self.angles_deg) + len(self.parameter_names) + 3
+        if self.hemisphere:
+            count += 4 + len(set(include) & set(WARD_MAPS))
+        return count
 
     def estimation(
         self,
@@ -287,6 +315,8 @@ class ModelSelectionEstimator(FitPixelMaps):
         >>> sorted(fit.estimation(np.zeros(7)).extras)
         ['converged', 'family', 'parameters', 'residual']
         """
+        if self.hemisphere:
+            return fit_estimation(self, v, include, saturation)
         return self.estimate(v, saturation=saturation).estimation()
 
     def linear_operator(self, dtype: Any = np.float32, rows: Any = None) -> None:
@@ -323,13 +353,18 @@ class ModelSelectionEstimator(FitPixelMaps):
             parts, metadata = estimator.to_stored()
             arrays.update({f"{estimator.family}.{key}": value for key, value in parts.items()})
             components[estimator.family] = metadata
+        where: dict[str, Any] = {
+            "angles_deg": [float(angle) for angle in self.angles_deg],
+            "view_deg": self.view_deg,
+        }
+        if self.hemisphere:
+            where = {"domain": "hemisphere"}
         metadata = {
             "kind": "model_fit",
             "method": self.method,
             "model": AUTO,
             "families": list(self.families),
-            "angles_deg": [float(angle) for angle in self.angles_deg],
-            "view_deg": self.view_deg,
+            **where,
             "illumination_count": self.illumination_count,
             "noise": _noise_spec(self.noise),
             "components": components,
@@ -366,7 +401,7 @@ class ModelSelectionEstimator(FitPixelMaps):
             parts = {
                 key[len(prefix) :]: value for key, value in arrays.items() if key.startswith(prefix)
             }
-            estimators.append(ModelFitEstimator.from_stored(parts, components[family]))
+            estimators.append(_one_family(parts, components[family]))
         predicted = metadata.get("predicted_rmse")
         return cls(
             estimators=tuple(estimators),
@@ -384,7 +419,7 @@ class ModelSelectionEstimator(FitPixelMaps):
 
 def model_fit_from_stored(
     arrays: Mapping[str, np.ndarray], metadata: Mapping[str, Any]
-) -> ModelFitEstimator | ModelSelectionEstimator:
+) -> ModelFitEstimator | HemisphereFitEstimator | ModelSelectionEstimator:
     """Rebuild a stored model_fit estimator, one family or ``"auto"`` (by ``model``).
 
     Parameters
@@ -410,6 +445,15 @@ def model_fit_from_stored(
     """
     if metadata.get("model") == AUTO:
         return ModelSelectionEstimator.from_stored(arrays, metadata)
+    return _one_family(arrays, metadata)
+
+
+def _one_family(
+    arrays: Mapping[str, np.ndarray], metadata: Mapping[str, Any]
+) -> ModelFitEstimator | HemisphereFitEstimator:
+    """A stored one-family fit, in the plane or (with ``ray_w``) on the hemisphere."""
+    if "ray_w" in arrays:
+        return HemisphereFitEstimator.from_stored(arrays, metadata)
     return ModelFitEstimator.from_stored(arrays, metadata)
 
 

@@ -18,14 +18,18 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from models._validation import finite_array
+from models.directions import DirectionSet
 from models.domain import is_hemisphere
+from models.domain import ray_matrix as domain_ray_matrix
 from models.errors import InvalidInputError, UnknownNameError
 from models.estimators.kinds import Training, TrainingInput, TrainingRig, register_training
 from models.grid import AngleGrid
 from models.lights import ray_matrix
 from models.model_fit.estimator import ModelFitEstimator, _noise_spec, _tolerances
+from models.model_fit.hemisphere import DEFAULT_MAX_TILT_DEG, HemisphereFitEstimator
 from models.model_fit.kernels import (
     MODEL_FIT_FAMILIES,
     FloatArray,
@@ -48,8 +52,8 @@ _PREDICTION_SEED = 20240613
 def train_model_fit(
     family: str | ReflectanceFamily,
     illuminations: Sequence[Any],
-    grid: AngleGrid | Mapping[str, float] | Sequence[float],
-    view_deg: float,
+    grid: AngleGrid | DirectionSet | Mapping[str, float] | Sequence[float],
+    view_deg: float | None = None,
     sensitivity: float = 1.0,
     parameters: Mapping[str, Sequence[float]] | None = None,
     noise: NoiseModel | Mapping[str, Any] | None = None,
@@ -59,8 +63,14 @@ def train_model_fit(
     max_iterations: int | None = None,
     predict: bool = True,
     families: Sequence[str] | None = None,
-) -> ModelFitEstimator | ModelSelectionEstimator:
+    camera: ArrayLike = (0.0, 0.0, 1.0),
+    max_tilt_deg: float = DEFAULT_MAX_TILT_DEG,
+) -> ModelFitEstimator | HemisphereFitEstimator | ModelSelectionEstimator:
     """Train a model-constrained estimator for a rig and a reflectance family.
+
+    On a hemisphere rig (``grid`` a `DirectionSet`, no ``view_deg``) the estimator fits
+    the family and the normal per pixel (`models.model_fit.hemisphere`) on the rig's
+    exact rays (`models.domain.ray_matrix`) and answers fields on the directions.
 
     Parameters
     ----------
@@ -70,10 +80,11 @@ def train_model_fit(
     illuminations : sequence of illuminations
         The rig's m illuminations (`models.lights` values); their exact rays
         (`models.lights.ray_matrix`) are the forward model.
-    grid : AngleGrid or grid spec
-        The grid of the returned BRDFs (and of measured distributions).
+    grid : AngleGrid, grid spec or DirectionSet
+        The grid of the returned BRDFs (and of measured distributions); a hemisphere
+        rig's directions, on which the fitted fields are returned.
     view_deg : float
-        Camera angle in degrees, inside (-90, 90).
+        Camera angle in degrees, inside (-90, 90) (in-plane rigs; None on a hemisphere).
     sensitivity : float, optional
         Camera total sensitivity s (> 0).
     parameters : mapping of str to sequence of float, optional
@@ -102,6 +113,11 @@ def train_model_fit(
     families : sequence of str, optional
         With ``family="auto"`` only: the families to select from (default: all of
         `MODEL_FIT_FAMILIES`).
+    camera : (3,) array_like, optional
+        Hemisphere rigs: the unit direction towards the camera (default +z).
+    max_tilt_deg : float, optional
+        Hemisphere rigs: each normal coordinate n_x / n_z, n_y / n_z is fitted within
+        tan(max_tilt_deg) (default 80 degrees).
 
     Returns
     -------
@@ -137,19 +153,21 @@ def train_model_fit(
         return train_model_selection(
             illuminations, grid, view_deg, sensitivity, parameters, noise,  # type: ignore[arg-type]
             families=families, weighting=weighting, residual_tolerance=residual_tolerance,
-            max_iterations=max_iterations, predict=predict,
+            max_iterations=max_iterations, predict=predict, camera=camera,
+            max_tilt_deg=max_tilt_deg,
         )  # fmt: skip
     if families is not None:
         raise InvalidInputError(
             f'families applies to model selection (family "auto") only, not to {family!r}'
         )
     resolved, kernel = _kernel_for(family)
-    angle_grid = grid if isinstance(grid, AngleGrid) else AngleGrid.from_spec(grid)
+    domain = _fit_domain(grid, view_deg)
     noise_model = _noise_model(noise)
     values = _parameter_values(resolved, kernel, parameters)
     estimator = _model_fit_estimator(
-        resolved, kernel, values, illuminations, angle_grid, view_deg, sensitivity,
+        resolved, kernel, values, illuminations, domain, view_deg, sensitivity,
         noise_model, weighting, residual_tolerance, max_iterations,
+        {"camera": camera, "max_tilt_deg": max_tilt_deg},
     )  # fmt: skip
     summary = estimator.summary
     if not predict:
@@ -160,6 +178,22 @@ def train_model_fit(
         predicted_rmse=predicted,
         summary={**summary, "predicted_rmse_samples": checked},
     )
+
+
+def _fit_domain(
+    grid: AngleGrid | DirectionSet | Mapping[str, float] | Sequence[float],
+    view_deg: float | None,
+) -> AngleGrid | DirectionSet:
+    """The fit's domain: a hemisphere rig's directions (no view angle), else the grid."""
+    if isinstance(grid, DirectionSet):
+        if view_deg is not None:
+            raise InvalidInputError(
+                "a hemisphere rig has no view_deg: its camera is a direction (camera)"
+            )
+        return grid
+    if view_deg is None:
+        raise InvalidInputError("an in-plane model fit needs view_deg, the camera angle")
+    return grid if isinstance(grid, AngleGrid) else AngleGrid.from_spec(grid)
 
 
 def _noise_model(noise: NoiseModel | Mapping[str, Any] | None) -> NoiseModel | None:
@@ -178,17 +212,22 @@ def _model_fit_estimator(
     kernel: _Kernel,
     values: Mapping[str, FloatArray],
     illuminations: Sequence[Any],
-    angle_grid: AngleGrid,
-    view_deg: float,
+    angle_grid: AngleGrid | DirectionSet,
+    view_deg: float | None,
     sensitivity: float,
     noise_model: NoiseModel | None,
     weighting: str | None,
     residual_tolerance: float | None,
     max_iterations: int | None,
-) -> ModelFitEstimator:
-    """The estimator of a family on the rig's exact rays, before its error is measured."""
+    hemisphere: Mapping[str, Any],
+) -> ModelFitEstimator | HemisphereFitEstimator:
+    """The estimator of a family on the rig's exact rays, before its error is measured
+    (``hemisphere``: the camera and the tilt bound of a hemisphere fit)."""
     bounds = {name: (float(np.min(vals)), float(np.max(vals))) for name, vals in values.items()}
-    theta, A = ray_matrix(illuminations, angle_grid)
+    if isinstance(angle_grid, DirectionSet):
+        theta, A = domain_ray_matrix(illuminations, angle_grid)
+    else:
+        theta, A = ray_matrix(illuminations, angle_grid)
     m = A.shape[0]
 
     spec = _noise_spec(noise_model)
@@ -201,7 +240,7 @@ def _model_fit_estimator(
     summary = {
         "model": resolved.name,
         "illumination_count": m,
-        "ray_count": int(theta.size),
+        "ray_count": int(A.shape[1]),
         "table_size": int(next(iter(table.values())).size),
         "bounds": {name: [low, high] for name, (low, high) in bounds.items()},
         "seeding": "variable projection over the shape-parameter table",
@@ -209,6 +248,17 @@ def _model_fit_estimator(
         "derivatives of the ray-exact model",
         "weighting": weighting,
     }
+    limit = max_iterations if max_iterations is not None else kernel.max_iterations
+    tolerance = relative if residual_tolerance is None else residual_tolerance
+    if isinstance(angle_grid, DirectionSet):
+        summary["unknowns"] = "the family's parameters and the normal"
+        return HemisphereFitEstimator(
+            family=resolved.name, domain=angle_grid, camera=hemisphere["camera"],
+            sensitivity=sensitivity, ray_w=theta, A=A, bounds=bounds, table=table,
+            noise=noise_model, weighting=weighting, residual_tolerance=tolerance,
+            absolute_tolerance=absolute, max_iterations=limit,
+            max_tilt_deg=hemisphere["max_tilt_deg"], summary=summary,
+        )  # fmt: skip
     return ModelFitEstimator(
         family=resolved.name,
         angles_deg=angle_grid.degrees,
@@ -240,6 +290,8 @@ def train_model_selection(
     residual_tolerance: float | None = None,
     max_iterations: int | None = None,
     predict: bool = True,
+    camera: ArrayLike = (0.0, 0.0, 1.0),
+    max_tilt_deg: float = DEFAULT_MAX_TILT_DEG,
 ) -> ModelSelectionEstimator:
     """Train model selection per pixel (``model: "auto"``) over several families.
 
@@ -255,7 +307,7 @@ def train_model_selection(
         family left out is fitted over its default range.
     families : sequence of str, optional
         The families, distinct, each in `MODEL_FIT_FAMILIES`; default: all of them.
-    weighting, residual_tolerance, max_iterations
+    weighting, residual_tolerance, max_iterations, camera, max_tilt_deg
         As `train_model_fit`, for every family (the iteration limit defaults per family).
     predict : bool, optional
         Measure ``predicted_rmse`` on simulated noisy pixels of every family's training
@@ -320,6 +372,8 @@ def train_model_selection(
             residual_tolerance=residual_tolerance,
             max_iterations=max_iterations,
             predict=False,
+            camera=camera,
+            max_tilt_deg=max_tilt_deg,
         )
         for name in names
     )
@@ -359,15 +413,11 @@ def _measure_selection_rmse(
         if count > per_family:
             pick = np.sort(rng.choice(count, per_family, replace=False))
             combos = {name: vals[pick] for name, vals in combos.items()}
-        v = fitter.model(_internal_from_natural(fitter.kernel, combos))
+        v, truth = _simulated(component, family, combos, rng)
         if component.noise is not None:
             v = component.noise.sample(v, rng)
         pixels.append(v)
-        truths.append(
-            family.evaluate(
-                np.deg2rad(component.angles_deg), math.radians(component.view_deg), **combos
-            )
-        )
+        truths.append(truth)
         labels += [component.family] * v.shape[0]
     result = estimator.estimate(np.concatenate(pixels))
     truth = np.concatenate(truths)
@@ -457,14 +507,9 @@ def _measure_rmse(
         pick = np.sort(rng.choice(count, _PREDICTION_SAMPLES, replace=False))
         combos = {name: vals[pick] for name, vals in combos.items()}
         count = _PREDICTION_SAMPLES
-    fitter = estimator._fitter
-    x = _internal_from_natural(fitter.kernel, combos)
-    v = fitter.model(x)
+    v, truth = _simulated(estimator, family, combos, rng)
     if noise is not None:
         v = noise.sample(v, rng)
-    truth = family.evaluate(
-        np.deg2rad(estimator.angles_deg), math.radians(estimator.view_deg), **combos
-    )
     fitted = estimator.estimate(v).brdf
     valid = np.all(np.isfinite(fitted), axis=1)
     if not np.any(valid):
@@ -472,20 +517,42 @@ def _measure_rmse(
     return float(np.sqrt(np.mean((fitted[valid] - truth[valid]) ** 2))), count
 
 
-def _fit(rig: TrainingRig, given: TrainingInput) -> ModelFitEstimator | ModelSelectionEstimator:
-    """``model_fit``'s `models.estimators.kinds.Training`: the named family on an in-plane rig."""
-    if is_hemisphere(rig.domain):
-        raise InvalidInputError(
-            "model_fit fits a reflectance family per pixel in the incidence plane (normal "
-            "+z, each ray at its own angle); on a hemisphere rig every pixel has its own "
-            "unknown normal as well, which this fit does not estimate. Train wiener, "
-            'wiener_affine or wiener_mixture with samples that take "normals" (e.g. '
-            '{"prior": "common-materials", "normals": {"max_tilt_deg": 30}}); the estimate '
-            "answers the field, normals, albedo and the Ward kd, ks, gloss maps"
+_PREDICTION_TILT_DEG = 40.0
+"""Hemisphere fits: the simulated pixels of the predicted RMSE have normals tilted up to
+this (or the fit's tilt bound), at uniform azimuths."""
+
+
+def _simulated(
+    estimator: ModelFitEstimator | HemisphereFitEstimator,
+    family: ReflectanceFamily,
+    combos: Mapping[str, FloatArray],
+    rng: np.random.Generator,
+) -> tuple[FloatArray, FloatArray]:
+    """Noise-free pixel vectors (P, m) of parameter combinations and their true BRDFs
+    (P, n); on a hemisphere rig fields of normals drawn from ``rng`` (tilts up to
+    `_PREDICTION_TILT_DEG`), in the plane without drawing."""
+    fitter = estimator._fitter
+    x = _internal_from_natural(fitter.kernel, combos)
+    if not isinstance(estimator, HemisphereFitEstimator):
+        truth = family.evaluate(
+            np.deg2rad(estimator.angles_deg), math.radians(estimator.view_deg), **combos
         )
+        return fitter.model(x), truth
+    count = x.shape[1]
+    top = math.radians(min(_PREDICTION_TILT_DEG, estimator.max_tilt_deg))
+    tilt, azimuth = rng.uniform(0.0, top, count), rng.uniform(0.0, 2.0 * math.pi, count)
+    x = np.concatenate([x, [np.tan(tilt) * np.cos(azimuth), np.tan(tilt) * np.sin(azimuth)]])
+    return fitter.model(x), fitter.fitted(x, np.float64)[1]
+
+
+def _fit(
+    rig: TrainingRig, given: TrainingInput
+) -> ModelFitEstimator | HemisphereFitEstimator | ModelSelectionEstimator:
+    """``model_fit``'s `models.estimators.kinds.Training`: the named family on the rig; on a
+    hemisphere rig with the normal per pixel (`models.model_fit.hemisphere`)."""
     if given.family is None:
         raise InvalidInputError('model_fit needs the family to fit (e.g. "ward")')
-    assert rig.view_deg is not None
+    hemisphere = {"camera": rig.camera} if is_hemisphere(rig.domain) else {}
     return train_model_fit(
         given.family,
         rig.illuminations,
@@ -495,6 +562,7 @@ def _fit(rig: TrainingRig, given: TrainingInput) -> ModelFitEstimator | ModelSel
         parameters=given.parameters,
         noise=given.noise,
         families=given.families,
+        **hemisphere,
     )
 
 
