@@ -282,6 +282,68 @@ class NearFieldEstimator:
         """
         return system_matrix(self.illuminations, self.domain, self.sensitivity, point_cm=point_cm)
 
+    def estimators_at(self, points_cm: ArrayLike) -> tuple[Array, Array, Array]:
+        """Each point's own estimator f = W(x) v + b(x), and its H(x)'s row sums.
+
+        Parameters
+        ----------
+        points_cm : (P, 3) array_like
+
+        Returns
+        -------
+        W : (P, n, m) ndarray
+            W(x) = S H(x)^t (H(x) S H(x)^t + R_nn(x))^-1.
+        b : (P, n) ndarray
+            mu - W(x) H(x) mu (zeros for ``wiener``).
+        d : (P, m) ndarray
+            H(x) 1: s times each illumination's irradiance at x.
+
+        Examples
+        --------
+        >>> from models.directions import hemisphere
+        >>> from models.lights import PointLight
+        >>> est = train_near_field("wiener", [PointLight((0.0, 0.0, 10.0))], hemisphere(30),
+        ...                        np.ones((3, 29)), {"sigma": 0.01})
+        >>> W, b, d = est.estimators_at([[0.0, 0.0, 0.0]])
+        >>> W.shape, bool(np.allclose(d, est.system_matrix([0, 0, 0]).sum(axis=1)))
+        ((1, 29, 1), True)
+        """
+        points = finite_array(points_cm, "points_cm")
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ShapeError(f"points_cm must be (P, 3), got shape {points.shape}")
+        M, Hmu = self._rows(points)
+        G = M @ M.transpose(0, 2, 1) + self._noise(M, Hmu)
+        try:
+            Wt = np.linalg.solve(G, M) @ self.B.T  # (P, m, n): G^-1 M B^t
+        except np.linalg.LinAlgError:
+            raise IllConditionedError(
+                "H R H^t + R_nn is singular at one of these points; the lights give no "
+                "independent signal there (add noise to the model or lights to the rig)"
+            ) from None
+        W = Wt.transpose(0, 2, 1)
+        b = self.mu - np.einsum("pnm,pm->pn", W, Hmu)
+        return W, b, self.row_sums(points)
+
+    def row_sums(self, points_cm: ArrayLike) -> Array:
+        """H(x) 1 (P, m) at P points: s times each illumination's irradiance there.
+
+        Examples
+        --------
+        >>> from models.directions import hemisphere
+        >>> from models.lights import PointLight
+        >>> est = train_near_field("wiener", [PointLight((0.0, 0.0, 10.0), intensity=100.0)],
+        ...                        hemisphere(30), np.ones((3, 29)))
+        >>> est.row_sums([[0.0, 0.0, 0.0]]).tolist()
+        [[1.0]]
+        """
+        points = finite_array(points_cm, "points_cm").reshape(-1, 3)
+        d = np.empty((len(points), self.m))
+        d[:, self._fixed] = self._H_fixed.sum(axis=1)
+        if self._varying.size:
+            _, E = led_rays(*self._leds, points)  # (P, K)
+            d[:, self._varying] = self.sensitivity * (E @ self._owner.T)
+        return d
+
     def _rows(self, points: Array) -> tuple[Array, Array]:
         """M(x) = H(x) B (P, m, r) and H(x) mu (P, m) at P points."""
         P = points.shape[0]

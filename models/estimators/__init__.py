@@ -18,7 +18,9 @@ concept:
   `MixturePosterior`, split by `models.estimators.kmeans` when one set is given;
 - `models.estimators.prior` and `models.estimators.solve`: the training samples'
   moments, the conditioned solves and the predicted-error summary;
-- `models.estimators.training`: `train`, the dispatcher over all of them.
+- `models.estimators.training`: `train`, the dispatcher over all of them;
+- `models.estimators.varying`: `VaryingEstimator`, each pixel's own estimator under near
+  LEDs, from anchors over the image, interpolated.
 
 Every estimator carries its predicted error: the error covariance
 E = <(rho - rho_hat)(rho - rho_hat)^t> under the training prior and the noise model, its
@@ -38,7 +40,7 @@ from models.estimators.kinds import (
     register_kind,
 )
 from models.estimators.linear import Estimator
-from models.estimators.maps import PixelMap
+from models.estimators.maps import PixelMap, PixelWindow
 from models.estimators.methods import METHODS
 from models.estimators.mixture import MAX_COMPONENTS, MixtureEstimator, MixturePosterior
 from models.estimators.operator import LinearOperator
@@ -58,6 +60,7 @@ __all__ = [
     "MixtureEstimator",
     "MixturePosterior",
     "PixelMap",
+    "PixelWindow",
     "estimator_from_stored",
     "register_kind",
     "train",

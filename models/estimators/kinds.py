@@ -63,6 +63,7 @@ _KIND_MODULES = (
     "models.estimators.training",
     "models.model_fit",
     "models.rti.estimator",
+    "models.estimators.varying",
 )
 """The modules of the kinds shipped here; importing each registers its kind."""
 

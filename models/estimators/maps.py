@@ -36,6 +36,7 @@ from models.estimators.operator import LinearOperator
 
 __all__ = [
     "PixelMap",
+    "PixelWindow",
     "function_map",
     "operator_map",
     "relighting_targets",
@@ -45,6 +46,48 @@ __all__ = [
 
 RowFunction = Callable[[NDArray[Any]], NDArray[Any]]
 """``function(v)``: the (P, k) outputs of P pixel vectors ``v`` (P, m)."""
+
+
+@dataclass(frozen=True)
+class PixelWindow:
+    """Where the pixel vectors a map is applied to lie in their image.
+
+    A window of ``height`` x ``width`` pixels from (``top``, ``left``) of an image (a
+    pyramid level whose pixel is ``step`` x ``step`` full-resolution pixels), in rows of
+    pixels, each pixel ``channels`` vectors in a row (the layout of image tiles:
+    column q of a tile is pixel q // channels).
+
+    Attributes
+    ----------
+    image_shape : (H, W)
+        The full-resolution image.
+    top, left, height, width : int
+        The window, in pixels of its level.
+    step : int
+        Full-resolution pixels per pixel of the level, along each axis.
+    channels : int
+        Vectors per pixel.
+
+    Examples
+    --------
+    >>> PixelWindow((4, 4), 1, 0, 1, 2, step=2).pixel_centres().tolist()
+    [[0.5, 2.5], [2.5, 2.5]]
+    """
+
+    image_shape: tuple[int, int]
+    top: int
+    left: int
+    height: int
+    width: int
+    step: int = 1
+    channels: int = 1
+
+    def pixel_centres(self) -> NDArray[np.float64]:
+        """(height width, 2) (col, row) of each pixel's centre at full resolution."""
+        rows = (self.top + np.arange(self.height) + 0.5) * self.step - 0.5
+        cols = (self.left + np.arange(self.width) + 0.5) * self.step - 0.5
+        C, R = np.meshgrid(cols, rows)
+        return np.column_stack((C.ravel(), R.ravel()))
 
 
 @dataclass(frozen=True)
@@ -74,6 +117,10 @@ class PixelMap:
     full_scale : float or None
         The value a display maps to full scale (1 unless the layer says otherwise);
         None for a layer in the units of the pixel values (a fit's residual).
+    located : callable or None
+        ``located(window)``: the map of pixels at a `PixelWindow` of an image, for an
+        estimator that varies across the image (near lights); None when every pixel
+        has the same map. Callers go through `at`, which never asks.
 
     Examples
     --------
@@ -88,6 +135,18 @@ class PixelMap:
     affine: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
     metadata: Mapping[str, Any] = field(default_factory=dict)
     full_scale: float | None = 1.0
+    located: Callable[[PixelWindow], PixelMap] | None = None
+
+    def at(self, window: PixelWindow) -> PixelMap:
+        """The map of the pixels of ``window`` (itself when it does not vary).
+
+        Examples
+        --------
+        >>> pm = operator_map(("sum",), np.array([[1.0, 1.0]]))
+        >>> pm.at(PixelWindow((2, 2), 0, 0, 2, 2)) is pm
+        True
+        """
+        return self if self.located is None else self.located(window)
 
     @property
     def k(self) -> int:

@@ -39,6 +39,7 @@ from models.estimators.solve import (
     _symmetric,
 )
 from models.grid import AngleGrid
+from models.lights import PointLight, PointLights
 from models.noise import NoiseModel, noise_from_spec
 from models.reflectance import sample_brdfs
 from models.sample_sets import sample_set
@@ -310,10 +311,11 @@ def _pooled(rig: TrainingRig, given: TrainingInput) -> NDArray[np.float64] | Non
 
 
 def _linear(method: str) -> Training:
-    def fit(rig: TrainingRig, given: TrainingInput) -> Estimator:
-        estimator = train(method, rig.H, _pooled(rig, given), given.noise, _grid_angles(rig))
+    def fit(rig: TrainingRig, given: TrainingInput) -> Any:
+        samples = _pooled(rig, given)
+        estimator = train(method, rig.H, samples, given.noise, _grid_angles(rig))
         assert isinstance(estimator, Estimator)
-        return estimator
+        return _across_image(rig, estimator, samples, given)
 
     return Training(method, fit)
 
@@ -336,6 +338,27 @@ def _fit_mixture(rig: TrainingRig, given: TrainingInput) -> Estimator | MixtureE
         angles,
         weights=given.weights,
         labels=[label for label, _ in given.components],
+    )
+
+
+def _across_image(
+    rig: TrainingRig, estimator: Estimator, samples: Any, given: TrainingInput
+) -> Any:
+    """A rig whose pixels are points (``pixel_size_cm``) under point LEDs: the estimator
+    of each pixel's own point (`models.estimators.varying`), ``estimator`` the origin's."""
+    from models.estimators.varying import vary_across_image  # it imports models.near_field
+    from models.near_field import NEAR_FIELD_METHODS, train_near_field
+
+    pixel_size_cm = getattr(rig, "pixel_size_cm", None)
+    near = any(isinstance(light, PointLight | PointLights) for light in rig.illuminations)
+    if pixel_size_cm is None or not near or estimator.method not in NEAR_FIELD_METHODS:
+        return estimator
+    factor = train_near_field(
+        estimator.method, rig.illuminations, rig.domain, samples, given.noise,
+        sensitivity=rig.sensitivity,
+    )  # fmt: skip
+    return vary_across_image(
+        estimator, factor, pixel_size_cm, getattr(rig, "principal_point_px", None)
     )
 
 

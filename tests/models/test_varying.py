@@ -1,0 +1,151 @@
+"""Tests of models.estimators.varying: each pixel's own estimator from anchors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from models.directions import hemisphere
+from models.domain import system_matrix, training_samples
+from models.errors import InvalidInputError
+from models.estimators import PixelWindow, estimator_from_stored, train
+from models.estimators.maps import operator_map
+from models.estimators.varying import VaryingEstimator, anchor_grid, vary_across_image
+from models.lights import PointLight
+from models.near_field import pixel_points, train_near_field
+from models.sample_sets import sample_set
+
+OBJECT_CM = 13.0
+NOISE = {"relative": 0.02}
+TOLERANCE = 0.01
+
+
+def _rig() -> list[PointLight]:
+    """A zenith LED at 35 cm and two rings at 30 and 36 cm (issue 18's example)."""
+    rig = [PointLight((0.0, 0.0, 35.0), mu=1.0, intensity=1000.0)]
+    for ring, (elevation, distance) in enumerate([(30, 30.0), (60, 36.0)]):
+        for k in range(6):
+            az, el = math.radians(60 * k + 30 * ring), math.radians(elevation)
+            S = distance * np.array(
+                [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
+            )
+            rig.append(PointLight(tuple(S), mu=1.0, intensity=1000.0))
+    return rig
+
+
+@pytest.fixture(scope="module")
+def setting():
+    domain = hemisphere(30.0)
+    rig = _rig()
+    prior = sample_set({"model": "ward", "count": 60, "seed": 0,
+                        "ranges": {"rho_d": [0.05, 0.9], "rho_s": [0.0, 0.3],
+                                   "alpha": [0.15, 0.4]},
+                        "normals": {"max_tilt_deg": 30.0, "count": 4}})  # fmt: skip
+    F = training_samples(prior, domain)
+    base = train("wiener", system_matrix(rig, domain), F, NOISE)
+    near = train_near_field("wiener", rig, domain, F, NOISE)
+    return domain, rig, F, base, near
+
+
+def _worst(setting, estimator: VaryingEstimator, shape, pixels) -> float:
+    """The worst |f - f_x| / |f_x| over prior fields at ``pixels`` (row, col), f_x the
+    estimate of `models.estimators.train` for that pixel's own H(x)."""
+    domain, rig, F, _, _ = setting
+    points = pixel_points(shape, estimator.pixel_size_cm)
+    fields = F[np.random.default_rng(5).choice(len(F), 8, replace=False)]
+    brdf = estimator.pixel_map("brdf")
+    worst = 0.0
+    for r, c in pixels:
+        H = system_matrix(rig, domain, point_cm=points[r, c])
+        v = fields @ H.T
+        own = train("wiener", H, F, NOISE).estimate(v)
+        window = PixelWindow(shape, int(r), int(c), 1, 1, channels=len(v))
+        out = np.empty((domain.n, len(v)), np.float32)
+        brdf.at(window).columns(v.T.astype(np.float32), out)
+        deviation = np.linalg.norm(out.T - own, axis=1) / np.linalg.norm(own, axis=1)
+        worst = max(worst, float(deviation.max()))
+    return worst
+
+
+def _pixels(shape, count=20):
+    rows, cols = shape
+    rng = np.random.default_rng(1)
+    corners = [(0, 0), (0, cols - 1), (rows - 1, 0), (rows - 1, cols - 1)]
+    return corners + [tuple(rng.integers(0, (rows, cols))) for _ in range(count)]
+
+
+class TestAgainstEachPixelsOwnEstimator:
+    def test_the_irradiance_changes_as_the_issue_says(self, setting):
+        near = setting[4]
+        d = near.row_sums(pixel_points((24, 24), OBJECT_CM / 23).reshape(-1, 3))
+        ratio = d.max(axis=0) / d.min(axis=0)
+        assert ratio.min() > 1.05 and ratio.max() > 2.5
+
+    def test_within_one_percent_at_corners_and_random_pixels(self, setting):
+        shape = (24, 24)
+        estimator = vary_across_image(setting[3], setting[4], OBJECT_CM / 23)
+        assert _worst(setting, estimator, shape, _pixels(shape)) <= TOLERANCE
+
+    def test_interpolated_anchors_meet_their_bound(self, setting):
+        # a looser tolerance makes anchors coarser than the pixels: the interpolation runs
+        shape, tolerance = (40, 40), 0.2
+        estimator = vary_across_image(setting[3], setting[4], OBJECT_CM / 39, tolerance=tolerance)
+        grid = estimator.grid(shape)
+        assert not grid.exact and grid.count < 40 * 40
+        assert grid.deviation <= tolerance / 4
+        assert _worst(setting, estimator, shape, _pixels(shape, 12)) <= tolerance
+
+    def test_a_fixed_estimator_misses_the_corners(self, setting):
+        # the principal point's estimator is not good enough off centre: what this kind is for
+        domain, rig, F, base, _ = setting
+        corner = pixel_points((24, 24), OBJECT_CM / 23)[0, 0]
+        H = system_matrix(rig, domain, point_cm=corner)
+        v = F[:8] @ H.T
+        own = train("wiener", H, F, NOISE).estimate(v)
+        deviation = np.linalg.norm(base.estimate(v) - own, axis=1) / np.linalg.norm(own, axis=1)
+        assert deviation.max() > 5 * TOLERANCE
+
+
+class TestInterface:
+    def test_without_a_position_it_is_the_principal_points(self, setting):
+        base, near = setting[3], setting[4]
+        estimator = vary_across_image(base, near, 0.5)
+        v = np.random.default_rng(0).uniform(0.0, 1.0, (3, base.m))
+        np.testing.assert_allclose(estimator.estimation(v).brdf, base.estimation(v).brdf)
+        assert estimator.kind == "near_field" and estimator.maps == ("brdf",)
+
+    def test_relighting_at_a_window_is_the_relit_field(self, setting):
+        domain, _, _, base, near = setting
+        estimator = vary_across_image(base, near, OBJECT_CM / 9)
+        shape = (10, 10)
+        window = PixelWindow(shape, 2, 0, 3, 10, channels=1)
+        v = np.random.default_rng(2).uniform(0.0, 1e-2, (30, base.m)).astype(np.float32)
+        H_new = system_matrix([PointLight((0.0, 20.0, 30.0))], domain)
+        relit = estimator.relighting(H_new).at(window).rows(v)
+        field = estimator.pixel_map("brdf").at(window).rows(v)
+        np.testing.assert_allclose(relit[:, 0], field.astype(np.float64) @ H_new[0], rtol=1e-4,
+                                   atol=1e-6 * np.abs(relit).max())  # fmt: skip
+
+    def test_maps_that_do_not_vary_are_themselves_at_a_window(self):
+        pm = operator_map(("a",), np.ones((1, 2)))
+        assert pm.at(PixelWindow((3, 3), 0, 0, 3, 3)) is pm
+
+    def test_stored_round_trip(self, setting):
+        estimator = vary_across_image(setting[3], setting[4], 0.25, (3.0, 4.0))
+        again = estimator_from_stored(*estimator.to_stored())
+        assert isinstance(again, VaryingEstimator)
+        assert again.pixel_size_cm == 0.25 and again.principal_point_px == (3.0, 4.0)
+        np.testing.assert_array_equal(again.near.B, estimator.near.B)
+        np.testing.assert_array_equal(again.W, estimator.W)
+
+    def test_mismatched_parts_are_refused(self, setting):
+        domain, rig, F, base, _ = setting
+        other = train_near_field("wiener_affine", rig, domain, F, NOISE)
+        with pytest.raises(InvalidInputError, match="does not match"):
+            vary_across_image(base, other, 0.5)
+
+    def test_pixels_as_dense_as_the_anchors_are_their_own(self, setting):
+        grid = anchor_grid(setting[4], (3, 3), OBJECT_CM / 2)
+        assert grid.exact and grid.deviation == 0.0
