@@ -24,7 +24,15 @@ a specular lobe at tilted normals (tests/models/test_field_refine.py) the refine
 is within a degree where the moment is off by up to 15 degrees; Lambertian fields come
 out as the moment gives them (within rounding).
 
-Offers `refine_normals(fields, domain, normals=None, *, seen=None, ...)`.
+Offers `refine_normals(fields, domain, normals=None, *, seen=None, ...)`, and the same
+least squares on what each of a rig's m lights sees of the field (`light_view(H, domain)`,
+`refine_normals_at_lights(values, view, normals=None, ...)`): m values per pixel, which an
+estimator gives in one m x m product, instead of the field on the ~3 m seen directions.
+
+Speed: the steps run batched in the rows' dtype (float32 stays float32), the 3 x 3
+systems solved in closed form (the adjugate), each row leaving the loop once its mask
+stops changing (the least squares depends on the mask only, so that normal is the fixed
+point); `python -m benchmarks.bench_fieldmaps` prints the figures.
 
 Reference: Lambertian photometric stereo as least squares, R. J. Woodham, "Photometric
 method for determining surface orientation from multiple images", Optical Engineering
@@ -36,6 +44,8 @@ light photometric stereo", IEEE PAMI 18(4), 1996.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -43,14 +53,15 @@ from numpy.typing import ArrayLike, NDArray
 from models._validation import finite_array
 from models.directions import DirectionSet
 from models.errors import InvalidInputError, ShapeError
+from models.estimators.operator import default_workers
 from models.field_maps import normals_albedo
 
-__all__ = ["refine_normals"]
+__all__ = ["LightView", "light_view", "refine_normals", "refine_normals_at_lights"]
 
 Array = NDArray[np.float64]
 
-_BLOCK_VALUES = 1 << 20
-"""Pixels times directions per block (a block's masks and weights stay ~ 10-20 MB)."""
+_BLOCK_VALUES = 1 << 18
+"""Multiply-adds of a block's (B, k) x (k, 7) product at most (`_block_rows`)."""
 
 _MIN_DIRECTIONS = 6
 """Fewest directions a pixel's least squares uses (else it keeps its normal)."""
@@ -153,59 +164,289 @@ def refine_normals(
     if rows.shape[1] != k:  # the whole field: its seen directions
         rows = rows[:, keep_seen]
     n0 = np.asarray(start, dtype=np.float64).reshape(-1, 3)
-    out_n = np.empty((rows.shape[0], 3), dtype=f.dtype)
-    out_a = np.empty(rows.shape[0], dtype=f.dtype)
-    size = max(1, _BLOCK_VALUES // max(1, k))
-    for begin in range(0, rows.shape[0], size):
-        block = slice(begin, begin + size)
-        n, a = _refine_block(
-            rows[block].astype(np.float64), w, omega, n0[block], c, cos_mirror, shadow_cos,
-            iterations,
-        )  # fmt: skip
-        out_n[block], out_a[block] = n, a
+    out_n, out_a = _refine_rows(rows, w, w, omega, n0, c, cos_mirror, shadow_cos, iterations)
     return out_n.reshape(*batch, 3), out_a.reshape(batch)
 
 
-def _refine_block(
-    f: Array, w: Array, omega: Array, n: Array, c: Array, cos_mirror: float,
-    shadow_cos: float, iterations: int,
-) -> tuple[Array, Array]:  # fmt: skip
-    """`refine_normals` on a block of rows: f (B, k) on the k seen directions w (k, 3)."""
-    outer = (w[:, :, None] * w[:, None, :]).reshape(-1, 9)  # (k, 9): w w^t per direction
-    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    for _ in range(iterations):
-        weight = _weights(n, w, omega, c, cos_mirror, shadow_cos)
-        G = (weight @ outer).reshape(-1, 3, 3)
-        y = (weight * f) @ w
-        scale = np.trace(G, axis1=1, axis2=2)
-        solvable = (np.count_nonzero(weight, axis=1) >= _MIN_DIRECTIONS) & (
-            np.linalg.det(G) > _RCOND * scale**3
-        )
-        G[~solvable] = np.eye(3)  # a singular system is not solved: the pixel keeps n
-        b = np.linalg.solve(G, y[..., None])[..., 0]
-        length = np.linalg.norm(b, axis=1, keepdims=True)
-        ok = solvable[:, None] & (length > 0)
-        n = np.where(ok, b / np.maximum(length, 1e-300), n)
-    weight = _weights(n, w, omega, c, cos_mirror, shadow_cos)
-    cosine = n @ w.T
-    num = np.einsum("pk,pk,pk->p", weight, f, cosine)
-    den = np.einsum("pk,pk,pk->p", weight, cosine, cosine)
-    return n, num / np.where(den > 0, den, 1.0)
+class LightView(NamedTuple):
+    """What each of a rig's m lights sees of a field on the domain (`light_view`)."""
+
+    average: Array
+    """(m, n): each light's distribution over the domain, its row summing to 1 (a
+    light's values ``average @ f`` are the field averaged over the directions it
+    reaches; an estimator gives them in one m x m product, ``relighting(average)``)."""
+    directions: Array
+    """(m, 3): ``L_i = average_i @ w``, so that a Lambertian field ``b . w`` averages to
+    ``b . L_i`` (unclipped; unit to the domain's weights, within 6.4e-4 on 3 degrees)."""
+    weights: Array
+    """(m,): ``average_i @ Omega``, each light's solid angle in the least squares."""
 
 
-def _weights(
-    n: Array, w: Array, omega: Array, c: Array, cos_mirror: float, shadow_cos: float
-) -> Array:
-    """(B, k): the solid angles of the directions kept for each row's normal, else 0.
+def light_view(H: ArrayLike, domain: DirectionSet) -> LightView:
+    """The `LightView` of a rig's system matrix H (m, n) on its domain.
 
-    One product: the mirror direction's cosine is ``r . w = 2 (n . c)(n . w) - c . w``.
+    Raises
+    ------
+    ShapeError, InvalidInputError
+        H not (m, n) finite and non-negative, a light reaching no direction, or a
+        domain that is not a `DirectionSet`.
+
+    Examples
+    --------
+    >>> from models.directions import distribution, hemisphere
+    >>> domain = hemisphere(3)
+    >>> H = np.stack([distribution(domain, [d], [2.0]) for d in [[0, 0, 1], [0.6, 0, 0.8]]])
+    >>> view = light_view(H, domain)
+    >>> view.average.sum(axis=1).tolist(), view.directions.round(3).tolist()
+    ([1.0, 1.0], [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
     """
-    cosine = n @ w.T
-    mirror = cosine * (2.0 * (n @ c))[:, None]
-    mirror -= w @ c
-    keep = cosine > shadow_cos
-    keep &= mirror < cos_mirror
-    return np.where(keep, omega, 0.0)
+    if not isinstance(domain, DirectionSet):
+        raise InvalidInputError(
+            f"a rig's lights need a DirectionSet domain, got {type(domain).__name__}"
+        )
+    dom = domain
+    H = np.asarray(H, dtype=np.float64)
+    if H.ndim != 2 or H.shape[1] != dom.n:
+        raise ShapeError(f"H must be (m, {dom.n}), got shape {H.shape}")
+    if not np.all(np.isfinite(H)) or np.any(H < 0):
+        raise InvalidInputError("H must hold finite, non-negative light distributions")
+    total = H.sum(axis=1)
+    if np.any(total <= 0):
+        raise InvalidInputError(
+            f"lights {np.flatnonzero(total <= 0).tolist()} reach no direction of the domain"
+        )
+    average = H / total[:, None]
+    return LightView(average, average @ dom.vectors, average @ dom.solid_angles)
+
+
+def refine_normals_at_lights(
+    values: ArrayLike,
+    view: LightView,
+    normals: ArrayLike | None = None,
+    *,
+    mirror_deg: float = 40.0,
+    shadow_cos: float = 0.1,
+    iterations: int = 6,
+    camera: ArrayLike = (0.0, 0.0, 1.0),
+) -> tuple[NDArray[np.floating], NDArray[np.floating]]:
+    """`refine_normals` on what the lights see: m values per pixel, not the field's n.
+
+    The same Lambertian least squares, on the rig's m lights instead of the field's seen
+    directions: light i holds ``g_i = average_i @ f`` (the field averaged over its
+    distribution), modelled as ``b . L_i``, weighted ``q_i`` and left out when its
+    direction ``L_i / |L_i|`` is shadowed or in the mirror cone for the current normal.
+    Each step costs O(m) per pixel, and ``g`` of an estimator is one m x m product per
+    pixel (`LightView.average`), where the fields on the seen directions are k x m
+    (k about 3 m for directional lights).
+
+    Parameters
+    ----------
+    values : (..., m) array_like
+        What each light sees, ``f @ view.average.T``; float32 answers float32 (and
+        computes in it).
+    view : LightView
+        The rig's lights on the domain (`light_view`).
+    normals : (..., 3) array_like, optional
+        Start normals; default Woodham's least squares over all lights.
+    mirror_deg, shadow_cos, iterations, camera
+        As `refine_normals`.
+
+    Returns
+    -------
+    normals : (..., 3) ndarray
+        Unit normals.
+    albedo : (...) ndarray
+        The Lambertian factor on them.
+
+    Raises
+    ------
+    ShapeError, NonFiniteError, InvalidInputError
+        As `refine_normals`.
+
+    Examples
+    --------
+    The Ward field of `refine_normals`' example, seen by a 49-light dome:
+
+    >>> from models.directions import distribution, hemisphere
+    >>> from models.reflectance import reflectance_field
+    >>> domain = hemisphere(3)
+    >>> t, phi = np.radians(np.arange(10, 80, 10)), np.radians(np.arange(0, 360, 52))
+    >>> d = np.stack([np.outer(np.sin(t), np.cos(phi)), np.outer(np.sin(t), np.sin(phi)),
+    ...               np.outer(np.cos(t), np.ones(7))], axis=-1).reshape(-1, 3)
+    >>> view = light_view(np.stack([distribution(domain, [x], [1.0]) for x in d]), domain)
+    >>> n = np.array([0.5, 0.0, np.sqrt(0.75)])
+    >>> f = reflectance_field("ward", domain.vectors, n, rho_d=0.6, rho_s=0.05, alpha=0.2)
+    >>> normal, albedo = refine_normals_at_lights(view.average @ f, view)
+    >>> bool(np.degrees(np.arccos(normal @ n)) < 1.0), round(float(albedo), 2)
+    (True, 0.6)
+    """
+    m = view.directions.shape[0]
+    g = _values(values, m, "light values")
+    batch = g.shape[:-1]
+    c = _camera(camera)
+    cos_mirror = _parameters(mirror_deg, shadow_cos, iterations)
+    rows = g.reshape(-1, m)
+    L, q = view.directions, view.weights
+    if normals is None:
+        G = (L * q[:, None]).T @ L
+        n0 = np.asarray(rows @ (q[:, None] * L), dtype=np.float64) @ np.linalg.inv(G)
+    else:
+        start = _values(normals, 3, "normals")
+        if start.shape[:-1] != batch:
+            raise ShapeError(
+                f"normals of shape {start.shape} do not match values of shape {g.shape}"
+            )
+        n0 = np.asarray(start, dtype=np.float64).reshape(-1, 3)
+    u = L / np.linalg.norm(L, axis=1, keepdims=True)
+    out_n, out_a = _refine_rows(rows, u, L, q, n0, c, cos_mirror, shadow_cos, iterations)
+    return out_n.reshape(*batch, 3), out_a.reshape(batch)
+
+
+def _refine_rows(
+    f: NDArray[np.floating], u: Array, L: Array, q: Array, n0: Array, c: Array,
+    cos_mirror: float, shadow_cos: float, iterations: int,
+) -> tuple[NDArray[np.floating], NDArray[np.floating]]:  # fmt: skip
+    """The Lambertian steps on rows f (P, k) of values at k directions, in f's dtype.
+
+    ``u`` (k, 3) unit directions decide the masks (shadow, mirror cone), ``L`` (k, 3) is
+    the model ``f_j = b . L_j`` and ``q`` (k,) the weights. The rows go in blocks small
+    enough for the BLAS to run each block's products on one thread (`_block_rows`), the
+    blocks split over the cores (NumPy's ufuncs and BLAS release the GIL).
+    """
+    dtype = f.dtype
+    model = _Model(u, L, q, c, cos_mirror, shadow_cos, dtype)
+    out_n = np.empty((f.shape[0], 3), dtype=dtype)
+    out_a = np.empty(f.shape[0], dtype=dtype)
+    size = _block_rows(f.shape[1])
+
+    def run(part: range) -> None:
+        for begin in part:
+            block = slice(begin, begin + size)
+            out_n[block], out_a[block] = _refine_block(f[block], n0[block], model, iterations)
+
+    starts = range(0, f.shape[0], size)
+    workers = min(default_workers(), len(starts))
+    if workers <= 1:
+        run(starts)
+    else:  # one contiguous share of the blocks per core
+        share = -(-len(starts) // workers)
+        parts = [starts[i : i + share] for i in range(0, len(starts), share)]
+        with ThreadPoolExecutor(max_workers=len(parts)) as pool:
+            list(pool.map(run, parts))
+    return out_n, out_a
+
+
+def _block_rows(k: int) -> int:
+    """Rows per block: OpenBLAS runs a GEMM of m n k < 2^18 multiply-adds on the calling
+    thread (interface/gemm.c, ``SMP_THRESHOLD_MIN * GEMM_MULTITHREAD_THRESHOLD``); its
+    threads on these thin products ran 10-17 times slower on a loaded machine (the
+    blocks' products are (B, k) x (k, 7) and (B, 3) x (3, k))."""
+    return max(64, min(4096, _BLOCK_VALUES // (8 * max(1, k))))
+
+
+class _Model:
+    """The per-direction constants of the steps, in the rows' dtype."""
+
+    def __init__(
+        self, u: Array, L: Array, q: Array, c: Array, cos_mirror: float, shadow_cos: float,
+        dtype: np.dtype,
+    ) -> None:  # fmt: skip
+        self.u_t = np.ascontiguousarray(u.T, dtype=dtype)  # (3, k)
+        self.qL = np.ascontiguousarray(q[:, None] * L, dtype=dtype)  # (k, 3)
+        # (k, 7): q_j times the entries xx, xy, xz, yy, yz, zz of L_j L_j^t, and 1 (the
+        # count of kept directions)
+        pairs = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+        columns = [q * L[:, i] * L[:, j] for i, j in pairs]
+        outer = np.stack([*columns, np.ones_like(q)], axis=1).astype(dtype)
+        # products of rounding-level components (a zenith light's x and y) are
+        # subnormal in float32, and a GEMM on subnormals runs 4 times slower: they are 0
+        outer[np.abs(outer) < np.finfo(dtype).tiny * 2**24] = 0
+        self.outer = np.ascontiguousarray(outer)
+        self.uc = np.ascontiguousarray(u @ c, dtype=dtype)  # (k,): c . u_j
+        self.c = c.astype(dtype)
+        self.cos_mirror = dtype.type(cos_mirror)
+        self.shadow_cos = dtype.type(shadow_cos)
+
+    def sums(
+        self, n: NDArray[np.floating], f: NDArray[np.floating]
+    ) -> tuple[NDArray[np.floating], NDArray[np.floating]]:
+        """The least squares of rows f at normals n (B, 3): ``G`` (B, 7), the entries of
+        ``sum_j q_j L_j L_j^t`` and the count over the kept directions (lit, outside
+        the mirror cone), and ``y = sum_j q_j f_j L_j`` (B, 3).
+
+        The mirror direction ``r = 2 (n . c) n - c`` is one (B, 3) array: its cosines
+        with the directions are one product, as the normal's.
+        """
+        keep = n @ self.u_t > self.shadow_cos
+        r = n * (2 * (n @ self.c))[:, None]
+        r -= self.c
+        keep &= r @ self.u_t < self.cos_mirror
+        weight = keep.view(np.uint8).astype(f.dtype)
+        G = weight @ self.outer
+        weight *= f
+        return G, weight @ self.qL
+
+
+def _refine_block(
+    f: NDArray[np.floating], n0: Array, model: _Model, iterations: int
+) -> tuple[NDArray[np.floating], NDArray[np.floating]]:
+    """`_refine_rows` on one block. A row's mask decides its least squares, so a row
+    whose sums did not change in a step is at its fixed point and leaves the loop (its
+    later steps would repeat the same solve); the albedo is ``n . y / n^t G n`` of the
+    sums at the final normal."""
+    dtype = f.dtype
+    n = n0.astype(dtype)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), np.finfo(dtype).tiny)
+    G_final = np.empty((f.shape[0], 7), dtype=dtype)
+    y_final = np.empty((f.shape[0], 3), dtype=dtype)
+    active, rows = np.arange(f.shape[0]), f
+    previous: NDArray[np.floating] | None = None
+    for step in range(iterations + 1):
+        G, y = model.sums(n[active], rows)
+        if previous is not None:
+            moved = np.not_equal(G, previous).any(axis=1)
+            still = active[~moved]
+            G_final[still], y_final[still] = G[~moved], y[~moved]
+            if still.size > active.size // 4:  # else the few repeat their (same) solve
+                active, rows, G, y = active[moved], rows[moved], G[moved], y[moved]
+        if step == iterations or active.size == 0:
+            G_final[active], y_final[active] = G, y
+            break
+        b, solvable = _solve_symmetric(G, y)
+        length = np.linalg.norm(b, axis=1)
+        ok = solvable & (length > 0)
+        n[active[ok]] = b[ok] / length[ok, None]
+        previous = G
+    xx, xy, xz, yy, yz, zz = G_final[:, :6].T
+    nx, ny, nz = n.T
+    den = nx * (xx * nx + 2 * (xy * ny + xz * nz)) + ny * (yy * ny + 2 * yz * nz) + zz * nz * nz
+    num = np.einsum("pi,pi->p", n, y_final)
+    return n, num / np.where(den > 0, den, 1)
+
+
+def _solve_symmetric(
+    G: NDArray[np.floating], y: NDArray[np.floating]
+) -> tuple[NDArray[np.floating], NDArray[np.bool_]]:
+    """``adj(G) y`` (a positive multiple of ``G^-1 y`` where solvable) of symmetric 3 x 3
+    systems given by their entries xx, xy, xz, yy, yz, zz and the count (B, 7), and
+    which rows are solvable: at least `_MIN_DIRECTIONS` directions and
+    ``det G > _RCOND trace(G)^3``."""
+    a, b, c, d, e, f, count = np.ascontiguousarray(G.T)
+    A00 = d * f - e * e
+    A01 = c * e - b * f
+    A02 = b * e - c * d
+    A11 = a * f - c * c
+    A12 = b * c - a * e
+    A22 = a * d - b * b
+    det = a * A00 + b * A01 + c * A02
+    trace = a + d + f
+    solvable = (count >= _MIN_DIRECTIONS) & (det > _RCOND * trace**3)
+    y0, y1, y2 = y.T
+    x = np.stack(
+        [A00 * y0 + A01 * y1 + A02 * y2, A01 * y0 + A11 * y1 + A12 * y2,
+         A02 * y0 + A12 * y1 + A22 * y2], axis=1,
+    )  # fmt: skip
+    return x, solvable
 
 
 def _values(values: ArrayLike, last: int | tuple[int, ...], what: str) -> NDArray[np.floating]:
