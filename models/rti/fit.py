@@ -28,7 +28,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from models._validation import finite_array
-from models.errors import IllConditionedError, ShapeError
+from models.errors import IllConditionedError, InvalidInputError, ShapeError
 
 __all__ = ["Quantised", "dequantise", "fit_coefficients", "fit_operator", "quantise_planes"]
 
@@ -134,13 +134,18 @@ class Quantised:
     bias: NDArray[np.float64]
 
 
-def quantise_planes(planes: ArrayLike) -> Quantised:
+def quantise_planes(
+    planes: ArrayLike, limits: tuple[ArrayLike, ArrayLike] | None = None
+) -> Quantised:
     """Quantise each plane (last axis) to 8 bits over its own range of values.
 
     Parameters
     ----------
     planes : (..., k) array_like
         Coefficient values, planes on the last axis.
+    limits : ((k,), (k,)) array_likes, optional
+        Each plane's lowest and highest value over the whole image, when ``planes`` is a
+        part of it (a tile): every part is then quantised alike. Default: the planes' own.
 
     Returns
     -------
@@ -156,7 +161,14 @@ def quantise_planes(planes: ArrayLike) -> Quantised:
     if x.ndim < 1 or x.size == 0:
         raise ShapeError(f"planes must have a last axis and values, got {x.shape}")
     flat = x.reshape(-1, x.shape[-1])
-    low, high = flat.min(axis=0), flat.max(axis=0)
+    if limits is None:
+        low, high = flat.min(axis=0), flat.max(axis=0)
+    else:
+        low, high = (finite_array(a, "limits").reshape(-1) for a in limits)
+        if low.shape != (x.shape[-1],) or high.shape != low.shape:
+            raise ShapeError(f"limits must be two ({x.shape[-1]},) arrays")
+        if np.any(high < low):
+            raise InvalidInputError("limits: a plane's highest value is below its lowest")
     scale = high - low
     flat_planes = scale <= _FLAT * np.maximum(1.0, np.abs(high))
     scale = np.where(flat_planes, 1.0, scale)

@@ -31,6 +31,7 @@ import io
 import json
 import math
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,16 +42,19 @@ from models.directions import hemisphere
 from models.errors import BRDFModelError
 from models.estimators.operator import LinearOperator
 from models.rti.bases import bilinear_nodes, light_basis
+from models.rti.colour import lrgb_planes
 from models.rti.fit import fit_operator, quantise_planes
 from models.rti.planes import PlaneMap, fit_planes, pca_planes, relit_map
 from service.budget import check_time
 from service.errors import Conflict, PayloadTooLarge, Unprocessable
 from service.objects.lights import Light
 from service.objects.service import LoadedObject
+from service.rti.deepzoom import dzi_document, level_count, walk_tiles
 
 __all__ = [
     "EXPORT_TYPES",
     "ExportOptions",
+    "export_deepzoom",
     "export_planes",
     "export_relight",
     "light_for",
@@ -87,6 +91,14 @@ class ExportOptions:
         bilinear: at most this many PCA planes (a multiple of 3).
     resolution : int
         bilinear: nodes per side.
+    layout : {"image", "deepzoom"}
+        One image per three planes, or OpenLIME's ``deepzoom`` tiles of them
+        (`service.rti.deepzoom`).
+    tile_size : int
+        deepzoom: tile side in pixels.
+    colorspace : {"rgb", "lrgb"}
+        ptm/hsh: coefficients per channel, or one colour times luminance coefficients
+        (`models.rti.colour`); bln is always ``mrgb``.
     """
 
     type: str
@@ -96,6 +108,9 @@ class ExportOptions:
     terms: int = 9
     planes: int = 45
     resolution: int = 24
+    layout: str = "image"
+    tile_size: int = 256
+    colorspace: str = "rgb"
 
 
 def light_for(loaded: LoadedObject, direction: np.ndarray, hemisphere_rig: bool) -> Light:
@@ -148,7 +163,8 @@ def _pixels(loaded: LoadedObject) -> np.ndarray:
     if count > MAX_EXPORT_VALUES:
         raise PayloadTooLarge(
             f"the object has {count} pixel values; an export reads at most "
-            f"{MAX_EXPORT_VALUES} (export a smaller object)"
+            f"{MAX_EXPORT_VALUES} (layout=deepzoom reads it a tile at a time)",
+            limit=MAX_EXPORT_VALUES,
         )
     v = np.asarray(loaded.levels[loaded.max_level][...], dtype=np.float32)  # (H, W, C, m)
     return v.reshape(v.shape[0] * v.shape[1], -1)
@@ -202,19 +218,26 @@ def _planes(u: np.ndarray, planes: PlaneMap) -> np.ndarray:
 
 def _basis_export(
     loaded: LoadedObject, factor: float, options: ExportOptions, hemisphere_rig: bool
-) -> tuple[dict[str, Any], PlaneMap]:
+) -> tuple[dict[str, Any], PlaneMap, np.ndarray | None]:
+    """PTM/HSH: info entries, the rgb planes, and the basis' Gram matrix for ``lrgb``."""
     lights = sample_lights()
     kind = "ptm" if options.type == "ptm" else ("hsh" if options.terms == 9 else "hsh2")
     A, c = _operator_rows(loaded, lights, factor, hemisphere_rig)
     T, t = relit_map(A, c, int(loaded.stored.metadata["channels"]), _gain(loaded))
-    planes = fit_planes(T, t, fit_operator(light_basis(kind, lights)))
-    info = {"type": options.type, "colorspace": "rgb", "lights": _flat(lights)}
-    return info, planes
+    B = light_basis(kind, lights)
+    planes = fit_planes(T, t, fit_operator(B))
+    info = {"type": options.type, "colorspace": options.colorspace, "lights": _flat(lights)}
+    return info, planes, (B.T @ B / B.shape[0] if options.colorspace == "lrgb" else None)
+
+
+def _pca_stride(loaded: LoadedObject) -> int:
+    """Every this many-th pixel (in row-major order) is in the PCA sample."""
+    return max(1, loaded.width * loaded.height // _PCA_SAMPLE)
 
 
 def _bilinear_export(
     loaded: LoadedObject,
-    u: np.ndarray,
+    sample: np.ndarray,
     factor: float,
     options: ExportOptions,
     hemisphere_rig: bool,
@@ -222,10 +245,10 @@ def _bilinear_export(
     nodes = bilinear_nodes(options.resolution)
     A, c = _operator_rows(loaded, nodes, factor, hemisphere_rig)
     T, t = relit_map(A, c, int(loaded.stored.metadata["channels"]), _gain(loaded))
-    sample = u[:: max(1, u.shape[0] // _PCA_SAMPLE)].astype(np.float64)
+    sample = sample.astype(np.float64)
     u_cov = np.atleast_2d(np.cov(sample, rowvar=False)) if sample.shape[0] > 1 else None
     if u_cov is None:
-        u_cov = np.zeros((u.shape[1], u.shape[1]))
+        u_cov = np.zeros((sample.shape[1], sample.shape[1]))
     pca = pca_planes(T, t, sample.mean(axis=0), u_cov, max_planes=options.planes)
     basis = np.concatenate([pca.mean_codes[None], pca.basis_codes])  # (k + 1, N, 3)
     info = {
@@ -267,37 +290,174 @@ def export_planes(
     if not loaded.relighting(loaded.default_light)[0].linear:
         raise _not_linear(loaded)
     u = _pixels(loaded)
+    planes = _plane_map(loaded, options, hemisphere_rig, lambda: u[:: _pca_stride(loaded)])
+    quantised = quantise_planes(planes.finish(_planes(u, planes.linear)))
+    header = _header(loaded, options, planes.info, quantised.scale, quantised.bias, planes.factor)
+    return header, quantised.codes.reshape(loaded.height, loaded.width, -1)
+
+
+@dataclass(frozen=True)
+class _Planes:
+    """How an export's planes come from pixel vectors u: ``info`` entries, the linear map
+    (`PlaneMap`), the exposure factor, and for ``lrgb`` the basis' Gram matrix
+    (`models.rti.colour.lrgb_planes` of the linear planes)."""
+
+    info: dict[str, Any]
+    linear: PlaneMap
+    factor: float
+    gram: np.ndarray | None = None
+
+    @property
+    def count(self) -> int:
+        k = self.linear.o.shape[0]
+        return k if self.gram is None else 3 + k // 3
+
+    def finish(self, values: np.ndarray) -> np.ndarray:
+        """The planes of the linear map's values (P, k): themselves, or their lrgb."""
+        if self.gram is None:
+            return values
+        return lrgb_planes(values, self.gram).astype(np.float32)
+
+
+def _plane_map(
+    loaded: LoadedObject,
+    options: ExportOptions,
+    hemisphere_rig: bool,
+    sample: Callable[[], np.ndarray],
+) -> _Planes:
+    """The export's planes as functions of u (``sample()``: the PCA sample, bilinear)."""
     factor = _exposure(loaded, options.scale, hemisphere_rig) / 255.0
     try:
         if options.type == "bln":
-            info, planes = _bilinear_export(loaded, u, factor, options, hemisphere_rig)
-        else:
-            info, planes = _basis_export(loaded, factor, options, hemisphere_rig)
+            info, planes = _bilinear_export(loaded, sample(), factor, options, hemisphere_rig)
+            return _Planes(info, planes, factor)
+        info, planes, gram = _basis_export(loaded, factor, options, hemisphere_rig)
     except BRDFModelError as exc:
         raise Unprocessable(str(exc)) from None
-    values = _planes(u, planes)
-    quantised = quantise_planes(values)
-    material: dict[str, Any] = {
-        "scale": quantised.scale.tolist(),
-        "bias": quantised.bias.tolist(),
-    }
+    return _Planes(info, planes, factor, gram)
+
+
+def _header(
+    loaded: LoadedObject,
+    options: ExportOptions,
+    info: dict[str, Any],
+    scale: np.ndarray,
+    bias: np.ndarray,
+    factor: float,
+) -> dict[str, Any]:
+    """relight's info.json of an export (planes quantised with ``scale`` and ``bias``)."""
+    info = dict(info)
+    material: dict[str, Any] = {"scale": scale.tolist(), "bias": bias.tolist()}
     if "range" in info:
         material = {"range": info.pop("range"), **material}
-    header = {
+    return {
         "width": loaded.width,
         "height": loaded.height,
         "format": options.format,
         **info,
-        "nplanes": int(values.shape[1]),
+        "nplanes": int(scale.shape[0]),
         "quality": options.quality if options.format == "jpg" else 100,
         "materials": [material],
         "brdf_object": loaded.stored.id,
         "exposure": {"scale": factor * 255.0},
     }
-    return header, quantised.codes.reshape(loaded.height, loaded.width, -1)
 
 
 def export_relight(loaded: LoadedObject, options: ExportOptions, *, hemisphere_rig: bool) -> bytes:
-    """The zip of an object's RTI export (see the module's docstring and `export_planes`)."""
+    """The zip of an object's RTI export (see the module's docstring and `export_planes`).
+
+    ``layout="deepzoom"``: the planes as OpenLIME's deep-zoom tiles (`export_deepzoom`).
+    """
+    if options.layout == "deepzoom":
+        return export_deepzoom(loaded, options, hemisphere_rig=hemisphere_rig)
     header, codes = export_planes(loaded, options, hemisphere_rig=hemisphere_rig)
     return _zip(header, codes.reshape(-1, codes.shape[-1]), loaded.height, options)
+
+
+#: Plane codes (H W nplanes) a deep-zoom export writes at most (its zip is built in memory).
+MAX_DEEPZOOM_CODES = 1 << 30
+
+
+def _regions(loaded: LoadedObject, tile: int) -> list[tuple[int, int, int, int]]:
+    """Full-resolution tiles ``(x0, y0, x1, y1)`` of an object, row by row."""
+    W, H = loaded.width, loaded.height
+    return [
+        (x0, y0, min(x0 + tile, W), min(y0 + tile, H))
+        for y0 in range(0, H, tile)
+        for x0 in range(0, W, tile)
+    ]
+
+
+def _read(loaded: LoadedObject, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+    """The pixel vectors u (h w, C m) float32 of a full-resolution region."""
+    v = np.asarray(loaded.levels[loaded.max_level][y0:y1, x0:x1], dtype=np.float32)
+    return np.ascontiguousarray(v.reshape(v.shape[0] * v.shape[1], -1))
+
+
+def _tiled_sample(loaded: LoadedObject, tile: int) -> np.ndarray:
+    """The PCA sample of `export_planes` (every stride-th pixel), read tile by tile."""
+    stride, parts = _pca_stride(loaded), []
+    for x0, y0, x1, y1 in _regions(loaded, tile):
+        check_time()
+        index = np.add.outer(np.arange(y0, y1) * loaded.width, np.arange(x0, x1)).ravel()
+        keep = index % stride == 0
+        if keep.any():
+            parts.append(_read(loaded, x0, y0, x1, y1)[keep])
+    return np.concatenate(parts)
+
+
+def export_deepzoom(loaded: LoadedObject, options: ExportOptions, *, hemisphere_rig: bool) -> bytes:
+    """The zip of an export whose planes are OpenLIME's deep-zoom tiles.
+
+    ``info.json`` (as `export_planes`' plus ``deepzoom``: tile size and level count),
+    ``plane_j.dzi`` and ``plane_j_files/<level>/<col>_<row>.<format>``
+    (`service.rti.deepzoom`). The pixels are read a tile at a time: the quantisation's
+    range of each plane in a first pass over the full-resolution tiles, the tiles in a
+    second. Raises as `export_planes`, `PayloadTooLarge` past `MAX_DEEPZOOM_CODES`.
+    """
+    if not loaded.relighting(loaded.default_light)[0].linear:
+        raise _not_linear(loaded)
+    tile = options.tile_size
+    planes = _plane_map(loaded, options, hemisphere_rig, lambda: _tiled_sample(loaded, tile))
+    operator = LinearOperator(planes.linear.M, planes.linear.o, np.float32)
+    k, W, H = planes.count, loaded.width, loaded.height
+    if W * H * k > MAX_DEEPZOOM_CODES:
+        raise PayloadTooLarge(
+            f"the export has {W * H * k} plane codes; a deep-zoom export writes at most "
+            f"{MAX_DEEPZOOM_CODES} (fewer planes or a smaller object)",
+            limit=MAX_DEEPZOOM_CODES,
+        )
+
+    def full_tile(x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+        check_time()
+        u = _read(loaded, x0, y0, x1, y1)
+        out = np.empty((u.shape[0], operator.k), dtype=np.float32)
+        operator.apply(u, out)
+        return planes.finish(out).reshape(y1 - y0, x1 - x0, k)
+
+    low, high = np.full(k, np.inf), np.full(k, -np.inf)
+    for region in _regions(loaded, tile):
+        values = full_tile(*region)
+        low = np.minimum(low, values.min(axis=(0, 1)))
+        high = np.maximum(high, values.max(axis=(0, 1)))
+    limits = quantise_planes(np.stack([low, high]), limits=(low, high))
+    header = _header(loaded, options, planes.info, limits.scale, limits.bias, planes.factor)
+    header["deepzoom"] = {"tile_size": tile, "levels": level_count(W, H, tile), "overlap": 0}
+    buffer = io.BytesIO()
+    images = -(-k // 3)
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
+        archive.writestr("info.json", json.dumps(header, indent=1))
+        for j in range(images):
+            archive.writestr(f"plane_{j}.dzi", dzi_document(W, H, tile, options.format))
+
+        def emit(level: int, col: int, row: int, values: np.ndarray) -> None:
+            codes = quantise_planes(values, limits=(low, high)).codes
+            for j in range(images):
+                image = np.zeros((*codes.shape[:2], 3), dtype=np.uint8)
+                part = codes[..., 3 * j : 3 * j + 3]
+                image[..., : part.shape[-1]] = part
+                name = f"plane_{j}_files/{level}/{col}_{row}.{options.format}"
+                archive.writestr(name, _encode(image, options))
+
+        walk_tiles(W, H, tile, full_tile, emit)
+    return buffer.getvalue()

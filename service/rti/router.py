@@ -43,8 +43,9 @@ _PROBLEMS = {
     401: "Missing or wrong API key.",
     404: "No such object.",
     409: "The object's estimator is not linear (no export of its relighting).",
-    413: "An object too large to export at once, or work past its time budget.",
-    422: "Invalid options (type, terms, planes, resolution).",
+    413: "An object too large to export (as one image, or in deep-zoom tiles), or work past "
+    "its time budget.",
+    422: "Invalid options (type, terms, planes, resolution, layout, tile size, colour space).",
     503: "Every image slot of the worker stayed busy (Retry-After says when to retry).",
 }
 
@@ -99,15 +100,40 @@ def export_relight_route(
     resolution: Annotated[
         int, Query(ge=2, le=64, description="bln: light nodes per side of the grid.")
     ] = 24,
+    layout: Annotated[
+        Literal["image", "deepzoom"],
+        Query(
+            description=(
+                "image: one plane_j.<format> per three planes; deepzoom: OpenLIME's deepzoom "
+                "layout, plane_j.dzi and plane_j_files/<level>/<col>_<row>.<format> (level 0 "
+                "one tile), for objects too large for one image."
+            )
+        ),
+    ] = "image",
+    tile_size: Annotated[
+        int,
+        Query(ge=16, le=2048, multiple_of=2, description="deepzoom: tile side in pixels."),
+    ] = 256,
+    colorspace: Annotated[
+        Literal["rgb", "lrgb"],
+        Query(
+            description=(
+                "ptm/hsh: rgb (coefficients per channel) or lrgb (one colour times luminance "
+                "coefficients, 3 + terms planes); bln is always mrgb."
+            )
+        ),
+    ] = "rgb",
 ) -> Response:
     """Export the object for OpenLIME's RTI layer (relight's zip layout).
 
     Unpacked next to an OpenLIME page, its ``info.json`` is the url of a layer of type
-    ``rti`` with layout ``image``. ``info.json``'s ``exposure.scale`` is the tiles'
-    ``scale`` that shows the same values.
+    ``rti`` with the layout of ``layout`` (``image`` or ``deepzoom``). ``info.json``'s
+    ``exposure.scale`` is the tiles' ``scale`` that shows the same values.
     """
     if terms not in (4, 9):
         raise Unprocessable(f"terms={terms} is not offered; expected 4 or 9")
+    if type == "bln" and colorspace != "rgb":
+        raise Unprocessable(f"colorspace={colorspace} is for ptm and hsh; bln planes are mrgb")
     if planes % 3:
         raise Unprocessable(f"planes={planes} is not a multiple of 3 (three per image)")
     loaded = loaded_object(catalogue, object_id)
@@ -119,6 +145,9 @@ def export_relight_route(
         terms=terms,
         planes=planes,
         resolution=resolution,
+        layout=layout,
+        tile_size=tile_size,
+        colorspace=colorspace,
     )
     content = export_relight(loaded, options, hemisphere_rig=_hemisphere(catalogue, loaded))
     return Response(

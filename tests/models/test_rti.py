@@ -23,6 +23,7 @@ from models.rti.bases import (
     light_basis,
     ptm_basis,
 )
+from models.rti.colour import lrgb_planes
 from models.rti.fit import dequantise, fit_coefficients, fit_operator, quantise_planes
 from models.rti.planes import fit_planes, pca_planes, relit_map
 
@@ -196,3 +197,52 @@ class TestPlanes:
             pca_planes(T, t, [0.5], [[0.01]], max_planes=4)
         with pytest.raises(InvalidInputError):
             relit_map(np.ones((4, 1)), np.zeros(4), 2)
+
+
+class TestTiledQuantisation:
+    def test_limits_quantise_a_part_as_the_whole(self) -> None:
+        rng = np.random.default_rng(4)
+        planes = rng.normal(size=(40, 30, 5))
+        whole = quantise_planes(planes)
+        low, high = planes.min(axis=(0, 1)), planes.max(axis=(0, 1))
+        part = quantise_planes(planes[10:20, 5:9], limits=(low, high))
+        assert_allclose(part.scale, whole.scale, rtol=1e-12)
+        assert_allclose(part.bias, whole.bias, rtol=1e-12)
+        assert np.array_equal(part.codes, whole.codes[10:20, 5:9])
+
+    def test_bad_limits(self) -> None:
+        with pytest.raises(InvalidInputError):
+            quantise_planes(np.zeros((2, 2)), limits=(np.ones(2), np.zeros(2)))
+
+
+class TestLRGB:
+    def test_a_colour_times_one_luminance_is_exact(self) -> None:
+        rng = np.random.default_rng(2)
+        lights = hemisphere(10.0).vectors
+        B = ptm_basis(lights)  # (N, 6)
+        G = B.T @ B / len(lights)
+        luminance = rng.normal(size=(50, 6))
+        colour = rng.uniform(0.2, 1.5, size=(50, 3))
+        rgb = (luminance[:, :, None] * colour[:, None, :]).reshape(50, 18)  # plane 3 j + c
+        planes = lrgb_planes(rgb, G)
+        # a colour times one luminance is the lrgb layout itself: decoded the same
+        decoded = planes[:, :3, None] * (planes[:, 3:] @ B.T)[:, None, :]
+        expected = np.einsum("pjc,nj->pcn", rgb.reshape(50, 6, 3), B)
+        assert_allclose(decoded, expected, rtol=1e-9, atol=1e-12)
+        assert_allclose(planes[:, :3].mean(axis=1), 1.0, rtol=1e-12)
+
+    def test_the_colour_is_the_least_squares_factor(self) -> None:
+        lights = hemisphere(10.0).vectors
+        B = ptm_basis(lights)
+        rng = np.random.default_rng(3)
+        rgb = rng.normal(size=(1, 18))
+        planes = lrgb_planes(rgb, B.T @ B / len(lights))
+        shading = B @ planes[0, 3:]  # the luminance at the lights
+        for c in range(3):
+            relit = B @ rgb[0].reshape(6, 3)[:, c]
+            best = (relit @ shading) / (shading @ shading)
+            assert_allclose(planes[0, c], best, rtol=1e-10)
+
+    def test_black_pixels_have_a_white_colour(self) -> None:
+        planes = lrgb_planes(np.zeros((2, 18)), np.eye(6))
+        assert planes[:, :3].tolist() == [[1.0, 1.0, 1.0]] * 2

@@ -12,10 +12,13 @@ near the mirror angle.
 
 from __future__ import annotations
 
+import io
+import json
 import os
 import re
 import shutil
 import subprocess
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -142,6 +145,48 @@ class TestTileAutoExposure:
         )
         assert _saturated(pixels, 255) <= MAX_SATURATED, (centre_deg, _saturated(pixels, 255))
         assert np.percentile(pixels, 99) >= MIN_HIGHLIGHT * 255
+
+
+class TestRtiRecipes:
+    """The README's RTI export commands, run as written on the README's object, and the
+    import of the PTM export it shows (201, then 200 for the same file)."""
+
+    @pytest.fixture(scope="class")
+    def object_id(self, quickstart: Any, stack: Path) -> str:
+        client, estimator = quickstart
+        response = client.post("/v1/objects", files=_files(stack), data={"estimator_id": estimator})
+        assert response.status_code in (200, 201), response.text
+        return response.json()["id"]
+
+    def test_every_export_command_answers_its_zip(self, quickstart, object_id) -> None:
+        client, _ = quickstart
+        text = README.read_text(encoding="utf-8")
+        commands = re.findall(r'-o ([\w.-]+\.zip) "\$BRDF(/v1/objects/\$OBJ/export/[^"]+)"', text)
+        assert {name for name, _ in commands} >= {"bln.zip", "ptm.zip", "lrgb.zip", "dz.zip"}
+        written = {}
+        for name, url in commands:
+            response = client.get(url.replace("$OBJ", object_id))
+            assert response.status_code == 200, (url, response.text)
+            archive = zipfile.ZipFile(io.BytesIO(response.content))
+            info = json.loads(archive.read("info.json"))
+            query = dict(part.split("=") for part in url.split("?")[1].split("&"))
+            assert info["type"] == {"bln": "bilinear"}.get(query["type"], query["type"])
+            assert info["colorspace"] == query.get(
+                "colorspace", "mrgb" if query["type"] == "bln" else "rgb"
+            )
+            fmt = query.get("format", "jpg")
+            image = "plane_0.dzi" if query.get("layout") == "deepzoom" else f"plane_0.{fmt}"
+            assert image in archive.namelist(), (url, archive.namelist()[:5])
+            written[name] = response.content
+        imported = [
+            client.post(
+                "/v1/objects?label=coin",
+                content=written["ptm.zip"],
+                headers={"Content-Type": "application/zip"},
+            ).status_code
+            for _ in range(2)
+        ]
+        assert imported == [201, 200]
 
 
 #: How the README's commands name the files they write into the clone's root.

@@ -216,6 +216,24 @@ class TestBasisExports:
         info, values = _export(client, object_id, type="hsh", terms=4, format="png")
         assert info["nplanes"] == 12 and values.shape[-1] == 12
 
+    @pytest.mark.parametrize("kind", ["ptm", "hsh"])
+    def test_lrgb_decodes_as_the_rgb_export(self, client, object_id, kind):
+        # lrgb (planes 0-2 a colour, 3 .. the luminance coefficients): colour k at light l
+        # is value_k * sum_j b_j(l) value_{3 + j}; the object is grey, so its lrgb export
+        # decodes to its rgb export within the two quantisations
+        info, values = _export(client, object_id, type=kind, format="png", colorspace="lrgb")
+        terms = 6 if kind == "ptm" else 9
+        assert (info["colorspace"], info["nplanes"]) == ("lrgb", 3 + terms)
+        rgb_info, rgb = _export(client, object_id, type=kind, format="png")
+        basis = _ptm if kind == "ptm" else _hsh
+        rgb_terms = rgb.reshape(HEIGHT, WIDTH, terms, 3)
+        for light in np.array(info["lights"]).reshape(-1, 3)[::40]:
+            b = np.array(basis(light))
+            decoded = values[..., :3] * (values[..., 3:] @ b)[..., None]
+            expected = np.einsum("j,hwjk->hwk", b, rgb_terms)
+            step = (np.abs(b) @ np.array(rgb_info["materials"][0]["scale"]).reshape(-1, 3)) / 255
+            assert np.all(np.abs(decoded - expected) <= 2 * step.max()), light
+
 
 def _ptm(light):
     lx, ly = light[0], light[1]
@@ -258,6 +276,8 @@ class TestErrors:
     def test_bad_options(self, client, object_id):
         url = f"/v1/objects/{object_id}/export/relight"
         self._problem(client.get(url, params={"type": "sh"}), 422)
+        self._problem(client.get(url, params={"type": "bln", "colorspace": "lrgb"}), 422)
+        self._problem(client.get(url, params={"type": "ptm", "colorspace": "ycc"}), 422)
         self._problem(client.get(url), 422)
         self._problem(client.get(url, params={"type": "bln", "planes": 4}), 422)
         self._problem(client.get(url, params={"type": "hsh", "terms": 6}), 422)
