@@ -18,7 +18,12 @@ Printed, in dB over 8-bit display values (the relit values times one exposure, c
   (what relight does with a capture) against the *captured* images at the held-out lights
   (simulated with the same forward model and noise-free).
 
-Run: ``python -m benchmarks.bench_rti [--size 128] [--resolution 16]``.
+- each bilinear export, at several node resolutions R, also against the bilinear blend
+  of our relit images at the nodes around each held-out light (what the format can carry:
+  only quantisation and PCA truncation separate them) and at its own nodes.
+
+Run: ``python -m benchmarks.bench_rti [--size 128] [--resolution 16] [--resolutions 8,32]
+[--gloss 0]``.
 """
 
 from __future__ import annotations
@@ -92,6 +97,12 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=96, help="image side in pixels")
     parser.add_argument("--resolution", type=int, default=24, help="bilinear nodes per side")
+    parser.add_argument(
+        "--resolutions",
+        type=lambda text: [int(r) for r in text.split(",")],
+        default=[8, 16, 32],
+        help="more bilinear resolutions to compare (comma-separated)",
+    )
     parser.add_argument("--domain-deg", type=float, default=6.0, help="domain resolution")
     parser.add_argument("--gloss", type=float, default=1.0, help="factor on rho_s (0: matte)")
     args = parser.parse_args(argv)
@@ -148,26 +159,26 @@ def main(argv: list[str] | None = None) -> None:
         )
         print(f"{kind} fitted to the captured images vs captured: {_psnr(direct, truth):6.2f} dB")
 
-    R = args.resolution
-    A, c = relit_rows(bilinear_nodes(R))
-    T, t = relit_map(A, c, 1)
-    pca = pca_planes(T, t, v.mean(axis=0), np.cov(v, rowvar=False), max_planes=45)
-    r = dequantise(quantise_planes(pca.planes.apply(v)))
-    mean, basis = pca.basis()
-    w = bilinear_weights(held, R)  # (T, R^2)
-    decoded = (w @ mean[:, 0])[None, :] + r @ (w @ basis[:, :, 0].T).T
-    print(
-        f"bln export (R = {R}, {r.shape[1]} planes) vs ours: {_psnr(decoded, ours_held):6.2f} dB; "
-        f"vs captured: {_psnr(decoded, truth):6.2f} dB"
-    )
-    nodes_decoded = mean[:, 0][None, :] + r @ basis[:, :, 0]
-    nodes_ours = v @ A.T
-    print(f"bln PCA truncation RMS (predicted): {255 * pca.rms_truncation:.3f} codes")
-    print(
-        f"bln export at its nodes vs ours: {_psnr(nodes_decoded, nodes_ours):6.2f} dB "
-        f"(max {255 * np.max(np.abs(np.clip(nodes_decoded, 0, 1) - np.clip(nodes_ours, 0, 1))):.2f}"
-        " codes)"
-    )
+    for R in sorted({*args.resolutions, args.resolution}):
+        A, c = relit_rows(bilinear_nodes(R))
+        T, t = relit_map(A, c, 1)
+        pca = pca_planes(T, t, v.mean(axis=0), np.cov(v, rowvar=False), max_planes=45)
+        r = dequantise(quantise_planes(pca.planes.apply(v)))
+        mean, basis = pca.basis()
+        w = bilinear_weights(held, R)  # (T, R^2)
+        decoded = (w @ mean[:, 0])[None, :] + r @ (w @ basis[:, :, 0].T).T
+        # what the format can carry between nodes: the bilinear blend of our node images
+        blend = (v @ A.T) @ w.T
+        nodes_decoded = mean[:, 0][None, :] + r @ basis[:, :, 0]
+        nodes_ours = v @ A.T
+        worst = np.max(np.abs(np.clip(nodes_decoded, 0, 1) - np.clip(nodes_ours, 0, 1)))
+        print(
+            f"bln export (R = {R:2d}, {r.shape[1]} planes) vs ours: "
+            f"{_psnr(decoded, ours_held):6.2f} dB; vs captured: {_psnr(decoded, truth):6.2f} dB; "
+            f"vs the blend of our node images: {_psnr(decoded, blend):6.2f} dB; at its nodes "
+            f"vs ours: {_psnr(nodes_decoded, nodes_ours):6.2f} dB (max {255 * worst:.2f} codes, "
+            f"PCA truncation RMS {255 * pca.rms_truncation:.3f} codes)"
+        )
 
 
 if __name__ == "__main__":
