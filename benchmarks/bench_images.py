@@ -21,7 +21,9 @@ equal inputs, and the peak memory:
 the server process's peak resident set (``VmHWM`` from ``/proc``, reset before each case
 through ``/proc/PID/clear_refs``) and, in process, the tracemalloc peak of the request.
 The full grid (90 angles) is also asked for once, to show the 413 that suggests the two
-compact outputs. Figures are printed, never asserted.
+compact outputs. Beside the ``.npy`` body case the wire's own cost is printed: the same
+bytes (the body up, the answer down) through a loopback socket between two threads of
+this process, no HTTP, no work (`wire_seconds`). Figures are printed, never asserted.
 """
 
 from __future__ import annotations
@@ -29,8 +31,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import socket
 import sys
 import tempfile
+import threading
 import time
 import tracemalloc
 from collections.abc import Sequence
@@ -43,7 +47,7 @@ import tifffile
 from brdf_client.client import BRDFClient, ClientError
 from harness.process import ServerProcess, patent_rig, ward_training_grid
 
-__all__ = ["main", "write_stack"]
+__all__ = ["main", "wire_seconds", "write_stack"]
 
 _MPX = 1e6
 
@@ -94,6 +98,45 @@ def _current_rss_bytes(pid: int) -> int:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) * 1024
     return 0
+
+
+def wire_seconds(up: int, down: int, buffer_bytes: int = 1 << 20) -> float:
+    """Seconds to send ``up`` bytes through a loopback TCP socket and ``down`` bytes back.
+
+    The wire's own cost of a request of ``up`` body bytes answered by ``down`` bytes:
+    one connection, the peer a thread that reads everything, then answers.
+    """
+    listener = socket.create_server(("127.0.0.1", 0))
+    payload = memoryview(bytearray(buffer_bytes))
+
+    def send(sock: socket.socket, count: int) -> None:
+        while count > 0:
+            sent = sock.send(payload[: min(count, buffer_bytes)])
+            count -= sent
+
+    def receive(sock: socket.socket, count: int) -> None:
+        sink = memoryview(bytearray(buffer_bytes))
+        while count > 0:
+            got = sock.recv_into(sink, min(count, buffer_bytes))
+            if not got:
+                raise ConnectionError("the loopback peer closed early")
+            count -= got
+
+    def peer() -> None:
+        connection, _ = listener.accept()
+        with connection:
+            receive(connection, up)
+            send(connection, down)
+
+    thread = threading.Thread(target=peer, daemon=True)
+    thread.start()
+    with listener, socket.create_connection(listener.getsockname()) as client:
+        started = time.perf_counter()
+        send(client, up)
+        receive(client, down)
+        elapsed = time.perf_counter() - started
+    thread.join()
+    return elapsed
 
 
 def _image_context(data_dir: Path, estimator_id: str) -> Any:
@@ -224,6 +267,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                     f"{label:<28} {megapixels / best:7.2f} Mpx/s  {best:6.2f} s/stack  "
                     f"server peak RSS {peak / _MPX:6.0f} MB  (answer {size / _MPX:.0f} MB)"
                 )
+                if label == "HTTP 5 angles .npy body":
+                    wire = min(
+                        wire_seconds(stack_npy.stat().st_size, size) for _ in range(args.repeat)
+                    )
+                    print(
+                        f"{'  the wire alone':<28} {megapixels / wire:7.2f} Mpx/s  {wire:6.2f} "
+                        f"s/stack  (the same {stack_npy.stat().st_size / _MPX:.0f} MB up and "
+                        f"{size / _MPX:.0f} MB down a loopback socket; {wire / best:.2f} of "
+                        "the HTTP request)"
+                    )
             try:
                 client.estimate_images(estimator_id, images, dark=dark, format="npy")
                 print(

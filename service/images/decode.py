@@ -413,13 +413,18 @@ def decode_stack(sources: Sequence[FrameSource], header: StackHeader) -> np.ndar
     Returns
     -------
     stack : (frames, H, W, C) ndarray
-        In the files' sample type; every frame decoded straight into its slice.
+        In the files' sample type; every frame decoded straight into its slice (one
+        ``.npy`` in a file: the file memory-mapped read-only).
 
     Raises
     ------
     CorruptImageError
         A file that fails to decode (truncated, damaged compressed data).
     """
+    if len(sources) == 1 and header.files[0].format == "npy":
+        mapped = _mapped_npy(sources[0].file, header)  # a body in a file: no copy
+        if mapped is not None:
+            return mapped
     stack = np.empty(header.shape, dtype=header.dtype)
     start = 0
     for source, file_header in zip(sources, header.files, strict=True):
@@ -768,6 +773,19 @@ def _decode_npy(source: FrameSource, header: FileHeader, out: np.ndarray) -> Non
         buffer = np.empty(frame_shape, dtype=dtype)
         _read_into(file, buffer, source.label)
         out[index] = buffer
+
+
+def _mapped_npy(file: IO[bytes], header: StackHeader) -> np.ndarray | None:
+    """A C-ordered native ``.npy`` file (checked) mapped as ``header.shape``, or None."""
+    file.seek(0)
+    _, fortran_order, dtype = read_npy_header(file)
+    try:
+        file.fileno()
+    except (AttributeError, OSError):  # a file in memory
+        return None
+    if fortran_order or dtype != header.dtype:
+        return None
+    return np.memmap(file, dtype, "r", offset=file.tell(), shape=header.shape)
 
 
 def _read_into(file: IO[bytes], array: np.ndarray, label: str) -> None:

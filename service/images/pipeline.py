@@ -19,12 +19,16 @@ Offers:
 - `map_tiles(stack, normalisation, function, k, ...)`: any per-pixel function (e.g. a
   model fit) the same way; `TileFunction` is its signature.
 - `checked_product(A, c)`: the tile function of `linear_map` with its overflow rule.
+- `kept_frames(stack, normalisation, affine)`: integer frames that normalising leaves
+  as they are, pixel vectors last, in their own dtype (an object's stored stack).
 - `FlatFieldError`, `NonFiniteImageError`: images that cannot be normalised (422).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Literal
 
@@ -44,6 +48,7 @@ __all__ = [
     "Normalisation",
     "TileFunction",
     "checked_product",
+    "kept_frames",
     "linear_map",
     "map_tiles",
 ]
@@ -276,3 +281,61 @@ def _normalised_tile(
             f"image {exc.frame + 1} (or its dark frame) has NaN or inf samples (first at row "
             f"{r0 + row}, column {column}); expected finite pixel values"
         ) from None
+
+
+#: Integer samples float32 holds exactly (every value up to 2**24).
+_EXACT_FRAME_DTYPES = frozenset({np.dtype(np.uint8), np.dtype(np.uint16)})
+
+
+def kept_frames(
+    stack: np.ndarray,
+    normalisation: Normalisation,
+    affine: tuple[np.ndarray, np.ndarray] | None,
+) -> np.ndarray | None:
+    """The frames as pixel vectors ``(H, W, C, m)`` in their own dtype, or None.
+
+    For uint8 and uint16 frames without dark or white frames and with channel gains 1,
+    the normalised pixel vectors are the samples themselves (`models.system.flat_field`
+    converts them to float32 exactly): kept as they are, a stack is half the bytes of its
+    float32 values, and reading it as float32 gives those values bit for bit.
+
+    ``affine`` is the estimator's map (`models.estimators.PixelMap.affine`, None: no
+    product per pixel): the frames are kept only where its overflow rule
+    (`models.estimators.LinearOperator.check_overflow`) cannot fire for any sample of
+    the dtype, so no stack is kept that `map_tiles` with `checked_product` refuses.
+    None: normalise as `map_tiles` does.
+    """
+    if stack.dtype not in _EXACT_FRAME_DTYPES or normalisation.dark is not None:
+        return None
+    gain = normalisation.channel_gain
+    if normalisation.white is not None or (gain is not None and np.any(gain != 1.0)):
+        return None
+    if affine is not None:
+        A, c = affine
+        row_norm = float(np.max(np.abs(A).sum(axis=1), initial=0.0))
+        peak = float(np.iinfo(stack.dtype).max)
+        # a quarter of the operator's own bound (half the float32 range): never refused
+        if not peak * row_norm + float(np.max(np.abs(c), initial=0.0)) <= _F32_MAX / 4:
+            return None
+    return _vectors_last(stack)
+
+
+_F32_MAX = float(np.finfo(np.float32).max)
+
+
+def _vectors_last(stack: np.ndarray) -> np.ndarray:
+    """``(m, H, W, C)`` as a C-contiguous ``(H, W, C, m)`` copy, in bands of rows on
+    threads (NumPy's copy releases the GIL)."""
+    m, height, width, channels = stack.shape
+    out = np.empty((height, width, channels, m), dtype=stack.dtype)
+    workers = max(1, min(4, os.cpu_count() or 1))
+    rows = max(1, -(-height // (4 * workers)))
+
+    check_time()  # the budget is the request's (its context is not the pool's threads')
+
+    def copy(r0: int) -> None:
+        out[r0 : r0 + rows] = np.moveaxis(stack[:, r0 : r0 + rows], 0, -1)
+
+    with ThreadPoolExecutor(workers, thread_name_prefix="frames") as pool:
+        list(pool.map(copy, range(0, height, rows)))
+    return out

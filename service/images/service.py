@@ -56,7 +56,7 @@ from service.images.decode import (
     decode_stack,
     probe_stack,
 )
-from service.images.pipeline import Normalisation, map_tiles
+from service.images.pipeline import Normalisation, kept_frames, map_tiles
 from service.images.results import (
     FORMAT_MAPS,
     MAP_GIVERS,
@@ -699,7 +699,7 @@ class NormalisedStack:
 
     Attributes
     ----------
-    v : (H, W, C, m) float32 ndarray
+    v : (H, W, C, m) float32 (or integer frames' dtype) ndarray
         Pixel vectors in the rig's units (dark-subtracted, flat-fielded or divided by the
         channel gains), one per pixel and channel.
     channel_axis : bool
@@ -727,6 +727,7 @@ def normalised_stack(
     limits: ImageLimits | None = None,
     max_output_values: int = 512_000_000,
     tile_pixels: int = DEFAULT_TILE_PIXELS,
+    keep_frames: bool = False,
 ) -> NormalisedStack:
     """Check, decode and normalise an upload exactly as `estimate_images` does.
 
@@ -742,10 +743,14 @@ def normalised_stack(
         Images (m frames), optional dark (1 or m) and white (m) frames.
     white_reflectance, limits, max_output_values, tile_pixels
         As in `estimate_images` (the output is the m-channel stack).
+    keep_frames : bool
+        Integer frames that normalising leaves as they are come back in their own
+        dtype, with the same values (`service.images.pipeline.kept_frames`).
 
     Returns
     -------
     NormalisedStack
+        ``v`` float32, or the frames' integer dtype with ``keep_frames``.
     """
 
     # the stack is estimated later as estimate/images estimates it: refuse here what the
@@ -773,8 +778,10 @@ def normalised_stack(
         suggestion="split the images into smaller crops",
         white_reflectance=white_reflectance,
     )
-    v = map_tiles(prepared.stack, prepared.normalisation, copy, context.m, tile_pixels=tile_pixels)
     normalisation = prepared.normalisation
+    v = kept_frames(prepared.stack, normalisation, brdf.affine) if keep_frames else None
+    if v is None:
+        v = map_tiles(prepared.stack, normalisation, copy, context.m, tile_pixels=tile_pixels)
     return NormalisedStack(
         v=v,
         channel_axis=prepared.header.channel_axis,

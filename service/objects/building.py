@@ -120,7 +120,9 @@ def first_levels(
 ) -> tuple[list[tuple[str, np.ndarray, tuple[int, ...]]], dict[str, str]]:
     """What an upload writes: full resolution, the exposure level and every level below it.
 
-    The exposure level is computed from full resolution in one pass
+    Full resolution keeps integer frames in their dtype (unsigned integers, read as
+    float32 exactly: `service.images.pipeline.kept_frames`), other values are ``dtype``,
+    as every level below. The exposure level is computed from full resolution in one pass
     (`service.objects.pyramid.direct_level`); those below it are its 2 x 2 means (at most
     256 px a side: they cost nothing). The levels in between are `build_levels`'s.
 
@@ -134,7 +136,8 @@ def first_levels(
     height, width, channels, m = v.shape
     top = max_level_of(width, height)
     chunks = (TILE_SIZE, TILE_SIZE, channels, m)
-    arrays = [(level_name(top), v.astype(dtype, copy=False), chunks)]
+    full = v if v.dtype.kind == "u" else v.astype(dtype, copy=False)
+    arrays = [(level_name(top), full, chunks)]
     current = direct_level(v, exposure_level(top)) if top > 0 else None
     for level in range(exposure_level(top), -1, -1):
         if level != top and current is not None:

@@ -269,8 +269,10 @@ async def create_object(
     """Normalise a stack (dark, flat-field) and store it as an object to look at.
 
     The stored stack is the one ``estimate/images`` estimates from, in the rig's pixel
-    units, kept as float32 (or float16 with ``BRDF_OBJECT_DTYPE=float16``) in a pyramid
-    of 256 x 256 chunks. The id is a content hash: the same upload again answers 200.
+    units, kept as float32 (or float16 with ``BRDF_OBJECT_DTYPE=float16``; 8- and 16-bit
+    frames without dark or white frames at full resolution as they came, the same values)
+    in a pyramid of 256 x 256 chunks. The id is a content hash: the same upload again
+    answers 200.
 
     An RTI file as the body imports it (`service.rti.importer`): ``application/zip`` (a
     relight zip: info.json and planes), ``application/x-ptm`` (a PTM_1.2 .ptm) or

@@ -31,6 +31,7 @@ from __future__ import annotations
 import hashlib
 from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from threading import Lock
 from typing import TYPE_CHECKING, Any
@@ -308,7 +309,7 @@ def _plausibility(context: ImageContext, normalised: NormalisedStack) -> list[st
         return []
     v = normalised.v.reshape(-1, context.m)
     step = max(1, v.shape[0] // _SAMPLE_PIXELS)
-    warning = physical_range_warning(brdf.rows(v[::step]))
+    warning = physical_range_warning(brdf.rows(v[::step].astype(np.float32, copy=False)))
     return [warning] if warning else []
 
 
@@ -326,7 +327,7 @@ def _exposure_reference(context: ImageContext, normalised: NormalisedStack) -> f
     white = white_response(context.H)  # (m,)
     v = normalised.v.reshape(-1, context.m)
     step = max(1, v.shape[0] // _SAMPLE_PIXELS)
-    p99 = np.percentile(v[::step], 99.0, axis=0)
+    p99 = np.percentile(v[::step].astype(np.float32, copy=False), 99.0, axis=0)
     ratios = [p / w for p, w in zip(p99, white, strict=True) if w > 0 and p > 0]
     return float(np.median(ratios)) if ratios else 1.0
 
@@ -342,8 +343,9 @@ def _object_metadata(
     levels = max_level_of(width, height) + 1
     pixels = sum(
         level_shape(width, height, level)[0] * level_shape(width, height, level)[1]
-        for level in range(levels)
+        for level in range(levels - 1)
     )
+    frames = normalised.v.dtype if normalised.v.dtype.kind == "u" else dtype
     return {
         "width": width,
         "height": height,
@@ -361,7 +363,9 @@ def _object_metadata(
         "layers": _layers(context),
         "exposure_reference": _exposure_reference(context, normalised),
         "warnings": _plausibility(context, normalised),
-        "bytes": int(pixels * channels * m * dtype.itemsize),
+        "bytes": int((pixels * dtype.itemsize + width * height * frames.itemsize) * channels * m),
+        # full resolution's own dtype when it differs (integer frames, `first_levels`)
+        **({"frames_dtype": frames.name} if frames != dtype else {}),
     }
 
 
@@ -419,12 +423,14 @@ def create_object(
         limits=image_limits(settings),
         max_output_values=settings.image_max_output_values,
         tile_pixels=settings.image_tile_pixels,
+        keep_frames=True,
     )
     v = normalised.v
     dtype = np.dtype(np.float32)
     if settings.object_dtype == "float16" and float(np.max(np.abs(v), initial=0.0)) < _FLOAT16_MAX:
         dtype = np.dtype(np.float16)
-    stored_v = v.astype(dtype, copy=False)
+    # integer frames normalising leaves as they are are stored as they came (exact)
+    stored_v = v if v.dtype.kind == "u" else v.astype(dtype, copy=False)
     return store_object(
         catalogue,
         estimator_id,
@@ -445,21 +451,24 @@ def store_object(
 ) -> tuple[StoredObject, bool]:
     """Store pixel vectors ``stored_v`` (H, W, C, m) as an object, unless it is stored.
 
-    ``metadata_of()`` gives its row's metadata (called only for a new object). Returns
+    ``metadata_of()`` gives its row's metadata (its ``dtype`` the levels'). Returns
     ``(stored, created)`` as `create_object`.
     """
     store, chunks = catalogue.store, catalogue.chunks
-    dtype = stored_v.dtype
-    identity = object_id_of(estimator_id, stored_v)
+    # the content hash on a thread (hashlib releases the GIL) while the row's metadata
+    # and the first levels are computed (full resolution and the exposure level first;
+    # the rest behind, building.py)
+    with ThreadPoolExecutor(1, thread_name_prefix="object-id") as pool:
+        hashing = pool.submit(object_id_of, estimator_id, stored_v)
+        metadata = metadata_of()
+        arrays, metadata["level_arrays"] = first_levels(stored_v, np.dtype(metadata["dtype"]))
+        identity = hashing.result()
     try:
         return store.get_object(identity), False
     except NotFoundError:
         pass
-    metadata = metadata_of()
     location = new_location(identity)
     try:
-        # full resolution and the exposure level first; the rest behind (building.py)
-        arrays, metadata["level_arrays"] = first_levels(stored_v, dtype)
         checksums = chunks.write(
             location,
             arrays,

@@ -25,6 +25,7 @@ be served in milliseconds).
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import hashlib
 import os
@@ -62,6 +63,10 @@ def _check_location(location: str) -> str:
     return location
 
 
+def _sha256(data: np.ndarray) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
 class _ChecksummedStore(WrapperStore[Store]):
     """A Zarr store that records the SHA-256 of every key written, or verifies every read.
 
@@ -82,7 +87,9 @@ class _ChecksummedStore(WrapperStore[Store]):
         )
 
     async def set(self, key: str, value: Buffer) -> None:
-        self._checksums[key] = hashlib.sha256(value.as_numpy_array()).hexdigest()
+        # on a thread: Zarr writes chunks concurrently, and hashlib releases the GIL
+        digest = await asyncio.to_thread(_sha256, value.as_numpy_array())
+        self._checksums[key] = digest
         await self._store.set(key, value)
 
     async def get(

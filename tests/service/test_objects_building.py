@@ -22,6 +22,8 @@ from numpy.testing import assert_allclose
 from service.objects.pyramid import direct_level, halve, max_level_of
 from tests.service.conftest import both_stores
 from tests.service.test_objects_api import (
+    ESTIMATOR_ID,
+    FLOAT32_RTOL,
     PROBLEM,
     _open,
     _upload,
@@ -90,6 +92,22 @@ def _wait_served(client, object_id, level):
     raise AssertionError(f"level {level} was never built")
 
 
+def _npy(array):
+    out = io.BytesIO()
+    np.save(out, array)
+    return out.getvalue()
+
+
+def _upload_frames(client, frames):
+    """The frames (m, H, W) as the body, no dark or white frames."""
+    return client.post(
+        "/v1/objects",
+        content=_npy(frames),
+        params={"estimator_id": ESTIMATOR_ID},
+        headers={"content-type": "application/x-npy"},
+    )
+
+
 def _checksummed_files_exist(data_dir: Path, row) -> None:
     group = data_dir / "objects" / row.location
     missing = [key for key in row.checksums if not (group / key).is_file()]
@@ -127,11 +145,14 @@ class TestUploadToView:
         expected = halve(full.reshape(HEIGHT, WIDTH, 1, 1))[:256, :256, 0, 0]
         assert_allclose(built.reshape(expected.shape), expected, rtol=MEAN_RTOL, atol=1e-3)
 
+    @pytest.mark.parametrize("kept", [False, True], ids=["float32", "uint16-frames-kept"])
     def test_a_restart_mid_build_names_no_missing_chunk_and_finishes(
-        self, store_settings, scene, estimator, data_dir
+        self, store_settings, scene, estimator, data_dir, kept
     ):
         client = _open(store_settings, scene, estimator)
-        object_id = _upload(client, scene).json()["id"]
+        upload = _upload_frames(client, scene.raw) if kept else _upload(client, scene)
+        assert upload.status_code == 201, upload.text
+        object_id = upload.json()["id"]
         _wait_served(client, object_id, 9)
         store = client.app.state.store
         row = store.get_object(object_id)
@@ -167,6 +188,44 @@ class TestUploadToView:
         assert client.delete(f"/v1/objects/{object_id}").status_code == 204
         assert _tile(client, object_id, MAX_LEVEL).status_code == 404
         assert list((data_dir / "objects").iterdir()) == []
+
+
+class TestIntegerFramesKept:
+    """uint16 frames without dark or white frames are stored as they came (their float32
+    values exactly: `service.images.pipeline.kept_frames`), every level below as float32."""
+
+    def test_an_object_of_kept_frames_serves_what_its_float32_values_serve(
+        self, client, scene, data_dir
+    ):
+        kept = _upload_frames(client, scene.raw)
+        floats = _upload_frames(client, scene.raw.astype(np.float32))
+        assert kept.status_code == floats.status_code == 201, (kept.text, floats.text)
+        kept_id, float_id = kept.json()["id"], floats.json()["id"]
+        assert kept_id != float_id  # the id hashes the stack as stored, its dtype too
+        assert kept.json()["dtype"] == floats.json()["dtype"] == "float32"
+        assert kept.json()["bytes"] < floats.json()["bytes"]
+        store = client.app.state.store
+        kept_row, float_row = store.get_object(kept_id), store.get_object(float_id)
+        assert kept_row.metadata["frames_dtype"] == "uint16"
+        assert "frames_dtype" not in float_row.metadata
+        group = data_dir / "objects" / kept_row.location / f"level_{MAX_LEVEL}" / "zarr.json"
+        assert '"uint16"' in group.read_text()
+        # the pixel vectors are the samples; tiles of every level, built ones included
+        x, y = 123, 201
+        pixel = client.get(f"/v1/objects/{kept_id}/pixels/{x},{y}").json()
+        assert pixel["v"] == [scene.raw[:, y, x].astype(float).tolist()]
+        assert client.get(f"/v1/objects/{float_id}/pixels/{x},{y}").json()["v"] == pixel["v"]
+        for level in (MAX_LEVEL, 9, 8, 0):
+            a, b = (_tiff(_wait_served(client, i, level)) for i in (kept_id, float_id))
+            assert_allclose(a, b, rtol=FLOAT32_RTOL, atol=1e-3)
+        png = [_tile(client, i, MAX_LEVEL, 1, 1).content for i in (kept_id, float_id)]
+        steps = np.abs(np.subtract(*(imagecodecs.png_decode(p).astype(int) for p in png)))
+        assert steps.max() <= 1  # an 8-bit step at most (float32 rounding at the half)
+
+    def test_dark_frames_normalise_to_float32_as_before(self, client, scene):
+        object_id = _upload(client, scene, white=False).json()["id"]
+        row = client.app.state.store.get_object(object_id)
+        assert "frames_dtype" not in row.metadata and row.metadata["dark"]
 
 
 class TestDirectLevel:
