@@ -455,25 +455,25 @@ def store_object(
     ``(stored, created)`` as `create_object`.
     """
     store, chunks = catalogue.store, catalogue.chunks
-    # the content hash on a thread (hashlib releases the GIL) while the row's metadata
-    # and the first levels are computed (full resolution and the exposure level first;
-    # the rest behind, building.py)
-    with ThreadPoolExecutor(1, thread_name_prefix="object-id") as pool:
-        hashing = pool.submit(object_id_of, estimator_id, stored_v)
-        metadata = metadata_of()
-        arrays, metadata["level_arrays"] = first_levels(stored_v, np.dtype(metadata["dtype"]))
-        identity = hashing.result()
+    # the content hash on a thread (hashlib releases the GIL) while the row's metadata is
+    # computed and the first levels are written (full resolution and the exposure level
+    # first; the rest behind, building.py): the group's location cannot name the id
+    location = new_location("upload")
     try:
-        return store.get_object(identity), False
-    except NotFoundError:
-        pass
-    location = new_location(identity)
-    try:
-        checksums = chunks.write(
-            location,
-            arrays,
-            attributes={"brdf_object": identity, "estimator_id": estimator_id, "layout": "h,w,c,m"},
-        )
+        with ThreadPoolExecutor(1, thread_name_prefix="object-id") as pool:
+            hashing = pool.submit(object_id_of, estimator_id, stored_v)
+            metadata = metadata_of()
+            arrays, metadata["level_arrays"] = first_levels(stored_v, np.dtype(metadata["dtype"]))
+            checksums = chunks.write(
+                location,
+                arrays,
+                attributes=lambda: {
+                    "brdf_object": hashing.result(),
+                    "estimator_id": estimator_id,
+                    "layout": "h,w,c,m",
+                },
+            )
+            identity = hashing.result()
         del arrays
         stored, created = store.put_object(
             StoredObject(

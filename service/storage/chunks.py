@@ -31,7 +31,7 @@ import hashlib
 import os
 import secrets
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -160,7 +160,7 @@ class ChunkStore:
         self,
         location: str,
         arrays: Iterable[tuple[str, np.ndarray, tuple[int, ...]]],
-        attributes: Mapping[str, Any] | None = None,
+        attributes: Mapping[str, Any] | Callable[[], Mapping[str, Any]] | None = None,
     ) -> dict[str, str]:
         """Write one group of arrays and return the SHA-256 of every key written.
 
@@ -171,8 +171,9 @@ class ChunkStore:
         arrays : iterable of (name, array, chunks)
             Each array with its chunk shape; consumed one at a time, so a generator can
             produce levels of a pyramid as they are written.
-        attributes : mapping, optional
-            JSON attributes of the group (for readers of the raw Zarr group).
+        attributes : mapping or callable, optional
+            JSON attributes of the group (for readers of the raw Zarr group); a callable
+            is asked for them once the arrays are written.
 
         Returns
         -------
@@ -181,8 +182,11 @@ class ChunkStore:
         """
         checksums: dict[str, str] = {}
         store = _ChecksummedStore(self._base(location, False), checksums, location, False)
-        group = zarr.open_group(store=store, mode="w-", attributes=dict(attributes or {}))
+        known = attributes if isinstance(attributes, Mapping) else None
+        group = zarr.open_group(store=store, mode="w-", attributes=dict(known or {}))
         _write_arrays(group, arrays)
+        if callable(attributes):
+            group.attrs.update(attributes())  # rewrites the group document (checksummed)
         return checksums
 
     def add(

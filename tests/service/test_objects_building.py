@@ -10,6 +10,7 @@ and finishes the build.
 from __future__ import annotations
 
 import io
+import json
 import time
 from pathlib import Path
 
@@ -208,8 +209,11 @@ class TestIntegerFramesKept:
         kept_row, float_row = store.get_object(kept_id), store.get_object(float_id)
         assert kept_row.metadata["frames_dtype"] == "uint16"
         assert "frames_dtype" not in float_row.metadata
-        group = data_dir / "objects" / kept_row.location / f"level_{MAX_LEVEL}" / "zarr.json"
-        assert '"uint16"' in group.read_text()
+        group = data_dir / "objects" / kept_row.location
+        assert '"uint16"' in (group / f"level_{MAX_LEVEL}" / "zarr.json").read_text()
+        # the group names its object, hashed while its chunks were written
+        attributes = json.loads((group / "zarr.json").read_text())["attributes"]
+        assert attributes["brdf_object"] == kept_id
         # the pixel vectors are the samples; tiles of every level, built ones included
         x, y = 123, 201
         pixel = client.get(f"/v1/objects/{kept_id}/pixels/{x},{y}").json()
