@@ -25,12 +25,13 @@ be served in milliseconds).
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import hashlib
 import os
 import secrets
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -62,6 +63,10 @@ def _check_location(location: str) -> str:
     return location
 
 
+def _sha256(data: np.ndarray) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
 class _ChecksummedStore(WrapperStore[Store]):
     """A Zarr store that records the SHA-256 of every key written, or verifies every read.
 
@@ -82,7 +87,9 @@ class _ChecksummedStore(WrapperStore[Store]):
         )
 
     async def set(self, key: str, value: Buffer) -> None:
-        self._checksums[key] = hashlib.sha256(value.as_numpy_array()).hexdigest()
+        # on a thread: Zarr writes chunks concurrently, and hashlib releases the GIL
+        digest = await asyncio.to_thread(_sha256, value.as_numpy_array())
+        self._checksums[key] = digest
         await self._store.set(key, value)
 
     async def get(
@@ -153,7 +160,7 @@ class ChunkStore:
         self,
         location: str,
         arrays: Iterable[tuple[str, np.ndarray, tuple[int, ...]]],
-        attributes: Mapping[str, Any] | None = None,
+        attributes: Mapping[str, Any] | Callable[[], Mapping[str, Any]] | None = None,
     ) -> dict[str, str]:
         """Write one group of arrays and return the SHA-256 of every key written.
 
@@ -164,8 +171,9 @@ class ChunkStore:
         arrays : iterable of (name, array, chunks)
             Each array with its chunk shape; consumed one at a time, so a generator can
             produce levels of a pyramid as they are written.
-        attributes : mapping, optional
-            JSON attributes of the group (for readers of the raw Zarr group).
+        attributes : mapping or callable, optional
+            JSON attributes of the group (for readers of the raw Zarr group); a callable
+            is asked for them once the arrays are written.
 
         Returns
         -------
@@ -174,8 +182,11 @@ class ChunkStore:
         """
         checksums: dict[str, str] = {}
         store = _ChecksummedStore(self._base(location, False), checksums, location, False)
-        group = zarr.open_group(store=store, mode="w-", attributes=dict(attributes or {}))
+        known = attributes if isinstance(attributes, Mapping) else None
+        group = zarr.open_group(store=store, mode="w-", attributes=dict(known or {}))
         _write_arrays(group, arrays)
+        if callable(attributes):
+            group.attrs.update(attributes())  # rewrites the group document (checksummed)
         return checksums
 
     def add(
