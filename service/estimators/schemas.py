@@ -73,7 +73,7 @@ ModelFitFamily = named_enum(
 )
 EstimatorKind = named_enum(
     "EstimatorKind",
-    ("linear", "mixture", "model_fit"),
+    ("linear", "mixture", "model_fit", "near_field"),
     "linear: rho = W v + b; mixture: a posterior mean over Gaussian components; model_fit: "
     "a per-pixel fit of a reflectance family.",
 )
@@ -270,7 +270,10 @@ class EstimatorOut(BaseModel):
     id: str = Field(description=ID_DESCRIPTION + " (of the rig id and training request)")
     rig_id: str = Field(description="The rig it was trained for.")
     created_at: str = Field(description="Time of training (ISO 8601 UTC).")
-    kind: EstimatorKind = Field(description="linear (rho = W v + b), mixture or model_fit.")
+    kind: EstimatorKind = Field(
+        description="linear (rho = W v + b), mixture, model_fit or near_field (each pixel's "
+        "own W under near LEDs)."
+    )
     method: Method = Field(description="The training method.")
     model: ModelFitModel | None = Field(
         default=None, description='For model_fit: the fitted family, or "auto" (see summary).'

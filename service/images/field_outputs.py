@@ -23,9 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from models.estimators import PixelWindow
 from models.field_maps import moment_operator, normals_albedo_from_moments, ward_maps
 from models.field_refine import refine_normals
-from service.images.pipeline import Normalisation, map_tiles
+from service.images.pipeline import Normalisation, TileFunction, map_tiles
 from service.images.results import ImageRequestError
 
 __all__ = [
@@ -108,22 +109,31 @@ def field_map_tiles(
     field = estimator.pixel_map("brdf")
     camera = context.camera  # type: ignore[attr-defined]
 
-    def ward(v: np.ndarray, out: np.ndarray) -> None:
-        out[0] = ward_maps(field.rows(v.T), domain, camera)[output]
+    def ward(window: PixelWindow | None) -> TileFunction:
+        located = field if window is None else field.at(window)
+
+        def tile(v: np.ndarray, out: np.ndarray) -> None:
+            out[0] = ward_maps(located.rows(v.T), domain, camera)[output]
+
+        return tile
 
     rows = max(1, _WARD_TILE_VALUES // max(1, field.k))
-    values = map_tiles(stack, normalisation, ward, 1, tile_pixels=min(tile_pixels, rows))
+    values = map_tiles(stack, normalisation, ward(None), 1,
+                       tile_pixels=min(tile_pixels, rows), located=ward)  # fmt: skip
     return _channels(values[..., 0], channel_axis)
 
 
-def normals_albedo_of(context: object, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def normals_albedo_of(
+    context: object, v: np.ndarray, window: PixelWindow | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Normals (..., 3) and albedo (..., C) of pixel vectors ``v`` (..., C, m) float32.
 
     The normal is that of the channels' mean field (as ``output=normals``), the albedo
-    one per channel.
+    one per channel. ``window``: where the pixels lie in their image (an estimator that
+    varies across the image estimates each pixel at its own point).
     """
     flat = np.ascontiguousarray(v, dtype=np.float32).reshape(-1, v.shape[-1])
-    normals, albedo = _normals_albedo_of_vectors(context, flat, v.shape[-2])
+    normals, albedo = _normals_albedo_of_vectors(context, flat, v.shape[-2], window)
     return (
         np.asarray(normals, dtype=np.float32).reshape(*v.shape[:-2], 3),
         np.asarray(albedo, dtype=np.float32).reshape(v.shape[:-1]),
@@ -131,7 +141,7 @@ def normals_albedo_of(context: object, v: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 def _normals_albedo_of_vectors(
-    context: object, flat: np.ndarray, channels: int
+    context: object, flat: np.ndarray, channels: int, window: PixelWindow | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Normals (Q, 3) and albedo (Q, C) of pixel vectors ``flat`` (Q C, m), channel last.
 
@@ -141,9 +151,12 @@ def _normals_albedo_of_vectors(
     estimator, domain = context.estimator, context.domain  # type: ignore[attr-defined]
     camera = context.camera  # type: ignore[attr-defined]
     seen = np.asarray(context.H).sum(axis=0) > 0  # type: ignore[attr-defined]
-    M = estimator.relighting(moment_operator(domain)).rows(flat).astype(np.float64)
-    start, _ = normals_albedo_from_moments(M.reshape(-1, channels, 3).mean(axis=1), domain)
+    moment = estimator.relighting(moment_operator(domain))
     field = estimator.pixel_map("brdf", np.flatnonzero(seen))
+    if window is not None:
+        moment, field = moment.at(window), field.at(window)
+    M = moment.rows(flat).astype(np.float64)
+    start, _ = normals_albedo_from_moments(M.reshape(-1, channels, 3).mean(axis=1), domain)
     f = np.nan_to_num(field.rows(flat)).reshape(-1, channels, field.k)
     normals, albedo = refine_normals(f.mean(axis=1), domain, start, seen=seen, camera=camera)
     if channels == 1:
@@ -166,14 +179,20 @@ def _normals_albedo_map(
     over the channels, and the channel's albedo)."""
     channels = stack.shape[3]
 
-    def maps(v: np.ndarray, out: np.ndarray) -> None:
-        normals, albedo = _normals_albedo_of_vectors(context, np.ascontiguousarray(v.T), channels)
-        out[:3] = np.repeat(normals, channels, axis=0).T
-        out[3] = albedo.reshape(-1)
+    def maps(window: PixelWindow | None) -> TileFunction:
+        def tile(v: np.ndarray, out: np.ndarray) -> None:
+            normals, albedo = _normals_albedo_of_vectors(
+                context, np.ascontiguousarray(v.T), channels, window
+            )
+            out[:3] = np.repeat(normals, channels, axis=0).T
+            out[3] = albedo.reshape(-1)
+
+        return tile
 
     seen = int((np.asarray(context.H).sum(axis=0) > 0).sum())  # type: ignore[attr-defined]
     rows = max(1, _REFINE_TILE_VALUES // max(1, seen * channels))
-    values = map_tiles(stack, normalisation, maps, 4, tile_pixels=min(tile_pixels, rows))
+    values = map_tiles(stack, normalisation, maps(None), 4,
+                       tile_pixels=min(tile_pixels, rows), located=maps)  # fmt: skip
     if output == "normals":
         return np.ascontiguousarray(values[:, :, 0, :3])
     return _channels(np.ascontiguousarray(values[..., 3]), channel_axis)

@@ -35,7 +35,7 @@ from typing import Literal
 import numpy as np
 
 from models import errors as model_errors
-from models.estimators import LinearOperator
+from models.estimators import LinearOperator, PixelWindow
 from models.system import flat_field
 from service.budget import check_time
 from service.errors import Unprocessable
@@ -196,6 +196,7 @@ def map_tiles(
     layout: Literal["last", "first"] = "last",
     out_gain: np.ndarray | None = None,
     tile_pixels: int = DEFAULT_TILE_PIXELS,
+    located: Callable[[PixelWindow], TileFunction] | None = None,
 ) -> np.ndarray:
     """Apply a per-pixel function to the normalised pixel vectors, one tile at a time.
 
@@ -212,6 +213,10 @@ def map_tiles(
         Outputs per pixel and channel.
     layout, out_gain, tile_pixels
         As in `linear_map`.
+    located : callable, optional
+        ``located(window)``: the function of the tile at a
+        `models.estimators.PixelWindow` instead of ``function`` (a map that varies
+        across the image: `models.estimators.PixelMap.at`).
 
     Returns
     -------
@@ -238,8 +243,11 @@ def map_tiles(
         v = _normalised_tile(stack, normalisation, r0, r1).reshape(m, -1)
         p0, p1 = r0 * row_size, r1 * row_size
         result = buffer[: (p1 - p0) * k].reshape(k, p1 - p0)
+        tile = function
+        if located is not None:
+            tile = located(PixelWindow((height, width), r0, 0, r1 - r0, width, 1, channels))
         try:
-            function(v, result)
+            tile(v, result)
         except model_errors.OverflowRangeError as exc:
             raise NonFiniteImageError(
                 f"the normalised pixel values reach magnitude {exc.peak:.3g}, which this "

@@ -540,6 +540,7 @@ def estimate_images(
         pixel_map.columns,
         pixel_map.k,
         tile_pixels=tile_pixels,
+        located=lambda window: pixel_map.at(window).columns,
     )
     del prepared
     return map_result(
@@ -674,6 +675,7 @@ def relight_images(
         layout="first",
         out_gain=gain,
         tile_pixels=tile_pixels,
+        located=lambda window: relighting.at(window).columns,
     )
     del prepared
     images = _maps_view(images, channel_axis, leading=True)

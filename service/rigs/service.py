@@ -167,6 +167,18 @@ class Rig:
         norm = math.sqrt(x * x + y * y + z * z)
         return (x / norm, y / norm, z / norm)
 
+    @property
+    def pixel_size_cm(self) -> float | None:
+        """Hemisphere rigs: the camera's pixel on the object (each pixel its own point)."""
+        value = (self.definition.get("camera") or {}).get("pixel_size_cm")
+        return None if value is None else float(value)
+
+    @property
+    def principal_point_px(self) -> tuple[float, float] | None:
+        """The camera's principal point (cx, cy) in pixels (None: the image's centre)."""
+        value = (self.definition.get("camera") or {}).get("principal_point_px")
+        return None if value is None else (float(value[0]), float(value[1]))
+
     @cached_property
     def condition_number(self) -> float | None:
         """The 2-norm condition number of H (None if rank-deficient); computed once."""
