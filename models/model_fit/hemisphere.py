@@ -14,8 +14,9 @@ the horizon; each bounded by tan(max_tilt_deg)). The fit is the in-plane one
 differs is the forward model (per-pixel geometry, the normal's two Jacobian columns by
 forward differences, Gauss-Newton in them) and the seeds: variable projection over the
 shape table at two candidate normals per pixel (Lambertian photometric stereo on the
-lights' mean directions, and the half vector of the light that lights the pixel most
-relative to its irradiance, as `models.field_maps.ward_fit` starts), the better kept.
+mean directions of the lights that light the pixel, and the half vector of the light
+that lights it most relative to its irradiance, as `models.field_maps.ward_fit`
+starts), the better kept (the other a second start where it is close).
 
 Outputs: the fitted field on the rig's directions, the normal, ``albedo`` (the diffuse
 ``rho_d``: the lobe's energy is not counted, unlike the moment's albedo of
@@ -64,6 +65,10 @@ DEFAULT_MAX_TILT_DEG = 80.0
 _NORMAL_STEP = 1e-5
 """Central-difference step of the normal's two coordinates (tangents of tilt)."""
 
+_LIT_FRACTION = 0.02
+"""The seed's photometric stereo takes the lights whose value is above this fraction of
+the pixel's brightest."""
+
 _SEED_VALUES = 1 << 21
 """Table entries times pixels times rays per seeding sub-block (~16 MB per array)."""
 
@@ -102,7 +107,7 @@ class _HemisphereFitter(_Fitter):
         self.parameter_count = len(kernel.names) + 2
         # the seeds' light directions: each illumination's irradiance-weighted direction
         light_vectors = sA @ self.ray_w  # (m, 3)
-        self.stereo = np.linalg.pinv(light_vectors)  # (3, m): Lambertian least squares
+        self.light_vectors = light_vectors
         length = np.linalg.norm(light_vectors, axis=1)
         self.light_directions = light_vectors / np.maximum(length, 1e-300)[:, None]
         self.inverse_irradiance = np.where(irradiance > 0, 1.0 / np.maximum(irradiance, 1e-300), 0)
@@ -165,9 +170,17 @@ class _HemisphereFitter(_Fitter):
 
     def _candidate_normals(self, v: FloatArray) -> list[FloatArray]:
         """Two starting normals (P, 3) per pixel: Lambertian photometric stereo on the
-        lights' mean directions, and the half vector of the light brightest relative to
-        its irradiance (where a sharp lobe points)."""
-        b = v @ self.stereo.T
+        mean directions of the lights that light it, and the half vector of the light
+        brightest relative to its irradiance (where a sharp lobe points)."""
+        # least squares on the lights that light the pixel (shadowed ones, at 0, would
+        # pull the normal towards +z): per pixel, the 3 x 3 normal equations
+        lit = (v > _LIT_FRACTION * np.max(v, axis=1, keepdims=True)).astype(np.float64)
+        L = self.light_vectors
+        gram = np.einsum("pm,mi,mj->pij", lit, L, L)
+        rhs = (lit * v) @ L
+        solvable = np.linalg.det(gram) > 1e-12 * np.einsum("pii->p", gram) ** 3
+        gram[~solvable] = np.eye(3)
+        b = np.where(solvable[:, None], np.linalg.solve(gram, rhs[..., None])[..., 0], rhs)
         length = np.linalg.norm(b, axis=1)
         upward = (b[:, 2] > 0) & (length > 0)
         stereo = np.where(upward[:, None], b / np.maximum(length, 1e-300)[:, None], [0, 0, 1.0])
@@ -502,6 +515,7 @@ class HemisphereFitEstimator(FitPixelMaps):
             "model": self.family,
             "domain": "hemisphere",
             "directions": self.domain.to_spec(),
+            "angles_deg": [float(index) for index in self.angles_deg],  # the indices
             "sensitivity": self.sensitivity,
             "illumination_count": self.illumination_count,
             "bounds": {name: [low, high] for name, (low, high) in self.bounds.items()},

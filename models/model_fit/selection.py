@@ -357,8 +357,8 @@ class ModelSelectionEstimator(FitPixelMaps):
             "angles_deg": [float(angle) for angle in self.angles_deg],
             "view_deg": self.view_deg,
         }
-        if self.hemisphere:
-            where = {"domain": "hemisphere"}
+        if self.hemisphere:  # the field's "angles" are the indices of the directions
+            where = {"domain": "hemisphere", "angles_deg": where["angles_deg"]}
         metadata = {
             "kind": "model_fit",
             "method": self.method,

@@ -73,8 +73,13 @@ def estimate_field(
     channel: int | None = None,
     json_answer: bool = False,
     field_only: bool = False,
+    saturation: float | None = None,
 ) -> EstimateOut:
     """Estimate reflectance fields, normals and albedo (and Ward maps) from pixel vectors.
+
+    A model fit (``model_fit``) gives its own fitted normals, albedo (its ``rho_d``) and
+    Ward maps (`models.model_fit.hemisphere`) beside the fitted field, its parameters,
+    residual and flags; the other kinds' normals and albedo come from their fields.
 
     Parameters
     ----------
@@ -97,6 +102,8 @@ def estimate_field(
         Whether the answer is JSON (its own, smaller limit).
     field_only : bool
         Whether only the field is answered (``.npy``): no normals, albedo or maps made.
+    saturation : float, optional
+        model_fit only: flag pixels with a value at or above it.
 
     Returns
     -------
@@ -108,10 +115,17 @@ def estimate_field(
     PayloadTooLarge
         Over ``max_pixels_per_request`` or the result-value limits.
     Unprocessable
-        An unknown include, or a channel missing, given or out of range.
+        An unknown include, or a channel missing, given or out of range; a saturation
+        level for an estimator that is not a model fit.
     """
     maps = include & frozenset(FIELD_INCLUDES)
     extras = include - maps
+    if "normals" in estimator.outputs:
+        return _fitted_field(estimator_id, estimator, rig, pixels, settings, include,
+                             channel=channel, json_answer=json_answer, field_only=field_only,
+                             saturation=saturation)  # fmt: skip
+    if saturation is not None:
+        raise Unprocessable("saturation applies to model_fit estimators")
     unknown = sorted(extras - set(INCLUDES))
     if unknown:
         raise Unprocessable(
@@ -144,3 +158,44 @@ def estimate_field(
     return EstimateOut.model_construct(
         estimator_id=estimator_id, field=field, **answer, **dict(result.extras)
     )
+
+
+def _fitted_field(
+    estimator_id: str,
+    estimator: BrdfEstimator,
+    rig: Rig,
+    pixels: np.ndarray,
+    settings: Settings,
+    include: frozenset[str],
+    *,
+    channel: int | None,
+    json_answer: bool,
+    field_only: bool,
+    saturation: float | None,
+) -> EstimateOut:
+    """`estimate_field` of a model fit: its normals, albedo and maps are its own."""
+    unknown = sorted(include - set(FIELD_INCLUDES))
+    if unknown:
+        raise Unprocessable(
+            f"include {unknown} is not one of {', '.join(FIELD_INCLUDES)} (model_fit gives "
+            "its parameters, residual, converged, normals and albedo always)"
+        )
+    count = pixel_count(pixels, settings)
+    asked = frozenset() if field_only else include
+    width = estimator.answer_values(asked)
+    what = f"{width} values: the field's {rig.n}, the fit's parameters, normals, albedo" + "".join(
+        f", {name}" for name in sorted(asked)
+    )
+    check_answer_size(count, count * width, what, settings, json_answer)
+    result = estimator.estimation(
+        _gained(pixels, rig, channel), include=asked, saturation=saturation
+    )
+    if field_only:
+        return EstimateOut.model_construct(estimator_id=estimator_id, field=result.brdf)
+    fields = dict(result.extras)
+    if "family" in fields:  # model selection: the chosen family per pixel
+        names = fields["family"].tolist()
+        fields["family"] = (
+            (names or None) if fields["family"].ndim == 0 else [name or None for name in names]
+        )
+    return EstimateOut.model_construct(estimator_id=estimator_id, field=result.brdf, **fields)

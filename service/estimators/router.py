@@ -670,12 +670,11 @@ def _estimate(
         includes = offered
     json_answer = accept not in (NPY_MEDIA_TYPE, NPZ_MEDIA_TYPE)
     if loaded.hemisphere:
-        if saturation is not None:
-            raise Unprocessable("saturation applies to model_fit estimators (in-plane rigs)")
         rig = load_rig(where.store, where.rigs, loaded.rig_id)
         result = estimate_field(estimator_id, estimator, rig, pixels, where.settings, includes,
                                 channel=channel, json_answer=json_answer,
-                                field_only=accept == NPY_MEDIA_TYPE)  # fmt: skip
+                                field_only=accept == NPY_MEDIA_TYPE,
+                                saturation=saturation)  # fmt: skip
     else:
         if channel is not None:
             raise Unprocessable(

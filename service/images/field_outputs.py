@@ -14,6 +14,10 @@ directions (`models.domain`); RTI viewers and photometric stereo want maps of it
 - ``kd``, ``ks``, ``gloss`` ((H, W[, C])): isotropic Ward fitted to each pixel's field
   (`models.field_maps.ward_maps`, OpenLIME's convention), in tiles of rows.
 
+A model fit (`models.model_fit.hemisphere`) has its own fitted normal, albedo (its
+``rho_d``) and Ward maps per pixel: those are the maps (a colour pixel's normal the unit
+mean of its channels' normals).
+
 `OUTPUTS` names them; `check_output(...)` refuses what cannot be answered (422);
 `field_map_tiles(...)` computes one from a prepared stack; `normals_albedo_of(...)` the
 normal and albedo of stored pixel vectors (object tiles and pixels).
@@ -109,6 +113,10 @@ def field_map_tiles(
     camera = context.camera  # type: ignore[attr-defined]
 
     def ward(v: np.ndarray, out: np.ndarray) -> None:
+        if output in estimator.outputs:  # a model fit's own maps
+            own = estimator.estimation(np.ascontiguousarray(v.T), include=frozenset({output}))
+            out[0] = np.nan_to_num(own[output])
+            return
         out[0] = ward_maps(field.rows(v.T), domain, camera)[output]
 
     rows = max(1, _WARD_TILE_VALUES // max(1, field.k))
@@ -139,6 +147,8 @@ def _normals_albedo_of_vectors(
     computed there only (k of n values), started from the composed moment (A W v + A b).
     """
     estimator, domain = context.estimator, context.domain  # type: ignore[attr-defined]
+    if "normals" in estimator.outputs:  # a model fit: its own normals and albedo (rho_d)
+        return _fitted_normals_albedo(estimator, flat, channels)
     camera = context.camera  # type: ignore[attr-defined]
     seen = np.asarray(context.H).sum(axis=0) > 0  # type: ignore[attr-defined]
     M = estimator.relighting(moment_operator(domain)).rows(flat).astype(np.float64)
@@ -151,6 +161,20 @@ def _normals_albedo_of_vectors(
     many = np.broadcast_to(normals[:, None, :], (*f.shape[:-1], 3))
     _, albedo = refine_normals(f, domain, many, seen=seen, camera=camera, iterations=0)
     return normals, albedo
+
+
+def _fitted_normals_albedo(
+    estimator: object, flat: np.ndarray, channels: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """A model fit's normals (Q, 3) (the channels' mean, unit) and albedo (Q, C); a pixel
+    without signal gets +z and 0."""
+    result = estimator.estimation(flat)  # type: ignore[attr-defined]
+    normals = np.nan_to_num(np.asarray(result["normals"], dtype=np.float64))
+    normals = normals.reshape(-1, channels, 3).mean(axis=1)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.where(length > 0, normals / np.maximum(length, 1e-300), [0.0, 0.0, 1.0])
+    albedo = np.nan_to_num(np.asarray(result["albedo"], dtype=np.float64))
+    return normals, albedo.reshape(-1, channels)
 
 
 def _normals_albedo_map(

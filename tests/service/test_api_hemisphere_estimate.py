@@ -168,12 +168,6 @@ class TestTrainOnADome:
         field = estimate(client, estimator["id"], pixels.tolist())["field"]
         assert_allclose(field, pixels, rtol=1e-12)
 
-    def test_model_fit_is_422_naming_why(self, client: TestClient, dome_id: str) -> None:
-        response = client.post(
-            f"/v1/rigs/{dome_id}/estimators", json={"method": "model_fit", "model": "ward"}
-        )
-        assert_problem(response, 422, "model_fit", "normal", "wiener")
-
     def test_explicit_fields_of_the_wrong_length_are_422(
         self, client: TestClient, dome_id: str
     ) -> None:
