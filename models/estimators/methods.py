@@ -58,12 +58,43 @@ def _direct_estimator(
 ) -> Estimator:
     """The estimator of a W computed from H alone (inverse, pseudo-inverse), with its
     predicted error under the samples' prior when samples are given."""
+    if H.shape[1] > FULL_COVARIANCE_MAX_N:
+        E_diagonal, count = _direct_error_diagonal(W, H, samples, noise)
+        summary = _summary(H, svals, count, condition, MAX_CONDITION_INVERSE, rank, E_diagonal)
+        return Estimator(W, np.zeros(H.shape[1]), angles_deg, method, noise, summary, E_diagonal)
     prior = _prior(samples, centred=False)
     R_nn = noise.covariance(H, None if prior is None else prior.R)
     E = _direct_error(W, H, prior, R_nn)
     count = None if prior is None else prior.count
     summary = _summary(H, svals, count, condition, MAX_CONDITION_INVERSE, rank, E)
     return Estimator(W, np.zeros(H.shape[1]), angles_deg, method, noise, summary, E)
+
+
+def _direct_error_diagonal(
+    W: NDArray[np.float64],
+    H: NDArray[np.float64],
+    samples: NDArray[np.float64] | None,
+    noise: NoiseModel,
+) -> tuple[NDArray[np.float64], int | None]:
+    """The diagonal (n,) of `_direct_error`'s (I - W H) R (I - W H)^t + W R_nn W^t for
+    n > `FULL_COVARIANCE_MAX_N`, without an n x n matrix: the bias term is the mean
+    square of the samples' residuals f - W H f (in blocks of samples), the noise term
+    diag(W R_nn W^t); and the sample count (None without samples)."""
+    m = H.shape[0]
+    if samples is None:
+        R_nn = noise.covariance(H, None)
+        return np.einsum("im,mk,ik->i", W, R_nn, W), None
+    N = samples.shape[0]
+    G = _seen_through(samples, H)  # (N, m): H f of every sample
+    # relative noise needs diag(H R H^t) only: the identity system with R_v = H R H^t
+    R_nn = noise.covariance(np.eye(m), G.T @ G / N)
+    E_diagonal = np.einsum("im,mk,ik->i", W, R_nn, W)
+    bias = np.zeros(H.shape[1])
+    for start in range(0, N, _BLOCK_ROWS):
+        block = slice(start, start + _BLOCK_ROWS)
+        residual = samples[block] - G[block] @ W.T
+        bias += np.einsum("ij,ij->j", residual, residual)
+    return E_diagonal + bias / N, N
 
 
 def _train_inverse(
@@ -168,8 +199,10 @@ def _mmse_words(S: NDArray[np.float64], centred: bool) -> tuple[NDArray[np.float
 
 
 FULL_COVARIANCE_MAX_N = 1024
-"""Largest n whose MMSE estimators keep the full (n, n) error covariance (every in-plane
-grid). Beyond it (hemisphere domains: 2353 directions at 3 degrees) training never forms
+"""Largest n whose estimators keep the full (n, n) error covariance (every in-plane
+grid); beyond it inverse and pseudo_inverse keep its diagonal too
+(`_direct_error_diagonal`). Beyond it (hemisphere domains: 2353 directions at 3
+degrees) MMSE training never forms
 the n x n prior S (R or C: N n^2 flops): it takes S's products with H from the samples F,
 H S = G^t F / N and H S H^t = G^t G / N with G = F H^t (centred: G - <G>), about
 2 m N n flops, and keeps only the error covariance's diagonal, the per-direction variances

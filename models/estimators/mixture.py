@@ -42,6 +42,7 @@ from models.estimators.maps import (
     target_names,
     unknown_map,
 )
+from models.estimators.methods import FULL_COVARIANCE_MAX_N
 from models.estimators.operator import _PARALLEL_MIN_ROWS, LinearOperator, default_workers
 from models.estimators.solve import _error_std, _predicted_rmse
 from models.grid import AngleGrid
@@ -124,7 +125,8 @@ class MixtureEstimator:
     L : (K, m, m) array_like
         Lower Cholesky factors of S_k.
     E : (K, n, n) array_like
-        Component error covariances.
+        Component error covariances ((K, n): their diagonals, for n over
+        `models.estimators.methods.FULL_COVARIANCE_MAX_N`).
     H_mu : (K, m) array_like
         H mu_k, the components' mean pixel vectors.
     angles_deg : (n,) array_like or AngleGrid
@@ -133,7 +135,8 @@ class MixtureEstimator:
         JSON-able training summary (as `Estimator`, plus ``components``,
         ``component_counts``, ``component_labels`` and ``weights``).
     error_covariance : (n, n) array_like
-        The predicted error covariance of rho_hat over the prior (see `train`).
+        The predicted error covariance of rho_hat over the prior (see `train`); (n,) its
+        diagonal on large domains.
     labels : sequence of str
         One label per component (e.g. the prior component's name).
 
@@ -188,14 +191,16 @@ class MixtureEstimator:
                 f"got {W.shape}"
             )
         K, n, m = W.shape
+        # large domains keep the error covariances' diagonals only
+        square = (n, n) if n <= FULL_COVARIANCE_MAX_N else (n,)
         expected = {
             "pi": (K,),
             "mu": (K, n),
             "b": (K, n),
             "L": (K, m, m),
-            "E": (K, n, n),
+            "E": (K, *square),
             "H_mu": (K, m),
-            "error_covariance": (n, n),
+            "error_covariance": square,
         }
         for name, shape in expected.items():
             value = finite_array(getattr(self, name), f"mixture {name}")
@@ -261,7 +266,9 @@ class MixtureEstimator:
                     np.dtype(t): np.ascontiguousarray(operator, dtype=t)
                     for t in (np.float32, np.float64)
                 },
-                "E_diag": np.ascontiguousarray(np.diagonal(self.E, axis1=1, axis2=2)),
+                "E_diag": np.ascontiguousarray(
+                    self.E if self.E.ndim == 2 else np.diagonal(self.E, axis1=1, axis2=2)
+                ),
                 "active": {},
             },
         )

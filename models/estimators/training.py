@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,7 @@ from models.errors import IllConditionedError, InvalidInputError, UnknownNameErr
 from models.estimators.kinds import Training, TrainingInput, TrainingRig, register_training
 from models.estimators.kmeans import _split
 from models.estimators.linear import Estimator
-from models.estimators.methods import METHODS
+from models.estimators.methods import FULL_COVARIANCE_MAX_N, METHODS
 from models.estimators.mixture import MAX_COMPONENTS, MixtureEstimator
 from models.estimators.prior import _angles, _prior, _samples
 from models.estimators.solve import (
@@ -209,6 +210,30 @@ def _mixture_weights(weights: ArrayLike | None, counts: list[int]) -> NDArray[np
     return pi / pi.sum()
 
 
+@dataclass(frozen=True)
+class _LargeMoments:
+    """A component's moments on a large domain without n x n matrices: count, mean mu
+    (n,), C the covariance's diagonal (n,), R = H R H^t (m, m) (for relative noise) and
+    HC = H C (m, n)."""
+
+    count: int
+    mu: NDArray[np.float64]
+    C: NDArray[np.float64]
+    R: NDArray[np.float64]
+    HC: NDArray[np.float64]
+
+
+def _moments(samples: NDArray[np.float64], H: NDArray[np.float64]) -> _LargeMoments:
+    """`_LargeMoments` of samples (N, n): about 2 N m n flops."""
+    N = samples.shape[0]
+    mu = samples.mean(axis=0)
+    G = samples @ H.T  # (N, m)
+    R_v = G.T @ G / N
+    G -= G.mean(axis=0)  # G^t (F - 1 mu^t) = (G - <G>)^t F
+    variance = np.einsum("ij,ij->j", samples, samples) / N - mu * mu
+    return _LargeMoments(N, mu, variance, R_v, G.T @ samples / N)
+
+
 def _train_wiener_mixture(
     H: NDArray[np.float64],
     components: list[NDArray[np.float64]],
@@ -219,18 +244,24 @@ def _train_wiener_mixture(
 ) -> MixtureEstimator:
     """One affine MMSE estimator per component, and the mixture's predicted error."""
     pooled = np.concatenate(components)
-    pooled_prior = _prior(pooled, centred=True)
-    assert pooled_prior is not None
-    R_nn = noise.covariance(H, pooled_prior.R)  # relative noise: from the pooled samples
     n = H.shape[1]
+    large = n > FULL_COVARIANCE_MAX_N  # no n x n matrix: the diagonals of E only
+    pooled_prior = _moments(pooled, H) if large else _prior(pooled, centred=True)
+    assert pooled_prior is not None
+    # relative noise: from the pooled samples (diag(H R H^t) only)
+    R_nn = noise.covariance(*((np.eye(H.shape[0]), pooled_prior.R) if large else
+                              (H, pooled_prior.R)))  # fmt: skip
     counts = [int(c.shape[0]) for c in components]
     pi = _mixture_weights(weights, counts)
     parts: dict[str, list[NDArray[np.float64]]] = {k: [] for k in ("mu", "W", "b", "L", "E", "Hmu")}
     conditions = []
     for k, samples in enumerate(components):
-        prior = pooled_prior if len(components) == 1 else _prior(samples, centred=True)
+        if len(components) == 1:
+            prior = pooled_prior
+        else:
+            prior = _moments(samples, H) if large else _prior(samples, centred=True)
         assert prior is not None
-        HC = H @ prior.C
+        HC = prior.HC if large else H @ prior.C
         S = HC @ H.T + R_nn
         X, condition = _solve_spd(
             S, HC, f"H C H^t + R_nn of component {k} ({labels[k]})",
@@ -252,28 +283,35 @@ def _train_wiener_mixture(
         parts["mu"].append(prior.mu)
         parts["W"].append(W)
         parts["b"].append(prior.mu - W @ (H @ prior.mu))
-        parts["E"].append(_symmetric(prior.C - W @ HC))
+        if large:
+            parts["E"].append(prior.C - np.einsum("ij,ji->i", W, HC))  # prior.C: diag(C)
+        else:
+            parts["E"].append(_symmetric(prior.C - W @ HC))
         parts["Hmu"].append(H @ prior.mu)
     stacked = {k: np.stack(v) for k, v in parts.items()}
     provisional = MixtureEstimator(
         pi, stacked["mu"], stacked["W"], stacked["b"], stacked["L"], stacked["E"],
-        stacked["Hmu"], angles_deg, noise, {}, np.zeros((n, n)), tuple(labels),
+        stacked["Hmu"], angles_deg, noise, {}, np.zeros((n,) if large else (n, n)),
+        tuple(labels),
     )  # fmt: skip
     # the predicted error over the prior: every training sample seen through H with the
     # noise model's noise (seeded), estimated, each component weighted by pi_k
     rng = np.random.default_rng(_PREDICTION_SEED)
-    E = np.zeros((n, n))
+    E = np.zeros((n,) if large else (n, n))
     for k, samples in enumerate(components):
         v = noise.sample(samples @ H.T, rng)
         error = provisional.estimate(v, workers=1) - samples
-        E += pi[k] * (error.T @ error) / samples.shape[0]
-    E = _symmetric(E)
+        if large:
+            E += pi[k] * np.einsum("ij,ij->j", error, error) / samples.shape[0]
+        else:
+            E += pi[k] * (error.T @ error) / samples.shape[0]
+    E = E if large else _symmetric(E)
     svals = _singular_values(H)
     summary = _summary(
         H, svals, pooled_prior.count, max(conditions), MAX_CONDITION_SYSTEM,
         _numerical_rank(svals, H.shape), E,
     )  # fmt: skip
-    known = float(np.einsum("k,kii->", pi, stacked["E"]))
+    known = float(np.einsum("k,ki->" if large else "k,kii->", pi, stacked["E"]))
     summary.update(
         prior="mixture",
         components=len(components),
