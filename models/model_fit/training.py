@@ -66,11 +66,8 @@ def train_model_fit(
     camera: ArrayLike = (0.0, 0.0, 1.0),
     max_tilt_deg: float = DEFAULT_MAX_TILT_DEG,
 ) -> ModelFitEstimator | HemisphereFitEstimator | ModelSelectionEstimator:
-    """Train a model-constrained estimator for a rig and a reflectance family.
-
-    On a hemisphere rig (``grid`` a `DirectionSet`, no ``view_deg``) the estimator fits
-    the family and the normal per pixel (`models.model_fit.hemisphere`) on the rig's
-    exact rays (`models.domain.ray_matrix`) and answers fields on the directions.
+    """Train a model-constrained estimator for a rig and a reflectance family (on a
+    hemisphere rig, ``grid`` a `DirectionSet`: with the normal, `models.model_fit.hemisphere`).
 
     Parameters
     ----------
@@ -81,10 +78,9 @@ def train_model_fit(
         The rig's m illuminations (`models.lights` values); their exact rays
         (`models.lights.ray_matrix`) are the forward model.
     grid : AngleGrid, grid spec or DirectionSet
-        The grid of the returned BRDFs (and of measured distributions); a hemisphere
-        rig's directions, on which the fitted fields are returned.
+        The grid of the returned BRDFs (and of measured distributions), or the directions.
     view_deg : float
-        Camera angle in degrees, inside (-90, 90) (in-plane rigs; None on a hemisphere).
+        Camera angle in degrees, inside (-90, 90) (None on a hemisphere rig).
     sensitivity : float, optional
         Camera total sensitivity s (> 0).
     parameters : mapping of str to sequence of float, optional
@@ -113,11 +109,8 @@ def train_model_fit(
     families : sequence of str, optional
         With ``family="auto"`` only: the families to select from (default: all of
         `MODEL_FIT_FAMILIES`).
-    camera : (3,) array_like, optional
-        Hemisphere rigs: the unit direction towards the camera (default +z).
-    max_tilt_deg : float, optional
-        Hemisphere rigs: each normal coordinate n_x / n_z, n_y / n_z is fitted within
-        tan(max_tilt_deg) (default 80 degrees).
+    camera, max_tilt_deg : optional
+        Hemisphere rigs: the camera direction (+z) and the normal's tilt bound (80 deg).
 
     Returns
     -------
@@ -169,15 +162,11 @@ def train_model_fit(
         noise_model, weighting, residual_tolerance, max_iterations,
         {"camera": camera, "max_tilt_deg": max_tilt_deg},
     )  # fmt: skip
-    summary = estimator.summary
     if not predict:
         return estimator
     predicted, checked = _measure_rmse(estimator, resolved, values, noise_model)
-    return dataclasses.replace(
-        estimator,
-        predicted_rmse=predicted,
-        summary={**summary, "predicted_rmse_samples": checked},
-    )
+    summary = {**estimator.summary, "predicted_rmse_samples": checked}
+    return dataclasses.replace(estimator, predicted_rmse=predicted, summary=summary)
 
 
 def _fit_domain(
