@@ -586,7 +586,7 @@ def immutable_response(
 _CHUNK_BYTES = 1 << 22
 
 
-def npy_chunks(array: np.ndarray, chunk_bytes: int = _CHUNK_BYTES) -> Iterator[bytes]:
+def npy_chunks(array: np.ndarray, chunk_bytes: int = _CHUNK_BYTES) -> Iterator[bytes | memoryview]:
     """Yield the ``.npy`` (format 1.0 or 2.0) encoding of an array in chunks.
 
     Parameters
@@ -598,16 +598,17 @@ def npy_chunks(array: np.ndarray, chunk_bytes: int = _CHUNK_BYTES) -> Iterator[b
 
     Yields
     ------
-    bytes
-        The header, then the data.
+    bytes or memoryview
+        The header, then the data: read-only views of the array's bytes, not copies (it
+        must not change while they are sent).
     """
     array = np.asarray(array, order="C")
     header = io.BytesIO()
     np.lib.format.write_array_header_1_0(header, np.lib.format.header_data_from_array_1_0(array))
     yield header.getvalue()
-    data = memoryview(array.reshape(-1).view(np.uint8))
+    data = memoryview(array.reshape(-1).view(np.uint8)).toreadonly()
     for start in range(0, len(data), chunk_bytes):
-        yield bytes(data[start : start + chunk_bytes])
+        yield data[start : start + chunk_bytes]
 
 
 def npy_length(array: np.ndarray) -> int:

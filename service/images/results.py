@@ -92,7 +92,7 @@ class EncodedResult:
         Its content type.
     filename : str
         A file name for Content-Disposition.
-    chunks : iterator of bytes
+    chunks : iterator of bytes or memoryview
         The body (consumed once; temporary files are removed when it ends).
     headers : dict
         Extra response headers (e.g. ``X-Targets``).
@@ -102,7 +102,7 @@ class EncodedResult:
 
     media_type: str
     filename: str
-    chunks: Iterator[bytes]
+    chunks: Iterator[bytes | memoryview]
     headers: dict[str, str] = field(default_factory=dict)
     length: int | None = None
 
