@@ -10,6 +10,10 @@ hemisphere domain (2353 directions), prints, never asserts:
   composed with W (`models.field_maps.moment_operator`, A W + A b, applied by
   `models.estimators.LinearOperator` over the stack's columns) and the clipped-cosine
   correction (`normals_albedo_from_moments`), in Mpx/s (goal: >= 10);
+- refined normals and albedo as the service computes them: the fields on the seen
+  directions and `models.field_refine.refine_normals` (``--before REV``: also that
+  function as committed at REV, on the same fields), then the same least squares on what
+  the lights see (`models.field_refine.refine_normals_at_lights`), in s/Mpx;
 - a relit 256 x 256 tile under a new light: the light's distribution on the domain,
   ``r = W^t l`` (m values) and ``r^t v`` over the tile's (m, 256 x 256) float32 stack,
   in ms (goal: < 5 ms);
@@ -25,7 +29,10 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import subprocess
+import sys
 import time
+import types
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -39,7 +46,7 @@ from models.field_maps import (
     normals_albedo_from_moments,
     ward_fit,
 )
-from models.field_refine import refine_normals
+from models.field_refine import light_view, refine_normals, refine_normals_at_lights
 from models.reflectance import reflectance_field
 from models.sample_sets import sample_set
 
@@ -96,7 +103,7 @@ def _training(domain, H, samples_wanted: int, repeat: int):  # type: ignore[no-u
     print(f"training: {samples.shape[0]} fields on {domain.n} directions made in {made:.1f} s; "
           f"wiener trained in {trained:.2f} s, {_CPU['train']:.2f} CPU s (goal < "
           f"{GOALS['train_s']:.0f} s)")  # fmt: skip
-    return estimator
+    return estimator, samples
 
 
 def _maps(domain, estimator, pixels: int, repeat: int) -> None:  # type: ignore[no-untyped-def]
@@ -125,12 +132,30 @@ def _maps(domain, estimator, pixels: int, repeat: int) -> None:  # type: ignore[
     )
 
 
-def _refined(domain, estimator, H, pixels: int, repeat: int) -> None:  # type: ignore[no-untyped-def]
+def _refine_at(revision: str) -> Callable[..., object]:
+    """`refine_normals` as committed at a git revision (its module run as a copy)."""
+    path = "models/field_refine.py"
+    source = subprocess.run(
+        ["git", "show", f"{revision}:{path}"], capture_output=True, text=True, check=True
+    ).stdout
+    module = types.ModuleType(f"_field_refine_at_{revision}")
+    module.__file__ = f"{revision}:{path}"
+    sys.modules[module.__name__] = module
+    exec(compile(source, module.__file__, "exec"), module.__dict__)
+    return module.refine_normals  # type: ignore[no-any-return]
+
+
+def _refined(domain, estimator, samples, H, pixels: int, repeat: int, before: str | None) -> None:  # type: ignore[no-untyped-def]
     """The service's normals and albedo (service.images.field_outputs): the composed
     moment (A W v + A b) as the start, the fields W v + b on the seen directions only and
-    `models.field_refine.refine_normals` on them, per Mpx beside the moment's path."""
+    `models.field_refine.refine_normals` on them (and, with ``before``, that function as
+    committed at that revision, on the same fields), then the same least squares at the
+    lights (`refine_normals_at_lights` on ``average W v + average b``), per Mpx beside the
+    moment's path. The pixels are what the rig sees of the training fields, 1 % noise."""
+    normals_albedo_from_moments(np.ones((1, 3)), domain)  # its table, once, untimed
     rng = np.random.default_rng(0)
-    v = rng.uniform(0.0, 1.0, (pixels, estimator.m)).astype(np.float32)  # (Q, m)
+    clean = samples[rng.integers(0, samples.shape[0], pixels)] @ H.T
+    v = (clean * (1 + 0.01 * rng.standard_normal(clean.shape))).astype(np.float32)  # (Q, m)
     seen = H.sum(axis=0) > 0
     A = moment_operator(domain)
     moment = LinearOperator(A @ estimator.W, A @ estimator.b, np.float32)
@@ -148,14 +173,43 @@ def _refined(domain, estimator, H, pixels: int, repeat: int) -> None:  # type: i
         refine_normals(fields, domain, start[0], seen=seen)
 
     t_field = _best(field, repeat, "field")
+    if before is not None:
+        earlier = _refine_at(before)
+        t_before = _best(lambda: earlier(fields, domain, start[0], seen=seen), 1, "before")
+        _print_refined(f"{int(seen.sum())} seen directions, refine_normals at {before}",
+                       pixels, t_field, t_before, "field", "before")  # fmt: skip
     t_refine = _best(refine, repeat, "refine")
-    total = t_field + t_refine
+    _print_refined(f"{int(seen.sum())} seen directions", pixels, t_field, t_refine, "field",
+                   "refine")  # fmt: skip
+    view = light_view(H, domain)
+    lights = LinearOperator(
+        np.vstack([A @ estimator.W, view.average @ estimator.W]),
+        np.concatenate([A @ estimator.b, view.average @ estimator.b]), np.float32,
+    )  # fmt: skip
+    both = np.empty((pixels, 3 + estimator.m), dtype=np.float32)
+    values: list[np.ndarray] = []
+
+    def seen_by_lights() -> None:
+        lights.apply(v, both)
+        values[:] = [normals_albedo_from_moments(both[:, :3], domain)[0], both[:, 3:]]
+
+    def refine_at_lights() -> None:
+        refine_normals_at_lights(values[1], view, values[0])
+
+    t_values = _best(seen_by_lights, repeat, "values")
+    t_at = _best(refine_at_lights, repeat, "at_lights")
+    _print_refined(f"at the {estimator.m} lights (refine_normals_at_lights)", pixels,
+                   t_values, t_at, "values", "at_lights")  # fmt: skip
+
+
+def _print_refined(label: str, pixels: int, first: float, steps: float, *names: str) -> None:
+    total = first + steps
+    cpu = sum(_CPU[name] for name in names)
     print(
-        f"refined normals + albedo of {pixels} float32 pixels ({int(seen.sum())} seen "
-        f"directions): start and fields {t_field / pixels * 1e6:.2f} s/Mpx, refinement "
-        f"{t_refine / pixels * 1e6:.2f} s/Mpx, both {total / pixels * 1e6:.2f} s/Mpx wall "
-        f"({pixels / 1e6 / total:.3f} Mpx/s), "
-        f"{(_CPU['field'] + _CPU['refine']) / pixels * 1e6:.2f} CPU s/Mpx"
+        f"refined normals + albedo of {pixels} float32 pixels, {label}: start and values "
+        f"{first / pixels * 1e6:.2f} s/Mpx, refinement {steps / pixels * 1e6:.2f} s/Mpx, "
+        f"both {total / pixels * 1e6:.2f} s/Mpx wall ({pixels / 1e6 / total:.3f} Mpx/s), "
+        f"{cpu / pixels * 1e6:.2f} CPU s/Mpx ({pixels / 1e6 / cpu:.2f} Mpx per CPU s)"
     )
 
 
@@ -208,14 +262,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--pixels", type=int, default=2_000_000)
     parser.add_argument("--refine-pixels", type=int, default=50_000)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--before", metavar="REV", help="also time refine_normals of git REV")
     args = parser.parse_args(argv)
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     domain = hemisphere(3)
     directions = rig_directions()
     H = np.stack([distribution(domain, d[None], [1.0]) for d in directions])
-    estimator = _training(domain, H, args.samples, 1)
+    estimator, samples = _training(domain, H, args.samples, 1)
     _maps(domain, estimator, args.pixels, args.repeat)
-    _refined(domain, estimator, H, args.refine_pixels, args.repeat)
+    _refined(domain, estimator, samples, H, args.refine_pixels, args.repeat, args.before)
     _relight(domain, estimator, max(args.repeat, 20))
     _ward(domain, 1)
 

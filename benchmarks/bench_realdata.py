@@ -75,7 +75,7 @@ from models.field_maps import (
     normals_albedo_from_moments,
     ward_fit,
 )
-from models.field_refine import refine_normals
+from models.field_refine import light_view, refine_normals, refine_normals_at_lights
 from models.sample_sets import sample_set
 
 __all__ = ["angular_error_deg", "basis_loo", "least_squares_normals", "load_ball", "main",
@@ -226,6 +226,12 @@ def run(args: argparse.Namespace) -> None:
     refined, _ = refine_normals(fields, domain, moment, seen=seen, mirror_deg=args.mirror_deg,
                                 shadow_cos=args.shadow_cos, iterations=args.iterations)  # fmt: skip
     rows.append((f"ours: + Lambertian refinement, {int(seen.sum())} seen directions", refined))
+    view = light_view(H, domain)
+    at_lights, _ = refine_normals_at_lights(
+        fields @ view.average.T, view, moment, mirror_deg=args.mirror_deg,
+        shadow_cos=args.shadow_cos, iterations=args.iterations,
+    )  # fmt: skip
+    rows.append((f"ours: + the same at the {len(directions)} lights", at_lights))
     if args.ward:
         start = time.perf_counter()
         sub = DirectionSet.from_vectors(domain.vectors[seen])

@@ -60,8 +60,8 @@ __all__ = ["LightView", "light_view", "refine_normals", "refine_normals_at_light
 
 Array = NDArray[np.float64]
 
-_BLOCK_VALUES = 1 << 18
-"""Multiply-adds of a block's (B, k) x (k, 7) product at most (`_block_rows`)."""
+_BLOCK_VALUES = 1 << 20
+"""Eight times a block's values (`_block_rows`)."""
 
 _MIN_DIRECTIONS = 6
 """Fewest directions a pixel's least squares uses (else it keeps its normal)."""
@@ -309,9 +309,8 @@ def _refine_rows(
     """The Lambertian steps on rows f (P, k) of values at k directions, in f's dtype.
 
     ``u`` (k, 3) unit directions decide the masks (shadow, mirror cone), ``L`` (k, 3) is
-    the model ``f_j = b . L_j`` and ``q`` (k,) the weights. The rows go in blocks small
-    enough for the BLAS to run each block's products on one thread (`_block_rows`), the
-    blocks split over the cores (NumPy's ufuncs and BLAS release the GIL).
+    the model ``f_j = b . L_j`` and ``q`` (k,) the weights. The rows go in blocks
+    (`_block_rows`), split over the cores (NumPy's ufuncs and BLAS release the GIL).
     """
     dtype = f.dtype
     model = _Model(u, L, q, c, cos_mirror, shadow_cos, dtype)
@@ -337,10 +336,9 @@ def _refine_rows(
 
 
 def _block_rows(k: int) -> int:
-    """Rows per block: OpenBLAS runs a GEMM of m n k < 2^18 multiply-adds on the calling
-    thread (interface/gemm.c, ``SMP_THRESHOLD_MIN * GEMM_MULTITHREAD_THRESHOLD``); its
-    threads on these thin products ran 10-17 times slower on a loaded machine (the
-    blocks' products are (B, k) x (k, 7) and (B, 3) x (3, k))."""
+    """Rows per block, about ``2^20 / 8 k`` (2,674 rows of 49 lights): on two loaded
+    cores 2^18 took 1.6 times the CPU of 2^20 (NumPy's per-call cost), and 2^21 and up
+    2.5 times (OpenBLAS threads on the blocks' (B, k) x (k, 7) products)."""
     return max(64, min(4096, _BLOCK_VALUES // (8 * max(1, k))))
 
 
