@@ -17,13 +17,15 @@ again is the same object, 200):
 - the object: its pixel vectors are the coefficients c (H, W, 3, k) per colour, in
   display units (a relit value of 1 is full scale: tiles at ``scale=255`` show the
   file's own 8-bit rendering). LRGB files are stored as RGB coefficients
-  (colour k times luminance coefficient j: the same relighting).
-
-Bilinear (PCA) zips are refused (422): their basis differs per colour channel.
+  (colour k times luminance coefficient j: the same relighting). Bilinear (PCA, ``mrgb``)
+  zips, whose basis differs per colour, store the file's basis at the rig's directions
+  as the estimator's matrix and each colour's (1, plane values) in a block of its own
+  (`models.rti.estimator.bilinear_matrix`): 3 (K + 1) values per pixel and colour.
 """
 
 from __future__ import annotations
 
+import hashlib
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -32,7 +34,7 @@ from models.directions import hemisphere
 from models.domain import domain_of, system_matrix
 from models.lights import illumination_from_spec
 from models.rti.bases import lights_above
-from models.rti.estimator import RTIBasisEstimator
+from models.rti.estimator import BILINEAR, RTIBasisEstimator, bilinear_matrix, bilinear_vectors
 from service.errors import Unprocessable
 from service.identity import estimator_id as make_estimator_id
 from service.identity import rig_id as make_rig_id
@@ -59,10 +61,7 @@ def _coefficients(image: RTIImage) -> tuple[np.ndarray, str]:
     """``(c (H, W, 3, k) float32, basis name)`` of a file."""
     H, W = image.height, image.width
     if image.type == "bilinear":
-        raise Unprocessable(
-            "a bilinear (PCA) relight zip cannot be imported: its basis differs per colour; "
-            "import a ptm or hsh export"
-        )
+        return bilinear_vectors(image.planes), BILINEAR
     planes = image.planes
     if image.colorspace == "lrgb":
         colour, luminance = planes[..., :3], planes[..., 3:]
@@ -106,15 +105,24 @@ def _rig(catalogue: Catalogue, lights: list[list[float]]) -> StoredRig:
     return catalogue.store.put_rig(candidate)[0]
 
 
-def _estimator(catalogue: Catalogue, rig: StoredRig, basis: str) -> StoredEstimator:
-    request = {"import": "rti", "basis": basis}
+def _estimator(
+    catalogue: Catalogue, rig: StoredRig, image: RTIImage, basis: str
+) -> StoredEstimator:
+    request: dict[str, Any] = {"import": "rti", "basis": basis}
+    matrix = None
+    directions = hemisphere(IMPORT_RESOLUTION_DEG).vectors
+    if basis == BILINEAR:
+        # the file's own basis: the estimator is the file's (its digest names it)
+        R, nodes = int(image.extra["resolution"]), np.asarray(image.extra["basis"])
+        matrix = bilinear_matrix(directions, nodes, R)
+        digest = hashlib.sha256(np.ascontiguousarray(nodes, dtype="<f8").tobytes())
+        request.update(resolution=R, basis_sha256=digest.hexdigest())
     identity = make_estimator_id(rig.id, request)
     try:
         return catalogue.store.get_estimator(identity)
     except NotFoundError:
         pass
-    directions = hemisphere(IMPORT_RESOLUTION_DEG).vectors
-    arrays, metadata = RTIBasisEstimator(basis, directions).to_stored()
+    arrays, metadata = RTIBasisEstimator(basis, directions, matrix).to_stored()
     candidate = StoredEstimator(
         id=identity,
         rig_id=rig.id,
@@ -170,7 +178,7 @@ def import_rti(
     if not np.all(np.isfinite(c)):
         raise Unprocessable("the RTI file's coefficients are not finite (scales or biases)")
     rig = _rig(catalogue, _lights(image))
-    estimator = _estimator(catalogue, rig, basis)
+    estimator = _estimator(catalogue, rig, image, basis)
     source = f"{image.type} {image.colorspace}"
     return store_object(
         catalogue,

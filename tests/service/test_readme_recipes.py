@@ -187,6 +187,10 @@ class TestRtiRecipes:
             for _ in range(2)
         ]
         assert imported == [201, 200]
+        bilinear = client.post(
+            "/v1/objects", content=written["bln.zip"], headers={"Content-Type": "application/zip"}
+        )
+        assert bilinear.status_code == 201 and bilinear.json()["method"] == "rti_bilinear"
 
 
 #: How the README's commands name the files they write into the clone's root.

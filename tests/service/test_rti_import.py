@@ -21,6 +21,7 @@ import pytest
 
 from tests.service.test_rti_export import (  # noqa: F401 (fixtures)
     PROBLEM,
+    _decode_bilinear,
     _export,
     _hsh,
     _psnr,
@@ -42,6 +43,11 @@ TILE_MAX_CODES = 2.0
 #: is a least-squares fit of the first's relighting (interpolated on the rig).
 ROUND_TRIP_MAX_CODES = 3.0
 ROUND_TRIP_MIN_PSNR_DB = 45.0
+#: A bilinear export of the imported bilinear object samples its relighting at the nodes,
+#: where the file's function has kinks that the rig's 3-degree interpolation rounds off
+#: (5.6 codes at most, 41.6 dB at the worst of LIGHTS_DEG when measured).
+BILINEAR_ROUND_TRIP_MAX_CODES = 7.0
+BILINEAR_ROUND_TRIP_MIN_PSNR_DB = 40.0
 
 
 def _direction(azimuth_deg, elevation_deg):
@@ -212,6 +218,35 @@ class TestImportErrors:
         content = _zip_bytes(client, object_id, type="ptm", format="png")
         self._problem(self._post(client, content[: len(content) // 2], ZIP), 422, "zip")
 
-    def test_bilinear_zip_is_refused(self, client, object_id):
-        content = _zip_bytes(client, object_id, type="bln", format="png")
-        self._problem(self._post(client, content, ZIP), 422, "bilinear")
+    def test_bilinear_zip_with_a_short_basis(self, client, object_id):
+        content = _zip_bytes(client, object_id, type="bln", format="png", resolution=4)
+        archive = zipfile.ZipFile(io.BytesIO(content))
+        info = json.loads(archive.read("info.json"))
+        info["basis"] = info["basis"][:-3]
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w") as out:
+            for name in archive.namelist():
+                out.writestr(name, json.dumps(info) if name == "info.json" else archive.read(name))
+        self._problem(self._post(client, buffer.getvalue(), ZIP), 422, "basis")
+
+
+class TestImportBilinear:
+    """A bilinear (PCA, ``mrgb``) zip: colour k under l is sum_n w_n(l) (basis[0, n, k] +
+    sum_p basis[p, n, k] value_{p - 1}) (tests.service.test_rti_export's decoder)."""
+
+    def test_relights_by_the_files_formula_and_round_trips(self, client, object_id):
+        params = {"type": "bln", "format": "png", "resolution": 8}
+        content = _zip_bytes(client, object_id, **params)
+        info, values = _export(client, object_id, **params)
+        imported = _import(client, content, ZIP, label="bilinear")
+        assert imported["method"] == "rti_bilinear"
+        assert _import(client, content, ZIP, status=200)["id"] == imported["id"]
+        again_info, again = _export(client, imported["id"], **params, scale=255)
+        for light_deg in LIGHTS_DEG:
+            light = _direction(*light_deg)
+            expected = 255.0 * _decode_bilinear(info, values, light)
+            tile = _tile(client, imported["id"], light_deg)
+            assert np.max(np.abs(tile - np.clip(np.rint(expected), 0, 255))) <= TILE_MAX_CODES
+            exported = 255.0 * _decode_bilinear(again_info, again, light)
+            assert np.max(np.abs(exported - expected)) <= BILINEAR_ROUND_TRIP_MAX_CODES
+            assert _psnr(exported, expected) >= BILINEAR_ROUND_TRIP_MIN_PSNR_DB
