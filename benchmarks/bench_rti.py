@@ -22,8 +22,11 @@ Printed, in dB over 8-bit display values (the relit values times one exposure, c
   of our relit images at the nodes around each held-out light (what the format can carry:
   only quantisation and PCA truncation separate them) and at its own nodes.
 
+- with ``--colour``, PTM/HSH exports in ``rgb`` and ``lrgb`` of the scene with its diffuse
+  part tinted (orange and blue halves) and its gloss white, against ours and the capture.
+
 Run: ``python -m benchmarks.bench_rti [--size 128] [--resolution 16] [--resolutions 8,32]
-[--gloss 0]``.
+[--gloss 0] [--colour]``.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from models.noise import RelativeNoise
 from models.normals import cap_normals
 from models.reflectance.hemisphere import reflectance_field, sample_fields
 from models.rti.bases import bilinear_nodes, bilinear_weights, light_basis
+from models.rti.colour import lrgb_planes
 from models.rti.fit import dequantise, fit_operator, quantise_planes
 from models.rti.planes import fit_planes, pca_planes, relit_map
 
@@ -93,6 +97,53 @@ def _psnr(a: np.ndarray, b: np.ndarray) -> float:
     return 10 * math.log10(1.0 / np.mean((a - b) ** 2))
 
 
+def _colour_figures(domain, dome, held, W, scene, fit_lights) -> None:
+    """PTM/HSH in ``rgb`` and ``lrgb`` on the scene with coloured diffuse and white gloss.
+
+    Each pixel's diffuse part is tinted (orange on the left half, blue on the right) and
+    its specular part is not, so its colour changes with the light: lrgb (one colour per
+    pixel) cannot follow that exactly, rgb can.
+    """
+    normals, rho_d, rho_s, alpha = scene
+    size = math.isqrt(normals.shape[0])  # the scene is size x size, row after row
+    tint = ((np.arange(normals.shape[0]) % size) >= size // 2).astype(int)
+    colours = np.array([[1.0, 0.75, 0.45], [0.45, 0.7, 1.0]])[tint]  # (P, 3)
+    f_d = _fields(domain, normals, rho_d, 0 * rho_s, alpha)
+    f_s = _fields(domain, normals, 0 * rho_d, rho_s, alpha)
+    L = np.array([distribution(domain, [d], [1.0]) for d in dome])
+    L_held = np.array([distribution(domain, [d], [1.0]) for d in held])
+    rng = np.random.default_rng(1)
+    v, truth, ours = [], [], []
+    for c in range(3):
+        f = colours[:, c : c + 1] * f_d + f_s
+        clean = f @ L.T
+        v.append(clean * (1 + 0.01 * rng.standard_normal(clean.shape)))
+        truth.append(f @ L_held.T)
+    exposure = 1.0 / np.percentile(v[0] @ (distribution(domain, [[0, 0, 1]], [1.0]) @ W), 99.5)
+    ours = np.stack([(vc @ (L_held @ W).T) * exposure for vc in v], axis=-1)  # (P, T, 3)
+    truth = np.stack(truth, axis=-1) * exposure
+    print(f"colour scene: ours vs captured {_psnr(ours, truth):6.2f} dB")
+    Ls = np.array([distribution(domain, [d], [1.0]) for d in fit_lights])
+    A = (Ls @ W) * exposure
+    for kind in ("ptm", "hsh"):
+        B = light_basis(kind, fit_lights)
+        F = fit_operator(B)
+        rgb = np.stack([vc @ (F @ A).T for vc in v], axis=-1)  # (P, k, 3)
+        rgb_planes = rgb.reshape(rgb.shape[0], -1)  # plane 3 j + c
+        Bh = light_basis(kind, held)  # (T, k)
+        decoded_rgb = np.einsum(
+            "pjc,tj->ptc", dequantise(quantise_planes(rgb_planes)).reshape(rgb.shape), Bh
+        )
+        lrgb = dequantise(quantise_planes(lrgb_planes(rgb_planes, B.T @ B / len(B))))
+        decoded_lrgb = lrgb[:, None, :3] * (lrgb[:, 3:] @ Bh.T)[:, :, None]
+        print(
+            f"colour scene, {kind} rgb export vs ours: {_psnr(decoded_rgb, ours):6.2f} dB, vs "
+            f"captured: {_psnr(decoded_rgb, truth):6.2f} dB; lrgb export vs ours: "
+            f"{_psnr(decoded_lrgb, ours):6.2f} dB, vs captured: "
+            f"{_psnr(decoded_lrgb, truth):6.2f} dB"
+        )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=96, help="image side in pixels")
@@ -105,6 +156,9 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--domain-deg", type=float, default=6.0, help="domain resolution")
     parser.add_argument("--gloss", type=float, default=1.0, help="factor on rho_s (0: matte)")
+    parser.add_argument(
+        "--colour", action="store_true", help="also the coloured scene's rgb and lrgb figures"
+    )
     args = parser.parse_args(argv)
 
     domain = hemisphere(args.domain_deg)
@@ -144,6 +198,8 @@ def main(argv: list[str] | None = None) -> None:
 
     fit_lights = hemisphere(10.0).vectors
     fit_lights = fit_lights[fit_lights[:, 2] >= math.sin(math.radians(10))]
+    if args.colour:
+        _colour_figures(domain, dome, held, W, (normals, rho_d, rho_s, alpha), fit_lights)
     for kind in ("ptm", "hsh"):
         A, c = relit_rows(fit_lights)
         T, t = relit_map(A, c, 1)
