@@ -7,33 +7,54 @@ known dark level, given 0.5 % camera noise and quantised to 16 bits. White frame
 perfect diffuser under the same fall-off and dark level, so flat-fielding undoes the
 fall-off exactly. Everything the tests compare against (true parameters, true BRDFs on
 the grid, the noise-free pixel vectors) comes with it.
+
+The object tests share its service side here too: `train_estimator` (a Wiener estimator
+of its rig, in process), `open_object_client` (an app whose store holds that rig and
+estimator), `upload_object` and `object_fixtures` (a test module's ``scene``,
+``estimator`` and ``client`` fixtures).
 """
 
 from __future__ import annotations
 
 import io
+from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import imagecodecs
 import numpy as np
+import pytest
 import tifffile
+from fastapi.testclient import TestClient
 
+from models.estimators import Estimator, train
 from models.grid import AngleGrid
 from models.lights import SourceArray, illumination_to_spec
-from models.reflectance import WARD
+from models.noise import RelativeNoise
+from models.reflectance import WARD, sample_brdfs
 from models.system import simulate_exact, system_matrix
+from service.app import create_app
+from service.settings import Settings
+from service.storage.base import StoredEstimator, StoredRig
 
 __all__ = [
+    "ESTIMATOR_ID",
     "GRID",
     "ILLUMINATIONS",
+    "RIG_ID",
     "TRAINING",
     "VIEW_DEG",
     "SyntheticObject",
     "make_object",
     "npy_bytes",
+    "object_files",
+    "object_fixtures",
+    "open_object_client",
     "png_bytes",
     "rig_definition",
     "tiff_bytes",
+    "train_estimator",
+    "upload_object",
 ]
 
 VIEW_DEG = 45.0
@@ -164,3 +185,81 @@ def npy_bytes(array: np.ndarray) -> bytes:
     buffer = io.BytesIO()
     np.save(buffer, array, allow_pickle=False)
     return buffer.getvalue()
+
+
+# --- the object tests' service side -------------------------------------------------
+
+RIG_ID = "c" * 64
+ESTIMATOR_ID = "d" * 64
+
+
+def train_estimator(scene: SyntheticObject) -> Estimator:
+    """A Wiener estimator of the scene's rig, trained in process."""
+    samples = sample_brdfs(WARD, GRID, VIEW_DEG, TRAINING)
+    return train(
+        "wiener",
+        scene.H,
+        samples=samples,
+        noise=RelativeNoise(NOISE_RELATIVE),
+        angles_deg=GRID.degrees,
+    )
+
+
+def open_object_client(
+    store_settings: dict, scene: SyntheticObject, estimator: Estimator, **settings: Any
+) -> TestClient:
+    """An entered client of an app whose store holds the scene's rig and the estimator."""
+    app = create_app(Settings(**store_settings, **settings))
+    client = TestClient(app, raise_server_exceptions=False)
+    client.__enter__()
+    store = app.state.store
+    store.put_rig(StoredRig(RIG_ID, "synthetic", rig_definition(scene.sensitivity), "", scene.H))
+    arrays, metadata = estimator.to_stored()
+    store.put_estimator(
+        StoredEstimator(ESTIMATOR_ID, RIG_ID, {"method": "wiener"}, metadata, "", arrays)
+    )
+    return client
+
+
+def object_files(scene: SyntheticObject, *, dark: bool = True, white: bool = True) -> list:
+    """The multipart files of an upload: the stack, and its dark and white frames."""
+    files = [("images", ("stack.tif", tiff_bytes(scene.raw), "image/tiff"))]
+    if dark:
+        files.append(("dark", ("dark.png", png_bytes(scene.dark), "image/png")))
+    if white:
+        files.append(("white", ("white.tif", tiff_bytes(scene.white), "image/tiff")))
+    return files
+
+
+def upload_object(client: TestClient, scene: SyntheticObject, **kwargs: Any) -> Any:
+    """``POST /v1/objects`` of the scene (``estimator_id``, ``label``, ``dark``, ``white``)."""
+    data = {
+        "estimator_id": kwargs.pop("estimator_id", ESTIMATOR_ID),
+        "label": kwargs.pop("label", "vase"),
+    }
+    return client.post("/v1/objects", files=object_files(scene, **kwargs), data=data)
+
+
+def object_fixtures(height: int, width: int) -> tuple[Any, Any, Any]:
+    """A test module's fixtures ``scene``, ``estimator`` and ``client`` of an object test.
+
+    ``scene, estimator, client = object_fixtures(HEIGHT, WIDTH)`` at module level gives
+    the synthetic object of that size and its estimator (once per module) and an entered
+    client on the test's store holding both (per test).
+    """
+
+    @pytest.fixture(scope="module")
+    def scene() -> SyntheticObject:
+        return make_object(height=height, width=width)
+
+    @pytest.fixture(scope="module")
+    def estimator(scene: SyntheticObject) -> Estimator:
+        return train_estimator(scene)
+
+    @pytest.fixture
+    def client(store_settings: dict, scene: SyntheticObject, estimator: Estimator) -> Iterator:
+        client = open_object_client(store_settings, scene, estimator)
+        yield client
+        client.__exit__(None, None, None)
+
+    return scene, estimator, client

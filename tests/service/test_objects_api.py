@@ -32,23 +32,26 @@ from service.images.encode import HIGHLIGHT_PERCENTILE
 from service.settings import Settings
 from service.storage.base import StoredEstimator, StoredRig
 from tests.service._images_synthetic import (
+    ESTIMATOR_ID,
     GRID,
     ILLUMINATIONS,
     NOISE_RELATIVE,
+    RIG_ID,
     TRAINING,
     VIEW_DEG,
     make_object,
-    png_bytes,
     rig_definition,
     tiff_bytes,
+    train_estimator,
 )
+from tests.service._images_synthetic import object_files as _files
+from tests.service._images_synthetic import open_object_client as _open
+from tests.service._images_synthetic import upload_object as _upload
 from tests.service.conftest import both_stores
 
 #: Every test here that uses a store runs on SQLite and on PostgreSQL.
 pytestmark = both_stores
 
-RIG_ID = "c" * 64
-ESTIMATOR_ID = "d" * 64
 #: float32 storage and products against float64 in-process values (values of order 1e4).
 FLOAT32_RTOL = 1e-5
 #: An 8/16-bit PNG sample may differ from the rounded in-process value by one step
@@ -66,18 +69,6 @@ def make_scene():
     return make_object(height=HEIGHT, width=WIDTH)
 
 
-def train_estimator(scene):
-    """A Wiener estimator of the scene's rig, trained in process."""
-    samples = sample_brdfs(WARD, GRID, VIEW_DEG, TRAINING)
-    return train(
-        "wiener",
-        scene.H,
-        samples=samples,
-        noise=RelativeNoise(NOISE_RELATIVE),
-        angles_deg=GRID.degrees,
-    )
-
-
 @pytest.fixture(scope="module")
 def scene():
     return make_scene()
@@ -86,19 +77,6 @@ def scene():
 @pytest.fixture(scope="module")
 def estimator(scene):
     return train_estimator(scene)
-
-
-def _open(store_settings, scene, estimator, **settings):
-    app = create_app(Settings(**store_settings, **settings))
-    client = TestClient(app, raise_server_exceptions=False)
-    client.__enter__()
-    store = app.state.store
-    store.put_rig(StoredRig(RIG_ID, "synthetic", rig_definition(scene.sensitivity), "", scene.H))
-    arrays, metadata = estimator.to_stored()
-    store.put_estimator(
-        StoredEstimator(ESTIMATOR_ID, RIG_ID, {"method": "wiener"}, metadata, "", arrays)
-    )
-    return client
 
 
 def _start_up(settings: dict, barrier, outcomes) -> None:
@@ -124,23 +102,6 @@ def client(store_settings, scene, estimator):
     client = _open(store_settings, scene, estimator)
     yield client
     client.__exit__(None, None, None)
-
-
-def _files(scene, *, dark=True, white=True):
-    files = [("images", ("stack.tif", tiff_bytes(scene.raw), "image/tiff"))]
-    if dark:
-        files.append(("dark", ("dark.png", png_bytes(scene.dark), "image/png")))
-    if white:
-        files.append(("white", ("white.tif", tiff_bytes(scene.white), "image/tiff")))
-    return files
-
-
-def _upload(client, scene, **kwargs):
-    data = {
-        "estimator_id": kwargs.pop("estimator_id", ESTIMATOR_ID),
-        "label": kwargs.pop("label", "vase"),
-    }
-    return client.post("/v1/objects", files=_files(scene, **kwargs), data=data)
 
 
 @pytest.fixture

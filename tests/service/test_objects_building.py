@@ -20,14 +20,11 @@ import tifffile
 from numpy.testing import assert_allclose
 
 from service.objects.pyramid import direct_level, halve, max_level_of
+from tests.service._images_synthetic import object_fixtures
+from tests.service._images_synthetic import open_object_client as _open
+from tests.service._images_synthetic import upload_object as _upload
 from tests.service.conftest import both_stores
-from tests.service.test_objects_api import (
-    PROBLEM,
-    _open,
-    _upload,
-    make_object,
-    train_estimator,
-)
+from tests.service.test_objects_api import PROBLEM
 
 pytestmark = both_stores
 
@@ -40,21 +37,7 @@ POLLS = 600
 MEAN_RTOL = 1e-5
 
 
-@pytest.fixture(scope="module")
-def scene():
-    return make_object(height=HEIGHT, width=WIDTH)
-
-
-@pytest.fixture(scope="module")
-def estimator(scene):
-    return train_estimator(scene)
-
-
-@pytest.fixture
-def client(store_settings, scene, estimator):
-    client = _open(store_settings, scene, estimator)
-    yield client
-    client.__exit__(None, None, None)
+scene, estimator, client = object_fixtures(HEIGHT, WIDTH)
 
 
 def _tile(client, object_id, level, col=0, row=0, ext="png"):

@@ -31,8 +31,8 @@ import numpy as np
 import pytest
 
 from service.rti.formats import read_rti_file
-from tests.service._images_synthetic import make_object
-from tests.service.test_objects_api import _open, _upload, train_estimator
+from tests.service._images_synthetic import object_fixtures
+from tests.service._images_synthetic import upload_object as _upload
 
 HEIGHT, WIDTH = 48, 64  # one tile at full resolution (max_level 6)
 PROBLEM = "application/problem+json"
@@ -45,21 +45,7 @@ NODE_RMS_CODES = 1.0
 FIT_RTOL = 1e-4
 
 
-@pytest.fixture(scope="module")
-def scene():
-    return make_object(height=HEIGHT, width=WIDTH)
-
-
-@pytest.fixture(scope="module")
-def estimator(scene):
-    return train_estimator(scene)
-
-
-@pytest.fixture
-def client(store_settings, scene, estimator):
-    client = _open(store_settings, scene, estimator)
-    yield client
-    client.__exit__(None, None, None)
+scene, estimator, client = object_fixtures(HEIGHT, WIDTH)
 
 
 @pytest.fixture
