@@ -2,14 +2,22 @@
 
 The rigs are small (n = 9 angles, m = 5 illuminations) so that every test is fast; the
 physics is checked against `models` directly, never against hard-coded numbers.
+
+Both kinds of rig (issue 18: "both kinds of rig pass the same suite"): a test or module
+marked ``both_rigs`` runs once on the in-plane `SMALL_RIG` and once on the hemisphere
+`DOME_RIG` (the same m = 5 lights' count, a coarse 15-degree domain); its ``rig_kind``
+fixture (a `RigKind`) says which, and ``rig_id``/``wiener_id`` are of that rig.
 """
 
 from __future__ import annotations
 
 import copy
+import functools
 import io
+import math
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +25,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from models.domain import Domain, domain_of, is_hemisphere, training_samples
+from models.lights import illumination_from_spec
+from models.sample_sets import sample_set
+from models.system import system_matrix
 from service.app import create_app
 from service.errors import PROBLEM_MEDIA_TYPE, Problem
 from service.settings import Settings
@@ -51,6 +63,118 @@ WIENER_REQUEST: dict[str, Any] = {
     "samples": WARD_GRID,
     "noise": {"relative": 0.02},
 }
+
+
+def _dome_directions(count: int) -> list[list[float]]:
+    """``count`` unit vectors on a golden-angle spiral from 30 to 75 degrees of elevation."""
+    golden = math.pi * (3.0 - math.sqrt(5.0))
+    directions = []
+    for i in range(count):
+        elevation = math.radians(30.0 + 45.0 * i / max(count - 1, 1))
+        r, z = math.cos(elevation), math.sin(elevation)
+        directions.append([r * math.cos(i * golden), r * math.sin(i * golden), z])
+    return directions
+
+
+#: A hemisphere rig of five directional lights (m = 5, as `SMALL_RIG`) on a coarse
+#: 15-degree domain (n = 104): the hemisphere kind of the suites marked ``both_rigs``.
+DOME_RIG: dict[str, Any] = {
+    "label": "small test dome",
+    "directions": {"hemisphere": {"resolution_deg": 15.0}},
+    "sensitivity": 1.0,
+    "illuminations": [{"directional": {"direction": d}} for d in _dome_directions(5)],
+}
+
+
+@dataclass(frozen=True)
+class RigKind:
+    """One kind of rig as the shared suites see it: its definition and what follows.
+
+    Attributes
+    ----------
+    name : str
+        ``"plane"`` or ``"hemisphere"`` (the ``domain`` member of the rig's answer).
+    definition : dict
+        The rig definition the ``rig_id`` fixture registers.
+    """
+
+    name: str
+    definition: dict[str, Any]
+
+    def __repr__(self) -> str:
+        return self.name
+
+    @property
+    def hemisphere(self) -> bool:
+        return self.name == "hemisphere"
+
+    @property
+    def domain(self) -> Domain:
+        return _domain(self.name)
+
+    @property
+    def m(self) -> int:
+        return len(self.definition["illuminations"])
+
+    @property
+    def n(self) -> int:
+        return int(self.domain.n)
+
+    @property
+    def field(self) -> str:
+        """The member of an estimate that holds the estimated vectors (P, n)."""
+        return "field" if self.hemisphere else "brdf"
+
+    @property
+    def estimate_members(self) -> set[str]:
+        """The members of a linear estimate's JSON answer without includes."""
+        if self.hemisphere:
+            return {"estimator_id", "field", "normals", "albedo"}
+        return {"estimator_id", "angles_deg", "brdf"}
+
+    @property
+    def light(self) -> dict[str, Any]:
+        """A light of this kind for relight, tiles and IIIF views (not one of the rig's)."""
+        if self.hemisphere:
+            return {"directional": {"direction": [0.3, -0.2, math.sqrt(0.87)]}}
+        return {"distant": {"theta_deg": 35.0}}
+
+    def rig(self, **changes: Any) -> dict[str, Any]:
+        """A deep copy of the definition with top-level members replaced."""
+        rig = copy.deepcopy(self.definition)
+        rig.update(changes)
+        return rig
+
+    def H(self) -> np.ndarray:
+        """The rig's system matrix, computed here by `models`."""
+        return _system_matrix(self.name)
+
+    def samples(self, spec: dict[str, Any]) -> np.ndarray:
+        """The (N, n) training vectors of a sample-set spec on the rig's domain."""
+        view = self.definition.get("view_deg")
+        return training_samples(sample_set(copy.deepcopy(spec)), self.domain, view_deg=view)
+
+
+RIG_KINDS: dict[str, RigKind] = {
+    "plane": RigKind("plane", SMALL_RIG),
+    "hemisphere": RigKind("hemisphere", DOME_RIG),
+}
+
+
+@functools.cache
+def _domain(name: str) -> Domain:
+    domain = domain_of(RIG_KINDS[name].definition)
+    assert is_hemisphere(domain) == (name == "hemisphere")
+    return domain
+
+
+@functools.cache
+def _system_matrix(name: str) -> np.ndarray:
+    definition = RIG_KINDS[name].definition
+    lights = [illumination_from_spec(spec) for spec in definition["illuminations"]]
+    H = system_matrix(lights, _domain(name), definition.get("sensitivity", 1.0))
+    H.setflags(write=False)
+    return H
 
 
 def small_rig(**changes: Any) -> dict[str, Any]:
@@ -107,19 +231,47 @@ def data_dir(tmp_path: Path) -> Path:
 #: (each of its tests that uses a client, once per store).
 STORE_KINDS = ("sqlite", "postgresql")
 both_stores = pytest.mark.both_stores
+#: The kinds of rig a test marked ``both_rigs`` runs on (its ``rig_kind`` fixture).
+both_rigs = pytest.mark.both_rigs
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "both_rigs: run each test once on an in-plane and once on a hemisphere rig"
+    )
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
-    if "store_kind" in metafunc.fixturenames and metafunc.definition.get_closest_marker(
-        "both_stores"
-    ):
+    marked = metafunc.definition.get_closest_marker
+    stores = "store_kind" in metafunc.fixturenames and marked("both_stores")
+    # ``kind_scene``: the image suites' module-scoped objects of both kinds of rig
+    scenes = "kind_scene" in metafunc.fixturenames
+    rigs = "rig_kind" in metafunc.fixturenames and marked("both_rigs")
+    if stores and (rigs or scenes):
+        # the stores on the in-plane rig, the hemisphere rig on one store: the rig's kind
+        # does not meet the store (rigs and estimators are stored as values)
+        pairs = [(store, "plane") for store in STORE_KINDS] + [("sqlite", "hemisphere")]
+        names = ("store_kind", "kind_scene" if scenes else "rig_kind")
+        metafunc.parametrize(names, pairs, indirect=True,
+                             ids=[f"{s}-{r}" for s, r in pairs])  # fmt: skip
+    elif scenes:
+        metafunc.parametrize("kind_scene", list(RIG_KINDS), indirect=True, scope="module")
+    elif stores:
         metafunc.parametrize("store_kind", STORE_KINDS, indirect=True)
+    elif rigs:
+        metafunc.parametrize("rig_kind", list(RIG_KINDS), indirect=True)
 
 
 @pytest.fixture
 def store_kind(request: pytest.FixtureRequest) -> str:
     """``"sqlite"`` unless the test is parametrised with `both_stores`."""
     return getattr(request, "param", "sqlite")
+
+
+@pytest.fixture
+def rig_kind(request: pytest.FixtureRequest) -> RigKind:
+    """The in-plane rig unless the test is parametrised with `both_rigs`."""
+    return RIG_KINDS[getattr(request, "param", "plane")]
 
 
 @pytest.fixture
@@ -157,8 +309,8 @@ def client(make_client: ClientFactory) -> Iterator[TestClient]:
 
 
 @pytest.fixture
-def rig_id(client: TestClient) -> str:
-    response = client.post("/v1/rigs", json=SMALL_RIG)
+def rig_id(client: TestClient, rig_kind: RigKind) -> str:
+    response = client.post("/v1/rigs", json=rig_kind.definition)
     assert response.status_code == 201, response.text
     return response.json()["id"]
 

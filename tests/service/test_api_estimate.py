@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import orjson
 import pytest
@@ -15,17 +17,21 @@ from models.system import system_matrix
 from tests.service.conftest import (
     NPY,
     NPY_BOTH,
+    RIG_KINDS,
     SMALL_RIG,
     WARD_GRID,
     WIENER_REQUEST,
     ClientFactory,
+    RigKind,
     assert_problem,
+    both_rigs,
     both_stores,
     load_npy,
     npy_bytes,
 )
 
-#: Every test here runs on SQLite and on PostgreSQL.
+#: Every test here runs on SQLite and on PostgreSQL; those of linear estimators also on a
+#: hemisphere rig (model_fit on hemisphere rigs is not part of this suite yet).
 pytestmark = both_stores
 
 #: The service's W against eq. 22 solved here with numpy.linalg.solve instead of the
@@ -37,18 +43,18 @@ FLOAT32_RTOL = 1e-5
 FIT_RTOL = 1e-3
 
 
-def _wiener_W() -> np.ndarray:
-    """W of the ``wiener_id`` fixture (`WIENER_REQUEST` on `SMALL_RIG`), computed here.
+@functools.cache
+def _wiener_W(kind: str) -> np.ndarray:
+    """W of the ``wiener_id`` fixture (`WIENER_REQUEST` on the rig of ``kind``), computed here.
 
     Patent eq. 22 written out: W = R H^t (H R H^t + R_nn)^-1 with R = <rho rho^t> over
     the Ward training grid and, for relative noise r, R_nn = diag(r^2 <(H rho)_i^2>).
-    Only H (the rig's light distributions) and the sample BRDFs come from `models`.
+    Only H (the rig's light distributions) and the sample vectors (BRDFs on the grid,
+    fields under the normal +z on the hemisphere) come from `models`.
     """
-    grid = AngleGrid.from_spec(SMALL_RIG["angles_deg"])
-    lights = [illumination_from_spec(spec) for spec in SMALL_RIG["illuminations"]]
-    H = system_matrix(lights, grid, SMALL_RIG["sensitivity"])
-    samples = WIENER_REQUEST["samples"]
-    rho = sample_brdfs(samples["model"], grid, SMALL_RIG["view_deg"], samples["parameters"])
+    rig = RIG_KINDS[kind]
+    H = rig.H()
+    rho = rig.samples(WIENER_REQUEST["samples"])
     R = rho.T @ rho / rho.shape[0]
     r = WIENER_REQUEST["noise"]["relative"]
     R_nn = np.diag(r**2 * np.mean((rho @ H.T) ** 2, axis=0))
@@ -56,7 +62,16 @@ def _wiener_W() -> np.ndarray:
     return np.linalg.solve(H @ R @ H.T + R_nn, H @ R).T
 
 
-W_EQ22 = _wiener_W()
+def test_the_in_plane_w_is_eq22_on_the_grid() -> None:
+    # the shared helper gives the in-plane samples the in-plane suites always used
+    grid = AngleGrid.from_spec(SMALL_RIG["angles_deg"])
+    lights = [illumination_from_spec(spec) for spec in SMALL_RIG["illuminations"]]
+    samples = WIENER_REQUEST["samples"]
+    rho = sample_brdfs(samples["model"], grid, SMALL_RIG["view_deg"], samples["parameters"])
+    assert_allclose(RIG_KINDS["plane"].samples(samples), rho, rtol=1e-15, atol=0)
+    assert_allclose(RIG_KINDS["plane"].H(), system_matrix(lights, grid, 1.0), rtol=0, atol=0)
+
+
 SERIALIZE = orjson.OPT_SERIALIZE_NUMPY
 
 
@@ -64,39 +79,49 @@ def _pixels(count: int = 6, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).uniform(0.01, 0.2, size=(count, 5))
 
 
+@both_rigs
 class TestEstimate:
-    def test_json_in_and_out(self, client: TestClient, wiener_id: str) -> None:
+    def test_json_in_and_out(self, client: TestClient, wiener_id: str, rig_kind: RigKind) -> None:
         v = _pixels()
         response = client.post(f"/v1/estimators/{wiener_id}/estimate", json={"pixels": v.tolist()})
         assert response.status_code == 200
         body = response.json()
-        assert set(body) == {"estimator_id", "angles_deg", "brdf"}
+        assert set(body) == rig_kind.estimate_members
         assert body["estimator_id"] == wiener_id
-        assert body["angles_deg"] == [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0]
-        assert_allclose(np.array(body["brdf"]), v @ W_EQ22.T, rtol=EQ22_RTOL)
+        if not rig_kind.hemisphere:
+            assert body["angles_deg"] == [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0]
+        else:
+            assert np.array(body["normals"]).shape == (6, 3)
+            assert np.array(body["albedo"]).shape == (6,)
+        W = _wiener_W(rig_kind.name)
+        assert_allclose(np.array(body[rig_kind.field]), v @ W.T, rtol=EQ22_RTOL)
 
-    def test_npy_float64_in_and_out(self, client: TestClient, wiener_id: str) -> None:
+    def test_npy_float64_in_and_out(
+        self, client: TestClient, wiener_id: str, rig_kind: RigKind
+    ) -> None:
         v = _pixels(50)
         response = client.post(
             f"/v1/estimators/{wiener_id}/estimate", content=npy_bytes(v), headers=NPY_BOTH
         )
         assert response.headers["content-type"] == "application/x-npy"
         rho = load_npy(response.content)
-        assert rho.dtype == np.float64 and rho.shape == (50, 9)
-        assert_allclose(rho, v @ W_EQ22.T, rtol=EQ22_RTOL)
+        assert rho.dtype == np.float64 and rho.shape == (50, rig_kind.n)
+        assert_allclose(rho, v @ _wiener_W(rig_kind.name).T, rtol=EQ22_RTOL)
 
-    def test_npy_float32_stays_float32(self, client: TestClient, wiener_id: str) -> None:
+    def test_npy_float32_stays_float32(
+        self, client: TestClient, wiener_id: str, rig_kind: RigKind
+    ) -> None:
         v = _pixels(20).astype(np.float32)
         response = client.post(
             f"/v1/estimators/{wiener_id}/estimate", content=npy_bytes(v), headers=NPY_BOTH
         )
         rho = load_npy(response.content)
         assert rho.dtype == np.float32
-        expected = v.astype(np.float64) @ W_EQ22.T
+        expected = v.astype(np.float64) @ _wiener_W(rig_kind.name).T
         assert_allclose(rho, expected, rtol=FLOAT32_RTOL, atol=1e-7)
 
     def test_json_float32_numbers_answer_float32_numbers(
-        self, client: TestClient, wiener_id: str
+        self, client: TestClient, wiener_id: str, rig_kind: RigKind
     ) -> None:
         v = _pixels(20).astype(np.float32)
         url = f"/v1/estimators/{wiener_id}/estimate"
@@ -109,43 +134,47 @@ class TestEstimate:
         assert as_json.status_code == 200, as_json.text
         # the float32 estimate, each number in its shortest float32 form
         assert as_json.content == as_npy.content
-        brdf = load_npy(client.post(url, content=npy_bytes(v), headers=NPY_BOTH).content)
-        assert brdf.dtype == np.float32
-        assert as_json.json()["brdf"] == orjson.loads(orjson.dumps(brdf, option=SERIALIZE))
-        expected = v.astype(np.float64) @ W_EQ22.T
+        field = load_npy(client.post(url, content=npy_bytes(v), headers=NPY_BOTH).content)
+        assert field.dtype == np.float32
+        answer = as_json.json()[rig_kind.field]
+        assert answer == orjson.loads(orjson.dumps(field, option=SERIALIZE))
+        expected = v.astype(np.float64) @ _wiener_W(rig_kind.name).T
         # float32 rounding of a sum of terms up to max |rho| in size
         atol = FLOAT32_RTOL * float(np.abs(expected).max())
-        assert_allclose(np.array(as_json.json()["brdf"]), expected, rtol=FLOAT32_RTOL, atol=atol)
+        assert_allclose(np.array(answer), expected, rtol=FLOAT32_RTOL, atol=atol)
 
     def test_json_integers_and_float64_numbers_answer_float64(
-        self, client: TestClient, wiener_id: str
+        self, client: TestClient, wiener_id: str, rig_kind: RigKind
     ) -> None:
         url = f"/v1/estimators/{wiener_id}/estimate"
         for v in (np.arange(1.0, 11.0).reshape(2, 5), _pixels(3)):
-            brdf = np.array(client.post(url, json={"pixels": v.tolist()}).json()["brdf"])
-            assert_allclose(brdf, v @ W_EQ22.T, rtol=EQ22_RTOL)
+            field = np.array(client.post(url, json={"pixels": v.tolist()}).json()[rig_kind.field])
+            assert_allclose(field, v @ _wiener_W(rig_kind.name).T, rtol=EQ22_RTOL)
 
-    def test_npy_big_endian_and_fortran_order(self, client: TestClient, wiener_id: str) -> None:
+    def test_npy_big_endian_and_fortran_order(
+        self, client: TestClient, wiener_id: str, rig_kind: RigKind
+    ) -> None:
         v = np.asfortranarray(_pixels(4).astype(">f8"))
         response = client.post(
             f"/v1/estimators/{wiener_id}/estimate", content=npy_bytes(v), headers=NPY_BOTH
         )
-        assert_allclose(load_npy(response.content), v @ W_EQ22.T, rtol=EQ22_RTOL)
+        expected = v @ _wiener_W(rig_kind.name).T
+        assert_allclose(load_npy(response.content), expected, rtol=EQ22_RTOL)
 
-    def test_npy_in_json_out(self, client: TestClient, wiener_id: str) -> None:
+    def test_npy_in_json_out(self, client: TestClient, wiener_id: str, rig_kind: RigKind) -> None:
         v = _pixels(3)
         response = client.post(
             f"/v1/estimators/{wiener_id}/estimate", content=npy_bytes(v), headers=NPY
         )
         assert response.headers["content-type"] == "application/json"
-        assert np.array(response.json()["brdf"]).shape == (3, 9)
+        assert np.array(response.json()[rig_kind.field]).shape == (3, rig_kind.n)
 
-    def test_one_npy_vector(self, client: TestClient, wiener_id: str) -> None:
+    def test_one_npy_vector(self, client: TestClient, wiener_id: str, rig_kind: RigKind) -> None:
         v = _pixels(1)[0]
         response = client.post(
             f"/v1/estimators/{wiener_id}/estimate", content=npy_bytes(v), headers=NPY_BOTH
         )
-        assert load_npy(response.content).shape == (9,)
+        assert load_npy(response.content).shape == (rig_kind.n,)
 
     def test_counts_estimated_pixels(self, client: TestClient, wiener_id: str) -> None:
         client.post(f"/v1/estimators/{wiener_id}/estimate", json={"pixels": _pixels(7).tolist()})
@@ -311,11 +340,9 @@ class TestEstimate:
         )
         assert_problem(response, 404, "no estimator")
 
-    def test_too_many_pixels_is_413(self, make_client: ClientFactory) -> None:
-        from tests.service.conftest import SMALL_RIG, WIENER_REQUEST
-
+    def test_too_many_pixels_is_413(self, make_client: ClientFactory, rig_kind: RigKind) -> None:
         with make_client(max_pixels_per_request=10) as client:
-            rig = client.post("/v1/rigs", json=SMALL_RIG).json()["id"]
+            rig = client.post("/v1/rigs", json=rig_kind.definition).json()["id"]
             estimator = client.post(f"/v1/rigs/{rig}/estimators", json=WIENER_REQUEST).json()["id"]
             url = f"/v1/estimators/{estimator}/estimate"
             assert client.post(url, json={"pixels": _pixels(10).tolist()}).status_code == 200
@@ -353,6 +380,7 @@ class _CountingStore:
         return getattr(self._store, name)
 
 
+@both_rigs
 class TestHotPath:
     def test_estimation_does_not_read_the_store_again(
         self, client: TestClient, wiener_id: str
@@ -370,15 +398,26 @@ class TestHotPath:
 
 
 class TestContract:
-    def test_bodies_match_the_documented_schemas(
-        self, client: TestClient, rig_id: str, wiener_id: str
+    @both_rigs
+    def test_linear_bodies_match_the_documented_schemas(
+        self, client: TestClient, wiener_id: str, rig_kind: RigKind
     ) -> None:
         from service.estimators.schemas import EstimateOut
 
-        body = client.post(
-            f"/v1/estimators/{wiener_id}/estimate", json={"pixels": _pixels(2).tolist()}
-        ).json()
-        EstimateOut.model_validate(body)
+        url = f"/v1/estimators/{wiener_id}/estimate"
+        pixels = {"pixels": _pixels(2).tolist()}
+        EstimateOut.model_validate(client.post(url, json=pixels).json())
+        maps = client.post(url, json=pixels, params={"include": "kd,ks,gloss"})
+        if rig_kind.hemisphere:  # the Ward maps of the field
+            assert set(EstimateOut.model_validate(maps.json()).model_fields_set) >= {"kd", "gloss"}
+        else:
+            assert_problem(maps, 422, "kd")
+
+    def test_model_fit_bodies_match_the_documented_schemas(
+        self, client: TestClient, rig_id: str
+    ) -> None:
+        from service.estimators.schemas import EstimateOut
+
         request = {"method": "model_fit", "model": "ward", "samples": WARD_GRID}
         fit = client.post(f"/v1/rigs/{rig_id}/estimators", json=request).json()["id"]
         body = client.post(

@@ -1,4 +1,8 @@
-"""The estimator endpoints: train (every method, JSON and .npy), list, read, delete, matrix."""
+"""The estimator endpoints: train (every method, JSON and .npy), list, read, delete, matrix.
+
+The tests marked ``both_rigs`` run on the in-plane and on the hemisphere rig of conftest
+(every linear method; model_fit is in-plane here).
+"""
 
 from __future__ import annotations
 
@@ -17,11 +21,12 @@ from tests.service.conftest import (
     WARD_GRID,
     WIENER_REQUEST,
     ClientFactory,
+    RigKind,
     assert_problem,
+    both_rigs,
     both_stores,
     load_npy,
     npy_bytes,
-    small_rig,
 )
 
 #: Every test here runs on SQLite and on PostgreSQL.
@@ -36,8 +41,20 @@ def _grid() -> AngleGrid:
     return AngleGrid.from_spec(SMALL_RIG["angles_deg"])
 
 
-def _samples() -> np.ndarray:
+def _samples(rig_kind: RigKind | None = None) -> np.ndarray:
+    """The Ward grid's training vectors on the rig of ``rig_kind`` (default in-plane)."""
+    if rig_kind is not None and rig_kind.hemisphere:
+        return rig_kind.samples(WARD_GRID)
     return sample_brdfs("ward", _grid(), 45.0, WARD_GRID["parameters"])
+
+
+def _square_rig(rig_kind: RigKind) -> dict:
+    """A square rig (m = n = 4) of ``rig_kind``: one light on each angle or direction."""
+    if not rig_kind.hemisphere:
+        return SQUARE_RIG
+    directions = [[0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, 0.6, 0.8], [-0.6, -0.6, 0.6]]
+    lights = [{"directional": {"direction": d}} for d in directions]
+    return {"directions": directions, "illuminations": lights}
 
 
 def _H(client: TestClient, rig_id: str) -> np.ndarray:
@@ -56,18 +73,22 @@ def _W(client: TestClient, estimator_id: str) -> np.ndarray:
 
 
 class TestTrainEstimator:
+    @both_rigs
     def test_wiener_from_a_ward_grid_is_the_models_estimator(
-        self, client: TestClient, rig_id: str
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
     ) -> None:
         response = client.post(f"/v1/rigs/{rig_id}/estimators", json=WIENER_REQUEST)
         assert response.status_code == 201
         body = response.json()
         assert response.headers["location"] == f"/v1/estimators/{body['id']}"
         assert body["rig_id"] == rig_id
-        assert (body["kind"], body["method"], body["m"], body["n"]) == ("linear", "wiener", 5, 9)
+        assert (body["kind"], body["method"]) == ("linear", "wiener")
+        assert (body["m"], body["n"]) == (5, rig_kind.n)
+        assert body["domain"] == rig_kind.name
         assert body["noise"] == {"relative": 0.02}
         assert body["summary"]["sample_count"] == 12
-        expected = train("wiener", _H(client, rig_id), _samples(), {"relative": 0.02})
+        samples = _samples(rig_kind)
+        expected = train("wiener", _H(client, rig_id), samples, {"relative": 0.02})
         assert_allclose(
             _W(client, body["id"]),
             expected.W,
@@ -79,12 +100,15 @@ class TestTrainEstimator:
             body["predicted_error"]["predicted_rmse"], expected.predicted_rmse, rtol=1e-9
         )
 
+    @both_rigs
     @pytest.mark.parametrize("method", ["pseudo_inverse", "wiener_affine"])
-    def test_other_linear_methods(self, client: TestClient, rig_id: str, method: str) -> None:
+    def test_other_linear_methods(
+        self, client: TestClient, rig_id: str, method: str, rig_kind: RigKind
+    ) -> None:
         request = {"method": method, "samples": WARD_GRID, "noise": {"sigma": 0.01}}
         response = client.post(f"/v1/rigs/{rig_id}/estimators", json=request)
         assert response.status_code == 201, response.text
-        expected = train(method, _H(client, rig_id), _samples(), {"sigma": 0.01})
+        expected = train(method, _H(client, rig_id), _samples(rig_kind), {"sigma": 0.01})
         estimator_id = response.json()["id"]
         assert_allclose(
             _W(client, estimator_id),
@@ -95,26 +119,31 @@ class TestTrainEstimator:
         matrix = client.get(f"/v1/estimators/{estimator_id}/matrix").json()
         assert_allclose(matrix["b"], expected.b, rtol=1e-9, atol=1e-12)
 
-    def test_inverse_on_a_square_rig_is_H_inverse(self, client: TestClient) -> None:
-        rig = client.post("/v1/rigs", json=SQUARE_RIG).json()["id"]
+    @both_rigs
+    def test_inverse_on_a_square_rig_is_H_inverse(
+        self, client: TestClient, rig_kind: RigKind
+    ) -> None:
+        rig = client.post("/v1/rigs", json=_square_rig(rig_kind)).json()["id"]
         response = client.post(f"/v1/rigs/{rig}/estimators", json={"method": "inverse"})
         assert response.status_code == 201, response.text
         assert response.json()["summary"]["prior"] == "none"
         H = _H(client, rig)
         assert_allclose(_W(client, response.json()["id"]) @ H, np.eye(4), atol=1e-12)
 
+    @both_rigs
     def test_inverse_on_a_non_square_rig_is_422_with_the_condition_number(
-        self, client: TestClient, rig_id: str
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
     ) -> None:
         response = client.post(f"/v1/rigs/{rig_id}/estimators", json={"method": "inverse"})
-        body = assert_problem(response, 422, "square", "5 x 9")
+        body = assert_problem(response, 422, "square", f"5 x {rig_kind.n}")
         assert body["condition_number"] > 1.0
 
-    def test_inverse_on_a_singular_rig_is_422(self, client: TestClient) -> None:
+    @both_rigs
+    def test_inverse_on_a_singular_rig_is_422(self, client: TestClient, rig_kind: RigKind) -> None:
         # two identical lights: H is square but singular
+        square = _square_rig(rig_kind)
         rig = dict(
-            SQUARE_RIG,
-            illuminations=[SQUARE_RIG["illuminations"][0]] * 2 + SQUARE_RIG["illuminations"][2:],
+            square, illuminations=[square["illuminations"][0]] * 2 + square["illuminations"][2:]
         )
         rig_id = client.post("/v1/rigs", json=rig).json()["id"]
         body = assert_problem(
@@ -122,6 +151,7 @@ class TestTrainEstimator:
         )
         assert "condition_number" in body
 
+    @both_rigs
     def test_same_request_again_is_200_with_the_same_id(
         self, client: TestClient, rig_id: str, wiener_id: str
     ) -> None:
@@ -131,6 +161,7 @@ class TestTrainEstimator:
         assert response.json()["id"] == wiener_id
         assert client.get(f"/v1/rigs/{rig_id}/estimators").json()["total"] == 1
 
+    @both_rigs
     def test_other_noise_is_another_estimator(
         self, client: TestClient, rig_id: str, wiener_id: str
     ) -> None:
@@ -140,10 +171,11 @@ class TestTrainEstimator:
         assert response.status_code == 201
         assert response.json()["id"] != wiener_id
 
+    @both_rigs
     def test_explicit_brdfs_as_json_and_as_npy_are_one_estimator(
-        self, client: TestClient, rig_id: str
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
     ) -> None:
-        samples = _samples()
+        samples = _samples(rig_kind)
         as_json = client.post(
             f"/v1/rigs/{rig_id}/estimators",
             json={
@@ -161,10 +193,13 @@ class TestTrainEstimator:
         )
         assert as_npy.status_code == 200, as_npy.text
         assert as_npy.json()["id"] == as_json.json()["id"]
-        assert as_json.json()["request"]["samples"]["brdfs"]["shape"] == [12, 9]
+        assert as_json.json()["request"]["samples"]["brdfs"]["shape"] == [12, rig_kind.n]
 
-    def test_npy_samples_in_float32(self, client: TestClient, rig_id: str) -> None:
-        samples = _samples().astype(np.float32)
+    @both_rigs
+    def test_npy_samples_in_float32(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
+        samples = _samples(rig_kind).astype(np.float32)
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators",
             params={"method": "wiener", "noise_sigma": 0.01},
@@ -279,6 +314,7 @@ class TestTrainEstimator:
         response = client.post(f"/v1/rigs/{rig_id}/estimators", json=request_body)
         assert_problem(response, 422, fragment)
 
+    @both_rigs
     def test_wiener_without_samples_is_422(self, client: TestClient, rig_id: str) -> None:
         assert_problem(client.post(f"/v1/rigs/{rig_id}/estimators", json={"method": "wiener"}), 422)
 
@@ -290,19 +326,22 @@ class TestTrainEstimator:
         )
         assert_problem(response, 422, "lambert")
 
+    @both_rigs
     def test_brdfs_of_the_wrong_length_are_422_naming_n(
-        self, client: TestClient, rig_id: str
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
     ) -> None:
         request = {"method": "wiener", "samples": {"brdfs": [[0.5] * 4, [0.2] * 4]}}
         body = assert_problem(
-            client.post(f"/v1/rigs/{rig_id}/estimators", json=request), 422, "n = 9"
+            client.post(f"/v1/rigs/{rig_id}/estimators", json=request), 422, f"n = {rig_kind.n}"
         )
-        assert body["n"] == 9
+        assert body["n"] == rig_kind.n
 
+    @both_rigs
     def test_covariance_of_the_wrong_size_is_422(self, client: TestClient, rig_id: str) -> None:
         request = {**WIENER_REQUEST, "noise": {"covariance": np.eye(3).tolist()}}
         assert_problem(client.post(f"/v1/rigs/{rig_id}/estimators", json=request), 422)
 
+    @both_rigs
     def test_npy_without_method_is_422(self, client: TestClient, rig_id: str) -> None:
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators", content=npy_bytes(_samples()), headers=NPY
@@ -324,8 +363,9 @@ class TestTrainEstimator:
         )
         assert_problem(response, 422, "model_fit")
 
-    def test_npy_with_nan_is_422(self, client: TestClient, rig_id: str) -> None:
-        samples = _samples()
+    @both_rigs
+    def test_npy_with_nan_is_422(self, client: TestClient, rig_id: str, rig_kind: RigKind) -> None:
+        samples = _samples(rig_kind)
         samples[3, 4] = np.nan
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators",
@@ -335,44 +375,55 @@ class TestTrainEstimator:
         )
         assert_problem(response, 422, "NaN")
 
-    def test_npy_with_huge_values_is_422(self, client: TestClient, rig_id: str) -> None:
+    @both_rigs
+    def test_npy_with_huge_values_is_422(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators",
             params={"method": "wiener"},
-            content=npy_bytes(np.full((3, 9), 1e300)),
+            content=npy_bytes(np.full((3, rig_kind.n), 1e300)),
             headers=NPY,
         )
         assert_problem(response, 422, "magnitude")
 
-    def test_json_with_huge_values_is_422(self, client: TestClient, rig_id: str) -> None:
-        request = {"method": "wiener", "samples": {"brdfs": [[1e300] * 9] * 3}}
+    @both_rigs
+    def test_json_with_huge_values_is_422(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
+        request = {"method": "wiener", "samples": {"brdfs": [[1e300] * rig_kind.n] * 3}}
         assert_problem(client.post(f"/v1/rigs/{rig_id}/estimators", json=request), 422, "brdfs")
 
-    def test_npy_of_one_dimension_is_422(self, client: TestClient, rig_id: str) -> None:
+    @both_rigs
+    def test_npy_of_one_dimension_is_422(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators",
             params={"method": "wiener"},
-            content=npy_bytes(np.ones(9)),
+            content=npy_bytes(np.ones(rig_kind.n)),
             headers=NPY,
         )
         assert_problem(response, 422, "(N, n)")
 
+    @both_rigs
     @pytest.mark.parametrize(
         "noise",
         [{"noise_sigma": "inf"}, {"noise_sigma": "1e308"}, {"noise_relative": "nan"}],
         ids=["sigma-inf", "sigma-huge", "relative-nan"],
     )
     def test_npy_noise_out_of_the_json_bounds_is_422(
-        self, client: TestClient, rig_id: str, noise: dict[str, str]
+        self, client: TestClient, rig_id: str, noise: dict[str, str], rig_kind: RigKind
     ) -> None:
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators",
             params={"method": "wiener", **noise},
-            content=npy_bytes(_samples()),
+            content=npy_bytes(_samples(rig_kind)),
             headers=NPY,
         )
         assert_problem(response, 422, next(iter(noise)))
 
+    @both_rigs
     def test_query_parameters_contradicting_a_json_body_are_422(
         self, client: TestClient, rig_id: str
     ) -> None:
@@ -386,6 +437,7 @@ class TestTrainEstimator:
         )
         assert_problem(response, 422, "method=inverse")
 
+    @both_rigs
     def test_nan_literal_is_422(self, client: TestClient, rig_id: str) -> None:
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators",
@@ -394,6 +446,7 @@ class TestTrainEstimator:
         )
         assert_problem(response, 422, "non-finite")
 
+    @both_rigs
     def test_malformed_json_is_400(self, client: TestClient, rig_id: str) -> None:
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators",
@@ -402,6 +455,7 @@ class TestTrainEstimator:
         )
         assert_problem(response, 400, "not valid JSON")
 
+    @both_rigs
     def test_other_media_type_is_415(self, client: TestClient, rig_id: str) -> None:
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators",
@@ -414,27 +468,32 @@ class TestTrainEstimator:
         response = client.post("/v1/rigs/" + "a" * 64 + "/estimators", json=WIENER_REQUEST)
         assert_problem(response, 404, "no rig")
 
-    def test_too_many_samples_is_413(self, make_client: ClientFactory) -> None:
+    @both_rigs
+    def test_too_many_samples_is_413(self, make_client: ClientFactory, rig_kind: RigKind) -> None:
         with make_client(max_samples=10) as client:
-            rig = client.post("/v1/rigs", json=SMALL_RIG).json()["id"]
+            rig = client.post("/v1/rigs", json=rig_kind.definition).json()["id"]
             response = client.post(f"/v1/rigs/{rig}/estimators", json=WIENER_REQUEST)
             body = assert_problem(response, 413, "12 training samples", "limit of 10")
         assert body["setting"] == "max_samples"
 
-    def test_too_many_sample_values_is_413(self, make_client: ClientFactory) -> None:
+    @both_rigs
+    def test_too_many_sample_values_is_413(
+        self, make_client: ClientFactory, rig_kind: RigKind
+    ) -> None:
         with make_client(max_sample_values=100) as client:
-            rig = client.post("/v1/rigs", json=SMALL_RIG).json()["id"]
+            rig = client.post("/v1/rigs", json=rig_kind.definition).json()["id"]
             response = client.post(
                 f"/v1/rigs/{rig}/estimators",
                 params={"method": "wiener"},
-                content=npy_bytes(_samples()),
+                content=npy_bytes(_samples(rig_kind)),
                 headers=NPY,
             )
-            assert_problem(response, 413, "108", "limit of 100")
+            assert_problem(response, 413, str(12 * rig_kind.n), "limit of 100")
 
 
 class TestContract:
-    def test_bodies_match_the_documented_schemas(
+    @both_rigs
+    def test_linear_bodies_match_the_documented_schemas(
         self, client: TestClient, rig_id: str, wiener_id: str
     ) -> None:
         from service.estimators.schemas import EstimatorMatrixOut, EstimatorOut, EstimatorPage
@@ -442,20 +501,27 @@ class TestContract:
         EstimatorOut.model_validate(client.get(f"/v1/estimators/{wiener_id}").json())
         EstimatorPage.model_validate(client.get(f"/v1/rigs/{rig_id}/estimators").json())
         EstimatorMatrixOut.model_validate(client.get(f"/v1/estimators/{wiener_id}/matrix").json())
+
+    def test_model_fit_bodies_match_the_documented_schemas(
+        self, client: TestClient, rig_id: str
+    ) -> None:
+        from service.estimators.schemas import EstimatorOut
+
         request = {"method": "model_fit", "model": "ward", "samples": WARD_GRID}
         EstimatorOut.model_validate(
             client.post(f"/v1/rigs/{rig_id}/estimators", json=request).json()
         )
 
 
+@both_rigs
 class TestListEstimators:
     def test_lists_the_rigs_estimators_oldest_first(
-        self, client: TestClient, rig_id: str, wiener_id: str
+        self, client: TestClient, rig_id: str, wiener_id: str, rig_kind: RigKind
     ) -> None:
         other = client.post(
             f"/v1/rigs/{rig_id}/estimators", json={**WIENER_REQUEST, "method": "pseudo_inverse"}
         ).json()["id"]
-        other_rig = client.post("/v1/rigs", json=small_rig(view_deg=40.0)).json()["id"]
+        other_rig = client.post("/v1/rigs", json=rig_kind.rig(sensitivity=2.0)).json()["id"]
         client.post(f"/v1/rigs/{other_rig}/estimators", json=WIENER_REQUEST)
         body = client.get(f"/v1/rigs/{rig_id}/estimators").json()
         assert body["total"] == 2
@@ -467,10 +533,12 @@ class TestListEstimators:
     def test_unknown_rig_is_404(self, client: TestClient) -> None:
         assert_problem(client.get("/v1/rigs/nope/estimators"), 404)
 
-    def test_limit_over_the_page_size_is_clamped(self, make_client: ClientFactory) -> None:
+    def test_limit_over_the_page_size_is_clamped(
+        self, make_client: ClientFactory, rig_kind: RigKind
+    ) -> None:
         # issue 8 item 9: the schema's bound is the ceiling; a smaller setting clamps
         with make_client(max_page_size=10) as client:
-            rig_id = client.post("/v1/rigs", json=small_rig()).json()["id"]
+            rig_id = client.post("/v1/rigs", json=rig_kind.rig()).json()["id"]
             response = client.get(f"/v1/rigs/{rig_id}/estimators", params={"limit": 11})
             assert response.status_code == 200
             assert response.json()["limit"] == 10
@@ -479,14 +547,18 @@ class TestListEstimators:
             )
 
 
+@both_rigs
 class TestGetEstimator:
     def test_reads_with_predicted_error_and_summary(
-        self, client: TestClient, rig_id: str, wiener_id: str
+        self, client: TestClient, rig_id: str, wiener_id: str, rig_kind: RigKind
     ) -> None:
         body = client.get(f"/v1/estimators/{wiener_id}").json()
         assert body["id"] == wiener_id and body["rig_id"] == rig_id
-        assert len(body["predicted_error"]["error_std"]) == 9
-        assert body["angles_deg"] == _grid().degrees.tolist()
+        assert len(body["predicted_error"]["error_std"]) == rig_kind.n
+        if rig_kind.hemisphere:
+            assert "angles_deg" not in body and body["domain"] == "hemisphere"
+        else:
+            assert body["angles_deg"] == _grid().degrees.tolist()
         assert body["summary"]["condition_number_H"] > 1.0
         assert body["request"]["method"] == "wiener"
 
@@ -495,6 +567,7 @@ class TestGetEstimator:
         assert body["type"].endswith("/estimator-not-found")
 
 
+@both_rigs
 class TestDeleteEstimator:
     def test_delete(self, client: TestClient, rig_id: str, wiener_id: str) -> None:
         assert client.delete(f"/v1/estimators/{wiener_id}").status_code == 204
@@ -509,12 +582,14 @@ class TestDeleteEstimator:
 
 
 class TestEstimatorMatrix:
-    def test_json_and_npy_agree(self, client: TestClient, wiener_id: str) -> None:
+    @both_rigs
+    def test_json_and_npy_agree(self, client: TestClient, wiener_id: str, rig_kind) -> None:
         body = client.get(f"/v1/estimators/{wiener_id}/matrix").json()
-        assert (body["n"], body["m"]) == (9, 5)
+        assert (body["n"], body["m"]) == (rig_kind.n, 5)
         assert_array_equal(np.array(body["W"]), _W(client, wiener_id))
-        assert body["b"] == [0.0] * 9
+        assert body["b"] == [0.0] * rig_kind.n
 
+    @both_rigs
     def test_not_modified_while_it_exists(self, client: TestClient, wiener_id: str) -> None:
         url = f"/v1/estimators/{wiener_id}/matrix"
         etag = client.get(url, headers={"accept": "application/x-npy"}).headers["etag"]
@@ -528,6 +603,7 @@ class TestEstimatorMatrix:
         estimator = client.post(f"/v1/rigs/{rig_id}/estimators", json=request).json()["id"]
         assert_problem(client.get(f"/v1/estimators/{estimator}/matrix"), 409, "no linear matrix")
 
+    @both_rigs
     def test_unacceptable_accept_is_406(self, client: TestClient, wiener_id: str) -> None:
         response = client.get(f"/v1/estimators/{wiener_id}/matrix", headers={"accept": "image/png"})
         assert_problem(response, 406)

@@ -2,7 +2,8 @@
 
 Each answers what its negotiated sibling answers with ``application/x-npy`` (the same bytes
 and ETag), refuses other bodies with 415 and an ``Accept`` without .npy with 406, while the
-sibling keeps both forms (the fixed contract of docs/http.md, 'Compatibility').
+sibling keeps both forms (the fixed contract of docs/http.md, 'Compatibility'). Every
+test runs on an in-plane and on a hemisphere rig.
 """
 
 from __future__ import annotations
@@ -18,10 +19,14 @@ from tests.service.conftest import (
     NPY_BOTH,
     WARD_GRID,
     WIENER_REQUEST,
+    RigKind,
     assert_problem,
+    both_rigs,
     load_npy,
     npy_bytes,
 )
+
+pytestmark = both_rigs
 
 ACCEPT_NPY = {"accept": "application/x-npy"}
 
@@ -67,8 +72,10 @@ class TestSimulateNpy:
 
 
 class TestTrainEstimatorNpy:
-    def test_same_estimator_as_json_brdfs(self, client: TestClient, rig_id: str) -> None:
-        brdfs = np.random.default_rng(7).uniform(0.05, 0.9, (20, 9))
+    def test_same_estimator_as_json_brdfs(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
+        brdfs = np.random.default_rng(7).uniform(0.05, 0.9, (20, rig_kind.n))
         json_request = {
             "method": "wiener",
             "samples": {"brdfs": brdfs.tolist()},
@@ -85,8 +92,10 @@ class TestTrainEstimatorNpy:
         assert from_npy.json()["id"] == from_json.json()["id"]
         assert from_npy.headers["location"] == f"/v1/estimators/{from_json.json()['id']}"
 
-    def test_method_is_required_and_an_enum(self, client: TestClient, rig_id: str) -> None:
-        body = npy_bytes(np.ones((3, 9)))
+    def test_method_is_required_and_an_enum(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
+        body = npy_bytes(np.ones((3, rig_kind.n)))
         path = f"/v1/rigs/{rig_id}/estimators.npy"
         missing = client.post(path, content=body, headers=NPY)
         assert_problem(missing, 422, "query.method")
@@ -100,10 +109,12 @@ class TestTrainEstimatorNpy:
         body = assert_problem(response, 415, "application/x-npy")
         assert body["accepted"] == ["application/x-npy"]
 
-    def test_the_json_path_still_reads_npy(self, client: TestClient, rig_id: str) -> None:
+    def test_the_json_path_still_reads_npy(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
         response = client.post(
             f"/v1/rigs/{rig_id}/estimators?method=pseudo_inverse",
-            content=npy_bytes(np.ones((3, 9))),
+            content=npy_bytes(np.ones((3, rig_kind.n))),
             headers=NPY,
         )
         assert response.status_code == 201, response.text
@@ -145,7 +156,9 @@ class TestEstimateNpy:
 
 
 class TestEstimateNpz:
-    def test_same_arrays_as_negotiated(self, client: TestClient, wiener_id: str) -> None:
+    def test_same_arrays_as_negotiated(
+        self, client: TestClient, wiener_id: str, rig_kind: RigKind
+    ) -> None:
         pixels = {"pixels": np.linspace(0.1, 1.0, 3 * 5).reshape(3, 5).tolist()}
         path = f"/v1/estimators/{wiener_id}/estimate"
         negotiated = client.post(path, json=pixels, headers={"accept": "application/x-npz"})
@@ -160,4 +173,5 @@ class TestEstimateNpz:
         from_npy = client.post(
             path + ".npz", content=npy_bytes(np.asarray(pixels["pixels"])), headers=NPY
         )
-        assert_array_equal(np.load(io.BytesIO(from_npy.content))["brdf"], expected["brdf"])
+        field = rig_kind.field
+        assert_array_equal(np.load(io.BytesIO(from_npy.content))[field], expected[field])

@@ -10,6 +10,8 @@ maxWidth = maxHeight = 300) so that every size form meets them:
 - a segment that is no view answers 404, as the Image API answers an unknown identifier;
 - HEAD answers as GET without a body, OPTIONS as a CORS preflight (Authorization allowed);
 - the default view shows the capture at its own exposure (scale 1), auto is asked for.
+
+Every test runs on the in-plane object and on its hemisphere twin (`ONE_LIGHT_DOME`).
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ import tifffile
 
 from service.errors import PROBLEM_MEDIA_TYPE
 from tests.service._one_light import store_image
-from tests.service.conftest import assert_problem
+from tests.service.conftest import assert_problem, both_rigs
+
+pytestmark = both_rigs
 
 MAX_AREA, MAX_SIDE = 65_536, 300
 HEIGHT, WIDTH = 120, 200
@@ -44,13 +48,14 @@ def capture() -> np.ndarray:
 
 
 @pytest.fixture
-def served(make_client, capture):
+def served(make_client, capture, rig_kind):
     with make_client(
         object_max_region_pixels=MAX_AREA,
         object_max_region_side=MAX_SIDE,
         raise_server_exceptions=False,
     ) as client:
-        yield client, f"/v1/objects/{store_image(client, capture)}/iiif"
+        stored = store_image(client, capture, hemisphere=rig_kind.hemisphere)
+        yield client, f"/v1/objects/{stored}/iiif"
 
 
 def _view(body: dict) -> str:
@@ -224,11 +229,12 @@ class TestHeadAndOptions:
         assert int(response.headers["access-control-max-age"]) > 0
 
     def test_with_keys_the_preflight_needs_none_and_errors_are_readable(
-        self, make_client, capture
+        self, make_client, capture, rig_kind
     ) -> None:
         auth = {"Authorization": f"Bearer {KEY}"}
         with make_client(api_keys=[KEY], auth_reads=True) as client:
-            base = f"/v1/objects/{store_image(client, capture, auth)}/iiif/default"
+            stored = store_image(client, capture, auth, hemisphere=rig_kind.hemisphere)
+            base = f"/v1/objects/{stored}/iiif/default"
             url = f"{base}/full/max/0/default.png"
             preflight = client.options(
                 url,

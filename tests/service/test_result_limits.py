@@ -8,6 +8,9 @@
   ``.npy`` body of pixel vectors is.
 - An object upload refuses the stacks estimate/images refuses (values whose estimate
   leaves the float32 range): one rule, the image pipeline's.
+
+Every test runs on an in-plane and on a hemisphere rig (whose answers also hold the
+normals and albedo of each pixel: 4 values more per pixel).
 """
 
 from __future__ import annotations
@@ -15,9 +18,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.service.conftest import NPY, SMALL_RIG, WARD_GRID, assert_problem, npy_bytes
+from tests.service.conftest import (
+    NPY,
+    SMALL_RIG,
+    WARD_GRID,
+    RigKind,
+    assert_problem,
+    both_rigs,
+    npy_bytes,
+)
 
-M, N = len(SMALL_RIG["illuminations"]), 9
+pytestmark = both_rigs
+
+M = len(SMALL_RIG["illuminations"])
 P = 40
 K = 2
 MIXTURE_REQUEST = {
@@ -36,37 +49,44 @@ MIXTURE_REQUEST = {
 PIXELS = {"pixels": np.linspace(0.01, 0.05, P * M).reshape(P, M).tolist()}
 
 
-def _mixture(client) -> str:
-    rig = client.post("/v1/rigs", json=SMALL_RIG).json()["id"]
+def _sizes(rig_kind: RigKind) -> tuple[int, int]:
+    """n and the values per pixel of an answer without includes (n, plus normals and albedo)."""
+    return rig_kind.n, rig_kind.n + (3 + 1 if rig_kind.hemisphere else 0)
+
+
+def _mixture(client, rig_kind: RigKind) -> str:
+    rig = client.post("/v1/rigs", json=rig_kind.definition).json()["id"]
     response = client.post(f"/v1/rigs/{rig}/estimators", json=MIXTURE_REQUEST)
     assert response.status_code == 201, response.text
     return response.json()["id"]
 
 
 class TestEveryArrayOfTheAnswerIsCounted:
-    def test_includes_and_npz_count_against_max_result_values(self, make_client) -> None:
+    def test_includes_and_npz_count_against_max_result_values(self, make_client, rig_kind) -> None:
         # the BRDFs alone fit; with the weights (P x K) and error_std (P x n) they do not
-        with make_client(max_result_values=P * N + P) as client:
-            est = _mixture(client)
+        N, base = _sizes(rig_kind)
+        with make_client(max_result_values=P * base + P) as client:
+            est = _mixture(client, rig_kind)
             url = f"/v1/estimators/{est}/estimate"
             assert client.post(url, json=PIXELS).status_code == 200
             for include in ("weights,error_std", "error_std", "weights"):
                 extra = (K if "weights" in include else 0) + (N if "error_std" in include else 0)
-                if P * (N + extra) <= P * N + P:
+                if P * (base + extra) <= P * base + P:
                     continue
                 problem = assert_problem(
                     client.post(url, params={"include": include}, json=PIXELS),
                     413,
-                    str(P * (N + extra)),
+                    str(P * (base + extra)),
                 )
                 assert problem["setting"] == "max_result_values"
             npz = client.post(f"{url}.npz", json=PIXELS)
             assert assert_problem(npz, 413, "error_std")["setting"] == "max_result_values"
 
-    def test_json_answers_have_their_own_limit(self, make_client) -> None:
-        values = P * (N + K + N)
+    def test_json_answers_have_their_own_limit(self, make_client, rig_kind) -> None:
+        N, base = _sizes(rig_kind)
+        values = P * (base + K + N)
         with make_client(max_json_result_values=values - 1) as client:
-            est = _mixture(client)
+            est = _mixture(client, rig_kind)
             url = f"/v1/estimators/{est}/estimate"
             include = {"include": "weights,error_std"}
             problem = assert_problem(client.post(url, params=include, json=PIXELS), 413, ".npz")
@@ -76,7 +96,7 @@ class TestEveryArrayOfTheAnswerIsCounted:
             assert npz.status_code == 200, npz.text
             answered = client.post(url, json=PIXELS)  # the BRDFs alone fit the JSON limit
             assert answered.status_code == 200
-            assert np.asarray(answered.json()["brdf"]).shape == (P, N)
+            assert np.asarray(answered.json()[rig_kind.field]).shape == (P, N)
 
 
 @pytest.fixture
