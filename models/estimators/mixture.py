@@ -42,6 +42,12 @@ from models.estimators.maps import (
     target_names,
     unknown_map,
 )
+from models.estimators.mixture_weights import (
+    buffer_rows,
+    quadratic_form,
+    quadratic_log_weights,
+    whitened_log_weights,
+)
 from models.estimators.operator import _PARALLEL_MIN_ROWS, LinearOperator, default_workers
 from models.estimators.solve import _error_std, _predicted_rmse
 from models.grid import AngleGrid
@@ -257,6 +263,7 @@ class MixtureEstimator:
                 "G_offsets": np.ascontiguousarray(np.hstack([G, -offsets[:, None]]))
                 * math.sqrt(0.5),
                 "log_prior": np.log(self.pi) - log_det,
+                **quadratic_form(G.reshape(K, m, m), self.H_mu, self.pi, np.log(self.pi) - log_det),
                 "operator": {
                     np.dtype(t): np.ascontiguousarray(operator, dtype=t)
                     for t in (np.float32, np.float64)
@@ -299,40 +306,37 @@ class MixtureEstimator:
         v: NDArray[Any],
         buffer: NDArray[np.float64] | None = None,
         columns: NDArray[Any] | None = None,
+        *,
+        exact_zeros: bool = True,
     ) -> NDArray[np.float64]:
         """Posterior weights (K, T) of a tile of pixels (T, m), in float64 (float32 for
         float32 pixels), those below `_NEGLIGIBLE` of the dtype exactly zero.
 
         Laid out component-major, so every reduction over the K components is an
-        element-wise operation over the T pixels. `buffer` (at least (K m + m + K + 1) T)
-        holds the whitened residuals and [v; 1] (a fresh large array would cost page
-        faults per tile); `columns` (m + 1, T), when given, is [v; 1] already in columns.
+        element-wise operation over the T pixels. `buffer` (at least `buffer_rows` T)
+        holds the work arrays (a fresh large array would cost page faults per tile);
+        `columns` (m + 1, T), when given, is [v; 1] already in columns. Float32 pixels
+        take the log-weights as one quadratic form (`mixture_weights`), float64 pixels
+        by whitening. With ``exact_zeros=False`` (float32
+        only) the weights below `_NEGLIGIBLE` are not zeroed but floored at exp(-20)
+        times the largest (no denormal reaches a GEMM), for a caller that drops the
+        components negligible over a whole tile itself.
         """
         cache = self._cache
         K, m = self.K, self.m
         T = v.shape[0]
+        if K == 1:  # one component takes the whole weight, wherever the pixel is
+            return np.ones((1, T), dtype=np.float32 if v.dtype == np.float32 else np.float64)
         if buffer is None:
-            buffer = np.empty((K * m + m + K + 1) * T)
-        Z = buffer[: K * m * T].reshape(K * m, T)
-        # [v; 1] (m + 1, T) against [G | -offsets]: the residuals in one GEMM, without a
-        # separate pass subtracting the offsets
-        augmented = buffer[K * m * T : (K * m + m + 1) * T].reshape(m + 1, T)
+            buffer = np.empty(buffer_rows(K, m) * T)
         if columns is None:
-            augmented[:m] = v.T
-            augmented[m] = 1.0
-        else:
-            augmented[...] = columns
+            columns = np.ones((m + 1, T), dtype=v.dtype)
+            columns[:m] = v.T
         with np.errstate(over="ignore", invalid="ignore"):
-            np.matmul(cache["G_offsets"], augmented, out=Z)  # L_k^-1 (v - H mu_k) / sqrt(2)
-            Z *= Z
-            # log pi_k - log det L_k minus the halved squared distances, as m subtractions
-            # of (K, T) slices: a reduction over the middle axis of (K, m, T) takes a
-            # slower strided loop
-            squares = Z.reshape(K, m, T)
-            log_w = buffer[(K * m + m + 1) * T : (K * m + m + K + 1) * T].reshape(K, T)
-            np.subtract(cache["log_prior"][:, None], squares[:, 0], out=log_w)
-            for i in range(1, m):
-                log_w -= squares[:, i]
+            if v.dtype == np.float32:
+                log_w = quadratic_log_weights(cache, buffer, columns)
+            else:
+                log_w = whitened_log_weights(cache, buffer, columns)
             best = log_w.max(axis=0)
         if not np.all(np.isfinite(best)):
             # the squared distances overflow: such a pixel is far from every component, and
@@ -345,17 +349,20 @@ class MixtureEstimator:
             log_w[nearest, far] = 0.0
             best[far] = 0.0
         if v.dtype == np.float32:
-            # float32 weights for float32 results: exp runs on twice the SIMD lanes, and a
-            # weight below float32's range (log weight < -103) cannot matter
+            # float32 weights for float32 results: exp runs on twice the SIMD lanes; the
+            # floor keeps exp out of float32's denormals (which a GEMM runs several times
+            # slower on), and a weight below it (2e-9) cannot matter
             w = np.subtract(log_w, best, out=np.empty((K, T), dtype=np.float32))
+            np.maximum(w, -20.0, out=w)
         else:
             # below -700 exp is a denormal (slow) or zero, and such a weight cannot matter
             w = np.maximum(log_w - best, -700.0)
         np.exp(w, out=w)
-        # zero below the negligible weight (before normalising, where the largest is 1, so
-        # every dropped weight is below it): the GEMMs then meet no denormals, which run
-        # several times slower (a product by the mask: a masked copy was measured 17x slower)
-        np.multiply(w, w >= _NEGLIGIBLE[w.dtype], out=w)
+        if exact_zeros or v.dtype != np.float32:
+            # zero below the negligible weight (before normalising, where the largest is 1,
+            # so every dropped weight is below it): a product by the mask (a masked copy
+            # was measured 17x slower)
+            np.multiply(w, w >= _NEGLIGIBLE[w.dtype], out=w)
         w /= w.sum(axis=0)
         return w
 
@@ -363,7 +370,7 @@ class MixtureEstimator:
         """Per-thread work arrays of `_tile` for tiles of up to `rows` pixels."""
         K, m = self.K, self.m
         return {
-            "Z": np.empty((K * m + m + K + 1) * rows),
+            "Z": np.empty(buffer_rows(K, m) * rows),
             # [v; 1] in columns (m + 1, T): each feature row w_k [v; 1]_j is then one
             # contiguous product (a broadcast over the strided v^t was measured 6x slower)
             "columns": np.ones((m + 1, rows), dtype=dtype),
@@ -399,10 +406,14 @@ class MixtureEstimator:
         T, m = v.shape
         columns = scratch["columns"][:, :T]
         columns[:m] = v.T
-        w = self._weights(v, scratch["Z"], columns)  # (K, T)
+        exact_zeros = weights_out is not None or v.dtype != np.float32
+        w = self._weights(v, scratch["Z"], columns, exact_zeros=exact_zeros)  # (K, T)
         if weights_out is not None:
             weights_out[...] = w.T
-        components = np.flatnonzero(w.any(axis=1))  # the negligible weights are zero
+        if exact_zeros:
+            components = np.flatnonzero(w.any(axis=1))  # the negligible weights are zero
+        else:  # the components with a weight above the negligible one somewhere
+            components = np.flatnonzero(w.max(axis=1) >= _NEGLIGIBLE[w.dtype])
         operator = self._active_operator(components, v.dtype)
         with np.errstate(over="ignore", invalid="ignore"):
             if components.size == 1:  # its weight is 1 to the result's precision

@@ -292,6 +292,62 @@ class TestFastPath:
         assert np.all(error <= tolerance), float((error / tolerance).max())
 
 
+class TestQuadraticForm:
+    """Float32 pixels take their log-weights as one quadratic form of v
+    (models.estimators.mixture_weights); where its rounding bound is past
+    QUADRATIC_TOLERANCE the pixels are whitened instead, as float64 pixels are."""
+
+    def test_components_far_from_the_centre_keep_their_weights(self) -> None:
+        """Two overlapping components 1e6 away from a third: expanded about the centre of
+        the three, the form's cancellation moved the weights of their mixed pixels by
+        1.5e-4 (measured, without the fallback to whitening); with it, within a few
+        float32 roundings of the float64 definition."""
+        offset = 1e6
+        estimator = train("wiener_mixture", H, [MATTE, MATTE + offset, GLOSSY + offset],
+                          NOISE, GRID)  # fmt: skip
+        rng = np.random.default_rng(8)
+        a = MATTE[rng.integers(0, len(MATTE), 3000)] + offset
+        b = GLOSSY[rng.integers(0, len(GLOSSY), 3000)] + offset
+        t = rng.uniform(0.0, 1.0, (3000, 1))
+        v = (t * a + (1 - t) * b) @ H.T + 0.01 * rng.standard_normal((3000, m))
+        v = v.astype(np.float32)
+        v64 = v.astype(np.float64)
+        log_w = np.stack(
+            [
+                np.log(pi) - np.log(np.diag(L)).sum()
+                - 0.5 * (scipy.linalg.solve_triangular(L, (v64 - H_mu).T, lower=True) ** 2).sum(0)
+                for pi, L, H_mu in zip(estimator.pi, estimator.L, estimator.H_mu, strict=True)
+            ],
+            axis=1,
+        )  # fmt: skip
+        expected = np.exp(log_w - scipy.special.logsumexp(log_w, axis=1, keepdims=True))
+        assert ((expected > 1e-3).sum(axis=1) >= 2).mean() > 0.05  # mixed pixels are tested
+        weights = estimator.posterior(v, error_std=False).weights
+        assert_allclose(weights, expected, rtol=0, atol=32 * np.finfo(np.float32).eps)
+
+    def test_within_the_bound_matches_whitening(self, four: MixtureEstimator) -> None:
+        """Where the bound holds, the form's log-weights are the whitened ones (float64,
+        the same [v; 1]) to QUADRATIC_TOLERANCE plus the whitening's own rounding."""
+        from models.estimators.mixture_weights import (
+            QUADRATIC_TOLERANCE,
+            buffer_rows,
+            quadratic_log_weights,
+            whitened_log_weights,
+        )
+
+        v = TestFastPath._pixels(np.random.default_rng(9), 4000).astype(np.float32)
+        columns = np.vstack([v.T, np.ones((1, len(v)), np.float32)])
+        rows = buffer_rows(four.K, m) * len(v)
+        cache = four._cache
+        assert cache["quadratic_limit"] > 0.0
+        u = v.astype(np.float64) - cache["centre"]
+        assert np.all((u * u).sum(axis=1) <= cache["quadratic_limit"])  # no pixel whitened
+        got = quadratic_log_weights(cache, np.empty(rows), columns)
+        whitened = whitened_log_weights(cache, np.empty(rows), columns)
+        rounding = 64 * np.finfo(np.float64).eps * np.abs(whitened).max()
+        assert_allclose(got, whitened, rtol=0, atol=QUADRATIC_TOLERANCE + rounding)
+
+
 class TestEstimate:
     def test_beats_one_gaussian_on_two_families(self, mixture: MixtureEstimator) -> None:
         pooled = train("wiener", H, np.concatenate([MATTE, GLOSSY]), NOISE, GRID)
