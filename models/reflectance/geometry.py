@@ -27,7 +27,14 @@ from numpy.typing import ArrayLike, NDArray
 from models._validation import real_array
 from models.errors import InvalidInputError, NonFiniteError, ShapeError
 
-__all__ = ["GRAZING", "UNIT_TOLERANCE", "DirectionGeometry", "direction_geometry", "unit_vectors"]
+__all__ = [
+    "GRAZING",
+    "UNIT_TOLERANCE",
+    "DirectionGeometry",
+    "direction_geometry",
+    "unit_or_zenith",
+    "unit_vectors",
+]
 
 Array = NDArray[np.float64]
 
@@ -89,6 +96,19 @@ def unit_vectors(values: ArrayLike, what: str) -> Array:
             f"{float(norm[index]):.6g} at index {index}"
         )
     return v / norm[..., None]
+
+
+def unit_or_zenith(vectors: ArrayLike) -> Array:
+    """Vectors (..., 3) divided by their norms; a zero vector (no signal) becomes +z.
+
+    Examples
+    --------
+    >>> unit_or_zenith([[0.0, 3.0, 4.0], [0.0, 0.0, 0.0]]).tolist()
+    [[0.0, 0.6, 0.8], [0.0, 0.0, 1.0]]
+    """
+    v = np.asarray(vectors, dtype=np.float64)
+    norm = np.sqrt(np.einsum("...k,...k->...", v, v))[..., None]
+    return np.where(norm > 0, v / np.maximum(norm, 1e-300), [0.0, 0.0, 1.0])
 
 
 def _dot(a: tuple[Array, ...], b: tuple[Array, ...]) -> Array:

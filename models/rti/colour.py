@@ -25,10 +25,24 @@ from numpy.typing import ArrayLike, NDArray
 from models._validation import finite_array
 from models.errors import ShapeError
 
-__all__ = ["lrgb_planes"]
+__all__ = ["basis_gram", "lrgb_planes"]
 
 _DARK = 1e-12
 """Luminance energies (c_L^t G c_L) at most this are black: their colour is (1, 1, 1)."""
+
+
+def basis_gram(basis: ArrayLike) -> NDArray[np.float64]:
+    """The Gram matrix G = B^t B / N (k, k) of a basis (N, k) at N sample lights.
+
+    Examples
+    --------
+    >>> basis_gram([[1.0, 0.0], [1.0, 2.0]]).tolist()
+    [[1.0, 1.0], [1.0, 2.0]]
+    """
+    B = finite_array(basis, "basis")
+    if B.ndim != 2 or B.shape[0] == 0:
+        raise ShapeError(f"basis must be (N, k) with N >= 1, got {B.shape}")
+    return B.T @ B / B.shape[0]
 
 
 def lrgb_planes(coefficients: ArrayLike, gram: ArrayLike) -> NDArray[np.float64]:

@@ -30,6 +30,7 @@ import numpy as np
 from models.estimators import PixelWindow
 from models.field_maps import moment_operator, normals_albedo_from_moments, ward_maps
 from models.field_refine import refine_normals
+from models.reflectance.geometry import unit_or_zenith
 from service.images.pipeline import Normalisation, TileFunction, map_tiles
 from service.images.results import ImageRequestError
 
@@ -183,9 +184,7 @@ def _fitted_normals_albedo(
     without signal gets +z and 0."""
     result = estimator.estimation(flat)  # type: ignore[attr-defined]
     normals = np.nan_to_num(np.asarray(result["normals"], dtype=np.float64))
-    normals = normals.reshape(-1, channels, 3).mean(axis=1)
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    normals = np.where(length > 0, normals / np.maximum(length, 1e-300), [0.0, 0.0, 1.0])
+    normals = unit_or_zenith(normals.reshape(-1, channels, 3).mean(axis=1))
     albedo = np.nan_to_num(np.asarray(result["albedo"], dtype=np.float64))
     return normals, albedo.reshape(-1, channels)
 

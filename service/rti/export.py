@@ -42,7 +42,7 @@ from models.directions import hemisphere
 from models.errors import BRDFModelError
 from models.estimators.operator import LinearOperator
 from models.rti.bases import bilinear_nodes, light_basis
-from models.rti.colour import lrgb_planes
+from models.rti.colour import basis_gram, lrgb_planes
 from models.rti.fit import fit_operator, quantise_planes
 from models.rti.planes import PlaneMap, fit_planes, pca_planes, relit_map
 from service.budget import check_time
@@ -227,7 +227,7 @@ def _basis_export(
     B = light_basis(kind, lights)
     planes = fit_planes(T, t, fit_operator(B))
     info = {"type": options.type, "colorspace": options.colorspace, "lights": _flat(lights)}
-    return info, planes, (B.T @ B / B.shape[0] if options.colorspace == "lrgb" else None)
+    return info, planes, (basis_gram(B) if options.colorspace == "lrgb" else None)
 
 
 def _pca_stride(loaded: LoadedObject) -> int:
@@ -399,7 +399,7 @@ def _tiled_sample(loaded: LoadedObject, tile: int) -> np.ndarray:
     stride, parts = _pca_stride(loaded), []
     for x0, y0, x1, y1 in _regions(loaded, tile):
         check_time()
-        index = np.add.outer(np.arange(y0, y1) * loaded.width, np.arange(x0, x1)).ravel()
+        index = (np.arange(y0, y1)[:, None] * loaded.width + np.arange(x0, x1)).ravel()
         keep = index % stride == 0
         if keep.any():
             parts.append(_read(loaded, x0, y0, x1, y1)[keep])
