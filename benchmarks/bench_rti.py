@@ -134,7 +134,7 @@ def _colour_figures(domain, dome, held, W, scene, fit_lights) -> None:
         decoded_rgb = np.einsum(
             "pjc,tj->ptc", dequantise(quantise_planes(rgb_planes)).reshape(rgb.shape), Bh
         )
-        lrgb = dequantise(quantise_planes(lrgb_planes(rgb_planes, B.T @ B / len(B))))
+        lrgb = dequantise(quantise_planes(lrgb_planes(rgb_planes, B)))
         decoded_lrgb = lrgb[:, None, :3] * (lrgb[:, 3:] @ Bh.T)[:, :, None]
         print(
             f"colour scene, {kind} rgb export vs ours: {_psnr(decoded_rgb, ours):6.2f} dB, vs "

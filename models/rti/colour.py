@@ -6,10 +6,10 @@ relight's ``lrgb``, OpenLIME's LRGB shader) a pixel has one colour C (3,) and on
 luminance coefficients c_L (k,): the value of channel c is C_c (b(l) . c_L), planes 0-2
 the colour and planes 3 .. 3 + k - 1 the luminance coefficients.
 
-`lrgb_planes(coefficients, gram)` turns rgb-layout coefficients into lrgb planes: the
+`lrgb_planes(coefficients, basis)` turns rgb-layout coefficients into lrgb planes: the
 luminance is the channels' mean, c_L = (c_0 + c_1 + c_2) / 3, and each channel's colour
-the least-squares factor of its relighting on the luminance's over the lights whose Gram
-matrix is ``gram`` (G = B^t B / N of the basis at N sample lights):
+the least-squares factor of its relighting on the luminance's over N sample lights where
+the basis is B (N, k), with G = B^t B / N:
 C_c = (c_c^t G c_L) / (c_L^t G c_L), so the colours of a pixel average 1. A grey pixel
 (equal channels) is exact; a pixel whose luminance vanishes gets C = (1, 1, 1).
 
@@ -31,15 +31,15 @@ _DARK = 1e-12
 """Luminance energies (c_L^t G c_L) at most this are black: their colour is (1, 1, 1)."""
 
 
-def lrgb_planes(coefficients: ArrayLike, gram: ArrayLike) -> NDArray[np.float64]:
+def lrgb_planes(coefficients: ArrayLike, basis: ArrayLike) -> NDArray[np.float64]:
     """lrgb planes (..., 3 + k) of rgb-layout coefficients (..., 3 k), plane 3 j + c.
 
     Parameters
     ----------
     coefficients : (..., 3 k) array_like
         Coefficient j of channel c at index 3 j + c.
-    gram : (k, k) array_like
-        The basis' Gram matrix over the lights the colour is fitted on.
+    basis : (N, k) array_like
+        The basis at the lights the colour is fitted over.
 
     Returns
     -------
@@ -49,7 +49,7 @@ def lrgb_planes(coefficients: ArrayLike, gram: ArrayLike) -> NDArray[np.float64]
     Raises
     ------
     ShapeError
-        If the coefficients are not 3 k per pixel or the Gram matrix is not (k, k).
+        If the coefficients are not 3 k per pixel or the basis not (N, k).
 
     Examples
     --------
@@ -58,11 +58,12 @@ def lrgb_planes(coefficients: ArrayLike, gram: ArrayLike) -> NDArray[np.float64]
     [[2.0, 1.0, 0.0, 1.0, 0.1]]
     """
     c = finite_array(coefficients, "coefficients")
-    G = finite_array(gram, "gram")
-    if c.ndim < 1 or c.shape[-1] % 3 or G.shape != (c.shape[-1] // 3,) * 2:
+    B = finite_array(basis, "basis")
+    if c.ndim < 1 or c.shape[-1] % 3 or B.ndim != 2 or B.shape[1] != c.shape[-1] // 3:
         raise ShapeError(
-            f"coefficients must be (..., 3 k) and gram (k, k), got {c.shape} and {G.shape}"
+            f"coefficients must be (..., 3 k) and basis (N, k), got {c.shape} and {B.shape}"
         )
+    G = B.T @ B / B.shape[0]
     per_channel = c.reshape(*c.shape[:-1], -1, 3)  # (..., k, 3)
     luminance = per_channel.mean(axis=-1)  # (..., k)
     weighted = luminance @ G  # (..., k)

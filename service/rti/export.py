@@ -219,7 +219,7 @@ def _planes(u: np.ndarray, planes: PlaneMap) -> np.ndarray:
 def _basis_export(
     loaded: LoadedObject, factor: float, options: ExportOptions, hemisphere_rig: bool
 ) -> tuple[dict[str, Any], PlaneMap, np.ndarray | None]:
-    """PTM/HSH: info entries, the rgb planes, and the basis' Gram matrix for ``lrgb``."""
+    """PTM/HSH: info entries, the rgb planes, and for ``lrgb`` the basis at the lights."""
     lights = sample_lights()
     kind = "ptm" if options.type == "ptm" else ("hsh" if options.terms == 9 else "hsh2")
     A, c = _operator_rows(loaded, lights, factor, hemisphere_rig)
@@ -227,7 +227,7 @@ def _basis_export(
     B = light_basis(kind, lights)
     planes = fit_planes(T, t, fit_operator(B))
     info = {"type": options.type, "colorspace": options.colorspace, "lights": _flat(lights)}
-    return info, planes, (B.T @ B / B.shape[0] if options.colorspace == "lrgb" else None)
+    return info, planes, (B if options.colorspace == "lrgb" else None)
 
 
 def _pca_stride(loaded: LoadedObject) -> int:
@@ -299,24 +299,24 @@ def export_planes(
 @dataclass(frozen=True)
 class _Planes:
     """How an export's planes come from pixel vectors u: ``info`` entries, the linear map
-    (`PlaneMap`), the exposure factor, and for ``lrgb`` the basis' Gram matrix
+    (`PlaneMap`), the exposure factor, and for ``lrgb`` the basis at the fit's lights
     (`models.rti.colour.lrgb_planes` of the linear planes)."""
 
     info: dict[str, Any]
     linear: PlaneMap
     factor: float
-    gram: np.ndarray | None = None
+    basis: np.ndarray | None = None
 
     @property
     def count(self) -> int:
         k = self.linear.o.shape[0]
-        return k if self.gram is None else 3 + k // 3
+        return k if self.basis is None else 3 + k // 3
 
     def finish(self, values: np.ndarray) -> np.ndarray:
         """The planes of the linear map's values (P, k): themselves, or their lrgb."""
-        if self.gram is None:
+        if self.basis is None:
             return values
-        return lrgb_planes(values, self.gram).astype(np.float32)
+        return lrgb_planes(values, self.basis).astype(np.float32)
 
 
 def _plane_map(
@@ -331,10 +331,10 @@ def _plane_map(
         if options.type == "bln":
             info, planes = _bilinear_export(loaded, sample(), factor, options, hemisphere_rig)
             return _Planes(info, planes, factor)
-        info, planes, gram = _basis_export(loaded, factor, options, hemisphere_rig)
+        info, planes, basis = _basis_export(loaded, factor, options, hemisphere_rig)
     except BRDFModelError as exc:
         raise Unprocessable(str(exc)) from None
-    return _Planes(info, planes, factor, gram)
+    return _Planes(info, planes, factor, basis)
 
 
 def _header(
@@ -399,7 +399,7 @@ def _tiled_sample(loaded: LoadedObject, tile: int) -> np.ndarray:
     stride, parts = _pca_stride(loaded), []
     for x0, y0, x1, y1 in _regions(loaded, tile):
         check_time()
-        index = np.add.outer(np.arange(y0, y1) * loaded.width, np.arange(x0, x1)).ravel()
+        index = (np.arange(y0, y1)[:, None] * loaded.width + np.arange(x0, x1)[None, :]).ravel()
         keep = index % stride == 0
         if keep.any():
             parts.append(_read(loaded, x0, y0, x1, y1)[keep])

@@ -220,11 +220,10 @@ class TestLRGB:
         rng = np.random.default_rng(2)
         lights = hemisphere(10.0).vectors
         B = ptm_basis(lights)  # (N, 6)
-        G = B.T @ B / len(lights)
         luminance = rng.normal(size=(50, 6))
         colour = rng.uniform(0.2, 1.5, size=(50, 3))
         rgb = (luminance[:, :, None] * colour[:, None, :]).reshape(50, 18)  # plane 3 j + c
-        planes = lrgb_planes(rgb, G)
+        planes = lrgb_planes(rgb, B)
         # a colour times one luminance is the lrgb layout itself: decoded the same
         decoded = planes[:, :3, None] * (planes[:, 3:] @ B.T)[:, None, :]
         expected = np.einsum("pjc,nj->pcn", rgb.reshape(50, 6, 3), B)
@@ -236,7 +235,7 @@ class TestLRGB:
         B = ptm_basis(lights)
         rng = np.random.default_rng(3)
         rgb = rng.normal(size=(1, 18))
-        planes = lrgb_planes(rgb, B.T @ B / len(lights))
+        planes = lrgb_planes(rgb, B)
         shading = B @ planes[0, 3:]  # the luminance at the lights
         for c in range(3):
             relit = B @ rgb[0].reshape(6, 3)[:, c]
