@@ -112,10 +112,15 @@ _FIT_SAMPLE_PIXELS = 4096
 _BAND_PIXELS = 1 << 16
 #: The extra outputs of `models.estimators.BrdfEstimator.estimation` a pixel answers.
 _PIXEL_INCLUDES = frozenset({"weights", "error_std"})
+#: Values of kept integer frames converted to float32 at once for the content hash (16 MB).
+_HASH_BLOCK_VALUES = 1 << 22
 
 
 def object_id_of(estimator_id: str, v: np.ndarray) -> str:
     """Content id of an object: SHA-256 of its estimator id, shape, dtype and values.
+
+    Integer frames kept as they came (`service.images.pipeline.kept_frames`) are hashed as
+    the float32 values they read as, in blocks: the id does not depend on how they are kept.
 
     Parameters
     ----------
@@ -129,11 +134,16 @@ def object_id_of(estimator_id: str, v: np.ndarray) -> str:
     str
         64 hex digits.
     """
+    kept = v.dtype.kind in "ui"
+    dtype = np.dtype(np.float32) if kept else v.dtype
     digest = hashlib.sha256()
     digest.update(
-        canonical_json({"estimator_id": estimator_id, "shape": list(v.shape), "dtype": v.dtype.str})
+        canonical_json({"estimator_id": estimator_id, "shape": list(v.shape), "dtype": dtype.str})
     )
-    digest.update(memoryview(np.ascontiguousarray(v)).cast("B"))
+    rows = max(1, _HASH_BLOCK_VALUES // max(1, v[0].size)) if kept and len(v) else len(v)
+    for start in range(0, len(v), max(1, rows)):
+        block = np.ascontiguousarray(v[start : start + rows], dtype=dtype)
+        digest.update(memoryview(block).cast("B"))
     return digest.hexdigest()
 
 

@@ -182,33 +182,43 @@ class TestIntegerFramesKept:
     def test_an_object_of_kept_frames_serves_what_its_float32_values_serve(
         self, client, scene, data_dir
     ):
-        kept = _upload_frames(client, scene.raw)
+        # the float32 object first: its pixel and tiles, then it is deleted
         floats = _upload_frames(client, scene.raw.astype(np.float32))
-        assert kept.status_code == floats.status_code == 201, (kept.text, floats.text)
-        kept_id, float_id = kept.json()["id"], floats.json()["id"]
-        assert kept_id != float_id  # the id hashes the stack as stored, its dtype too
-        assert kept.json()["dtype"] == floats.json()["dtype"] == "float32"
+        assert floats.status_code == 201, floats.text
+        float_id, x, y = floats.json()["id"], 123, 201
+        float_pixel = client.get(f"/v1/objects/{float_id}/pixels/{x},{y}").json()["v"]
+        levels = (MAX_LEVEL, 9, 8, 0)
+        float_tiles = {level: _tiff(_wait_served(client, float_id, level)) for level in levels}
+        float_png = _tile(client, float_id, MAX_LEVEL, 1, 1).content
+        assert client.delete(f"/v1/objects/{float_id}").status_code == 204
+
+        kept = _upload_frames(client, scene.raw)
+        assert kept.status_code == 201, kept.text
+        kept_id = kept.json()["id"]
+        assert kept_id == float_id  # the id hashes the values as float32, not as kept
+        assert kept.json()["dtype"] == "float32"
         assert kept.json()["bytes"] < floats.json()["bytes"]
-        store = client.app.state.store
-        kept_row, float_row = store.get_object(kept_id), store.get_object(float_id)
+        kept_row = client.app.state.store.get_object(kept_id)
         assert kept_row.metadata["frames_dtype"] == "uint16"
-        assert "frames_dtype" not in float_row.metadata
         group = data_dir / "objects" / kept_row.location
         assert '"uint16"' in (group / f"level_{MAX_LEVEL}" / "zarr.json").read_text()
         # the group names its object, hashed while its chunks were written
         attributes = json.loads((group / "zarr.json").read_text())["attributes"]
         assert attributes["brdf_object"] == kept_id
         # the pixel vectors are the samples; tiles of every level, built ones included
-        x, y = 123, 201
         pixel = client.get(f"/v1/objects/{kept_id}/pixels/{x},{y}").json()
-        assert pixel["v"] == [scene.raw[:, y, x].astype(float).tolist()]
-        assert client.get(f"/v1/objects/{float_id}/pixels/{x},{y}").json()["v"] == pixel["v"]
-        for level in (MAX_LEVEL, 9, 8, 0):
-            a, b = (_tiff(_wait_served(client, i, level)) for i in (kept_id, float_id))
-            assert_allclose(a, b, rtol=FLOAT32_RTOL, atol=1e-3)
-        png = [_tile(client, i, MAX_LEVEL, 1, 1).content for i in (kept_id, float_id)]
-        steps = np.abs(np.subtract(*(imagecodecs.png_decode(p).astype(int) for p in png)))
+        assert pixel["v"] == [scene.raw[:, y, x].astype(float).tolist()] == float_pixel
+        for level in levels:
+            tile = _tiff(_wait_served(client, kept_id, level))
+            assert_allclose(tile, float_tiles[level], rtol=FLOAT32_RTOL, atol=1e-3)
+        png = _tile(client, kept_id, MAX_LEVEL, 1, 1).content
+        steps = np.abs(
+            np.subtract(*(imagecodecs.png_decode(p).astype(int) for p in (png, float_png)))
+        )
         assert steps.max() <= 1  # an 8-bit step at most (float32 rounding at the half)
+        # the same values as float32 again: the stored object, not a second one
+        again = _upload_frames(client, scene.raw.astype(np.float32))
+        assert again.status_code == 200 and again.json()["id"] == kept_id, again.text
 
     def test_dark_frames_normalise_to_float32_as_before(self, client, scene):
         object_id = _upload(client, scene, white=False).json()["id"]
