@@ -37,7 +37,8 @@ What it does, with our models only:
 Measured (December 2026, defaults: ``dielectrics`` x 24 normals within 85 degrees,
 49,152 fields, relative noise 0.02): least squares 4.29 degrees here (published 4.10);
 ours 6.99 by the moment alone (specular lobes pull it, `models.field_maps`), 2.39 after
-the Lambertian refinement, 1.99 after ward_fit (median 1.95, 90th percentile 2.79).
+the Lambertian refinement (2.40 at the 96 lights, `refine_normals_at_lights`), 1.99
+after ward_fit (median 1.95, 90th percentile 2.79).
 Tried on the way: 8 normals within 80 degrees gave 8.76 / 3.31 (the rim, tilts beyond 75
 degrees, was off by 4.4 degrees until the prior's normals reached it); mirror cones of
 12 / 20 / 30 / 40 degrees gave 3.44 / 3.30 / 3.01 / 2.75 with those 8 normals, and 40 /

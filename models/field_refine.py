@@ -32,7 +32,11 @@ estimator gives in one m x m product, instead of the field on the ~3 m seen dire
 Speed: the steps run batched in the rows' dtype (float32 stays float32), the 3 x 3
 systems solved in closed form (the adjugate), each row leaving the loop once its mask
 stops changing (the least squares depends on the mask only, so that normal is the fixed
-point); `python -m benchmarks.bench_fieldmaps` prints the figures.
+point). `python -m benchmarks.bench_fieldmaps --before 2fe128f` on 50,000 pixels of a
+49-light dome (3-degree domain, 101 seen directions, two cores at load 14): 30 s per Mpx
+wall where the per-block float64 masks and LAPACK solves took 332 on the same fields; at
+the lights 6.1 CPU s per Mpx in all (the m x m values, the start and the steps). On
+DiLiGenT's ball, at the lights 2.40 degrees, on the seen directions 2.39.
 
 Reference: Lambertian photometric stereo as least squares, R. J. Woodham, "Photometric
 method for determining surface orientation from multiple images", Optical Engineering
@@ -169,7 +173,18 @@ def refine_normals(
 
 
 class LightView(NamedTuple):
-    """What each of a rig's m lights sees of a field on the domain (`light_view`)."""
+    """What each of a rig's m lights sees of a field on the domain (`light_view`).
+
+    Examples
+    --------
+    A light split over three directions sees their weighted mean:
+
+    >>> from models.directions import distribution, hemisphere
+    >>> domain = hemisphere(10)
+    >>> view = light_view(distribution(domain, [[0.36, 0.48, 0.8]], [1.0])[None], domain)
+    >>> int(np.count_nonzero(view.average)), view.directions.round(2).tolist()
+    (3, [[0.36, 0.48, 0.8]])
+    """
 
     average: Array
     """(m, n): each light's distribution over the domain, its row summing to 1 (a
