@@ -21,9 +21,12 @@ from models.errors import OverflowRangeError
 __all__ = ["LinearOperator"]
 
 
-_BLOCK_BYTES = 1 << 18
-"""Output bytes per block in `Estimator.estimate` (256 KiB): small enough for the L2 cache
-and for one BLAS call on it to stay single-threaded, large enough to amortise the call."""
+_BLOCK_BYTES = 1 << 22
+"""Output bytes per block in `Estimator.estimate` (4 MiB), large enough to amortise the
+call: OpenBLAS threads a GEMM of more than 2^18 multiply-adds, and with 256 KiB blocks the
+fields of a 3-degree dome's 101 seen directions (49 lights, 50,000 pixels) took 9.3 CPU s
+per Mpx (55 s wall at load 11) in 77 multithreaded calls, against 0.72 (3.9 s) in 4 MiB
+blocks."""
 
 _MIN_BLOCK_ROWS = 512
 """Fewest rows per block whatever the output width: on a hemisphere domain (n = 2353) the
