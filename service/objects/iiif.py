@@ -34,7 +34,8 @@ Offers:
 
 - `IIIFError`: a request the Image API calls an error (400, rendered as a problem).
 - `IIIFNotFound`: a view segment that names no image service (404).
-- `SizeLimits`: ``maxArea``, ``maxWidth``, ``maxHeight`` of the answers.
+- `SizeLimits`: ``maxArea``, ``maxWidth``, ``maxHeight`` of the answers
+  (`SizeLimits.from_settings`: those of the settings, for objects and RTI planes alike).
 - `View`, `parse_view(segment)`: the view segment.
 - `info(loaded, base_uri, limits)`: the info.json document.
 - `parse_region`, `parse_size`, `parse_rotation`: the URI parts, validated against the
@@ -53,7 +54,7 @@ import json
 import math
 import re
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import imagecodecs
 import numpy as np
@@ -70,6 +71,9 @@ from service.objects.service import (
     level_shape,
     render_region,
 )
+
+if TYPE_CHECKING:
+    from service.settings import Settings
 
 __all__ = [
     "CONTEXT",
@@ -118,6 +122,12 @@ class SizeLimits:
     max_area: int
     max_width: int
     max_height: int
+
+    @classmethod
+    def from_settings(cls, settings: Settings) -> SizeLimits:
+        """The limits the settings give every image service (objects' and RTI planes')."""
+        side = settings.object_max_region_side
+        return cls(settings.object_max_region_pixels, side, side)
 
 
 #: A view's exposure: a factor on the object's values, ``auto``, or the capture's own.

@@ -495,11 +495,6 @@ _VIEW = Annotated[
 ]
 
 
-def _size_limits(settings: Settings) -> iiif.SizeLimits:
-    side = settings.object_max_region_side
-    return iiif.SizeLimits(settings.object_max_region_pixels, side, side)
-
-
 def _iiif_light(view: iiif.View, loaded: service.LoadedObject, settings: Settings) -> service.Light:
     light = service.parse_light(view.light, {}, view.illumination, settings)
     return service.resolve_light(loaded, light)
@@ -551,7 +546,7 @@ def iiif_info(
     loaded = loaded_object(catalogue, object_id)
     _iiif_light(iiif.parse_view(view), loaded, settings)  # a bad view fails here, not later
     base = str(request.url.replace(query=None)).removesuffix("/info.json")
-    document = iiif.info(loaded, base, _size_limits(settings))
+    document = iiif.info(loaded, base, iiif.SizeLimits.from_settings(settings))
     accept = request.headers.get("accept", "")
     media = _IIIF_MEDIA if "application/ld+json" in accept else "application/json"
     return OrjsonResponse(document, media_type=media)
@@ -595,7 +590,7 @@ def iiif_image(
     parsed = iiif.parse_view(view)
     light = _iiif_light(parsed, loaded, settings)
     box = iiif.parse_region(region, loaded.width, loaded.height)
-    shape = iiif.parse_size(size, box[2], box[3], _size_limits(settings))
+    shape = iiif.parse_size(size, box[2], box[3], iiif.SizeLimits.from_settings(settings))
     turn = iiif.parse_rotation(rotation)
     if quality not in iiif.QUALITIES:
         raise iiif.IIIFError(f"quality {quality!r} is not one of {list(iiif.QUALITIES)}")

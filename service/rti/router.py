@@ -31,7 +31,6 @@ from service.rigs.service import load_rig
 from service.rti import iiif
 from service.rti.brdf import fields_of, openlime_brdf_zip
 from service.rti.export import ExportOptions, export_planes, export_relight
-from service.settings import Settings
 
 __all__ = ["ZIP_MEDIA_TYPE", "router"]
 
@@ -233,11 +232,6 @@ def _export_of(name: str, object_id: str, catalogue: Catalogue) -> tuple[dict[st
     )
 
 
-def _limits(settings: Settings) -> Any:
-    side = settings.object_max_region_side
-    return iiif.SizeLimits(settings.object_max_region_pixels, side, side)
-
-
 @router.get(
     "/objects/{object_id}/rti/{export}/info.json",
     operation_id="getObjectRtiInfo",
@@ -283,7 +277,8 @@ def rti_plane_info(
     iiif.plane_image(codes, plane)  # an unknown plane is a 404 here
     base = str(request.url.replace(query=None)).removesuffix("/info.json")
     height, width = codes.shape[:2]
-    return OrjsonResponse(iiif.plane_info(width, height, base, _limits(settings)))
+    limits = iiif.SizeLimits.from_settings(settings)
+    return OrjsonResponse(iiif.plane_info(width, height, base, limits))
 
 
 @router.get(
@@ -316,6 +311,6 @@ def rti_plane_image(
     _, codes = _export_of(export, object_id, catalogue)
     image = iiif.plane_image(codes, plane)
     content, media_type = iiif.render_plane(
-        image, region, size, rotation, quality, format, _limits(settings)
+        image, region, size, rotation, quality, format, iiif.SizeLimits.from_settings(settings)
     )
     return Response(content, media_type=media_type)
