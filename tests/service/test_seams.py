@@ -191,7 +191,10 @@ def _linear_algebra(tree: ast.AST) -> Iterator[tuple[int, str]]:
         if isinstance(node, ast.BinOp | ast.AugAssign) and isinstance(node.op, ast.MatMult):
             yield node.lineno, "@"
         elif isinstance(node, ast.Attribute) and node.attr in _PRODUCTS:
-            yield node.lineno, node.attr
+            # numpy's own (np.einsum, np.linalg, x.dot), not a ufunc's np.add.outer
+            base = node.value.id if isinstance(node.value, ast.Name) else None
+            if node.attr in ("linalg", "dot") or base in ("np", "numpy", "scipy"):
+                yield node.lineno, node.attr
         elif isinstance(node, ast.Import | ast.ImportFrom):
             modules = [a.name for a in node.names] if isinstance(node, ast.Import) else []
             if isinstance(node, ast.ImportFrom) and node.module:
@@ -216,11 +219,12 @@ def test_the_linear_algebra_check_sees_products() -> None:
         "from scipy.linalg import solve\n"
         "y = W @ v\n"
         "z = np.einsum('ij,j', W, v) + image.dot(luma)\n"
-        "y = v * 2.0\n"
+        "y = v * 2.0 + np.add.outer(a, b)\n"
+        "n = np.linalg.norm(v)\n"
     )
     found = sorted(_linear_algebra(ast.parse(source)))
     assert found == [(2, "scipy.linalg"), (2, "scipy.linalg.solve"), (3, "@"), (4, "dot"),
-                     (4, "einsum")]  # fmt: skip
+                     (4, "einsum"), (6, "linalg")]  # fmt: skip
 
 
 def _kind_names() -> frozenset[str]:
