@@ -325,7 +325,9 @@ def calibrate_sensitivity(
     return s
 
 
-def white_response(H: ArrayLike, rho_white: float | ArrayLike = 1.0) -> NDArray[np.float64]:
+def white_response(
+    H: ArrayLike, rho_white: float | ArrayLike = 1.0, *, domain: Domain | None = None
+) -> NDArray[np.float64]:
     """Return the pixel values of a diffuse white reference under every illumination.
 
     A reference of luminance factor rho_white gives v_i = (H rho_white)_i; for a constant
@@ -335,12 +337,19 @@ def white_response(H: ArrayLike, rho_white: float | ArrayLike = 1.0) -> NDArray[
     spatial fall-off and the lens vignetting cancel) and multiplies by this response, which
     puts the result in the rig's pixel units.
 
+    On a hemisphere domain the l_i carry no cosine (docs/method.md, 'Hemisphere rigs'): a
+    white reference in the object's plane (normal +z) has the reflectance field
+    f(w) = rho_white max(0, w_z), so v_i = (H f)_i.
+
     Parameters
     ----------
     H : (m, n) array_like
         The system matrix.
     rho_white : float or (n,) array_like
         The reference's luminance factor (1 for a perfect diffuser), > 0.
+    domain : AngleGrid or DirectionSet, optional
+        H's domain; on a `DirectionSet` the reference's field carries the cosine of each
+        direction (default: an angle grid).
 
     Returns
     -------
@@ -358,6 +367,9 @@ def white_response(H: ArrayLike, rho_white: float | ArrayLike = 1.0) -> NDArray[
     --------
     >>> white_response(np.array([[0.5, 0.5], [0.2, 0.0]]), 0.9)
     array([0.9 , 0.18])
+    >>> dome = DirectionSet.from_vectors([[0, 0, 1], [0.6, 0, 0.8], [0, 0.6, 0.8]])
+    >>> white_response(np.array([[1.0, 0.0, 0.0], [0.0, 0.5, 0.5]]), domain=dome)
+    array([1. , 0.8])
     """
     H = matrix(H, "system matrix H")
     n = H.shape[1]
@@ -366,6 +378,10 @@ def white_response(H: ArrayLike, rho_white: float | ArrayLike = 1.0) -> NDArray[
         raise ShapeError(f"rho_white must be a number or have shape ({n},), got {rho.shape}")
     if np.any(rho <= 0.0):
         raise InvalidInputError(f"rho_white must be > 0 (a white reference reflects), got {rho}")
+    if isinstance(domain, DirectionSet):
+        if domain.n != n:
+            raise ShapeError(f"H has {n} columns but the domain has n = {domain.n} directions")
+        return H @ (np.broadcast_to(rho, (n,)) * np.maximum(domain.vectors[:, 2], 0.0))
     return H @ np.broadcast_to(rho, (n,))
 
 

@@ -346,7 +346,7 @@ def _prepare(
     dark_header = _probe_calibration(uploads.dark, header, frame_limits, "dark", (1, m))
     white_header = _probe_calibration(uploads.white, header, frame_limits, "white", (m,))
     try:
-        target_response = white_response(context.H, white_reflectance)
+        target_response = white_response(context.H, white_reflectance, domain=context.domain)
     except BRDFModelError:
         raise ImageRequestError(
             f"white_reflectance {white_reflectance} is not a positive number; expected the "
@@ -685,7 +685,7 @@ def relight_images(
             return float(scale)
         reference = encode.highlight_reference(images[t])
         if reference is None:  # nothing lit: a perfect diffuser under the target
-            reference = float(white_response(h_new)[t]) * (
+            reference = float(white_response(h_new, domain=context.domain)[t]) * (
                 1.0 if gain is None else float(np.max(gain))
             )
         return 65535.0 / reference if reference > 0 else 1.0

@@ -193,7 +193,7 @@ class LoadedObject:
     def relighting(self, light: Light) -> tuple[PixelMap, float]:
         """``(relit, white)`` of a light: the estimator's relighting map under it
         (`models.estimators.BrdfEstimator.relighting`) and the relit value of a perfect
-        diffuser of luminance factor 1 (``sum h_new``)."""
+        diffuser of luminance factor 1 in the object's plane (`models.system.white_response`)."""
         key = light.key
         with self._lock:
             hit = self._operators.get(key)
@@ -203,7 +203,8 @@ class LoadedObject:
         h_new = system_matrix(
             [illumination_from_spec(light.spec)], self.context.domain, self.context.sensitivity
         )
-        value = (self.context.estimator.relighting(h_new), float(white_response(h_new)[0]))
+        white = float(white_response(h_new, domain=self.context.domain)[0])
+        value = (self.context.estimator.relighting(h_new), white)
         with self._lock:
             self._operators[key] = value
             while len(self._operators) > _OPERATOR_CACHE:
@@ -324,7 +325,7 @@ def _exposure_reference(context: ImageContext, normalised: NormalisedStack) -> f
     """The object's response relative to a perfect diffuser's (1 with white frames)."""
     if normalised.white:
         return 1.0
-    white = white_response(context.H)  # (m,)
+    white = white_response(context.H, domain=context.domain)  # (m,)
     v = normalised.v.reshape(-1, context.m)
     step = max(1, v.shape[0] // _SAMPLE_PIXELS)
     p99 = np.percentile(v[::step].astype(np.float32, copy=False), 99.0, axis=0)
@@ -696,7 +697,7 @@ def _render_values(
     if reference is None:  # a layer in pixel units: a tenth of a white diffuser's brightest
         reference = (
             0.1
-            * float(np.max(white_response(context.H)))
+            * float(np.max(white_response(context.H, domain=context.domain)))
             * float(loaded.stored.metadata["exposure_reference"])
         )
     return pixel_map.rows(flat).reshape(shape), reference

@@ -12,6 +12,13 @@ The object tests share its service side here too: `train_estimator` (a Wiener es
 of its rig, in process), `open_object_client` (an app whose store holds that rig and
 estimator), `upload_object` and `object_fixtures` (a test module's ``scene``,
 ``estimator`` and ``client`` fixtures).
+
+Its hemisphere twin (``make_object(..., hemisphere=True)``, issue 18: both kinds of rig
+pass the same suites) is the same parameter map, facing the camera, under seven
+directional lights (`DOME_LIGHTS`) on a coarse 15-degree domain (`DOME_DOMAIN`): its
+reflectance fields f = rho max(0, n . w) (`models.reflectance.hemisphere`) through
+H = s L (`models.system.system_matrix`), and white frames of a perfect diffuser, whose
+field is max(0, w_z), under the same fall-off.
 """
 
 from __future__ import annotations
@@ -27,17 +34,24 @@ import pytest
 import tifffile
 from fastapi.testclient import TestClient
 
+from models.directions import hemisphere
+from models.domain import Domain, training_samples
 from models.estimators import Estimator, train
 from models.grid import AngleGrid
 from models.lights import SourceArray, illumination_to_spec
+from models.lights.hemisphere import directional_from_angles
 from models.noise import RelativeNoise
 from models.reflectance import WARD, sample_brdfs
+from models.reflectance.hemisphere import reflectance_field
+from models.sample_sets import sample_set
 from models.system import simulate_exact, system_matrix
 from service.app import create_app
 from service.settings import Settings
 from service.storage.base import StoredEstimator, StoredRig
 
 __all__ = [
+    "DOME_DOMAIN",
+    "DOME_LIGHTS",
     "ESTIMATOR_ID",
     "GRID",
     "ILLUMINATIONS",
@@ -68,13 +82,26 @@ TRAINING = {
     "rho_s": [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3],
     "alpha": [0.15, 0.2, 0.25, 0.3, 0.35],
 }
+#: The hemisphere twin's lights: seven directional lights, elevations 35 to 80 degrees on
+#: the golden angle, and its domain (n = 104).
+DOME_LIGHTS = tuple(
+    directional_from_angles((137.508 * i) % 360.0, 35.0 + 45.0 * i / 6.0) for i in range(7)
+)
+DOME_DOMAIN = hemisphere(15.0)
 DARK_LEVEL = 900.0
 FULL_SCALE = 40_000.0  # brightest noise-free value above the dark level
 NOISE_RELATIVE = 0.005
 
 
-def rig_definition(sensitivity: float) -> dict:
-    """The rig of the synthetic camera in the API's JSON form."""
+def rig_definition(sensitivity: float, *, hemisphere: bool = False) -> dict:
+    """The rig of the synthetic camera in the API's JSON form (or of its hemisphere twin)."""
+    if hemisphere:
+        return {
+            "label": "synthetic image dome",
+            "directions": {"hemisphere": {"resolution_deg": 15.0}},
+            "sensitivity": sensitivity,
+            "illuminations": [illumination_to_spec(light) for light in DOME_LIGHTS],
+        }
     return {
         "label": "synthetic image rig",
         "view_deg": VIEW_DEG,
@@ -93,7 +120,8 @@ class SyntheticObject:
     params : dict of str to (H, W) ndarray
         The true Ward parameters per pixel.
     brdf : (H, W, n) ndarray
-        The true luminance factors on the grid.
+        The true luminance factors on the grid (the hemisphere twin: the true
+        reflectance fields on its directions).
     sensitivity : float
         The camera sensitivity s of the rig (raw units per unit of sum rho E).
     H : (m, n) ndarray
@@ -108,6 +136,10 @@ class SyntheticObject:
         The dark frame.
     white : (m, H, W) uint16 ndarray
         The white-target frames.
+    domain : AngleGrid or DirectionSet
+        The rig's domain.
+    lights : tuple of dict
+        The rig's illuminations in the API's JSON form.
     """
 
     params: dict[str, np.ndarray]
@@ -119,9 +151,29 @@ class SyntheticObject:
     raw: np.ndarray
     dark: np.ndarray
     white: np.ndarray
+    domain: Domain = GRID
+    lights: tuple[dict, ...] = tuple(illumination_to_spec(i) for i in ILLUMINATIONS)
+
+    @property
+    def hemisphere(self) -> bool:
+        return not isinstance(self.domain, AngleGrid)
+
+    def rig_definition(self) -> dict:
+        """The object's rig in the API's JSON form."""
+        return rig_definition(self.sensitivity, hemisphere=self.hemisphere)
 
 
-def make_object(height: int = 32, width: int = 48, seed: int = 11) -> SyntheticObject:
+def _dome_units(params: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fields (H, W, n), pixel values at s = 1 (H, W, m) and a white diffuser's (m,)."""
+    fields = reflectance_field(WARD, DOME_DOMAIN.vectors, **params)  # batch (H, W)
+    H = system_matrix(DOME_LIGHTS, DOME_DOMAIN, 1.0)
+    white = H @ np.maximum(DOME_DOMAIN.vectors[:, 2], 0.0)
+    return fields, fields @ H.T, white
+
+
+def make_object(
+    height: int = 32, width: int = 48, seed: int = 11, *, hemisphere: bool = False
+) -> SyntheticObject:
     """Render the synthetic object (see the module docstring)."""
     rng = np.random.default_rng(seed)
     y, x = np.mgrid[0:height, 0:width]
@@ -131,10 +183,14 @@ def make_object(height: int = 32, width: int = 48, seed: int = 11) -> SyntheticO
         "rho_s": 0.02 + 0.25 * w,
         "alpha": np.where((x // 8 + y // 8) % 2 == 0, 0.2, 0.3),
     }
-    unit = simulate_exact(WARD, params, ILLUMINATIONS, VIEW_DEG)
-    white_unit = simulate_exact(
-        WARD, {"rho_d": 1.0, "rho_s": 0.0, "alpha": 0.2}, ILLUMINATIONS, VIEW_DEG
-    )
+    if hemisphere:
+        brdf, unit, white_unit = _dome_units(params)
+    else:
+        unit = simulate_exact(WARD, params, ILLUMINATIONS, VIEW_DEG)
+        white_unit = simulate_exact(
+            WARD, {"rho_d": 1.0, "rho_s": 0.0, "alpha": 0.2}, ILLUMINATIONS, VIEW_DEG
+        )
+        brdf = WARD.evaluate(GRID.radians, np.deg2rad(VIEW_DEG), **params)
     sensitivity = FULL_SCALE / float(max(unit.max(), white_unit.max()))
     v = sensitivity * unit
     white_v = sensitivity * white_unit
@@ -151,17 +207,19 @@ def make_object(height: int = 32, width: int = 48, seed: int = 11) -> SyntheticO
     noisy = signal * (1.0 + NOISE_RELATIVE * rng.standard_normal(signal.shape))
     raw = np.rint(dark + noisy).clip(0, 65535).astype(np.uint16)
     white = np.rint(dark + falloff * white_v[:, None, None]).clip(0, 65535).astype(np.uint16)
-    brdf = WARD.evaluate(GRID.radians, np.deg2rad(VIEW_DEG), **params)
+    lights, domain = (DOME_LIGHTS, DOME_DOMAIN) if hemisphere else (ILLUMINATIONS, GRID)
     return SyntheticObject(
         params=params,
         brdf=brdf,
         sensitivity=sensitivity,
-        H=system_matrix(ILLUMINATIONS, GRID, sensitivity),
+        H=system_matrix(lights, domain, sensitivity),
         v=v,
         falloff=falloff,
         raw=raw,
         dark=np.rint(dark).astype(np.uint16),
         white=white,
+        domain=domain,
+        lights=tuple(illumination_to_spec(light) for light in lights),
     )
 
 
@@ -195,6 +253,9 @@ ESTIMATOR_ID = "d" * 64
 
 def train_estimator(scene: SyntheticObject) -> Estimator:
     """A Wiener estimator of the scene's rig, trained in process."""
+    if scene.hemisphere:  # Ward fields facing the camera on the rig's directions
+        fields = training_samples(sample_set({"model": WARD, "parameters": TRAINING}), scene.domain)
+        return train("wiener", scene.H, samples=fields, noise=RelativeNoise(NOISE_RELATIVE))
     samples = sample_brdfs(WARD, GRID, VIEW_DEG, TRAINING)
     return train(
         "wiener",
@@ -213,7 +274,7 @@ def open_object_client(
     client = TestClient(app, raise_server_exceptions=False)
     client.__enter__()
     store = app.state.store
-    store.put_rig(StoredRig(RIG_ID, "synthetic", rig_definition(scene.sensitivity), "", scene.H))
+    store.put_rig(StoredRig(RIG_ID, "synthetic", scene.rig_definition(), "", scene.H))
     arrays, metadata = estimator.to_stored()
     store.put_estimator(
         StoredEstimator(ESTIMATOR_ID, RIG_ID, {"method": "wiener"}, metadata, "", arrays)

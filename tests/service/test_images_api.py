@@ -5,6 +5,10 @@ Real files written by tifffile, imagecodecs and numpy from a synthetic object
 forward model with a known fall-off, dark level and noise. The rig and a Wiener
 estimator (trained in process with `models.estimators.train`) are put into the app's
 real SQLite store; everything else goes through HTTP.
+
+The tests whose fixtures are ``kind_client``, ``kind_scene`` and ``kind_estimator`` run
+on the in-plane object and on its hemisphere twin (`make_object(hemisphere=True)`: the
+same map under seven directional lights, its fields on a 15-degree domain).
 """
 
 from __future__ import annotations
@@ -22,15 +26,18 @@ from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose, assert_array_equal
 
 from brdf_client.client import BRDFClient
+from models.domain import training_samples
 from models.estimators import train
 from models.lights import illumination_to_spec
 from models.model_fit import train_model_fit
 from models.noise import RelativeNoise
 from models.reflectance import WARD, sample_brdfs
+from models.sample_sets import sample_set
 from service.app import create_app
 from service.settings import Settings
 from service.storage.base import StoredEstimator, StoredRig
 from tests.service._images_synthetic import (
+    DOME_DOMAIN,
     GRID,
     ILLUMINATIONS,
     NOISE_RELATIVE,
@@ -39,7 +46,6 @@ from tests.service._images_synthetic import (
     make_object,
     npy_bytes,
     png_bytes,
-    rig_definition,
     tiff_bytes,
 )
 from tests.service.conftest import assert_problem
@@ -76,12 +82,36 @@ def estimator(scene):
     )
 
 
+@pytest.fixture(scope="module")
+def kind_scene(request):
+    """The in-plane object, then its hemisphere twin (parametrised by the conftest)."""
+    if request.param == "plane":
+        return request.getfixturevalue("scene")
+    return make_object(hemisphere=True)
+
+
+@pytest.fixture(scope="module")
+def kind_estimator(request, kind_scene):
+    """The Wiener estimator of ``kind_scene`` (the hemisphere's: Ward fields facing +z)."""
+    if not kind_scene.hemisphere:
+        return request.getfixturevalue("estimator")
+    fields = training_samples(sample_set({"model": WARD, "parameters": TRAINING}), DOME_DOMAIN)
+    return train("wiener", kind_scene.H, samples=fields, noise=RelativeNoise(NOISE_RELATIVE))
+
+
+@pytest.fixture
+def kind_client(tmp_path, kind_scene, kind_estimator):
+    client = _app(tmp_path, kind_scene, kind_estimator)
+    yield client
+    client.__exit__(None, None, None)
+
+
 def _app(tmp_path, scene, estimator, **settings):
     app = create_app(Settings(data_dir=tmp_path, **settings))
     client = TestClient(app)
     client.__enter__()
     store = app.state.store
-    store.put_rig(StoredRig(RIG_ID, "synthetic", rig_definition(scene.sensitivity), "", scene.H))
+    store.put_rig(StoredRig(RIG_ID, "synthetic", scene.rig_definition(), "", scene.H))
     arrays, metadata = estimator.to_stored()
     store.put_estimator(
         StoredEstimator(ESTIMATOR_ID, RIG_ID, {"method": "wiener"}, metadata, "", arrays)
@@ -118,11 +148,19 @@ def _estimate(client, files, **data):
 
 
 def _flat_fielded(scene):
-    """The pixel vectors (H, W, m) of the raw files, flat-fielded by the module's formula."""
+    """The pixel vectors (H, W, m) of the raw files, flat-fielded by the module's formula.
+
+    The white target's response is H f_white: f_white = 1 on a grid (H.sum(axis=1)), the
+    field max(0, w_z) of a diffuser facing the camera on the hemisphere.
+    """
     raw = scene.raw.astype(np.float64)
     dark = scene.dark.astype(np.float64)
     ratio = (raw - dark) / (scene.white.astype(np.float64) - dark)
-    return np.moveaxis(ratio * scene.H.sum(axis=1)[:, None, None], 0, -1)
+    if scene.hemisphere:
+        response = scene.H @ np.maximum(scene.domain.vectors[:, 2], 0.0)
+    else:
+        response = scene.H.sum(axis=1)
+    return np.moveaxis(ratio * response[:, None, None], 0, -1)
 
 
 def _rmse(a, b):
@@ -143,28 +181,31 @@ def _relight_tolerance(scene, estimator, i, observed, gain=1.0):
 
 class TestEstimateImages:
     def test_flat_fielded_maps_equal_the_in_process_estimate_and_approach_the_truth(
-        self, client, scene, estimator
+        self, kind_client, kind_scene, kind_estimator
     ):
-        response = _estimate(client, _parts(scene))
+        response = _estimate(kind_client, _parts(kind_scene))
         assert response.status_code == 200, response.text
         assert response.headers["content-type"] == "application/x-npy"
         maps = np.load(io.BytesIO(response.content), allow_pickle=False)
-        assert maps.shape == (32, 48, GRID.n)
+        assert maps.shape == (32, 48, kind_scene.domain.n)
         assert maps.dtype == np.float32
         assert_allclose(
-            maps, estimator.estimate(_flat_fielded(scene)), rtol=FLOAT32_RTOL, atol=FLOAT32_ATOL
+            maps,
+            kind_estimator.estimate(_flat_fielded(kind_scene)),
+            rtol=FLOAT32_RTOL,
+            atol=FLOAT32_ATOL,
         )
         assert "x-angles-deg" not in response.headers  # issue 8 item 6: no array in a header
-        assert _rmse(maps, scene.brdf) < PREDICTED_RMSE_FACTOR * estimator.predicted_rmse
+        assert _rmse(maps, kind_scene.brdf) < PREDICTED_RMSE_FACTOR * kind_estimator.predicted_rmse
 
-    def test_flat_field_beats_no_flat_field(self, client, scene):
-        flat = np.load(io.BytesIO(_estimate(client, _parts(scene)).content))
-        plain = np.load(io.BytesIO(_estimate(client, _parts(scene, white=False)).content))
-        assert _rmse(flat, scene.brdf) < 0.5 * _rmse(plain, scene.brdf)
+    def test_flat_field_beats_no_flat_field(self, kind_client, kind_scene):
+        flat = np.load(io.BytesIO(_estimate(kind_client, _parts(kind_scene)).content))
+        plain = np.load(io.BytesIO(_estimate(kind_client, _parts(kind_scene, white=False)).content))
+        assert _rmse(flat, kind_scene.brdf) < 0.5 * _rmse(plain, kind_scene.brdf)
 
-    def test_png_parts_npy_stack_and_multi_page_tiff_agree(self, client, scene):
+    def test_png_parts_npy_stack_and_multi_page_tiff_agree(self, kind_client, kind_scene):
         results = [
-            np.load(io.BytesIO(_estimate(client, _parts(scene, images=kind)).content))
+            np.load(io.BytesIO(_estimate(kind_client, _parts(kind_scene, images=kind)).content))
             for kind in ("tiff", "png", "npy")
         ]
         assert_allclose(results[1], results[0], rtol=0, atol=0)
@@ -223,94 +264,102 @@ class TestEstimateImages:
             assert_allclose(npz["H"], scene.H)
         assert_allclose(v @ W.T + b, full, rtol=1e-4, atol=1e-4)
 
-    def test_white_reflectance_scales_the_flat_fielded_maps(self, client, scene):
-        full = np.load(io.BytesIO(_estimate(client, _parts(scene)).content))
+    def test_white_reflectance_scales_the_flat_fielded_maps(self, kind_client, kind_scene):
+        full = np.load(io.BytesIO(_estimate(kind_client, _parts(kind_scene)).content))
         half = np.load(
-            io.BytesIO(_estimate(client, _parts(scene), white_reflectance="0.5").content)
+            io.BytesIO(_estimate(kind_client, _parts(kind_scene), white_reflectance="0.5").content)
         )
         assert_allclose(half, 0.5 * full, rtol=FLOAT32_RTOL, atol=FLOAT32_ATOL)
 
-    def test_dark_frame_count_must_be_one_or_m(self, client, scene):
-        files = _parts(scene, dark=False)
-        dark = np.repeat(scene.dark[None], 3, axis=0)
+    def test_dark_frame_count_must_be_one_or_m(self, kind_client, kind_scene):
+        files = _parts(kind_scene, dark=False)
+        dark = np.repeat(kind_scene.dark[None], 3, axis=0)
         files.append(("dark", ("dark.tif", tiff_bytes(dark), "image/tiff")))
-        assert_problem(_estimate(client, files), 422, "3 dark frame(s)", "expected 1 or 7")
+        assert_problem(_estimate(kind_client, files), 422, "3 dark frame(s)", "expected 1 or 7")
 
-    def test_not_multipart_is_415(self, client):
+    def test_not_multipart_is_415(self, kind_client):
         assert_problem(
-            client.post(f"/v1/estimators/{ESTIMATOR_ID}/estimate/images", json={}),
+            kind_client.post(f"/v1/estimators/{ESTIMATOR_ID}/estimate/images", json={}),
             415,
             "multipart/form-data",
         )
 
-    def test_malformed_multipart_is_400_saying_what_is_expected(self, client):
+    def test_malformed_multipart_is_400_saying_what_is_expected(self, kind_client):
         files = [("images", ("s.npy", npy_bytes(np.ones((2, 2, 2), np.float32)), "x/y"))]
         fields = {f"field_{i}": "1" for i in range(30)}  # over the 16 text fields allowed
-        body = assert_problem(_estimate(client, files, **fields), 400, "multipart")
+        body = assert_problem(_estimate(kind_client, files, **fields), 400, "multipart")
         assert "text fields" in body["detail"] and "JSON" not in body["detail"]
-        response = client.post(
+        response = kind_client.post(
             f"/v1/estimators/{ESTIMATOR_ID}/estimate/images",
             content=b"--x\r\n",
             headers={"content-type": "multipart/form-data"},  # no boundary
         )
         assert "JSON" not in assert_problem(response, 400, "multipart/form-data with")["detail"]
 
-    def test_unknown_format_is_415_listing_the_accepted_ones(self, client):
+    def test_unknown_format_is_415_listing_the_accepted_ones(self, kind_client):
         files = [("images", ("photo.gif", b"GIF89a data", "image/gif"))]
-        body = assert_problem(_estimate(client, files), 415, "photo.gif", "TIFF", "PNG", ".npy")
+        body = assert_problem(
+            _estimate(kind_client, files), 415, "photo.gif", "TIFF", "PNG", ".npy"
+        )
         assert body["accepted"] == ["image/tiff", "image/png", "image/jpeg", "application/x-npy"]
 
-    def test_mismatched_shapes_are_422_naming_the_odd_image(self, client, scene):
-        files = _parts(scene, images="png", dark=False, white=False)
-        files[4] = ("images", ("obj_05.png", png_bytes(scene.raw[4, :, :40].copy()), "image/png"))
-        assert_problem(_estimate(client, files), 422, "obj_05.png", "32 x 40")
+    def test_mismatched_shapes_are_422_naming_the_odd_image(self, kind_client, kind_scene):
+        files = _parts(kind_scene, images="png", dark=False, white=False)
+        files[4] = (
+            "images",
+            ("obj_05.png", png_bytes(kind_scene.raw[4, :, :40].copy()), "image/png"),
+        )
+        assert_problem(_estimate(kind_client, files), 422, "obj_05.png", "32 x 40")
 
-    def test_wrong_number_of_images_is_422_naming_m(self, client, scene):
-        files = [("images", ("stack.tif", tiff_bytes(scene.raw[:5]), "image/tiff"))]
-        assert_problem(_estimate(client, files), 422, "m = 7")
+    def test_wrong_number_of_images_is_422_naming_m(self, kind_client, kind_scene):
+        files = [("images", ("stack.tif", tiff_bytes(kind_scene.raw[:5]), "image/tiff"))]
+        assert_problem(_estimate(kind_client, files), 422, "m = 7")
         files = [
-            ("images", ("stack.tif", tiff_bytes(np.concatenate([scene.raw] * 2)), "image/tiff"))
+            (
+                "images",
+                ("stack.tif", tiff_bytes(np.concatenate([kind_scene.raw] * 2)), "image/tiff"),
+            )
         ]
-        assert_problem(_estimate(client, files), 422, "m = 7")
+        assert_problem(_estimate(kind_client, files), 422, "m = 7")
 
-    def test_truncated_png_is_400_and_the_server_keeps_serving(self, client, scene):
-        files = _parts(scene, images="png", dark=False, white=False)
+    def test_truncated_png_is_400_and_the_server_keeps_serving(self, kind_client, kind_scene):
+        files = _parts(kind_scene, images="png", dark=False, white=False)
         name, (filename, data, media) = files[2]
         files[2] = (name, (filename, data[: len(data) // 2], media))
-        assert_problem(_estimate(client, files), 400, "obj_03.png")
-        assert _estimate(client, _parts(scene)).status_code == 200
+        assert_problem(_estimate(kind_client, files), 400, "obj_03.png")
+        assert _estimate(kind_client, _parts(kind_scene)).status_code == 200
 
-    def test_decompression_bomb_header_is_413_before_decoding(self, client, scene):
+    def test_decompression_bomb_header_is_413_before_decoding(self, kind_client, kind_scene):
         bomb = bytearray(png_bytes(np.zeros((8, 8), np.uint16)))
         bomb[16:24] = struct.pack(">II", 300_000, 300_000)
         files = [("images", ("bomb.png", bytes(bomb), "image/png"))]
-        body = assert_problem(_estimate(client, files), 413, "300000 x 300000", "bomb.png")
+        body = assert_problem(_estimate(kind_client, files), 413, "300000 x 300000", "bomb.png")
         assert body["setting"] == "image_max_frame_pixels"
-        assert _estimate(client, _parts(scene)).status_code == 200
+        assert _estimate(kind_client, _parts(kind_scene)).status_code == 200
 
-    def test_unknown_estimator_is_404(self, client, scene):
-        response = client.post(
-            "/v1/estimators/" + "c" * 64 + "/estimate/images", files=_parts(scene)
+    def test_unknown_estimator_is_404(self, kind_client, kind_scene):
+        response = kind_client.post(
+            "/v1/estimators/" + "c" * 64 + "/estimate/images", files=_parts(kind_scene)
         )
         assert_problem(response, 404)
 
-    def test_a_deleted_estimator_is_404_though_it_was_cached(self, client, scene):
-        assert _estimate(client, _parts(scene)).status_code == 200  # now in the cache
-        assert client.delete(f"/v1/estimators/{ESTIMATOR_ID}").status_code == 204
-        assert_problem(_estimate(client, _parts(scene)), 404, ESTIMATOR_ID)
+    def test_a_deleted_estimator_is_404_though_it_was_cached(self, kind_client, kind_scene):
+        assert _estimate(kind_client, _parts(kind_scene)).status_code == 200  # now in the cache
+        assert kind_client.delete(f"/v1/estimators/{ESTIMATOR_ID}").status_code == 204
+        assert_problem(_estimate(kind_client, _parts(kind_scene)), 404, ESTIMATOR_ID)
 
     def test_angle_off_the_grid_is_422(self, client, scene):
         assert_problem(_estimate(client, _parts(scene), angles_deg="0,41"), 422, "41", "grid")
 
-    def test_bad_format_option_is_422(self, client, scene):
-        assert_problem(_estimate(client, _parts(scene), format="jpeg"), 422, "format")
+    def test_bad_format_option_is_422(self, kind_client, kind_scene):
+        assert_problem(_estimate(kind_client, _parts(kind_scene), format="jpeg"), 422, "format")
 
-    def test_white_not_brighter_than_dark_is_422(self, client, scene):
-        files = _parts(scene, white=False)
-        white = scene.white.copy()
+    def test_white_not_brighter_than_dark_is_422(self, kind_client, kind_scene):
+        files = _parts(kind_scene, white=False)
+        white = kind_scene.white.copy()
         white[3, 4, 5] = 0
         files.append(("white", ("white.tif", tiff_bytes(white), "image/tiff")))
-        assert_problem(_estimate(client, files), 422, "white frame 4", "row 4, column 5")
+        assert_problem(_estimate(kind_client, files), 422, "white frame 4", "row 4, column 5")
 
 
 class _CountingStore:
@@ -354,7 +403,7 @@ class TestChannelSensitivity:
     @pytest.fixture
     def colour(self, tmp_path, scene, estimator):
         client = _app(tmp_path, scene, estimator)
-        definition = rig_definition(scene.sensitivity) | {"channel_sensitivity": list(self.GAINS)}
+        definition = scene.rig_definition() | {"channel_sensitivity": list(self.GAINS)}
         store = client.app.state.store
         store.put_rig(StoredRig("f" * 64, "colour", definition, "", scene.H))
         arrays, metadata = estimator.to_stored()
@@ -465,25 +514,27 @@ class TestRelight:
             data={"targets": json.dumps(targets), **data},
         )
 
-    def test_the_own_illuminations_reproduce_the_input_images(self, client, scene, estimator):
-        targets = [illumination_to_spec(illumination) for illumination in ILLUMINATIONS]
-        response = self._relight(client, _parts(scene), targets, format="npy")
+    def test_the_own_illuminations_reproduce_the_input_images(
+        self, kind_client, kind_scene, kind_estimator
+    ):
+        targets = [spec for spec in kind_scene.lights]
+        response = self._relight(kind_client, _parts(kind_scene), targets, format="npy")
         assert response.status_code == 200, response.text
         relit = np.load(io.BytesIO(response.content))
-        assert relit.shape == (len(ILLUMINATIONS), 32, 48)
-        inputs = _flat_fielded(scene)  # the input images in the rig's units
-        for i in range(len(ILLUMINATIONS)):
+        assert relit.shape == (len(kind_scene.lights), 32, 48)
+        inputs = _flat_fielded(kind_scene)  # the input images in the rig's units
+        for i in range(len(kind_scene.lights)):
             observed = inputs[..., i]
             error = _rmse(relit[i], observed)
-            assert error < _relight_tolerance(scene, estimator, i, observed)
+            assert error < _relight_tolerance(kind_scene, kind_estimator, i, observed)
             # and far closer than the neighbouring illumination's image
-            assert error < 0.2 * _rmse(inputs[..., (i + 1) % len(ILLUMINATIONS)], observed)
+            assert error < 0.2 * _rmse(inputs[..., (i + 1) % len(kind_scene.lights)], observed)
 
-    def test_png_is_the_rounded_clipped_16_bit_value(self, client, scene):
-        target = [illumination_to_spec(ILLUMINATIONS[2])]
-        files = _parts(scene, white=False)
-        exact = np.load(io.BytesIO(self._relight(client, files, target, format="npy").content))
-        response = self._relight(client, files, target, scale="1.5")
+    def test_png_is_the_rounded_clipped_16_bit_value(self, kind_client, kind_scene):
+        target = [kind_scene.lights[2]]
+        files = _parts(kind_scene, white=False)
+        exact = np.load(io.BytesIO(self._relight(kind_client, files, target, format="npy").content))
+        response = self._relight(kind_client, files, target, scale="1.5")
         assert response.status_code == 200, response.text
         assert response.headers["content-type"] == "image/png"
         png = imagecodecs.png_decode(response.content)

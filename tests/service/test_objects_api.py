@@ -4,6 +4,10 @@ The synthetic object of `tests.service._images_synthetic` (a Ward map rendered t
 the rig's ray-exact forward model, with fall-off, dark level and noise, as 16-bit TIFF
 and PNG files) is uploaded through ``POST /v1/objects``; tiles and pixels are compared
 with the flat-fielded pixel vectors and `models` computed in process.
+
+The tests whose fixtures are ``kind_client``, ``kind_scene``, ``kind_estimator`` and
+``kind_object_id`` run on the in-plane object and on its hemisphere twin
+(`make_object(hemisphere=True)`).
 """
 
 from __future__ import annotations
@@ -64,9 +68,9 @@ HEIGHT, WIDTH = 260, 300  # 2 x 2 tiles at full resolution, max_level 9
 PROBLEM = "application/problem+json"
 
 
-def make_scene():
+def make_scene(*, hemisphere: bool = False):
     """The synthetic object of these tests (2 x 2 tiles at full resolution)."""
-    return make_object(height=HEIGHT, width=WIDTH)
+    return make_object(height=HEIGHT, width=WIDTH, hemisphere=hemisphere)
 
 
 @pytest.fixture(scope="module")
@@ -111,16 +115,53 @@ def object_id(client, scene):
     return response.json()["id"]
 
 
+@pytest.fixture(scope="module")
+def kind_scene(request):
+    """The in-plane object, then its hemisphere twin (parametrised by the conftest)."""
+    if request.param == "plane":
+        return request.getfixturevalue("scene")
+    return make_scene(hemisphere=True)
+
+
+@pytest.fixture(scope="module")
+def kind_estimator(request, kind_scene):
+    if not kind_scene.hemisphere:
+        return request.getfixturevalue("estimator")
+    return train_estimator(kind_scene)
+
+
+@pytest.fixture
+def kind_client(store_settings, kind_scene, kind_estimator):
+    client = _open(store_settings, kind_scene, kind_estimator)
+    yield client
+    client.__exit__(None, None, None)
+
+
+@pytest.fixture
+def kind_object_id(kind_client, kind_scene):
+    response = _upload(kind_client, kind_scene)
+    assert response.status_code == 201, response.text
+    return response.json()["id"]
+
+
 def _flat_fielded(scene):
-    """(H, W, m) pixel vectors of the raw files flat-fielded by the documented formula."""
+    """(H, W, m) pixel vectors of the raw files flat-fielded by the documented formula.
+
+    The white target's response is H f_white: f_white = 1 on a grid, the field
+    max(0, w_z) of a diffuser facing the camera on the hemisphere.
+    """
     raw = scene.raw.astype(np.float64)
     dark = scene.dark.astype(np.float64)
     ratio = (raw - dark) / (scene.white.astype(np.float64) - dark)
-    return np.moveaxis(ratio * scene.H.sum(axis=1)[:, None, None], 0, -1)
+    if scene.hemisphere:
+        response = scene.H @ np.maximum(scene.domain.vectors[:, 2], 0.0)
+    else:
+        response = scene.H.sum(axis=1)
+    return np.moveaxis(ratio * response[:, None, None], 0, -1)
 
 
 def _h_new(scene, spec):
-    return system_matrix([illumination_from_spec(spec)], GRID, scene.sensitivity)[0]
+    return system_matrix([illumination_from_spec(spec)], scene.domain, scene.sensitivity)[0]
 
 
 def _relit(scene, estimator, v, spec):
@@ -203,7 +244,8 @@ def test_estimate_images_warns_of_raw_counts_without_white_frames(client, scene)
 
 
 class TestCreateObject:
-    def test_201_then_200_for_the_same_upload_with_its_metadata(self, client, scene):
+    def test_201_then_200_for_the_same_upload_with_its_metadata(self, kind_client, kind_scene):
+        client, scene = kind_client, kind_scene
         first = _upload(client, scene, label="vase")
         assert first.status_code == 201, first.text
         body = first.json()
@@ -253,7 +295,8 @@ class TestCreateObject:
         )
         assert client.get("/v1/objects").json()["total"] == 2
 
-    def test_get_and_list(self, client, scene, object_id):
+    def test_get_and_list(self, kind_client, kind_object_id):
+        client, object_id = kind_client, kind_object_id
         got = client.get(f"/v1/objects/{object_id}")
         assert got.status_code == 200
         assert got.json()["id"] == object_id
@@ -286,7 +329,8 @@ class TestCreateObject:
         response = client.post("/v1/objects", files=files, data={"estimator_id": ESTIMATOR_ID})
         _problem(response, 422, "'image'", "images")
 
-    def test_wrong_frame_count_is_422_and_nothing_is_stored(self, client, scene):
+    def test_wrong_frame_count_is_422_and_nothing_is_stored(self, kind_client, kind_scene):
+        client, scene = kind_client, kind_scene
         files = [("images", ("stack.tif", tiff_bytes(scene.raw[:3]), "image/tiff"))]
         response = client.post("/v1/objects", files=files, data={"estimator_id": ESTIMATOR_ID})
         _problem(response, 422, "m = 7")
@@ -374,7 +418,8 @@ class TestCreateObject:
 
 
 class TestDeleteObject:
-    def test_delete_removes_row_and_chunks(self, client, object_id, data_dir):
+    def test_delete_removes_row_and_chunks(self, kind_client, kind_object_id, data_dir):
+        client, object_id = kind_client, kind_object_id
         assert len(os.listdir(data_dir / "objects")) == 1
         assert client.delete(f"/v1/objects/{object_id}").status_code == 204
         assert os.listdir(data_dir / "objects") == []
@@ -393,9 +438,17 @@ class TestDeleteObject:
 
 class TestTiles:
     def test_full_resolution_tile_is_the_relit_flat_fielded_stack(
-        self, client, scene, estimator, object_id
+        self, kind_client, kind_scene, kind_estimator, kind_object_id
     ):
+        client, scene, estimator, object_id = (
+            kind_client,
+            kind_scene,
+            kind_estimator,
+            kind_object_id,
+        )
         spec = {"source_array": {"centre_deg": 20, "distance_cm": 12}}
+        if scene.hemisphere:
+            spec = {"directional": {"direction": [0.3, 0.2, 0.9]}}
         response = _tile(client, object_id, 9, 1, 0, "tif", light=json.dumps(spec))
         assert response.status_code == 200, response.text
         assert response.headers["content-type"] == "image/tiff"
@@ -486,7 +539,8 @@ class TestTiles:
         assert again.headers["etag"] == tag
 
     @pytest.mark.parametrize("form", ['"x", W/{tag}', '{tag} , "y"', "*"])
-    def test_if_none_match_lists_weak_tags_and_star(self, client, object_id, form):
+    def test_if_none_match_lists_weak_tags_and_star(self, kind_client, kind_object_id, form):
+        client, object_id = kind_client, kind_object_id
         tag = _tile(client, object_id, 9, 0, 0).headers["etag"]
         again = client.get(
             f"/v1/objects/{object_id}/tiles/9/0/0.png",
@@ -552,7 +606,8 @@ class TestPixels:
         # and the estimate is near the truth there
         assert np.sqrt(np.mean((np.asarray(body["brdf"]) - scene.brdf[201, 17]) ** 2)) < 0.1
 
-    def test_errors(self, client, object_id):
+    def test_errors(self, kind_client, kind_object_id):
+        client, object_id = kind_client, kind_object_id
         _problem(client.get(f"/v1/objects/{object_id}/pixels/300,0"), 404, "x 0 to 299")
         _problem(client.get(f"/v1/objects/{object_id}/pixels/0,260"), 404, "y 0 to 259")
         _problem(client.get(f"/v1/objects/{object_id}/pixels/a,b"), 422)
