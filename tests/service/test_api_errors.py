@@ -10,7 +10,7 @@ from fastapi.testclient import TestClient
 
 from service.deps import get_store
 from service.storage.base import IntegrityError, StorageUnavailableError
-from tests.service.conftest import SMALL_RIG, assert_problem, both_stores
+from tests.service.conftest import SMALL_RIG, RigKind, assert_problem, both_rigs, both_stores
 
 #: Every test here runs on SQLite and on PostgreSQL.
 pytestmark = both_stores
@@ -69,14 +69,32 @@ class TestEnvelope:
         assert all(error["msg"] and error["type"] for error in body["errors"])
         assert "body.view_deg" in body["detail"]
 
-    def test_locations_are_json_paths_of_the_body(self, client: TestClient) -> None:
-        rig = dict(SMALL_RIG, illuminations=[{"point_sources": [{"x_cm": 1e9, "z_cm": 1.0}]}])
-        body = assert_problem(client.post("/v1/rigs", json=rig), 422)
-        assert body["errors"][0]["loc"] == ["body", "illuminations", 0, "point_sources", 0, "x_cm"]
-        assert "body.illuminations[0].point_sources[0].x_cm" in body["detail"]
+    @both_rigs
+    def test_locations_are_json_paths_of_the_body(
+        self, client: TestClient, rig_kind: RigKind
+    ) -> None:
+        if rig_kind.hemisphere:
+            light = {"point": {"position_cm": [1e9, 0.0, 1.0]}}
+            path = ["illuminations", 0, "point", "position_cm", 0]
+            written = "body.illuminations[0].point.position_cm[0]"
+        else:
+            light = {"point_sources": [{"x_cm": 1e9, "z_cm": 1.0}]}
+            path = ["illuminations", 0, "point_sources", 0, "x_cm"]
+            written = "body.illuminations[0].point_sources[0].x_cm"
+        body = assert_problem(
+            client.post("/v1/rigs", json=rig_kind.rig(illuminations=[light])), 422
+        )
+        assert body["errors"][0]["loc"] == ["body", *path]
+        assert written in body["detail"]
 
-    def test_domain_errors_name_their_kind(self, client: TestClient) -> None:
-        rig = dict(SMALL_RIG, angles_deg={"start": 50, "stop": 80, "step": 10})
+    @both_rigs
+    def test_domain_errors_name_their_kind(self, client: TestClient, rig_kind: RigKind) -> None:
+        if rig_kind.hemisphere:  # a light at 10 degrees of elevation, a cap of directions
+            cap = [[0, 0, 1], [1, 0, 1], [-1, 0, 1], [0, 1, 1], [0, -1, 1]]
+            light = {"directional": {"direction": [1, 0, 0.18]}}
+            rig = rig_kind.rig(directions=cap, illuminations=[light])
+        else:
+            rig = dict(SMALL_RIG, angles_deg={"start": 50, "stop": 80, "step": 10})
         body = assert_problem(client.post("/v1/rigs", json=rig), 422)
         assert body["error"] == "RayOffGridError"
         assert body["type"].endswith("/unprocessable")

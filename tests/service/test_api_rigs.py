@@ -1,4 +1,7 @@
-"""The rig endpoints: register, list, read, delete, system matrix, simulate."""
+"""The rig endpoints: register, list, read, delete, system matrix, simulate.
+
+The tests marked ``both_rigs`` run on the in-plane and on the hemisphere rig of conftest.
+"""
 
 from __future__ import annotations
 
@@ -18,7 +21,9 @@ from tests.service.conftest import (
     SMALL_RIG,
     WIENER_REQUEST,
     ClientFactory,
+    RigKind,
     assert_problem,
+    both_rigs,
     both_stores,
     load_npy,
     small_rig,
@@ -240,14 +245,17 @@ class TestRegisterRig:
 
 
 class TestContract:
-    def test_bodies_match_the_documented_schemas(self, client: TestClient, rig_id: str) -> None:
+    @both_rigs
+    def test_bodies_match_the_documented_schemas(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
         from service.rigs.schemas import RigOut, RigPage, SimulateOut, SystemMatrixOut
 
         RigOut.model_validate(client.get(f"/v1/rigs/{rig_id}").json())
         RigPage.model_validate(client.get("/v1/rigs").json())
         SystemMatrixOut.model_validate(client.get(f"/v1/rigs/{rig_id}/system-matrix").json())
         for request in (
-            {"brdfs": [[0.5] * 9]},
+            {"brdfs": [[0.5] * rig_kind.n]},
             {"model": "ward", "parameters": {"rho_d": 0.5, "rho_s": 0.1, "alpha": 0.2}},
         ):
             body = client.post(f"/v1/rigs/{rig_id}/simulate", json=request).json()
@@ -294,6 +302,7 @@ class TestGetRig:
 
 
 class TestDeleteRig:
+    @both_rigs
     def test_delete(self, client: TestClient, rig_id: str) -> None:
         response = client.delete(f"/v1/rigs/{rig_id}")
         assert response.status_code == 204
@@ -303,6 +312,7 @@ class TestDeleteRig:
     def test_unknown_id_is_404(self, client: TestClient) -> None:
         assert_problem(client.delete("/v1/rigs/" + "f" * 64), 404)
 
+    @both_rigs
     def test_with_estimators_is_409_unless_cascade(
         self, client: TestClient, rig_id: str, wiener_id: str
     ) -> None:
@@ -316,11 +326,14 @@ class TestDeleteRig:
         assert_problem(response, 404)
 
 
+@both_rigs
 class TestSystemMatrix:
-    def test_json_is_the_models_matrix(self, client: TestClient, rig_id: str) -> None:
+    def test_json_is_the_models_matrix(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
         body = client.get(f"/v1/rigs/{rig_id}/system-matrix").json()
-        assert (body["m"], body["n"]) == (5, 9)
-        assert_allclose(np.array(body["H"]), _models_H(SMALL_RIG), rtol=SAME_COMPUTATION_RTOL)
+        assert (body["m"], body["n"]) == (5, rig_kind.n)
+        assert_allclose(np.array(body["H"]), rig_kind.H(), rtol=SAME_COMPUTATION_RTOL)
 
     def test_npy_is_the_stored_matrix_exactly(self, client: TestClient, rig_id: str) -> None:
         response = client.get(
@@ -372,11 +385,12 @@ class TestSystemMatrix:
 
 
 class TestSimulate:
-    def test_brdfs_give_H_rho(self, client: TestClient, rig_id: str) -> None:
-        rho = np.linspace(0.1, 0.9, 18).reshape(2, 9)
+    @both_rigs
+    def test_brdfs_give_H_rho(self, client: TestClient, rig_id: str, rig_kind: RigKind) -> None:
+        rho = np.linspace(0.1, 0.9, 2 * rig_kind.n).reshape(2, rig_kind.n)
         body = client.post(f"/v1/rigs/{rig_id}/simulate", json={"brdfs": rho.tolist()}).json()
-        assert_allclose(np.array(body["pixels"]), rho @ _models_H(SMALL_RIG).T, rtol=1e-12)
-        assert body["brdf"] is None and body["noise"] is None
+        assert_allclose(np.array(body["pixels"]), rho @ rig_kind.H().T, rtol=1e-12)
+        assert body.get(rig_kind.field) is None and body["noise"] is None
 
     def test_model_parameters_on_the_grid(self, client: TestClient, rig_id: str) -> None:
         parameters = {"rho_d": [0.2, 0.5], "rho_s": 0.1, "alpha": [0.2]}
@@ -402,6 +416,7 @@ class TestSimulate:
         assert body["exact"] is True
         assert_allclose(np.array(body["pixels"]), expected, rtol=1e-12)
 
+    @both_rigs
     def test_seeded_noise_is_reproducible(self, client: TestClient, rig_id: str) -> None:
         request = {
             "model": "ward",
@@ -419,44 +434,53 @@ class TestSimulate:
         assert not np.allclose(first, clean)
         assert_allclose(first, clean, rtol=0.5)  # 5 % noise stays well within 50 %
 
-    def test_npy_response(self, client: TestClient, rig_id: str) -> None:
+    @both_rigs
+    def test_npy_response(self, client: TestClient, rig_id: str, rig_kind: RigKind) -> None:
         response = client.post(
             f"/v1/rigs/{rig_id}/simulate",
-            json={"brdfs": [[0.5] * 9]},
+            json={"brdfs": [[0.5] * rig_kind.n]},
             headers={"accept": "application/x-npy"},
         )
         assert load_npy(response.content).shape == (1, 5)
 
+    @both_rigs
     def test_brdf_of_the_wrong_length_is_422_naming_n(
-        self, client: TestClient, rig_id: str
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
     ) -> None:
         response = client.post(f"/v1/rigs/{rig_id}/simulate", json={"brdfs": [[0.5] * 4]})
-        assert_problem(response, 422, "9")
+        assert_problem(response, 422, str(rig_kind.n))
 
-    def test_ragged_brdfs_are_422(self, client: TestClient, rig_id: str) -> None:
-        response = client.post(f"/v1/rigs/{rig_id}/simulate", json={"brdfs": [[0.5] * 9, [0.5]]})
+    @both_rigs
+    def test_ragged_brdfs_are_422(self, client: TestClient, rig_id: str, rig_kind) -> None:
+        brdfs = [[0.5] * rig_kind.n, [0.5]]
+        response = client.post(f"/v1/rigs/{rig_id}/simulate", json={"brdfs": brdfs})
         assert_problem(response, 422, "same length")
 
+    @both_rigs
     @pytest.mark.parametrize(
         "request_body",
         [
-            {"brdfs": [[0.5] * 9], "model": "ward", "parameters": {}},
+            {"brdfs": "n values", "model": "ward", "parameters": {}},
             {"model": "ward"},
             {},
-            {"brdfs": [[0.5] * 9], "exact": True},
+            {"brdfs": "n values", "exact": True},
         ],
     )
     def test_inconsistent_requests_are_422(
-        self, client: TestClient, rig_id: str, request_body: dict
+        self, client: TestClient, rig_id: str, request_body: dict, rig_kind: RigKind
     ) -> None:
+        if "brdfs" in request_body:  # BRDFs of the rig's n: the request's members are wrong
+            request_body = {**request_body, "brdfs": [[0.5] * rig_kind.n]}
         assert_problem(client.post(f"/v1/rigs/{rig_id}/simulate", json=request_body), 422)
 
+    @both_rigs
     def test_unknown_family_is_422(self, client: TestClient, rig_id: str) -> None:
         response = client.post(
             f"/v1/rigs/{rig_id}/simulate", json={"model": "phong9", "parameters": {"a": [1.0]}}
         )
         assert_problem(response, 422, "phong9")
 
+    @both_rigs
     def test_parameter_out_of_range_is_422(self, client: TestClient, rig_id: str) -> None:
         parameters = {"rho_d": [1.5], "rho_s": [0.1], "alpha": [0.2]}
         response = client.post(
@@ -464,9 +488,10 @@ class TestSimulate:
         )
         assert_problem(response, 422, "rho_d")
 
-    def test_too_many_pixels_is_413(self, make_client: ClientFactory) -> None:
+    @both_rigs
+    def test_too_many_pixels_is_413(self, make_client: ClientFactory, rig_kind: RigKind) -> None:
         with make_client(max_pixels_per_request=3) as client:
-            rig = client.post("/v1/rigs", json=SMALL_RIG).json()["id"]
+            rig = client.post("/v1/rigs", json=rig_kind.definition).json()["id"]
             parameters = {"rho_d": [0.1, 0.2], "rho_s": [0.1, 0.2], "alpha": [0.2]}
             response = client.post(
                 f"/v1/rigs/{rig}/simulate", json={"model": "ward", "parameters": parameters}
@@ -477,8 +502,11 @@ class TestSimulate:
         response = client.post("/v1/rigs/nope/simulate", json={"brdfs": [[0.5] * 9]})
         assert_problem(response, 404)
 
-    def test_simulate_then_train_uses_the_same_rig(self, client: TestClient, rig_id: str) -> None:
+    @both_rigs
+    def test_simulate_then_train_uses_the_same_rig(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
         # simulate is a read: it stores nothing
-        client.post(f"/v1/rigs/{rig_id}/simulate", json={"brdfs": [[0.5] * 9]})
+        client.post(f"/v1/rigs/{rig_id}/simulate", json={"brdfs": [[0.5] * rig_kind.n]})
         assert client.get(f"/v1/rigs/{rig_id}/estimators").json()["total"] == 0
         assert client.post(f"/v1/rigs/{rig_id}/estimators", json=WIENER_REQUEST).status_code == 201

@@ -11,7 +11,9 @@ maxWidth = maxHeight = 300) so that every size form meets them:
 - HEAD answers as GET without a body, OPTIONS as a CORS preflight (Authorization allowed);
 - the default view shows the capture at its own exposure (scale 1), auto is asked for.
 
-Every test runs on the in-plane object and on its hemisphere twin (`ONE_LIGHT_DOME`).
+The tests marked ``both_rigs`` (what a rig's kind can change: the limits advertised, the
+views, HEAD, the default view) run on the in-plane object and on its hemisphere twin
+(`ONE_LIGHT_DOME`); the parsing of regions and sizes is the same code for both.
 """
 
 from __future__ import annotations
@@ -29,8 +31,6 @@ import tifffile
 from service.errors import PROBLEM_MEDIA_TYPE
 from tests.service._one_light import store_image
 from tests.service.conftest import assert_problem, both_rigs
-
-pytestmark = both_rigs
 
 MAX_AREA, MAX_SIDE = 65_536, 300
 HEIGHT, WIDTH = 120, 200
@@ -69,6 +69,7 @@ def _png(response) -> np.ndarray:
 
 
 class TestSizesKeepToTheLimits:
+    @both_rigs
     def test_info_advertises_the_limits(self, served) -> None:
         client, base = served
         info = client.get(f"{base}/default/info.json").json()
@@ -154,6 +155,7 @@ class TestEveryParameterIsValidated:
             WIDTH,
         )
 
+    @both_rigs
     @pytest.mark.parametrize(
         "text",
         [
@@ -195,6 +197,7 @@ class TestHeadAndOptions:
             base.removesuffix("/iiif") + "/tiles/8/0/0.png" if path == "TILE" else f"{base}/{path}"
         )
 
+    @both_rigs
     @pytest.mark.parametrize("path", PATHS)
     def test_head_is_get_without_a_body(self, served, path) -> None:
         client, base = served
@@ -253,6 +256,7 @@ class TestHeadAndOptions:
             assert client.get(url, headers=auth).headers["access-control-allow-origin"] == "*"
 
 
+@both_rigs
 class TestTheDefaultViewIsTheCapture:
     def test_default_png_and_tif_are_the_captured_values(self, served, capture) -> None:
         client, base = served
