@@ -45,6 +45,7 @@ from models.estimators.maps import (
 from models.estimators.methods import FULL_COVARIANCE_MAX_N
 from models.estimators.mixture_weights import (
     buffer_rows,
+    nearest_component,
     quadratic_form,
     quadratic_log_weights,
     whitened_log_weights,
@@ -346,15 +347,7 @@ class MixtureEstimator:
                 log_w = whitened_log_weights(cache, buffer, columns)
             best = log_w.max(axis=0)
         if not np.all(np.isfinite(best)):
-            # the squared distances overflow: such a pixel is far from every component, and
-            # the nearest one (in whitened distance, scaled before squaring) takes its weight
-            far = np.flatnonzero(~np.isfinite(best))
-            Z_far = cache["G"] @ v[far].T.astype(np.float64) - cache["offsets"][:, None]
-            Z_far /= np.abs(Z_far).max(axis=0)
-            nearest = (Z_far * Z_far).reshape(K, m, -1).sum(axis=1).argmin(axis=0)
-            log_w[:, far] = -np.inf
-            log_w[nearest, far] = 0.0
-            best[far] = 0.0
+            nearest_component(cache, v, log_w, best)
         if v.dtype == np.float32:
             # float32 weights for float32 results: exp runs on twice the SIMD lanes; the
             # floor keeps exp out of float32's denormals (which a GEMM runs several times
@@ -413,10 +406,14 @@ class MixtureEstimator:
         T, m = v.shape
         columns = scratch["columns"][:, :T]
         columns[:m] = v.T
-        exact_zeros = weights_out is not None or v.dtype != np.float32
+        # float32: the same weights whether or not they are asked for (so is the estimate)
+        exact_zeros = v.dtype != np.float32
         w = self._weights(v, scratch["Z"], columns, exact_zeros=exact_zeros)  # (K, T)
-        if weights_out is not None:
+        if weights_out is not None and exact_zeros:
             weights_out[...] = w.T
+        elif weights_out is not None:  # as answered: the negligible weights zeroed
+            kept = np.multiply(w, w >= _NEGLIGIBLE[w.dtype])
+            weights_out[...] = (kept / kept.sum(axis=0)).T
         if exact_zeros:
             components = np.flatnonzero(w.any(axis=1))  # the negligible weights are zero
         else:  # the components with a weight above the negligible one somewhere

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 __all__ = [
     "QUADRATIC_TOLERANCE",
     "buffer_rows",
+    "nearest_component",
     "quadratic_form",
     "quadratic_log_weights",
     "whitened_log_weights",
@@ -168,3 +169,20 @@ def quadratic_log_weights(
         exact[:m] = columns[:m, far]
         log_w[:K, far] = whitened_log_weights(cache, np.empty(buffer_rows(K, m) * far.size), exact)
     return log_w[:K]
+
+
+def nearest_component(
+    cache: Mapping[str, Any], v: NDArray[Any], log_w: NDArray[np.float64],
+    best: NDArray[np.float64],
+) -> None:  # fmt: skip
+    """Where the squared distances overflowed (``best`` not finite), give the whole weight
+    to the nearest component in whitened distance, scaled before squaring: such a pixel
+    is far from every component. ``log_w`` (K, T) and ``best`` (T,) are updated."""
+    K = log_w.shape[0]
+    far = np.flatnonzero(~np.isfinite(best))
+    Z_far = cache["G"] @ v[far].T.astype(np.float64) - cache["offsets"][:, None]
+    Z_far /= np.abs(Z_far).max(axis=0)
+    nearest = (Z_far * Z_far).reshape(K, v.shape[1], -1).sum(axis=1).argmin(axis=0)
+    log_w[:, far] = -np.inf
+    log_w[nearest, far] = 0.0
+    best[far] = 0.0

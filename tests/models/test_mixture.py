@@ -325,6 +325,19 @@ class TestQuadraticForm:
         weights = estimator.posterior(v, error_std=False).weights
         assert_allclose(weights, expected, rtol=0, atol=32 * np.finfo(np.float32).eps)
 
+    def test_the_estimate_does_not_depend_on_asking_for_weights(self, four) -> None:
+        """One computation of the float32 weights whether or not they are answered (the
+        service's .npy and .npz answers hold the same BRDFs); the answered weights have
+        the negligible ones zeroed and sum to 1."""
+        v = TestFastPath._pixels(np.random.default_rng(10), 20_000).astype(np.float32)
+        posterior = four.posterior(v, error_std=False, workers=1)
+        assert_array_equal(posterior.brdf, four.estimate(v, workers=1))
+        weights = posterior.weights
+        assert weights is not None and weights.dtype == np.float32
+        assert np.all((weights == 0.0) | (weights >= 1e-7))
+        assert np.mean(weights == 0.0) > 0.05  # zeros are answered
+        assert_allclose(weights.sum(axis=1), 1.0, rtol=0, atol=4 * four.K * 6e-8)
+
     def test_within_the_bound_matches_whitening(self, four: MixtureEstimator) -> None:
         """Where the bound holds, the form's log-weights are the whitened ones (float64,
         the same [v; 1]) to QUADRATIC_TOLERANCE plus the whitening's own rounding."""
