@@ -42,7 +42,13 @@ each); a pixel whose bound is above it is whitened instead."""
 
 def buffer_rows(K: int, m: int) -> int:
     """Rows of T float64 values either way works in: the whitened residuals, [v; 1] and
-    the log-weights, or the quadratic features and the log-weights with |u|^2."""
+    the log-weights, or the quadratic features and the log-weights with |u|^2.
+
+    Examples
+    --------
+    >>> buffer_rows(2, 1), buffer_rows(7, 49)
+    (6, 1283)
+    """
     return max(K * m + m + K + 1, m * (m + 1) // 2 + m + 1 + K + 1)
 
 
@@ -119,6 +125,19 @@ def whitened_log_weights(
     halved squared residuals without a separate pass subtracting the offsets), squared,
     and subtracted from ``log_prior`` in m passes over (K, T) slices (a reduction over
     the middle axis of (K, m, T) takes a slower strided loop).
+
+
+    Examples
+    --------
+    Two components in one dimension, pixels v = 1 and 3:
+
+    >>> G, H_mu = np.array([[[1.0]], [[0.5]]]), np.array([[0.0], [2.0]])
+    >>> cache = quadratic_form(G, H_mu, np.array([0.5, 0.5]), np.zeros(2))
+    >>> cache["log_prior"] = np.zeros(2)
+    >>> cache["G_offsets"] = np.array([[1.0, 0.0], [0.5, -1.0]]) / np.sqrt(2.0)
+    >>> columns = np.array([[1.0, 3.0], [1.0, 1.0]])
+    >>> whitened_log_weights(cache, np.empty(buffer_rows(2, 1) * 2), columns).round(3).tolist()
+    [[-0.5, -4.5], [-0.125, -0.125]]
     """
     log_prior = cache["log_prior"]
     K = log_prior.shape[0]
@@ -145,6 +164,19 @@ def quadratic_log_weights(
     The features (one product of rows per i for u_i u_j, j >= i) and one GEMM against
     ``quadratic`` (`quadratic_form`); the pixels whose |u|^2 (the GEMM's last row) is past
     ``quadratic_limit`` are whitened (`whitened_log_weights`) instead.
+
+
+    Examples
+    --------
+    Two components in one dimension, pixels v = 1 and 3:
+
+    >>> G, H_mu = np.array([[[1.0]], [[0.5]]]), np.array([[0.0], [2.0]])
+    >>> cache = quadratic_form(G, H_mu, np.array([0.5, 0.5]), np.zeros(2))
+    >>> cache["log_prior"] = np.zeros(2)
+    >>> cache["G_offsets"] = np.array([[1.0, 0.0], [0.5, -1.0]]) / np.sqrt(2.0)
+    >>> columns = np.array([[1.0, 3.0], [1.0, 1.0]])
+    >>> quadratic_log_weights(cache, np.empty(buffer_rows(2, 1) * 2), columns).round(3).tolist()
+    [[-0.5, -4.5], [-0.125, -0.125]]
     """
     form = cache["quadratic"]
     K = form.shape[0] - 1
@@ -177,7 +209,16 @@ def nearest_component(
 ) -> None:  # fmt: skip
     """Where the squared distances overflowed (``best`` not finite), give the whole weight
     to the nearest component in whitened distance, scaled before squaring: such a pixel
-    is far from every component. ``log_w`` (K, T) and ``best`` (T,) are updated."""
+    is far from every component. ``log_w`` (K, T) and ``best`` (T,) are updated.
+
+    Examples
+    --------
+    >>> cache = {"G": np.array([[1.0], [0.5]]), "offsets": np.array([0.0, 1.0])}
+    >>> log_w, best = np.zeros((2, 1)), np.array([np.inf])
+    >>> nearest_component(cache, np.array([[3.0]]), log_w, best)
+    >>> log_w.ravel().tolist(), best.tolist()
+    ([-inf, 0.0], [0.0])
+    """
     K = log_w.shape[0]
     far = np.flatnonzero(~np.isfinite(best))
     Z_far = cache["G"] @ v[far].T.astype(np.float64) - cache["offsets"][:, None]

@@ -54,7 +54,7 @@ from models.reflectance import get_family
 from models.reflectance.geometry import direction_geometry, unit_vectors
 from models.reflectance.hemisphere import OPENLIME_ALPHA_LIMITS, ward_to_rti
 
-__all__ = ["WARD_MAPS", "HemisphereFitEstimator", "ward_outputs"]
+__all__ = ["WARD_MAPS", "HemisphereFitEstimator"]
 
 WARD_MAPS = ("kd", "ks", "gloss")
 """The OpenLIME Ward maps a hemisphere fit gives when asked (``include``)."""
@@ -241,7 +241,7 @@ class _HemisphereFitter(_Fitter):
         return x, near, other[:, near]
 
 
-def ward_outputs(
+def _ward_outputs(
     result: ModelFitResult,
     family: str,
     domain: DirectionSet,
@@ -295,7 +295,7 @@ def fit_estimation(
     extras["albedo"] = np.asarray(result.parameters["rho_d"])
     maps = include & frozenset(WARD_MAPS)
     if maps:
-        ward = ward_outputs(result, estimator.family, estimator.domain, estimator.camera)
+        ward = _ward_outputs(result, estimator.family, estimator.domain, estimator.camera)
         extras.update({name: ward[name] for name in sorted(maps)})
     return Estimation(estimation.brdf, extras)
 
