@@ -79,8 +79,11 @@ def _pixels(count: int = 6, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).uniform(0.01, 0.2, size=(count, 5))
 
 
-@both_rigs
 class TestEstimate:
+    """The tests marked both_rigs run on both kinds of rig; the others read a body that is
+    refused before any estimator is loaded (the same code for both)."""
+
+    @both_rigs
     def test_json_in_and_out(self, client: TestClient, wiener_id: str, rig_kind: RigKind) -> None:
         v = _pixels()
         response = client.post(f"/v1/estimators/{wiener_id}/estimate", json={"pixels": v.tolist()})
@@ -96,6 +99,7 @@ class TestEstimate:
         W = _wiener_W(rig_kind.name)
         assert_allclose(np.array(body[rig_kind.field]), v @ W.T, rtol=EQ22_RTOL)
 
+    @both_rigs
     def test_npy_float64_in_and_out(
         self, client: TestClient, wiener_id: str, rig_kind: RigKind
     ) -> None:
@@ -108,6 +112,7 @@ class TestEstimate:
         assert rho.dtype == np.float64 and rho.shape == (50, rig_kind.n)
         assert_allclose(rho, v @ _wiener_W(rig_kind.name).T, rtol=EQ22_RTOL)
 
+    @both_rigs
     def test_npy_float32_stays_float32(
         self, client: TestClient, wiener_id: str, rig_kind: RigKind
     ) -> None:
@@ -120,6 +125,7 @@ class TestEstimate:
         expected = v.astype(np.float64) @ _wiener_W(rig_kind.name).T
         assert_allclose(rho, expected, rtol=FLOAT32_RTOL, atol=1e-7)
 
+    @both_rigs
     def test_json_float32_numbers_answer_float32_numbers(
         self, client: TestClient, wiener_id: str, rig_kind: RigKind
     ) -> None:
@@ -143,6 +149,7 @@ class TestEstimate:
         atol = FLOAT32_RTOL * float(np.abs(expected).max())
         assert_allclose(np.array(answer), expected, rtol=FLOAT32_RTOL, atol=atol)
 
+    @both_rigs
     def test_json_integers_and_float64_numbers_answer_float64(
         self, client: TestClient, wiener_id: str, rig_kind: RigKind
     ) -> None:
@@ -151,6 +158,7 @@ class TestEstimate:
             field = np.array(client.post(url, json={"pixels": v.tolist()}).json()[rig_kind.field])
             assert_allclose(field, v @ _wiener_W(rig_kind.name).T, rtol=EQ22_RTOL)
 
+    @both_rigs
     def test_npy_big_endian_and_fortran_order(
         self, client: TestClient, wiener_id: str, rig_kind: RigKind
     ) -> None:
@@ -161,6 +169,7 @@ class TestEstimate:
         expected = v @ _wiener_W(rig_kind.name).T
         assert_allclose(load_npy(response.content), expected, rtol=EQ22_RTOL)
 
+    @both_rigs
     def test_npy_in_json_out(self, client: TestClient, wiener_id: str, rig_kind: RigKind) -> None:
         v = _pixels(3)
         response = client.post(
@@ -169,6 +178,7 @@ class TestEstimate:
         assert response.headers["content-type"] == "application/json"
         assert np.array(response.json()[rig_kind.field]).shape == (3, rig_kind.n)
 
+    @both_rigs
     def test_one_npy_vector(self, client: TestClient, wiener_id: str, rig_kind: RigKind) -> None:
         v = _pixels(1)[0]
         response = client.post(
@@ -176,6 +186,7 @@ class TestEstimate:
         )
         assert load_npy(response.content).shape == (rig_kind.n,)
 
+    @both_rigs
     def test_counts_estimated_pixels(self, client: TestClient, wiener_id: str) -> None:
         client.post(f"/v1/estimators/{wiener_id}/estimate", json={"pixels": _pixels(7).tolist()})
         client.post(
@@ -184,6 +195,7 @@ class TestEstimate:
         metrics = client.get("/metrics").text
         assert 'brdf_pixels_estimated_total{method="wiener"} 12.0' in metrics
 
+    @both_rigs
     def test_pixels_of_the_wrong_length_are_422_naming_m(
         self, client: TestClient, wiener_id: str
     ) -> None:
@@ -194,6 +206,7 @@ class TestEstimate:
         )
         assert_problem(response, 422, "m = 5")
 
+    @both_rigs
     def test_nan_in_npy_is_422(self, client: TestClient, wiener_id: str) -> None:
         v = _pixels()
         v[2, 3] = np.inf
@@ -223,6 +236,7 @@ class TestEstimate:
         )
         assert_problem(response, 400, "not valid JSON")
 
+    @both_rigs
     def test_pixels_that_overflow_the_estimate_are_422(
         self, client: TestClient, wiener_id: str
     ) -> None:
@@ -334,12 +348,14 @@ class TestEstimate:
         )
         assert_problem(response, 406)
 
+    @both_rigs
     def test_unknown_estimator_is_404(self, client: TestClient) -> None:
         response = client.post(
             "/v1/estimators/" + "c" * 64 + "/estimate", json={"pixels": [[1.0] * 5]}
         )
         assert_problem(response, 404, "no estimator")
 
+    @both_rigs
     def test_too_many_pixels_is_413(self, make_client: ClientFactory, rig_kind: RigKind) -> None:
         with make_client(max_pixels_per_request=10) as client:
             rig = client.post("/v1/rigs", json=rig_kind.definition).json()["id"]
@@ -354,6 +370,7 @@ class TestEstimate:
             )
         assert body["setting"] == "max_pixels_per_request"
 
+    @both_rigs
     def test_saturation_on_a_linear_estimator_is_422(
         self, client: TestClient, wiener_id: str
     ) -> None:
