@@ -235,12 +235,6 @@ both_stores = pytest.mark.both_stores
 both_rigs = pytest.mark.both_rigs
 
 
-def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line(
-        "markers", "both_rigs: run each test once on an in-plane and once on a hemisphere rig"
-    )
-
-
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     marked = metafunc.definition.get_closest_marker
     stores = "store_kind" in metafunc.fixturenames and marked("both_stores")
