@@ -188,8 +188,9 @@ def register_kind(kind: str, loader: Loader) -> None:
     Examples
     --------
     >>> register_kind("linear", KINDS["linear"])  # registering again changes nothing
+    >>> _load_kinds()  # the kinds shipped here, whichever were imported before
     >>> sorted(KINDS)
-    ['linear', 'mixture', 'model_fit', 'rti']
+    ['linear', 'mixture', 'model_fit', 'near_field', 'rti']
     """
     KINDS[kind] = loader
 
