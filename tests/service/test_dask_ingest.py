@@ -37,7 +37,7 @@ WAIT_S = 60.0
 
 
 @pytest.fixture(scope="module")
-def cluster() -> Iterator[tuple[str, object]]:
+def local_cluster() -> Iterator[tuple[str, object]]:
     """(scheduler address, client) of a local cluster of 2 worker processes."""
     local = distributed.LocalCluster(
         n_workers=WORKERS,
@@ -52,6 +52,19 @@ def cluster() -> Iterator[tuple[str, object]]:
     finally:
         client.close()
         local.close()
+
+
+@pytest.fixture
+def cluster(local_cluster: tuple[str, object]) -> tuple[str, object]:
+    """The local cluster once all its workers are up.
+
+    A worker killed by an earlier test is restarted by its nanny and registers again
+    some time later; a test that sets something on every worker (``Client.run``: a held
+    object, a file size limit) must not start before it, or the late worker runs the
+    test's tasks without it.
+    """
+    local_cluster[1].wait_for_workers(WORKERS, timeout=WAIT_S)  # type: ignore[attr-defined]
+    return local_cluster
 
 
 def _outputs(folder: Path) -> dict[str, bytes]:
