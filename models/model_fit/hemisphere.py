@@ -49,9 +49,10 @@ from models.model_fit.fitter import (
 )
 from models.model_fit.kernels import FloatArray, _Kernel, _kernel_for
 from models.model_fit.pixel_maps import FitPixelMaps
+from models.model_fit.rays import _Rays
 from models.noise import NoiseModel, noise_from_spec
 from models.reflectance import get_family
-from models.reflectance.geometry import direction_geometry, unit_vectors
+from models.reflectance.geometry import unit_vectors
 from models.reflectance.hemisphere import OPENLIME_ALPHA_LIMITS, ward_to_rti
 
 __all__ = ["WARD_MAPS", "HemisphereFitEstimator"]
@@ -88,7 +89,8 @@ class _HemisphereFitter(_Fitter):
         self.m = owner.illumination_count
         self.n = owner.directions.shape[0]
         sA = owner.sensitivity * owner.A  # v = s A f(w) (m, K)
-        self.A_t = np.ascontiguousarray(sA.T)  # (K, m)
+        self.rays = _Rays(owner.ray_w, sA, owner.camera)
+        self.domain_rays = _Rays(owner.directions, None, owner.camera)  # the field's
         irradiance = sA.sum(axis=1)
         if not np.any(irradiance > 0):
             raise InvalidInputError("the rig gives no light: every pixel would be zero")
@@ -117,7 +119,7 @@ class _HemisphereFitter(_Fitter):
     def _rays(self, normals: FloatArray) -> tuple[tuple[FloatArray, ...], FloatArray]:
         """The lobe's geometry on every (pixel, ray) (P, K) and ``max(0, n . w)`` there
         (0 where the light or the camera is not visible)."""
-        geometry = direction_geometry(self.ray_w, normals[:, None, :], self.camera)
+        geometry = self.rays.geometry(normals)
         cosine = np.where(geometry.visible, geometry.cos_i, 0.0)
         return self.lobe.directional_geometry(geometry), cosine
 
@@ -125,45 +127,55 @@ class _HemisphereFitter(_Fitter):
         """Pixel vectors (P, m) of internal parameters x (Q, P)."""
         geometry, cosine = self._rays(_normals(x[-2], x[-1]))
         g = self.lobe.value(geometry, x[2:-2, :, None])
-        return (x[0][:, None] + x[1][:, None] * g) * cosine @ self.A_t
+        return self.rays.sum((x[0][:, None] + x[1][:, None] * g) * cosine)
 
     def model_and_jacobian(
         self, x: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """As `_Fitter.model_and_jacobian`, with the normal's two columns of J (forward
-        differences) after the shapes'; ``db`` and ``d2b`` cover the shapes only."""
+        """As `_Fitter.model_and_jacobian`, with the normal's two columns of J (central
+        differences, the four shifted models in one evaluation) after the shapes';
+        ``db`` and ``d2b`` cover the shapes only."""
+        P = x.shape[1]
         geometry, cosine = self._rays(_normals(x[-2], x[-1]))
         g, dg, d2g = self.lobe.derivatives(geometry, x[2:-2, :, None])
-        a = cosine @ self.A_t
-        b = (g * cosine) @ self.A_t
-        db = (dg * cosine) @ self.A_t
+        a = self.rays.sum(cosine)
+        b = self.rays.sum(g * cosine)
+        db = self.rays.sum(dg * cosine)
         model = x[0][:, None] * a + x[1][:, None] * b
-        J = np.empty((x.shape[0], x.shape[1], self.m))
+        J = np.empty((x.shape[0], P, self.m))
         J[0] = a
         J[1] = b
         np.multiply(db, x[1][None, :, None], out=J[2:-2])
-        for row in (-2, -1):
-            up, down = x.copy(), x.copy()
-            up[row] += _NORMAL_STEP
-            down[row] -= _NORMAL_STEP
-            J[row] = (self.model(up) - self.model(down)) / (2.0 * _NORMAL_STEP)
-        return model, J, db, (d2g * cosine) @ self.A_t
+        shifted = np.tile(x, 4)  # (Q, 4P): +gx, -gx, +gy, -gy
+        shifted[-2, :P] += _NORMAL_STEP
+        shifted[-2, P : 2 * P] -= _NORMAL_STEP
+        shifted[-1, 2 * P : 3 * P] += _NORMAL_STEP
+        shifted[-1, 3 * P :] -= _NORMAL_STEP
+        models = self.model(shifted).reshape(4, P, self.m)
+        J[-2] = (models[0] - models[1]) / (2.0 * _NORMAL_STEP)
+        J[-1] = (models[2] - models[3]) / (2.0 * _NORMAL_STEP)
+        return model, J, db, self.rays.sum(d2g * cosine)
 
     def fitted(
         self, x: FloatArray, out_dtype: Any
     ) -> tuple[dict[str, FloatArray], np.ndarray, FloatArray | None]:
         """The natural parameters, the fitted field (P, n) on the rig's directions and
-        the normals (P, 3) of internal parameters x (Q, P)."""
+        the normals (P, 3) of internal parameters x (Q, P).
+
+        The field is the family's ``rho_d + rho_s g`` (its `Lobe`, the formula
+        `ReflectanceFamily.evaluate_directions` evaluates) times ``max(0, n . w)``, on
+        the domain's geometry precomputed once (`models.model_fit.rays`)."""
         parameters = self._to_natural(x)
         normals = _normals(x[-2], x[-1])
+        names = self.kernel.names
+        q = np.stack(self.lobe.coordinates(parameters))  # (Q_s, P), of the answered values
         out = np.empty((x.shape[1], self.n), dtype=out_dtype)
         for start in range(0, x.shape[1], _BLOCK):
             block = slice(start, start + _BLOCK)
-            n = normals[block]
-            rho = self.family.evaluate_directions(
-                self.directions, n, self.camera, **{k: v[block] for k, v in parameters.items()}
-            )
-            out[block] = rho * np.maximum(n @ self.directions.T, 0.0)
+            geometry = self.domain_rays.geometry(normals[block])
+            g = self.lobe.value(self.lobe.directional_geometry(geometry), q[:, block, None])
+            rho = parameters[names[0]][block, None] + parameters[names[1]][block, None] * g
+            out[block] = np.where(geometry.visible, rho * geometry.cos_i, 0.0)
         return parameters, out, normals
 
     # -- seeds -------------------------------------------------------------------------
@@ -194,7 +206,7 @@ class _HemisphereFitter(_Fitter):
     ) -> tuple[FloatArray, FloatArray]:
         """Variable projection over the shape table at given normals: seeds (Q, P) and
         their weighted cost minus |W v|^2 (P,)."""
-        P, K, J = v.shape[0], self.ray_w.shape[0], self.q_table.shape[1]
+        P, K, J = v.shape[0], self.rays.w_t.shape[1], self.q_table.shape[1]
         gx = np.clip(normals[:, 0] / normals[:, 2], self.low[-2], self.high[-2])
         gy = np.clip(normals[:, 1] / normals[:, 2], self.low[-1], self.high[-1])
         x = np.empty((self.parameter_count, P))
@@ -204,9 +216,9 @@ class _HemisphereFitter(_Fitter):
         for start in range(0, P, step):
             rows = slice(start, start + step)
             geometry, cosine = self._rays(_normals(gx[rows], gy[rows]))
-            a = cosine @ self.A_t  # (p, m)
+            a = self.rays.sum(cosine)  # (p, m)
             g = self.lobe.value(geometry, self.q_table[:, :, None, None])  # (J, p, K)
-            B = (g * cosine) @ self.A_t  # (J, p, m)
+            B = self.rays.sum(g * cosine)  # (J, p, m)
             wa, wv = w2[rows] * a, w2[rows] * v[rows]
             G11 = np.einsum("pm,pm->p", wa, a)
             G12 = np.einsum("pm,jpm->pj", wa, B)
