@@ -14,7 +14,10 @@ are what counts), it prints in ms per 1M pixels and as a multiple of plain Wiene
 - ``affine GEMM, m + 1 columns``: one component's product (a pixel wholly of one
   component), the floor per active component.
 
-It also prints the mean number of components per pixel whose weight is not dropped.
+It also prints the mean number of components per pixel whose weight is not dropped. Each
+figure is printed as wall time and as the CPU time of the process (``time.process_time``,
+best of the runs each): on a loaded machine a wall figure also holds the time the process
+waited for a core, so both are printed and compared.
 With ``--before REV`` it times, interleaved with the others, the `MixtureEstimator` of
 ``models/estimators/mixture.py`` as committed at git revision REV (``git show``), on the
 same stored estimator: a before/after ratio from one run.
@@ -29,6 +32,7 @@ import sys
 import time
 import types
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -46,14 +50,19 @@ _TILE = 1 << 12
 """Pixels per product in the GEMM rows (a tile in cache, as the estimators take)."""
 
 
-def _best(runs: dict[str, Callable[[], object]], repeat: int) -> dict[str, float]:
-    best = dict.fromkeys(runs, math.inf)
+def _best(
+    runs: dict[str, Callable[[], object]], repeat: int
+) -> tuple[dict[str, float], dict[str, float]]:
+    """The best wall and the best CPU seconds of each run, interleaved."""
+    wall = dict.fromkeys(runs, math.inf)
+    cpu = dict.fromkeys(runs, math.inf)
     for _ in range(max(1, repeat)):
         for name, run in runs.items():
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             run()
-            best[name] = min(best[name], time.perf_counter() - start)
-    return best
+            wall[name] = min(wall[name], time.perf_counter() - start)
+            cpu[name] = min(cpu[name], time.process_time() - start_cpu)
+    return wall, cpu
 
 
 def _mixture_at(revision: str) -> type:
@@ -71,8 +80,9 @@ def _mixture_at(revision: str) -> type:
 
 def run_costs(
     pixels: int = 1_000_000, repeat: int = 3, before: str | None = None
-) -> dict[str, float]:
-    """Seconds per run of each figure (see the module docstring), plus ``active``."""
+) -> dict[str, Any]:
+    """``wall`` and ``cpu``: seconds per run of each figure (see the module docstring), by
+    name; ``active``: the mean number of components per pixel kept."""
     config = SimulationConfig()
     grid = config.grid()
     H = system_matrix(config.illuminations(), grid, config.sensitivity)
@@ -114,11 +124,10 @@ def run_costs(
         earlier = _mixture_at(before).from_stored(*mixture.to_stored())
         runs[f"wiener_mixture at {before}"] = lambda: earlier.estimate(v, out=out, workers=1)
     with threadpool_limits(limits=1):
-        result = _best(runs, repeat)
+        wall, cpu = _best(runs, repeat)
         w = mixture.posterior(v[:100_000], error_std=False, workers=1).weights
     assert w is not None
-    result["active"] = float((w > 1e-7).sum(axis=1).mean())
-    return result
+    return {"wall": wall, "cpu": cpu, "active": float((w > 1e-7).sum(axis=1).mean())}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -131,18 +140,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--before", metavar="REV", help="also time the mixture of git REV")
     args = parser.parse_args(argv)
     result = run_costs(args.pixels, args.repeat, args.before)
-    active = result.pop("active")
-    per_million = 1e6 / args.pixels
-    print(f"| {args.pixels} float32 pixels, one thread | ms per 1M px | x wiener |")
-    print("|---|---|---|")
-    for name, seconds in result.items():
-        ms = seconds * per_million * 1e3
-        print(f"| {name} | {ms:.0f} | {seconds / result['wiener']:.2f} |")
-    print(f"\nmixture / wiener rate: {result['wiener'] / result['wiener_mixture']:.3f}")
-    if args.before:
-        earlier = result[f"wiener_mixture at {args.before}"]
-        print(f"mixture at {args.before} / wiener rate: {result['wiener'] / earlier:.3f}")
-    print(f"components per pixel with weight > 1e-7: {active:.2f}")
+    wall, cpu = result["wall"], result["cpu"]
+    ms = 1e9 / args.pixels  # seconds per run to ms per 1M pixels
+    print(f"| {args.pixels} float32 pixels, one thread | ms per 1M px | x wiener "
+          "| CPU ms per 1M px | x wiener (CPU) |")  # fmt: skip
+    print("|---|---|---|---|---|")
+    for name in wall:
+        print(
+            f"| {name} | {wall[name] * ms:.0f} | {wall[name] / wall['wiener']:.2f} "
+            f"| {cpu[name] * ms:.0f} | {cpu[name] / cpu['wiener']:.2f} |"
+        )
+    mixtures = ["wiener_mixture"] + ([f"wiener_mixture at {args.before}"] if args.before else [])
+    print()
+    for name in mixtures:
+        print(
+            f"{name} / wiener rate: {wall['wiener'] / wall[name]:.3f} (wall), "
+            f"{cpu['wiener'] / cpu[name]:.3f} (CPU)"
+        )
+    print(f"components per pixel with weight > 1e-7: {result['active']:.2f}")
     return 0
 
 

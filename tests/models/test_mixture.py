@@ -489,17 +489,21 @@ def test_bench_accuracy_computes_its_table() -> None:
 
 
 def test_bench_mixture_cost_measures_its_figures() -> None:
-    """A small run: every figure measured (positive seconds) and the active count in [1, K]."""
+    """A small run: every figure measured (positive wall and CPU seconds) and the active
+    count in [1, K]."""
     from benchmarks.bench_mixture_cost import run_costs
 
     result = run_costs(pixels=5000, repeat=1)
-    active = result.pop("active")
-    assert set(result) == {
+    names = {
         "wiener",
         "wiener_mixture",
         "mixture weights",
         "dense GEMM, K (m + 1) columns",
         "affine GEMM, m + 1 columns",
     }
-    assert all(0.0 < seconds < math.inf for seconds in result.values())
-    assert 1.0 <= active <= 7.0
+    assert set(result) == {"wall", "cpu", "active"}
+    for clock in ("wall", "cpu"):
+        assert set(result[clock]) == names
+        assert all(0.0 <= seconds < math.inf for seconds in result[clock].values())
+    assert all(seconds > 0.0 for seconds in result["wall"].values())
+    assert 1.0 <= result["active"] <= 7.0
