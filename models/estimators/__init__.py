@@ -36,6 +36,7 @@ from models.estimators.kinds import (
     KINDS,
     BrdfEstimator,
     Estimation,
+    estimation_at,
     estimator_from_stored,
     register_kind,
 )
@@ -61,6 +62,7 @@ __all__ = [
     "MixturePosterior",
     "PixelMap",
     "PixelWindow",
+    "estimation_at",
     "estimator_from_stored",
     "register_kind",
     "train",

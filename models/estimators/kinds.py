@@ -14,6 +14,9 @@ interface and colour-science's registries of methods):
   ``coefficients``, a mixture's ``class``, ``weights`` and ``uncertainty``, a model
   fit's ``parameters``) or ``layers`` (one number per pixel a tile can show), applied
   to pixel rows and to image tiles alike;
+- `estimation_at` is `BrdfEstimator.estimation` of pixel vectors that lie at a window of
+  an image (`models.estimators.maps.PixelWindow`): each pixel's own estimate for an
+  estimator that varies across the image (near lights), the same for the others;
 - `BrdfEstimator.relighting` is its operator for new illuminations: the relit values
   s l_new^t rho_hat, for a linear estimator one dot product with the pixel vector
   itself, (H_new W) v + H_new b;
@@ -41,7 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from models.errors import InvalidInputError, UnknownNameError
-from models.estimators.maps import PixelMap
+from models.estimators.maps import PixelMap, PixelWindow
 
 __all__ = [
     "KINDS",
@@ -51,6 +54,7 @@ __all__ = [
     "Training",
     "TrainingInput",
     "TrainingRig",
+    "estimation_at",
     "estimator_from_stored",
     "register_kind",
     "register_training",
@@ -167,6 +171,52 @@ class BrdfEstimator(Protocol):
     def linear_operator(self, dtype: Any = np.float32) -> Any: ...
 
     def to_stored(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]: ...
+
+
+def estimation_at(
+    estimator: BrdfEstimator,
+    v: ArrayLike,
+    window: PixelWindow,
+    *,
+    include: frozenset[str] = frozenset(),
+) -> Estimation:
+    """`BrdfEstimator.estimation` of pixel vectors that lie at a window of an image.
+
+    An estimator that varies across the image (near lights: its BRDF map located at the
+    window, `PixelMap.at`, is another map) estimates each pixel at its own point, as its
+    image maps do (float32 values); every other estimator answers as without a window.
+    The extras are those of ``estimation``.
+
+    Parameters
+    ----------
+    estimator : BrdfEstimator
+        Any kind.
+    v : (P C, m) or (P, C, m) array_like
+        The window's pixel vectors, in its order (row q is pixel q // C).
+    window : PixelWindow
+        Where the pixels lie (``channels`` C vectors each).
+    include : frozenset of str
+        As ``estimation``'s.
+
+    Returns
+    -------
+    Estimation
+
+    Examples
+    --------
+    >>> from models.estimators import Estimator
+    >>> W = Estimator(np.eye(2), np.zeros(2), [0.0, 10.0], 'inverse', None, {}, np.zeros((2, 2)))
+    >>> estimation_at(W, [[1.0, 2.0]], PixelWindow((3, 3), 1, 1, 1, 1)).brdf.tolist()
+    [[1.0, 2.0]]
+    """
+    result = estimator.estimation(v, include=include)
+    brdf = estimator.pixel_map("brdf")
+    located = brdf.at(window)
+    if located is brdf:
+        return result
+    rows = np.asarray(v, dtype=np.float32)
+    rho = located.rows(rows.reshape(-1, rows.shape[-1])).astype(np.float64)
+    return Estimation(rho.reshape(np.shape(result.brdf)), result.extras)
 
 
 Loader = Callable[[Mapping[str, Any], Mapping[str, Any]], BrdfEstimator]

@@ -55,7 +55,8 @@ class PixelWindow:
     A window of ``height`` x ``width`` pixels from (``top``, ``left``) of an image (a
     pyramid level whose pixel is ``step`` x ``step`` full-resolution pixels), in rows of
     pixels, each pixel ``channels`` vectors in a row (the layout of image tiles:
-    column q of a tile is pixel q // channels).
+    column q of a tile is pixel q // channels). A sample of scattered pixels gives their
+    ``centres`` instead (`scattered`).
 
     Attributes
     ----------
@@ -67,6 +68,9 @@ class PixelWindow:
         Full-resolution pixels per pixel of the level, along each axis.
     channels : int
         Vectors per pixel.
+    centres : (P, 2) ndarray, optional
+        A sample's (col, row) pixel centres at full resolution, in its order (the
+        rectangle is then 1 x P, unused).
 
     Examples
     --------
@@ -81,9 +85,26 @@ class PixelWindow:
     width: int
     step: int = 1
     channels: int = 1
+    centres: NDArray[np.float64] | None = field(default=None, compare=False, repr=False)
+
+    @classmethod
+    def scattered(
+        cls, image_shape: tuple[int, int], centres: ArrayLike, channels: int = 1
+    ) -> PixelWindow:
+        """The window of a sample of pixels at (col, row) ``centres`` (P, 2), full resolution.
+
+        Examples
+        --------
+        >>> PixelWindow.scattered((4, 4), [[3.0, 0.0], [0.5, 2.5]]).pixel_centres().tolist()
+        [[3.0, 0.0], [0.5, 2.5]]
+        """
+        points = np.asarray(centres, dtype=np.float64).reshape(-1, 2)
+        return cls(image_shape, 0, 0, 1, len(points), 1, channels, points)
 
     def pixel_centres(self) -> NDArray[np.float64]:
         """(height width, 2) (col, row) of each pixel's centre at full resolution."""
+        if self.centres is not None:
+            return self.centres
         rows = (self.top + np.arange(self.height) + 0.5) * self.step - 0.5
         cols = (self.left + np.arange(self.width) + 0.5) * self.step - 0.5
         C, R = np.meshgrid(cols, rows)
