@@ -6,6 +6,9 @@ them), down to 1 x 1. Every level is stored in chunks of ``TILE_SIZE`` x ``TILE_
 pixels holding all channels and illuminations.
 
 - `level_name(level)`, `max_level_of(W, H)`, `level_shape(W, H, level)`.
+- `level_window(W, H, level, box, channels)`, `sample_window(W, H, level, index, channels)`:
+  where pixels of a level lie in the full image (`models.estimators.PixelWindow`), for
+  estimators that vary across it (near lights).
 - `halve(v)`, `pyramid_levels(v, dtype)`: the levels of a stack ``(h, w, C, m)``.
 """
 
@@ -17,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from models.estimators import PixelWindow
 from service.objects.schemas import TILE_SIZE
 
 __all__ = [
@@ -25,8 +29,10 @@ __all__ = [
     "halve",
     "level_name",
     "level_shape",
+    "level_window",
     "max_level_of",
     "pyramid_levels",
+    "sample_window",
 ]
 
 
@@ -43,6 +49,25 @@ def level_shape(width: int, height: int, level: int) -> tuple[int, int]:
     """``(w, h)`` of a level: ceil(W / 2^(max_level - level)) and the same for H."""
     factor = 2 ** (max_level_of(width, height) - level)
     return -(-width // factor), -(-height // factor)
+
+
+def level_window(
+    width: int, height: int, level: int, box: tuple[int, int, int, int], channels: int
+) -> PixelWindow:
+    """Where the pixels of ``box`` (x0, y0, x1, y1) of a level lie in the full image."""
+    x0, y0, x1, y1 = box
+    step = 2 ** (max_level_of(width, height) - level)
+    return PixelWindow((height, width), y0, x0, y1 - y0, x1 - x0, step, channels)
+
+
+def sample_window(
+    width: int, height: int, level: int, index: np.ndarray, channels: int
+) -> PixelWindow:
+    """Where the pixels of a level at flat (row-major) indices ``index`` lie in the image."""
+    step = 2 ** (max_level_of(width, height) - level)
+    rows, cols = np.divmod(np.asarray(index), level_shape(width, height, level)[0])
+    centres = np.column_stack(((cols + 0.5) * step - 0.5, (rows + 0.5) * step - 0.5))
+    return PixelWindow.scattered((height, width), centres, channels)
 
 
 def halve(v: np.ndarray) -> np.ndarray:

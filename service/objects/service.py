@@ -17,13 +17,16 @@ Offers:
   the light of a tile request.
 - `tile_region(...)`, `render_region(...)`, `encode_image(...)`: relit (or layer) pixels
   of a region of a level, exposed, then encoded as 8/16-bit PNG or float TIFF.
-- `pixel(...)`: the BRDF at one pixel with its predicted error.
+- `pixel(...)`: the BRDF at one pixel with its predicted error (`service.objects.pixels`).
 - `sweep_orphans(store, chunks)`: remove chunk groups no row points at.
 
 Relighting and every layer are the estimator's (`models.estimators.BrdfEstimator`:
 ``relighting`` and ``pixel_map``; no physics here and no question of its kind): for a
 linear estimator the relit value of a pixel vector v is ``(H_new W) v + H_new b``, one
-dot product per pixel.
+dot product per pixel. Every band of pixels is located in the image it belongs to
+(`service.objects.pyramid.level_window`, the exposure sample's `sample_window`): an
+estimator that varies across the image (near lights) maps each pixel at its own point,
+a pixel of a coarser level at its centre (`models.estimators.PixelMap.at`).
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from models.estimators import PixelMap
+from models.estimators import PixelMap, PixelWindow
 from models.lights import illumination_from_spec
 from models.system import system_matrix, white_response
 from service.budget import check_time
@@ -66,8 +69,9 @@ from service.objects.building import (
     stop_build,
 )
 from service.objects.lights import LIGHT_SHORTHANDS, Light, parse_light
-from service.objects.pyramid import level_shape, max_level_of
-from service.objects.schemas import TILE_SIZE, ObjectOut, PixelOut
+from service.objects.pixels import pixel
+from service.objects.pyramid import level_shape, level_window, max_level_of, sample_window
+from service.objects.schemas import TILE_SIZE, ObjectOut
 from service.rigs.service import Rig, load_rig
 from service.storage.base import NotFoundError, Store, StoredObject, utc_now
 from service.storage.cache import ValueCache
@@ -110,8 +114,6 @@ _OPERATOR_CACHE = 64
 _FIT_SAMPLE_PIXELS = 4096
 #: Pixels rendered at once (a 256 x 256 tile is one band).
 _BAND_PIXELS = 1 << 16
-#: The extra outputs of `models.estimators.BrdfEstimator.estimation` a pixel answers.
-_PIXEL_INCLUDES = frozenset({"weights", "error_std"})
 #: Values of kept integer frames converted to float32 at once for the content hash (16 MB).
 _HASH_BLOCK_VALUES = 1 << 22
 
@@ -177,7 +179,7 @@ class LoadedObject:
         default_factory=OrderedDict, repr=False
     )
     _references: OrderedDict[str, float] = field(default_factory=OrderedDict, repr=False)
-    _sample: np.ndarray | None = field(default=None, repr=False)
+    _sample: tuple[np.ndarray, int, np.ndarray] | None = field(default=None, repr=False)
     _lock: Lock = field(default_factory=Lock, repr=False)
 
     @property
@@ -242,10 +244,12 @@ class LoadedObject:
             if hit is not None:
                 self._references.move_to_end(key)
                 return hit
-        sample = self._exposure_sample()
+        sample, level, index = self._exposure_sample()
         if not self.relighting(light)[0].linear:  # a posterior or a fit per pixel costs more
-            sample = sample[:: max(1, sample.shape[0] // _FIT_SAMPLE_PIXELS)]
-        values, white = _relit(self, sample, light)
+            every = max(1, sample.shape[0] // _FIT_SAMPLE_PIXELS)
+            sample, index = sample[::every], index[::every]
+        window = sample_window(self.width, self.height, level, index, sample.shape[1])
+        values, white = _relit(self, sample, light, window)
         reference = highlight_reference(values)
         if reference is None or not reference > 0:
             reference = white * float(self.stored.metadata["exposure_reference"])
@@ -255,13 +259,15 @@ class LoadedObject:
                 self._references.popitem(last=False)
         return reference
 
-    def _exposure_sample(self) -> np.ndarray:
-        """Pixel vectors (S, C, m) float32 of the whole object, read once."""
+    def _exposure_sample(self) -> tuple[np.ndarray, int, np.ndarray]:
+        """Pixel vectors (S, C, m) float32 of the whole object, read once, with their level
+        and flat indices in it (where they lie: `service.objects.pyramid.sample_window`)."""
         if self._sample is None:
             level = min(self.max_level, EXPOSURE_LEVEL)
             v = np.asarray(self.levels[level][...], dtype=np.float32)  # (h, w, C, m)
             flat = v.reshape(-1, *v.shape[2:])
-            self._sample = np.ascontiguousarray(flat[:: max(1, flat.shape[0] // _SAMPLE_PIXELS)])
+            index = np.arange(0, flat.shape[0], max(1, flat.shape[0] // _SAMPLE_PIXELS))
+            self._sample = (np.ascontiguousarray(flat[index]), level, index)
         return self._sample
 
 
@@ -669,7 +675,8 @@ def render_region(
         check_time()
         bottom = min(y1, top + rows)
         v = np.asarray(loaded.levels[level][top:bottom, x0:x1], dtype=np.float32)
-        band, reference = _render_values(loaded, v, light, layer, angle_deg)
+        window = level_window(loaded.width, loaded.height, level, (x0, top, x1, bottom), v.shape[2])
+        band, reference = _render_values(loaded, v, light, layer, angle_deg, window)
         if values is None:
             values = np.empty((y1 - y0, x1 - x0, *band.shape[2:]), dtype=np.float32)
         values[top - y0 : bottom - y0] = band
@@ -684,10 +691,12 @@ def _render_values(
     light: Light,
     layer: str,
     angle_deg: float | None,
+    window: PixelWindow,
 ) -> tuple[np.ndarray, float]:
-    """`render_region` of the pixel vectors ``v`` (h, w, C, m) float32 of one band."""
+    """`render_region` of the pixel vectors ``v`` (h, w, C, m) float32 of one band, which
+    lie at ``window`` of the image (an estimator may vary across it)."""
     if layer == "relit":
-        return _relit(loaded, v, light)[0], loaded.auto_reference(light)
+        return _relit(loaded, v, light, window)[0], loaded.auto_reference(light)
     context = loaded.context
     flat = v.reshape(-1, v.shape[-1])
     shape = v.shape[:-1]
@@ -698,11 +707,11 @@ def _render_values(
         )
     if layer == "brdf":
         brdf = context.estimator.pixel_map("brdf", [_grid_index(context, angle_deg)])
-        return _finite(brdf.rows(flat)).reshape(shape), 1.0
+        return _finite(brdf.at(window).rows(flat)).reshape(shape), 1.0
     if layer in field_outputs.MOMENT_OUTPUTS:
-        normals, albedo = field_outputs.normals_albedo_of(context, v)
+        normals, albedo = field_outputs.normals_albedo_of(context, v, window)
         return ((normals + 1.0) / 2.0 if layer == "normals" else albedo), 1.0
-    pixel_map = context.estimator.pixel_map(layer)
+    pixel_map = context.estimator.pixel_map(layer).at(window)
     reference = pixel_map.full_scale
     if reference is None:  # a layer in pixel units: a tenth of a white diffuser's brightest
         reference = (
@@ -718,13 +727,16 @@ def _finite(values: np.ndarray) -> np.ndarray:
     return np.nan_to_num(values, copy=False, nan=0.0, posinf=np.inf, neginf=-np.inf)
 
 
-def _relit(loaded: LoadedObject, v: np.ndarray, light: Light) -> tuple[np.ndarray, float]:
-    """Relit values (..., C) of pixel vectors (..., C, m), and a perfect diffuser's value.
+def _relit(
+    loaded: LoadedObject, v: np.ndarray, light: Light, window: PixelWindow
+) -> tuple[np.ndarray, float]:
+    """Relit values (..., C) of pixel vectors (..., C, m) at ``window``, and a perfect
+    diffuser's value.
 
     Both are times the rig's channel sensitivities (the diffuser's by the largest).
     """
     relighting, _ = loaded.relighting(light)
-    out = relighting.rows(v.reshape(-1, v.shape[-1])).reshape(v.shape[:-1])
+    out = relighting.at(window).rows(v.reshape(-1, v.shape[-1])).reshape(v.shape[:-1])
     if not relighting.linear:  # a posterior or a fit: NaN where a pixel cannot be fitted
         _finite(out)
     gain = loaded.context.channel_gain(loaded.stored.metadata["channels"])
@@ -747,54 +759,3 @@ def _grid_index(context: ImageContext, angle_deg: float | None) -> int:
             f"from {angles[0]:g} to {angles[-1]:g} deg)"
         )
     return int(hits[0])
-
-
-# -- one pixel ------------------------------------------------------------------------------
-
-
-def pixel(loaded: LoadedObject, x: int, y: int) -> PixelOut:
-    """The BRDF at column ``x``, row ``y`` (full resolution, from the top left).
-
-    Raises
-    ------
-    NotFound
-        If the pixel is outside the image.
-    """
-    if not (0 <= x < loaded.width and 0 <= y < loaded.height):
-        raise NotFound(
-            f"pixel ({x}, {y}) is outside the object, which is {loaded.width} x "
-            f"{loaded.height} pixels (x 0 to {loaded.width - 1}, y 0 to {loaded.height - 1})"
-        )
-    v = np.asarray(loaded.levels[loaded.max_level][y, x], dtype=np.float64)  # (C, m)
-    context = loaded.context
-    estimator = context.estimator
-    body: dict[str, Any] = {
-        "object_id": loaded.stored.id,
-        "x": x,
-        "y": y,
-        "angles_deg": context.angles_deg.tolist(),
-        "v": v.tolist(),
-        "error_std": None if loaded.error_std is None else loaded.error_std.tolist(),
-    }
-    # every extra output the estimator gives (a mixture's posterior, a fit's parameters)
-    result = estimator.estimation(v, include=frozenset(estimator.outputs) & _PIXEL_INCLUDES)
-    rho = np.asarray(result.brdf, dtype=np.float64)  # (C, n)
-    if "error_std" in result:
-        body["error_std"] = np.asarray(result["error_std"]).mean(axis=0).tolist()
-    if "weights" in result:
-        body["extra"] = {
-            "weights": np.asarray(result["weights"]).tolist(),
-            "labels": list(result["components"]),
-        }
-    if "parameters" in result:
-        body["parameters"] = {k: np.asarray(p).tolist() for k, p in result["parameters"].items()}
-        body["residual"] = np.asarray(result["residual"]).tolist()
-        body["converged"] = np.asarray(result["converged"]).tolist()
-    if context.hemisphere:  # the field over the rig's directions, and its normal, albedo
-        normals, albedo = field_outputs.normals_albedo_of(context, v[None].astype(np.float32))
-        body |= {"field": np.nan_to_num(rho.mean(axis=0)).tolist(), "normals": normals[0].tolist(),
-                 "albedo": albedo[0].tolist()}  # fmt: skip
-    body["brdf"] = np.nan_to_num(rho.mean(axis=0)).tolist()
-    if rho.shape[0] > 1:
-        body["brdf_channels"] = np.nan_to_num(rho).tolist()
-    return PixelOut(**body)
