@@ -48,6 +48,7 @@ from models.model_fit.fitter import (
     table_costs,
 )
 from models.model_fit.kernels import FloatArray, _Kernel, _kernel_for
+from models.model_fit.memo import FitMemo
 from models.model_fit.pixel_maps import FitPixelMaps
 from models.model_fit.rays import _Rays
 from models.noise import NoiseModel, noise_from_spec
@@ -290,12 +291,37 @@ def _ward_outputs(
     return {name: values.reshape(batch) for name, values in out.items()}
 
 
+def memoised_fit(memo: FitMemo, v: ArrayLike, saturation: float | None, fit: Any) -> ModelFitResult:
+    """``fit(pixels, saturation)``'s `ModelFitResult` for pixel vectors ``v``, once per
+    input: the same pixels again read the kept result (`models.model_fit.memo`)."""
+    pixels = np.asarray(v)
+
+    def parts() -> dict[str, Any]:
+        result = fit(pixels, saturation)
+        arrays = {f"parameters.{k}": values for k, values in result.parameters.items()}
+        arrays.update(brdf=result.brdf, residual=result.residual, converged=result.converged)
+        arrays.update(family=result.family, normals=result.normals)
+        return arrays
+
+    kept = memo.get(pixels, saturation, "fit", parts)
+    prefix = "parameters."
+    return ModelFitResult(
+        parameters={k[len(prefix) :]: a for k, a in kept.items() if k.startswith(prefix)},
+        brdf=kept["brdf"],
+        residual=kept["residual"],
+        converged=kept["converged"],
+        family=kept["family"],
+        normals=kept["normals"],
+    )
+
+
 def fit_estimation(
     estimator: Any, v: ArrayLike, include: frozenset[str], saturation: float | None
 ) -> Estimation:
     """The `Estimation` of a hemisphere fit (one family or selection): the field with
     ``parameters``, ``residual``, ``converged`` (``family``), ``normals``, ``albedo`` and
-    the Ward maps ``include`` names."""
+    the Ward maps ``include`` names. One fit per input: every output of the same pixels
+    comes from one `memoised_fit` (the Ward maps too, all three once asked)."""
     unknown = sorted(set(include) - set(estimator.outputs))
     if unknown:
         raise InvalidInputError(
@@ -304,10 +330,13 @@ def fit_estimation(
     result = estimator.estimate(v, saturation=saturation)
     estimation = result.estimation()
     extras = dict(estimation.extras)
-    extras["albedo"] = np.asarray(result.parameters["rho_d"])
+    extras["albedo"] = result.parameters["rho_d"]
     maps = include & frozenset(WARD_MAPS)
     if maps:
-        ward = _ward_outputs(result, estimator.family, estimator.domain, estimator.camera)
+        ward = estimator._memo.get(
+            np.asarray(v), saturation, "ward",
+            lambda: _ward_outputs(result, estimator.family, estimator.domain, estimator.camera),
+        )  # fmt: skip
         extras.update({name: ward[name] for name in sorted(maps)})
     return Estimation(estimation.brdf, extras)
 
@@ -365,6 +394,7 @@ class HemisphereFitEstimator(FitPixelMaps):
     predicted_rmse: float | None = None
     summary: dict[str, Any] = field(default_factory=dict)
     _fitter: _HemisphereFitter = field(init=False, repr=False)
+    _memo: FitMemo = field(init=False, repr=False)
 
     hemisphere: ClassVar[bool] = True
     kind: ClassVar[str] = "model_fit"
@@ -437,6 +467,7 @@ class HemisphereFitEstimator(FitPixelMaps):
         )
         setattr_(self, "max_iterations", positive_int(self.max_iterations, "max_iterations"))
         setattr_(self, "_fitter", _HemisphereFitter(self, kernel))
+        setattr_(self, "_memo", FitMemo())
 
     @property
     def method(self) -> str:
@@ -483,9 +514,11 @@ class HemisphereFitEstimator(FitPixelMaps):
         """Fit the family and the normal to every pixel vector (..., m).
 
         Returns a `ModelFitResult` whose ``brdf`` is the fitted field (..., n) on the
-        rig's directions and whose ``normals`` (..., 3) are the fitted normals.
+        rig's directions and whose ``normals`` (..., 3) are the fitted normals. The
+        same pixels again read the first call's result (`memoised_fit`): its arrays
+        are read-only.
         """
-        return self._fitter.estimate(v, saturation)
+        return memoised_fit(self._memo, v, saturation, self._fitter.estimate)
 
     def answer_values(self, include: frozenset[str] = frozenset()) -> int:
         """Numbers per pixel vector of `estimation`: the field's n, the parameters, the

@@ -19,8 +19,14 @@ from models.errors import InvalidInputError
 from models.estimators.kinds import Estimation, register_kind
 from models.model_fit.estimator import ModelFitEstimator, _noise_spec
 from models.model_fit.fitter import ModelFitResult
-from models.model_fit.hemisphere import WARD_MAPS, HemisphereFitEstimator, fit_estimation
+from models.model_fit.hemisphere import (
+    WARD_MAPS,
+    HemisphereFitEstimator,
+    fit_estimation,
+    memoised_fit,
+)
 from models.model_fit.kernels import FloatArray
+from models.model_fit.memo import FitMemo
 from models.model_fit.pixel_maps import FitPixelMaps
 from models.noise import NoiseModel
 
@@ -107,6 +113,7 @@ class ModelSelectionEstimator(FitPixelMaps):
     estimators: tuple[ModelFitEstimator, ...]
     predicted_rmse: float | None = None
     summary: dict[str, Any] = field(default_factory=dict)
+    _memo: FitMemo = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         estimators = tuple(self.estimators)
@@ -127,6 +134,7 @@ class ModelSelectionEstimator(FitPixelMaps):
                 )
         object.__setattr__(self, "estimators", estimators)
         object.__setattr__(self, "summary", dict(self.summary))
+        object.__setattr__(self, "_memo", FitMemo())
 
     @property
     def method(self) -> str:
@@ -207,6 +215,11 @@ class ModelSelectionEstimator(FitPixelMaps):
         NonFiniteError, ShapeError
             As `ModelFitEstimator.estimate`.
         """
+        if self.hemisphere:  # one fit per input for the image maps (read-only arrays)
+            return memoised_fit(self._memo, v, saturation, self._estimate)
+        return self._estimate(v, saturation)
+
+    def _estimate(self, v: ArrayLike, saturation: float | None) -> ModelFitResult:
         fitters = [e._fitter for e in self.estimators]
         pixels, saturation = fitters[0].check_pixels(v, saturation)
         batch = pixels.shape[:-1]

@@ -190,6 +190,32 @@ class TestInterface:
         assert isinstance(again, ModelSelectionEstimator) and again.hemisphere
         assert again == auto
 
+    def test_one_fit_per_input(self, ward: HemisphereFitEstimator) -> None:
+        normals, params = _ward_truth(6, 8)
+        v = _pixels("ward", normals, **params)
+        first = ward.estimate(v)
+        again = ward.estimation(v.copy(), include=frozenset({"kd"}))  # equal bytes, new array
+        # every output of the same pixels is read from the first fit, read-only
+        assert np.shares_memory(again.brdf, first.brdf)
+        assert np.shares_memory(again["normals"], first.normals)
+        assert not first.brdf.flags.writeable and not first.normals.flags.writeable
+        kd = ward.estimation(v, include=frozenset({"kd", "gloss"}))
+        assert np.shares_memory(kd["kd"], again["kd"])
+        # other pixels (or another saturation level) are fitted
+        other = ward.estimate(v[::-1])
+        assert not np.shares_memory(other.brdf, first.brdf)
+        assert_allclose(other.normals, first.normals[::-1], rtol=1e-9, atol=1e-12)
+        flagged = ward.estimate(v, saturation=float(v.max()))
+        assert not np.shares_memory(flagged.brdf, first.brdf) and not flagged.converged.all()
+
+    def test_selection_fits_once_per_input(self) -> None:
+        auto = train_model_fit("auto", RIG, DOMAIN, families=["ward"], predict=False)
+        normals, params = _ward_truth(4, 9)
+        v = _pixels("ward", normals, **params)
+        first = auto.estimate(v)
+        assert np.shares_memory(auto.estimation(v).brdf, first.brdf)
+        assert first.family is not None and (first.family == "ward").all()
+
     def test_no_signal(self, ward: HemisphereFitEstimator) -> None:
         result = ward.estimate(np.zeros((2, len(RIG))))
         assert not result.converged.any()
