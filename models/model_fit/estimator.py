@@ -21,19 +21,21 @@ from models.estimators.kinds import Estimation
 from models.model_fit.fitter import ModelFitResult, _Fitter
 from models.model_fit.kernels import _kernel_for
 from models.model_fit.pixel_maps import FitPixelMaps
-from models.noise import NoiseModel, noise_from_spec
+from models.model_fit.stored import (
+    DEFAULT_MAX_ITERATIONS as _MAX_ITERATIONS,
+)
+from models.model_fit.stored import (
+    DEFAULT_RESIDUAL_TOLERANCE as _DEFAULT_RELATIVE_TOLERANCE,
+)
+from models.model_fit.stored import same_stored, stored_fields, stored_parts
+from models.noise import NoiseModel
 
 __all__ = ["ModelFitEstimator"]
-
-
-_MAX_ITERATIONS = 200
 
 
 _NOISE_TOLERANCE_FACTOR = 4.0
 """A pixel whose RMS residual exceeds this many times its noise standard deviation is
 inconsistent with the model (for example a saturated vector) and is flagged."""
-_DEFAULT_RELATIVE_TOLERANCE = 0.02
-"""Relative RMS residual allowed when no noise model is given (model mismatch, rounding)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,30 +302,9 @@ class ModelFitEstimator(FitPixelMaps):
         metadata : dict
             ``kind`` ("model_fit"), ``method``, ``model``, ``angles_deg`` and the scalars.
         """
-        arrays = {
-            "ray_theta": self.ray_theta.copy(),
-            "A": self.A.copy(),
-        }
-        for name, values in self.table.items():
-            arrays[f"table_{name}"] = values.copy()
-        metadata = {
-            "kind": "model_fit",
-            "method": self.method,
-            "model": self.family,
-            "angles_deg": [float(angle) for angle in self.angles_deg],
-            "view_deg": self.view_deg,
-            "sensitivity": self.sensitivity,
-            "illumination_count": self.illumination_count,
-            "bounds": {name: [low, high] for name, (low, high) in self.bounds.items()},
-            "noise": _noise_spec(self.noise),
-            "weighting": self.weighting,
-            "residual_tolerance": self.residual_tolerance,
-            "absolute_tolerance": self.absolute_tolerance,
-            "max_iterations": self.max_iterations,
-            "predicted_rmse": self.predicted_rmse,
-            "summary": dict(self.summary),
-        }
-        return arrays, metadata
+        where = {"angles_deg": [float(angle) for angle in self.angles_deg],
+                 "view_deg": self.view_deg}  # fmt: skip
+        return stored_parts(self, {"ray_theta": self.ray_theta, "A": self.A}, where)
 
     @classmethod
     def from_stored(
@@ -336,62 +317,24 @@ class ModelFitEstimator(FitPixelMaps):
         InvalidInputError
             If the metadata is not of a model_fit estimator or a part is missing.
         """
-        if metadata.get("kind") != "model_fit":
-            raise InvalidInputError(
-                f"metadata kind must be 'model_fit', got {metadata.get('kind')!r}"
-            )
-        required = ("model", "angles_deg", "view_deg", "sensitivity", "bounds")
-        missing = [key for key in required if key not in metadata]
-        missing += [key for key in ("ray_theta", "A") if key not in arrays]
-        if missing:
-            raise InvalidInputError(f"stored model_fit estimator lacks {missing}")
-        _, kernel = _kernel_for(str(metadata["model"]))
-        table = {}
-        for shape in kernel.shapes:
-            key = f"table_{shape.name}"
-            if key not in arrays:
-                raise InvalidInputError(f"stored model_fit estimator lacks array {key!r}")
-            table[shape.name] = arrays[key]
-        spec = metadata.get("noise")
-        predicted = metadata.get("predicted_rmse")
+        fields = stored_fields(
+            arrays, metadata, what="model_fit", metadata_keys=("angles_deg", "view_deg"),
+            array_keys=("ray_theta", "A"),
+        )  # fmt: skip
         return cls(
-            family=str(metadata["model"]),
             angles_deg=np.asarray(metadata["angles_deg"], dtype=np.float64),
             view_deg=float(metadata["view_deg"]),
-            sensitivity=float(metadata["sensitivity"]),
             ray_theta=arrays["ray_theta"],
             A=arrays["A"],
-            bounds={name: tuple(pair) for name, pair in metadata["bounds"].items()},
-            table=table,
-            noise=None if spec is None else noise_from_spec(spec),
-            weighting=str(metadata.get("weighting", "relative")),
-            residual_tolerance=float(
-                metadata.get("residual_tolerance", _DEFAULT_RELATIVE_TOLERANCE)
-            ),
-            absolute_tolerance=float(metadata.get("absolute_tolerance", 0.0)),
-            max_iterations=int(metadata.get("max_iterations", _MAX_ITERATIONS)),
-            predicted_rmse=None if predicted is None else float(predicted),
-            summary=dict(metadata.get("summary", {})),
+            **fields,
         )
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ModelFitEstimator):
             return NotImplemented
-        mine, theirs = self.to_stored(), other.to_stored()
-        return (
-            mine[1] == theirs[1]
-            and mine[0].keys() == theirs[0].keys()
-            and all(np.array_equal(mine[0][key], theirs[0][key]) for key in mine[0])
-        )
+        return same_stored(self, other)
 
     __hash__ = None  # type: ignore[assignment]
-
-
-def _noise_spec(noise: NoiseModel | None) -> dict[str, Any] | None:
-    if noise is None:
-        return None
-    spec = noise.to_spec()
-    return None if spec is None else dict(spec)
 
 
 def _tolerances(spec: Mapping[str, Any] | None, m: int, weighting: str) -> tuple[float, float]:

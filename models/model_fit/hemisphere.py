@@ -51,7 +51,8 @@ from models.model_fit.kernels import FloatArray, _Kernel, _kernel_for
 from models.model_fit.memo import FitMemo
 from models.model_fit.pixel_maps import FitPixelMaps
 from models.model_fit.rays import _Rays
-from models.noise import NoiseModel, noise_from_spec
+from models.model_fit.stored import same_stored, stored_fields, stored_parts
+from models.noise import NoiseModel
 from models.reflectance import get_family
 from models.reflectance.geometry import unit_vectors
 from models.reflectance.hemisphere import OPENLIME_ALPHA_LIMITS, ward_to_rti
@@ -546,34 +547,13 @@ class HemisphereFitEstimator(FitPixelMaps):
         """Arrays (``camera``, ``ray_w``, ``A``, ``table_<name>``) and JSON-able metadata
         (``kind`` "model_fit", ``domain`` "hemisphere", ``directions`` the domain's spec,
         ...)."""
-        arrays = {
-            "camera": self.camera.copy(),
-            "ray_w": self.ray_w.copy(),
-            "A": self.A.copy(),
-        }
-        for name, values in self.table.items():
-            arrays[f"table_{name}"] = values.copy()
-        spec = None if self.noise is None else self.noise.to_spec()
-        metadata = {
-            "kind": "model_fit",
-            "method": self.method,
-            "model": self.family,
+        where = {
             "domain": "hemisphere",
             "directions": self.domain.to_spec(),
             "angles_deg": [float(index) for index in self.angles_deg],  # the indices
-            "sensitivity": self.sensitivity,
-            "illumination_count": self.illumination_count,
-            "bounds": {name: [low, high] for name, (low, high) in self.bounds.items()},
-            "noise": None if spec is None else dict(spec),
-            "weighting": self.weighting,
-            "residual_tolerance": self.residual_tolerance,
-            "absolute_tolerance": self.absolute_tolerance,
-            "max_iterations": self.max_iterations,
-            "max_tilt_deg": self.max_tilt_deg,
-            "predicted_rmse": self.predicted_rmse,
-            "summary": dict(self.summary),
         }
-        return arrays, metadata
+        own = {"camera": self.camera, "ray_w": self.ray_w, "A": self.A}
+        return stored_parts(self, own, where, {"max_tilt_deg": self.max_tilt_deg})
 
     @classmethod
     def from_stored(
@@ -586,52 +566,23 @@ class HemisphereFitEstimator(FitPixelMaps):
         InvalidInputError
             If the metadata is not of a hemisphere model_fit or a part is missing.
         """
-        if metadata.get("kind") != "model_fit":
-            raise InvalidInputError(
-                f"metadata kind must be 'model_fit', got {metadata.get('kind')!r}"
-            )
-        required = ("model", "directions", "sensitivity", "bounds")
-        missing = [key for key in required if key not in metadata]
-        missing += [key for key in ("camera", "ray_w", "A") if key not in arrays]
-        if missing:
-            raise InvalidInputError(f"stored hemisphere model_fit estimator lacks {missing}")
-        _, kernel = _kernel_for(str(metadata["model"]))
-        table = {}
-        for shape in kernel.shapes:
-            key = f"table_{shape.name}"
-            if key not in arrays:
-                raise InvalidInputError(f"stored model_fit estimator lacks array {key!r}")
-            table[shape.name] = arrays[key]
-        spec = metadata.get("noise")
-        predicted = metadata.get("predicted_rmse")
+        fields = stored_fields(
+            arrays, metadata, what="hemisphere model_fit", metadata_keys=("directions",),
+            array_keys=("camera", "ray_w", "A"),
+        )  # fmt: skip
         return cls(
-            family=str(metadata["model"]),
             domain=DirectionSet.from_spec(metadata["directions"]),
             camera=arrays["camera"],
-            sensitivity=float(metadata["sensitivity"]),
             ray_w=arrays["ray_w"],
             A=arrays["A"],
-            bounds={name: tuple(pair) for name, pair in metadata["bounds"].items()},
-            table=table,
-            noise=None if spec is None else noise_from_spec(spec),
-            weighting=str(metadata.get("weighting", "relative")),
-            residual_tolerance=float(metadata.get("residual_tolerance", 0.02)),
-            absolute_tolerance=float(metadata.get("absolute_tolerance", 0.0)),
-            max_iterations=int(metadata.get("max_iterations", 200)),
             max_tilt_deg=float(metadata.get("max_tilt_deg", DEFAULT_MAX_TILT_DEG)),
-            predicted_rmse=None if predicted is None else float(predicted),
-            summary=dict(metadata.get("summary", {})),
+            **fields,
         )
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, HemisphereFitEstimator):
             return NotImplemented
-        mine, theirs = self.to_stored(), other.to_stored()
-        return (
-            mine[1] == theirs[1]
-            and mine[0].keys() == theirs[0].keys()
-            and all(np.array_equal(mine[0][key], theirs[0][key]) for key in mine[0])
-        )
+        return same_stored(self, other)
 
     __hash__ = None  # type: ignore[assignment]
 

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 
 from models.errors import InvalidInputError
 from models.estimators.kinds import Estimation, register_kind
-from models.model_fit.estimator import ModelFitEstimator, _noise_spec
+from models.model_fit.estimator import ModelFitEstimator
 from models.model_fit.fitter import ModelFitResult
 from models.model_fit.hemisphere import (
     WARD_MAPS,
@@ -28,6 +28,7 @@ from models.model_fit.hemisphere import (
 from models.model_fit.kernels import FloatArray
 from models.model_fit.memo import FitMemo
 from models.model_fit.pixel_maps import FitPixelMaps
+from models.model_fit.stored import noise_spec
 from models.noise import NoiseModel
 
 __all__ = ["AUTO", "ModelSelectionEstimator", "model_fit_from_stored"]
@@ -44,7 +45,7 @@ def _weighted_noise_variance(estimator: ModelFitEstimator) -> float | None:
     r^2; with absolute weighting sigma gives sigma^2 and a covariance its mean diagonal.
     Any other pairing (or no noise model) leaves the variance unknown.
     """
-    spec = _noise_spec(estimator.noise) or {}
+    spec = noise_spec(estimator.noise) or {}
     if estimator.weighting == "relative" and "relative" in spec:
         return float(spec["relative"]) ** 2 or None
     if estimator.weighting == "absolute" and "sigma" in spec:
@@ -379,7 +380,7 @@ class ModelSelectionEstimator(FitPixelMaps):
             "families": list(self.families),
             **where,
             "illumination_count": self.illumination_count,
-            "noise": _noise_spec(self.noise),
+            "noise": noise_spec(self.noise),
             "components": components,
             "predicted_rmse": self.predicted_rmse,
             "summary": dict(self.summary),

@@ -28,7 +28,7 @@ from models.errors import InvalidInputError, UnknownNameError
 from models.estimators.kinds import Training, TrainingInput, TrainingRig, register_training
 from models.grid import AngleGrid
 from models.lights import ray_matrix
-from models.model_fit.estimator import ModelFitEstimator, _noise_spec, _tolerances
+from models.model_fit.estimator import ModelFitEstimator, _tolerances
 from models.model_fit.hemisphere import DEFAULT_MAX_TILT_DEG, HemisphereFitEstimator
 from models.model_fit.kernels import (
     MODEL_FIT_FAMILIES,
@@ -38,6 +38,7 @@ from models.model_fit.kernels import (
     _kernel_for,
 )
 from models.model_fit.selection import AUTO, ModelSelectionEstimator
+from models.model_fit.stored import noise_spec
 from models.noise import NoiseModel, noise_from_spec
 from models.reflectance import ReflectanceFamily, get_family, parameter_combinations
 
@@ -219,7 +220,7 @@ def _model_fit_estimator(
         theta, A = ray_matrix(illuminations, angle_grid)
     m = A.shape[0]
 
-    spec = _noise_spec(noise_model)
+    spec = noise_spec(noise_model)
     if weighting is None:
         weighting = "absolute" if spec and ("sigma" in spec or "covariance" in spec) else "relative"
     relative, absolute = _tolerances(spec, m, weighting)
