@@ -28,12 +28,23 @@ that applied, as threadpoolctl saw it.
 The large batch is timed once, after a warm-up (it takes seconds); the 120-pixel fit is
 the best of ``BenchConfig.repeat`` runs, and condition 2 is timed once.
 
+The hemisphere case (``--hemisphere``, `bench_model_fit_hemisphere`, issue 18): Ward
+pixels under 1 % relative noise at normals tilted up to 40 degrees, seen by a dome of
+m = 49 directional lights (seven rings of seven), fitted with the normal
+(`models.model_fit.HemisphereFitEstimator`) on a ``--resolution`` degree domain, on one
+core: pixels/s in wall and CPU time, the mean normal error and the flagged share. With
+``--before DIR`` (a checkout of older code, e.g. ``git worktree add /tmp/before main``)
+the same case also runs on that tree's ``models`` in a subprocess, alternating with this
+tree's runs, and the ratio of CPU times is printed.
+
 Offers
 ------
 - `BENCHMARKS`: the plugin's benchmarks by name (``"model_fit"``), for `benchmarks.bench`.
 - `bench_model_fit`: the benchmark, ``(BenchConfig) -> list[Figure]``.
 - `PIXELS`, `GOAL_MICROSECONDS`, `REQUIRED_SPEEDUP`.
-- `main`: the command line (``--pixels``, ``--repeat``, ``--json``).
+- `bench_model_fit_hemisphere`: the hemisphere case, ``(BenchConfig) -> list[Figure]``.
+- `main`: the command line (``--pixels``, ``--repeat``, ``--json``, ``--hemisphere``,
+  ``--resolution``, ``--before``).
 """
 
 from __future__ import annotations
@@ -42,8 +53,12 @@ import argparse
 import dataclasses
 import json
 import math
+import os
+import subprocess
+import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -62,6 +77,7 @@ __all__ = [
     "PIXELS",
     "REQUIRED_SPEEDUP",
     "bench_model_fit",
+    "bench_model_fit_hemisphere",
     "main",
 ]
 
@@ -249,27 +265,139 @@ def bench_model_fit(config: BenchConfig) -> list[Figure]:
     ]
 
 
+HEMISPHERE_PIXELS = 4096
+"""Pixels of the hemisphere case (its chunks are 65,536 pixels: a few thousand show the
+per-pixel cost of the blocked fit; the slow few are finished together per chunk)."""
+
+
+def _hemisphere_case(resolution_deg: float, pixels: int) -> dict[str, float]:
+    """Fit the hemisphere case once on one core: seconds (wall, CPU) and accuracy."""
+    from models.directions import hemisphere
+    from models.domain import ray_matrix
+    from models.lights import DirectionalLight
+    from models.reflectance import reflectance_field
+
+    rig = [
+        DirectionalLight((math.sin(t) * math.cos(p + t), math.sin(t) * math.sin(p + t),
+                          math.cos(t)))
+        for t in np.radians([10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0])
+        for p in np.radians(np.arange(0.0, 360.0, 360.0 / 7.0))
+    ]  # fmt: skip
+    rays, A = ray_matrix(rig)
+    fit = train_model_fit("ward", rig, hemisphere(resolution_deg), predict=False)
+    rng = np.random.default_rng(18)
+    tilt = rng.uniform(0.0, math.radians(40.0), pixels)
+    azimuth = rng.uniform(0.0, 2.0 * math.pi, pixels)
+    normals = np.stack(
+        [np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth), np.cos(tilt)], axis=1
+    )
+    params = {
+        "rho_d": rng.uniform(0.1, 0.8, pixels),
+        "rho_s": rng.uniform(0.05, 0.5, pixels),
+        "alpha": rng.uniform(0.1, 0.4, pixels),
+    }
+    clean = reflectance_field("ward", rays, normals, (0.0, 0.0, 1.0), **params) @ A.T
+    v = (clean * (1.0 + 0.01 * rng.standard_normal(clean.shape))).astype(np.float32)
+    with threadpool_limits(limits=1):
+        fit.estimate(v[:64])  # warm up
+        wall, cpu = time.perf_counter(), time.process_time()
+        result = fit.estimate(v)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    cosine = np.clip(np.sum(np.asarray(result.normals) * normals, axis=1), -1.0, 1.0)
+    return {
+        "wall": wall,
+        "cpu": cpu,
+        "normal_deg": float(np.degrees(np.arccos(cosine)).mean()),
+        "flagged": float(np.mean(~result.converged)),
+        "n": float(fit.domain.n),
+    }
+
+
+def _hemisphere_before(tree: str, resolution_deg: float, pixels: int) -> dict[str, float]:
+    """`_hemisphere_case` on another tree's ``models`` (a subprocess: one package per
+    interpreter), run from this file so the case is the same."""
+    code = (
+        "import json, sys\n"
+        f"sys.path.insert(0, {str(Path(__file__).resolve().parent)!r})\n"
+        "import bench_model_fit as b\n"
+        f"print(json.dumps(b._hemisphere_case({resolution_deg!r}, {pixels!r})))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(tree).resolve())}
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=tree, env=env, capture_output=True, text=True,
+        check=False,
+    )  # fmt: skip
+    if done.returncode != 0:
+        raise RuntimeError(f"the hemisphere case failed on {tree}:\n{done.stderr}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def bench_model_fit_hemisphere(
+    config: BenchConfig, resolution_deg: float = 15.0, before: str | None = None
+) -> list[Figure]:
+    """The hemisphere case (see the module's docstring), ``config.repeat`` alternated
+    runs of this tree (and of ``before``'s); the figures are the runs' best CPU time."""
+    pixels = max(1, min(config.pixels, PIXELS))
+    name = f"{_NAME}_hemisphere"
+    runs: dict[str, list[dict[str, float]]] = {"now": [], "before": []}
+    for _ in range(max(1, config.repeat)):
+        runs["now"].append(_hemisphere_case(resolution_deg, pixels))
+        if before is not None:
+            runs["before"].append(_hemisphere_before(before, resolution_deg, pixels))
+    figures = []
+    for label, results in runs.items():
+        if not results:
+            continue
+        best = min(results, key=lambda run: run["cpu"])
+        what = f"{pixels:,} pixels, m = 49, {best['n']:.0f} directions ({label})"
+        figures += [
+            Figure(name, f"{what}: pixels/s (CPU)", pixels / best["cpu"], "px/s", key=label),
+            Figure(name, "  CPU time per pixel", best["cpu"] / pixels * 1e6, "us"),
+            Figure(name, "  wall time per pixel", best["wall"] / pixels * 1e6, "us"),
+            Figure(name, "  mean normal error", best["normal_deg"], "deg"),
+            Figure(name, "  pixels flagged", best["flagged"], "ratio"),
+        ]
+    if runs["before"]:
+        now = min(run["cpu"] for run in runs["now"])
+        old = min(run["cpu"] for run in runs["before"])
+        figures.append(Figure(name, "speed-up over --before (CPU)", old / now, "x", key="speedup"))
+    return figures
+
+
 BENCHMARKS: dict[str, Benchmark] = {_NAME: bench_model_fit}
 """This plugin's benchmarks by name (`benchmarks.bench` runs them with ``--only model_fit``)."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``python -m benchmarks.bench_model_fit [--pixels N] [--repeat R] [--json]``."""
+    """Command line: ``python -m benchmarks.bench_model_fit [--pixels N] [--repeat R] [--json]
+    [--hemisphere [--resolution DEG] [--before DIR]]``."""
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.bench_model_fit",
         description="Time model-constrained estimation on one core against condition 2.",
     )
     parser.add_argument(
-        "--pixels", type=int, default=PIXELS, help=f"batch size timed (at most {PIXELS:,})"
-    )
+        "--pixels", type=int, default=None,
+        help=f"batch size timed (at most {PIXELS:,}; hemisphere default {HEMISPHERE_PIXELS:,})",
+    )  # fmt: skip
     parser.add_argument(
         "--repeat", type=int, default=BenchConfig.repeat, help="runs of the 120-pixel fit"
     )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--hemisphere", action="store_true", help="the hemisphere case")
+    parser.add_argument("--resolution", type=float, default=15.0, help="its domain, degrees")
+    parser.add_argument("--before", default=None, help="a checkout of older code to compare")
     args = parser.parse_args(argv)
-    if args.pixels < 1 or args.repeat < 1:
+    if args.hemisphere:
+        pixels = HEMISPHERE_PIXELS if args.pixels is None else args.pixels
+    else:
+        pixels = PIXELS if args.pixels is None else args.pixels
+    if pixels < 1 or args.repeat < 1:
         parser.error("--pixels and --repeat must be >= 1")
-    figures = bench_model_fit(BenchConfig(repeat=args.repeat, pixels=args.pixels))
+    config = BenchConfig(repeat=args.repeat, pixels=pixels)
+    if args.hemisphere:
+        figures = bench_model_fit_hemisphere(config, args.resolution, args.before)
+    else:
+        figures = bench_model_fit(config)
     if args.json:
         print(json.dumps([dataclasses.asdict(figure) for figure in figures], indent=2))
     else:
