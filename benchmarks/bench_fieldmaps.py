@@ -13,7 +13,12 @@ hemisphere domain (2353 directions), prints, never asserts:
 - refined normals and albedo as the service computes them: the fields on the seen
   directions and `models.field_refine.refine_normals` (``--before REV``: also that
   function as committed at REV, on the same fields), then the same least squares on what
-  the lights see (`models.field_refine.refine_normals_at_lights`), in s/Mpx;
+  the lights see (`models.field_refine.refine_normals_at_lights`), in s/Mpx; and the
+  same by `models.light_normals.LightNormals` (one GEMM per block and a compiled
+  per-pixel kernel) on the same pixels, its Mpx/s beside the NumPy path's and how far
+  its answers are from `refine_normals_at_lights`';
+- refined normals and albedo maps of the ``--pixels`` stack by `LightNormals.of_pixels`,
+  in Mpx/s beside the moment maps' (goal: >= 10);
 - a relit 256 x 256 tile under a new light: the light's distribution on the domain,
   ``r = W^t l`` (m values) and ``r^t v`` over the tile's (m, 256 x 256) float32 stack,
   in ms (goal: < 5 ms);
@@ -47,6 +52,7 @@ from models.field_maps import (
     ward_fit,
 )
 from models.field_refine import light_view, refine_normals, refine_normals_at_lights
+from models.light_normals import LightNormals
 from models.reflectance import reflectance_field
 from models.sample_sets import sample_set
 
@@ -200,6 +206,30 @@ def _refined(domain, estimator, samples, H, pixels: int, repeat: int, before: st
     t_at = _best(refine_at_lights, repeat, "at_lights")
     _print_refined(f"at the {estimator.m} lights (refine_normals_at_lights)", pixels,
                    t_values, t_at, "values", "at_lights")  # fmt: skip
+    fast = LightNormals(view, domain)
+    fast.of_pixels(v[:16], estimator.W, estimator.b)  # compiled (or loaded), untimed
+    answers: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def kernel() -> None:
+        answers[:] = [fast.of_pixels(v, estimator.W, estimator.b)]
+
+    t_fast = _best(kernel, repeat, "fast")
+    print(
+        f"  the same by models.light_normals (one GEMM and the numba kernel) on the same "
+        f"pixels: {pixels / 1e6 / t_fast:.2f} Mpx/s wall, {pixels / 1e6 / _CPU['fast']:.2f} "
+        f"Mpx per CPU s, {(t_values + t_at) / t_fast:.0f} times the NumPy path's wall "
+        f"speed"
+    )
+    reference_n, reference_a = refine_normals_at_lights(values[1], view, values[0])
+    normals, albedo = answers[0]
+    cosine = np.clip(np.sum(normals * reference_n, axis=1), -1.0, 1.0)
+    apart = np.degrees(np.arccos(cosine))
+    relative = np.abs(albedo - reference_a) / np.maximum(np.abs(reference_a), 1e-30)
+    print(
+        f"  against refine_normals_at_lights: normals apart by median {np.median(apart):.1e}"
+        f", max {apart.max():.1e} deg ({np.mean(apart > 1e-3) * 100:.2f} % beyond 1e-3 deg),"
+        f" albedo median relative {np.median(relative):.1e}"
+    )
 
 
 def _print_refined(label: str, pixels: int, first: float, steps: float, *names: str) -> None:
@@ -210,6 +240,23 @@ def _print_refined(label: str, pixels: int, first: float, steps: float, *names: 
         f"{first / pixels * 1e6:.2f} s/Mpx, refinement {steps / pixels * 1e6:.2f} s/Mpx, "
         f"both {total / pixels * 1e6:.2f} s/Mpx wall ({pixels / 1e6 / total:.3f} Mpx/s), "
         f"{cpu / pixels * 1e6:.2f} CPU s/Mpx ({pixels / 1e6 / cpu:.2f} Mpx per CPU s)"
+    )
+
+
+def _fast_maps(domain, estimator, H, pixels: int, repeat: int) -> None:  # type: ignore[no-untyped-def]
+    """Normals and albedo maps of a stack of ``pixels`` float32 pixels by
+    `models.light_normals.LightNormals.of_pixels` (the refined answer, at the lights)
+    beside the moment maps of `_maps` (the unrefined one), same process."""
+    fast = LightNormals(light_view(H, domain), domain)
+    fast.of_pixels(np.ones((16, estimator.m), np.float32), estimator.W, estimator.b)
+    rng = np.random.default_rng(0)
+    stack = rng.uniform(0.0, 1.0, (pixels, estimator.m)).astype(np.float32)  # (Q, m)
+    seconds = _best(lambda: fast.of_pixels(stack, estimator.W, estimator.b), repeat, "maps")
+    rate = pixels / 1e6
+    print(
+        f"refined normals + albedo of {pixels} float32 pixels by models.light_normals: "
+        f"{rate / seconds:.1f} Mpx/s wall, {rate / _CPU['maps']:.1f} Mpx per CPU s (goal >= "
+        f"{GOALS['normals_mpx_s']:.0f}); {seconds / rate:.3f} s/Mpx"
     )
 
 
@@ -270,6 +317,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     H = np.stack([distribution(domain, d[None], [1.0]) for d in directions])
     estimator, samples = _training(domain, H, args.samples, 1)
     _maps(domain, estimator, args.pixels, args.repeat)
+    _fast_maps(domain, estimator, H, args.pixels, args.repeat)
     _refined(domain, estimator, samples, H, args.refine_pixels, args.repeat, args.before)
     _relight(domain, estimator, max(args.repeat, 20))
     _ward(domain, 1)

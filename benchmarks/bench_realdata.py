@@ -77,6 +77,7 @@ from models.field_maps import (
     ward_fit,
 )
 from models.field_refine import light_view, refine_normals, refine_normals_at_lights
+from models.light_normals import LightNormals
 from models.sample_sets import sample_set
 
 __all__ = ["angular_error_deg", "basis_loo", "least_squares_normals", "load_ball", "main",
@@ -233,6 +234,10 @@ def run(args: argparse.Namespace) -> None:
         shadow_cos=args.shadow_cos, iterations=args.iterations,
     )  # fmt: skip
     rows.append((f"ours: + the same at the {len(directions)} lights", at_lights))
+    fast = LightNormals(view, domain, mirror_deg=args.mirror_deg, shadow_cos=args.shadow_cos,
+                        iterations=args.iterations)  # fmt: skip
+    fast_normals, _ = fast.of_pixels(v.T.astype(np.float32), estimator.W, estimator.b)
+    rows.append(("ours: the same by models.light_normals (float32 kernel)", fast_normals))
     if args.ward:
         start = time.perf_counter()
         sub = DirectionSet.from_vectors(domain.vectors[seen])
