@@ -119,7 +119,9 @@ class TestLightNormals:
         rng = np.random.default_rng(6)
         truth = _normals(300, 60.0, 7)
         f = _ward_stack(truth, 8)
-        v = (f @ H.T).astype(np.float32)  # (P, m) pixel values
+        # (P, m) pixel values, 9,000 of them: several blocks, shared by the cores
+        v = np.tile((f @ H.T).astype(np.float32), (30, 1))
+        v *= (1 + 0.01 * rng.standard_normal(v.shape)).astype(np.float32)
         W = np.linalg.pinv(H)  # a linear estimator (n, m)
         b = 1e-3 * rng.uniform(size=DOMAIN.n)
         normals, albedo = FAST.of_pixels(v, W, b)
