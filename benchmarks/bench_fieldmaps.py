@@ -243,14 +243,18 @@ def _print_refined(label: str, pixels: int, first: float, steps: float, *names: 
     )
 
 
-def _fast_maps(domain, estimator, H, pixels: int, repeat: int) -> None:  # type: ignore[no-untyped-def]
+def _fast_maps(domain, estimator, samples, H, pixels: int, repeat: int) -> None:  # type: ignore[no-untyped-def]
     """Normals and albedo maps of a stack of ``pixels`` float32 pixels by
     `models.light_normals.LightNormals.of_pixels` (the refined answer, at the lights)
-    beside the moment maps of `_maps` (the unrefined one), same process."""
+    beside the moment maps of `_maps` (the unrefined one), same process. The pixels are
+    what the rig sees of the training fields, 1 % noise (uniform random values would be
+    no surface's: their masks take more steps)."""
     fast = LightNormals(light_view(H, domain), domain)
     fast.of_pixels(np.ones((16, estimator.m), np.float32), estimator.W, estimator.b)
     rng = np.random.default_rng(0)
-    stack = rng.uniform(0.0, 1.0, (pixels, estimator.m)).astype(np.float32)  # (Q, m)
+    seen = samples @ H.T  # (N, m)
+    stack = seen[rng.integers(0, seen.shape[0], pixels)].astype(np.float32)  # (Q, m)
+    stack *= (1 + 0.01 * rng.standard_normal(stack.shape)).astype(np.float32)
     seconds = _best(lambda: fast.of_pixels(stack, estimator.W, estimator.b), repeat, "maps")
     rate = pixels / 1e6
     print(
@@ -317,7 +321,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     H = np.stack([distribution(domain, d[None], [1.0]) for d in directions])
     estimator, samples = _training(domain, H, args.samples, 1)
     _maps(domain, estimator, args.pixels, args.repeat)
-    _fast_maps(domain, estimator, H, args.pixels, args.repeat)
+    _fast_maps(domain, estimator, samples, H, args.pixels, args.repeat)
     _refined(domain, estimator, samples, H, args.refine_pixels, args.repeat, args.before)
     _relight(domain, estimator, max(args.repeat, 20))
     _ward(domain, 1)

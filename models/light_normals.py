@@ -73,6 +73,10 @@ GIL)."""
 
 _TINY32 = float(np.finfo(np.float32).tiny)
 
+_LIGHT_PAD = 32
+"""The kernel's lights are padded to a multiple of this (LLVM vectorises the light loop
+8 float32 wide, 4 interleaved)."""
+
 
 @numba.njit(cache=True, nogil=True, fastmath=True, inline="always")
 def _start_normal(M, table, inv_step):  # type: ignore[no-untyped-def]
@@ -164,9 +168,9 @@ def _kernel(
     entry changed (`_update`); a step that changes none ends the pixel's loop (the least
     squares depends on the mask only: that normal is the fixed point)."""
     m = values.shape[1] - 3
-    keep = np.empty(m, dtype=np.float32)
+    keep = np.empty(lights.shape[1], dtype=np.float32)
     sums = np.empty(10, dtype=np.float32)
-    g = np.empty(m, dtype=np.float32)  # contiguous: the light loop vectorises
+    g = np.zeros(lights.shape[1], dtype=np.float32)  # contiguous, padded as the lights
     for p in range(values.shape[0]):
         for i in range(m):
             g[i] = values[p, 3 + i]
@@ -282,7 +286,13 @@ class LightNormals:
         outer = np.stack([*(q * L[:, i] * L[:, j] for i, j in pairs), np.ones_like(q)])
         outer = outer.astype(np.float32)
         outer[np.abs(outer) < _TINY32 * 2**24] = 0  # as field_refine's (no subnormals)
-        self._lights, self._outer = np.ascontiguousarray(lights), np.ascontiguousarray(outer)
+        # padded with lights that are never kept (u = 0 is not lit, and they weigh 0) to
+        # a multiple of the vector loop's width: the loop then has no scalar remainder
+        # (17 of 49 lights ran scalar, the larger part of a pass)
+        padded = -(-self.m // _LIGHT_PAD) * _LIGHT_PAD
+        self._lights = np.zeros((7, padded), dtype=np.float32)
+        self._outer = np.zeros((7, padded), dtype=np.float32)
+        self._lights[:, : self.m], self._outer[:, : self.m] = lights, outer
         self._c = c
         step, table = _tilt_table(domain)
         self._table = np.ascontiguousarray(table[:2].T)  # (_TABLE_SIZE, 2): cos t, ratio
