@@ -27,7 +27,13 @@ The answers are `refine_normals_at_lights`' (started from the moment's normals) 
 float32 rounding; a pixel whose mask sits on a boundary (a light's cosine within rounding
 of ``shadow_cos`` or of the mirror cone) may take the other side
 (tests/models/test_light_normals.py compares both paths on synthetic stacks).
-`python -m benchmarks.bench_fieldmaps` prints this path's Mpx/s beside the NumPy one's.
+`python -m benchmarks.bench_fieldmaps` prints this path's Mpx/s beside the NumPy one's:
+on a 49-light dome (3-degree domain, two cores at load 15) 1.0 Mpx per CPU s (0.3 Mpx/s
+wall) where the service's path (`refine_normals` on the 101 seen directions) took 0.14
+and `refine_normals_at_lights` 0.30, in the same process; its normals within 0.034 degree
+of the latter's (float32 solves there, float64 here). On DiLiGenT's ball
+(benchmarks/bench_realdata.py) 2.40 degrees, as `refine_normals_at_lights`. The goal of
+10 Mpx/s is not reached: the kernel takes about 1 CPU microsecond per pixel.
 
 Reference: as `models.field_refine` (R. J. Woodham, Optical Engineering 19(1), 1980).
 """
