@@ -70,6 +70,7 @@ from service.deps import (
     StoreDep,
     WriteAuth,
 )
+from service.direct_route import estimate_route
 from service.errors import Unprocessable, UnsupportedMediaType, problem_responses
 from service.estimators import service
 from service.estimators.fields import FIELD_INCLUDES, estimate_field
@@ -452,7 +453,8 @@ def _json_pixels(body: bytes) -> np.ndarray:
     return pixels.astype(np.float32) if written_as_float32(pixels) else pixels
 
 
-@estimator_router.post(
+@estimate_route(
+    estimator_router,
     "/estimators/{estimator_id}/estimate",
     operation_id="estimate",
     summary="Estimate BRDFs from pixel vectors",
@@ -522,7 +524,8 @@ def estimate(
     return _estimate(estimator_id, pixels, accept, where, saturation, include, channel)
 
 
-@estimator_router.post(
+@estimate_route(
+    estimator_router,
     "/estimators/{estimator_id}/estimate.npz",
     operation_id="estimateNpz",
     summary="Estimate BRDFs, every array of the answer as one .npz",
@@ -577,7 +580,8 @@ def _pixels(request: Request, body: bytes) -> np.ndarray:
     )
 
 
-@estimator_router.post(
+@estimate_route(
+    estimator_router,
     "/estimators/{estimator_id}/estimate.npy",
     operation_id="estimateNpy",
     summary="Estimate BRDFs from .npy pixel vectors, as .npy",
