@@ -20,7 +20,14 @@ within 40 degrees); 2 % relative noise.
   pixel by `models.estimators.train` (the issue's goal: <= 1 %);
 - the same deviation for the alternative this module does not take: W D(x) trained at
   ``--anchors`` x ``--anchors`` anchor pixels, interpolated bilinearly, with each LED's
-  irradiance change D(x) factored out exactly.
+  irradiance change D(x) factored out exactly;
+- the ``near_field`` kind (`models.estimators.varying`) on a ``--window`` px square
+  corner of an ``--image`` px image of the object (3 channels a pixel, the layout of
+  tiles): its s/Mpx, wall and CPU, beside the general per-pixel path
+  (`NearFieldEstimator.estimate`, the path the kind took before) on the same pixels in
+  the same process, and the worst and 99th-percentile deviation of the kind from each
+  pixel's own trained estimator (``--check`` pixels of the window, 20 fields each) and
+  from the general path (every pixel of the window).
 
 Every time is the best of ``--repeat`` runs.
 
@@ -37,14 +44,16 @@ import argparse
 import dataclasses
 import json
 import math
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from benchmarks.bench import BenchConfig, Benchmark, Figure, best_times, format_figures
 from models.directions import hemisphere
 from models.domain import system_matrix, training_samples
-from models.estimators import train
+from models.estimators import PixelWindow, train
+from models.estimators.varying import vary_across_image
 from models.lights import PointLight, hemisphere_rays
 from models.near_field import pixel_points, train_near_field
 from models.sample_sets import sample_set
@@ -99,12 +108,82 @@ def _interpolated(rig, domain, F, anchors: int, x: np.ndarray, v: np.ndarray) ->
     return (v / _irradiance(rig, x)) @ W.T
 
 
+def _cpu_and_wall(function: Callable[[], object], repeat: int) -> tuple[float, float]:
+    """The best CPU (process) and wall seconds of ``repeat`` runs."""
+    cpu = wall = float("inf")
+    for _ in range(max(1, repeat)):
+        c, w = time.process_time(), time.perf_counter()
+        function()
+        cpu, wall = min(cpu, time.process_time() - c), min(wall, time.perf_counter() - w)
+    return cpu, wall
+
+
+def _relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(a - b, axis=-1) / np.linalg.norm(b, axis=-1)
+
+
+def _kind_figures(config, rig, domain, F, est, image: int, window: int, check: int):
+    """The near_field kind on a window of an image beside the general per-pixel path."""
+    pixel_cm = OBJECT_CM / (image - 1)
+    kind = vary_across_image(train("wiener", system_matrix(rig, domain), F, NOISE), est, pixel_cm)
+    C = 3
+    where = PixelWindow((image, image), 0, 0, window, window, channels=C)
+    rng = np.random.default_rng(config.seed + 1)
+    corner = pixel_points((image, image), pixel_cm)[:window, :window].reshape(-1, 3)
+    points = np.repeat(corner, C, axis=0)
+    # values of the scale of each pixel's irradiance (as the image benchmark's)
+    v = rng.uniform(0.0, 2.0, (len(points), len(rig))) * est.row_sums(points)
+    v32 = v.astype(np.float32)
+    pm = kind.pixel_map("brdf").at(where)
+    times = {
+        "kind": _cpu_and_wall(lambda: pm.rows(v32), config.repeat),
+        "general": _cpu_and_wall(lambda: est.estimate(v, points), 1),
+    }
+    ours = pm.rows(v32).astype(np.float64)
+    general = est.estimate(v, points)
+    to_general = _relative(ours, general)
+    corners = [0, window - 1, window * (window - 1), window * window - 1]
+    others = rng.choice(window * window, max(0, check - 4), replace=False)
+    chosen = np.concatenate((corners, others))
+    trained = []
+    for q in chosen:
+        H = system_matrix(rig, domain, point_cm=corner[q])
+        sample = F[rng.choice(len(F), 20, replace=False)]
+        values = sample @ H.T
+        own = train("wiener", H, F, NOISE).estimate(values)
+        single = PixelWindow((image, image), q // window, q % window, 1, 1, channels=20)
+        rows = kind.pixel_map("brdf").at(single).rows(values.astype(np.float32))
+        trained.append(_relative(rows.astype(np.float64), own))
+    trained = np.concatenate(trained)
+    mpx = window * window * C / 1e6  # pixel vectors (a pixel's channels are C of them)
+    label = f"near_field kind, {window}x{window} px x {C} channels of a {image} px image"
+    return [
+        Figure(_NAME, f"{label}: CPU", times["kind"][0] / mpx, "s/Mpx", key="kind_cpu_s_per_mpx"),
+        Figure(_NAME, "  the same, wall", times["kind"][1] / mpx, "s/Mpx"),
+        Figure(_NAME, "  the general path (estimate, before) on them: CPU",
+               times["general"][0] / mpx, "s/Mpx", key="general_cpu_s_per_mpx"),
+        Figure(_NAME, "  the same, wall", times["general"][1] / mpx, "s/Mpx"),
+        Figure(_NAME, "  CPU time of the kind / the general path",
+               times["kind"][0] / times["general"][0], "ratio"),
+        Figure(_NAME, f"  worst deviation from each pixel's own estimator ({len(chosen)} px x 20)",
+               float(trained.max()), "ratio", "<= 0.01", bool(trained.max() <= 0.01),
+               key="kind_worst_deviation"),
+        Figure(_NAME, "  99th percentile of it", float(np.percentile(trained, 99)), "ratio",
+               "<= 0.01", bool(np.percentile(trained, 99) <= 0.01)),
+        Figure(_NAME, "  worst deviation from the general path (all vectors)",
+               float(to_general.max()), "ratio", "<= 0.01", bool(to_general.max() <= 0.01)),
+        Figure(_NAME, "  99th percentile of it", float(np.percentile(to_general, 99)), "ratio"),
+    ]  # fmt: skip
+
+
 def bench_near_field(
     config: BenchConfig,
     resolution_deg: float = 10.0,
     size: int = 64,
     check: int = 12,
     anchors: int = 5,
+    image_px: int = 1024,
+    window_px: int = 128,
 ) -> list[Figure]:
     """Factor, estimate an image and compare with per-pixel trained estimators."""
     domain = hemisphere(resolution_deg)
@@ -206,6 +285,7 @@ def bench_near_field(
             "<= 0.01",
             worst_anchors <= 0.01,
         ),
+        *_kind_figures(config, rig, domain, F, est, image_px, window_px, check),
     ]
 
 
@@ -223,14 +303,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--size", type=int, default=64, help="image side in pixels")
     parser.add_argument("--check", type=int, default=12, help="pixels compared")
     parser.add_argument("--anchors", type=int, default=5, help="anchors per side")
+    parser.add_argument("--image", type=int, default=1024, help="the kind's image side, px")
+    parser.add_argument("--window", type=int, default=128, help="the kind's window side, px")
     parser.add_argument("--repeat", type=int, default=3, help="runs per time")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args(argv)
     if min(args.size - 1, args.check - 3, args.anchors - 1, args.repeat) < 1:
         parser.error("--size >= 2, --check >= 4, --anchors >= 2, --repeat >= 1")
+    if not 2 <= args.window <= args.image:
+        parser.error("2 <= --window <= --image")
     figures = bench_near_field(
-        BenchConfig(repeat=args.repeat), args.resolution, args.size, args.check, args.anchors
-    )
+        BenchConfig(repeat=args.repeat), args.resolution, args.size, args.check, args.anchors,
+        args.image, args.window,
+    )  # fmt: skip
     if args.json:
         print(json.dumps([dataclasses.asdict(figure) for figure in figures], indent=2))
     else:

@@ -460,8 +460,9 @@ class NearFieldEstimator:
 
         Parameters
         ----------
-        v : (H, W, m) array_like
-            The image's pixel values.
+        v : (H, W, m) or (H, W, C, m) array_like
+            The image's pixel values (C vectors per pixel: colour channels, each pixel's
+            solve factored once for all of them).
         pixel_size_cm : float
             The side of a pixel on the object, > 0.
         principal_point_px : (cx, cy), optional
@@ -471,7 +472,7 @@ class NearFieldEstimator:
 
         Returns
         -------
-        f : (H, W, n) ndarray
+        f : (H, W, n) or (H, W, C, n) ndarray
 
         Examples
         --------
@@ -487,25 +488,31 @@ class NearFieldEstimator:
         True
         """
         values = finite_array(v, "pixel values")
-        if values.ndim != 3 or values.shape[2] != self.m:
-            raise ShapeError(f"an image must be (H, W, {self.m}), got shape {values.shape}")
+        if values.ndim not in (3, 4) or values.shape[-1] != self.m:
+            raise ShapeError(
+                f"an image must be (H, W, {self.m}) or (H, W, C, {self.m}), got shape "
+                f"{values.shape}"
+            )
         if isinstance(tile, bool) or not isinstance(tile, int) or tile < 2:
             raise InvalidInputError(f"tile must be an integer >= 2, got {tile!r}")
         rows, cols = values.shape[:2]
+        C = values.shape[2] if values.ndim == 4 else 1
         points = pixel_points((rows, cols), pixel_size_cm, principal_point_px)
-        out = np.empty((rows, cols, self.n))
+        out = np.empty((rows, cols, C, self.n))
         for r0 in range(0, rows, tile):
             for c0 in range(0, cols, tile):
                 block = (slice(r0, r0 + tile), slice(c0, c0 + tile))
                 shape = points[block].shape[:2]
                 flat = points[block].reshape(-1, 3)
-                tile_v = values[block].reshape(-1, self.m)
+                tile_v = values[block].reshape(len(flat), C, self.m)
                 if self._single:
-                    f = self._tile_estimate(tile_v, points[block])
-                else:
-                    f = self._solve(tile_v, *self._rows(flat))
-                out[block] = f.reshape(*shape, self.n)
-        return out
+                    f = self._tile_estimate(tile_v.transpose(0, 2, 1), points[block])
+                else:  # several LEDs an illumination: each vector through its pixel's rows
+                    M, Hmu = self._rows(flat)
+                    f = self._solve(tile_v.reshape(-1, self.m), *(
+                        np.repeat(a, C, axis=0) for a in (M, Hmu)))  # fmt: skip
+                out[block] = f.reshape(*shape, C, self.n)
+        return out if values.ndim == 4 else out[:, :, 0]
 
     def _estimate_block(self, v: Array, points: Array) -> Array:
         M, Hmu = self._rows(points)
@@ -519,7 +526,8 @@ class NearFieldEstimator:
         return self._S
 
     def _tile_estimate(self, v: Array, points: Array) -> Array:
-        """The estimates of a tile of pixels (h, w, 3) of single-LED illuminations.
+        """The estimates f (P, C, n) of a tile of pixels (h, w, 3) of single-LED
+        illuminations, v (P, m, C) C vectors a pixel.
 
         An LED whose ray stays in one triangle of the domain over the tile (checked at
         its corners: that region is convex) has barycentric weights l_i(x) = T_i (S_i - x),
@@ -567,11 +575,13 @@ class NearFieldEstimator:
             Hmu[:, ms:] = (A @ self.mu).reshape(P, k)
         self._add_noise(G, Hmu, order)
         values = v[:, order]
-        y = _solve_pixels(G, values - Hmu if self.method == "wiener_affine" else values)
-        z = ((gains * y[:, :ms])[:, :, None] * phi[:, None, :]).reshape(P, ms * d)
-        f = z @ C_flat.T + self.mu
+        y = _solve_pixels(
+            G, values - Hmu[..., None] if self.method == "wiener_affine" else values
+        )  # (P, m, C)
+        z = np.einsum("pic,pd->pcid", gains[:, :, None] * y[:, :ms], phi)
+        f = (z.reshape(P * v.shape[2], ms * d) @ C_flat.T).reshape(P, -1, n) + self.mu
         if ms < m:
-            f += np.einsum("pi,pin->pn", y[:, ms:], AS)
+            f += np.einsum("pic,pin->pcn", y[:, ms:], AS)
         return f
 
     def _structured(self, phi, E, planar, vertices, T, x0, moving) -> tuple[Array, ...]:
@@ -643,8 +653,11 @@ def _padded(A: Any, width: int) -> tuple[NDArray[np.intp], Array]:
 
 
 def _solve_pixels(G: Array, rhs: Array) -> Array:
-    """y = G^-1 rhs for each pixel's G (P, m, m), rhs (P, m); a singular G refused."""
+    """y = G^-1 rhs for each pixel's G (P, m, m), rhs (P, m) or (P, m, C); a singular G
+    refused."""
     try:
+        if rhs.ndim == 3:
+            return np.linalg.solve(G, rhs)
         return np.linalg.solve(G, rhs[..., None])[..., 0]
     except np.linalg.LinAlgError:
         raise IllConditionedError(

@@ -20,7 +20,7 @@ concept:
   moments, the conditioned solves and the predicted-error summary;
 - `models.estimators.training`: `train`, the dispatcher over all of them;
 - `models.estimators.varying`: `VaryingEstimator`, each pixel's own estimator under near
-  LEDs, from anchors over the image, interpolated.
+  LEDs, applied exactly at every pixel (one m x m solve a pixel, tiled).
 
 Every estimator carries its predicted error: the error covariance
 E = <(rho - rho_hat)(rho - rho_hat)^t> under the training prior and the noise model, its

@@ -1,22 +1,26 @@
-"""Estimators that vary across the image under near LEDs: anchors, interpolated.
+"""Estimators that vary across the image under near LEDs: each pixel's own, exactly.
 
 With ``camera.pixel_size_cm`` every pixel is its own point x on z = 0 (docs/method.md,
 'Hemisphere rigs'), lit by each LED from its own direction and distance, so its own
-estimator is W(x), b(x) (`models.near_field.NearFieldEstimator.estimators_at`). This kind
-trains W(x) D(x) and b(x) at a grid of anchor points over the image, D(x) = diag(H(x) 1)
-each illumination's irradiance (factored out exactly: it changes 1.2-3.3x across a 13 cm
-object under LEDs 30-40 cm away), and interpolates them bilinearly, so a pixel's estimate
-is f = sum_c w_c(x) (W D)_c D(x)^-1 v + b_c: per cell of anchors one product of the
-pixel batch with the cell's four corners, then the blend.
+estimator is W(x) = S H(x)^t (H(x) S H(x)^t + R_nn(x))^-1, b(x)
+(`models.near_field.NearFieldEstimator`). This kind applies it at every pixel without
+forming W(x): f = S H(x)^t y + b, y = (H(x) S H(x)^t + R_nn(x))^-1 v, one m x m solve a
+pixel (factored once for its colour channels), through
+`models.near_field.NearFieldEstimator.estimate_image` on tiles of the window: an LED
+whose ray stays in one triangle of the domain over a tile has a row of H(x) affine in x
+times its irradiance, so H S H^t and S H^t y are products with the tile's constant
+matrices, and only the few rays that cross a triangle's edge are split per pixel. The
+estimate is each pixel's own, to the rounding of the solve.
 
-The density is chosen from an error bound measured after training: anchors per side
-double (3, 5, 9, 17, ...) until the interpolated estimate of a probe field (the prior's
-leading component) at the centres of the cells, where bilinear interpolation is worst,
-is within a quarter of the tolerance of each point's own estimator. The estimate moves with the rays
-across the domain's directions (their splitting kinks where a ray crosses a triangle's
-edge), so the density needed grows with the domain's resolution: when the anchors would
-be as dense as the pixels, or exceed ``max_anchor_bytes``, the pixels are their own
-anchors (each pixel's own estimator, exact, at the cost of one m x m solve per pixel).
+Interpolating estimators between anchor points instead does not reach 1 %: the
+per-pixel system is ill-conditioned (~1e6) and the estimate moves ~1 % per 0.03-0.3 cm
+as the rays cross the domain's triangle edges, so W(x) D(x) trained at anchors and
+interpolated bilinearly (each LED's irradiance D(x) factored out exactly) was 2.6-33 %
+off at 9-65 anchors a side on a 15-degree domain (49 LEDs 30-40 cm from a 13 cm object),
+and an anchor's factorization as the preconditioner of the pixel's solve does not
+converge (the spectral radius of I - G(a)^-1 G(x) exceeds 2 within 0.1 cm).
+``python -m benchmarks.bench_near_field`` prints this path's time beside the general
+per-pixel path's and the deviation of both from estimators trained at each pixel.
 
 Offers
 ------
@@ -26,20 +30,15 @@ Offers
   (`models.estimators.maps.PixelMap.at` with a `PixelWindow`) are each pixel's.
 - `vary_across_image(base, near, pixel_size_cm, principal_point_px)`: the kind from the
   principal point's estimator and the per-pixel factor (`models.near_field`).
-- `AnchorGrid`, `anchor_grid(near, shape, pixel_size_cm, principal_point_px)`: the anchors
-  of one image shape, with their measured error.
 
-Reference: the patent's eq. 22 at each anchor; bilinear interpolation of the estimator
-between them.
+Reference: the patent's eq. 22 at each pixel's own H(x).
 """
 
 from __future__ import annotations
 
 import copy
-from collections import OrderedDict
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from threading import Lock
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -55,210 +54,22 @@ from models.estimators.maps import (
     relighting_targets,
     unknown_map,
 )
-from models.near_field import NearFieldEstimator, pixel_points
+from models.near_field import NearFieldEstimator
 
-__all__ = ["AnchorGrid", "VaryingEstimator", "anchor_grid", "vary_across_image"]
+__all__ = ["VaryingEstimator", "vary_across_image"]
 
 Array = NDArray[np.float64]
 
 TOLERANCE = 0.01
 """The relative deviation |f - f_x| / |f_x| allowed from each pixel's own estimate."""
 
-MAX_ANCHOR_BYTES = 256 * 2**20
-"""The anchors' W D (float32) of one image shape; denser grids use the pixels' own."""
-
-_SAFETY = 4.0
-"""The probe's deviation accepted: a quarter of the tolerance (in the tests the prior's
-fields deviated up to 3.2 times more than its leading component)."""
-_CHECKS = 64
-_SHAPES = 4
-
-
-@dataclass(frozen=True)
-class AnchorGrid:
-    """Anchors over one image: W(a) D(a) and b(a) on a grid of points a.
-
-    Attributes
-    ----------
-    xs, ys : (gx,), (gy,) ndarray
-        The anchors' coordinates in cm (x to the right, y up).
-    WD : (gy gx, n, m) float32 ndarray
-        W(a) diag(H(a) 1), anchors row-major from the first of ``ys``.
-    b : (gy gx, n) ndarray
-        b(a).
-    deviation : float
-        The worst measured |f - f_x| / |f_x| at the cells' centres (0 for pixel anchors).
-    exact : bool
-        The pixels are their own anchors: each pixel's own estimator, no grid.
-
-    Examples
-    --------
-    >>> grid = AnchorGrid(np.zeros(2), np.zeros(3), np.zeros((6, 1, 1), np.float32),
-    ...                   np.zeros((6, 1)), 0.0)
-    >>> grid.count, grid.exact
-    (6, False)
-    """
-
-    xs: Array
-    ys: Array
-    WD: NDArray[np.float32]
-    b: Array
-    deviation: float
-    exact: bool = False
-
-    @property
-    def count(self) -> int:
-        """The number of anchors."""
-        return int(self.xs.size * self.ys.size)
-
-
-def anchor_grid(
-    near: NearFieldEstimator,
-    shape: tuple[int, int],
-    pixel_size_cm: float,
-    principal_point_px: tuple[float, float] | None = None,
-    *,
-    tolerance: float = TOLERANCE,
-    max_anchor_bytes: int = MAX_ANCHOR_BYTES,
-    seed: int = 0,
-) -> AnchorGrid:
-    """Train anchors over an image of ``shape`` at the density the error bound needs.
-
-    Parameters
-    ----------
-    near : NearFieldEstimator
-        The per-pixel factor.
-    shape : (H, W)
-        The image (full resolution).
-    pixel_size_cm, principal_point_px
-        The camera (`models.near_field.pixel_points`).
-    tolerance : float
-        The relative deviation allowed; the grid is accepted at a quarter of it.
-    max_anchor_bytes : int
-        The most memory of the anchors' W D; beyond it the pixels are their own.
-    seed : int
-        The probe fields' seed.
-
-    Returns
-    -------
-    AnchorGrid
-
-    Examples
-    --------
-    >>> from models.directions import hemisphere
-    >>> from models.lights import PointLight
-    >>> from models.near_field import train_near_field
-    >>> rig = [PointLight((10.0 * x, 5.0, 30.0), mu=1.0) for x in (-1, 0, 1)]
-    >>> near = train_near_field("wiener", rig, hemisphere(30), np.eye(29) + 0.5,
-    ...                         {"sigma": 1e-3})
-    >>> grid = anchor_grid(near, (40, 60), 0.05)
-    >>> grid.count < 40 * 60, grid.deviation <= 0.005
-    (True, True)
-    """
-    rows, cols = (int(k) for k in shape)
-    corners = pixel_points((rows, cols), pixel_size_cm, principal_point_px)
-    x0, x1 = corners[0, 0, 0], corners[0, -1, 0]
-    y0, y1 = corners[-1, 0, 1], corners[0, 0, 1]
-    per_anchor = near.n * near.m * 4
-    rng = np.random.default_rng(seed)
-    # the probe: the prior's leading component (B's columns are S's eigenvectors,
-    # ascending, scaled by the square roots of the eigenvalues), the typical field
-    z = np.zeros((near.B.shape[1], 1))
-    z[-1] = 1.0
-    g = 3
-    while True:
-        gx, gy = min(g, cols), min(g, rows)
-        if (gx == cols and gy == rows) or gx * gy * per_anchor > max_anchor_bytes:
-            return _pixel_anchors(near)
-        xs, ys = np.linspace(x0, x1, gx), np.linspace(y0, y1, gy)
-        grid = _trained(near, xs, ys)
-        deviation = _deviation(near, grid, z, rng)
-        if deviation <= tolerance / _SAFETY:
-            return AnchorGrid(grid.xs, grid.ys, grid.WD, grid.b, deviation)
-        g = 2 * g - 1
-
-
-def _pixel_anchors(near: NearFieldEstimator) -> AnchorGrid:
-    empty = np.zeros(0)
-    return AnchorGrid(empty, empty, np.zeros((0, near.n, near.m), np.float32), empty, 0.0, True)
-
-
-def _trained(near: NearFieldEstimator, xs: Array, ys: Array) -> AnchorGrid:
-    """W(a) D(a), b(a) at every anchor of the grid xs by ys."""
-    X, Y = np.meshgrid(xs, ys)
-    points = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
-    WD = np.empty((len(points), near.n, near.m), np.float32)
-    b = np.empty((len(points), near.n))
-    step = max(1, 2_000_000 // (near.n * near.m))
-    for start in range(0, len(points), step):
-        block = slice(start, start + step)
-        W, b[block], d = near.estimators_at(points[block])
-        WD[block] = W * d[:, None, :]
-    return AnchorGrid(xs, ys, WD, b, np.inf)
-
-
-def _deviation(near: NearFieldEstimator, grid: AnchorGrid, z: Array, rng: Any) -> float:
-    """The worst |f - f_x| / |f_x| of probe fields B z + mu at the cells' centres (a
-    sample of them)."""
-    cx = (grid.xs[:-1] + grid.xs[1:]) / 2 if grid.xs.size > 1 else grid.xs
-    cy = (grid.ys[:-1] + grid.ys[1:]) / 2 if grid.ys.size > 1 else grid.ys
-    X, Y = np.meshgrid(cx, cy)
-    points = np.column_stack((X.ravel(), Y.ravel(), np.zeros(X.size)))
-    if len(points) > _CHECKS:
-        points = points[rng.choice(len(points), _CHECKS, replace=False)]
-    W, b, d = near.estimators_at(points)
-    fields = near.B @ z + near.mu[:, None]  # (n, K)
-    worst = 0.0
-    for p, x in enumerate(points):
-        v = near.system_matrix(x) @ fields  # (m, K)
-        exact = W[p] @ v + b[p][:, None]
-        ours = _interpolate(grid, np.eye(near.n), x[None, :2], v / d[p][:, None], 1)
-        scale = np.maximum(np.linalg.norm(exact, axis=0), np.finfo(float).tiny)
-        worst = max(worst, float((np.linalg.norm(ours - exact, axis=0) / scale).max()))
-    return worst
-
-
-def _cells(grid: AnchorGrid, xy: Array) -> tuple[NDArray[np.intp], Array]:
-    """Each point's four corner anchors (Q, 4) and bilinear weights (Q, 4)."""
-    axes = []
-    for coordinate, nodes in ((xy[:, 0], grid.xs), (xy[:, 1], grid.ys)):
-        if nodes.size == 1:
-            i0 = np.zeros(len(coordinate), np.intp)
-            axes.append((i0, i0, np.zeros(len(coordinate))))
-            continue
-        i0 = np.clip(np.searchsorted(nodes, coordinate) - 1, 0, nodes.size - 2)
-        t = np.clip((coordinate - nodes[i0]) / (nodes[i0 + 1] - nodes[i0]), 0.0, 1.0)
-        axes.append((i0, i0 + 1, t))
-    (i0, i1, tx), (j0, j1, ty) = axes
-    gx = grid.xs.size
-    corners = np.column_stack((j0 * gx + i0, j0 * gx + i1, j1 * gx + i0, j1 * gx + i1))
-    weights = np.column_stack(((1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty))
-    return corners, weights
-
-
-def _interpolate(grid: AnchorGrid, B_out: Array, xy: Array, u: Array, repeat: int) -> Array:
-    """sum_c w_c (B_out (W D)_c u + B_out b_c) for columns u (m, Q), Q = P * repeat."""
-    corners, weights = _cells(grid, xy)
-    cell = corners[:, 0]
-    k = B_out.shape[0]
-    out = np.empty((k, u.shape[1]))
-    order = np.argsort(cell, kind="stable")
-    starts = np.flatnonzero(np.r_[True, np.diff(cell[order]) != 0])
-    for first, last in zip(starts, np.r_[starts[1:], len(order)], strict=True):
-        pixels = order[first:last]
-        c = corners[pixels[0]]
-        corner_maps = np.einsum("kn,cnm->ckm", B_out, grid.WD[c]).reshape(4 * k, -1)
-        offsets = grid.b[c] @ B_out.T  # (4, k)
-        columns = (pixels[:, None] * repeat + np.arange(repeat)).ravel()
-        w = np.repeat(weights[pixels], repeat, axis=0)  # (q, 4)
-        y = (corner_maps @ u[:, columns]).reshape(4, k, -1)
-        out[:, columns] = np.einsum("ckq,qc->kq", y, w) + offsets.T @ w.T
-    return out
+_BLOCK = (16, 256)
+"""Rows and columns of a window estimated at once (their fields bound the work memory)."""
 
 
 @dataclass(frozen=True, eq=False)
 class VaryingEstimator:
-    """The estimator of each pixel's own point, from anchors over the image.
+    """The estimator of each pixel's own point, applied exactly at every pixel.
 
     Parameters
     ----------
@@ -266,13 +77,14 @@ class VaryingEstimator:
         The principal point's estimator (the origin's): what a pixel vector without a
         position gets, and the source of the kind's description and predicted error.
     near : NearFieldEstimator
-        The per-pixel factor the anchors are trained from.
+        The per-pixel factor: each pixel's own estimator.
     pixel_size_cm : float
         The camera's pixel on the object.
     principal_point_px : (cx, cy) or None
         The camera's principal point (None: the image's centre).
     tolerance : float
-        The relative deviation allowed from each pixel's own estimate.
+        The relative deviation allowed from each pixel's own estimate (kept in the stored
+        form; the estimate is each pixel's own to the solve's rounding, far inside it).
 
     Examples
     --------
@@ -296,10 +108,6 @@ class VaryingEstimator:
     pixel_size_cm: float
     principal_point_px: tuple[float, float] | None = None
     tolerance: float = TOLERANCE
-    _grids: OrderedDict[tuple[int, int], AnchorGrid] = field(
-        default_factory=OrderedDict, repr=False
-    )
-    _lock: Lock = field(default_factory=Lock, repr=False)
 
     kind = "near_field"
     outputs: tuple[str, ...] = ()
@@ -361,23 +169,6 @@ class VaryingEstimator:
         """The principal point's predicted error per direction."""
         return self.base.predicted_error_std
 
-    def grid(self, shape: tuple[int, int]) -> AnchorGrid:
-        """The anchors of an image shape (trained on first use, then kept)."""
-        key = (int(shape[0]), int(shape[1]))
-        with self._lock:
-            hit = self._grids.get(key)
-            if hit is not None:
-                self._grids.move_to_end(key)
-                return hit
-        grid = anchor_grid(
-            self.near, key, self.pixel_size_cm, self.principal_point_px, tolerance=self.tolerance
-        )
-        with self._lock:
-            self._grids[key] = grid
-            while len(self._grids) > _SHAPES:
-                self._grids.popitem(last=False)
-        return grid
-
     def estimation(
         self,
         v: ArrayLike,
@@ -403,9 +194,10 @@ class VaryingEstimator:
         window of an image."""
         if name not in self.maps:
             raise unknown_map(name, self.method, self.maps)
-        index = np.arange(self.near.n) if rows is None else np.asarray(rows, dtype=np.intp)
         base = self.base.pixel_map(name, rows, headroom=headroom)
-        return self._located(base, np.eye(self.near.n)[index])
+        if rows is None:
+            return self._located(base, None)
+        return self._located(base, np.eye(self.near.n)[np.asarray(rows, dtype=np.intp)])
 
     def relighting(self, H_new: ArrayLike, *, headroom: float = 1.0) -> PixelMap:
         """Relit values ``s l_new^t f`` under T new illuminations, each pixel's `at` a
@@ -413,20 +205,22 @@ class VaryingEstimator:
         targets = relighting_targets(H_new, self.near.n)
         return self._located(self.base.relighting(targets, headroom=headroom), targets)
 
-    def _located(self, base: PixelMap, B_out: Array) -> PixelMap:
-        """``base`` without a position; at a window, B_out f(x) of each pixel's x."""
+    def _located(self, base: PixelMap, B_out: Array | None) -> PixelMap:
+        """``base`` without a position; at a window, B_out f(x) of each pixel's x (B_out
+        None: the field f(x) itself)."""
+        k = self.near.n if B_out is None else B_out.shape[0]
 
         def located(window: PixelWindow) -> PixelMap:
-            grid = self.grid(window.image_shape)
-            centres = window.pixel_centres()  # (P, 2): col, row at full resolution
-            points = self._points(window.image_shape, centres)
-            C = window.channels
-
             def columns(v: NDArray[Any], out: NDArray[Any]) -> None:
-                out[...] = self._apply(grid, B_out, points, np.asarray(v, np.float64), C)
+                target = out.reshape(k, window.height, window.width, window.channels)
+                if not np.shares_memory(target, out):  # a strided buffer: write it back
+                    self._apply(window, B_out, v, target)
+                    out[...] = target.reshape(out.shape)
+                    return
+                self._apply(window, B_out, v, target)
 
             def rows(v: NDArray[Any]) -> NDArray[Any]:
-                out = np.empty((B_out.shape[0], v.shape[0]), np.float32)
+                out = np.empty((k, v.shape[0]), np.float32)
                 columns(np.asarray(v).T, out)
                 return out.T
 
@@ -437,29 +231,32 @@ class VaryingEstimator:
             located,
         )  # fmt: skip
 
-    def _apply(self, grid: AnchorGrid, B_out: Array, points: Array, v: Array, C: int) -> Array:
-        """B_out f of columns v (m, P C), pixel q // C at points[q // C]."""
-        if grid.exact:  # each pixel's own estimator, through the per-pixel factor
-            out = np.empty((B_out.shape[0], v.shape[1]))
-            for c in range(C):
-                out[:, c::C] = B_out @ self.near.estimate(v[:, c::C].T, points).T
-            return out
-        d = self.near.row_sums(points)  # (P, m): D(x) factored out exactly
-        with np.errstate(divide="ignore", invalid="ignore"):
-            scale = np.where(d > 0, 1.0 / d, 0.0)
-        return _interpolate(grid, B_out, points[:, :2], v * np.repeat(scale, C, axis=0).T, C)
-
-    def _points(self, shape: tuple[int, int], centres: Array) -> Array:
-        rows, cols = shape
+    def _apply(
+        self, window: PixelWindow, B_out: Array | None, v: NDArray[Any], out: NDArray[Any]
+    ) -> None:
+        """out (k, h, w, C) = B_out f of the window's columns v (m, h w C), pixel q // C,
+        each pixel's own estimate, in blocks of `_BLOCK` pixels."""
+        h, w, C = window.height, window.width, window.channels
+        values = np.asarray(v).T.reshape(h, w, C, self.near.m)
+        rows, cols = window.image_shape
         cx, cy = (
             ((cols - 1) / 2.0, (rows - 1) / 2.0)
             if self.principal_point_px is None
             else self.principal_point_px
         )
-        p = self.pixel_size_cm
-        return np.column_stack(
-            ((centres[:, 0] - cx) * p, (cy - centres[:, 1]) * p, np.zeros(len(centres)))
-        )
+        s = window.step
+        # window pixel (i, j) is at full-resolution ((left + j + 0.5) s - 0.5, ...): a block
+        # from (r0, c0) is an image of pixel s p with this principal point
+        cx_w, cy_w = (cx + 0.5) / s - 0.5 - window.left, (cy + 0.5) / s - 0.5 - window.top
+        for r0 in range(0, h, _BLOCK[0]):
+            for c0 in range(0, w, _BLOCK[1]):
+                block = (slice(r0, r0 + _BLOCK[0]), slice(c0, c0 + _BLOCK[1]))
+                f = self.near.estimate_image(
+                    values[block], self.pixel_size_cm * s, (cx_w - c0, cy_w - r0)
+                )  # (bh, bw, C, n)
+                if B_out is not None:
+                    f = f @ B_out.T
+                out[(slice(None), *block)] = np.moveaxis(f, -1, 0)
 
     def to_stored(self) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
         """The stored form: the base's arrays and the factor's (``near_B``, ``near_mu``);

@@ -1,4 +1,4 @@
-"""Tests of models.estimators.varying: each pixel's own estimator from anchors."""
+"""Tests of models.estimators.varying: each pixel's own estimator, at every pixel."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from models.domain import system_matrix, training_samples
 from models.errors import InvalidInputError
 from models.estimators import PixelWindow, estimator_from_stored, train
 from models.estimators.maps import operator_map
-from models.estimators.varying import VaryingEstimator, anchor_grid, vary_across_image
+from models.estimators.varying import VaryingEstimator, vary_across_image
 from models.lights import PointLight
 from models.near_field import pixel_points, train_near_field
 from models.sample_sets import sample_set
@@ -49,24 +49,31 @@ def setting():
     return domain, rig, F, base, near
 
 
-def _worst(setting, estimator: VaryingEstimator, shape, pixels) -> float:
-    """The worst |f - f_x| / |f_x| over prior fields at ``pixels`` (row, col), f_x the
-    estimate of `models.estimators.train` for that pixel's own H(x)."""
-    domain, rig, F, _, _ = setting
+def _deviations(setting, estimator, shape, pixels) -> tuple[float, float]:
+    """The worst |f - f_x| / |f_x| over prior fields at ``pixels`` (row, col) of the kind
+    and of the principal point's estimator, f_x the estimate of `models.estimators.train`
+    for that pixel's own H(x). Each pixel is estimated in a window of the whole image
+    (its values at that pixel, the others' zero), 8 fields a pixel as its channels."""
+    domain, rig, F, base, _ = setting
     points = pixel_points(shape, estimator.pixel_size_cm)
     fields = F[np.random.default_rng(5).choice(len(F), 8, replace=False)]
     brdf = estimator.pixel_map("brdf")
-    worst = 0.0
+    window = PixelWindow(shape, 0, 0, *shape, channels=len(fields))
+    v = np.zeros((*shape, len(fields), base.m), np.float32)
     for r, c in pixels:
-        H = system_matrix(rig, domain, point_cm=points[r, c])
-        v = fields @ H.T
-        own = train("wiener", H, F, NOISE).estimate(v)
-        window = PixelWindow(shape, int(r), int(c), 1, 1, channels=len(v))
-        out = np.empty((domain.n, len(v)), np.float32)
-        brdf.at(window).columns(v.T.astype(np.float32), out)
-        deviation = np.linalg.norm(out.T - own, axis=1) / np.linalg.norm(own, axis=1)
-        worst = max(worst, float(deviation.max()))
-    return worst
+        v[r, c] = fields @ system_matrix(rig, domain, point_cm=points[r, c]).T
+    out = np.empty((domain.n, v.size // base.m), np.float32)
+    brdf.at(window).columns(v.reshape(-1, base.m).T, out)
+    field = out.reshape(domain.n, *shape, len(fields))
+    worst = centre = 0.0
+    for r, c in pixels:
+        own = train("wiener", system_matrix(rig, domain, point_cm=points[r, c]), F, NOISE)
+        f_x = own.estimate(v[r, c].astype(np.float64))
+        scale = np.linalg.norm(f_x, axis=1)
+        ours = np.linalg.norm(field[:, r, c].T - f_x, axis=1) / scale
+        fixed = np.linalg.norm(base.estimate(v[r, c].astype(np.float64)) - f_x, axis=1) / scale
+        worst, centre = max(worst, float(ours.max())), max(centre, float(fixed.max()))
+    return worst, centre
 
 
 def _pixels(shape, count=20):
@@ -83,19 +90,41 @@ class TestAgainstEachPixelsOwnEstimator:
         ratio = d.max(axis=0) / d.min(axis=0)
         assert ratio.min() > 1.05 and ratio.max() > 2.5
 
-    def test_within_one_percent_at_corners_and_random_pixels(self, setting):
-        shape = (24, 24)
-        estimator = vary_across_image(setting[3], setting[4], OBJECT_CM / 23)
-        assert _worst(setting, estimator, shape, _pixels(shape)) <= TOLERANCE
+    def test_within_one_percent_where_the_centre_estimator_is_not(self, setting):
+        # 40 x 40 px: windows of more than one of the kind's blocks of rows
+        shape = (40, 40)
+        estimator = vary_across_image(setting[3], setting[4], OBJECT_CM / 39)
+        worst, centre = _deviations(setting, estimator, shape, _pixels(shape))
+        assert centre > 5 * TOLERANCE  # a fixed estimator is not good enough here
+        assert worst <= TOLERANCE
 
-    def test_interpolated_anchors_meet_their_bound(self, setting):
-        # a looser tolerance makes anchors coarser than the pixels: the interpolation runs
-        shape, tolerance = (40, 40), 0.2
-        estimator = vary_across_image(setting[3], setting[4], OBJECT_CM / 39, tolerance=tolerance)
-        grid = estimator.grid(shape)
-        assert not grid.exact and grid.count < 40 * 40
-        assert grid.deviation <= tolerance / 4
-        assert _worst(setting, estimator, shape, _pixels(shape, 12)) <= tolerance
+    def test_a_window_of_a_pyramid_level_is_its_pixels_own(self, setting):
+        # a level of step 2 from (1, 2): its pixel (i, j) is the full-resolution point
+        # between pixels ((1 + i) 2, (2 + j) 2) and the next ones
+        _, _, _, base, near = setting
+        shape, step = (30, 40), 2
+        estimator = vary_across_image(base, near, OBJECT_CM / 39, (17.0, 12.5))
+        window = PixelWindow(shape, 1, 2, 5, 7, step=step, channels=2)
+        v = np.random.default_rng(3).uniform(0.0, 1e-2, (5 * 7 * 2, base.m)).astype(np.float32)
+        field = estimator.pixel_map("brdf").at(window).rows(v)
+        centres = np.repeat(window.pixel_centres(), 2, axis=0)  # (col, row)
+        p = estimator.pixel_size_cm
+        points = np.column_stack(((centres[:, 0] - 17.0) * p, (12.5 - centres[:, 1]) * p))
+        expected = near.estimate(v.astype(np.float64), points)
+        np.testing.assert_allclose(field, expected, rtol=1e-4, atol=1e-5 * np.abs(expected).max())
+
+    def test_a_strided_buffer_is_written(self, setting):
+        _, _, _, base, near = setting
+        estimator = vary_across_image(base, near, OBJECT_CM / 9)
+        window = PixelWindow((10, 10), 3, 4, 2, 3)
+        v = np.random.default_rng(4).uniform(0.0, 1e-2, (base.m, 6)).astype(np.float32)
+        pm = estimator.pixel_map("brdf").at(window)
+        dense = np.zeros((base.n, 6), np.float32)
+        pm.columns(v, dense)
+        strided = np.zeros((base.n, 12), np.float32)[:, ::2]
+        pm.columns(v, strided)
+        np.testing.assert_array_equal(strided, dense)
+        assert np.abs(dense).max() > 0
 
     def test_a_fixed_estimator_misses_the_corners(self, setting):
         # the principal point's estimator is not good enough off centre: what this kind is for
@@ -145,7 +174,3 @@ class TestInterface:
         other = train_near_field("wiener_affine", rig, domain, F, NOISE)
         with pytest.raises(InvalidInputError, match="does not match"):
             vary_across_image(base, other, 0.5)
-
-    def test_pixels_as_dense_as_the_anchors_are_their_own(self, setting):
-        grid = anchor_grid(setting[4], (3, 3), OBJECT_CM / 2)
-        assert grid.exact and grid.deviation == 0.0
