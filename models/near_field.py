@@ -654,16 +654,21 @@ def _padded(A: Any, width: int) -> tuple[NDArray[np.intp], Array]:
 
 def _solve_pixels(G: Array, rhs: Array) -> Array:
     """y = G^-1 rhs for each pixel's G (P, m, m), rhs (P, m) or (P, m, C); a singular G
-    refused."""
+    refused. Cholesky (`models.pixel_solve`); a G it finds not positive definite by
+    rounding goes through LU."""
+    from models.pixel_solve import cholesky_solve  # numba, imported when first solving
+
+    columns = rhs if rhs.ndim == 3 else rhs[..., None]
+    y, failed = cholesky_solve(G, columns)
     try:
-        if rhs.ndim == 3:
-            return np.linalg.solve(G, rhs)
-        return np.linalg.solve(G, rhs[..., None])[..., 0]
+        if failed.any():
+            y[failed] = np.linalg.solve(G[failed], columns[failed])
     except np.linalg.LinAlgError:
         raise IllConditionedError(
             "H R H^t + R_nn is singular at a pixel of this block; the lights give no "
             "independent signal there (add noise to the model or lights to the rig)"
         ) from None
+    return y if rhs.ndim == 3 else y[..., 0]
 
 
 def train_near_field(
