@@ -8,9 +8,8 @@ created here, no HTTP server), CPU and wall seconds of (and CPU seconds per Mpx 
 pixels each answers):
 
 - ``POST /v1/objects`` (its 201: full resolution stored);
-- the first relit full-resolution tile (the anchors of the image shape trained, or each
-  pixel's own estimator when they would be as dense as the pixels) and the same tile
-  again (anchors kept), each for a new light (its auto-exposure sample relit too);
+- the first relit full-resolution tile (each pixel's own estimator, exactly) and the same
+  tile again, each for a new light (its auto-exposure sample relit too);
 - every relit tile of the full-resolution level, for another new light;
 - the pixel endpoint at a corner, and the IIIF full image at full size.
 
@@ -116,7 +115,7 @@ def run(rows: int, cols: int, resolution_deg: float) -> list[tuple[str, float, f
         base = f"/v1/objects/{obj['id']}"
         top = obj["max_level"]
         tile = f"{base}/tiles/{top}/0/0.tif"
-        for what in ("first relit tile (anchors trained)", "the same tile, new light"):
+        for what in ("first relit tile", "the same tile, new light"):
             query = {"light": _light([0.1 * len(figures), 0.2, 0.9])}
             _, cpu, wall = _timed(lambda q=query: _ok(http.get(tile, params=q)))
             figures.append((what, cpu, wall, min(rows, _TILE) * min(cols, _TILE)))

@@ -244,6 +244,14 @@ class VaryingEstimator:
             if self.principal_point_px is None
             else self.principal_point_px
         )
+        if window.centres is not None:  # a sample of pixels anywhere: each through its rows
+            centres = np.repeat(window.pixel_centres(), C, axis=0)  # (col, row)
+            p = self.pixel_size_cm
+            points = np.column_stack(((centres[:, 0] - cx) * p, (cy - centres[:, 1]) * p))
+            f = self.near.estimate(values.reshape(-1, self.near.m), points)
+            f = f if B_out is None else f @ B_out.T
+            out[...] = f.T.reshape(out.shape)
+            return
         s = window.step
         # window pixel (i, j) is at full-resolution ((left + j + 0.5) s - 0.5, ...): a block
         # from (r0, c0) is an image of pixel s p with this principal point

@@ -113,6 +113,19 @@ class TestAgainstEachPixelsOwnEstimator:
         expected = near.estimate(v.astype(np.float64), points)
         np.testing.assert_allclose(field, expected, rtol=1e-4, atol=1e-5 * np.abs(expected).max())
 
+    def test_a_scattered_sample_is_its_pixels_own(self, setting):
+        _, _, _, base, near = setting
+        estimator = vary_across_image(base, near, OBJECT_CM / 39)
+        centres = np.array([[0.0, 0.0], [39.0, 12.0], [17.5, 30.0]])  # (col, row)
+        window = PixelWindow.scattered((40, 40), centres, channels=2)
+        v = np.random.default_rng(6).uniform(0.0, 1e-2, (6, base.m)).astype(np.float32)
+        field = estimator.pixel_map("brdf").at(window).rows(v)
+        p = estimator.pixel_size_cm
+        points = np.repeat(np.column_stack(((centres[:, 0] - 19.5) * p,
+                                            (19.5 - centres[:, 1]) * p)), 2, axis=0)  # fmt: skip
+        expected = near.estimate(v.astype(np.float64), points)
+        np.testing.assert_allclose(field, expected, rtol=1e-4, atol=1e-5 * np.abs(expected).max())
+
     def test_a_strided_buffer_is_written(self, setting):
         _, _, _, base, near = setting
         estimator = vary_across_image(base, near, OBJECT_CM / 9)

@@ -40,7 +40,7 @@ MATERIAL = {"rho_d": [0.5], "rho_s": [0.1], "alpha": [0.3]}
 TARGET = {"directional": {"direction": [0.3, 0.2, 0.93]}}
 #: The same computation two ways (a pixel alone, a tile, a whole image): float32 answers
 SAME = 1e-4
-#: Relative deviation allowed from each pixel's own exact estimate (the anchors')
+#: Relative deviation allowed from each pixel's own exact estimate
 TOLERANCE = 0.01
 #: Pixels probed: the corners (farthest from the principal point) and two inside
 PROBES = [(0, 0), (COLS - 1, 0), (0, ROWS - 1), (COLS - 1, ROWS - 1), (16, 11), (5, 17)]
