@@ -79,7 +79,7 @@ from models.reflectance import (
     parameter_combinations,
     unit_vectors,
 )
-from models.reflectance.hemisphere import rho_materials_normals
+from models.reflectance.hemisphere import add_materials_normals, ray_scales
 
 __all__ = [
     "MAX_COUNT",
@@ -220,10 +220,24 @@ class SampleSet:
         c = unit_vectors(camera, "the camera direction")
         if c.shape != (3,):
             raise ShapeError(f"the camera direction must be one (3,) vector, got shape {c.shape}")
-        rho = np.ascontiguousarray(self.evaluate_directions(w, n, c))
-        cosine = np.maximum(n @ w.T, 0.0)  # (K, n): the same for every material
-        rho.reshape(-1, *cosine.shape)[...] *= cosine  # a view: rho is C-contiguous
-        return rho
+        _, cosine = ray_scales(w, n, c)  # (K, n): the same for every material
+        out = np.zeros((self.count, *cosine.shape))
+        self._add_rows(out, w, n, c, cosine)
+        return out.reshape(-1, w.shape[0])
+
+    def _add_rows(self, out: Array, light: Array, normals: Array, camera: Array,
+                  scale: Array) -> None:  # fmt: skip
+        """Add the set's ``rho scale`` to `out` ((N, K, n), material-major), in place:
+        ``scale`` the (K, n) `models.reflectance.hemisphere.ray_scales` of the rays."""
+        rho = self.evaluate_directions(light, normals, camera)
+        out += rho.reshape(out.shape) * scale
+
+    def _directions_by_rows(self, light: Array, normals: Array, camera: Array) -> Array:
+        """`evaluate_directions` through `_add_rows` (the rays' ``visible`` as the scale)."""
+        visible, _ = ray_scales(light, normals, camera)
+        out = np.zeros((self.count, *visible.shape))
+        self._add_rows(out, light, normals, camera, visible)
+        return out.reshape(-1, light.shape[0])
 
     def to_spec(self) -> dict[str, Any]:
         """The canonical JSON form; `sample_set` inverts it."""
@@ -316,24 +330,18 @@ class GridSet(SampleSet):
         return self.family.evaluate(theta, view, **self._combos)  # type: ignore[attr-defined]
 
     def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
-        return _family_directions(self.family, self._combos, light, normals, camera)  # type: ignore[attr-defined]
+        return self._directions_by_rows(light, normals, camera)
+
+    def _add_rows(self, out: Array, light: Array, normals: Array, camera: Array,
+                  scale: Array) -> None:  # fmt: skip
+        combos = self._combos  # type: ignore[attr-defined]
+        add_materials_normals(out, self.family, light, normals, camera, combos, scale)
 
     def to_spec(self) -> dict[str, Any]:
         return {
             "model": self.family.name,
             "parameters": {k: list(v) for k, v in self.parameters.items()},
         }
-
-
-def _family_directions(
-    family: ReflectanceFamily,
-    params: Mapping[str, Array],
-    light: Array,
-    normals: Array,
-    camera: Array,
-) -> Array:
-    """``rho`` of N parameter sets times K normals on 3-D rays, (N K, n)."""
-    return rho_materials_normals(family, light, normals, camera, params)
 
 
 @dataclass(frozen=True, eq=False)
@@ -400,7 +408,12 @@ class RandomSet(SampleSet):
         return self.family.evaluate(theta, view, **self.parameters())
 
     def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
-        return _family_directions(self.family, self.parameters(), light, normals, camera)
+        return self._directions_by_rows(light, normals, camera)
+
+    def _add_rows(self, out: Array, light: Array, normals: Array, camera: Array,
+                  scale: Array) -> None:  # fmt: skip
+        params = self.parameters()
+        add_materials_normals(out, self.family, light, normals, camera, params, scale)
 
     def to_spec(self) -> dict[str, Any]:
         return {
@@ -525,12 +538,12 @@ class LayeredSet(SampleSet):
         return total
 
     def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
-        total: Array | None = None
+        return self._directions_by_rows(light, normals, camera)
+
+    def _add_rows(self, out: Array, light: Array, normals: Array, camera: Array,
+                  scale: Array) -> None:  # fmt: skip
         for lobe, values in zip(self.lobes, self.parameters(), strict=True):
-            rho = _family_directions(lobe.family, values, light, normals, camera)
-            total = rho if total is None else total + rho
-        assert total is not None
-        return total
+            add_materials_normals(out, lobe.family, light, normals, camera, values, scale)
 
     def to_spec(self) -> dict[str, Any]:
         return {
@@ -572,9 +585,14 @@ class PriorSet(SampleSet):
         return np.concatenate([s.evaluate(theta, view) for _, s in self.components])
 
     def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
-        return np.concatenate(
-            [s.evaluate_directions(light, normals, camera) for _, s in self.components]
-        )
+        return self._directions_by_rows(light, normals, camera)
+
+    def _add_rows(self, out: Array, light: Array, normals: Array, camera: Array,
+                  scale: Array) -> None:  # fmt: skip
+        start = 0
+        for _, s in self.components:
+            s._add_rows(out[start : start + s.count], light, normals, camera, scale)
+            start += s.count
 
     def brdfs(self, grid: AngleGrid, view_deg: float) -> Array:
         return np.concatenate([s.brdfs(grid, view_deg) for _, s in self.components])

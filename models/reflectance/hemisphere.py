@@ -13,6 +13,9 @@ Offers
 - `reflectance_field(family, directions, normal, camera, **params)`: the field.
 - `sample_fields(family, directions, params, normals, camera)`: the fields of materials
   times normals, the training samples of a prior with normals.
+- `add_materials_normals(out, family, w, normals, camera, params, scale)` and
+  `ray_scales(w, normals, camera)`: many materials times normals added into one array
+  (the sample sets' fields, `models.sample_sets.SampleSet.fields`).
 - `ward_to_rti`, `ward_from_rti`: isotropic Ward's ``rho_d, rho_s, alpha`` to and from
   the ``kd, ks, gloss`` maps of OpenLIME's BRDF layer; `OPENLIME_ALPHA_LIMITS`.
 
@@ -39,11 +42,13 @@ from models._validation import finite_array
 from models.errors import InvalidInputError, ShapeError
 from models.reflectance.families import get_family
 from models.reflectance.family import ReflectanceFamily
-from models.reflectance.geometry import _components, _dot, unit_vectors
+from models.reflectance.geometry import _components, _dot, direction_geometry, unit_vectors
 
 __all__ = [
     "OPENLIME_ALPHA_LIMITS",
+    "add_materials_normals",
     "hemisphere_directions",
+    "ray_scales",
     "reflectance_field",
     "sample_fields",
     "ward_from_rti",
@@ -211,35 +216,103 @@ def _rows_in_blocks(
 
 
 _MATERIAL_BLOCK_VALUES = 1 << 20
-"""Rays per block of `rho_materials_normals`: the (K, n) geometry of the normals is
-computed once per block of materials, so a block holds many materials."""
+"""Rays per block of `add_materials_normals`' NumPy path (families without a lobe): the
+(K, n) geometry of the normals is computed once per block of materials."""
 
 
-def rho_materials_normals(
+def ray_scales(w: Array, normals: Array, camera: Array) -> tuple[Array, Array]:
+    """The weights of `add_materials_normals` on the (K, n) rays of K normals.
+
+    Parameters
+    ----------
+    w : (n, 3) ndarray
+        The domain's directions (validated).
+    normals : (K, 3) ndarray
+        Unit normals (validated).
+    camera : (3,) ndarray
+        The unit camera direction (validated).
+
+    Returns
+    -------
+    visible : (K, n) ndarray
+        1 where the ray is visible (`models.reflectance.geometry.GRAZING`), else 0.
+    cosine : (K, n) ndarray
+        ``max(0, n . w)`` where the ray is visible, else 0: the fields' factor.
+
+    Examples
+    --------
+    >>> visible, cosine = ray_scales(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
+    ...                              np.array([[0.0, 0.0, 1.0]]), np.array([0.0, 0.0, 1.0]))
+    >>> visible.tolist(), cosine.tolist()
+    ([[1.0, 0.0]], [[1.0, 0.0]])
+    """
+    shown = direction_geometry(w, normals[:, None, :], camera[None, :]).visible
+    visible = np.broadcast_to(shown, (normals.shape[0], w.shape[0])).astype(np.float64)
+    cosine = np.where(visible > 0.0, np.maximum(normals @ w.T, 0.0), 0.0)
+    return visible, cosine
+
+
+def add_materials_normals(
+    out: Array,
     family: ReflectanceFamily,
     w: Array,
     normals: Array,
     camera: Array,
-    params: Mapping[str, Array],
-) -> Array:
-    """`ReflectanceFamily.evaluate_directions` of N materials ((N,) parameters) times K
-    normals ((K, 3)) on (n, 3) directions, (N K, n) material-major (row ``i K + k``).
+    params: Mapping[str, ArrayLike],
+    scale: Array,
+) -> None:
+    """Add ``rho(w; c, n) scale`` of N materials times K normals to `out`, in place.
 
-    The rays' geometry depends on the normals only: each block of materials is evaluated
-    as a (B, 1, 1) parameter batch against the (K, n) rays of the K normals, so the
-    geometry is computed once per block rather than once per row (the same element-wise
-    formulas on the same inputs: the same values)."""
-    sizes = {np.shape(v) for v in params.values()}
-    count = next(iter(sizes))[0] if sizes else 1
-    K, n = normals.shape[0], w.shape[0]
-    out = np.empty((count, K, n))
+    ``rho`` is `ReflectanceFamily.evaluate_directions`. A family with a lobe (Ward,
+    Cook-Torrance, GGX) runs its compiled loop (`models.reflectance.lobes.Lobe.add_rows`)
+    on the normals' (K, n) geometry, computed once; the others are evaluated in NumPy, in
+    blocks of materials against the same geometry.
+
+    Parameters
+    ----------
+    out : (N, K, n) ndarray
+        C-contiguous float64, material-major (``out.reshape(N K, n)`` row ``i K + k`` is
+        material ``i`` under normal ``k``).
+    family : ReflectanceFamily
+    w : (n, 3) ndarray
+        The domain's directions (validated).
+    normals : (K, 3) ndarray
+        Unit normals (validated).
+    camera : (3,) ndarray
+        The unit camera direction (validated).
+    params : mapping of str to (N,) array_like
+        One value per material for each parameter (validated here).
+    scale : (K, n) ndarray
+        `ray_scales`' ``visible`` (luminance factors) or ``cosine`` (fields).
+
+    Examples
+    --------
+    >>> from models.reflectance import GGX
+    >>> w = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+    >>> n, c = np.array([[0.0, 0.0, 1.0]]), np.array([0.0, 0.0, 1.0])
+    >>> params = {"rho_d": [0.1, 0.5], "rho_s": [0.5, 0.2], "alpha": [0.1, 0.3], "f0": 0.04}
+    >>> out = np.zeros((2, 1, 2))
+    >>> add_materials_normals(out, GGX, w, n, c, params, ray_scales(w, n, c)[0])
+    >>> bool(np.allclose(out[:, 0], GGX.evaluate_directions(
+    ...     w, rho_d=[[0.1], [0.5]], rho_s=[[0.5], [0.2]], alpha=[[0.1], [0.3]], f0=0.04)))
+    True
+    """
+    count, K, n = out.shape
+    checked = {k: np.broadcast_to(v, (count,)) for k, v in family.validate(params).items()}
+    lobe = family.lobe
+    if lobe is not None:
+        rays = direction_geometry(w, normals[:, None, :], camera[None, :])
+        q = lobe.coordinates(checked)
+        lobe.add_rows(out, scale, lobe.directional_geometry(rays), checked["rho_d"],
+                      checked["rho_s"], q)  # fmt: skip
+        return
     step = max(1, _MATERIAL_BLOCK_VALUES // (K * n))
     for start in range(0, count, step):
         block = slice(start, start + step)
-        out[block] = family.evaluate_directions(
-            w, normals, camera, **{k: np.asarray(v)[block, None] for k, v in params.items()}
+        rho = family.evaluate_directions(
+            w, normals, camera, **{k: v[block, None] for k, v in checked.items()}
         )
-    return out.reshape(count * K, n)
+        out[block] += rho * scale
 
 
 def _gloss_roots(alpha_limits: tuple[float, float]) -> tuple[float, float]:

@@ -4,7 +4,10 @@ derivatives: `Lobe` (one formula per family, used to evaluate and to fit).
 Ward (isotropic, in plane), Cook-Torrance (Beckmann distribution, V-cavity masking) and
 GGX (Trowbridge-Reitz distribution, height-correlated Smith masking); each lobe gives
 its per-angle geometry, its value and its first and second derivatives with respect to
-the lobe coordinates (log widths), which `models.model_fit` uses.
+the lobe coordinates (log widths), which `models.model_fit` uses, and `Lobe.add_rows`, the
+lobe's family over many materials and rays in one compiled loop (the value functions are
+`numba.extending.register_jitable`: the same formula runs on arrays in NumPy and on one
+ray at a time there, so it has one home).
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+from numba.extending import register_jitable
 from numpy.typing import ArrayLike
 
 from models.reflectance.family import Array
@@ -56,6 +61,9 @@ class Lobe:
         constants from the angles of 3-D rays (a light, a normal and a camera, see
         `models.reflectance.geometry`), so that `value` and `derivatives` hold on the
         hemisphere as they are; in the plane it agrees with `geometry` to rounding.
+    rows : callable
+        ``rows(out, scale, geometry, rho_d, rho_s, q)``: the compiled loop of `add_rows`
+        (one per lobe: its `value` on one ray at a time).
 
     Examples
     --------
@@ -74,6 +82,7 @@ class Lobe:
     value: Callable[[Geometry, Sequence[Array]], Array]
     derivatives: Callable[[Geometry, Sequence[Array]], tuple[Array, Array, Array]]
     directional_geometry: Callable[[DirectionGeometry], Geometry]
+    rows: Callable[..., None]
 
     def coordinates(self, params: Mapping[str, ArrayLike]) -> list[Array]:
         """The lobe coordinates ``q`` of natural shape-parameter values.
@@ -93,6 +102,61 @@ class Lobe:
             values = np.asarray(params[name], dtype=np.float64)
             q.append(np.log(values) if log else values)
         return q
+
+    def add_rows(
+        self,
+        out: Array,
+        scale: Array,
+        geometry: Geometry,
+        rho_d: Array,
+        rho_s: Array,
+        q: Sequence[Array],
+    ) -> None:
+        """Add ``(rho_d + rho_s g) scale`` of N materials on the rays of K normals to `out`.
+
+        Parameters
+        ----------
+        out : (N, K, n) ndarray
+            C-contiguous float64, added to in place: ``out[i, k, j] += (rho_d[i] +
+            rho_s[i] g(geometry[:, k, j]; q[:, i])) scale[k, j]``.
+        scale : (K, n) array_like
+            A weight per ray: 1 or 0 where the ray is visible or not (the luminance
+            factors), or the visible rays' cosine ``max(0, n . w)`` (the fields).
+        geometry : tuple of arrays broadcasting to (K, n)
+            `directional_geometry` of the rays; finite everywhere (a hidden ray's holds
+            normal-incidence values, `models.reflectance.geometry`).
+        rho_d, rho_s : (N,) array_like
+            The materials' albedos.
+        q : sequence of (N,) array_like
+            The materials' lobe coordinates (`coordinates`).
+
+        Examples
+        --------
+        >>> from models.reflectance import WARD
+        >>> from models.reflectance.geometry import direction_geometry
+        >>> w = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+        >>> rays = direction_geometry(w, np.array([[[0.0, 0.0, 1.0]]]), np.array([[0.0, 0.0, 1.0]]))
+        >>> out = np.zeros((1, 1, 2))
+        >>> WARD.lobe.add_rows(out, np.ones((1, 2)), WARD.lobe.directional_geometry(rays),
+        ...                    np.array([0.3]), np.array([0.2]), [np.log([0.15])])
+        >>> out.round(4)  # WARD.evaluate_directions(w, rho_d=0.3, rho_s=0.2, alpha=0.15)
+        array([[[2.5222, 0.3178]]])
+        """
+        if out.ndim != 3 or out.dtype != np.float64 or not out.flags.c_contiguous:
+            raise ValueError("out must be a C-contiguous (N, K, n) float64 array")
+        rays = out.shape[1:]
+
+        def each(values: ArrayLike, shape: tuple[int, ...]) -> Array:
+            return np.ascontiguousarray(np.broadcast_to(np.asarray(values, np.float64), shape))
+
+        self.rows(
+            out,
+            each(scale, rays),
+            tuple(each(g, rays) for g in geometry),
+            each(rho_d, out.shape[:1]),
+            each(rho_s, out.shape[:1]),
+            tuple(each(x, out.shape[:1]) for x in q),
+        )
 
 
 def _two_term_kernel(lobe: Lobe) -> Callable[..., Array]:
@@ -123,6 +187,7 @@ keeps exp and the products after it out of the slow underflow and subnormal path
 exp that underflows costs ten times a normal one on the fitting's hot path)."""
 
 
+@register_jitable
 def _gaussian(t2: Array, log_width: Array) -> tuple[Array, Array, Array]:
     """z = tan^2(delta) / width^2 (capped), exp(-z) and 1 / width^2."""
     inv_width2 = np.exp(-2.0 * log_width)
@@ -146,6 +211,7 @@ def _ward_directional_geometry(geometry: DirectionGeometry) -> Geometry:
     return (geometry.tan2_h, _ward_weight(geometry.cos_i, geometry.cos_o))
 
 
+@register_jitable
 def _ward_lobe(geometry: Geometry, q: Sequence[Array]) -> Array:
     """Isotropic Ward's lobe, in plane (Ward 1992, eq. 5a; docs/method.md, 'The Ward model').
 
@@ -199,6 +265,7 @@ def _cook_torrance_directional_geometry(geometry: DirectionGeometry) -> Geometry
     return _cook_torrance_factors(g.tan2_h, g.cos_i, g.cos_o, g.cos_h, g.cos_b)
 
 
+@register_jitable
 def _cook_torrance_lobe(geometry: Geometry, q: Sequence[Array]) -> Array:
     """Cook-Torrance's lobe: Beckmann D, Schlick F and Torrance-Sparrow G.
 
@@ -272,6 +339,7 @@ def _ggx_directional_geometry(geometry: DirectionGeometry) -> Geometry:
     return _ggx_factors(g.tan2_h, g.cos_i, g.cos_o, g.cos_h, g.cos_b, g.tan2_i, g.tan2_o)
 
 
+@register_jitable
 def _smith_lambda(y: Array) -> tuple[Array, Array]:
     """Smith's Lambda for GGX, ``(sqrt(1 + y) - 1) / 2`` with ``y = alpha^2 tan^2``, in the
     form without cancellation, and ``R = sqrt(1 + y)``."""
@@ -279,6 +347,7 @@ def _smith_lambda(y: Array) -> tuple[Array, Array]:
     return y / (2.0 * (1.0 + R)), R
 
 
+@register_jitable
 def _ggx_parts(geometry: Geometry, q: Sequence[Array]) -> tuple[Array, ...]:
     """The factors of the GGX lobe: ``s = alpha^2``, ``D'``, ``Sigma = 1 + Lambda_i +
     Lambda_o``, the Fresnel slope ``1 - c5`` and ``F``."""
@@ -290,6 +359,7 @@ def _ggx_parts(geometry: Geometry, q: Sequence[Array]) -> tuple[Array, ...]:
     return s, D, 1.0 + lambda_i + lambda_o, c5 + q[1] * (1.0 - c5)
 
 
+@register_jitable
 def _ggx_lobe(geometry: Geometry, q: Sequence[Array]) -> Array:
     """The GGX lobe: Trowbridge-Reitz D, height-correlated Smith G, Schlick F.
 
@@ -357,6 +427,51 @@ def _ggx_lobe_derivatives(geometry: Geometry, q: Sequence[Array]) -> tuple[Array
     return g, dg, d2g
 
 
+# The compiled loops of Lobe.add_rows. In this module so that numba's cache, keyed on
+# this file, is rebuilt whenever a lobe's formula changes. error_model="numpy": a
+# division by zero gives inf as NumPy's does (and lets the loop be vectorised).
+
+
+@njit(cache=True, error_model="numpy")
+def _ward_rows(
+    out: Array, scale: Array, geometry: Geometry, rho_d: Array, rho_s: Array, q: Geometry
+) -> None:
+    t2, weight = geometry
+    for i in range(out.shape[0]):
+        qi = (q[0][i],)
+        for k in range(out.shape[1]):
+            for j in range(out.shape[2]):
+                g = _ward_lobe((t2[k, j], weight[k, j]), qi)
+                out[i, k, j] += (rho_d[i] + rho_s[i] * g) * scale[k, j]
+
+
+@njit(cache=True, error_model="numpy")
+def _cook_torrance_rows(
+    out: Array, scale: Array, geometry: Geometry, rho_d: Array, rho_s: Array, q: Geometry
+) -> None:
+    t2, geo, c5 = geometry
+    for i in range(out.shape[0]):
+        qi = (q[0][i], q[1][i])
+        for k in range(out.shape[1]):
+            for j in range(out.shape[2]):
+                g = _cook_torrance_lobe((t2[k, j], geo[k, j], c5[k, j]), qi)
+                out[i, k, j] += (rho_d[i] + rho_s[i] * g) * scale[k, j]
+
+
+@njit(cache=True, error_model="numpy")
+def _ggx_rows(
+    out: Array, scale: Array, geometry: Geometry, rho_d: Array, rho_s: Array, q: Geometry
+) -> None:
+    t2, geo, c5, tan2_i, tan2_o = geometry
+    for i in range(out.shape[0]):
+        qi = (q[0][i], q[1][i])
+        for k in range(out.shape[1]):
+            for j in range(out.shape[2]):
+                ray = (t2[k, j], geo[k, j], c5[k, j], tan2_i[k, j], tan2_o[k, j])
+                g = _ggx_lobe(ray, qi)
+                out[i, k, j] += (rho_d[i] + rho_s[i] * g) * scale[k, j]
+
+
 _WARD_LOBE = Lobe(
     shapes=("alpha",),
     log=(True,),
@@ -364,6 +479,7 @@ _WARD_LOBE = Lobe(
     value=_ward_lobe,
     derivatives=_ward_lobe_derivatives,
     directional_geometry=_ward_directional_geometry,
+    rows=_ward_rows,
 )
 _COOK_TORRANCE_LOBE = Lobe(
     shapes=("m", "f0"),
@@ -372,6 +488,7 @@ _COOK_TORRANCE_LOBE = Lobe(
     value=_cook_torrance_lobe,
     derivatives=_cook_torrance_lobe_derivatives,
     directional_geometry=_cook_torrance_directional_geometry,
+    rows=_cook_torrance_rows,
 )
 _GGX_LOBE = Lobe(
     shapes=("alpha", "f0"),
@@ -380,4 +497,5 @@ _GGX_LOBE = Lobe(
     value=_ggx_lobe,
     derivatives=_ggx_lobe_derivatives,
     directional_geometry=_ggx_directional_geometry,
+    rows=_ggx_rows,
 )
