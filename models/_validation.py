@@ -100,12 +100,22 @@ def real_array(values: ArrayLike, what: str) -> NDArray[np.float64]:
     return array.astype(np.float64, copy=False)
 
 
+_SUM_FIRST = 1 << 16
+"""Arrays larger than this are summed before their elements are tested (no boolean
+temporary of their size: training sets of 10^8 values)."""
+
+
 def finite_array(values: ArrayLike, what: str) -> NDArray[np.float64]:
     """`values` as a float64 array of finite real numbers (see `real_array`).
 
     Raises `NonFiniteError` naming the index of the first NaN or inf.
     """
     array = real_array(values, what)
+    if array.size > _SUM_FIRST:
+        with np.errstate(over="ignore", invalid="ignore"):
+            total = np.add.reduce(array, axis=None)
+        if np.isfinite(total):
+            return array  # a NaN or inf makes the sum one; an overflow falls through
     bad = ~np.isfinite(array)
     if bad.any():
         where = ""

@@ -338,6 +338,8 @@ def _grid_angles(rig: TrainingRig) -> NDArray[np.float64] | None:
 def _pooled(rig: TrainingRig, given: TrainingInput) -> NDArray[np.float64] | None:
     """The one sample set of a pooling method: every set, a grid on the domain, or vectors."""
     if given.components is not None:
+        if len(given.components) == 1:
+            return given.components[0][1]  # no copy of one set (1.9 GB for a dome's prior)
         return np.concatenate([vectors for _, vectors in given.components])
     if given.samples is None and given.parameters is not None:
         assert given.family is not None

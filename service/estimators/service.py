@@ -319,6 +319,8 @@ def job_from_npy(samples: np.ndarray, method: str | None, noise: NoiseModel) -> 
 
 
 def _set_count(spec: Mapping[str, Any]) -> int:
+    if "normals" in spec:
+        return sample_set(spec).count  # materials times normals: the rows trained on
     if "brdfs" in spec:
         return int(np.shape(spec["brdfs"])[0])
     if "parameters" in spec:
@@ -404,8 +406,11 @@ def _on_domain(samples: Any, rig: Rig) -> np.ndarray:
 
 
 def _component_brdfs(sets: tuple[dict[str, Any], ...], rig: Rig) -> np.ndarray:
-    brdfs = np.concatenate([_on_domain(sample_set(spec), rig) for spec in sets])
-    if not np.all(np.isfinite(brdfs)) or float(np.max(np.abs(brdfs))) > MAX_REFLECTANCE:
+    parts = [_on_domain(sample_set(spec), rig) for spec in sets]
+    brdfs = parts[0] if len(parts) == 1 else np.concatenate(parts)
+    # max and min propagate NaN (and the comparison fails on it): two passes over the
+    # samples, no temporary of their size (a prior's 100,000 fields on a dome: 1.9 GB)
+    if not max(float(np.max(brdfs)), -float(np.min(brdfs))) <= MAX_REFLECTANCE:
         raise Unprocessable(
             f"a sample set evaluates to BRDF values beyond +-{MAX_REFLECTANCE:g} on this rig's "
             "grid (e.g. a very sharp lobe at grazing angles); narrow its ranges"

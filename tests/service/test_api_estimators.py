@@ -15,6 +15,7 @@ from models.estimators import train
 from models.grid import AngleGrid
 from models.reflectance import sample_brdfs
 from tests.service.conftest import (
+    DOME_RIG,
     NPY,
     SMALL_RIG,
     SQUARE_RIG,
@@ -489,6 +490,22 @@ class TestTrainEstimator:
                 headers=NPY,
             )
             assert_problem(response, 413, str(12 * rig_kind.n), "limit of 100")
+
+    def test_a_set_with_normals_counts_materials_times_normals(
+        self, make_client: ClientFactory
+    ) -> None:
+        samples = {"model": "lambert", "ranges": {"rho_d": [0.1, 0.9]}, "count": 4,
+                   "normals": {"max_tilt_deg": 30.0, "count": 3}}  # fmt: skip
+        request = {"method": "wiener", "samples": samples, "noise": {"relative": 0.01}}
+        with make_client(max_samples=10) as client:
+            rig = client.post("/v1/rigs", json=DOME_RIG).json()["id"]
+            response = client.post(f"/v1/rigs/{rig}/estimators", json=request)
+            body = assert_problem(response, 413, "12 training samples", "limit of 10")
+        assert body["setting"] == "max_samples"
+        with make_client(max_samples=12) as client:
+            rig = client.post("/v1/rigs", json=DOME_RIG).json()["id"]
+            response = client.post(f"/v1/rigs/{rig}/estimators", json=request)
+            assert response.status_code == 201, response.text
 
 
 class TestContract:
