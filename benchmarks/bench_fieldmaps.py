@@ -5,7 +5,8 @@ hemisphere domain (2353 directions), prints, never asserts:
 
 - training: the 100,000 sample fields of a prior with normals (``dielectrics`` x
   normals within 60 degrees, `models.sample_sets`) made, and ``wiener`` trained from them
-  (`models.estimators.train`), each in seconds (goal: training < 10 s);
+  (`models.estimators.train`), each in seconds and CPU seconds (goal: both < 10 s); with
+  ``--before REV`` also the same fields made by REV's tree (in a child process);
 - normals and albedo maps of a stack of ``--pixels`` float32 pixels: the moment operator
   composed with W (`models.field_maps.moment_operator`, A W + A b, applied by
   `models.estimators.LinearOperator` over the stack's columns) and the clipped-cosine
@@ -92,13 +93,54 @@ def _best(run: Callable[[], object], repeat: int, name: str = "") -> float:
     return best
 
 
-def _training(domain, H, samples_wanted: int, repeat: int):  # type: ignore[no-untyped-def]
+def _prior_spec(samples_wanted: int) -> dict:  # type: ignore[type-arg]
     materials = sample_set({"prior": "dielectrics"}).count
     per_material = max(1, math.ceil(samples_wanted / materials))
-    spec = {"prior": "dielectrics", "normals": {"max_tilt_deg": 60.0, "count": per_material}}
-    start = time.perf_counter()
+    return {"prior": "dielectrics", "normals": {"max_tilt_deg": 60.0, "count": per_material}}
+
+
+_FIELDS_AT = """
+import json, sys, time
+from models.directions import hemisphere
+from models.sample_sets import sample_set
+domain = hemisphere(3)
+spec = json.loads(sys.argv[1])
+start, start_cpu = time.perf_counter(), time.process_time()
+fields = sample_set(spec).fields(domain.vectors)
+print(json.dumps([time.perf_counter() - start, time.process_time() - start_cpu]))
+"""
+
+
+def _fields_at(revision: str, spec: dict) -> tuple[float, float]:  # type: ignore[type-arg]
+    """Wall and CPU seconds of the same fields made by the tree of a git revision (its
+    files extracted to a temporary directory, run there in a child process)."""
+    import json
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="bench-fields-") as tree:
+        archive = subprocess.run(["git", "archive", revision], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", tree], input=archive.stdout, check=True)
+        env = {**os.environ, "PYTHONPATH": tree}
+        out = subprocess.run(
+            [sys.executable, "-c", _FIELDS_AT, json.dumps(spec)], cwd=tree, env=env,
+            capture_output=True, text=True, check=True,
+        ).stdout  # fmt: skip
+    wall, cpu = json.loads(out.strip().splitlines()[-1])
+    return float(wall), float(cpu)
+
+
+def _training(domain, H, samples_wanted: int, repeat: int, before: str | None):  # type: ignore[no-untyped-def]
+    spec = _prior_spec(samples_wanted)
+    sample_set(spec).fields(hemisphere(30).vectors)  # the compiled loops loaded, untimed
+    start, start_cpu = time.perf_counter(), time.process_time()
     samples = sample_set(spec).fields(domain.vectors)[:samples_wanted]
-    made = time.perf_counter() - start
+    made, made_cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    print(f"fields: {samples.shape[0]} of {domain.n} directions made in {made:.2f} s, "
+          f"{made_cpu:.2f} CPU s")  # fmt: skip
+    if before is not None:
+        wall, cpu = _fields_at(before, spec)
+        print(f"fields at {before}: the same {sample_set(spec).count} made in {wall:.2f} s, "
+              f"{cpu:.2f} CPU s ({cpu / made_cpu:.1f} x the CPU s)")  # fmt: skip
     estimator = None
 
     def fit() -> None:
@@ -107,7 +149,8 @@ def _training(domain, H, samples_wanted: int, repeat: int):  # type: ignore[no-u
 
     trained = _best(fit, repeat, "train")
     print(f"training: {samples.shape[0]} fields on {domain.n} directions made in {made:.1f} s; "
-          f"wiener trained in {trained:.2f} s, {_CPU['train']:.2f} CPU s (goal < "
+          f"wiener trained in {trained:.2f} s, {_CPU['train']:.2f} CPU s; both "
+          f"{made + trained:.2f} s, {made_cpu + _CPU['train']:.2f} CPU s (goal < "
           f"{GOALS['train_s']:.0f} s)")  # fmt: skip
     return estimator, samples
 
@@ -313,13 +356,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--pixels", type=int, default=2_000_000)
     parser.add_argument("--refine-pixels", type=int, default=50_000)
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--before", metavar="REV", help="also time refine_normals of git REV")
+    parser.add_argument(
+        "--before", metavar="REV", help="also time the fields and refine_normals of git REV"
+    )
     args = parser.parse_args(argv)
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     domain = hemisphere(3)
     directions = rig_directions()
     H = np.stack([distribution(domain, d[None], [1.0]) for d in directions])
-    estimator, samples = _training(domain, H, args.samples, 1)
+    estimator, samples = _training(domain, H, args.samples, 1, args.before)
     _maps(domain, estimator, args.pixels, args.repeat)
     _fast_maps(domain, estimator, samples, H, args.pixels, args.repeat)
     _refined(domain, estimator, samples, H, args.refine_pixels, args.repeat, args.before)
