@@ -19,8 +19,8 @@ figure is printed as wall time and as the CPU time of the process (``time.proces
 best of the runs each): on a loaded machine a wall figure also holds the time the process
 waited for a core, so both are printed and compared.
 With ``--before REV`` it times, interleaved with the others, the `MixtureEstimator` of
-``models/estimators/mixture.py`` as committed at git revision REV (``git show``), on the
-same stored estimator: a before/after ratio from one run.
+``models/estimators/mixture.py`` and its ``mixture_weights`` as committed at git revision
+REV (``git show``), on the same stored estimator: a before/after ratio from one run.
 """
 
 from __future__ import annotations
@@ -65,17 +65,28 @@ def _best(
     return wall, cpu
 
 
-def _mixture_at(revision: str) -> type:
-    """`MixtureEstimator` as committed at a git revision (its module run as a copy)."""
-    path = "models/estimators/mixture.py"
+def _module_at(revision: str, name: str) -> types.ModuleType:
+    """The module ``models.estimators.<name>`` as committed at a git revision, run as a copy."""
+    path = f"models/estimators/{name}.py"
     source = subprocess.run(
         ["git", "show", f"{revision}:{path}"], capture_output=True, text=True, check=True
     ).stdout
-    module = types.ModuleType(f"_mixture_at_{revision}")
+    module = types.ModuleType(f"_{name}_at_{revision}")
     module.__file__ = f"{revision}:{path}"
     sys.modules[module.__name__] = module  # dataclasses look their module up
     exec(compile(source, module.__file__, "exec"), module.__dict__)
-    return module.MixtureEstimator
+    return module
+
+
+def _mixture_at(revision: str) -> type:
+    """`MixtureEstimator` as committed at a git revision, with the log-weights of
+    ``mixture_weights`` at that revision too (swapped in while its module is run)."""
+    current = sys.modules["models.estimators.mixture_weights"]
+    sys.modules["models.estimators.mixture_weights"] = _module_at(revision, "mixture_weights")
+    try:
+        return _module_at(revision, "mixture").MixtureEstimator
+    finally:
+        sys.modules["models.estimators.mixture_weights"] = current
 
 
 def run_costs(
