@@ -363,7 +363,8 @@ class MixtureEstimator:
             # so every dropped weight is below it): a product by the mask (a masked copy
             # was measured 17x slower)
             np.multiply(w, w >= _NEGLIGIBLE[w.dtype], out=w)
-        w /= w.sum(axis=0)
+        total = w.sum(axis=0)  # a reciprocal per pixel, K products: 2 roundings, not 1
+        w *= np.divide(1.0, total, out=total)
         return w
 
     def _scratch(self, rows: int, dtype: np.dtype[Any]) -> dict[str, NDArray[Any]]:

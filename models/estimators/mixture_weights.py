@@ -187,7 +187,10 @@ def quadratic_log_weights(
     log_w = buffer[rows * T : (rows + K + 1) * T].reshape(K + 1, T)
     products = rows - m - 1
     u = features[products : products + m]
-    np.subtract(columns[:m], cache["centre"][:, None], out=u)
+    # the float32 rows widened by a copy, then centred in place: the same float64 values as
+    # one mixed-dtype subtract, which casts through a buffer (measured 1.4x slower)
+    u[...] = columns[:m]
+    np.subtract(u, cache["centre"][:, None], out=u)
     features[-1] = 1.0
     start = 0
     for i in range(m):

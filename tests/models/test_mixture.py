@@ -360,6 +360,42 @@ class TestQuadraticForm:
         rounding = 64 * np.finfo(np.float64).eps * np.abs(whitened).max()
         assert_allclose(got, whitened, rtol=0, atol=QUADRATIC_TOLERANCE + rounding)
 
+    def test_weights_near_the_bound_are_within_their_relative_error(self, four) -> None:
+        """Float32 pixels just inside and just outside the form's bound (|u|^2 = 0.999 and
+        1.001 of ``quadratic_limit``, so either side of the whitened fallback) have the
+        float64 definition's weights to their bound: each log-weight within
+        QUADRATIC_TOLERANCE, its float32 difference to the largest (down to -20) within 10
+        float32 roundings, exp, the sum over K, the reciprocal and its product one each;
+        plus the negligible weights (< 1e-7 each) zeroed before normalising."""
+        from models.estimators.mixture_weights import QUADRATIC_TOLERANCE
+
+        limit = four._cache["quadratic_limit"]
+        assert limit > 0.0
+        v = TestFastPath._pixels(np.random.default_rng(11), 4000)
+        u = v - four._cache["centre"]
+        side = np.where(np.arange(len(v)) % 2 == 0, 0.999, 1.001)[:, None]
+        v = four._cache["centre"] + u * np.sqrt(side * limit / (u * u).sum(axis=1, keepdims=True))
+        v = v.astype(np.float32)
+        v64 = v.astype(np.float64)
+        outside = ((v64 - four._cache["centre"]) ** 2).sum(axis=1) > limit
+        assert 0.3 < outside.mean() < 0.7  # both sides of the bound are tested
+        log_w = np.stack(
+            [
+                np.log(pi) - np.log(np.diag(L)).sum()
+                - 0.5 * (scipy.linalg.solve_triangular(L, (v64 - H_mu).T, lower=True) ** 2).sum(0)
+                for pi, L, H_mu in zip(four.pi, four.L, four.H_mu, strict=True)
+            ],
+            axis=1,
+        )  # fmt: skip
+        expected = np.exp(log_w - scipy.special.logsumexp(log_w, axis=1, keepdims=True))
+        assert np.unique(expected.argmax(axis=1)).size == four.K  # every component wins
+        weights = four.posterior(v, error_std=False, workers=1).weights
+        assert weights is not None and weights.dtype == np.float32
+        relative = 2 * QUADRATIC_TOLERANCE + (10 + 1 + four.K + 2) * np.finfo(np.float32).eps
+        tolerance = relative * expected + four.K * 1e-7
+        error = np.abs(weights - expected)
+        assert np.all(error <= tolerance), float((error / tolerance).max())
+
 
 class TestEstimate:
     def test_beats_one_gaussian_on_two_families(self, mixture: MixtureEstimator) -> None:
