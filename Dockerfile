@@ -58,7 +58,12 @@ RUN npm ci --omit=dev --ignore-scripts --no-audit --no-fund
 
 # -- runtime: the venv and the viewer's libraries, run as an unprivileged user -------------
 FROM ${BASE_IMAGE}
+# NUMBA_CACHE_DIR: numba keeps its compiled kernels (cache=True) beside their sources or in
+# the user's cache directory; neither is writable here (root's /opt/venv, no home), and
+# without a writable place importing a cached kernel fails. /tmp is writable wherever the
+# service runs (it spools uploads there).
 ENV PATH=/opt/venv/bin:$PATH \
+    NUMBA_CACHE_DIR=/tmp/numba-cache \
     BRDF_VIEWER_VENDOR_DIR=/opt/viewer/node_modules \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \

@@ -44,10 +44,10 @@ import itertools
 import math
 from concurrent.futures import ThreadPoolExecutor
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from models._jit import cached_njit
 from models.directions import DirectionSet
 from models.errors import InvalidInputError, ShapeError
 from models.estimators.operator import default_workers
@@ -84,7 +84,7 @@ _LIGHT_PAD = 32
 8 float32 wide, 4 interleaved)."""
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True, inline="always")
+@cached_njit(nogil=True, fastmath=True, inline="always")
 def _start_normal(M, table, inv_step):  # type: ignore[no-untyped-def]
     """The moment's unit normal (`normals_albedo_from_moments`' correction) of one
     moment M (3,), in float64."""
@@ -107,7 +107,7 @@ def _start_normal(M, table, inv_step):  # type: ignore[no-untyped-def]
     return x * scale * inverse, y * scale * inverse, cos_t * inverse
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True, inline="always")
+@cached_njit(nogil=True, fastmath=True, inline="always")
 def _update(nx, ny, nz, c, lights, outer, shadow_cos, cos_mirror, g, keep, sums):  # type: ignore[no-untyped-def]
     """The mask at normal n into ``keep`` (m,) and the least squares' sums updated by the
     entries that changed; answers how many changed.
@@ -161,7 +161,7 @@ def _update(nx, ny, nz, c, lights, outer, shadow_cos, cos_mirror, g, keep, sums)
     return changed
 
 
-@numba.njit(cache=True, nogil=True, fastmath=True)
+@cached_njit(nogil=True, fastmath=True)
 def _kernel(
     values, lights, outer, c, table, inv_step, cos_mirror, shadow_cos, iterations,
     min_count, rcond, normals, albedo,

@@ -18,8 +18,9 @@ Computations, 4th ed., 2013, algorithm 4.2.1), forward and back substitution.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
+
+from models._jit import cached_njit
 
 __all__ = ["cholesky_solve"]
 
@@ -61,7 +62,7 @@ def cholesky_solve(
     return y, failed
 
 
-@njit(cache=True)
+@cached_njit()
 def _kernel(G, rhs, y, failed, lanes):  # pragma: no cover (compiled)
     P, m, _ = G.shape
     C = rhs.shape[2]

@@ -16,10 +16,10 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from numba.extending import register_jitable
 from numpy.typing import ArrayLike
 
+from models._jit import cached_njit
 from models.reflectance.family import Array
 from models.reflectance.geometry import DirectionGeometry
 
@@ -432,7 +432,7 @@ def _ggx_lobe_derivatives(geometry: Geometry, q: Sequence[Array]) -> tuple[Array
 # division by zero gives inf as NumPy's does (and lets the loop be vectorised).
 
 
-@njit(cache=True, error_model="numpy")
+@cached_njit(error_model="numpy")
 def _ward_rows(
     out: Array, scale: Array, geometry: Geometry, rho_d: Array, rho_s: Array, q: Geometry
 ) -> None:
@@ -445,7 +445,7 @@ def _ward_rows(
                 out[i, k, j] += (rho_d[i] + rho_s[i] * g) * scale[k, j]
 
 
-@njit(cache=True, error_model="numpy")
+@cached_njit(error_model="numpy")
 def _cook_torrance_rows(
     out: Array, scale: Array, geometry: Geometry, rho_d: Array, rho_s: Array, q: Geometry
 ) -> None:
@@ -458,7 +458,7 @@ def _cook_torrance_rows(
                 out[i, k, j] += (rho_d[i] + rho_s[i] * g) * scale[k, j]
 
 
-@njit(cache=True, error_model="numpy")
+@cached_njit(error_model="numpy")
 def _ggx_rows(
     out: Array, scale: Array, geometry: Geometry, rho_d: Array, rho_s: Array, q: Geometry
 ) -> None:
