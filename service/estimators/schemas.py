@@ -339,26 +339,27 @@ class EstimateOut(BaseModel):
             "pixels that carry no signal (converged false)."
         ),
     )
-    field: list[list[float]] | None = Field(
+    field: list[list[float | None]] | None = Field(
         default=None,
         description=(
             "Hemisphere rigs: P reflectance fields f = rho max(0, n . w) on the rig's "
-            "directions (P x n), rho in luminance factors."
+            "directions (P x n), rho in luminance factors; null only for model_fit pixels "
+            "that carry no signal (converged false), as in every per-pixel member below."
         ),
     )
-    normals: list[list[float]] | None = Field(
+    normals: list[list[float | None]] | None = Field(
         default=None, description="Hemisphere rigs: each pixel's unit normal [x, y, z] (P x 3)."
     )
-    albedo: list[float] | None = Field(
+    albedo: list[float | None] | None = Field(
         default=None, description="Hemisphere rigs: each pixel's albedo (P)."
     )
-    kd: list[float] | None = Field(
+    kd: list[float | None] | None = Field(
         default=None, description="Hemisphere rigs with include=kd: isotropic Ward's kd (P)."
     )
-    ks: list[float] | None = Field(
+    ks: list[float | None] | None = Field(
         default=None, description="Hemisphere rigs with include=ks: isotropic Ward's ks (P)."
     )
-    gloss: list[float] | None = Field(
+    gloss: list[float | None] | None = Field(
         default=None,
         description=(
             "Hemisphere rigs with include=gloss: Ward's alpha as OpenLIME's gloss in [0, 1] (P)."

@@ -30,8 +30,8 @@ from tests.service.conftest import (
     npy_bytes,
 )
 
-#: Every test here runs on SQLite and on PostgreSQL; those of linear estimators also on a
-#: hemisphere rig (model_fit on hemisphere rigs is not part of this suite yet).
+#: Every test here runs on SQLite and on PostgreSQL; those marked both_rigs also on a
+#: hemisphere rig (model_fit there fits the normal too: `models.model_fit.hemisphere`).
 pytestmark = both_stores
 
 #: The service's W against eq. 22 solved here with numpy.linalg.solve instead of the
@@ -430,20 +430,36 @@ class TestContract:
         else:
             assert_problem(maps, 422, "kd")
 
+    @both_rigs
     def test_model_fit_bodies_match_the_documented_schemas(
-        self, client: TestClient, rig_id: str
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
     ) -> None:
         from service.estimators.schemas import EstimateOut
 
         request = {"method": "model_fit", "model": "ward", "samples": WARD_GRID}
         fit = client.post(f"/v1/rigs/{rig_id}/estimators", json=request).json()["id"]
+        # a pixel without signal answers null in every per-pixel member (the dome's field,
+        # normals, albedo and Ward maps as the plane's BRDF): the schema says so
+        params = {"include": "kd,ks,gloss"} if rig_kind.hemisphere else {}
         body = client.post(
-            f"/v1/estimators/{fit}/estimate", json={"pixels": [[0.0] * 5, [0.1] * 5]}
+            f"/v1/estimators/{fit}/estimate",
+            json={"pixels": [[0.0] * 5, [0.1] * 5]},
+            params=params,
         ).json()
+        assert body[rig_kind.field][0][0] is None and body["converged"][0] is False
         EstimateOut.model_validate(body)
 
 
+def _fit_members(rig_kind: RigKind, *extra: str) -> set[str]:
+    """The members of a model fit's JSON estimate: the linear ones and the fit's own."""
+    return rig_kind.estimate_members | {"parameters", "residual", "converged", *extra}
+
+
+@both_rigs
 class TestEstimateModelFit:
+    """On the dome the fit's unknowns are Ward's three and the normal's two (m = 5): the
+    noise-free pixels of a material facing the camera give both back."""
+
     @pytest.fixture
     def model_fit_id(self, client: TestClient, rig_id: str) -> str:
         request = {"method": "model_fit", "model": "ward", "samples": WARD_GRID}
@@ -452,7 +468,7 @@ class TestEstimateModelFit:
         return response.json()["id"]
 
     def test_returns_the_parameters_of_noise_free_pixels(
-        self, client: TestClient, rig_id: str, model_fit_id: str
+        self, client: TestClient, rig_id: str, model_fit_id: str, rig_kind: RigKind
     ) -> None:
         truth = {"rho_d": [0.25, 0.6], "rho_s": [0.12], "alpha": [0.18]}
         simulated = client.post(
@@ -464,23 +480,18 @@ class TestEstimateModelFit:
         )
         assert response.status_code == 200, response.text
         body = response.json()
-        assert set(body) == {
-            "estimator_id",
-            "angles_deg",
-            "brdf",
-            "parameters",
-            "residual",
-            "converged",
-        }
+        assert set(body) == _fit_members(rig_kind)
         for name, values in simulated["parameters"].items():
             assert_allclose(body["parameters"][name], values, rtol=FIT_RTOL)
         assert body["converged"] == [True, True]
-        assert_allclose(
-            np.array(body["brdf"]), np.array(simulated["brdf"]), rtol=FIT_RTOL, atol=1e-6
-        )
+        field = rig_kind.field
+        assert_allclose(np.array(body[field]), np.array(simulated[field]), rtol=FIT_RTOL, atol=1e-6)
+        if rig_kind.hemisphere:  # the simulated material faces the camera
+            assert_allclose(body["normals"], [[0.0, 0.0, 1.0]] * 2, atol=FIT_RTOL)
+            assert_allclose(body["albedo"], simulated["parameters"]["rho_d"], rtol=FIT_RTOL)
 
     def test_npy_returns_the_brdfs(
-        self, client: TestClient, rig_id: str, model_fit_id: str
+        self, client: TestClient, rig_id: str, model_fit_id: str, rig_kind: RigKind
     ) -> None:
         v = np.array(
             client.post(
@@ -495,7 +506,7 @@ class TestEstimateModelFit:
         response = client.post(
             f"/v1/estimators/{model_fit_id}/estimate", content=npy_bytes(v), headers=NPY_BOTH
         )
-        assert load_npy(response.content).shape == (1, 9)
+        assert load_npy(response.content).shape == (1, rig_kind.n)
 
     def test_zero_pixels_are_flagged(self, client: TestClient, model_fit_id: str) -> None:
         response = client.post(

@@ -1,7 +1,8 @@
 """The estimator endpoints: train (every method, JSON and .npy), list, read, delete, matrix.
 
 The tests marked ``both_rigs`` run on the in-plane and on the hemisphere rig of conftest
-(every linear method; model_fit is in-plane here).
+(every method, model_fit's training included: on a dome it fits the normal too,
+`models.model_fit.hemisphere`).
 """
 
 from __future__ import annotations
@@ -216,7 +217,8 @@ class TestTrainEstimator:
             atol=SAME_COMPUTATION_ATOL,
         )
 
-    def test_model_fit(self, client: TestClient, rig_id: str) -> None:
+    @both_rigs
+    def test_model_fit(self, client: TestClient, rig_id: str, rig_kind: RigKind) -> None:
         request = {
             "method": "model_fit",
             "model": "ward",
@@ -227,11 +229,13 @@ class TestTrainEstimator:
         assert response.status_code == 201, response.text
         body = response.json()
         assert (body["kind"], body["method"], body["model"]) == ("model_fit", "model_fit", "ward")
-        assert (body["m"], body["n"]) == (5, 9)
+        assert (body["m"], body["n"]) == (rig_kind.m, rig_kind.n)
+        assert body["domain"] == rig_kind.name
         assert body["predicted_error"]["error_std"] is None
         again = client.post(f"/v1/rigs/{rig_id}/estimators", json=request)
         assert again.status_code == 200 and again.json()["id"] == body["id"]
 
+    @both_rigs
     def test_model_fit_ggx(self, client: TestClient, rig_id: str) -> None:
         request = {
             "method": "model_fit",
@@ -243,6 +247,7 @@ class TestTrainEstimator:
         assert response.status_code == 201, response.text
         assert response.json()["model"] == "ggx"
 
+    @both_rigs
     def test_model_fit_auto(self, client: TestClient, rig_id: str) -> None:
         request = {
             "method": "model_fit", "model": "auto", "families": ["ggx", "ward"],
@@ -258,6 +263,11 @@ class TestTrainEstimator:
         assert body["predicted_error"]["predicted_rmse"] is not None
         again = client.post(f"/v1/rigs/{rig_id}/estimators", json=request)
         assert again.status_code == 200 and again.json()["id"] == body["id"]
+
+    def test_model_fit_auto_of_the_default_families(self, client: TestClient, rig_id: str) -> None:
+        # the request's identity and defaults: read before the rig's kind matters
+        request = {"method": "model_fit", "model": "auto", "families": ["ggx", "ward"]}
+        body = client.post(f"/v1/rigs/{rig_id}/estimators", json=request).json()
         # another list of families is another estimator; the default list is all three
         default = client.post(
             f"/v1/rigs/{rig_id}/estimators", json={"method": "model_fit", "model": "auto"}
@@ -319,6 +329,7 @@ class TestTrainEstimator:
     def test_wiener_without_samples_is_422(self, client: TestClient, rig_id: str) -> None:
         assert_problem(client.post(f"/v1/rigs/{rig_id}/estimators", json={"method": "wiener"}), 422)
 
+    @both_rigs
     def test_model_fit_of_an_unfittable_family_is_422(
         self, client: TestClient, rig_id: str
     ) -> None:
@@ -519,6 +530,7 @@ class TestContract:
         EstimatorPage.model_validate(client.get(f"/v1/rigs/{rig_id}/estimators").json())
         EstimatorMatrixOut.model_validate(client.get(f"/v1/estimators/{wiener_id}/matrix").json())
 
+    @both_rigs
     def test_model_fit_bodies_match_the_documented_schemas(
         self, client: TestClient, rig_id: str
     ) -> None:

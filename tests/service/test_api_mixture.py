@@ -1,5 +1,11 @@
 """Issue 10 over HTTP: the new sample-set forms, wiener_mixture training and estimation
-(weights, error_std, .npy and .npz), and GET /v1/priors."""
+(weights, error_std, .npy and .npz), and GET /v1/priors.
+
+The tests marked ``both_rigs`` (what a rig's kind can change: the sample sets evaluated on
+its domain, the mixture trained on them, its answers and their forms) run on the in-plane
+and on the hemisphere rig of conftest; the others read a request that is refused, or
+answered, before any sample is evaluated on a domain (the same code for both).
+"""
 
 from __future__ import annotations
 
@@ -12,6 +18,7 @@ from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose, assert_array_equal
 
 from models.estimators import train
+from models.field_refine import refine_normals
 from models.grid import AngleGrid
 from models.priors import PRIORS, get_prior
 from models.sample_sets import sample_set
@@ -19,7 +26,9 @@ from tests.service.conftest import (
     NPY_BOTH,
     SMALL_RIG,
     WARD_GRID,
+    RigKind,
     assert_problem,
+    both_rigs,
     load_npy,
     npy_bytes,
 )
@@ -59,12 +68,27 @@ def _train(client: TestClient, rig_id: str, body: dict[str, Any], status: int = 
     return response.json()
 
 
-def _brdfs(spec: dict[str, Any]) -> np.ndarray:
-    return sample_set(spec).brdfs(GRID, SMALL_RIG["view_deg"])
+def _brdfs(spec: dict[str, Any], rig_kind: RigKind | None = None) -> np.ndarray:
+    """The set's training vectors on the rig's domain (the in-plane grid by default)."""
+    if rig_kind is None:
+        return sample_set(spec).brdfs(GRID, SMALL_RIG["view_deg"])
+    return rig_kind.samples(spec)
+
+
+def _normals_albedo(fields: np.ndarray, H: np.ndarray, rig_kind: RigKind) -> tuple:
+    """A dome's normals and albedo of estimated fields, as docs/method.md defines them:
+    Lambertian least squares on the directions the rig's lights reach."""
+    return refine_normals(fields, rig_kind.domain, seen=H.sum(axis=0) > 0)
+
+
+def _angles(rig_kind: RigKind) -> AngleGrid | None:
+    """What `models.estimators.train` takes as the angles: the grid, none on a dome."""
+    return None if rig_kind.hemisphere else GRID
 
 
 @pytest.fixture
 def mixture(client: TestClient, rig_id: str) -> dict[str, Any]:
+    """The mixture of three sample sets, trained on the test's rig."""
     body = {
         "method": "wiener_mixture",
         "noise": NOISE,
@@ -74,13 +98,15 @@ def mixture(client: TestClient, rig_id: str) -> dict[str, Any]:
 
 
 class TestTrainWithNewSampleSets:
+    @both_rigs
     @pytest.mark.parametrize("samples", [RANDOM_GGX, LAYERED, {"prior": "matte"}])
     def test_linear_methods_take_every_form(
-        self, client: TestClient, rig_id: str, samples: dict[str, Any]
+        self, client: TestClient, rig_id: str, rig_kind: RigKind, samples: dict[str, Any]
     ) -> None:
         body = _train(client, rig_id, {"method": "wiener", "samples": samples, "noise": NOISE})
-        expected = train("wiener", _H(client, rig_id), _brdfs(samples), NOISE, GRID)
-        assert body["summary"]["sample_count"] == len(_brdfs(samples))
+        brdfs = _brdfs(samples, rig_kind)
+        expected = train("wiener", _H(client, rig_id), brdfs, NOISE, _angles(rig_kind))
+        assert body["summary"]["sample_count"] == len(brdfs)
         assert_allclose(
             body["predicted_error"]["predicted_rmse"], expected.predicted_rmse, rtol=SAME
         )
@@ -198,11 +224,13 @@ class TestTrainWithNewSampleSets:
 
 
 class TestTrainMixture:
+    @both_rigs
     def test_is_the_models_estimator(
-        self, client: TestClient, rig_id: str, mixture: dict[str, Any]
+        self, client: TestClient, rig_id: str, rig_kind: RigKind, mixture: dict[str, Any]
     ) -> None:
         assert mixture["kind"] == "mixture" and mixture["method"] == "wiener_mixture"
-        assert (mixture["m"], mixture["n"]) == (5, 9)
+        assert (mixture["m"], mixture["n"]) == (rig_kind.m, rig_kind.n)
+        assert mixture["domain"] == rig_kind.name
         summary = mixture["summary"]
         assert summary["components"] == 3
         assert summary["component_labels"] == ["ggx", "layered", "lambert"]
@@ -210,15 +238,16 @@ class TestTrainMixture:
         expected = train(
             "wiener_mixture",
             _H(client, rig_id),
-            [_brdfs(s) for s in (RANDOM_GGX, LAYERED, MATTE)],
+            [_brdfs(s, rig_kind) for s in (RANDOM_GGX, LAYERED, MATTE)],
             NOISE,
-            GRID,
+            _angles(rig_kind),
         )
         assert_allclose(
             mixture["predicted_error"]["predicted_rmse"], expected.predicted_rmse, rtol=1e-9
         )
-        assert len(mixture["predicted_error"]["error_std"]) == 9
+        assert len(mixture["predicted_error"]["error_std"]) == rig_kind.n
 
+    @both_rigs
     def test_weights_split_and_prior_forms(self, client: TestClient, rig_id: str) -> None:
         weighted = _train(
             client,
@@ -261,17 +290,18 @@ class TestTrainMixture:
 
 
 class TestEstimateMixture:
-    def _pixels(self, client: TestClient, rig_id: str) -> np.ndarray:
-        truth = np.concatenate([_brdfs(RANDOM_GGX)[:4], _brdfs(MATTE)[:4]])
+    def _pixels(self, client: TestClient, rig_id: str, rig_kind: RigKind) -> np.ndarray:
+        truth = np.concatenate([_brdfs(RANDOM_GGX, rig_kind)[:4], _brdfs(MATTE, rig_kind)[:4]])
         return truth @ _H(client, rig_id).T
 
+    @both_rigs
     def test_json_with_weights_and_error_std(
-        self, client: TestClient, rig_id: str, mixture: dict[str, Any]
+        self, client: TestClient, rig_id: str, rig_kind: RigKind, mixture: dict[str, Any]
     ) -> None:
-        v = self._pixels(client, rig_id)
+        v = self._pixels(client, rig_id, rig_kind)
         url = f"/v1/estimators/{mixture['id']}/estimate"
         plain = client.post(url, json={"pixels": v.tolist()}).json()
-        assert set(plain) == {"estimator_id", "angles_deg", "brdf"}
+        assert set(plain) == rig_kind.estimate_members
         response = client.post(
             url, params={"include": "weights,error_std"}, json={"pixels": v.tolist()}
         )
@@ -279,34 +309,48 @@ class TestEstimateMixture:
         body = response.json()
         assert body["components"] == ["ggx", "layered", "lambert"]
         weights, error_std = np.array(body["weights"]), np.array(body["error_std"])
-        assert weights.shape == (8, 3) and error_std.shape == (8, 9)
+        assert weights.shape == (8, 3) and error_std.shape == (8, rig_kind.n)
         assert_allclose(weights.sum(axis=1), 1.0, rtol=1e-12)
         assert np.all(weights[4:, 2] > 0.5)  # Lambertian pixels: mostly the lambert component
         H = _H(client, rig_id)
-        expected = train(
-            "wiener_mixture", H, [_brdfs(s) for s in (RANDOM_GGX, LAYERED, MATTE)], NOISE, GRID
-        ).posterior(v)
-        assert_allclose(np.array(body["brdf"]), expected.brdf, rtol=SAME, atol=SAME)
+        sets = [_brdfs(s, rig_kind) for s in (RANDOM_GGX, LAYERED, MATTE)]
+        expected = train("wiener_mixture", H, sets, NOISE, _angles(rig_kind)).posterior(v)
+        field = np.array(body[rig_kind.field])
+        assert_allclose(field, expected.brdf, rtol=SAME, atol=SAME)
+        if rig_kind.hemisphere:  # the fields' normals and albedo (docs/method.md)
+            normals, albedo = _normals_albedo(expected.brdf, H, rig_kind)
+            assert_allclose(np.array(body["normals"]), normals, rtol=1e-9, atol=1e-12)
+            assert_allclose(np.array(body["albedo"]), albedo, rtol=1e-9, atol=1e-12)
         assert_allclose(weights, expected.weights, rtol=1e-8, atol=1e-12)
         assert_allclose(error_std, expected.error_std, rtol=1e-8)
         only = client.post(url, params={"include": "weights"}, json={"pixels": v.tolist()})
         assert "error_std" not in only.json()
 
-    def test_npy_and_npz(self, client: TestClient, rig_id: str, mixture: dict[str, Any]) -> None:
-        v = self._pixels(client, rig_id).astype(np.float32)
+    @both_rigs
+    def test_npy_and_npz(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind, mixture: dict[str, Any]
+    ) -> None:
+        v = self._pixels(client, rig_id, rig_kind).astype(np.float32)
         url = f"/v1/estimators/{mixture['id']}/estimate"
         headers = {"content-type": NPY_BOTH["content-type"]}
         npy = client.post(url, content=npy_bytes(v), headers=NPY_BOTH)
         brdf = load_npy(npy.content)
-        assert brdf.dtype == np.float32 and brdf.shape == (8, 9)
+        assert brdf.dtype == np.float32 and brdf.shape == (8, rig_kind.n)
         npz = client.post(
             url, content=npy_bytes(v), headers={**headers, "accept": "application/x-npz"}
         )
         assert npz.status_code == 200 and npz.headers["content-type"] == "application/x-npz"
         arrays = np.load(io.BytesIO(npz.content))
-        assert {"brdf", "weights", "error_std", "angles_deg"} <= set(arrays.files)
-        assert_array_equal(arrays["brdf"], brdf)
-        assert arrays["weights"].shape == (8, 3) and arrays["error_std"].shape == (8, 9)
+        members = {"field", "normals", "albedo"} if rig_kind.hemisphere else {"angles_deg"}
+        assert {rig_kind.field, "weights", "error_std"} | members <= set(arrays.files)
+        assert_array_equal(arrays[rig_kind.field], brdf)
+        assert arrays["weights"].shape == (8, 3)
+        assert arrays["error_std"].shape == (8, rig_kind.n)
+        if rig_kind.hemisphere:  # the maps of the answered fields
+            normals, albedo = _normals_albedo(brdf.astype(np.float64), _H(client, rig_id), rig_kind)
+            assert arrays["normals"].shape == (8, 3)
+            assert_allclose(arrays["normals"], normals, atol=1e-5)
+            assert_allclose(arrays["albedo"], albedo, rtol=1e-5)
 
     def test_include_errors(
         self, client: TestClient, wiener_id: str, mixture: dict[str, Any]
