@@ -1,5 +1,10 @@
 """Image stacks through a wiener_mixture estimator (issue 10): BRDF maps, and the
-``class``, ``class_npy``, ``weights`` and ``uncertainty`` outputs."""
+``class``, ``class_npy``, ``weights`` and ``uncertainty`` outputs.
+
+Every test runs on the in-plane synthetic object and on its hemisphere twin (issue 18:
+both kinds of rig pass the same suite; ``kind_scene`` is parametrised by the conftest),
+whose mixture is trained on reflectance fields facing the camera.
+"""
 
 from __future__ import annotations
 
@@ -11,9 +16,11 @@ import pytest
 from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose, assert_array_equal
 
+from models.domain import training_samples
 from models.estimators import MixtureEstimator, train
 from models.noise import RelativeNoise
 from models.reflectance import WARD, sample_brdfs
+from models.sample_sets import sample_set
 from service.app import create_app
 from service.settings import Settings
 from service.storage.base import StoredEstimator, StoredRig
@@ -24,7 +31,6 @@ from tests.service._images_synthetic import (
     VIEW_DEG,
     make_object,
     png_bytes,
-    rig_definition,
     tiff_bytes,
 )
 from tests.service.conftest import assert_problem
@@ -35,21 +41,44 @@ WIENER_ID = "f" * 64
 
 
 @pytest.fixture(scope="module")
-def scene():
-    return make_object()
+def kind_scene(request):
+    """The in-plane object, then its hemisphere twin (parametrised by the conftest)."""
+    return make_object(hemisphere=request.param == "hemisphere")
+
+
+@pytest.fixture(scope="module")
+def scene(kind_scene):
+    return kind_scene
+
+
+def _ward(scene) -> np.ndarray:
+    """The object's Ward family on its rig's domain (fields facing +z on the dome)."""
+    if scene.hemisphere:
+        return training_samples(sample_set({"model": WARD, "parameters": TRAINING}), scene.domain)
+    return sample_brdfs(WARD, GRID, VIEW_DEG, TRAINING)
+
+
+def _white(scene) -> np.ndarray:
+    """A white diffuser's vector on the domain: 1 on a grid, max(0, w_z) on a dome."""
+    if scene.hemisphere:
+        return np.maximum(scene.domain.vectors[:, 2], 0.0)
+    return np.ones(GRID.n)
+
+
+def _angles(scene):
+    return None if scene.hemisphere else GRID.degrees
 
 
 @pytest.fixture(scope="module")
 def mixture(scene) -> MixtureEstimator:
     """Two components: the object's own Ward family, and a matte (Lambertian) one."""
-    ward = sample_brdfs(WARD, GRID, VIEW_DEG, TRAINING)
-    matte = np.linspace(0.02, 1.0, 50)[:, None] * np.ones((1, GRID.n))
+    matte = np.linspace(0.02, 1.0, 50)[:, None] * _white(scene)[None, :]
     estimator = train(
         "wiener_mixture",
         scene.H,
-        [ward, matte],
+        [_ward(scene), matte],
         RelativeNoise(NOISE_RELATIVE),
-        GRID.degrees,
+        _angles(scene),
         labels=["ward", "matte"],
     )
     assert isinstance(estimator, MixtureEstimator)
@@ -61,19 +90,13 @@ def client(tmp_path, scene, mixture):
     app = create_app(Settings(data_dir=tmp_path))
     with TestClient(app) as client:
         store = app.state.store
-        store.put_rig(
-            StoredRig(RIG_ID, "synthetic", rig_definition(scene.sensitivity), "", scene.H)
-        )
+        store.put_rig(StoredRig(RIG_ID, "synthetic", scene.rig_definition(), "", scene.H))
         arrays, metadata = mixture.to_stored()
         store.put_estimator(
             StoredEstimator(MIXTURE_ID, RIG_ID, {"method": "wiener_mixture"}, metadata, "", arrays)
         )
         linear = train(
-            "wiener",
-            scene.H,
-            sample_brdfs(WARD, GRID, VIEW_DEG, TRAINING),
-            RelativeNoise(NOISE_RELATIVE),
-            GRID.degrees,
+            "wiener", scene.H, _ward(scene), RelativeNoise(NOISE_RELATIVE), _angles(scene)
         )
         arrays, metadata = linear.to_stored()
         store.put_estimator(
@@ -97,11 +120,12 @@ def _post(client, scene, estimator_id=MIXTURE_ID, **data):
 
 
 def _pixels(scene) -> np.ndarray:
-    """The flat-fielded pixel vectors (H, W, m), as the pipeline computes them."""
+    """The flat-fielded pixel vectors (H, W, m), as the pipeline computes them: the white
+    target's response is H f_white (`_white`)."""
     raw = scene.raw.astype(np.float64)
     dark = scene.dark.astype(np.float64)
     ratio = (raw - dark) / (scene.white.astype(np.float64) - dark)
-    return np.moveaxis(ratio * scene.H.sum(axis=1)[:, None, None], 0, -1)
+    return np.moveaxis(ratio * (scene.H @ _white(scene))[:, None, None], 0, -1)
 
 
 class TestMixtureImages:
@@ -135,6 +159,8 @@ class TestMixtureImages:
 
     def test_relighting_goes_through_the_mixture(self, client, scene, mixture) -> None:
         target = {"distant": {"theta_deg": 20.0}}
+        if scene.hemisphere:
+            target = {"directional": {"direction": [0.3, -0.2, 0.87**0.5]}}
         response = client.post(
             f"/v1/estimators/{MIXTURE_ID}/relight",
             files=_files(scene),
