@@ -4,6 +4,11 @@ One synthetic object (real TIFF/PNG files, `tests.service._images_synthetic`) is
 once per module; info.json and region/size/rotation/quality/format requests are checked
 against the rules of https://iiif.io/api/image/3.0/ and against the relit values computed
 in process from the flat-fielded stack.
+
+The tests whose fixtures start with ``kind_`` (what a rig's kind can change: the default
+view's relit values and exposure, the pyramid's levels, views under a light of that kind
+and under the rig's own illuminations) run on the in-plane object and on its hemisphere
+twin; the region, size, rotation, quality and format parsing is one code for both.
 """
 
 from __future__ import annotations
@@ -61,12 +66,68 @@ def served(tmp_path_factory, scene, estimator):
 
 
 @pytest.fixture(scope="module")
-def relit8(scene, estimator):
+def kind_scene(request):
+    """The in-plane object, then its hemisphere twin (parametrised by the conftest)."""
+    if request.param == "plane":
+        return request.getfixturevalue("scene")
+    return make_scene(hemisphere=True)
+
+
+@pytest.fixture(scope="module")
+def kind_estimator(request, kind_scene):
+    if not kind_scene.hemisphere:
+        return request.getfixturevalue("estimator")
+    return train_estimator(kind_scene)
+
+
+@pytest.fixture(scope="module")
+def kind_served(request, tmp_path_factory, kind_scene, kind_estimator):
+    """`served`, or the hemisphere twin served the same way."""
+    if not kind_scene.hemisphere:
+        yield request.getfixturevalue("served")
+        return
+    client = _open(
+        {"data_dir": tmp_path_factory.mktemp("iiif-dome")},
+        kind_scene,
+        kind_estimator,
+        object_max_region_pixels=MAX_AREA,
+    )
+    object_id = _upload(client, kind_scene).json()["id"]
+    yield client, object_id
+    client.__exit__(None, None, None)
+
+
+def _first_light(scene):
+    """The rig's first illumination, the default view's light."""
+    return FIRST if not scene.hemisphere else scene.lights[0]
+
+
+def _white_under(scene, spec) -> float:
+    """A perfect diffuser's relit value under ``spec``: h_new f_white, with f_white = 1 on
+    a grid and max(0, w_z) on a dome (`models.system.white_response`)."""
+    h = _h_new(scene, spec)
+    return float(h @ np.maximum(scene.domain.vectors[:, 2], 0.0) if scene.hemisphere else h.sum())
+
+
+def _default_view(scene, estimator):
     """The full-resolution relit image under the rig's first light, as the default view
     shows it: at the capture's own exposure, the white target (a perfect diffuser under
     the light; the object has white frames) at full scale."""
-    values = _relit(scene, estimator, _flat_fielded(scene), FIRST)
-    return np.clip(np.rint(values / _h_new(scene, FIRST).sum() * 255), 0, 255)
+    light = _first_light(scene)
+    values = _relit(scene, estimator, _flat_fielded(scene), light)
+    return np.clip(np.rint(values / _white_under(scene, light) * 255), 0, 255)
+
+
+@pytest.fixture(scope="module")
+def relit8(scene, estimator):
+    return _default_view(scene, estimator)
+
+
+@pytest.fixture(scope="module")
+def kind_relit8(request, kind_scene, kind_estimator):
+    if not kind_scene.hemisphere:
+        return request.getfixturevalue("relit8")
+    return _default_view(kind_scene, kind_estimator)
 
 
 def _get(served, path, **kwargs):
@@ -135,10 +196,10 @@ class TestInfo:
 
 
 class TestRegions:
-    def test_full_max(self, served, relit8):
-        image = _image(served, "full/max/0/default.png")
+    def test_full_max(self, kind_served, kind_relit8):
+        image = _image(kind_served, "full/max/0/default.png")
         assert image.shape == (HEIGHT, WIDTH)
-        assert np.abs(image - relit8).max() <= QUANTUM
+        assert np.abs(image - kind_relit8).max() <= QUANTUM
 
     def test_square_is_the_central_square(self, served, relit8):
         image = _image(served, "square/max/0/default.png")
@@ -177,9 +238,10 @@ class TestRegions:
 
 
 class TestSizes:
-    def test_w_comma_reads_the_next_level_exactly(self, served, scene, estimator):
-        image = _image(served, "full/150,/0/default.tif")
-        half = _relit(scene, estimator, _halve(_flat_fielded(scene)), FIRST)
+    def test_w_comma_reads_the_next_level_exactly(self, kind_served, kind_scene, kind_estimator):
+        scene, estimator = kind_scene, kind_estimator
+        image = _image(kind_served, "full/150,/0/default.tif")
+        half = _relit(scene, estimator, _halve(_flat_fielded(scene)), _first_light(scene))
         assert image.shape == (HEIGHT // 2, WIDTH // 2)
         np.testing.assert_allclose(image, half, rtol=1e-5, atol=1e-5 * half.max())
 
@@ -285,9 +347,12 @@ class TestRotationQualityFormat:
 
 
 class TestViews:
-    def test_a_view_encodes_light_and_scale(self, served, scene, estimator):
-        client, object_id = served
+    def test_a_view_encodes_light_and_scale(self, kind_served, kind_scene, kind_estimator):
+        client, object_id = kind_served
+        scene, estimator = kind_scene, kind_estimator
         light = {"distant": {"theta_deg": 20}}
+        if scene.hemisphere:
+            light = {"directional": {"direction": [0.3, -0.2, 0.87**0.5]}}
         view = base64.urlsafe_b64encode(json.dumps({"light": light, "scale": 0.01}).encode())
         segment = view.decode().rstrip("=")
         response = client.get(f"/v1/objects/{object_id}/iiif/{segment}/0,0,32,32/max/0/default.png")
@@ -296,8 +361,8 @@ class TestViews:
         image = imagecodecs.png_decode(response.content).astype(float)
         assert np.abs(image - np.clip(np.rint(expected * 0.01), 0, 255)).max() <= QUANTUM
 
-    def test_illumination_views_differ(self, served):
-        client, object_id = served
+    def test_illumination_views_differ(self, kind_served):
+        client, object_id = kind_served
         base = f"/v1/objects/{object_id}/iiif"
         default = client.get(f"{base}/default/full/max/0/default.png")
         first = client.get(f"{base}/illumination-0/full/max/0/default.png")
