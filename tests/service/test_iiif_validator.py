@@ -14,6 +14,12 @@ expects 400 (an upscale without ``^``), while the 3.0 text says ``!w,h`` scales 
 for the best fit within w x h without upscaling it unless ``^`` is given, i.e. the full
 size, which the service answers. Its four other sizes are checked with the validator's
 own ``checkSize``.
+
+Both kinds of rig (issue 18): the server also holds the squares as an object of the
+hemisphere twin (`tests.service._one_light.ONE_LIGHT_DOME` and its pseudo-inverse), and
+the validator's tests that read the served image's pixels (`DOME_TESTS`: identity,
+regions, sizes, rotations, qualities, formats) run on it too; those of errors, headers,
+redirects and escaping read the request only, one code for both.
 """
 
 from __future__ import annotations
@@ -39,6 +45,16 @@ TESTS = sorted(
     for name, test in TestSuite(ValidationInfo()).list_tests(VERSION).items()
     if test["level"] <= LEVEL
 )
+#: The tests that read the image (what a rig's kind can change); the others read the
+#: request only (errors, CORS, JSON-LD, redirects, escaping, upscaling refused).
+DOME_TESTS = sorted(
+    name
+    for name in TESTS
+    if "error" not in name
+    and name not in {"baseurl_redirect", "cors", "jsonld", "id_escaped", "info_json"}
+    and name not in {"size_nofull", *SKIPPED}
+)
+KIND_TESTS = [("plane", name) for name in TESTS] + [("hemisphere", n) for n in DOME_TESTS]
 SQUARE = 100  # pixels of each of the 10 x 10 squares
 #: The validator gives each request 5 s; on a loaded machine (the suite's neighbours) a
 #: full-size rendering may take longer, which is no failure of the service.
@@ -54,7 +70,8 @@ def squares_image() -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
-    """A real server with the squares stored; (server, prefix) of its image service."""
+    """A real server with the squares stored on both kinds of rig; (server, prefixes of
+    their image services by kind)."""
     with (
         # a start-up of the real process on a loaded machine can take its time
         ServerProcess(
@@ -62,8 +79,9 @@ def service(tmp_path_factory):
         ) as server,
         httpx.Client(base_url=server.url, timeout=60.0) as client,
     ):
-        object_id = store_image(client, squares_image())
-        yield server, f"v1/objects/{object_id}/iiif"
+        ids = {kind: store_image(client, squares_image(), hemisphere=kind == "hemisphere")
+               for kind in ("plane", "hemisphere")}  # fmt: skip
+        yield server, {kind: f"v1/objects/{object_id}/iiif" for kind, object_id in ids.items()}
 
 
 @pytest.fixture(autouse=True)
@@ -77,24 +95,25 @@ def _patient_fetches(monkeypatch):
     monkeypatch.setattr(iiif_validator.validator, "urlopen", patient)
 
 
-def _image_api(service) -> ImageAPI:
-    server, prefix = service
+def _image_api(service, kind: str = "plane") -> ImageAPI:
+    server, prefixes = service
     return ImageAPI(
-        "default", f"{server.host}:{server.port}", prefix, "http", "", VERSION, debug=False
+        "default", f"{server.host}:{server.port}", prefixes[kind], "http", "", VERSION, debug=False
     )
 
 
 def test_the_suite_is_the_one_of_the_issue() -> None:
     assert len(TESTS) == 33  # the 33 tests of level 0 to 2 of the 3.0 suite
     assert set(TESTS) >= SKIPPED
+    assert len(DOME_TESTS) == 18  # every test that reads the served image's pixels
 
 
-@pytest.mark.parametrize("name", TESTS)
-def test_the_validator_passes(service, name: str) -> None:
+@pytest.mark.parametrize(("kind", "name"), KIND_TESTS, ids=[f"{k}-{n}" for k, n in KIND_TESTS])
+def test_the_validator_passes(service, kind: str, name: str) -> None:
     if name in SKIPPED:
         pytest.skip("!2000,3000 is the full size by the 3.0 text; this release expects 400")
     random.seed(f"iiif-{name}")  # the validator picks squares and sizes at random
-    result = _image_api(service)
+    result = _image_api(service, kind)
     TestSuite(ValidationInfo()).run_test(name, result)
     error = result.exception
     assert error is None, (
