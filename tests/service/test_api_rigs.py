@@ -12,9 +12,11 @@ import pytest
 from fastapi.testclient import TestClient
 from numpy.testing import assert_allclose, assert_array_equal
 
+from models.domain import ray_matrix
 from models.grid import AngleGrid
 from models.lights import illumination_from_spec
-from models.reflectance import parameter_combinations, sample_brdfs
+from models.reflectance import parameter_combinations
+from models.reflectance.hemisphere import reflectance_field
 from models.system import simulate_exact, system_matrix
 from tests.service.conftest import (
     NPY,
@@ -392,27 +394,36 @@ class TestSimulate:
         assert_allclose(np.array(body["pixels"]), rho @ rig_kind.H().T, rtol=1e-12)
         assert body.get(rig_kind.field) is None and body["noise"] is None
 
-    def test_model_parameters_on_the_grid(self, client: TestClient, rig_id: str) -> None:
+    @both_rigs
+    def test_model_parameters_on_the_grid(
+        self, client: TestClient, rig_id: str, rig_kind: RigKind
+    ) -> None:
+        # on a dome: the fields of the materials facing the camera (the default normal)
         parameters = {"rho_d": [0.2, 0.5], "rho_s": 0.1, "alpha": [0.2]}
         body = client.post(
             f"/v1/rigs/{rig_id}/simulate", json={"model": "ward", "parameters": parameters}
         ).json()
-        grid = AngleGrid.from_spec(SMALL_RIG["angles_deg"])
-        rho = sample_brdfs("ward", grid, 45.0, parameters)
-        assert_allclose(np.array(body["brdf"]), rho, rtol=1e-12)
-        assert_allclose(np.array(body["pixels"]), rho @ _models_H(SMALL_RIG).T, rtol=1e-12)
+        rho = rig_kind.samples({"model": "ward", "parameters": parameters})
+        assert_allclose(np.array(body[rig_kind.field]), rho, rtol=1e-12, atol=1e-15)
+        assert_allclose(np.array(body["pixels"]), rho @ rig_kind.H().T, rtol=1e-12)
         assert body["parameters"] == {"rho_d": [0.2, 0.5], "rho_s": [0.1, 0.1], "alpha": [0.2, 0.2]}
+        if rig_kind.hemisphere:
+            assert_allclose(body["normals"], [[0.0, 0.0, 1.0]] * 2, rtol=1e-15)
 
-    def test_exact_forward_model(self, client: TestClient, rig_id: str) -> None:
+    @both_rigs
+    def test_exact_forward_model(self, client: TestClient, rig_id: str, rig_kind: RigKind) -> None:
         parameters = {"rho_d": [0.3], "rho_s": [0.2], "alpha": [0.15, 0.3]}
         body = client.post(
             f"/v1/rigs/{rig_id}/simulate",
             json={"model": "ward", "parameters": parameters, "exact": True},
         ).json()
-        lights = [illumination_from_spec(s) for s in SMALL_RIG["illuminations"]]
-        expected = simulate_exact(
-            "ward", parameter_combinations("ward", parameters), lights, 45.0, 1.0
-        )
+        lights = [illumination_from_spec(s) for s in rig_kind.definition["illuminations"]]
+        combinations = parameter_combinations("ward", parameters)
+        if rig_kind.hemisphere:  # each light's field value on its own ray, times its irradiance
+            w, A = ray_matrix(lights)
+            expected = reflectance_field("ward", w, **combinations) @ A.T
+        else:
+            expected = simulate_exact("ward", combinations, lights, 45.0, 1.0)
         assert body["exact"] is True
         assert_allclose(np.array(body["pixels"]), expected, rtol=1e-12)
 
