@@ -12,6 +12,7 @@ workers' RLIMIT_FSIZE: EFBIG after 4 KiB) leaves no file behind.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
@@ -36,9 +37,9 @@ WORKERS = 2
 WAIT_S = 60.0
 
 
-@pytest.fixture(scope="module")
-def local_cluster() -> Iterator[tuple[str, object]]:
-    """(scheduler address, client) of a local cluster of 2 worker processes."""
+@contextlib.contextmanager
+def _local_cluster() -> Iterator[tuple[str, object]]:
+    """(scheduler address, client) of a local cluster of 2 worker processes, all up."""
     local = distributed.LocalCluster(
         n_workers=WORKERS,
         threads_per_worker=1,
@@ -48,23 +49,31 @@ def local_cluster() -> Iterator[tuple[str, object]]:
     )
     client = distributed.Client(local)
     try:
+        client.wait_for_workers(WORKERS, timeout=WAIT_S)
         yield local.scheduler_address, client
     finally:
         client.close()
         local.close()
 
 
-@pytest.fixture
-def cluster(local_cluster: tuple[str, object]) -> tuple[str, object]:
-    """The local cluster once all its workers are up.
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[tuple[str, object]]:
+    """The module's cluster, for the tests that kill and cancel nothing."""
+    with _local_cluster() as address_client:
+        yield address_client
 
-    A worker killed by an earlier test is restarted by its nanny and registers again
-    some time later; a test that sets something on every worker (``Client.run``: a held
-    object, a file size limit) must not start before it, or the late worker runs the
-    test's tasks without it.
+
+@pytest.fixture
+def fresh_cluster() -> Iterator[tuple[str, object]]:
+    """A cluster of its own, for a test that kills or cancels workers.
+
+    A killed worker's nanny starts a new one only some time later (more than two minutes
+    at load 14 on 2 cores): a test after it on the same cluster would find one worker,
+    and the ``Client.run`` settings it makes on every worker (a held object, a file size
+    limit) would miss the late one.
     """
-    local_cluster[1].wait_for_workers(WORKERS, timeout=WAIT_S)  # type: ignore[attr-defined]
-    return local_cluster
+    with _local_cluster() as address_client:
+        yield address_client
 
 
 def _outputs(folder: Path) -> dict[str, bytes]:
@@ -160,11 +169,11 @@ class TestKilledWorker:
         self,
         root: Path,
         server: tuple[str, str],
-        cluster: tuple[str, object],
+        fresh_cluster: tuple[str, object],
         tmp_path: Path,
     ) -> None:
         url, estimator_id = server
-        address, dask_client = cluster
+        address, dask_client = fresh_cluster
         # "held": a copy of vase whose task waits on its worker until the test releases it,
         # so that the worker can be killed while it holds the object
         held = root / "held"
@@ -222,11 +231,11 @@ class TestLostTask:
         self,
         root: Path,
         server: tuple[str, str],
-        cluster: tuple[str, object],
+        fresh_cluster: tuple[str, object],
         tmp_path: Path,
     ) -> None:
         url, estimator_id = server
-        address, dask_client = cluster
+        address, dask_client = fresh_cluster
         # "cancelled": a copy of vase whose task waits on its worker until released, so that
         # it can be cancelled (its future fails with CancelledError) while it runs
         _copy_object(root, "vase", "cancelled")
@@ -319,11 +328,11 @@ class TestKilledWorkerError:
         self,
         root: Path,
         server: tuple[str, str],
-        cluster: tuple[str, object],
+        fresh_cluster: tuple[str, object],
         tmp_path: Path,
     ) -> None:
         url, estimator_id = server
-        address, dask_client = cluster
+        address, dask_client = fresh_cluster
         # the scheduler gives a task up at its first lost worker: its future fails with
         # KilledWorker, and only the ingest's own resubmission can still do the object
         _copy_object(root, "vase", "killed")
