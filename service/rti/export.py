@@ -150,9 +150,12 @@ def _operator_rows(
 
 
 def _not_linear(loaded: LoadedObject) -> Conflict:
+    meta = loaded.stored.metadata
     return Conflict(
-        "an RTI export needs a linear estimator (its relit values are a linear map of "
-        f"the pixel vectors); this object's estimator is {loaded.stored.metadata['method']}"
+        "an RTI export needs an estimator whose relit values are one linear map of the pixel "
+        "vectors (kind linear: inverse, pseudo_inverse, wiener or wiener_affine); this "
+        f"object's estimator is {meta['method']} of kind {meta.get('kind', 'linear')}, whose "
+        "relit values are not: store the object with a linear estimator of the same rig"
     )
 
 

@@ -151,6 +151,11 @@ def test_a_mixture_object_relights_and_offers_class_and_uncertainty(client, scen
     assert_allclose(field, posterior.brdf[4, 3], rtol=1e-4, atol=1e-6)
     assert_allclose(pixel["extra"]["weights"][0], posterior.weights[4, 3], atol=1e-4)
     assert pixel["extra"]["labels"] == ["ward", "matte"]
+    # an RTI export is a linear map of the pixel vectors, which the mixture's relighting is not
+    export = client.get(f"/v1/objects/{body['id']}/export/relight", params={"type": "ptm"})
+    assert export.status_code == 409, export.text
+    assert export.headers["content-type"].startswith("application/problem+json")
+    assert "wiener_mixture of kind mixture" in export.json()["detail"]
 
 
 def test_a_model_fit_object_offers_its_parameter_maps(client, scene, fit):
