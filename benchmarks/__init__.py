@@ -15,6 +15,8 @@ Run them from the clone's root (README, "Benchmarks"):
   relighting PSNR beside PTM and HSH (issue 18, "Real data").
 - ``python -m benchmarks.bench_fieldmaps``: hemisphere speed with 49 lights on the
   3-degree domain: training, normals and albedo maps, a relit tile (issue 18, "Speed").
+- ``python -m benchmarks.bench_http_ab --tree NAME=PATH``: the ``.npy`` estimate route of
+  this tree against other checkouts and a raw uvicorn endpoint, alternated (issue 20).
 
 They print figures (ratios against a baseline measured in the same process); tests check
 what the figures are, never the wall time.

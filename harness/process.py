@@ -124,6 +124,10 @@ class ServerProcess:
         Bound on the wait for the exit after SIGTERM (then SIGKILL).
     log_level : str
         uvicorn's log level (``--log-level``).
+    cwd : path, optional
+        The server's working directory (default: the caller's). ``python -m service``
+        imports from it before ``PYTHONPATH``: the directory of another checkout serves
+        that checkout's code.
 
     Notes
     -----
@@ -140,6 +144,7 @@ class ServerProcess:
         ready_timeout_s: float = 180.0,
         stop_timeout_s: float = 15.0,
         log_level: str = "warning",
+        cwd: str | os.PathLike[str] | None = None,
     ) -> None:
         self.data_dir = Path(data_dir)
         self.workers = workers
@@ -154,6 +159,7 @@ class ServerProcess:
         self._log = log
         self._output: IO[bytes] | None = None
         self.log_level = log_level
+        self.cwd = cwd
         self.process: subprocess.Popen[bytes] | None = None
         self.returncode: int | None = None
 
@@ -203,7 +209,7 @@ class ServerProcess:
         output = self._log if self._log is not None else tempfile.TemporaryFile()  # noqa: SIM115
         self._output = output
         self.process = subprocess.Popen(
-            self.command, env=self._env, stdout=output, stderr=subprocess.STDOUT
+            self.command, env=self._env, stdout=output, stderr=subprocess.STDOUT, cwd=self.cwd
         )
         deadline = time.monotonic() + self.ready_timeout_s
         while time.monotonic() < deadline:
