@@ -293,7 +293,7 @@ def add_materials_normals(
     >>> params = {"rho_d": [0.1, 0.5], "rho_s": [0.5, 0.2], "alpha": [0.1, 0.3], "f0": 0.04}
     >>> out = np.zeros((2, 1, 2))
     >>> add_materials_normals(out, GGX, w, n, c, params, ray_scales(w, n, c)[0])
-    >>> bool(np.allclose(out[:, 0], GGX.evaluate_directions(
+    >>> bool(np.allclose(out, GGX.evaluate_directions(
     ...     w, rho_d=[[0.1], [0.5]], rho_s=[[0.5], [0.2]], alpha=[[0.1], [0.3]], f0=0.04)))
     True
     """
