@@ -48,7 +48,6 @@ light photometric stereo", IEEE PAMI 18(4), 1996.
 from __future__ import annotations
 
 import math
-from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
@@ -57,7 +56,7 @@ from numpy.typing import ArrayLike, NDArray
 from models._validation import finite_array
 from models.directions import DirectionSet
 from models.errors import InvalidInputError, ShapeError
-from models.estimators.operator import default_workers
+from models.estimators.operator import run_in_shares
 from models.field_maps import normals_albedo
 
 __all__ = ["LightView", "light_view", "refine_normals", "refine_normals_at_lights"]
@@ -339,14 +338,7 @@ def _refine_rows(
             out_n[block], out_a[block] = _refine_block(f[block], n0[block], model, iterations)
 
     starts = range(0, f.shape[0], size)
-    workers = min(default_workers(), len(starts))
-    if workers <= 1:
-        run(starts)
-    else:  # one contiguous share of the blocks per core
-        share = -(-len(starts) // workers)
-        parts = [starts[i : i + share] for i in range(0, len(starts), share)]
-        with ThreadPoolExecutor(max_workers=len(parts)) as pool:
-            list(pool.map(run, parts))
+    run_in_shares(run, starts)
     return out_n, out_a
 
 

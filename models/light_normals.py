@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 from models._jit import cached_njit
 from models.directions import DirectionSet
 from models.errors import InvalidInputError, ShapeError
-from models.estimators.operator import default_workers
+from models.estimators.operator import default_workers, run_in_shares
 from models.field_maps import _TABLE_SIZE, _tilt_table, moment_operator
 from models.field_refine import (
     _MIN_DIRECTIONS,
@@ -387,14 +387,7 @@ class LightNormals:
                 self._kernel(rows[:size], normals[begin:stop], albedo[begin:stop])
 
         starts = range(0, P, _BLOCK_ROWS)
-        workers = min(default_workers(), len(starts))
-        if workers <= 1:
-            run(starts)
-        else:  # one contiguous share of the blocks per core
-            share = -(-len(starts) // workers)
-            parts = [starts[i : i + share] for i in range(0, len(starts), share)]
-            with ThreadPoolExecutor(max_workers=len(parts)) as pool:
-                list(pool.map(run, parts))
+        run_in_shares(run, starts)
         return normals, albedo
 
     def _kernel(

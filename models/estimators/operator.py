@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Literal
 
@@ -18,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from models.errors import OverflowRangeError
 
-__all__ = ["LinearOperator"]
+__all__ = ["LinearOperator", "run_in_shares"]
 
 
 _BLOCK_BYTES = 1 << 22
@@ -42,6 +43,26 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+def run_in_shares(run: Callable[[range], object], starts: range) -> None:
+    """``run(part)`` on one contiguous share of the block ``starts`` per core, side by side.
+
+    Examples
+    --------
+    >>> done = []
+    >>> run_in_shares(lambda part: done.extend(part), range(0, 10, 2))
+    >>> sorted(done)
+    [0, 2, 4, 6, 8]
+    """
+    workers = min(default_workers(), len(starts))
+    if workers <= 1:
+        run(starts)
+        return
+    share = -(-len(starts) // workers)
+    parts = [starts[i : i + share] for i in range(0, len(starts), share)]
+    with ThreadPoolExecutor(max_workers=len(parts)) as pool:
+        list(pool.map(run, parts))
 
 
 class LinearOperator:
