@@ -14,7 +14,6 @@ from __future__ import annotations
 import base64
 import io
 import json
-import math
 
 import imagecodecs
 import numpy as np
@@ -28,6 +27,7 @@ from models.near_field import pixel_points, train_near_field
 from models.sample_sets import sample_set
 from service.app import create_app
 from service.settings import Settings
+from tests.service.test_near_lights import _leds
 
 DOMAIN = hemisphere(20.0)
 ROWS, COLS = 24, 32
@@ -44,18 +44,6 @@ SAME = 1e-4
 TOLERANCE = 0.01
 #: Pixels probed: the corners (farthest from the principal point) and two inside
 PROBES = [(0, 0), (COLS - 1, 0), (0, ROWS - 1), (COLS - 1, ROWS - 1), (16, 11), (5, 17)]
-
-
-def _leds() -> list[PointLight]:
-    leds = [PointLight((0.0, 0.0, 35.0), mu=1.0, intensity=2.0e7)]
-    for ring, (elevation, distance) in enumerate([(30, 30.0), (60, 36.0)]):
-        for k in range(6):
-            az, el = math.radians(60 * k + 30 * ring), math.radians(elevation)
-            S = distance * np.array(
-                [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
-            )
-            leds.append(PointLight(tuple(S), mu=1.0, intensity=2.0e7))
-    return leds
 
 
 def _files(frames):
