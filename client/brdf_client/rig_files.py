@@ -180,10 +180,12 @@ def read_lp(
     Examples
     --------
     >>> import tempfile, pathlib
-    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> scratch = tempfile.TemporaryDirectory()
+    >>> folder = pathlib.Path(scratch.name)
     >>> _ = (folder / "dome.lp").write_text("1\\na.jpg 0 0 1\\n")
     >>> read_lp(folder / "dome.lp").definition["label"]
     'dome'
+    >>> scratch.cleanup()
     """
     path = Path(path)
     return parse_lp(
@@ -301,10 +303,12 @@ def read_dome(
     Examples
     --------
     >>> import tempfile, pathlib
-    >>> path = pathlib.Path(tempfile.mkdtemp()) / "small.dome"
+    >>> scratch = tempfile.TemporaryDirectory()
+    >>> path = pathlib.Path(scratch.name) / "small.dome"
     >>> _ = path.write_text('{"directions": [{"x": 0, "y": 0, "z": 1}]}')
     >>> read_dome(path).definition["label"]
     'small'
+    >>> scratch.cleanup()
     """
     path = Path(path)
     content = path.read_bytes()
@@ -360,13 +364,15 @@ def read_diligent(
     Examples
     --------
     >>> import tempfile, pathlib
-    >>> folder = pathlib.Path(tempfile.mkdtemp()) / "ballPNG"
+    >>> scratch = tempfile.TemporaryDirectory()
+    >>> folder = pathlib.Path(scratch.name) / "ballPNG"
     >>> folder.mkdir()
     >>> _ = (folder / "light_directions.txt").write_text("0 0 1\\n0.6 0 0.8\\n")
     >>> _ = (folder / "light_intensities.txt").write_text("1 0.9 0.8\\n2 2 2\\n")
     >>> rig = read_diligent(folder / "light_directions.txt", folder / "light_intensities.txt")
     >>> rig.definition["label"], rig.illuminations[0]["directional"]["intensity"]
     ('ballPNG', [1.0, 0.9, 0.8])
+    >>> scratch.cleanup()
     """
     directions_path = Path(light_directions)
     vectors = _number_rows(directions_path)
@@ -458,13 +464,15 @@ def read_near_ps(
     --------
     >>> import tempfile, pathlib
     >>> import numpy as np, scipy.io
-    >>> path = pathlib.Path(tempfile.mkdtemp()) / "light.mat"
+    >>> scratch = tempfile.TemporaryDirectory()
+    >>> path = pathlib.Path(scratch.name) / "light.mat"
     >>> scipy.io.savemat(path, {"S": np.array([[100.0, -50.0, 0.0]]),
     ...                         "Dir": np.array([[0.0, 0.0, 1.0]]), "mu": np.array([[0.5]]),
     ...                         "Phi": np.array([[200.0, 100.0, 50.0]])})
     >>> light = read_near_ps(path, object_distance_mm=500).illuminations[0]["point"]
     >>> light["position_cm"], light["axis"], light["mu"], light["intensity"]
     ([10.0, 5.0, 50.0], [0.0, 0.0, -1.0], 0.5, [2.0, 1.0, 0.5])
+    >>> scratch.cleanup()
     """
     try:
         import scipy.io

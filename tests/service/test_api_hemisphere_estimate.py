@@ -13,9 +13,7 @@ One application serves the module (training takes a few seconds per estimator).
 from __future__ import annotations
 
 import math
-import tempfile
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -51,8 +49,8 @@ WARD = {"rho_d": [0.35, 0.7], "rho_s": [0.02, 0.15], "alpha": [0.3]}
 
 
 @pytest.fixture(scope="module")
-def client() -> Iterator[TestClient]:
-    data = Path(tempfile.mkdtemp(prefix="brdf-hemisphere-"))
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    data = tmp_path_factory.mktemp("brdf-hemisphere")
     with TestClient(create_app(Settings(data_dir=data))) as test_client:
         yield test_client
 

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import io
 import math
-import tempfile
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import imagecodecs
@@ -53,8 +51,8 @@ output=normals (measured 0.002 degree: the frames' rounding)."""
 
 
 @pytest.fixture(scope="module")
-def client() -> Iterator[TestClient]:
-    data = Path(tempfile.mkdtemp(prefix="brdf-hemifit-"))
+def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    data = tmp_path_factory.mktemp("brdf-hemifit")
     with TestClient(create_app(Settings(data_dir=data))) as test_client:
         yield test_client
 

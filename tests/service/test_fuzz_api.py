@@ -72,10 +72,9 @@ NPY_BODIES = st.builds(
 )
 schemathesis.openapi.media_type("application/x-npy", NPY_BODIES)
 schema = schemathesis.openapi.from_path(SPEC, config=CONFIG)
-# One application for the whole run, on a data directory of its own.
-schema.app = create_app(
-    Settings(data_dir=Path(tempfile.mkdtemp(prefix="brdf-fuzz-")), api_keys=[KEY])
-)
+# One application for the whole run, on a data directory of its own (removed at exit).
+_DATA = tempfile.TemporaryDirectory(prefix="brdf-fuzz-")
+schema.app = create_app(Settings(data_dir=Path(_DATA.name), api_keys=[KEY]))
 
 
 @schema.parametrize()
