@@ -462,13 +462,11 @@ def read_near_ps(
 
     Examples
     --------
-    >>> import tempfile, pathlib
-    >>> import numpy as np, scipy.io
+    >>> import pathlib, scipy.io, tempfile
     >>> scratch = tempfile.TemporaryDirectory()
     >>> path = pathlib.Path(scratch.name) / "light.mat"
-    >>> scipy.io.savemat(path, {"S": np.array([[100.0, -50.0, 0.0]]),
-    ...                         "Dir": np.array([[0.0, 0.0, 1.0]]), "mu": np.array([[0.5]]),
-    ...                         "Phi": np.array([[200.0, 100.0, 50.0]])})
+    >>> scipy.io.savemat(path, {"S": [[100.0, -50.0, 0.0]], "Dir": [[0.0, 0.0, 1.0]],
+    ...                         "mu": [[0.5]], "Phi": [[200.0, 100.0, 50.0]]})
     >>> light = read_near_ps(path, object_distance_mm=500).illuminations[0]["point"]
     >>> light["position_cm"], light["axis"], light["mu"], light["intensity"]
     ([10.0, 5.0, 50.0], [0.0, 0.0, -1.0], 0.5, [2.0, 1.0, 0.5])
