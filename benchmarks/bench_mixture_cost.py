@@ -12,7 +12,12 @@ are what counts), it prints in ms per 1M pixels and as a multiple of plain Wiene
 - ``dense GEMM, K (m + 1) columns``: the one product a fused kernel without sort or
   scatter would take (every component's [w_k v, w_k] against the stacked [W_k^t; b_k^t]);
 - ``affine GEMM, m + 1 columns``: one component's product (a pixel wholly of one
-  component), the floor per active component.
+  component), the floor per active component;
+- ``features and GEMM as estimated``: what the estimate does after the weights, on the
+  mixture's own weights (computed before the timing): the features w_k [v; 1] formed
+  component-major per estimator tile and their GEMM (the transposed operand) against the
+  stacked operator into the output. Unlike the dense GEMM's figure (random features
+  already in rows, in cache) it is the product as the estimator pays for it.
 
 It also prints the mean number of components per pixel whose weight is not dropped. Each
 figure is printed as wall time and as the CPU time of the process (``time.process_time``,
@@ -124,12 +129,31 @@ def run_costs(
         for start in range(0, pixels, weights_tile):
             mixture._weights(v[start : start + weights_tile])
 
+    starts = range(0, pixels, weights_tile)
+    columns = np.ones((m + 1, pixels), dtype=np.float32)
+    columns[:m] = v.T
+    tile_weights = [
+        mixture._weights(v[s : s + weights_tile], exact_zeros=False).astype(np.float32)
+        for s in starts
+    ]
+    stacked = mixture._cache["operator"][np.dtype(np.float32)]
+    formed = np.empty(K * (m + 1) * weights_tile, dtype=np.float32)  # contiguous per tile
+
+    def as_estimated() -> None:
+        for start, w in zip(starts, tile_weights, strict=True):
+            rows = w.shape[1]
+            features = formed[: K * (m + 1) * rows].reshape(K, m + 1, rows)
+            np.multiply(w[:, None, :], columns[None, :, start : start + rows], out=features)
+            product = features.reshape(K * (m + 1), rows).T
+            np.matmul(product, stacked, out=out[start : start + rows])
+
     runs: dict[str, Callable[[], object]] = {
         "wiener": lambda: ward.estimate(v, out=out, workers=1),
         "wiener_mixture": lambda: mixture.estimate(v, out=out, workers=1),
         "mixture weights": weights,
         "dense GEMM, K (m + 1) columns": lambda: gemm(dense),
         "affine GEMM, m + 1 columns": lambda: gemm(affine),
+        "features and GEMM as estimated": as_estimated,
     }
     if before is not None:
         earlier = _mixture_at(before).from_stored(*mixture.to_stored())

@@ -536,6 +536,7 @@ def test_bench_mixture_cost_measures_its_figures() -> None:
         "mixture weights",
         "dense GEMM, K (m + 1) columns",
         "affine GEMM, m + 1 columns",
+        "features and GEMM as estimated",
     }
     assert set(result) == {"wall", "cpu", "active"}
     for clock in ("wall", "cpu"):
