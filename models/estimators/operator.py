@@ -37,6 +37,20 @@ _MIN_BLOCK_ROWS = 512
 _PARALLEL_MIN_ROWS = 1 << 15
 """Below this many pixels `Estimator.estimate` runs on the calling thread only."""
 
+_SERIAL_MADDS = 1 << 18
+"""Multiply-adds per row block that OpenBLAS computes on the calling thread (its default
+threshold, GEMM_MULTITHREAD_THRESHOLD 4 x 65,536). Above it the GEMM wakes the BLAS
+pool, whose threads then spin for about 0.1 s (2^28 cycles): a service estimating
+10,000 pixels of 90 angles 70 times a second in one 7.2M multiply-add GEMM spent 12 of
+its 18 CPU ms per request there. In blocks under it the pool sleeps, and the threads of
+`LinearOperator.apply` are the only parallelism (no second level): 10,000 x 7 -> 90
+float32 pixels took 1.4 CPU ms instead of 13 (in process, 100 calls 10 ms apart, load 8),
+and 4M pixels on two threads 2.7-4.4 Mpx/s against 0.6-0.8."""
+
+_SERIAL_MIN_ROWS = 128
+"""Fewest rows of a block under `_SERIAL_MADDS`: a wider operator (a hemisphere domain's
+thousands of outputs) keeps the large multithreaded blocks of `_BLOCK_BYTES`."""
+
 
 def default_workers() -> int:
     try:
@@ -188,7 +202,7 @@ class LinearOperator:
         )
 
     def _apply_rows(self, v: NDArray[Any], out: NDArray[Any], workers: int) -> None:
-        """out = v @ W^t (+ b), in cache-sized row blocks, split over `workers` threads."""
+        """out = v @ W^t (+ b) in row blocks (`_SERIAL_MADDS`), split over `workers` threads."""
         P, n = out.shape
         m = v.shape[1]
         operator = self._rows
@@ -199,7 +213,11 @@ class LinearOperator:
                 if affine:
                     out += self._offset[:, 0]
             return
-        rows = max(_MIN_BLOCK_ROWS, _BLOCK_BYTES // (n * out.itemsize))
+        serial = _SERIAL_MADDS // ((m + affine) * n)
+        if serial >= _SERIAL_MIN_ROWS:  # single-threaded BLAS blocks (see _SERIAL_MADDS)
+            rows = serial
+        else:
+            rows = max(_MIN_BLOCK_ROWS, _BLOCK_BYTES // (n * out.itemsize))
 
         def run(lo: int, hi: int) -> None:
             if affine:

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import textwrap
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -54,6 +59,69 @@ class TestApply:
         W32, b32 = W.astype(np.float32), b.astype(np.float32)
         assert_same_product(two, one, v, W32, b32)
         assert_allclose(one, v.astype(np.float64) @ W.T + b, rtol=RTOL[np.float32], atol=1e-5)
+
+    @pytest.mark.parametrize("affine", [False, True])
+    @pytest.mark.parametrize("k", [90, 3000])
+    def test_row_blocks_give_the_product(self, affine: bool, k: int) -> None:
+        # k = 90: blocks under _SERIAL_MADDS (a few hundred rows, the last one partial);
+        # k = 3000: too wide for them, the large multithreaded blocks
+        W, b = _map(7, k=k, m=7)
+        b = b if affine else np.zeros_like(b)
+        op = LinearOperator(W, b, np.float32)
+        v = np.random.default_rng(8).uniform(size=(10_001, 7)).astype(np.float32)
+        out = op.apply(v, np.empty((10_001, k), np.float32))
+        assert_allclose(out, v.astype(np.float64) @ W.T + b, rtol=RTOL[np.float32], atol=1e-5)
+
+    def test_a_small_product_leaves_the_blas_pool_asleep(self) -> None:
+        # the estimate of 10,000 pixels in one GEMM woke OpenBLAS's pool, whose threads
+        # then spun ~0.1 s each time (12 CPU ms per request in the service): in blocks
+        # under _SERIAL_MADDS they stay asleep. Measured in a fresh process, where the
+        # only other threads are the pool's, as CPU ticks of those threads; the control
+        # is the same product in one GEMM.
+        code = textwrap.dedent(
+            """
+            import os, threading, time
+            import numpy as np
+            from models.estimators import LinearOperator
+
+            def others():
+                me, total = threading.get_native_id(), 0
+                for tid in os.listdir("/proc/self/task"):
+                    if int(tid) != me:
+                        with open(f"/proc/self/task/{tid}/stat") as stat:
+                            fields = stat.read().rsplit(")", 1)[1].split()
+                        total += int(fields[11]) + int(fields[12])
+                return total
+
+            rng = np.random.default_rng(0)
+            W = rng.normal(size=(90, 7))
+            v = rng.uniform(size=(10_000, 7)).astype(np.float32)
+            out = np.empty((10_000, 90), np.float32)
+            operator = LinearOperator(W, None, np.float32)
+            one_gemm = np.ascontiguousarray(W.T, dtype=np.float32)
+            for name, product in [
+                ("operator", lambda: operator.apply(v, out)),
+                ("one_gemm", lambda: np.matmul(v, one_gemm, out=out)),
+            ]:
+                time.sleep(0.5)  # past the pool's spin after earlier calls
+                before = others()
+                for _ in range(30):
+                    product()
+                    time.sleep(0.01)
+                print(name, others() - before)
+            """
+        )
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": "2"}
+        run = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+        )
+        ticks = {
+            name: int(value)
+            for name, value in (line.split() for line in run.stdout.split("\n") if line)
+        }
+        if ticks["one_gemm"] < 5:
+            pytest.skip(f"the one-GEMM control kept the BLAS pool idle too ({ticks})")
+        assert ticks["operator"] <= 1 < ticks["one_gemm"], ticks
 
     def test_the_estimator_applies_through_it(self) -> None:
         W, b = _map(5)
