@@ -184,8 +184,9 @@ def estimation_at(
 
     An estimator that varies across the image (near lights: its BRDF map located at the
     window, `PixelMap.at`, is another map) estimates each pixel at its own point, as its
-    image maps do (float32 values); every other estimator answers as without a window.
-    The extras are those of ``estimation``.
+    image maps do (float32 values), and so are the extras that are maps of its too (a
+    near-field estimator's ``error_std``: each pixel's own); every other estimator
+    answers as without a window. The extras are those of ``estimation``.
 
     Parameters
     ----------
@@ -215,8 +216,13 @@ def estimation_at(
     if located is brdf:
         return result
     rows = np.asarray(v, dtype=np.float32)
-    rho = located.rows(rows.reshape(-1, rows.shape[-1])).astype(np.float64)
-    return Estimation(rho.reshape(np.shape(result.brdf)), result.extras)
+    flat = rows.reshape(-1, rows.shape[-1])
+    rho = located.rows(flat).astype(np.float64)
+    extras = dict(result.extras)
+    for name in set(extras) & set(estimator.maps):  # extras that are located maps too
+        own = estimator.pixel_map(name).at(window).rows(flat)
+        extras[name] = np.asarray(own, dtype=np.float64).reshape(np.shape(extras[name]))
+    return Estimation(rho.reshape(np.shape(result.brdf)), extras)
 
 
 Loader = Callable[[Mapping[str, Any], Mapping[str, Any]], BrdfEstimator]

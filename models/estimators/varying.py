@@ -27,7 +27,11 @@ Offers
 - `VaryingEstimator`: a `models.estimators.BrdfEstimator` kind (``near_field``). Without
   a position (the pixel-vector estimate, `relighting(...).rows`) it is the estimator of
   the principal point (the origin of the object's frame); its maps located on an image
-  (`models.estimators.maps.PixelMap.at` with a `PixelWindow`) are each pixel's.
+  (`models.estimators.maps.PixelMap.at` with a `PixelWindow`) are each pixel's. Its one
+  extra output, ``error_std`` (also a map), is the posterior error std per direction:
+  the principal point's without a position, each pixel's own at a window
+  (`models.near_field_error`: ~m^2 n multiply-adds a pixel, so it is computed where asked
+  for, e.g. `models.estimators.estimation_at` of a pixel).
 - `vary_across_image(base, near, pixel_size_cm, principal_point_px)`: the kind from the
   principal point's estimator and the per-pixel factor (`models.near_field`).
 
@@ -51,10 +55,12 @@ from models.estimators.linear import Estimator
 from models.estimators.maps import (
     PixelMap,
     PixelWindow,
+    function_map,
     relighting_targets,
     unknown_map,
 )
 from models.near_field import NearFieldEstimator
+from models.near_field_error import near_field_error_std
 
 __all__ = ["VaryingEstimator", "vary_across_image"]
 
@@ -110,8 +116,8 @@ class VaryingEstimator:
     tolerance: float = TOLERANCE
 
     kind = "near_field"
-    outputs: tuple[str, ...] = ()
-    maps: tuple[str, ...] = ("brdf",)
+    outputs: tuple[str, ...] = ("error_std",)
+    maps: tuple[str, ...] = ("brdf", "error_std")
     layers: tuple[str, ...] = ()
 
     @property
@@ -176,12 +182,17 @@ class VaryingEstimator:
         include: frozenset[str] = frozenset(),
         saturation: float | None = None,
     ) -> Estimation:
-        """The principal point's estimate of pixel vectors without a position."""
-        return self.base.estimation(v, include=include, saturation=saturation)
+        """The principal point's estimate of pixel vectors without a position; with
+        ``include={"error_std"}`` its posterior error std per direction (..., n)."""
+        result = self.base.estimation(v, include=include - {"error_std"}, saturation=saturation)
+        if "error_std" not in include:
+            return result
+        std = np.broadcast_to(self.base.predicted_error_std, np.shape(result.brdf))
+        return Estimation(result.brdf, {**result.extras, "error_std": std.copy()})
 
     def answer_values(self, include: frozenset[str] = frozenset()) -> int:
-        """Numbers per pixel vector of `estimation`: the field's n."""
-        return self.base.answer_values(include)
+        """Numbers per pixel vector of `estimation`: the field's n (and n error stds)."""
+        return self.n * (2 if "error_std" in include else 1)
 
     def linear_operator(self, dtype: Any = np.float32) -> Any:
         """The principal point's `LinearOperator` (its W is the one ``/matrix`` shows)."""
@@ -194,6 +205,8 @@ class VaryingEstimator:
         window of an image."""
         if name not in self.maps:
             raise unknown_map(name, self.method, self.maps)
+        if name == "error_std":
+            return self._error_std_map()
         base = self.base.pixel_map(name, rows, headroom=headroom)
         if rows is None:
             return self._located(base, None)
@@ -204,6 +217,36 @@ class VaryingEstimator:
         window."""
         targets = relighting_targets(H_new, self.near.n)
         return self._located(self.base.relighting(targets, headroom=headroom), targets)
+
+    def _error_std_map(self) -> PixelMap:
+        """The posterior error std (n per pixel vector): the principal point's, each
+        pixel's own `at` a window (`models.near_field_error`)."""
+        names = tuple(f"{a:g}" for a in self.angles_deg)
+        principal = self.base.predicted_error_std.astype(np.float32)
+
+        def everywhere(v: NDArray[Any]) -> NDArray[Any]:
+            return np.broadcast_to(principal, (len(v), self.n))
+
+        def located(window: PixelWindow) -> PixelMap:
+            def own(v: NDArray[Any]) -> NDArray[Any]:
+                std = near_field_error_std(self.near, self._points(window))
+                return np.repeat(std, window.channels, axis=0)
+
+            return function_map(names, own)
+
+        map_ = function_map(names, everywhere)
+        return PixelMap(map_.names, map_.rows, map_.columns, located=located)
+
+    def _points(self, window: PixelWindow) -> Array:
+        """(P, 2) surface points (cm) of the window's pixel centres."""
+        rows, cols = window.image_shape
+        cx, cy = (
+            ((cols - 1) / 2.0, (rows - 1) / 2.0)
+            if self.principal_point_px is None
+            else self.principal_point_px
+        )
+        centres, p = window.pixel_centres(), self.pixel_size_cm
+        return np.column_stack(((centres[:, 0] - cx) * p, (cy - centres[:, 1]) * p))
 
     def _located(self, base: PixelMap, B_out: Array | None) -> PixelMap:
         """``base`` without a position; at a window, B_out f(x) of each pixel's x (B_out
@@ -245,9 +288,7 @@ class VaryingEstimator:
             else self.principal_point_px
         )
         if window.centres is not None:  # a sample of pixels anywhere: each through its rows
-            centres = np.repeat(window.pixel_centres(), C, axis=0)  # (col, row)
-            p = self.pixel_size_cm
-            points = np.column_stack(((centres[:, 0] - cx) * p, (cy - centres[:, 1]) * p))
+            points = np.repeat(self._points(window), C, axis=0)
             f = self.near.estimate(values.reshape(-1, self.near.m), points)
             f = f if B_out is None else f @ B_out.T
             out[...] = f.T.reshape(out.shape)

@@ -397,7 +397,8 @@ class EstimateOut(BaseModel):
     error_std: list[list[float]] | None = Field(
         default=None,
         description=(
-            "wiener_mixture with include=error_std: posterior standard deviation of the BRDF "
-            "per pixel and angle (P x n)."
+            "wiener_mixture or near_field with include=error_std: posterior standard "
+            "deviation of the BRDF per pixel and angle (P x n); near_field: the principal "
+            "point's, as the estimate of vectors without a position is."
         ),
     )

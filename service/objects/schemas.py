@@ -148,7 +148,9 @@ class PixelOut(BaseModel):
     error_std: list[float] | None = Field(
         description=(
             "Predicted standard deviation of the estimation error at each angle (from the "
-            "estimator's training prior and noise model); null if the estimator has none."
+            "estimator's training prior and noise model; a posterior's at this pixel for "
+            "wiener_mixture, and near_field's own estimator of this pixel's point); null if "
+            "the estimator has none."
         )
     )
     v: list[list[float]] = Field(

@@ -10,7 +10,7 @@ import pytest
 from models.directions import hemisphere
 from models.domain import system_matrix, training_samples
 from models.errors import InvalidInputError
-from models.estimators import PixelWindow, estimator_from_stored, train
+from models.estimators import PixelWindow, estimation_at, estimator_from_stored, train
 from models.estimators.maps import operator_map
 from models.estimators.varying import VaryingEstimator, vary_across_image
 from models.lights import PointLight
@@ -156,7 +156,7 @@ class TestInterface:
         estimator = vary_across_image(base, near, 0.5)
         v = np.random.default_rng(0).uniform(0.0, 1.0, (3, base.m))
         np.testing.assert_allclose(estimator.estimation(v).brdf, base.estimation(v).brdf)
-        assert estimator.kind == "near_field" and estimator.maps == ("brdf",)
+        assert estimator.kind == "near_field" and estimator.maps == ("brdf", "error_std")
 
     def test_relighting_at_a_window_is_the_relit_field(self, setting):
         domain, _, _, base, near = setting
@@ -187,3 +187,44 @@ class TestInterface:
         other = train_near_field("wiener_affine", rig, domain, F, NOISE)
         with pytest.raises(InvalidInputError, match="does not match"):
             vary_across_image(base, other, 0.5)
+
+
+class TestErrorStd:
+    """``error_std``: the principal point's without a position, each pixel's own at a
+    window, as `models.estimators.train` at that pixel's H(x) gives it."""
+
+    def test_without_a_position_it_is_the_principal_points(self, setting):
+        base, near = setting[3], setting[4]
+        estimator = vary_across_image(base, near, 0.5)
+        v = np.random.default_rng(0).uniform(0.0, 1.0, (3, base.m))
+        result = estimator.estimation(v, include=frozenset({"error_std"}))
+        np.testing.assert_allclose(result.brdf, base.estimation(v).brdf)
+        np.testing.assert_array_equal(result["error_std"], np.tile(base.error_std, (3, 1)))
+        assert estimator.answer_values(frozenset({"error_std"})) == 2 * base.n
+        assert "error_std" not in estimator.estimation(v)
+
+    @pytest.mark.parametrize("scattered", [False, True])
+    def test_at_a_window_it_is_each_pixels_own(self, setting, scattered):
+        domain, rig, F, base, near = setting
+        shape = (9, 9)
+        estimator = vary_across_image(base, near, OBJECT_CM / (shape[1] - 1))
+        points = pixel_points(shape, estimator.pixel_size_cm)
+        probes = [(0, 0), (8, 8), (0, 8), (4, 4)]  # (row, col)
+        if scattered:
+            window = PixelWindow.scattered(shape, [(c, r) for r, c in probes], channels=2)
+        else:
+            window = PixelWindow(shape, 0, 0, *shape, channels=2)
+        count = len(probes) if scattered else shape[0] * shape[1]
+        v = np.full((count * 2, base.m), 1e-3, np.float32)
+        result = estimation_at(estimator, v, window, include=frozenset({"error_std"}))
+        std = np.asarray(result["error_std"]).reshape(-1, 2, domain.n)
+        worst = 0.0
+        for k, (r, c) in enumerate(probes):
+            here = std[k] if scattered else std[r * shape[1] + c]
+            own = train("wiener", system_matrix(rig, domain, point_cm=points[r, c]), F, NOISE)
+            # float32 answers of a float64 computation
+            np.testing.assert_allclose(here, np.tile(own.error_std, (2, 1)), rtol=1e-6,
+                                       atol=1e-6 * own.error_std.max())  # fmt: skip
+            worst = max(worst, float(np.abs(base.error_std - own.error_std).max()))
+        # the principal point's error std is not a corner's
+        assert worst > 0.05 * float(base.error_std.max())

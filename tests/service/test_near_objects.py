@@ -22,6 +22,7 @@ from fastapi.testclient import TestClient
 
 from models.directions import direction_weights, hemisphere
 from models.domain import system_matrix, training_samples
+from models.estimators import train
 from models.lights import PointLight, illumination_from_spec, illumination_to_spec
 from models.near_field import pixel_points, train_near_field
 from models.sample_sets import sample_set
@@ -159,6 +160,41 @@ class TestObjectPixel:
             assert np.max(np.abs(np.asarray(body["normals"]) - served["normals"][y, x])) <= SAME
             albedo = served["albedo"][y, x]
             assert abs(body["albedo"][0] - albedo) <= SAME * abs(albedo), (x, y)
+
+
+class TestErrorStd:
+    def test_the_pixels_error_std_is_its_own_estimators(self, served, capture):
+        """The pixel endpoint's ``error_std`` is the posterior error std of the estimator
+        trained for that pixel's point, not the principal point's."""
+        http, obj = served["http"], served["object"]
+        samples = training_samples(sample_set(TRAINING), DOMAIN)
+        points = pixel_points((ROWS, COLS), PIXEL_CM)
+        centre = np.asarray(served["estimator"]["predicted_error"]["error_std"])
+        worst = 0.0
+        for x, y in PROBES:
+            body = http.get(f"/v1/objects/{obj['id']}/pixels/{x},{y}").json()
+            H = system_matrix(capture["leds"], DOMAIN, point_cm=points[y, x])
+            own = train("wiener", H, samples, NOISE).error_std
+            std = np.asarray(body["error_std"])
+            np.testing.assert_allclose(std, own, rtol=1e-6, atol=1e-6 * own.max())
+            worst = max(worst, float(np.abs(centre - own).max() / own.max()))
+        assert worst > 5 * TOLERANCE
+
+    def test_the_estimate_of_vectors_without_a_place_is_the_principal_points(self, served, capture):
+        """``estimate`` has no pixel positions: its field and ``error_std`` are those of
+        the principal point's estimator (JSON with include=error_std, and the .npz)."""
+        http, estimator = served["http"], served["estimator"]
+        body = {"pixels": [[200.0] * len(capture["leds"])] * 2}
+        url = f"/v1/estimators/{estimator['id']}/estimate"
+        answer = http.post(url, json=body, params={"include": "error_std"})
+        assert answer.status_code == 200, answer.text
+        centre = np.asarray(estimator["predicted_error"]["error_std"])
+        std = np.asarray(answer.json()["error_std"])
+        assert std.shape == (2, DOMAIN.n)
+        np.testing.assert_allclose(std, np.tile(centre, (2, 1)), rtol=1e-6)
+        npz = http.post(f"{url}.npz", json=body)
+        assert npz.status_code == 200, npz.text
+        np.testing.assert_allclose(np.load(io.BytesIO(npz.content))["error_std"], std, rtol=1e-6)
 
 
 class TestObjectTiles:
