@@ -23,6 +23,14 @@ Values are display values in [0, 1]: the relit value times the export's exposure
 ``scale / 255`` (the tiles' ``scale`` query: code values per unit relit value), so the
 export shows what ``GET .../tiles/...?scale=S`` shows. No physics here: bases, fits,
 quantisation and PCA are `models.rti`'s; relighting rows are the object's operator.
+
+The planes are a linear map of each pixel's inputs: its pixel vectors when the object's
+relighting is one linear map of them (composed once with the fit), else, for an
+estimator that varies across the image (each pixel its own estimator under near LEDs:
+its relighting located at the image is another map, `models.estimators.PixelMap.at`),
+the pixel's own relit values under the fit's N lights, read a region at a time (the
+bilinear PCA from a sample of `_RELIT_SAMPLE` pixels in whole regions). Relit values of
+a posterior or a fit per pixel are refused (409).
 """
 
 from __future__ import annotations
@@ -39,8 +47,10 @@ import imagecodecs
 import numpy as np
 
 from models.directions import hemisphere
+from models.domain import system_matrix
 from models.errors import BRDFModelError
 from models.estimators.operator import LinearOperator
+from models.lights import illumination_from_spec
 from models.rti.bases import bilinear_nodes, light_basis
 from models.rti.colour import lrgb_planes
 from models.rti.fit import fit_operator, quantise_planes
@@ -48,6 +58,7 @@ from models.rti.planes import PlaneMap, fit_planes, pca_planes, relit_map
 from service.budget import check_time
 from service.errors import Conflict, PayloadTooLarge, Unprocessable
 from service.objects.lights import Light
+from service.objects.pyramid import level_window
 from service.objects.service import LoadedObject
 from service.rti.deepzoom import dzi_document, level_count, walk_tiles
 
@@ -70,6 +81,15 @@ FIT_RESOLUTION_DEG = 10.0
 FIT_MIN_ELEVATION_DEG = 10.0
 #: Pixels whose mean and covariance choose the PCA planes (a stride over the image).
 _PCA_SAMPLE = 200_000
+#: Pixels (in whole regions of `_REGION` px) whose relit values choose the PCA planes of
+#: an object that is estimated per pixel (each its own estimate: far costlier to read).
+_RELIT_SAMPLE = 20_000
+#: Side of the regions an object estimated per pixel is read in.
+_REGION = 64
+
+Reader = Callable[[tuple[int, int, int, int]], np.ndarray]
+"""``read((x0, y0, x1, y1))``: each pixel's inputs (h w, d) float32 of a full-resolution
+region, in row-major order."""
 
 
 @dataclass(frozen=True)
@@ -129,14 +149,35 @@ def sample_lights() -> np.ndarray:
     return vectors[vectors[:, 2] >= math.sin(math.radians(FIT_MIN_ELEVATION_DEG))]
 
 
+def _whole(loaded: LoadedObject) -> Any:
+    """The full-resolution image as one window (`models.estimators.PixelWindow`)."""
+    W, H = loaded.width, loaded.height
+    return level_window(
+        W, H, loaded.max_level, (0, 0, W, H), int(loaded.stored.metadata["channels"])
+    )
+
+
+def _check_exportable(loaded: LoadedObject) -> None:
+    """`Conflict` unless the relit values are one linear map of the pixel vectors, or
+    each pixel's own (an estimator that varies across the image)."""
+    relighting = loaded.relighting(loaded.default_light)[0]
+    if not relighting.linear and relighting.at(_whole(loaded)) is relighting:
+        raise _not_linear(loaded)
+
+
 def _operator_rows(
     loaded: LoadedObject, lights: np.ndarray, factor: float, hemisphere_rig: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(A (N, m), c (N,))`` of the relit values times ``factor`` under each light.
+) -> tuple[np.ndarray, np.ndarray, Reader | None]:
+    """``(A (N, d), c (N,), read)``: the relit values times ``factor`` under each light
+    are ``A r + c`` of each pixel's inputs r (`Reader`; None: its pixel vectors, d = m).
 
-    The object's relighting map under a light carries its affine form (`Conflict` when
-    it is not one product).
+    A relighting that is one affine map gives its rows; one that varies across the image
+    gives each pixel's relit values as its inputs (d = N, A = factor I).
     """
+    relighting = loaded.relighting(loaded.default_light)[0]
+    if relighting.at(_whole(loaded)) is not relighting:
+        N = lights.shape[0]
+        return factor * np.eye(N), np.zeros(N), _relit_reader(loaded, lights, hemisphere_rig)
     rows, offsets = [], []
     for direction in lights:
         check_time()
@@ -146,14 +187,59 @@ def _operator_rows(
         a, c = relighting.affine
         rows.append(a[0] * factor)
         offsets.append(float(c[0]) * factor)
-    return np.array(rows), np.array(offsets)
+    return np.array(rows), np.array(offsets), None
+
+
+def _relit_reader(loaded: LoadedObject, lights: np.ndarray, hemisphere_rig: bool) -> Reader:
+    """Each pixel's own relit values (h w, C N) under the N lights, channel after
+    channel, of a full-resolution region (its estimator's relighting at the region)."""
+    context = loaded.context
+    illuminations = [
+        illumination_from_spec(light_for(loaded, direction, hemisphere_rig).spec)
+        for direction in lights
+    ]
+    relighting = context.estimator.relighting(
+        system_matrix(illuminations, context.domain, context.sensitivity)
+    )
+    channels = int(loaded.stored.metadata["channels"])
+
+    def read(box: tuple[int, int, int, int]) -> np.ndarray:
+        check_time()
+        x0, y0, x1, y1 = box
+        window = level_window(loaded.width, loaded.height, loaded.max_level, box, channels)
+        v = np.asarray(loaded.levels[loaded.max_level][y0:y1, x0:x1], dtype=np.float32)
+        relit = relighting.at(window).rows(np.ascontiguousarray(v.reshape(-1, v.shape[-1])))
+        return np.ascontiguousarray(relit.reshape((y1 - y0) * (x1 - x0), -1), dtype=np.float32)
+
+    return read
+
+
+def _relit_sample(loaded: LoadedObject, read: Reader) -> np.ndarray:
+    """The relit values of about `_RELIT_SAMPLE` pixels: every k-th region of the image."""
+    regions = _regions(loaded, _REGION)
+    every = max(1, -(-len(regions) * _REGION * _REGION // _RELIT_SAMPLE))
+    return np.concatenate([read(region) for region in regions[::every]])
+
+
+def _relit_planes(loaded: LoadedObject, planes: _Planes) -> np.ndarray:
+    """The linear planes (H W, k) of an object whose inputs are each pixel's relit values."""
+    assert planes.read is not None
+    operator = LinearOperator(planes.linear.M, planes.linear.o, np.float32)
+    out = np.empty((loaded.height, loaded.width, operator.k), dtype=np.float32)
+    for x0, y0, x1, y1 in _regions(loaded, _REGION):
+        r = planes.read((x0, y0, x1, y1))
+        values = np.empty((r.shape[0], operator.k), dtype=np.float32)
+        operator.apply(r, values)
+        out[y0:y1, x0:x1] = values.reshape(y1 - y0, x1 - x0, -1)
+    return out.reshape(loaded.height * loaded.width, -1)
 
 
 def _not_linear(loaded: LoadedObject) -> Conflict:
     meta = loaded.stored.metadata
     return Conflict(
         "an RTI export needs an estimator whose relit values are one linear map of the pixel "
-        "vectors (kind linear: inverse, pseudo_inverse, wiener or wiener_affine); this "
+        "vectors (kind linear: inverse, pseudo_inverse, wiener or wiener_affine), or each "
+        "pixel's own linear map (kind near_field); this "
         f"object's estimator is {meta['method']} of kind {meta.get('kind', 'linear')}, whose "
         "relit values are not: store the object with a linear estimator of the same rig"
     )
@@ -221,16 +307,17 @@ def _planes(u: np.ndarray, planes: PlaneMap) -> np.ndarray:
 
 def _basis_export(
     loaded: LoadedObject, factor: float, options: ExportOptions, hemisphere_rig: bool
-) -> tuple[dict[str, Any], PlaneMap, np.ndarray | None]:
-    """PTM/HSH: info entries, the rgb planes, and for ``lrgb`` the basis at the lights."""
+) -> tuple[dict[str, Any], PlaneMap, np.ndarray | None, Reader | None]:
+    """PTM/HSH: info entries, the rgb planes, for ``lrgb`` the basis at the lights, and
+    the planes' inputs (`_operator_rows`)."""
     lights = sample_lights()
     kind = "ptm" if options.type == "ptm" else ("hsh" if options.terms == 9 else "hsh2")
-    A, c = _operator_rows(loaded, lights, factor, hemisphere_rig)
+    A, c, read = _operator_rows(loaded, lights, factor, hemisphere_rig)
     T, t = relit_map(A, c, int(loaded.stored.metadata["channels"]), _gain(loaded))
     B = light_basis(kind, lights)
     planes = fit_planes(T, t, fit_operator(B))
     info = {"type": options.type, "colorspace": options.colorspace, "lights": _flat(lights)}
-    return info, planes, (B if options.colorspace == "lrgb" else None)
+    return info, planes, (B if options.colorspace == "lrgb" else None), read
 
 
 def _pca_stride(loaded: LoadedObject) -> int:
@@ -240,15 +327,15 @@ def _pca_stride(loaded: LoadedObject) -> int:
 
 def _bilinear_export(
     loaded: LoadedObject,
-    sample: np.ndarray,
+    sample: Callable[[], np.ndarray],
     factor: float,
     options: ExportOptions,
     hemisphere_rig: bool,
-) -> tuple[dict[str, Any], PlaneMap]:
+) -> tuple[dict[str, Any], PlaneMap, Reader | None]:
     nodes = bilinear_nodes(options.resolution)
-    A, c = _operator_rows(loaded, nodes, factor, hemisphere_rig)
+    A, c, read = _operator_rows(loaded, nodes, factor, hemisphere_rig)
     T, t = relit_map(A, c, int(loaded.stored.metadata["channels"]), _gain(loaded))
-    sample = sample.astype(np.float64)
+    sample = (sample() if read is None else _relit_sample(loaded, read)).astype(np.float64)
     u_cov = np.atleast_2d(np.cov(sample, rowvar=False)) if sample.shape[0] > 1 else None
     if u_cov is None:
         u_cov = np.zeros((sample.shape[1], sample.shape[1]))
@@ -262,7 +349,7 @@ def _bilinear_export(
         "range": pca.ranges.tolist(),
         "rms_truncation": pca.rms_truncation,
     }
-    return info, pca.planes
+    return info, pca.planes, read
 
 
 def _gain(loaded: LoadedObject) -> np.ndarray | None:
@@ -290,25 +377,27 @@ def export_planes(
     Unprocessable
         Options the models refuse (a plane count, a resolution).
     """
-    if not loaded.relighting(loaded.default_light)[0].linear:
-        raise _not_linear(loaded)
+    _check_exportable(loaded)
     u = _pixels(loaded)
     planes = _plane_map(loaded, options, hemisphere_rig, lambda: u[:: _pca_stride(loaded)])
-    quantised = quantise_planes(planes.finish(_planes(u, planes.linear)))
+    linear = _planes(u, planes.linear) if planes.read is None else _relit_planes(loaded, planes)
+    quantised = quantise_planes(planes.finish(linear))
     header = _header(loaded, options, planes.info, quantised.scale, quantised.bias, planes.factor)
     return header, quantised.codes.reshape(loaded.height, loaded.width, -1)
 
 
 @dataclass(frozen=True)
 class _Planes:
-    """How an export's planes come from pixel vectors u: ``info`` entries, the linear map
-    (`PlaneMap`), the exposure factor, and for ``lrgb`` the basis at the fit's lights
-    (`models.rti.colour.lrgb_planes` of the linear planes)."""
+    """How an export's planes come from each pixel's inputs (its vectors u, or ``read``'s
+    relit values): ``info`` entries, the linear map (`PlaneMap`), the exposure factor,
+    for ``lrgb`` the basis at the fit's lights (`models.rti.colour.lrgb_planes` of the
+    linear planes), and ``read`` (`_operator_rows`; None: the pixel vectors)."""
 
     info: dict[str, Any]
     linear: PlaneMap
     factor: float
     basis: np.ndarray | None = None
+    read: Reader | None = None
 
     @property
     def count(self) -> int:
@@ -332,12 +421,12 @@ def _plane_map(
     factor = _exposure(loaded, options.scale, hemisphere_rig) / 255.0
     try:
         if options.type == "bln":
-            info, planes = _bilinear_export(loaded, sample(), factor, options, hemisphere_rig)
-            return _Planes(info, planes, factor)
-        info, planes, basis = _basis_export(loaded, factor, options, hemisphere_rig)
+            info, planes, read = _bilinear_export(loaded, sample, factor, options, hemisphere_rig)
+            return _Planes(info, planes, factor, read=read)
+        info, planes, basis, read = _basis_export(loaded, factor, options, hemisphere_rig)
     except BRDFModelError as exc:
         raise Unprocessable(str(exc)) from None
-    return _Planes(info, planes, factor, basis)
+    return _Planes(info, planes, factor, basis, read)
 
 
 def _header(
@@ -418,8 +507,7 @@ def export_deepzoom(loaded: LoadedObject, options: ExportOptions, *, hemisphere_
     range of each plane in a first pass over the full-resolution tiles, the tiles in a
     second. Raises as `export_planes`, `PayloadTooLarge` past `MAX_DEEPZOOM_CODES`.
     """
-    if not loaded.relighting(loaded.default_light)[0].linear:
-        raise _not_linear(loaded)
+    _check_exportable(loaded)
     tile = options.tile_size
     planes = _plane_map(loaded, options, hemisphere_rig, lambda: _tiled_sample(loaded, tile))
     operator = LinearOperator(planes.linear.M, planes.linear.o, np.float32)
@@ -433,7 +521,8 @@ def export_deepzoom(loaded: LoadedObject, options: ExportOptions, *, hemisphere_
 
     def full_tile(x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         check_time()
-        u = _read(loaded, x0, y0, x1, y1)
+        box = (x0, y0, x1, y1)
+        u = _read(loaded, *box) if planes.read is None else planes.read(box)
         out = np.empty((u.shape[0], operator.k), dtype=np.float32)
         operator.apply(u, out)
         return planes.finish(out).reshape(y1 - y0, x1 - x0, k)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+import zipfile
 
 import imagecodecs
 import numpy as np
@@ -29,6 +30,8 @@ from models.sample_sets import sample_set
 from service.app import create_app
 from service.settings import Settings
 from tests.service.test_near_lights import _leds
+from tests.service.test_rti_export import _decode_bilinear, _hsh, _node, _ptm
+from tests.service.test_rti_export import _export as _export_planes
 
 DOMAIN = hemisphere(20.0)
 ROWS, COLS = 24, 32
@@ -269,3 +272,60 @@ class TestObjectIiif:
         centre = served["centre"] @ h_new
         other = np.clip(np.rint(exact * 255.0 / np.percentile(centre, 99.5)), 0, 255)
         assert np.max(np.abs(other - expected)) > 5.0
+
+
+def _relit_at(fields: np.ndarray, lights: np.ndarray) -> np.ndarray:
+    """Fields (H, W, n) relit under directional lights (N, 3) of intensity 1: (N, H, W)."""
+    targets = [illumination_from_spec({"directional": {"direction": list(d)}}) for d in lights]
+    return np.moveaxis(fields @ system_matrix(targets, DOMAIN).T, -1, 0)
+
+
+class TestRtiExport:
+    """The RTI exports fit each pixel's own relit estimate (the principal point's relit
+    values would be far off)."""
+
+    @pytest.mark.parametrize("kind", ["ptm", "hsh"])
+    def test_basis_planes_fit_each_pixels_relit_estimate(self, served, kind):
+        http, obj = served["http"], served["object"]
+        info, values = _export_planes(http, obj["id"], type=kind, format="png")
+        lights = np.array(info["lights"]).reshape(-1, 3)
+        factor = info["exposure"]["scale"] / 255.0
+        B = np.array([_ptm(d) if kind == "ptm" else _hsh(d) for d in lights])  # (N, terms)
+
+        def fit(fields):
+            relit = _relit_at(fields, lights).reshape(len(lights), -1) * factor
+            return np.linalg.lstsq(B, relit, rcond=None)[0].reshape(-1, ROWS, COLS)
+
+        exact, centre = fit(served["fields"]), fit(served["centre"])
+        step = np.array(info["materials"][0]["scale"]) / 510  # half a code of each plane
+        for j in range(B.shape[1]):
+            for k in range(3):  # a grey object: the same in every colour
+                error = np.abs(values[..., 3 * j + k] - exact[j])
+                assert np.all(error <= step[3 * j + k] + SAME * np.abs(exact[j]).max()), (j, k)
+        assert np.abs(centre - exact).max() > 5 * TOLERANCE * np.abs(exact).max()
+
+    def test_bilinear_planes_decode_to_each_pixels_relit_estimate_at_the_nodes(self, served):
+        http, obj = served["http"], served["object"]
+        info, values = _export_planes(http, obj["id"], type="bln", format="png", resolution=8)
+        scale = info["exposure"]["scale"]
+        lights = np.array([_node(info, i, j) for i, j in [(1, 1), (3, 4), (4, 4), (6, 2)]])
+        exact = np.clip(_relit_at(served["fields"], lights) * scale, 0, 255)
+        centre = np.clip(_relit_at(served["centre"], lights) * scale, 0, 255)
+        for light, expected in zip(lights, exact, strict=True):
+            decoded = np.clip(_decode_bilinear(info, values, light) * 255, 0, 255)
+            assert np.max(np.abs(decoded - expected[..., None])) <= 3.0, light
+        assert np.abs(centre - exact).max() > 5 * TOLERANCE * 255
+
+    def test_deepzoom_tiles_are_the_image_planes(self, served):
+        http, obj = served["http"], served["object"]
+        url = f"/v1/objects/{obj['id']}/export/relight"
+        image = http.get(url, params={"type": "ptm", "format": "png"})
+        tiles = http.get(url, params={"type": "ptm", "format": "png", "layout": "deepzoom"})
+        assert image.status_code == 200 and tiles.status_code == 200, tiles.text
+        flat = zipfile.ZipFile(io.BytesIO(image.content))
+        zoom = zipfile.ZipFile(io.BytesIO(tiles.content))
+        top = json.loads(zoom.read("info.json"))["deepzoom"]["levels"] - 1
+        planes = imagecodecs.png_decode(flat.read("plane_0.png")).astype(int)
+        tile = imagecodecs.png_decode(zoom.read(f"plane_0_files/{top}/0_0.png")).astype(int)
+        assert tile.shape == planes.shape == (ROWS, COLS, 3)
+        assert np.max(np.abs(tile - planes)) <= 1
