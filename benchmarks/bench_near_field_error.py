@@ -84,7 +84,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"domain {args.resolution:g} deg (n = {domain.n}), m = {len(rig)}, rank of the prior "
           f"{near.B.shape[1]}, {w}x{w} px of a {args.image} px image")  # fmt: skip
     print(f"near_field estimate: {estimate / mpx:.1f} CPU s/Mpx")
-    print(f"per-pixel error_std: {error / mpx:.1f} CPU s/Mpx ({error / estimate:.1f}x the estimate)")
+    ratio = error / estimate
+    print(f"per-pixel error_std: {error / mpx:.1f} CPU s/Mpx ({ratio:.1f}x the estimate)")
     print(f"worst deviation from each pixel's trained error_std ({len(chosen)} px): {worst:.2e}")
     print(f"the principal point's error_std there: {centre:.2e}")
     return 0

@@ -14,8 +14,9 @@ Only the diagonal is formed: with G = L L^t (one Cholesky factor a pixel, for al
 directions), diag(S H^t G^-1 H S) is the squared column norms of L^-1 (H S). H(x) S comes
 from S's rows gathered at each ray's (at most 3) directions, so a pixel costs one
 m x m factorisation and one (m x m) (m x n) product, about m^2 n multiply-adds: 5.6e6
-for 49 LEDs on a 3-degree dome (n = 2353), some 10 to 50 times the pixel's estimate
-(``python -m benchmarks.bench_near_field_error``). It is computed where it is asked
+for 49 LEDs on a 3-degree dome (n = 2353). That was 3,675 CPU s/Mpx there, 4.4 times the
+kind's estimate of the same 16 x 16 pixels in the same run, at load 15
+(``python -m benchmarks.bench_near_field_error``), so it is computed where it is asked
 for (a pixel, a sample of points), not for whole images.
 
 Offers
