@@ -11,7 +11,8 @@ pixels each answers):
 - the first relit full-resolution tile (each pixel's own estimator, exactly) and the same
   tile again, each for a new light (its auto-exposure sample relit too);
 - every relit tile of the full-resolution level, for another new light;
-- the pixel endpoint at a corner, and the IIIF full image at full size.
+- the pixel endpoint at a corner (with its own error_std), the IIIF full image at full
+  size, and the RTI exports ptm and bln (R = 8) as PNG planes.
 
 Figures are printed, never asserted.
 """
@@ -134,6 +135,11 @@ def run(rows: int, cols: int, resolution_deg: float) -> list[tuple[str, float, f
         iiif = f"{base}/iiif/{view.decode().rstrip('=')}/full/max/0/default.tif"
         _, cpu, wall = _timed(lambda: _ok(http.get(iiif)))
         figures.append(("IIIF full/max tif", cpu, wall, rows * cols))
+        export = f"{base}/export/relight"
+        for kind, extra in (("ptm", {}), ("bln", {"resolution": 8})):
+            query = {"type": kind, "format": "png", **extra}
+            _, cpu, wall = _timed(lambda q=query: _ok(http.get(export, params=q)))
+            figures.append((f"RTI export {kind} png", cpu, wall, rows * cols))
     return figures
 
 
