@@ -463,6 +463,8 @@ def flat_field(
         v *= scale.reshape(scale.shape + (1,) * (v.ndim - 1))
     elif channel_gain is not None:
         v /= np.asarray(channel_gain, dtype=np.float32)
+    if _finite_by_dtype(raw, dark_frames, white, channel_gain):
+        return v
     if not np.isfinite(v).all():
         bad = ~np.isfinite(v)
         first = tuple(int(i) for i in np.argwhere(bad)[0])
@@ -474,6 +476,25 @@ def flat_field(
             int(bad.sum()),
         )
     return v
+
+
+#: Gains at least this large keep every integer sample (at most 2**64) finite in float32.
+_MIN_EXACT_GAIN = 1e-18
+
+
+def _finite_by_dtype(
+    raw: ArrayLike, dark: np.ndarray | None, white: ArrayLike | None, gain: ArrayLike | None
+) -> bool:
+    """Whether `flat_field`'s result is finite whatever the samples: integer frames and
+    dark frames, no white frames, and channel gains finite and not near 0 (the check of
+    every value, a pass as long as the conversion, is then skipped)."""
+    integer = np.asarray(raw).dtype.kind in "ui" and (dark is None or dark.dtype.kind in "ui")
+    if not integer or white is not None:
+        return False
+    if gain is None:
+        return True
+    gains = np.abs(np.asarray(gain, dtype=np.float64))
+    return bool(np.all(np.isfinite(gains) & (gains >= _MIN_EXACT_GAIN)))
 
 
 def condition_number(H: ArrayLike) -> float:

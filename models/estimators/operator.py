@@ -156,7 +156,9 @@ class LinearOperator:
         v : (P, m) or (m, Q) ndarray
             Finite vectors of the operator's dtype, in rows or in columns.
         out : (P, k) or (k, Q) ndarray
-            C-contiguous output of the operator's dtype (written and returned).
+            Output of the operator's dtype (written and returned): C-contiguous in rows;
+            in columns any view whose rows or columns are contiguous (e.g. the transpose
+            of a (Q, k) block of a larger output: the product writes it directly).
         layout : {"rows", "columns"}
             Where the vectors are.
         workers : int

@@ -208,7 +208,8 @@ def map_tiles(
         Dark, white and gains turning raw frames into the rig's pixel units.
     function : callable ``(v, out) -> None``
         Writes the k outputs of the Q pixel vectors ``v`` (m, Q) float32 into ``out``
-        (k, Q) float32 (a reused tile buffer).
+        (k, Q) float32: the tile's place in the output, a strided view (write it in place,
+        e.g. ``out[...] = ...`` or a ufunc's ``out=``; a reshape of it may be a copy).
     k : int
         Outputs per pixel and channel.
     layout, out_gain, tile_pixels
@@ -234,15 +235,17 @@ def map_tiles(
     flat = out.reshape(-1, k) if layout == "last" else out.reshape(k, -1)
     rows = max(1, min(height, tile_pixels // max(1, width)))
     row_size = width * channels
-    # Results go to a reused tile buffer, then one copy places the tile in the output.
-    buffer = np.empty(rows * row_size * k, dtype=np.float32)
     gain = None if out_gain is None else np.asarray(out_gain, dtype=np.float32)
     for r0 in range(0, height, rows):
         check_time()  # a request past its budget stops here (service.budget)
         r1 = min(height, r0 + rows)
         v = _normalised_tile(stack, normalisation, r0, r1).reshape(m, -1)
         p0, p1 = r0 * row_size, r1 * row_size
-        result = buffer[: (p1 - p0) * k].reshape(k, p1 - p0)
+        # The function writes the tile's place in the output itself: a (k, Q) view, its
+        # columns contiguous ("last") or its rows ("first"). No tile buffer, no copy after
+        # (a product writes the transposed view at BLAS speed; a copy transposing (k, Q)
+        # into (Q, k) cost 3-4x the product).
+        result = flat[p0:p1].T if layout == "last" else flat[:, p0:p1]
         tile = function
         if located is not None:
             tile = located(PixelWindow((height, width), r0, 0, r1 - r0, width, 1, channels))
@@ -255,11 +258,8 @@ def map_tiles(
                 "intensities) on the scale of the rig's"
             ) from None
         if gain is not None:
-            result.reshape(k, -1, channels)[...] *= gain
-        if layout == "last":
-            flat[p0:p1] = result.T
-        else:
-            flat[:, p0:p1] = result
+            by_channel = result.reshape(k, -1, channels)  # splits an axis: a view
+            np.multiply(by_channel, gain, out=by_channel)
     return out
 
 

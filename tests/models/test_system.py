@@ -278,6 +278,17 @@ class TestFlatField:
             flat_field(raw, np.ones(3))
         assert (info.value.frame, info.value.position) == (1, (2, 3, 0))
 
+    @pytest.mark.parametrize("dark", [None, np.full((1, 2, 3, 2), 7, np.uint16)])
+    def test_integer_frames_skip_no_check_a_gain_needs(self, dark: np.ndarray | None) -> None:
+        # integer frames are finite whatever their values (the per-value check is skipped),
+        # but a channel gain of 0 (or near it) still makes inf and is still refused
+        raw = np.full((2, 2, 3, 2), 65535, dtype=np.uint16)
+        v = flat_field(raw, [1.0, 1.0], dark=dark, channel_gain=[1.0, 2.0])
+        assert_allclose(v[..., 1], (65535.0 - (0 if dark is None else 7)) / 2.0)
+        for gain in ([1.0, 0.0], [1.0, 1e-40], [1.0, np.nan]):
+            with pytest.raises(NonFiniteSampleError, match="image 1"):
+                flat_field(raw, [1.0, 1.0], dark=dark, channel_gain=gain)
+
 
 class TestConditionNumber:
     @settings(max_examples=20, deadline=None)
