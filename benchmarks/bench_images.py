@@ -23,7 +23,10 @@ through ``/proc/PID/clear_refs``) and, in process, the tracemalloc peak of the r
 The full grid (90 angles) is also asked for once, to show the 413 that suggests the two
 compact outputs. Beside the ``.npy`` body case the wire's own cost is printed: the same
 bytes (the body up, the answer down) through a loopback socket between two threads of
-this process, no HTTP, no work (`wire_seconds`). Figures are printed, never asserted.
+this process, no HTTP, no work (`wire_seconds`). Beside each time, the CPU seconds of
+its best run: the server's and the client's over HTTP, the process's in process (on a
+loaded machine, wall time is mostly waiting for a core). Figures are printed, never
+asserted.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import os
 import socket
 import sys
 import tempfile
@@ -139,6 +143,45 @@ def wire_seconds(up: int, down: int, buffer_bytes: int = 1 << 20) -> float:
     return elapsed
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User plus system CPU seconds of process ``pid`` so far (``/proc/PID/stat``)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _http_case(
+    client: BRDFClient,
+    pid: int,
+    label: str,
+    megapixels: float,
+    repeat: int,
+    *args: Any,
+    **options: Any,
+) -> tuple[float, int]:
+    """Best seconds and answer bytes of ``client.estimate_images(*args, **options)``; prints
+    its line, with the server's peak RSS and the CPU seconds of the server and the client
+    in the best run (on a loaded machine wall time is mostly waiting for a core)."""
+    best, peak, cpu = float("inf"), 0, (0.0, 0.0)
+    for _ in range(repeat):
+        _reset_peak(pid)
+        server_cpu, client_cpu = _cpu_seconds(pid), time.process_time()
+        started = time.perf_counter()
+        result = client.estimate_images(*args, **options)
+        elapsed = time.perf_counter() - started
+        if elapsed < best:
+            best = elapsed
+            cpu = (_cpu_seconds(pid) - server_cpu, time.process_time() - client_cpu)
+        peak = max(peak, _peak_rss_bytes(pid))
+        size = len(result.content)
+        del result
+    print(
+        f"{label:<28} {megapixels / best:7.2f} Mpx/s  {best:6.2f} s/stack  "
+        f"server peak RSS {peak / _MPX:6.0f} MB  (answer {size / _MPX:.0f} MB; CPU s: "
+        f"server {cpu[0]:.2f}, client {cpu[1]:.2f})"
+    )
+    return best, size
+
+
 def _image_context(data_dir: Path, estimator_id: str) -> Any:
     """The `service.images.service.ImageContext` the server uses, loaded the same way."""
     from service.images.service import load_context
@@ -156,13 +199,13 @@ def _image_context(data_dir: Path, estimator_id: str) -> Any:
 
 def _in_process(
     context: Any, paths: Sequence[Path], angles: Sequence[float], repeat: int, **options: Any
-) -> tuple[float, int]:
-    """Best seconds and tracemalloc peak of ``estimate_images`` on files (the last of
-    several is the dark frame), the output encoded into memory."""
+) -> tuple[float, int, float]:
+    """Best seconds, tracemalloc peak and the best run's CPU seconds of ``estimate_images``
+    on files (the last of several is the dark frame), the output encoded into memory."""
     from service.images.decode import FrameSource
     from service.images.service import Uploads, estimate_images
 
-    best, peak = float("inf"), 0
+    best, peak, cpu = float("inf"), 0, 0.0
     for _ in range(repeat):
         files = [path.open("rb") for path in paths]
         sources = [FrameSource(path.name, file) for path, file in zip(paths, files, strict=True)]
@@ -172,20 +215,22 @@ def _in_process(
             else Uploads(images=sources)
         )
         tracemalloc.start()
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         result = estimate_images(
             context, uploads, output_format="npy", angles_deg=angles, **options
         )
         sink = io.BytesIO()
         for chunk in result.chunks:
             sink.write(chunk)
-        best = min(best, time.perf_counter() - started)
+        elapsed = time.perf_counter() - started
+        if elapsed < best:
+            best, cpu = elapsed, time.process_time() - cpu_started
         peak = max(peak, tracemalloc.get_traced_memory()[1])
         tracemalloc.stop()
         for file in files:
             file.close()
         del sink, result
-    return best, peak
+    return best, peak, cpu
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -252,21 +297,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ("HTTP 5 angles TIFF body", stack_tiff, None, five),
             ]
             for label, sent, sent_dark, options in cases:
-                best = float("inf")
-                peak = 0
-                for _ in range(args.repeat):
-                    _reset_peak(pid)
-                    started = time.perf_counter()
-                    result = client.estimate_images(estimator_id, sent, dark=sent_dark, **options)
-                    best = min(best, time.perf_counter() - started)
-                    peak = max(peak, _peak_rss_bytes(pid))
-                    size = len(result.content)
-                    del result
+                best, size = _http_case(
+                    client, pid, label, megapixels, args.repeat, estimator_id, sent,
+                    dark=sent_dark, **options,
+                )  # fmt: skip
                 http_s[label] = best
-                print(
-                    f"{label:<28} {megapixels / best:7.2f} Mpx/s  {best:6.2f} s/stack  "
-                    f"server peak RSS {peak / _MPX:6.0f} MB  (answer {size / _MPX:.0f} MB)"
-                )
                 if label == "HTTP 5 angles .npy body":
                     wire = min(
                         wire_seconds(stack_npy.stat().st_size, size) for _ in range(args.repeat)
@@ -292,11 +327,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             ("in process 5 angles .npy", [stack_npy], "HTTP 5 angles .npy body"),
         ]
         for label, paths, http_label in in_process:
-            best, peak = _in_process(context, paths, angles, args.repeat, **tile)
+            best, peak, cpu = _in_process(context, paths, angles, args.repeat, **tile)
             print(
                 f"{label:<28} {megapixels / best:7.2f} Mpx/s  {best:6.2f} s/stack  "
-                f"tracemalloc peak {peak / _MPX:6.0f} MB  (HTTP/in-process rate "
-                f"{best / http_s[http_label]:.2f} for '{http_label}')"
+                f"tracemalloc peak {peak / _MPX:6.0f} MB  (CPU {cpu:.2f} s; HTTP/in-process "
+                f"rate {best / http_s[http_label]:.2f} for '{http_label}')"
             )
         print(
             f"(input {m * megapixels * 2:.0f} MB uint16, 5-angle output "
