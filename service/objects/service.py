@@ -34,7 +34,6 @@ from __future__ import annotations
 import hashlib
 from collections import OrderedDict
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from threading import Lock
 from typing import TYPE_CHECKING, Any
@@ -75,7 +74,7 @@ from service.objects.schemas import TILE_SIZE, ObjectOut
 from service.rigs.service import Rig, load_rig
 from service.storage.base import NotFoundError, Store, StoredObject, utc_now
 from service.storage.cache import ValueCache
-from service.storage.chunks import ChunkStore, new_location
+from service.storage.chunks import ChunkStore, chunk_digests, new_location
 
 if TYPE_CHECKING:
     from service.catalogue import Catalogue
@@ -88,6 +87,7 @@ __all__ = [
     "delete_object",
     "encode_image",
     "get_object",
+    "id_values",
     "level_shape",
     "list_objects",
     "load_object",
@@ -114,15 +114,35 @@ _OPERATOR_CACHE = 64
 _FIT_SAMPLE_PIXELS = 4096
 #: Pixels rendered at once (a 256 x 256 tile is one band).
 _BAND_PIXELS = 1 << 16
-#: Values of kept integer frames converted to float32 at once for the content hash (16 MB).
+#: Values looked at at once by `id_values` (16 MB of float32).
 _HASH_BLOCK_VALUES = 1 << 22
 
 
-def object_id_of(estimator_id: str, v: np.ndarray) -> str:
-    """Content id of an object: SHA-256 of its estimator id, shape, dtype and values.
+def id_values(v: np.ndarray) -> np.dtype[Any]:
+    """The dtype an object's id hashes its values as: uint16 when every value is an
+    integer from 0 to 65535 (frames kept as they came, `service.images.pipeline.kept_frames`,
+    and float stacks of such values alike), else the stack's own dtype."""
+    if v.dtype.kind == "u" and v.dtype.itemsize <= 2:
+        return np.dtype(np.uint16)
+    if v.dtype.kind == "f" and v.size:
+        rows = max(1, _HASH_BLOCK_VALUES // max(1, v[0].size))
+        for start in range(0, len(v), rows):
+            block = v[start : start + rows]
+            if not (float(np.min(block)) >= 0.0 and float(np.max(block)) <= 65535.0):
+                return v.dtype  # NaN fails both
+            if not np.array_equal(block, np.floor(block)):
+                return v.dtype
+        return np.dtype(np.uint16)
+    return v.dtype
 
-    Integer frames kept as they came (`service.images.pipeline.kept_frames`) are hashed as
-    the float32 values they read as, in blocks: the id does not depend on how they are kept.
+
+def object_id_of(estimator_id: str, v: np.ndarray, digests: list[str] | None = None) -> str:
+    """Content id of an object: SHA-256 of its estimator id, shape and values.
+
+    The values are hashed chunk by chunk (`service.storage.chunks.chunk_digests`, the
+    SHA-256 of each 256 x 256 chunk, on threads) as `id_values` gives: the id does not
+    depend on how they are kept, and an upload whose values are stored in that dtype
+    hashes its pixels once, for its id and its row's checksums alike.
 
     Parameters
     ----------
@@ -130,22 +150,22 @@ def object_id_of(estimator_id: str, v: np.ndarray) -> str:
         The estimator.
     v : (H, W, C, m) ndarray
         The normalised stack as stored.
+    digests : list of str, optional
+        `chunk_digests` of ``v`` in `id_values`'s dtype, when known.
 
     Returns
     -------
     str
         64 hex digits.
     """
-    kept = v.dtype.kind in "ui"
-    dtype = np.dtype(np.float32) if kept else v.dtype
-    digest = hashlib.sha256()
-    digest.update(
-        canonical_json({"estimator_id": estimator_id, "shape": list(v.shape), "dtype": dtype.str})
-    )
-    rows = max(1, _HASH_BLOCK_VALUES // max(1, v[0].size)) if kept and len(v) else len(v)
-    for start in range(0, len(v), max(1, rows)):
-        block = np.ascontiguousarray(v[start : start + rows], dtype=dtype)
-        digest.update(memoryview(block).cast("B"))
+    values = id_values(v)
+    chunks = (TILE_SIZE, TILE_SIZE, *v.shape[2:])
+    if digests is None:
+        digests = chunk_digests(v, chunks, values)
+    head = {"estimator_id": estimator_id, "shape": list(v.shape), "values": values.str}
+    digest = hashlib.sha256(canonical_json({**head, "chunks": list(chunks)}))
+    for chunk in digests:
+        digest.update(bytes.fromhex(chunk))
     return digest.hexdigest()
 
 
@@ -397,7 +417,8 @@ def create_object(
     """Normalise an upload and store it as an object, unless the same one is stored.
 
     The chunks are written under a location unique to this upload before the row is
-    stored; the row makes the object visible. If the same object is stored meanwhile
+    stored; the row makes the object visible. The id is known before (`object_id_of`):
+    an upload of a stored object writes nothing. If the same object is stored meanwhile
     (another upload of the same content), this upload's chunks are removed.
 
     Parameters
@@ -472,25 +493,36 @@ def store_object(
     ``(stored, created)`` as `create_object`.
     """
     store, chunks = catalogue.store, catalogue.chunks
-    # the content hash on a thread (hashlib releases the GIL) while the row's metadata is
-    # computed and the first levels are written (full resolution and the exposure level
-    # first; the rest behind, building.py): the group's location cannot name the id
-    location = new_location("upload")
+    # full resolution is hashed once, chunk by chunk on threads: its chunks' SHA-256 are
+    # its row's checksums and give the id, so a re-upload is known before anything is
+    # written (then nothing is)
+    layout = (TILE_SIZE, TILE_SIZE, *stored_v.shape[2:])
+    full_dtype = stored_v.dtype if stored_v.dtype.kind == "u" else None
+    digests = chunk_digests(stored_v, layout, full_dtype)
+    same = id_values(stored_v) == stored_v.dtype
+    identity = object_id_of(estimator_id, stored_v, digests if same else None)
     try:
-        with ThreadPoolExecutor(1, thread_name_prefix="object-id") as pool:
-            hashing = pool.submit(object_id_of, estimator_id, stored_v)
-            metadata = metadata_of()
-            arrays, metadata["level_arrays"] = first_levels(stored_v, np.dtype(metadata["dtype"]))
-            checksums = chunks.write(
-                location,
-                arrays,
-                attributes=lambda: {
-                    "brdf_object": hashing.result(),
-                    "estimator_id": estimator_id,
-                    "layout": "h,w,c,m",
-                },
-            )
-            identity = hashing.result()
+        return store.get_object(identity), False
+    except NotFoundError:
+        pass
+    metadata = metadata_of()
+    dtype = np.dtype(metadata["dtype"])
+    if full_dtype is None and stored_v.dtype != dtype:
+        raise ValueError(f"the stack is {stored_v.dtype}, its row's levels {dtype}")
+    location = new_location(identity)
+    try:
+        # full resolution, the exposure level and those below it; the rest behind
+        arrays, metadata["level_arrays"] = first_levels(stored_v, dtype)
+        checksums = chunks.write(
+            location,
+            arrays,
+            attributes={
+                "brdf_object": identity,
+                "estimator_id": estimator_id,
+                "layout": "h,w,c,m",
+            },
+            digests={arrays[0][0]: digests},
+        )
         del arrays
         stored, created = store.put_object(
             StoredObject(
@@ -507,7 +539,7 @@ def store_object(
     except BaseException:
         chunks.delete(location)
         raise
-    if not created:
+    if not created:  # the same object, stored meanwhile by another upload
         chunks.delete(location)
     else:
         start_build(store, chunks, catalogue.objects, stored, stored_v)

@@ -12,6 +12,10 @@ key written (metadata documents and chunks).
   every read is verified against them (a mismatch, a missing chunk or an unexpected key
   raises `IntegrityError` naming the object and the key); ``delete(location)`` removes
   a group; ``locations()`` lists the groups under the root (for `sweep`).
+- `chunk_digests(array, chunks)`: the SHA-256 of every chunk as `write` stores it, on
+  threads, so an upload hashes its pixels once (its id and its row's checksums);
+  `chunk_grid`, `chunk_bytes`: the chunks and their bytes (Zarr v3, uncompressed: the
+  chunks are written as those bytes, their documents by Zarr).
 - `new_location(object_id)`: a location unique to one upload (``<id>-<token>``): two
   concurrent uploads of the same content never write into one group, and the one whose
   row is not stored deletes its own.
@@ -32,6 +36,7 @@ import os
 import secrets
 import time
 from collections.abc import Callable, Iterable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +50,7 @@ from zarr.storage import FsspecStore, LocalStore, WrapperStore
 
 from service.storage.base import IntegrityError, StorageError
 
-__all__ = ["ChunkStore", "new_location"]
+__all__ = ["ChunkStore", "chunk_bytes", "chunk_digests", "chunk_grid", "new_location"]
 
 _LOCATION_CHARS = frozenset("0123456789abcdefghijklmnopqrstuvwxyz-")
 _DELETE_ATTEMPTS = 10
@@ -161,6 +166,7 @@ class ChunkStore:
         location: str,
         arrays: Iterable[tuple[str, np.ndarray, tuple[int, ...]]],
         attributes: Mapping[str, Any] | Callable[[], Mapping[str, Any]] | None = None,
+        digests: Mapping[str, list[str]] | None = None,
     ) -> dict[str, str]:
         """Write one group of arrays and return the SHA-256 of every key written.
 
@@ -174,6 +180,9 @@ class ChunkStore:
         attributes : mapping or callable, optional
             JSON attributes of the group (for readers of the raw Zarr group); a callable
             is asked for them once the arrays are written.
+        digests : mapping of str to list of str, optional
+            Array name -> `chunk_digests` of that array (hashed before, e.g. for an
+            object's id): its chunks are not hashed again.
 
         Returns
         -------
@@ -184,7 +193,7 @@ class ChunkStore:
         store = _ChecksummedStore(self._base(location, False), checksums, location, False)
         known = attributes if isinstance(attributes, Mapping) else None
         group = zarr.open_group(store=store, mode="w-", attributes=dict(known or {}))
-        _write_arrays(group, arrays)
+        _write_arrays(group, arrays, self._putter(location), checksums, digests or {})
         if callable(attributes):
             group.attrs.update(attributes())  # rewrites the group document (checksummed)
         return checksums
@@ -199,8 +208,23 @@ class ChunkStore:
         """
         checksums: dict[str, str] = {}
         store = _ChecksummedStore(self._base(location, False), checksums, location, False)
-        _write_arrays(zarr.open_group(store=store, mode="r+"), arrays)
+        group = zarr.open_group(store=store, mode="r+")
+        _write_arrays(group, arrays, self._putter(location), checksums, {})
         return checksums
+
+    def _putter(self, location: str) -> Callable[[str, np.ndarray], None]:
+        """Write the bytes of one key of a group (a chunk: `chunk_bytes`)."""
+        root = f"{self._path}/{_check_location(location)}"
+        if not self._local:
+            return lambda key, data: self._fs.pipe_file(f"{root}/{key}", data.tobytes())
+
+        def put(key: str, data: np.ndarray) -> None:
+            path = os.path.join(root, key)
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            with open(path, "wb") as file:
+                file.write(memoryview(data).cast("B"))
+
+        return put
 
     def remove_array(self, location: str, name: str) -> None:
         """Remove one array of a group (one its row never named); nothing if absent."""
@@ -294,11 +318,68 @@ class ChunkStore:
         return removed
 
 
+def chunk_grid(shape: tuple[int, ...], chunks: tuple[int, ...]) -> list[tuple[int, ...]]:
+    """The chunk indices of an array, row-major (Zarr's regular grid)."""
+    counts = [-(-size // chunk) for size, chunk in zip(shape, chunks, strict=True)]
+    return [tuple(int(i) for i in index) for index in np.ndindex(*counts)]
+
+
+def chunk_bytes(
+    array: np.ndarray,
+    chunks: tuple[int, ...],
+    index: tuple[int, ...],
+    dtype: np.dtype[Any] | None = None,
+) -> np.ndarray:
+    """The bytes Zarr stores for one chunk of an uncompressed array (as ``dtype``).
+
+    A whole chunk, C order, little-endian; an edge chunk is padded with the fill value 0
+    (Zarr v3's ``bytes`` codec on a regular grid: the file of the chunk ``index`` of array
+    ``name`` is ``name/c/i/j/...``).
+    """
+    target = np.dtype(dtype or array.dtype).newbyteorder("<")
+    region = tuple(
+        slice(i * chunk, min((i + 1) * chunk, size))
+        for i, chunk, size in zip(index, chunks, array.shape, strict=True)
+    )
+    part = array[region]
+    if part.shape == tuple(chunks):
+        return np.ascontiguousarray(part, dtype=target)
+    block = np.zeros(chunks, dtype=target)
+    block[tuple(slice(0, n) for n in part.shape)] = part
+    return block
+
+
+def _workers() -> int:
+    return max(1, min(4, os.cpu_count() or 1))
+
+
+def chunk_digests(
+    array: np.ndarray, chunks: tuple[int, ...], dtype: np.dtype[Any] | None = None
+) -> list[str]:
+    """The SHA-256 of every chunk of ``array`` as `ChunkStore.write` stores it (as
+    ``dtype``), in `chunk_grid` order, on threads (hashlib and NumPy's copies release
+    the GIL): what an upload hashes once for its id and for its row's checksums."""
+    grid = chunk_grid(array.shape, chunks)
+    with ThreadPoolExecutor(_workers(), thread_name_prefix="chunk-sha") as pool:
+        return list(pool.map(lambda index: _sha256(chunk_bytes(array, chunks, index, dtype)), grid))
+
+
+def _chunk_key(name: str, index: tuple[int, ...]) -> str:
+    return "/".join((name, "c", *(str(i) for i in index)))
+
+
 def _write_arrays(
-    group: zarr.Group, arrays: Iterable[tuple[str, np.ndarray, tuple[int, ...]]]
+    group: zarr.Group,
+    arrays: Iterable[tuple[str, np.ndarray, tuple[int, ...]]],
+    put: Callable[[str, np.ndarray], None],
+    checksums: dict[str, str],
+    digests: Mapping[str, list[str]],
 ) -> None:
+    """Create each array's document through Zarr, then write its chunks' bytes with
+    ``put`` on threads; a chunk's SHA-256 is taken from ``digests`` (computed from the
+    same bytes, `chunk_digests`) or computed."""
     for name, array, chunks in arrays:
-        target = group.create_array(
+        group.create_array(
             name,
             shape=array.shape,
             dtype=array.dtype,
@@ -307,4 +388,26 @@ def _write_arrays(
             fill_value=0,
             config={"write_empty_chunks": True},
         )
-        target[...] = array
+        checksums.update(_write_chunks(name, array, chunks, put, digests.get(name)))
+
+
+def _write_chunks(
+    name: str,
+    array: np.ndarray,
+    chunks: tuple[int, ...],
+    put: Callable[[str, np.ndarray], None],
+    known: list[str] | None,
+) -> list[tuple[str, str]]:
+    """Write every chunk of one array on threads; (key, SHA-256) of each."""
+    grid = chunk_grid(array.shape, chunks)
+    if known is not None and len(known) != len(grid):
+        raise StorageError(f"{len(known)} digests for the {len(grid)} chunks of {name}")
+
+    def write(position: int) -> tuple[str, str]:
+        data = chunk_bytes(array, chunks, grid[position])
+        key = _chunk_key(name, grid[position])
+        put(key, data)
+        return key, known[position] if known is not None else _sha256(data)
+
+    with ThreadPoolExecutor(_workers(), thread_name_prefix="chunk-write") as pool:
+        return list(pool.map(write, range(len(grid))))
