@@ -21,7 +21,8 @@ Upload to view (``--upload-side``, default 4899: 24 Mpx, 7 uint16 frames as one
 ``application/x-npy`` body, on the real server): the seconds from the start of
 ``POST /v1/objects`` to its 201, to the first full-resolution relit tile served, and to
 the last level of the pyramid served (``503 level-not-built`` polled every 50 ms): what
-the 201 waited for before the pyramid was built behind it (`service.objects.building`).
+the 201 waited for before the pyramid was built behind it (`service.objects.building`),
+each beside the server's CPU seconds, then the same upload again (200, nothing written).
 ``--upload-side 0`` skips it; ``--before DIR`` runs the same upload on a server started
 from another checkout (``git archive REV | tar -x -C DIR``), in the same run.
 """
@@ -44,6 +45,7 @@ from typing import Any
 import httpx
 import imagecodecs
 import numpy as np
+import psutil
 import tifffile
 from fastapi.testclient import TestClient
 
@@ -127,6 +129,7 @@ def _upload_to_view(body: bytes, tree: str | None = None) -> list[float]:
     ):
         rig = client.post("/v1/rigs", json=patent_rig()).json()["id"]
         estimator = client.post(f"/v1/rigs/{rig}/estimators", json=_WIENER).json()["id"]
+        cpu = _server_cpu(server.process.pid)  # type: ignore[union-attr]
         start = time.perf_counter()
         response = client.post(
             "/v1/objects",
@@ -135,6 +138,7 @@ def _upload_to_view(body: bytes, tree: str | None = None) -> list[float]:
             headers={"content-type": "application/x-npy"},
         )
         created = time.perf_counter() - start
+        created_cpu = _server_cpu(server.process.pid) - cpu  # type: ignore[union-attr]
         if response.status_code != 201:
             raise SystemExit(f"upload failed: {response.status_code} {response.text[:300]}")
         top = response.json()["max_level"]
@@ -143,12 +147,33 @@ def _upload_to_view(body: bytes, tree: str | None = None) -> list[float]:
         if first.status_code != 200:
             raise SystemExit(f"first tile failed: {first.status_code} {first.text[:300]}")
         viewed = time.perf_counter() - start
+        viewed_cpu = _server_cpu(server.process.pid) - cpu  # type: ignore[union-attr]
         while (last := client.get(f"{tiles}/{top - 1}/0/0.png")).status_code == 503:
             time.sleep(0.05)
         if last.status_code != 200:
             raise SystemExit(f"level {top - 1} failed: {last.status_code} {last.text[:300]}")
         built = time.perf_counter() - start
-    return [created, viewed, built]
+        again = time.perf_counter()
+        repeat = client.post(
+            "/v1/objects",
+            content=body,
+            params={"estimator_id": estimator},
+            headers={"content-type": "application/x-npy"},
+        )
+        if repeat.status_code != 200:
+            raise SystemExit(f"re-upload failed: {repeat.status_code} {repeat.text[:300]}")
+        again = time.perf_counter() - again
+    return [created, created_cpu, viewed, viewed_cpu, built, again]
+
+
+def _server_cpu(pid: int) -> float:
+    """CPU seconds (user and system, every thread) of the server and its children."""
+    process = psutil.Process(pid)
+    total = 0.0
+    for each in (process, *process.children(recursive=True)):
+        times = each.cpu_times()
+        total += times.user + times.system
+    return total
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -174,10 +199,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"upload to view: {args.upload_side} x {args.upload_side} px "
             f"({args.upload_side**2 / 1e6:.1f} Mpx) x 7 uint16 .npy body, one worker"
         )
-        print("| server | to the 201 (s) | to the first full-resolution tile | to every level |")
-        print("|---|---|---|---|")
-        for name, (created, viewed, built) in runs:
-            print(f"| {name} | {created:.2f} | {viewed:.2f} | {built:.2f} |")
+        print(
+            "| server | to the 201 (s) | server CPU s | to the first full-resolution tile "
+            "| server CPU s | to every level | the same upload again (200) |"
+        )
+        print("|---|---|---|---|---|---|---|")
+        for name, (created, created_cpu, viewed, viewed_cpu, built, again) in runs:
+            print(
+                f"| {name} | {created:.2f} | {created_cpu:.2f} | {viewed:.2f} | "
+                f"{viewed_cpu:.2f} | {built:.2f} | {again:.2f} |"
+            )
+        print(f"load average at the end: {os.getloadavg()[0]:.1f} (2 cores)")
     if args.skip_tiles:
         return 0
     images, dark = _stack(args.size, args.seed)

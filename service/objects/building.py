@@ -4,7 +4,7 @@ An upload (`service.objects.service.create_object`) writes part of its pyramid
 (`service.objects.pyramid`) before its row is stored: full resolution, the exposure
 level (the one of at most 256 px a side that ``scale=auto`` measures, computed in one
 pass, `pyramid.direct_level`) and the levels below it. The row names those and the
-SHA-256 of their chunks only. The levels in between are then built here, on a thread,
+checksums of their chunks only. The levels in between are then built here, on a thread,
 finest first: each is written
 under an array name unique to its build, and only then named by the row (one compare
 and set, `service.storage.base.Store.update_object`), so no request ever reads a level

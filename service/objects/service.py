@@ -5,7 +5,7 @@ dark-subtracted, flat-fielded, in the rig's pixel units) with the estimator that
 it. Its pixels are kept as a deep-zoom pyramid of chunked Zarr arrays
 (`service.storage.chunks`), one array per level, ``(h, w, C, m)`` in 256 x 256 tiles
 (level ``max_level`` full resolution, each level below the 2 x 2 mean of the one above);
-its row in the store holds the metadata and every chunk's SHA-256.
+its row in the store holds the metadata and every chunk's checksum.
 
 Offers:
 
@@ -140,7 +140,7 @@ def object_id_of(estimator_id: str, v: np.ndarray, digests: list[str] | None = N
     """Content id of an object: SHA-256 of its estimator id, shape and values.
 
     The values are hashed chunk by chunk (`service.storage.chunks.chunk_digests`, the
-    SHA-256 of each 256 x 256 chunk, on threads) as `id_values` gives: the id does not
+    checksum of each 256 x 256 chunk, on threads) as `id_values` gives: the id does not
     depend on how they are kept, and an upload whose values are stored in that dtype
     hashes its pixels once, for its id and its row's checksums alike.
 
@@ -165,7 +165,7 @@ def object_id_of(estimator_id: str, v: np.ndarray, digests: list[str] | None = N
     head = {"estimator_id": estimator_id, "shape": list(v.shape), "values": values.str}
     digest = hashlib.sha256(canonical_json({**head, "chunks": list(chunks)}))
     for chunk in digests:
-        digest.update(bytes.fromhex(chunk))
+        digest.update(chunk.encode("ascii"))
     return digest.hexdigest()
 
 
@@ -493,7 +493,7 @@ def store_object(
     ``(stored, created)`` as `create_object`.
     """
     store, chunks = catalogue.store, catalogue.chunks
-    # full resolution is hashed once, chunk by chunk on threads: its chunks' SHA-256 are
+    # full resolution is hashed once, chunk by chunk on threads: its chunks' checksums are
     # its row's checksums and give the id, so a re-upload is known before anything is
     # written (then nothing is)
     layout = (TILE_SIZE, TILE_SIZE, *stored_v.shape[2:])

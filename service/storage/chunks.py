@@ -4,15 +4,15 @@ An object's pixels (its normalised stack and the pyramid of its reduced levels) 
 large for database rows. They live as a Zarr v3 group per object under a chunk root that
 is a local directory (default ``DATA_DIR/objects``) or any fsspec URL (``file://``,
 ``s3://``, ``memory://`` ...), so replicas can share it; the store row
-(`service.storage.base.StoredObject`) points at the group and keeps the SHA-256 of every
-key written (metadata documents and chunks).
+(`service.storage.base.StoredObject`) points at the group and keeps the checksum (BLAKE3,
+`digest_of`; SHA-256 in rows written before) of every key written (metadata documents and chunks).
 
 - `ChunkStore(root)`: the root. ``write(location, arrays)`` writes one group and returns
   the checksums; ``open(location, checksums, owner)`` gives read-only Zarr arrays whose
   every read is verified against them (a mismatch, a missing chunk or an unexpected key
   raises `IntegrityError` naming the object and the key); ``delete(location)`` removes
   a group; ``locations()`` lists the groups under the root (for `sweep`).
-- `chunk_digests(array, chunks)`: the SHA-256 of every chunk as `write` stores it, on
+- `chunk_digests(array, chunks)`: the checksum of every chunk as `write` stores it, on
   threads, so an upload hashes its pixels once (its id and its row's checksums);
   `chunk_grid`, `chunk_bytes`: the chunks and their bytes (Zarr v3, uncompressed: the
   chunks are written as those bytes, their documents by Zarr).
@@ -40,6 +40,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import blake3
 import fsspec
 import numpy as np
 import zarr
@@ -68,12 +69,25 @@ def _check_location(location: str) -> str:
     return location
 
 
-def _sha256(data: np.ndarray) -> str:
-    return hashlib.sha256(data).hexdigest()
+#: The prefix of a BLAKE3 checksum; a bare 64-digit one is a SHA-256 (rows of before).
+BLAKE3_PREFIX = "blake3:"
+
+
+def digest_of(data: Any) -> str:
+    """The checksum of a key's bytes: BLAKE3 (SIMD, ten times SHA-256's rate on a core
+    without SHA instructions), as ``blake3:`` and 64 hex digits."""
+    return BLAKE3_PREFIX + blake3.blake3(memoryview(data).cast("B")).hexdigest()
+
+
+def _matches(data: Any, expected: str) -> bool:
+    """Whether bytes have a recorded checksum (BLAKE3, or SHA-256 for rows of before)."""
+    if expected.startswith(BLAKE3_PREFIX):
+        return digest_of(data) == expected
+    return hashlib.sha256(data).hexdigest() == expected
 
 
 class _ChecksummedStore(WrapperStore[Store]):
-    """A Zarr store that records the SHA-256 of every key written, or verifies every read.
+    """A Zarr store that records the checksum of every key written, or verifies every read.
 
     Writing: ``checksums`` is filled. Reading (``verify=True``): a key present in
     ``checksums`` must be present with the same digest; a key absent from it must be
@@ -92,8 +106,8 @@ class _ChecksummedStore(WrapperStore[Store]):
         )
 
     async def set(self, key: str, value: Buffer) -> None:
-        # on a thread: Zarr writes chunks concurrently, and hashlib releases the GIL
-        digest = await asyncio.to_thread(_sha256, value.as_numpy_array())
+        # on a thread: Zarr writes documents concurrently, and hashing releases the GIL
+        digest = await asyncio.to_thread(digest_of, value.as_numpy_array())
         self._checksums[key] = digest
         await self._store.set(key, value)
 
@@ -113,9 +127,10 @@ class _ChecksummedStore(WrapperStore[Store]):
                 raise IntegrityError(
                     "object", self._owner, key, "a key that was never written is present"
                 )
-            if hashlib.sha256(value.as_numpy_array()).hexdigest() != expected:
+            if not _matches(value.as_numpy_array(), expected):
+                kind = "BLAKE3" if expected.startswith(BLAKE3_PREFIX) else "SHA-256"
                 raise IntegrityError(
-                    "object", self._owner, key, "its SHA-256 does not match the stored one"
+                    "object", self._owner, key, f"its {kind} checksum does not match the stored one"
                 )
         return value
 
@@ -168,7 +183,7 @@ class ChunkStore:
         attributes: Mapping[str, Any] | Callable[[], Mapping[str, Any]] | None = None,
         digests: Mapping[str, list[str]] | None = None,
     ) -> dict[str, str]:
-        """Write one group of arrays and return the SHA-256 of every key written.
+        """Write one group of arrays and return the checksum of every key written.
 
         Parameters
         ----------
@@ -187,7 +202,7 @@ class ChunkStore:
         Returns
         -------
         dict of str to str
-            Key -> hex SHA-256, for `open`.
+            Key -> checksum (`digest_of`), for `open`.
         """
         checksums: dict[str, str] = {}
         store = _ChecksummedStore(self._base(location, False), checksums, location, False)
@@ -201,7 +216,7 @@ class ChunkStore:
     def add(
         self, location: str, arrays: Iterable[tuple[str, np.ndarray, tuple[int, ...]]]
     ) -> dict[str, str]:
-        """Write more arrays into a written group; the SHA-256 of every key written.
+        """Write more arrays into a written group; the checksum of every key written.
 
         Readers verify against the row's checksums, so arrays added here stay invisible
         until their checksums are stored with the row (`Store.update_object`).
@@ -356,12 +371,16 @@ def _workers() -> int:
 def chunk_digests(
     array: np.ndarray, chunks: tuple[int, ...], dtype: np.dtype[Any] | None = None
 ) -> list[str]:
-    """The SHA-256 of every chunk of ``array`` as `ChunkStore.write` stores it (as
-    ``dtype``), in `chunk_grid` order, on threads (hashlib and NumPy's copies release
+    """The checksum (`digest_of`) of every chunk of ``array`` as `ChunkStore.write` stores it (as
+    ``dtype``), in `chunk_grid` order, on threads (hashing and NumPy's copies release
     the GIL): what an upload hashes once for its id and for its row's checksums."""
     grid = chunk_grid(array.shape, chunks)
-    with ThreadPoolExecutor(_workers(), thread_name_prefix="chunk-sha") as pool:
-        return list(pool.map(lambda index: _sha256(chunk_bytes(array, chunks, index, dtype)), grid))
+
+    def digest(index: tuple[int, ...]) -> str:
+        return digest_of(chunk_bytes(array, chunks, index, dtype))
+
+    with ThreadPoolExecutor(_workers(), thread_name_prefix="chunk-hash") as pool:
+        return list(pool.map(digest, grid))
 
 
 def _chunk_key(name: str, index: tuple[int, ...]) -> str:
@@ -376,7 +395,7 @@ def _write_arrays(
     digests: Mapping[str, list[str]],
 ) -> None:
     """Create each array's document through Zarr, then write its chunks' bytes with
-    ``put`` on threads; a chunk's SHA-256 is taken from ``digests`` (computed from the
+    ``put`` on threads; a chunk's checksum is taken from ``digests`` (computed from the
     same bytes, `chunk_digests`) or computed."""
     for name, array, chunks in arrays:
         group.create_array(
@@ -398,7 +417,7 @@ def _write_chunks(
     put: Callable[[str, np.ndarray], None],
     known: list[str] | None,
 ) -> list[tuple[str, str]]:
-    """Write every chunk of one array on threads; (key, SHA-256) of each."""
+    """Write every chunk of one array on threads; (key, checksum) of each."""
     grid = chunk_grid(array.shape, chunks)
     if known is not None and len(known) != len(grid):
         raise StorageError(f"{len(known)} digests for the {len(grid)} chunks of {name}")
@@ -407,7 +426,7 @@ def _write_chunks(
         data = chunk_bytes(array, chunks, grid[position])
         key = _chunk_key(name, grid[position])
         put(key, data)
-        return key, known[position] if known is not None else _sha256(data)
+        return key, known[position] if known is not None else digest_of(data)
 
     with ThreadPoolExecutor(_workers(), thread_name_prefix="chunk-write") as pool:
         return list(pool.map(write, range(len(grid))))

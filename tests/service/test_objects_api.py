@@ -587,7 +587,7 @@ class TestTiles:
         data = bytearray(chunk.read_bytes())
         data[1000] ^= 0xFF
         chunk.write_bytes(bytes(data))
-        body = _problem(_tile(client, object_id, 9, 1, 0, theta_deg=5), 500, object_id, "SHA-256")
+        body = _problem(_tile(client, object_id, 9, 1, 0, theta_deg=5), 500, object_id, "BLAKE3")
         assert body["title"] == "Internal server error"
         assert _tile(client, object_id, 9, 0, 0, theta_deg=5).status_code == 200
 

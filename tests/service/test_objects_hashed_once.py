@@ -1,7 +1,7 @@
 """HTTP tests of an upload that hashes its pixels once (real files, real store).
 
 Full resolution's chunks are hashed before anything is written
-(`service.storage.chunks.chunk_digests`): their SHA-256 are the row's checksums and give
+(`service.storage.chunks.chunk_digests`, BLAKE3): they are the row's checksums and give
 the object's id (`service.objects.service.object_id_of`), so an upload of a stored
 object answers 200 without writing a chunk, and the chunks written are the bytes that
 were hashed (what Zarr reads back, edge chunks padded as Zarr pads them).
@@ -19,7 +19,7 @@ import numpy as np
 import zarr
 from numpy.testing import assert_allclose
 
-from service.storage.chunks import ChunkStore
+from service.storage.chunks import BLAKE3_PREFIX, ChunkStore, digest_of
 from tests.service._images_synthetic import ESTIMATOR_ID, object_fixtures
 from tests.service._images_synthetic import open_object_client as _open
 from tests.service._images_synthetic import upload_object as _upload
@@ -27,6 +27,8 @@ from tests.service._images_synthetic import upload_object as _upload
 #: 600 x 520: full resolution is 3 x 3 chunks, the last row and column partial.
 HEIGHT, WIDTH = 520, 600
 MAX_LEVEL = 10
+#: Polls of the level built behind (a bound, not a timing).
+POLLS = 600
 
 scene, estimator, client = object_fixtures(HEIGHT, WIDTH)
 
@@ -67,6 +69,29 @@ class _CountedWrites:
 
 
 class TestHashedOnce:
+    def test_rows_of_before_with_sha256_checksums_are_still_verified(self, client, scene, data_dir):
+        object_id = _upload_frames(client, scene.raw).json()["id"]
+        for _ in range(POLLS):  # the pyramid built behind: the row changes no more
+            if client.get(f"/v1/objects/{object_id}/tiles/9/0/0.png").status_code == 200:
+                break
+            time.sleep(0.2)
+        store = client.app.state.store
+        row = store.get_object(object_id)
+        assert all(value.startswith(BLAKE3_PREFIX) for value in row.checksums.values())
+        group = data_dir / "objects" / row.location
+        sha256 = {k: hashlib.sha256((group / k).read_bytes()).hexdigest() for k in row.checksums}
+        assert store.update_object(object_id, row.metadata, row.metadata, sha256)
+        client.app.state.objects.invalidate(object_id)
+        tile = f"/v1/objects/{object_id}/tiles/{MAX_LEVEL}"
+        assert client.get(f"{tile}/0/0.png").status_code == 200
+        chunk = group / f"level_{MAX_LEVEL}" / "c" / "1" / "0" / "0" / "0"
+        data = bytearray(chunk.read_bytes())
+        data[7] ^= 0xFF
+        chunk.write_bytes(bytes(data))
+        damaged = client.get(f"{tile}/0/1.png")
+        assert damaged.status_code == 500 and "SHA-256" in damaged.text, damaged.text
+        assert client.get(f"{tile}/1/0.png").status_code == 200
+
     def test_a_re_upload_answers_200_without_writing_a_chunk(
         self, client, scene, data_dir, monkeypatch
     ):
@@ -95,7 +120,7 @@ class TestHashedOnce:
             group = data_dir / "objects" / row.location
             assert row.location.startswith(row.id)  # the id is known before the group
             for key, digest in row.checksums.items():
-                assert hashlib.sha256((group / key).read_bytes()).hexdigest() == digest, key
+                assert digest_of((group / key).read_bytes()) == digest, key
             full = zarr.open_group(str(group), mode="r")[f"level_{MAX_LEVEL}"][...]
             assert full.shape == (HEIGHT, WIDTH, 1, scene.raw.shape[0])
             if "frames_dtype" in row.metadata:  # the frames as they came
