@@ -79,7 +79,7 @@ from models.reflectance import (
     parameter_combinations,
     unit_vectors,
 )
-from models.reflectance.hemisphere import add_materials_normals, ray_scales
+from models.reflectance.hemisphere import NormalRays, Term, add_terms
 
 __all__ = [
     "MAX_COUNT",
@@ -96,6 +96,7 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
+
 
 MAX_LOBES = 3
 """A layered set has at most one diffuse and two specular lobes."""
@@ -220,23 +221,23 @@ class SampleSet:
         c = unit_vectors(camera, "the camera direction")
         if c.shape != (3,):
             raise ShapeError(f"the camera direction must be one (3,) vector, got shape {c.shape}")
-        _, cosine = ray_scales(w, n, c)  # (K, n): the same for every material
-        out = np.zeros((self.count, *cosine.shape))
-        self._add_rows(out, w, n, c, cosine)
+        rays = NormalRays(w, n, c)
+        out = np.zeros((self.count, n.shape[0], w.shape[0]))
+        add_terms(out, self._terms(), rays, rays.cosine)
         return out.reshape(-1, w.shape[0])
 
-    def _add_rows(self, out: Array, light: Array, normals: Array, camera: Array,
-                  scale: Array) -> None:  # fmt: skip
-        """Add the set's ``rho scale`` to `out` ((N, K, n), material-major), in place:
-        ``scale`` the (K, n) `models.reflectance.hemisphere.ray_scales` of the rays."""
-        rho = self.evaluate_directions(light, normals, camera)
-        out += rho.reshape(out.shape) * scale
+    def _terms(self) -> list[Term]:
+        """The set's materials as `Term` values (the families evaluated on 3-D rays)."""
+        raise InvalidInputError(
+            f"a {type(self).__name__} is given on its grid only and cannot be evaluated on "
+            "hemisphere directions"
+        )
 
     def _directions_by_rows(self, light: Array, normals: Array, camera: Array) -> Array:
-        """`evaluate_directions` through `_add_rows` (the rays' ``visible`` as the scale)."""
-        visible, _ = ray_scales(light, normals, camera)
-        out = np.zeros((self.count, *visible.shape))
-        self._add_rows(out, light, normals, camera, visible)
+        """`evaluate_directions` through `_terms` (the rays' ``visible`` as the scale)."""
+        rays = NormalRays(light, normals, camera)
+        out = np.zeros((self.count, normals.shape[0], light.shape[0]))
+        add_terms(out, self._terms(), rays, rays.visible)
         return out.reshape(-1, light.shape[0])
 
     def to_spec(self) -> dict[str, Any]:
@@ -332,10 +333,8 @@ class GridSet(SampleSet):
     def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
         return self._directions_by_rows(light, normals, camera)
 
-    def _add_rows(self, out: Array, light: Array, normals: Array, camera: Array,
-                  scale: Array) -> None:  # fmt: skip
-        combos = self._combos  # type: ignore[attr-defined]
-        add_materials_normals(out, self.family, light, normals, camera, combos, scale)
+    def _terms(self) -> list[Term]:
+        return [_term(0, self.count, self.family, self._combos)]  # type: ignore[attr-defined]
 
     def to_spec(self) -> dict[str, Any]:
         return {
@@ -410,10 +409,8 @@ class RandomSet(SampleSet):
     def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
         return self._directions_by_rows(light, normals, camera)
 
-    def _add_rows(self, out: Array, light: Array, normals: Array, camera: Array,
-                  scale: Array) -> None:  # fmt: skip
-        params = self.parameters()
-        add_materials_normals(out, self.family, light, normals, camera, params, scale)
+    def _terms(self) -> list[Term]:
+        return [_term(0, self.count_, self.family, self.parameters())]
 
     def to_spec(self) -> dict[str, Any]:
         return {
@@ -540,10 +537,9 @@ class LayeredSet(SampleSet):
     def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
         return self._directions_by_rows(light, normals, camera)
 
-    def _add_rows(self, out: Array, light: Array, normals: Array, camera: Array,
-                  scale: Array) -> None:  # fmt: skip
-        for lobe, values in zip(self.lobes, self.parameters(), strict=True):
-            add_materials_normals(out, lobe.family, light, normals, camera, values, scale)
+    def _terms(self) -> list[Term]:
+        return [_term(0, self.count_, lobe.family, values)
+                for lobe, values in zip(self.lobes, self.parameters(), strict=True)]  # fmt: skip
 
     def to_spec(self) -> dict[str, Any]:
         return {
@@ -587,12 +583,13 @@ class PriorSet(SampleSet):
     def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
         return self._directions_by_rows(light, normals, camera)
 
-    def _add_rows(self, out: Array, light: Array, normals: Array, camera: Array,
-                  scale: Array) -> None:  # fmt: skip
-        start = 0
+    def _terms(self) -> list[Term]:
+        terms, start = [], 0
         for _, s in self.components:
-            s._add_rows(out[start : start + s.count], light, normals, camera, scale)
+            terms += [(start + first, count, family, params)
+                      for first, count, family, params in s._terms()]  # fmt: skip
             start += s.count
+        return terms
 
     def brdfs(self, grid: AngleGrid, view_deg: float) -> Array:
         return np.concatenate([s.brdfs(grid, view_deg) for _, s in self.components])
@@ -655,6 +652,9 @@ class NormalsSet(SampleSet):
     def evaluate_directions(self, light: Array, normals: Array, camera: Array) -> Array:
         raise InvalidInputError("a sample set with normals has its own: use fields")
 
+    def _terms(self) -> list[Term]:
+        raise InvalidInputError("a sample set with normals has its own: use fields")
+
     def fields(
         self,
         directions: ArrayLike,
@@ -667,6 +667,11 @@ class NormalsSet(SampleSet):
 
     def to_spec(self) -> dict[str, Any]:
         return {**self.base.to_spec(), "normals": self.normals}
+
+
+def _term(first: int, count: int, family: ReflectanceFamily, params: Mapping[str, Any]) -> Term:
+    values = {k: np.broadcast_to(np.asarray(v, np.float64), (count,)) for k, v in params.items()}
+    return (first, count, family, values)
 
 
 def _lobe_from_spec(spec: object, index: int) -> Lobe:

@@ -357,9 +357,11 @@ class TrainingInput:
         ranges that bound the fit.
     families : tuple of str, optional
         The families to choose from with ``family="auto"``.
-    components : tuple of (str, (N_k, n) ndarray), optional
-        Labelled sample sets on the rig's domain: a `Training.mixes_sets` method trains
-        one component per set, the others pool them.
+    components : tuple of (str, (N_k, n) ndarray or SampleRows), optional
+        Labelled sample sets on the rig's domain, as vectors or as
+        `models.sample_rows.SampleRows` (made when a method asks: ``wiener`` and
+        ``wiener_affine`` on a large domain sum them block by block): a
+        `Training.mixes_sets` method trains one component per set, the others pool them.
     split : int, optional
         A `Training.mixes_sets` method with one set: split it into this many components.
     weights : tuple of float, optional
@@ -377,7 +379,7 @@ class TrainingInput:
     family: str | None = None
     parameters: Mapping[str, Sequence[float]] | None = None
     families: tuple[str, ...] | None = None
-    components: tuple[tuple[str, NDArray[np.float64]], ...] | None = None
+    components: tuple[tuple[str, Any], ...] | None = None
     split: int | None = None
     weights: tuple[float, ...] | None = None
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -27,6 +28,7 @@ from numpy.typing import NDArray
 
 from models.errors import IllConditionedError, InvalidInputError
 from models.estimators.linear import Estimator
+from models.estimators.moments import sample_moments
 from models.estimators.prior import _prior
 from models.estimators.solve import (
     MAX_CONDITION_INVERSE,
@@ -173,7 +175,7 @@ def _mmse_estimator(
             f"{method} learns from training samples: give samples, an (N, n) array of BRDFs "
             "on the grid"
         )
-    if samples.shape[1] > FULL_COVARIANCE_MAX_N:
+    if H.shape[1] > FULL_COVARIANCE_MAX_N:
         return _mmse_estimator_large(method, H, samples, noise, angles_deg, centred)
     prior = _prior(samples, centred)
     assert prior is not None
@@ -209,7 +211,11 @@ H S = G^t F / N and H S H^t = G^t G / N with G = F H^t (centred: G - <G>), about
 diag(S) - diag(W H S) that ``predicted_rmse`` and ``error_std`` are made of."""
 
 _BLOCK_ROWS = 4096
-"""Samples per block of diag(C) (bounds the temporary of the centred samples)."""
+"""Samples per block of the residuals of `_direct_error_diagonal`."""
+
+STREAMED = frozenset({"wiener", "wiener_affine"})
+"""The methods that train on a large domain from the samples' sums alone
+(`models.estimators.moments`): they take `models.sample_rows.SampleRows` as they are."""
 
 
 def _seen_through(samples: NDArray[np.float64], H: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -224,32 +230,29 @@ def _seen_through(samples: NDArray[np.float64], H: NDArray[np.float64]) -> NDArr
 def _mmse_estimator_large(
     method: str,
     H: NDArray[np.float64],
-    samples: NDArray[np.float64],
+    samples: Any,
     noise: NoiseModel,
     angles_deg: NDArray[np.float64],
     centred: bool,
 ) -> Estimator:
     """`_mmse_estimator` for n > `FULL_COVARIANCE_MAX_N`: the same W and b, the error
-    covariance's diagonal (n,) only."""
-    N, m = samples.shape[0], H.shape[0]
-    mu = samples.mean(axis=0)
-    G = _seen_through(samples, H)  # (N, m): H rho of every sample
-    R_v = G.T @ G / N  # H R H^t
+    covariance's diagonal (n,) only, from the samples' `models.estimators.moments`
+    (an (N, n) array or `models.sample_rows.SampleRows`, summed block by block)."""
+    moments = sample_moments(samples, H)
+    N, m = moments.count, H.shape[0]
+    mu, seen = moments.mean, moments.seen_mean
+    C_v = moments.seen_squares / N  # H C H^t
+    R_v = C_v + np.outer(seen, seen)  # H R H^t
     # relative noise needs diag(H R H^t) only: the noise models' covariance of the
     # identity system with R_v is theirs of (H, R)
     R_nn = noise.covariance(np.eye(m), R_v)
-    if centred:
-        G -= G.mean(axis=0)  # sum of rows 0: G^t F = G^t (F - 1 mu^t)
-        variance = np.zeros(samples.shape[1])
-        for start in range(0, N, _BLOCK_ROWS):
-            block = samples[start : start + _BLOCK_ROWS] - mu
-            variance += np.einsum("ij,ij->j", block, block)
-        variance /= N  # diag(C)
-    else:
-        variance = np.einsum("ij,ij->j", samples, samples) / N  # diag(R)
-    HS = G.T @ samples / N  # (m, n)
+    HS = moments.cross / N  # H C (m, n)
+    variance = moments.squares / N  # diag(C)
+    if not centred:  # R = C + mu mu^t
+        HS = HS + np.outer(seen, mu)
+        variance = variance + mu * mu
     _, name, zero_row = _mmse_words(HS, centred)
-    X, condition = _solve_spd((G.T @ G / N if centred else R_v) + R_nn, HS, name, zero_row)
+    X, condition = _solve_spd((C_v if centred else R_v) + R_nn, HS, name, zero_row)
     W = X.T
     b = mu - W @ (H @ mu) if centred else np.zeros(H.shape[1])
     E_diagonal = variance - np.einsum("ij,ji->i", W, HS)

@@ -23,11 +23,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from models._validation import finite_array, matrix
 from models.domain import is_hemisphere, training_samples
-from models.errors import IllConditionedError, InvalidInputError, UnknownNameError
+from models.errors import IllConditionedError, InvalidInputError, ShapeError, UnknownNameError
 from models.estimators.kinds import Training, TrainingInput, TrainingRig, register_training
 from models.estimators.kmeans import _split
 from models.estimators.linear import Estimator
-from models.estimators.methods import FULL_COVARIANCE_MAX_N, METHODS
+from models.estimators.methods import FULL_COVARIANCE_MAX_N, METHODS, STREAMED
 from models.estimators.mixture import MAX_COMPONENTS, MixtureEstimator
 from models.estimators.prior import _angles, _prior, _samples
 from models.estimators.solve import (
@@ -43,6 +43,7 @@ from models.grid import AngleGrid
 from models.lights import PointLight, PointLights
 from models.noise import NoiseModel, noise_from_spec
 from models.reflectance import sample_brdfs
+from models.sample_rows import SampleRows
 from models.sample_sets import sample_set
 
 __all__ = ["train"]
@@ -68,8 +69,11 @@ def train(
         ``wiener_mixture``.
     H : (m, n) array_like
         The system matrix.
-    samples : (N, n) array_like, or sequence of (N_k, n) array_like, optional
-        Training BRDFs on the grid. Required by the Wiener methods; for the others they
+    samples : (N, n) array_like or SampleRows, or a sequence of them, optional
+        Training BRDFs on the grid (`models.sample_rows.SampleRows`: rows made when
+        asked; ``wiener`` and ``wiener_affine`` on a domain of more than
+        `FULL_COVARIANCE_MAX_N` sum them block by block, never holding them all).
+        Required by the Wiener methods; for the others they
         are the prior of the predicted error (without them only the noise term is
         predicted and ``summary["prior"]`` is ``"none"``). For ``wiener_mixture``: a
         sequence of K sets, one component each, or one set split into `components`.
@@ -126,6 +130,10 @@ def train(
     if method == "wiener_mixture":
         H = matrix(H, "system matrix H")
         n = H.shape[1]
+        if isinstance(samples, SampleRows):
+            samples = samples.array()
+        elif isinstance(samples, Sequence) and not isinstance(samples, np.ndarray):
+            samples = [s.array() if isinstance(s, SampleRows) else s for s in samples]
         sets = _component_samples(samples, n, components)
         if labels is None:
             labels = [f"component {k}" for k in range(len(sets))]
@@ -147,6 +155,14 @@ def train(
         raise InvalidInputError(f"{', '.join(given)} apply to wiener_mixture only, not {method}")
     H = matrix(H, "system matrix H")
     n = H.shape[1]
+    if isinstance(samples, SampleRows):
+        if samples.n != n:
+            raise ShapeError(
+                f"the training rows have {samples.n} values each but H has {n} columns"
+            )
+        if method in STREAMED and n > FULL_COVARIANCE_MAX_N:  # summed as they are made
+            return trainer(H, samples, noise_from_spec(noise), _angles(angles_deg, n))
+        samples = samples.array()
     return trainer(H, _samples(samples, n), noise_from_spec(noise), _angles(angles_deg, n))
 
 
@@ -335,12 +351,17 @@ def _grid_angles(rig: TrainingRig) -> NDArray[np.float64] | None:
     return None if is_hemisphere(rig.domain) else rig.domain.degrees
 
 
-def _pooled(rig: TrainingRig, given: TrainingInput) -> NDArray[np.float64] | None:
-    """The one sample set of a pooling method: every set, a grid on the domain, or vectors."""
+def _pooled(rig: TrainingRig, given: TrainingInput) -> NDArray[np.float64] | SampleRows | None:
+    """The one sample set of a pooling method: every set, a grid on the domain, or vectors
+    (sets given as `SampleRows` pool into one, made when asked: no copy of a dome's
+    prior, 1.9 GB)."""
     if given.components is not None:
-        if len(given.components) == 1:
-            return given.components[0][1]  # no copy of one set (1.9 GB for a dome's prior)
-        return np.concatenate([vectors for _, vectors in given.components])
+        parts = [vectors for _, vectors in given.components]
+        if len(parts) == 1:
+            return parts[0]
+        if all(isinstance(part, SampleRows) for part in parts):
+            return SampleRows.pooled(parts)
+        return np.concatenate([_vectors(part) for part in parts])
     if given.samples is None and given.parameters is not None:
         assert given.family is not None
         if is_hemisphere(rig.domain):
@@ -350,9 +371,16 @@ def _pooled(rig: TrainingRig, given: TrainingInput) -> NDArray[np.float64] | Non
     return given.samples
 
 
+def _vectors(samples: Any) -> Any:
+    """Rows made into one array (`SampleRows.array`); anything else as it is."""
+    return samples.array() if isinstance(samples, SampleRows) else samples
+
+
 def _linear(method: str) -> Training:
     def fit(rig: TrainingRig, given: TrainingInput) -> Any:
         samples = _pooled(rig, given)
+        if _near(rig, method):  # each pixel's own estimator needs every sample
+            samples = _vectors(samples)
         estimator = train(method, rig.H, samples, given.noise, _grid_angles(rig))
         assert isinstance(estimator, Estimator)
         return _across_image(rig, estimator, samples, given)
@@ -368,12 +396,12 @@ def _fit_mixture(rig: TrainingRig, given: TrainingInput) -> Estimator | MixtureE
     if given.split:
         ((label, pooled),) = given.components
         labels = [label] if given.split == 1 else [f"{label} {k}" for k in range(given.split)]
-        return train("wiener_mixture", rig.H, pooled, given.noise, angles,
+        return train("wiener_mixture", rig.H, _vectors(pooled), given.noise, angles,
                      components=given.split, labels=labels)  # fmt: skip
     return train(
         "wiener_mixture",
         rig.H,
-        [vectors for _, vectors in given.components],
+        [_vectors(vectors) for _, vectors in given.components],
         given.noise,
         angles,
         weights=given.weights,
@@ -387,18 +415,27 @@ def _across_image(
     """A rig whose pixels are points (``pixel_size_cm``) under point LEDs: the estimator
     of each pixel's own point (`models.estimators.varying`), ``estimator`` the origin's."""
     from models.estimators.varying import vary_across_image  # it imports models.near_field
-    from models.near_field import NEAR_FIELD_METHODS, train_near_field
+    from models.near_field import train_near_field
 
-    pixel_size_cm = getattr(rig, "pixel_size_cm", None)
-    near = any(isinstance(light, PointLight | PointLights) for light in rig.illuminations)
-    if pixel_size_cm is None or not near or estimator.method not in NEAR_FIELD_METHODS:
+    if not _near(rig, estimator.method):
         return estimator
+    pixel_size_cm = getattr(rig, "pixel_size_cm", None)
     factor = train_near_field(
         estimator.method, rig.illuminations, rig.domain, samples, given.noise,
         sensitivity=rig.sensitivity,
     )  # fmt: skip
     return vary_across_image(
         estimator, factor, pixel_size_cm, getattr(rig, "principal_point_px", None)
+    )
+
+
+def _near(rig: TrainingRig, method: str) -> bool:
+    """Whether `_across_image` trains each pixel's estimator on this rig."""
+    from models.near_field import NEAR_FIELD_METHODS
+
+    near = any(isinstance(light, PointLight | PointLights) for light in rig.illuminations)
+    return (
+        getattr(rig, "pixel_size_cm", None) is not None and near and (method in NEAR_FIELD_METHODS)
     )
 
 

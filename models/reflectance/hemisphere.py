@@ -15,7 +15,9 @@ Offers
   times normals, the training samples of a prior with normals.
 - `add_materials_normals(out, family, w, normals, camera, params, scale)` and
   `ray_scales(w, normals, camera)`: many materials times normals added into one array
-  (the sample sets' fields, `models.sample_sets.SampleSet.fields`).
+  (the sample sets' fields, `models.sample_sets.SampleSet.fields`); `NormalRays`, the
+  rays of K normals prepared once for many blocks of materials, and `add_terms`, a sample
+  set's materials (`Term`) added on them.
 - `ward_to_rti`, `ward_from_rti`: isotropic Ward's ``rho_d, rho_s, alpha`` to and from
   the ``kd, ks, gloss`` maps of OpenLIME's BRDF layer; `OPENLIME_ALPHA_LIMITS`.
 
@@ -33,7 +35,7 @@ default (0.01, 0.5)) through the fourth root:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -46,7 +48,10 @@ from models.reflectance.geometry import _components, _dot, direction_geometry, u
 
 __all__ = [
     "OPENLIME_ALPHA_LIMITS",
+    "NormalRays",
+    "Term",
     "add_materials_normals",
+    "add_terms",
     "hemisphere_directions",
     "ray_scales",
     "reflectance_field",
@@ -246,10 +251,8 @@ def ray_scales(w: Array, normals: Array, camera: Array) -> tuple[Array, Array]:
     >>> visible.tolist(), cosine.tolist()
     ([[1.0, 0.0]], [[1.0, 0.0]])
     """
-    shown = direction_geometry(w, normals[:, None, :], camera[None, :]).visible
-    visible = np.broadcast_to(shown, (normals.shape[0], w.shape[0])).astype(np.float64)
-    cosine = np.where(visible > 0.0, np.maximum(normals @ w.T, 0.0), 0.0)
-    return visible, cosine
+    rays = NormalRays(w, normals, camera)
+    return rays.visible, rays.cosine
 
 
 def add_materials_normals(
@@ -266,7 +269,8 @@ def add_materials_normals(
     ``rho`` is `ReflectanceFamily.evaluate_directions`. A family with a lobe (Ward,
     Cook-Torrance, GGX) runs its compiled loop (`models.reflectance.lobes.Lobe.add_rows`)
     on the normals' (K, n) geometry, computed once; the others are evaluated in NumPy, in
-    blocks of materials against the same geometry.
+    blocks of materials against the same geometry. `NormalRays` keeps that geometry for
+    many calls (blocks of materials).
 
     Parameters
     ----------
@@ -297,22 +301,134 @@ def add_materials_normals(
     ...     w, rho_d=[[0.1], [0.5]], rho_s=[[0.5], [0.2]], alpha=[[0.1], [0.3]], f0=0.04)))
     True
     """
-    count, K, n = out.shape
-    checked = {k: np.broadcast_to(v, (count,)) for k, v in family.validate(params).items()}
-    lobe = family.lobe
-    if lobe is not None:
-        rays = direction_geometry(w, normals[:, None, :], camera[None, :])
-        q = lobe.coordinates(checked)
-        lobe.add_rows(out, scale, lobe.directional_geometry(rays), checked["rho_d"],
-                      checked["rho_s"], q)  # fmt: skip
-        return
-    step = max(1, _MATERIAL_BLOCK_VALUES // (K * n))
-    for start in range(0, count, step):
-        block = slice(start, start + step)
-        rho = family.evaluate_directions(
-            w, normals, camera, **{k: v[block, None] for k, v in checked.items()}
-        )
-        out[block] += rho * scale
+    NormalRays(w, normals, camera).add(out, family, params, scale)
+
+
+class NormalRays:
+    """The (K, n) rays of K normals on a domain, prepared once for many materials.
+
+    `add` is `add_materials_normals` on these rays: the rays' geometry (and each lobe's
+    per-ray constants, `models.reflectance.lobes.Lobe.directional_geometry`) is computed
+    on the first call for a family and kept, so that a set's fields made in blocks of
+    materials cost what they cost in one call.
+
+    Parameters
+    ----------
+    w : (n, 3) ndarray
+        The domain's directions (validated).
+    normals : (K, 3) ndarray
+        Unit normals (validated).
+    camera : (3,) ndarray
+        The unit camera direction (validated).
+
+    Examples
+    --------
+    >>> from models.reflectance import WARD
+    >>> w = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+    >>> rays = NormalRays(w, np.array([[0.0, 0.0, 1.0]]), np.array([0.0, 0.0, 1.0]))
+    >>> out = np.zeros((2, 1, 2))
+    >>> params = {"rho_d": [0.3, 0.1], "rho_s": [0.2, 0.0], "alpha": [0.15, 0.2]}
+    >>> for i in range(2):  # one material at a time: the same as both at once
+    ...     rays.add(out[i : i + 1], WARD, {k: v[i : i + 1] for k, v in params.items()},
+    ...              rays.cosine)
+    >>> out[0].round(4)
+    array([[2.5222, 0.2542]])
+    """
+
+    def __init__(self, w: Array, normals: Array, camera: Array) -> None:
+        self.w, self.normals, self.camera = w, normals, camera
+        self._rays = direction_geometry(w, normals[:, None, :], camera[None, :])
+        self._lobes: dict[str, tuple[Array, ...]] = {}
+        self._scales: tuple[Array, Array] | None = None
+
+    @property
+    def visible(self) -> Array:
+        """(K, n) ndarray: `ray_scales`' ``visible``, 1 where the ray is visible."""
+        return self._scale_pair()[0]
+
+    @property
+    def cosine(self) -> Array:
+        """(K, n) ndarray: `ray_scales`' ``cosine``, the fields' factor."""
+        return self._scale_pair()[1]
+
+    def _scale_pair(self) -> tuple[Array, Array]:
+        if self._scales is None:
+            shape = (self.normals.shape[0], self.w.shape[0])
+            visible = np.broadcast_to(self._rays.visible, shape).astype(np.float64)
+            cosine = np.where(visible > 0.0, np.maximum(self.normals @ self.w.T, 0.0), 0.0)
+            self._scales = (visible, cosine)
+        return self._scales
+
+    def add(
+        self, out: Array, family: ReflectanceFamily, params: Mapping[str, ArrayLike],
+        scale: Array,
+    ) -> None:  # fmt: skip
+        """`add_materials_normals` of `family` on these rays (see it for the arguments)."""
+        count, K, n = out.shape
+        checked = {k: np.broadcast_to(v, (count,)) for k, v in family.validate(params).items()}
+        lobe = family.lobe
+        if lobe is not None:
+            geometry = self._lobes.get(family.name)
+            if geometry is None:
+                rays = (K, n)
+                geometry = tuple(
+                    np.ascontiguousarray(np.broadcast_to(np.asarray(g, np.float64), rays))
+                    for g in lobe.directional_geometry(self._rays)
+                )
+                self._lobes[family.name] = geometry
+            q = lobe.coordinates(checked)
+            lobe.add_rows(out, scale, geometry, checked["rho_d"], checked["rho_s"], q)
+            return
+        step = max(1, _MATERIAL_BLOCK_VALUES // (K * n))
+        for start in range(0, count, step):
+            block = slice(start, start + step)
+            rho = family.evaluate_directions(
+                self.w, self.normals, self.camera, **{k: v[block, None] for k, v in checked.items()}
+            )
+            out[block] += rho * scale
+
+
+Term = tuple[int, int, ReflectanceFamily, dict[str, Array]]
+"""One family's part of a sample set's materials (`models.sample_sets`): (first material,
+count, family, one (count,) array per parameter); a material's value is the sum of the
+terms that cover it (a layered set has one term per lobe, a prior one per component)."""
+
+
+def add_terms(out: Array, terms: Sequence[Term], rays: NormalRays, scale: Array,
+              start: int = 0) -> None:  # fmt: skip
+    """Add ``rho scale`` of materials ``start .. start + len(out)`` of a set's terms to
+    `out`, in place, on the K normals' prepared rays.
+
+    Parameters
+    ----------
+    out : (count, K, n) ndarray
+        C-contiguous float64, material-major.
+    terms : sequence of Term
+        A set's materials (`models.sample_sets.SampleSet`'s ``_terms``).
+    rays : NormalRays
+        The K normals' rays on the domain.
+    scale : (K, n) ndarray
+        ``rays.visible`` (luminance factors) or ``rays.cosine`` (fields).
+    start : int
+        The material of ``out[0]``.
+
+    Examples
+    --------
+    >>> from models.reflectance import LAMBERT
+    >>> w = np.array([[0.0, 0.0, 1.0], [0.6, 0.0, 0.8]])
+    >>> rays = NormalRays(w, np.array([[0.0, 0.0, 1.0]]), np.array([0.0, 0.0, 1.0]))
+    >>> terms = [(0, 4, LAMBERT, {"rho_d": np.array([0.2, 0.4, 0.6, 0.8])})]
+    >>> out = np.zeros((2, 1, 2))
+    >>> add_terms(out, terms, rays, rays.cosine, start=2)  # materials 2 and 3
+    >>> out.reshape(2, 2).round(2).tolist()
+    [[0.6, 0.48], [0.8, 0.64]]
+    """
+    stop = start + out.shape[0]
+    for first, count, family, params in terms:
+        lo, hi = max(first, start), min(first + count, stop)
+        if lo < hi:
+            piece = {k: v[lo - first : hi - first] for k, v in params.items()}
+            rays.add(out[lo - start : hi - start], family, piece, scale)
 
 
 def _gloss_roots(alpha_limits: tuple[float, float]) -> tuple[float, float]:

@@ -432,7 +432,7 @@ def _ggx_lobe_derivatives(geometry: Geometry, q: Sequence[Array]) -> tuple[Array
 # division by zero gives inf as NumPy's does (and lets the loop be vectorised).
 
 
-@cached_njit(error_model="numpy")
+@cached_njit(error_model="numpy", nogil=True)
 def _ward_rows(
     out: Array, scale: Array, geometry: Geometry, rho_d: Array, rho_s: Array, q: Geometry
 ) -> None:
@@ -445,7 +445,7 @@ def _ward_rows(
                 out[i, k, j] += (rho_d[i] + rho_s[i] * g) * scale[k, j]
 
 
-@cached_njit(error_model="numpy")
+@cached_njit(error_model="numpy", nogil=True)
 def _cook_torrance_rows(
     out: Array, scale: Array, geometry: Geometry, rho_d: Array, rho_s: Array, q: Geometry
 ) -> None:
@@ -458,7 +458,7 @@ def _cook_torrance_rows(
                 out[i, k, j] += (rho_d[i] + rho_s[i] * g) * scale[k, j]
 
 
-@cached_njit(error_model="numpy")
+@cached_njit(error_model="numpy", nogil=True)
 def _ggx_rows(
     out: Array, scale: Array, geometry: Geometry, rho_d: Array, rho_s: Array, q: Geometry
 ) -> None:

@@ -33,11 +33,11 @@ from typing import Any
 
 import numpy as np
 
-from models.domain import training_samples
 from models.estimators import BrdfEstimator, estimator_from_stored
 from models.estimators.kinds import TrainingInput, training_method
 from models.noise import NoiseModel, NoNoise
 from models.priors import get_prior
+from models.sample_rows import SampleRows
 from models.sample_sets import sample_set
 from service.errors import Conflict, EstimatorNotFound, RigNotFound, Unprocessable
 from service.estimators.schemas import (
@@ -398,24 +398,13 @@ def _train(job: TrainingJob, rig: Rig) -> AnyEstimator:
     return training_method(job.method).fit(rig, given)
 
 
-def _on_domain(samples: Any, rig: Rig) -> np.ndarray:
-    """A `models.sample_sets` set's training vectors on the rig's domain."""
-    if rig.hemisphere:
-        return training_samples(samples, rig.domain, camera=rig.camera)
-    return samples.brdfs(rig.grid, rig.view_deg)
-
-
-def _component_brdfs(sets: tuple[dict[str, Any], ...], rig: Rig) -> np.ndarray:
-    parts = [_on_domain(sample_set(spec), rig) for spec in sets]
-    brdfs = parts[0] if len(parts) == 1 else np.concatenate(parts)
-    # max and min propagate NaN (and the comparison fails on it): two passes over the
-    # samples, no temporary of their size (a prior's 100,000 fields on a dome: 1.9 GB)
-    if not max(float(np.max(brdfs)), -float(np.min(brdfs))) <= MAX_REFLECTANCE:
-        raise Unprocessable(
-            f"a sample set evaluates to BRDF values beyond +-{MAX_REFLECTANCE:g} on this rig's "
-            "grid (e.g. a very sharp lobe at grazing angles); narrow its ranges"
-        )
-    return brdfs
+def _component_brdfs(sets: tuple[dict[str, Any], ...], rig: Rig) -> SampleRows:
+    """A component's sets as training rows on the rig's domain, made when the method asks
+    for them (block by block for the Wiener methods on a dome: a prior's 100,000 fields
+    are 1.9 GB); every block is checked against the reflectance bound."""
+    view_deg = None if rig.hemisphere else rig.view_deg
+    return SampleRows([sample_set(spec) for spec in sets], rig.domain, view_deg=view_deg,
+                      camera=rig.camera, limit=MAX_REFLECTANCE)  # fmt: skip
 
 
 def train_estimator(
