@@ -4,9 +4,11 @@ With m = 49 directional lights (rings at 15-60 degrees from the camera) on the 3
 hemisphere domain (2353 directions), prints, never asserts:
 
 - training: the 100,000 sample fields of a prior with normals (``dielectrics`` x
-  normals within 60 degrees, `models.sample_sets`) made, and ``wiener`` trained from them
-  (`models.estimators.train`), each in seconds and CPU seconds (goal: both < 10 s); with
-  ``--before REV`` also the same fields made by REV's tree (in a child process);
+  normals within 60 degrees) made block by block on every core and summed into
+  ``wiener`` (`models.sample_rows.SampleRows`, `models.estimators.train`), in seconds,
+  CPU seconds and the process's peak RSS (goal: < 10 s); then the same fields in one
+  array for the maps below; with ``--before REV`` also those fields made by REV's tree
+  (in a child process);
 - normals and albedo maps of a stack of ``--pixels`` float32 pixels: the moment operator
   composed with W (`models.field_maps.moment_operator`, A W + A b, applied by
   `models.estimators.LinearOperator` over the stack's columns) and the clipped-cosine
@@ -35,6 +37,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -55,6 +58,7 @@ from models.field_maps import (
 from models.field_refine import light_view, refine_normals, refine_normals_at_lights
 from models.light_normals import LightNormals
 from models.reflectance import reflectance_field
+from models.sample_rows import SampleRows
 from models.sample_sets import sample_set
 
 __all__ = ["main", "rig_directions"]
@@ -131,27 +135,28 @@ def _fields_at(revision: str, spec: dict) -> tuple[float, float]:  # type: ignor
 
 def _training(domain, H, samples_wanted: int, repeat: int, before: str | None):  # type: ignore[no-untyped-def]
     spec = _prior_spec(samples_wanted)
-    sample_set(spec).fields(hemisphere(30).vectors)  # the compiled loops loaded, untimed
-    start, start_cpu = time.perf_counter(), time.process_time()
-    samples = sample_set(spec).fields(domain.vectors)[:samples_wanted]
-    made, made_cpu = time.perf_counter() - start, time.process_time() - start_cpu
-    print(f"fields: {samples.shape[0]} of {domain.n} directions made in {made:.2f} s, "
-          f"{made_cpu:.2f} CPU s")  # fmt: skip
-    if before is not None:
-        wall, cpu = _fields_at(before, spec)
-        print(f"fields at {before}: the same {sample_set(spec).count} made in {wall:.2f} s, "
-              f"{cpu:.2f} CPU s ({cpu / made_cpu:.1f} x the CPU s)")  # fmt: skip
+    SampleRows([spec], hemisphere(30)).array()  # the compiled loops loaded, untimed
     estimator = None
 
-    def fit() -> None:
+    def fit() -> None:  # the fields made block by block and summed (models.sample_rows)
         nonlocal estimator
-        estimator = train("wiener", H, samples, {"relative": 0.02})
+        estimator = train("wiener", H, SampleRows([spec], domain), {"relative": 0.02})
 
     trained = _best(fit, repeat, "train")
-    print(f"training: {samples.shape[0]} fields on {domain.n} directions made in {made:.1f} s; "
-          f"wiener trained in {trained:.2f} s, {_CPU['train']:.2f} CPU s; both "
-          f"{made + trained:.2f} s, {made_cpu + _CPU['train']:.2f} CPU s (goal < "
-          f"{GOALS['train_s']:.0f} s)")  # fmt: skip
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    count = sample_set(spec).count
+    print(f"training: {count} fields on {domain.n} directions made and wiener trained from "
+          f"them in {trained:.2f} s, {_CPU['train']:.2f} CPU s, peak RSS {peak:.0f} MB "
+          f"(goal < {GOALS['train_s']:.0f} s)")  # fmt: skip
+    start, start_cpu = time.perf_counter(), time.process_time()
+    samples = SampleRows([spec], domain).array()[:samples_wanted]
+    made, made_cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    print(f"fields in one array (for the maps below): {samples.shape[0]} of {domain.n} "
+          f"directions made in {made:.2f} s, {made_cpu:.2f} CPU s")  # fmt: skip
+    if before is not None:
+        wall, cpu = _fields_at(before, spec)
+        print(f"fields at {before}: the same {count} made in {wall:.2f} s, "
+              f"{cpu:.2f} CPU s ({cpu / made_cpu:.1f} x the CPU s)")  # fmt: skip
     return estimator, samples
 
 
