@@ -9,11 +9,13 @@ one block of rows at a time: the blocks of an array, or rows made where they are
 of float64). Each block is centred on its own means and the blocks are merged by the
 pairwise update of Chan, Golub and LeVeque (1979), so no sum of squares cancels.
 
-Blocks are made and summed on every core in turns: the cores make one block each
-(the fields' compiled loops and the column moments release the GIL), then the calling
-thread multiplies them, BLAS on every core: so the two never compete for the cores
-(OpenBLAS's threads spin while they wait: two threads' products each on a threaded
-BLAS cost 3.4 times the CPU of one thread's, measured at load 8 on two cores).
+Each core makes and sums its own contiguous share of the blocks (the fields' compiled
+loops and the column moments release the GIL, and so do the products), and the shares
+are merged in order. While it runs, BLAS runs on one thread in the whole process
+(threadpoolctl; the OpenBLAS of NumPy's wheels has no per-thread count): OpenBLAS's
+pool spins about 0.1 s after each threaded call, so with its pool the products took the
+cores the fields are made on (14.5 CPU s against 8.8 for a dome's prior, in process at
+load 10); one thread per core makes the same products in a fraction of that.
 
 Reference: T. F. Chan, G. H. Golub and R. J. LeVeque, "Updating formulae and a pairwise
 algorithm for computing sample variances", Stanford CS report STAN-CS-79-773, 1979.
@@ -21,8 +23,9 @@ algorithm for computing sample variances", Stanford CS report STAN-CS-79-773, 19
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models._jit import cached_njit
-from models.estimators.operator import default_workers
+from models.estimators.operator import run_in_shares
 
 __all__ = ["SampleMoments", "sample_moments"]
 
@@ -97,6 +100,29 @@ class SampleMoments:
             self.seen_squares + other.seen_squares + np.outer(seen_step, seen_step) * weight,
             self.cross + other.cross + np.outer(seen_step, step) * weight,
         )
+
+
+_blas = threading.Lock()
+_blas_users: list[Any] = []
+"""The BLAS limit in effect while any `sample_moments` runs (one entry per caller)."""
+
+
+@contextmanager
+def _one_blas_thread() -> Iterator[None]:
+    """BLAS on one thread in the whole process while any caller is inside (threadpoolctl;
+    the OpenBLAS of these wheels has no per-thread count), restored when the last leaves."""
+    from threadpoolctl import threadpool_limits
+
+    with _blas:
+        _blas_users.append(threadpool_limits(limits=1, user_api="blas") if not _blas_users
+                           else _blas_users[0])  # fmt: skip
+    try:
+        yield
+    finally:
+        with _blas:
+            limiter = _blas_users.pop()
+            if not _blas_users:
+                limiter.restore_original_limits()
 
 
 @cached_njit(nogil=True, error_model="numpy")
@@ -182,14 +208,20 @@ def sample_moments(samples: Any, H: Array) -> SampleMoments:
             samples.fill(out, *block)
             return out
 
-    workers = max(1, min(default_workers(), len(blocks)))
-    total: SampleMoments | None = None
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        for start in range(0, len(blocks), workers):
-            turn = blocks[start : start + workers]
-            made = list(pool.map(lambda job: _block(make(*job), lit), enumerate(turn)))
-            for block in made:  # the products, BLAS on every core, while no block is made
-                part = _seen(block, H_lit)
-                total = part if total is None else total.merge(part)
+    shares: dict[int, SampleMoments] = {}
+
+    def run(share: range) -> None:
+        total: SampleMoments | None = None
+        for i in share:
+            part = _seen(_block(make(share.start, blocks[i]), lit), H_lit)
+            total = part if total is None else total.merge(part)
+        assert total is not None
+        shares[share.start] = total
+
+    with _one_blas_thread():
+        run_in_shares(run, range(len(blocks)))
+    total = None
+    for start in sorted(shares):  # the shares in order: the same sums for the same cores
+        total = shares[start] if total is None else total.merge(shares[start])
     assert total is not None
     return total
