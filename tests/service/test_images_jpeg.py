@@ -4,6 +4,11 @@ Real JPEG files written by imagecodecs (libjpeg-turbo) from the synthetic object
 tests/service/test_images_api.py, uploaded through HTTP: a JPEG stack is used as decoded,
 so its estimate is the estimate of the decoded samples sent as ``.npy``; a damaged or
 unsupported JPEG is a problem+json naming the file.
+
+The tests of ``kind_client`` run on the in-plane object and on its hemisphere twin
+(`make_object(hemisphere=True)`): the dome's JPEG stack answers the reflectance fields
+and, with ``output=normals``, the normals of those fields (`models.field_refine`). The
+damaged-file tests are the decoder's, the same for both kinds of rig.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from models.estimators import train
+from models.field_refine import refine_normals
 from models.noise import RelativeNoise
 from models.reflectance import WARD, sample_brdfs
 from service.images.decode import FrameSource, read_header, sniff_format
@@ -26,6 +32,7 @@ from tests.service._images_synthetic import (
     VIEW_DEG,
     make_object,
     npy_bytes,
+    train_estimator,
 )
 from tests.service.conftest import assert_problem
 from tests.service.test_images_api import FLOAT32_ATOL, FLOAT32_RTOL, _app, _estimate
@@ -45,6 +52,27 @@ def client(tmp_path, scene):
     client.__exit__(None, None, None)
 
 
+@pytest.fixture(scope="module")
+def kind_scene(request):
+    """The in-plane object, then its hemisphere twin (parametrised by the conftest)."""
+    if request.param == "plane":
+        return request.getfixturevalue("scene")
+    return make_object(hemisphere=True)
+
+
+@pytest.fixture(scope="module")
+def kind_estimator(kind_scene):
+    """The Wiener estimator of ``kind_scene`` (the dome's: Ward fields facing +z)."""
+    return train_estimator(kind_scene)
+
+
+@pytest.fixture
+def kind_client(tmp_path, kind_scene, kind_estimator):
+    client = _app(tmp_path, kind_scene, kind_estimator)
+    yield client
+    client.__exit__(None, None, None)
+
+
 def _eight_bit(scene) -> np.ndarray:
     """The object's frames (m, H, W) scaled to 8 bits, as a camera's JPEG would hold."""
     raw = np.asarray(scene.raw, dtype=np.float64)
@@ -56,7 +84,8 @@ def _jpegs(frames: np.ndarray) -> list[bytes]:
 
 
 class TestJpegStacks:
-    def test_a_jpeg_stack_is_estimated_as_decoded(self, client, scene):
+    def test_a_jpeg_stack_is_estimated_as_decoded(self, kind_client, kind_scene, kind_estimator):
+        client, scene = kind_client, kind_scene
         frames = _eight_bit(scene)
         jpegs = _jpegs(frames)
         decoded = np.stack([imagecodecs.jpeg8_decode(data) for data in jpegs])
@@ -75,8 +104,35 @@ class TestJpegStacks:
         assert got.shape == expected.shape == (*frames.shape[1:], scene.H.shape[1])
         scale = float(np.abs(expected).max())
         assert_allclose(got, expected, rtol=FLOAT32_RTOL, atol=FLOAT32_ATOL * scale)
+        # and both are the estimator's own estimate of the decoded samples (the field
+        # on the dome's directions, the BRDF on the grid)
+        in_process = kind_estimator.estimate(np.moveaxis(decoded, 0, -1).astype(np.float64))
+        assert_allclose(got, in_process, rtol=FLOAT32_RTOL, atol=FLOAT32_ATOL * scale)
 
-    def test_rgb_jpeg_frames_keep_their_channels(self, client, scene):
+    def test_a_jpeg_dome_stack_gives_the_normals_of_its_fields(
+        self, kind_client, kind_scene, kind_estimator
+    ):
+        jpegs = _jpegs(_eight_bit(kind_scene))
+        files = [("images", (f"IMG_{i}.jpg", data, "image/jpeg")) for i, data in enumerate(jpegs)]
+        answer = _estimate(kind_client, files, output="normals")
+        if not kind_scene.hemisphere:  # normals are the hemisphere's output
+            assert_problem(answer, 422, "hemisphere rig")
+            return
+        assert answer.status_code == 200, answer.text
+        normals = np.load(io.BytesIO(answer.content))
+        decoded = np.stack([imagecodecs.jpeg8_decode(data) for data in jpegs])
+        field = kind_estimator.estimate(np.moveaxis(decoded, 0, -1).astype(np.float64))
+        # the moment's normals refined by Lambertian least squares (`refine_normals`) on
+        # the directions the rig's lights reach
+        seen = kind_scene.H.sum(axis=0) > 0
+        expected, _ = refine_normals(field, kind_scene.domain, seen=seen)
+        assert normals.shape == expected.shape == (*decoded.shape[1:], 3)
+        assert normals.dtype == np.float32
+        cosine = np.clip(np.sum(normals * expected, axis=-1), -1.0, 1.0)
+        assert np.degrees(np.arccos(cosine)).max() < 0.05  # float32 against float64
+
+    def test_rgb_jpeg_frames_keep_their_channels(self, kind_client, kind_scene):
+        client, scene = kind_client, kind_scene
         grey = _eight_bit(scene)
         rgb = np.stack([grey, grey // 2, grey // 4], axis=-1)
         files = [
