@@ -2,6 +2,12 @@
 
 The rig is registered and the estimator trained through the client (the whole HTTP
 flow); the archive's files are real TIFF and PNG files of the synthetic object.
+
+The tests of ``kind_scene`` run on the in-plane object and on its hemisphere twin
+(`make_object(hemisphere=True)`, its rig registered and trained on the same server):
+the dome's outputs are the estimator's fields of the flat-fielded stack, its relit
+images those under directional lights. Folder discovery, atomic writes, warnings and
+estimator lookup are the client's, the same for both kinds of rig: they stay in-plane.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from tests.service._images_synthetic import (
     png_bytes,
     rig_definition,
 )
+from tests.service.test_objects_api import _flat_fielded, _h_new
 
 UNKNOWN_ESTIMATOR_ID = "e" * 64
 SERVER_START_TIMEOUT_S = 20.0
@@ -67,8 +74,41 @@ def server(tmp_path_factory, scene):
     thread.join(SERVER_START_TIMEOUT_S)
 
 
+@pytest.fixture(scope="module")
+def kind_scene(request):
+    """The in-plane object, then its hemisphere twin (parametrised by the conftest)."""
+    if request.param == "plane":
+        return request.getfixturevalue("scene")
+    return make_object(height=16, width=24, hemisphere=True)
+
+
+@pytest.fixture(scope="module")
+def kind_server(server, kind_scene):
+    """`server`, or its url and an estimator of the hemisphere twin's rig trained there."""
+    if not kind_scene.hemisphere:
+        return server
+    url, _ = server
+    with BRDFClient(url, retries=0) as client:
+        rig = client.register_rig(rig_definition(kind_scene.sensitivity, hemisphere=True))
+        request = {
+            "method": "wiener",
+            "samples": {"model": "ward", "parameters": TRAINING},
+            "noise": {"relative": NOISE_RELATIVE},
+        }
+        return url, client.train_estimator(rig.id, request).id
+
+
 @pytest.fixture
 def root(tmp_path, scene):
+    return _archive(tmp_path, scene)
+
+
+@pytest.fixture
+def kind_root(tmp_path, kind_scene):
+    return _archive(tmp_path, kind_scene)
+
+
+def _archive(tmp_path, scene):
     """An archive folder: two good objects, one with 6 images, one ambiguous."""
     root = tmp_path / "archive"
     vase = root / "vase"
@@ -111,8 +151,8 @@ class TestFindObjects:
 
 
 class TestIngest:
-    def test_run_then_rerun_skips_done_objects(self, root, server, scene, tmp_path):
-        url, estimator_id = server
+    def test_run_then_rerun_skips_done_objects(self, kind_root, kind_server, kind_scene):
+        root, scene, (url, estimator_id) = kind_root, kind_scene, kind_server
         with BRDFClient(url, retries=1, timeout=60.0) as client:
             summary = ingest(root, client, estimator_id, parallel=2, progress=False)
             assert summary.done == ["bowl", "vase"]
@@ -129,6 +169,13 @@ class TestIngest:
                 white=sorted((root / "vase").glob("white_*.tif")),
             ).decode()
             assert_allclose(_load(vase), direct, rtol=0, atol=0)
+            # the estimator's own estimate of the flat-fielded stack (fields on the dome)
+            matrix = client.estimator_matrix_json(estimator_id)
+            W, b = np.asarray(matrix["W"]), np.asarray(matrix["b"])
+            expected = _flat_fielded(scene) @ W.T + b
+            assert _load(vase).shape == expected.shape == (16, 24, scene.domain.n)
+            scale = float(np.abs(expected).max())
+            assert_allclose(_load(vase), expected, rtol=2e-5, atol=2e-5 * scale)
             bowl_direct = client.estimate_images(estimator_id, list(scene.raw)).decode()
             assert_allclose(_load(summary.outputs["bowl"]), bowl_direct, rtol=1e-6, atol=1e-6)
 
@@ -300,13 +347,27 @@ class TestWarningsAndEstimatorLookup:
             assert "FAILED" not in captured.out  # not one 404 per folder
             assert not list(root.glob("*/brdf-*"))
 
-    def test_relight_decodes_to_arrays_as_the_readme_says(self, server, scene):
-        url, estimator_id = server
+    def test_relight_decodes_to_arrays_as_the_readme_says(self, kind_server, kind_scene):
+        scene, (url, estimator_id) = kind_scene, kind_server
         targets = [{"distant": {"theta_deg": 30}}, {"distant": {"theta_deg": 50}}]
+        if scene.hemisphere:
+            targets = [{"directional": {"direction": d}} for d in ([0, 0, 1], [0.3, -0.2, 0.93])]
         with BRDFClient(url, retries=0) as client:
             one = client.relight(estimator_id, list(scene.raw), targets[:1]).decode()
             two = client.relight(estimator_id, list(scene.raw), targets).decode()
             tiff = client.relight(estimator_id, list(scene.raw), targets, format="tiff")
+            flat = client.relight(
+                estimator_id, list(scene.raw), targets, dark=scene.dark,
+                white=list(scene.white), format="npy",
+            ).decode()  # fmt: skip
+            matrix = client.estimator_matrix_json(estimator_id)
+        # the relit values: h_new (W v + b) of the flat-fielded stack, h_new by `models`
+        W, b = np.asarray(matrix["W"]), np.asarray(matrix["b"])
+        v = _flat_fielded(scene)
+        expected = np.stack([v @ (_h_new(scene, t) @ W) + _h_new(scene, t) @ b for t in targets])
+        assert flat.shape == expected.shape
+        scale = float(np.abs(expected).max())
+        assert_allclose(flat, expected, rtol=2e-5, atol=2e-5 * scale)
         assert isinstance(one, np.ndarray) and one.dtype == np.uint16
         assert one.shape == scene.raw.shape[1:3]
         assert sorted(two) == ["target_01.png", "target_02.png"]
