@@ -5,6 +5,13 @@ Full resolution (and the exposure level with every level below it) is stored bef
 a level not built yet is the documented 503; once built it is the 2 x 2 mean of the
 level above; a restart in the middle of a build leaves no row naming a missing chunk
 and finishes the build.
+
+The tests of ``kind_client`` run on the in-plane object and on a hemisphere twin
+(`make_object(hemisphere=True)`) of the same width but 40 rows: the same levels (max
+level 10, exposure level 8, level 9 built behind) at a fraction of the pixels. On the
+dome the layers ``normals`` and ``albedo`` of the level built behind are those of the
+estimated fields of its 2 x 2 means (`models.field_refine`). Restarts, deletes and kept
+frames are the store's, the same for both kinds of rig: they run in the plane.
 """
 
 from __future__ import annotations
@@ -20,15 +27,19 @@ import pytest
 import tifffile
 from numpy.testing import assert_allclose
 
+from models.field_refine import refine_normals
 from service.objects.pyramid import direct_level, halve, max_level_of
 from tests.service._images_synthetic import (
     ESTIMATOR_ID,
+    make_object,
     object_fixtures,
+    train_estimator,
 )
 from tests.service._images_synthetic import open_object_client as _open
 from tests.service._images_synthetic import upload_object as _upload
 from tests.service.conftest import both_stores
-from tests.service.test_objects_api import FLOAT32_RTOL, PROBLEM
+from tests.service.test_objects_api import FLOAT32_RTOL, PROBLEM, _flat_fielded
+from tests.service.test_objects_api import _halve as _halve64
 
 pytestmark = both_stores
 
@@ -39,13 +50,40 @@ MAX_LEVEL = 10
 POLLS = 600
 #: float32 means of values of order 1e4, summed in another order.
 MEAN_RTOL = 1e-5
+#: The hemisphere twin's rows (its width is WIDTH: the same levels).
+DOME_HEIGHT = 40
+#: Normals as RGB and albedo from float32 stored vectors against float64 in process.
+LAYER_ATOL = 1e-3
 
 
 scene, estimator, client = object_fixtures(HEIGHT, WIDTH)
 
 
-def _tile(client, object_id, level, col=0, row=0, ext="png"):
-    return client.get(f"/v1/objects/{object_id}/tiles/{level}/{col}/{row}.{ext}")
+@pytest.fixture(scope="module")
+def kind_scene(request):
+    """The in-plane object, then its 40-row hemisphere twin (parametrised by the conftest)."""
+    if request.param == "plane":
+        return request.getfixturevalue("scene")
+    return make_object(height=DOME_HEIGHT, width=WIDTH, hemisphere=True)
+
+
+@pytest.fixture(scope="module")
+def kind_estimator(request, kind_scene):
+    if not kind_scene.hemisphere:
+        return request.getfixturevalue("estimator")
+    return train_estimator(kind_scene)
+
+
+@pytest.fixture
+def kind_client(store_settings, kind_scene, kind_estimator):
+    client = _open(store_settings, kind_scene, kind_estimator)
+    yield client
+    client.__exit__(None, None, None)
+
+
+def _tile(client, object_id, level, col=0, row=0, ext="png", **params):
+    url = f"/v1/objects/{object_id}/tiles/{level}/{col}/{row}.{ext}"
+    return client.get(url, params=params)
 
 
 def _tiff(response):
@@ -68,9 +106,9 @@ def _served_or_building(response, level):
     return False
 
 
-def _wait_served(client, object_id, level):
+def _wait_served(client, object_id, level, **params):
     for _ in range(POLLS):
-        response = _tile(client, object_id, level, ext="tif")
+        response = _tile(client, object_id, level, ext="tif", **params)
         if _served_or_building(response, level):
             return response
         time.sleep(0.2)
@@ -100,19 +138,29 @@ def _checksummed_files_exist(data_dir: Path, row) -> None:
 
 
 class TestUploadToView:
-    def test_full_resolution_and_the_overview_are_served_right_after_the_201(self, client, scene):
+    def test_full_resolution_and_the_overview_are_served_right_after_the_201(
+        self, kind_client, kind_scene
+    ):
+        client, scene = kind_client, kind_scene
         response = _upload(client, scene)
         assert response.status_code == 201, response.text
         object_id = response.json()["id"]
         assert response.json()["max_level"] == MAX_LEVEL
+        layers = ["relit"] + (["normals", "albedo"] if scene.hemisphere else [])
+        assert set(layers) <= set(response.json()["layers"])
         for level in (MAX_LEVEL, 8, 3, 0):  # full resolution, exposure level and below
-            tile = _tile(client, object_id, level)
-            assert tile.status_code == 200, (level, tile.text)
-            assert imagecodecs.png_decode(tile.content).max() > 0
+            for layer in layers:
+                tile = _tile(client, object_id, level, layer=layer)
+                assert tile.status_code == 200, (level, layer, tile.text)
+                assert imagecodecs.png_decode(tile.content).max() > 0
         # level 9 is either served already or the documented answer
         _served_or_building(_tile(client, object_id, 9), 9)
 
-    def test_the_level_built_behind_is_the_mean_of_full_resolution(self, client, scene):
+    def test_the_level_built_behind_is_the_mean_of_full_resolution(
+        self, kind_client, kind_scene, kind_estimator
+    ):
+        client, scene = kind_client, kind_scene
+        height = scene.raw.shape[1]
         object_id = _upload(client, scene).json()["id"]
         built = tifffile.imread(io.BytesIO(_wait_served(client, object_id, 9).content))
         full = np.concatenate(
@@ -121,14 +169,24 @@ class TestUploadToView:
                     [_tiff(_tile(client, object_id, MAX_LEVEL, c, r, "tif")) for c in range(3)],
                     axis=1,
                 )
-                for r in range(3)
+                for r in range(-(-height // 256))
             ],
             axis=0,
         )
-        assert full.shape[:2] == (HEIGHT, WIDTH)
+        assert full.shape[:2] == (height, WIDTH)
         # relighting is linear per pixel: the relit mean is the mean of the relit pixels
-        expected = halve(full.reshape(HEIGHT, WIDTH, 1, 1))[:256, :256, 0, 0]
+        expected = halve(full.reshape(height, WIDTH, 1, 1))[:256, :256, 0, 0]
         assert_allclose(built.reshape(expected.shape), expected, rtol=MEAN_RTOL, atol=1e-3)
+        if not scene.hemisphere:
+            return
+        # the dome's layers of the built level: normals and albedo of the fields estimated
+        # from its means (not means of full resolution's normals)
+        field = kind_estimator.estimate(_halve64(_flat_fielded(scene))[:256, :256])
+        normals, albedo = refine_normals(field, scene.domain, seen=scene.H.sum(axis=0) > 0)
+        rgb = _tiff(_tile(client, object_id, 9, ext="tif", layer="normals"))
+        assert_allclose(rgb.reshape(normals.shape), (normals + 1) / 2, atol=LAYER_ATOL)
+        served = _tiff(_tile(client, object_id, 9, ext="tif", layer="albedo"))
+        assert_allclose(served.reshape(albedo.shape), albedo, rtol=LAYER_ATOL, atol=LAYER_ATOL)
 
     @pytest.mark.parametrize("kept", [False, True], ids=["float32", "uint16-frames-kept"])
     def test_a_restart_mid_build_names_no_missing_chunk_and_finishes(
