@@ -10,6 +10,8 @@ from numpy.testing import assert_allclose
 
 from models.directions import distribution, hemisphere
 from models.errors import InvalidInputError, NonFiniteError, ShapeError
+from models.estimators import train
+from models.estimators.maps import function_map
 from models.field_maps import normals_albedo_from_moments
 from models.field_refine import light_view, refine_normals_at_lights
 from models.light_normals import LightNormals
@@ -157,3 +159,78 @@ class TestLightNormals:
             LightNormals(VIEW, DOMAIN, mirror_deg=95.0)
         with pytest.raises(InvalidInputError):
             LightNormals(VIEW, object())  # type: ignore[arg-type]
+
+
+class TestChannelsAndMaps:
+    """`LightNormals.of_map` / `of_fields`: one normal per pixel (of its channels' mean
+    row), one albedo per channel at that normal and its mask, through any estimator's
+    map of the operator."""
+
+    def _rgb(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ward fields (P 3, n) of 120 pixels, channels of diffuse 0.2-0.8 and one lobe."""
+        truth = _normals(120, 50.0, 11)
+        rng = np.random.default_rng(12)
+        rho_d = rng.uniform(0.2, 0.8, (120, 3))
+        f = np.stack(
+            [reflectance_field("ward", DOMAIN.vectors, n, rho_d=d, rho_s=0.05, alpha=0.2)
+             for n, row in zip(truth, rho_d, strict=True) for d in row]
+        )  # fmt: skip
+        return f, truth
+
+    def _reference(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The NumPy path per channel: the mean row's normal, then each channel's
+        Lambertian factor on it (`refine_normals_at_lights` with no step)."""
+        rows = values.reshape(-1, 3, 3 + FAST.m)
+        normals, _ = _reference(rows.mean(axis=1))
+        many = np.repeat(normals, 3, axis=0)
+        _, albedo = refine_normals_at_lights(values[:, 3:], VIEW, many, iterations=0)
+        return normals, albedo.reshape(-1, 3)
+
+    def _check(self, normals, albedo, expected_n, expected_a) -> None:  # type: ignore[no-untyped-def]
+        close = np.all(np.abs(normals - expected_n) < FLOAT32_NORMAL, axis=1)
+        bound = FLOAT32_ALBEDO_REL * np.abs(expected_a) + 1e-6
+        close &= np.all(np.abs(albedo - expected_a) <= bound, axis=1)
+        assert np.mean(~close) <= BOUNDARY_FRACTION, np.flatnonzero(~close)
+
+    def test_one_normal_per_pixel_and_an_albedo_per_channel(self) -> None:
+        f, _ = self._rgb()
+        estimator = train("pseudo_inverse", H)
+        v = (f @ H.T).astype(np.float32)
+        normals, albedo = FAST.of_map(estimator.relighting(FAST.operator), v, channels=3)
+        assert normals.shape == (120, 3) and albedo.shape == (120, 3)
+        values = (v.astype(np.float64) @ estimator.W.T + estimator.b) @ FAST.operator.T
+        self._check(normals, albedo, *self._reference(values.astype(np.float32)))
+        # the channels differ: a kernel answering one albedo for all would fail
+        assert np.min(np.ptp(albedo, axis=1)) > 0.01
+
+    def test_a_map_that_is_not_one_product_gives_the_same(self) -> None:
+        f, _ = self._rgb()
+        estimator = train("pseudo_inverse", H)
+        v = (f @ H.T).astype(np.float32)
+        affine = estimator.relighting(FAST.operator)
+        A, c = affine.affine
+        posterior = function_map(affine.names, lambda x: x @ A.T + c)  # as a mixture's
+        assert posterior.affine is None
+        expected = FAST.of_map(affine, v, channels=3)
+        got = FAST.of_map(posterior, v, channels=3)
+        self._check(*got, *expected)
+        # fields given: their rows, not the map's
+        fields = v.astype(np.float64) @ estimator.W.T + estimator.b
+        self._check(*FAST.of_map(posterior, v, channels=3, fields=fields), *expected)
+        self._check(*FAST.of_fields(fields, channels=3), *expected)
+
+    def test_bad_channels_and_shapes(self) -> None:
+        estimator = train("pseudo_inverse", H)
+        values = estimator.relighting(FAST.operator)
+        with pytest.raises(ShapeError):
+            FAST.of_map(values, np.zeros((4, FAST.m), np.float32), channels=3)
+        with pytest.raises(InvalidInputError):
+            FAST.of_map(values, np.zeros((3, FAST.m), np.float32), channels=0)
+        with pytest.raises(ShapeError):
+            FAST.of_fields(np.zeros((2, DOMAIN.n + 1)))
+        with pytest.raises(NonFiniteError):
+            FAST.of_map(values, np.full((3, FAST.m), np.nan, np.float32), channels=3)
+        # a pixel of no light: +z and albedo 0 in every channel
+        normals, albedo = FAST.of_map(values, np.zeros((3, FAST.m), np.float32), channels=3)
+        assert_allclose(normals, [[0.0, 0.0, 1.0]], atol=1e-6)
+        assert_allclose(albedo, 0.0, atol=1e-6)
