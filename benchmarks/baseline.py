@@ -15,6 +15,8 @@ Offers:
 - `record_baseline(benchmark, figures, settings, path)`: write a run's figures as the
   baseline of ``benchmark`` (``--record-baseline`` of the benchmarks), with the commit,
   the machine and its load.
+- `guard(benchmark, figures, settings, ...)`: the lines of a benchmark's "vs baseline"
+  table (each figure, its unit and the column), or the recording of a new baseline.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ __all__ = [
     "BASELINE_PATH",
     "NOISE",
     "Baseline",
+    "guard",
     "higher_is_better",
     "load_baseline",
     "record_baseline",
@@ -168,3 +171,60 @@ def record_baseline(
         "figures": {name: round(float(value), 4) for name, value in figures.items()},
     }
     path.write_text(json.dumps(document, indent=2, sort_keys=True) + "\n")
+
+
+def guard(
+    benchmark: str,
+    figures: Mapping[str, tuple[float, str]],
+    settings: Mapping[str, Any],
+    *,
+    record: bool = False,
+    path: Path = BASELINE_PATH,
+) -> list[str]:
+    """The "vs baseline" lines of a run's figures, or record them as the new baseline.
+
+    Parameters
+    ----------
+    benchmark : str
+        The benchmark's name in the baseline file.
+    figures : mapping of str to (float, str)
+        Figure name -> (value, unit); the unit says which way is better.
+    settings : mapping
+        What the run measured with: a baseline of other settings is not compared.
+    record : bool
+        Write these figures as the baseline instead (a release's ``--record-baseline``).
+    path : Path
+        The baseline file.
+
+    Returns
+    -------
+    list of str
+        The table's lines, a line saying why nothing is compared, or the recording's.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> scratch = tempfile.TemporaryDirectory()
+    >>> path = pathlib.Path(scratch.name) / "baseline.json"
+    >>> guard("b", {"upload": (6.0, "s")}, {"side": 9}, record=True, path=path)[0][:27]
+    'recorded as the baseline of'
+    >>> guard("b", {"upload": (3.0, "s")}, {"side": 9}, path=path)[2]
+    'upload                              3 s  2.00x of 6'
+    >>> guard("b", {"upload": (3.0, "s")}, {"side": 5}, path=path)[0][:33]
+    'vs baseline: none recorded for b '
+    >>> scratch.cleanup()
+    """
+    if record:
+        record_baseline(benchmark, {name: value for name, (value, _) in figures.items()},
+                        settings, path)  # fmt: skip
+        return [f"recorded as the baseline of {benchmark} in {path}"]
+    base = load_baseline(benchmark, path)
+    if base is None or not base.matches(settings):
+        return [f"vs baseline: none recorded for {benchmark} with these settings ({path.name})"]
+    lines = [
+        f"vs baseline (above 1 better; recorded at {base.where}; SLOWER past {NOISE:.0%}):",
+        f"{'figure':<28} {'value':>10}  vs baseline",
+    ]
+    for name, (value, unit) in figures.items():
+        lines.append(f"{name:<28} {value:>8.4g} {unit}  {base.column(name, value, unit)}")
+    return lines

@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 import tifffile
 
+from benchmarks.baseline import guard
 from brdf_client.client import BRDFClient, ClientError
 from harness.process import ServerProcess, patent_rig, ward_training_grid
 
@@ -250,6 +251,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="pixels per tile, in the server (BRDF_IMAGE_TILE_PIXELS) and in process "
         "(default: the service's default)",
     )
+    parser.add_argument(
+        "--record-baseline",
+        action="store_true",
+        help="write this run's rates into benchmarks/baseline.json (at a release)",
+    )
     args = parser.parse_args(argv)
 
     rig = patent_rig()
@@ -328,6 +334,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ]
         for label, paths, http_label in in_process:
             best, peak, cpu = _in_process(context, paths, angles, args.repeat, **tile)
+            http_s[label] = best
             print(
                 f"{label:<28} {megapixels / best:7.2f} Mpx/s  {best:6.2f} s/stack  "
                 f"tracemalloc peak {peak / _MPX:6.0f} MB  (CPU {cpu:.2f} s; HTTP/in-process "
@@ -337,6 +344,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"(input {m * megapixels * 2:.0f} MB uint16, 5-angle output "
             f"{megapixels * 5 * 4:.0f} MB float32)"
         )
+    rates = {label: (megapixels / seconds, "Mpx/s") for label, seconds in http_s.items()}
+    settings = {"height": args.height, "width": args.width, "tile_pixels": args.tile_pixels}
+    print("\n".join(guard("bench_images", rates, settings, record=args.record_baseline)))
     return 0
 
 

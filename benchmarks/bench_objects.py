@@ -49,6 +49,7 @@ import psutil
 import tifffile
 from fastapi.testclient import TestClient
 
+from benchmarks.baseline import guard
 from harness.process import ServerProcess, patent_rig, ward_training_grid
 from service.app import create_app
 from service.objects import service as objects
@@ -189,6 +190,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--before", metavar="DIR", help="also upload to a server run from this checkout"
     )
+    parser.add_argument(
+        "--record-baseline",
+        action="store_true",
+        help="write this run's upload figures into benchmarks/baseline.json (at a release)",
+    )
     args = parser.parse_args(argv)
     if args.upload_side:
         body = _npy_stack(args.upload_side, args.seed)
@@ -210,6 +216,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{viewed_cpu:.2f} | {built:.2f} | {again:.2f} |"
             )
         print(f"load average at the end: {os.getloadavg()[0]:.1f} (2 cores)")
+        created, _, viewed, _, built, again = runs[0][1]
+        figures = {
+            "upload to the 201": (created, "s"),
+            "upload to the first tile": (viewed, "s"),
+            "upload to every level": (built, "s"),
+            "the same upload again": (again, "s"),
+        }
+        settings = {"upload_side": args.upload_side}
+        print("\n".join(guard("bench_objects.upload", figures, settings,
+                               record=args.record_baseline)))  # fmt: skip
     if args.skip_tiles:
         return 0
     images, dark = _stack(args.size, args.seed)

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import httpx
 
+from benchmarks.baseline import guard
 from benchmarks.bench_fieldmaps import rig_directions
 from harness.process import ServerProcess
 from models.sample_sets import sample_set
@@ -82,7 +83,8 @@ def _train(client: httpx.Client, server: ServerProcess, rig_id: str, seed: int,
     response = client.post(f"/v1/rigs/{rig_id}/estimators", json=request)
     wall = time.perf_counter() - start
     cpu = _cpu_seconds(server.process.pid) - cpu
-    response.raise_for_status()
+    if response.is_error:
+        raise SystemExit(f"training answered {response.status_code}: {response.text}")
     return wall, cpu, response.status_code
 
 
@@ -92,6 +94,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=100_000)
     parser.add_argument("--rounds", type=int, default=1)
     parser.add_argument("--tree", action="append", default=[], metavar="NAME=PATH")
+    parser.add_argument(
+        "--record-baseline",
+        action="store_true",
+        help="write this tree's last round into benchmarks/baseline.json (at a release)",
+    )
     args = parser.parse_args(argv)
     trees = _trees(args.tree)
     materials = sample_set({"prior": "dielectrics"}).count
@@ -126,6 +133,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                                            round_ + 1, per_material)  # fmt: skip
                 assert servers[name].process is not None
                 peak = _peak_mb(servers[name].process.pid)
+                if trees[name] is None:  # this tree
+                    last = {"training over HTTP": (wall, "s"), "server CPU": (cpu, "s")}
                 print(
                     f"{name}: POST /v1/rigs/{{id}}/estimators, {what}: "
                     f"{materials * per_material} fields of dielectrics x normals on n = {n} "
@@ -133,6 +142,10 @@ def main(argv: Sequence[str] | None = None) -> None:
                     f"CPU s, server peak RSS {peak:.0f} MB (goal < {GOAL_S:.0f} s); status "
                     f"{status}; load {os.getloadavg()[0]:.1f}"
                 )
+    if args.rounds > 0:
+        settings = {"samples": args.samples}
+        print("\n".join(guard("bench_prior_training", last, settings,
+                               record=args.record_baseline)))  # fmt: skip
 
 
 if __name__ == "__main__":

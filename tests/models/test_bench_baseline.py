@@ -10,6 +10,7 @@ import pytest
 from benchmarks.baseline import (
     BASELINE_PATH,
     Baseline,
+    guard,
     higher_is_better,
     load_baseline,
     record_baseline,
@@ -90,3 +91,27 @@ def test_the_committed_baseline_is_live() -> None:
     http = load_baseline("bench_http")
     assert http is not None and "HTTP .npy, lean client" in http.figures
     assert http.matches({"pixels": 10_000, "dtype": "float32", "step_deg": None})
+
+
+class TestGuard:
+    def test_compares_figures_of_the_same_settings(self, tmp_path: Path) -> None:
+        path = tmp_path / "baseline.json"
+        guard("b", {"rate": (4.0, "Mpx/s"), "upload": (6.0, "s")}, {"side": 9},
+              record=True, path=path)  # fmt: skip
+        lines = guard("b", {"rate": (2.0, "Mpx/s"), "upload": (3.0, "s")}, {"side": 9}, path=path)
+        assert lines[0].startswith("vs baseline (above 1 better; recorded at commit")
+        rate, upload = lines[2:]
+        assert rate.split()[0] == "rate" and rate.endswith("0.50x of 4 SLOWER")
+        assert upload.split()[0] == "upload" and upload.endswith("2.00x of 6")
+
+    def test_other_settings_or_benchmarks_are_not_compared(self, tmp_path: Path) -> None:
+        path = tmp_path / "baseline.json"
+        guard("b", {"upload": (6.0, "s")}, {"side": 9}, record=True, path=path)
+        for name, settings in [("b", {"side": 5}), ("c", {"side": 9})]:
+            (line,) = guard(name, {"upload": (3.0, "s")}, settings, path=path)
+            assert line.startswith(f"vs baseline: none recorded for {name}")
+
+    def test_the_committed_file_guards_the_upload_images_and_training(self) -> None:
+        for name in ("bench_images", "bench_objects.upload", "bench_prior_training"):
+            base = load_baseline(name, BASELINE_PATH)
+            assert base is not None and base.figures and "commit" in base.where
