@@ -3,9 +3,8 @@
 An estimator trained on a hemisphere rig (issue 18, DESIGN 5) estimates per pixel the
 reflectance field f(w) = rho(w; c, n) max(0, n . w) on its rig's directions. The answer
 of ``POST /v1/estimators/{id}/estimate`` then holds ``field`` (P, n), ``normals`` (P, 3)
-and ``albedo`` (P,) (`models.light_normals.LightNormals.of_fields`: Lambertian least
-squares on what each light sees of the field, shadowed lights and the mirror cone left
-out, started from the field's first moment), with ``?include=kd,ks,gloss``
+and ``albedo`` (P,) (`models.field_refine.refine_normals`: Lambertian least squares on
+the directions the rig's lights reach, the mirror cone left out), with ``?include=kd,ks,gloss``
 the isotropic Ward maps (`models.field_maps.ward_maps`) and, for a mixture, its
 ``weights`` and ``error_std``.
 
@@ -26,6 +25,7 @@ import numpy as np
 
 from models.estimators import BrdfEstimator
 from models.field_maps import ward_maps
+from models.field_refine import refine_normals
 from service.errors import Unprocessable
 from service.estimators.schemas import EstimateOut
 from service.estimators.service import INCLUDES, check_answer_size, pixel_count
@@ -144,10 +144,13 @@ def estimate_field(
     check_answer_size(count, count * width, what, settings, json_answer)
     result = estimator.estimation(_gained(pixels, rig, channel), include=extras)
     field = result.brdf
-    normals, albedo = rig.light_normals.of_fields(field.reshape(-1, rig.n))
-    answer: dict[str, np.ndarray] = {  # float64, as every other array of the answer
-        "normals": normals.astype(np.float64).reshape((*field.shape[:-1], 3)),
-        "albedo": albedo.astype(np.float64).reshape(field.shape[:-1]),
+    seen = np.asarray(rig.H).sum(axis=0) > 0  # the directions the rig's lights reach
+    normals, albedo = refine_normals(
+        field.reshape(-1, rig.n), rig.domain, seen=seen, camera=rig.camera
+    )
+    answer: dict[str, np.ndarray] = {
+        "normals": normals.reshape((*field.shape[:-1], 3)),
+        "albedo": albedo.reshape(field.shape[:-1]),
     }
     if maps:
         ward = ward_maps(field.reshape(-1, rig.n), rig.domain, rig.camera)

@@ -5,12 +5,12 @@ directions (`models.domain`); RTI viewers and photometric stereo want maps of it
 (`models.field_maps`):
 
 - ``normals`` ((H, W, 3) unit) and ``albedo`` ((H, W[, C])): Lambertian least squares
-  on what each of the rig's lights sees of a pixel's field, shadowed lights and a cone
-  about the mirror direction left out, started from the field's first moment
-  (`models.light_normals.LightNormals`; the moment alone is pulled by specular lobes);
-  both come straight from the pixel vectors (the field itself is never formed for a
-  linear estimator); the normal of a colour pixel is that of its channels' mean field,
-  its albedo one per channel (the Lambertian factor on that normal and its mask);
+  of each pixel's field on the directions the rig's lights reach (``H.sum(axis=0) > 0``),
+  shadowed directions and a cone about the mirror direction left out, started from the
+  field's first moment (`models.field_refine.refine_normals`; the moment alone is pulled
+  by specular lobes); the field is computed per tile, on the seen directions only; the normal of
+  a colour pixel is that of its channels' mean field, its albedo one per channel (the
+  Lambertian factor on that normal);
 - ``kd``, ``ks``, ``gloss`` ((H, W[, C])): isotropic Ward fitted to each pixel's field
   (`models.field_maps.ward_maps`, OpenLIME's convention), in tiles of rows.
 
@@ -27,10 +27,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from models.estimators import PixelMap, PixelWindow
+from models.estimators import PixelWindow
 from models.field_maps import moment_operator, normals_albedo_from_moments, ward_maps
 from models.field_refine import refine_normals
-from models.light_normals import LightNormals, light_normals
 from models.reflectance.geometry import unit_or_zenith
 from service.images.pipeline import Normalisation, TileFunction, map_tiles
 from service.images.results import ImageRequestError
@@ -50,6 +49,8 @@ WARD_OUTPUTS = ("kd", "ks", "gloss")
 OUTPUTS = (*MOMENT_OUTPUTS, *WARD_OUTPUTS)
 #: Field values of one tile of the Ward fit (its temporaries are (Q, n) float64).
 _WARD_TILE_VALUES = 1 << 21
+#: Field values of one tile of the normals and albedo (float32 fields, float64 blocks).
+_REFINE_TILE_VALUES = 1 << 22
 
 
 def check_output(output: str, output_format: str, hemisphere: bool, estimator_id: str) -> None:
@@ -153,36 +154,12 @@ def _normals_albedo_of_vectors(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Normals (Q, 3) and albedo (Q, C) of pixel vectors ``flat`` (Q C, m), channel last.
 
-    One function of models (`models.light_normals.LightNormals.of_map`): the moment and
-    what each light sees of the field, straight from the pixel vectors through the
-    estimator's map of them (one small product per pixel for a linear estimator), then
-    the Lambertian least squares at the lights.
+    One function of models (`refine_normals`) on the rig's seen directions: the field is
+    computed there only (k of n values), started from the composed moment (A W v + A b).
     """
-    estimator = context.estimator  # type: ignore[attr-defined]
+    estimator, domain = context.estimator, context.domain  # type: ignore[attr-defined]
     if "normals" in estimator.outputs:  # a model fit: its own normals and albedo (rho_d)
         return _fitted_normals_albedo(estimator, flat, channels)
-    fast, values = _light_values(context, window)
-    if values.located is not None:  # each pixel its own lights: on its own field
-        return _refined_normals_albedo(context, flat, channels, window)
-    return fast.of_map(values, flat, channels=channels)
-
-
-def _light_values(context: object, window: PixelWindow | None) -> tuple[LightNormals, PixelMap]:
-    """The rig's `LightNormals` and the estimator's map of its operator (``located`` when
-    the estimator varies across the image: then the lights' directions do too, and the
-    least squares runs on each pixel's field instead)."""
-    estimator = context.estimator  # type: ignore[attr-defined]
-    fast = light_normals(context.H, context.domain, context.camera)  # type: ignore[attr-defined]
-    return fast, estimator.relighting(fast.operator)
-
-
-def _refined_normals_albedo(
-    context: object, flat: np.ndarray, channels: int, window: PixelWindow | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """`models.field_refine.refine_normals` on each pixel's field at the directions the
-    rig's lights reach (an estimator that varies across the image: near lights reach
-    each pixel from its own directions), started from the composed moment."""
-    estimator, domain = context.estimator, context.domain  # type: ignore[attr-defined]
     camera = context.camera  # type: ignore[attr-defined]
     seen = np.asarray(context.H).sum(axis=0) > 0  # type: ignore[attr-defined]
     moment = estimator.relighting(moment_operator(domain))
@@ -226,31 +203,19 @@ def _normals_albedo_map(
     channels = stack.shape[3]
 
     def maps(window: PixelWindow | None) -> TileFunction:
-        if "normals" in context.estimator.outputs:  # type: ignore[attr-defined]
-
-            def fitted(v: np.ndarray, out: np.ndarray) -> None:
-                normals, albedo = _normals_albedo_of_vectors(
-                    context, np.ascontiguousarray(v.T), channels, window
-                )
-                out[:3] = np.repeat(normals, channels, axis=0).T
-                out[3] = albedo.reshape(-1)
-
-            return fitted
-        fast, values = _light_values(context, window)  # once per window, not per tile
-
         def tile(v: np.ndarray, out: np.ndarray) -> None:
-            flat = np.ascontiguousarray(v.T)
-            if values.located is None:
-                normals, albedo = fast.of_map(values, flat, channels=channels)
-            else:
-                normals, albedo = _refined_normals_albedo(context, flat, channels, window)
+            normals, albedo = _normals_albedo_of_vectors(
+                context, np.ascontiguousarray(v.T), channels, window
+            )
             out[:3] = np.repeat(normals, channels, axis=0).T
             out[3] = albedo.reshape(-1)
 
         return tile
 
-    values = map_tiles(stack, normalisation, maps(None), 4, tile_pixels=tile_pixels,
-                       located=maps)  # fmt: skip
+    seen = int((np.asarray(context.H).sum(axis=0) > 0).sum())  # type: ignore[attr-defined]
+    rows = max(1, _REFINE_TILE_VALUES // max(1, seen * channels))
+    values = map_tiles(stack, normalisation, maps(None), 4,
+                       tile_pixels=min(tile_pixels, rows), located=maps)  # fmt: skip
     if output == "normals":
         return np.ascontiguousarray(values[:, :, 0, :3])
     return _channels(np.ascontiguousarray(values[..., 3]), channel_axis)

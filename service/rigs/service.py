@@ -36,7 +36,6 @@ from models.directions import DirectionSet
 from models.domain import Domain, channel_gains, domain_of, is_hemisphere
 from models.errors import BRDFModelError
 from models.grid import AngleGrid, grid_size
-from models.light_normals import LightNormals, light_normals
 from models.lights import (
     DistantSource,
     PointSources,
@@ -184,12 +183,6 @@ class Rig:
     def condition_number(self) -> float | None:
         """The 2-norm condition number of H (None if rank-deficient); computed once."""
         return _condition_number(self.H)
-
-    @cached_property
-    def light_normals(self) -> LightNormals:
-        """Hemisphere rigs: the normals and albedo at its lights (`models.light_normals`),
-        made once."""
-        return light_normals(self.H, self.domain, self.camera)
 
     @cached_property
     def channel_gains(self) -> np.ndarray | None:
