@@ -177,6 +177,39 @@ def _server_cpu(pid: int) -> float:
     return total
 
 
+def _report_upload(args: argparse.Namespace) -> None:
+    """Upload to view on this tree (and ``--before``), its table and the vs-baseline lines."""
+    body = _npy_stack(args.upload_side, args.seed)
+    runs = [("this tree", _upload_to_view(body))]
+    if args.before:
+        runs.append((f"--before {args.before}", _upload_to_view(body, args.before)))
+    print(
+        f"upload to view: {args.upload_side} x {args.upload_side} px "
+        f"({args.upload_side**2 / 1e6:.1f} Mpx) x 7 uint16 .npy body, one worker"
+    )
+    print(
+        "| server | to the 201 (s) | server CPU s | to the first full-resolution tile "
+        "| server CPU s | to every level | the same upload again (200) |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for name, (created, created_cpu, viewed, viewed_cpu, built, again) in runs:
+        print(
+            f"| {name} | {created:.2f} | {created_cpu:.2f} | {viewed:.2f} | "
+            f"{viewed_cpu:.2f} | {built:.2f} | {again:.2f} |"
+        )
+    print(f"load average at the end: {os.getloadavg()[0]:.1f} (2 cores)")
+    created, _, viewed, _, built, again = runs[0][1]
+    figures = {
+        "upload to the 201": (created, "s"),
+        "upload to the first tile": (viewed, "s"),
+        "upload to every level": (built, "s"),
+        "the same upload again": (again, "s"),
+    }
+    settings = {"upload_side": args.upload_side}
+    print("\n".join(guard("bench_objects.upload", figures, settings,
+                           record=args.record_baseline)))  # fmt: skip
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark and print its figures (0: goals are reported, not enforced)."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_objects", description=__doc__)
@@ -197,35 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     if args.upload_side:
-        body = _npy_stack(args.upload_side, args.seed)
-        runs = [("this tree", _upload_to_view(body))]
-        if args.before:
-            runs.append((f"--before {args.before}", _upload_to_view(body, args.before)))
-        print(
-            f"upload to view: {args.upload_side} x {args.upload_side} px "
-            f"({args.upload_side**2 / 1e6:.1f} Mpx) x 7 uint16 .npy body, one worker"
-        )
-        print(
-            "| server | to the 201 (s) | server CPU s | to the first full-resolution tile "
-            "| server CPU s | to every level | the same upload again (200) |"
-        )
-        print("|---|---|---|---|---|---|---|")
-        for name, (created, created_cpu, viewed, viewed_cpu, built, again) in runs:
-            print(
-                f"| {name} | {created:.2f} | {created_cpu:.2f} | {viewed:.2f} | "
-                f"{viewed_cpu:.2f} | {built:.2f} | {again:.2f} |"
-            )
-        print(f"load average at the end: {os.getloadavg()[0]:.1f} (2 cores)")
-        created, _, viewed, _, built, again = runs[0][1]
-        figures = {
-            "upload to the 201": (created, "s"),
-            "upload to the first tile": (viewed, "s"),
-            "upload to every level": (built, "s"),
-            "the same upload again": (again, "s"),
-        }
-        settings = {"upload_side": args.upload_side}
-        print("\n".join(guard("bench_objects.upload", figures, settings,
-                               record=args.record_baseline)))  # fmt: skip
+        _report_upload(args)
     if args.skip_tiles:
         return 0
     images, dark = _stack(args.size, args.seed)
